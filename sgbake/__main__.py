@@ -1,0 +1,3 @@
+from sgbake.cli import main
+
+main()
