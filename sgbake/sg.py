@@ -40,8 +40,8 @@ def _f64(x):
 def _scale(factor, amplitude, lobe_ndim: int):
     """Multiply a per-lobe factor by an amplitude that may carry a trailing colour axis.
 
-    ``lobe_ndim`` is the number of dimensions of the lobe parameters (the sharpness); an amplitude
-    with one dimension more has channels.
+    ``lobe_ndim`` is the number of dimensions of the sharpness argument; an amplitude with one
+    dimension more has channels (the module's amplitude rule).
     """
     amplitude = _f64(amplitude)
     if amplitude.ndim == lobe_ndim + 1:
@@ -100,7 +100,7 @@ def evaluate(directions, axis, sharpness, amplitude):
     """
     directions, axis, sharpness = _f64(directions), _f64(axis), _f64(sharpness)
     factor = np.exp(-0.5 * sharpness * _chord2(directions, axis))
-    return _scale(factor, amplitude, factor.ndim)
+    return _scale(factor, amplitude, sharpness.ndim)
 
 
 def product(axis1, sharpness1, amplitude1, axis2, sharpness2, amplitude2):
@@ -191,7 +191,7 @@ def convolution_sg(sharpness1, amplitude1, sharpness2, amplitude2):
     lobes. Measured error, the largest absolute difference over all angles divided by the exact
     value at coincident axes (``tests/sg/test_sg_exact.py``, table in ``docs/numerics.md``):
     18 % at (1, 1), 7.4 % at (2, 2), 1.2 % at (10, 10), 0.12 % at (100, 100), 0.012 % at
-    (1000, 1000); below ``0.24 / (eta1 + eta2)`` whenever ``eta1 + eta2 >= 10``. Below
+    (1000, 1000); below ``0.26 / (eta1 + eta2)`` whenever ``eta1 + eta2 >= 10``. Below
     ``eta1 + eta2 ≈ 2`` it is off by more than the value itself: do not use it there.
     """
     s1, s2 = _f64(sharpness1), _f64(sharpness2)
@@ -237,7 +237,7 @@ def irradiance_hill(axis, sharpness, amplitude, normal):
     ``scale = 1 + 2 e^{-2 eta} - 1/eta``, ``bias = (e^{-eta} - e^{-2 eta})/eta - e^{-2 eta}``,
     ``x = sqrt(1 - scale)``, ``x0 = 0.36 (n.xi)``, ``x1 = x / (4 * 0.36)``, then a smooth blend
     near the horizon, times BakingLab's approximate integral ``2 pi mu / eta``. Measured largest
-    error 0.020 of the SG's energy for eta >= 1, 0.016 for eta >= 8. Below eta ≈ 0.7 the
+    error 0.026 of the SG's energy for eta >= 1 (REFERENCES.md quotes 0.020), 0.016 for eta >= 8. Below eta ≈ 0.7 the
     published fit turns negative; it is clamped at 0 here, and it should not be used there (0.34
     at eta = 0.5; ``irradiance_tokuyoshi`` is valid everywhere).
     """
@@ -258,7 +258,7 @@ def irradiance_hill(axis, sharpness, amplitude, normal):
     y = np.where(np.abs(x0) <= x1, n_ * n_ / safe_x, np.clip(mu_dot_n, 0.0, 1.0))
     # BakingLab multiplies by its approximate integral 2 pi / eta; the fit was made for that.
     result = np.maximum(scale * y + bias, 0.0) * (2.0 * np.pi / s_safe)
-    return _scale(result, amplitude, result.ndim)
+    return _scale(result, amplitude, s.ndim)
 
 
 def _upper_lower_hemisphere(s):
@@ -301,8 +301,8 @@ def irradiance_tokuyoshi(axis, sharpness, amplitude, normal):
     with ``c = n.xi``, result ``2 pi mu mix(lower, upper, lerp)``.
 
     Measured largest error over single SG lights (sharpness 1e-6..1e6, every angle): 0.0013 of
-    the SG's energy ``∫ G``, reached near eta = 8 (the paper quotes 0.001); below 1e-5 for
-    eta < 1 and for eta > 300 (tests/sg/test_irradiance.py).
+    the SG's energy ``∫ G``, reached near eta = 8 (the paper quotes 0.001); below 5e-5 for
+    eta < 1 and below 1e-5 for eta > 300 (tests/sg/test_irradiance.py).
     """
     axis, normal, s = _f64(axis), _f64(normal), _f64(sharpness)
     c = np.clip(np.sum(axis * normal, axis=-1), -1.0, 1.0)
@@ -316,7 +316,7 @@ def irradiance_tokuyoshi(axis, sharpness, amplitude, normal):
     lerp = 0.5 * (c * erfc(-t * c) + erfc(t)) - (0.5 / np.sqrt(np.pi)) * tail
     lerp = np.clip(lerp, 0.0, 1.0)
     result = TWO_PI * (lower + (upper - lower) * lerp)
-    return _scale(result, amplitude, result.ndim)
+    return _scale(result, amplitude, s.ndim)
 
 
 # --------------------------------------------------------------------------------------------
@@ -339,8 +339,9 @@ def halfspace_fraction(sharpness, signed_distance):
     hemispherical integral by the whole one, ``T = mix(e^{-eta}, 1, lerp) / (1 + e^{-eta})``.
     T(eta, 0) = 0.5 exactly, T is odd about 0.5 in d, and for large eta it tends to
     ``Phi(d sqrt(eta))``. Measured largest absolute error against quadrature over sharpness
-    1e-6..1e6 and every d: 0.0046, near eta = 6 and d = 45 degrees; below 0.001 for
-    eta > 200 (tests/sg/test_halfspace.py).
+    1e-6..1e6 and every d: 0.0050 (0.00493 on a dense grid, near eta = 7.7 and d = 41 degrees;
+    the issue's requirement is 0.005, so this is at its limit); below 0.001 for eta > 50
+    (tests/sg/test_halfspace.py).
     """
     s = _f64(sharpness)
     d = np.clip(_f64(signed_distance), -0.5 * np.pi, 0.5 * np.pi)

@@ -168,8 +168,8 @@ def direction_to_octahedral(directions):
     """Equal-area octahedral ``(u, v)`` in [0, 1]^2 of unit directions ``(..., 3)``."""
     d = np.asarray(directions, np.float64)
     x, y, z = np.abs(d[..., 0]), np.abs(d[..., 1]), np.abs(d[..., 2])
-    # r = sqrt(1 - |z|), computed from the half chord to keep precision near the poles.
-    r = np.sqrt(np.maximum(1.0 - z, 0.0))
+    # r = sqrt(1 - |z|), written (x^2 + y^2) / (1 + |z|) to keep precision near the poles.
+    r = np.sqrt((x * x + y * y) / (1.0 + z))
     a = np.maximum(x, y)
     b = np.minimum(x, y)
     safe_a = np.where(a > 0.0, a, 1.0)

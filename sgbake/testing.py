@@ -30,7 +30,15 @@ def radial_panels(sharpness: float, breakpoints=()) -> np.ndarray:
         k = np.arange(-6, 80)
         cand = np.ldexp(1.0, k) / sharpness
         edges.extend(cand[(cand > 0) & (cand < 2.0)].tolist())
-    edges.extend(float(b) for b in breakpoints if 0.0 < b < 2.0)
+    # Kinks (where the azimuthal integrand behaves like |t - t_k|^(1/2) or ^(3/2)) get panels graded
+    # geometrically towards them (hp-refinement), so Gauss-Legendre keeps converging exponentially.
+    grading = np.ldexp(1.0, -np.arange(1, 45))
+    for b in breakpoints:
+        b = float(b)
+        if 0.0 < b < 2.0:
+            edges.append(b)
+            edges.extend((b - grading * b).tolist())
+            edges.extend((b + grading * (2.0 - b)).tolist())
     return np.unique(np.asarray(edges))
 
 
