@@ -1,0 +1,11 @@
+// sgbake.glsl — the whole sgbake GLSL runtime in one include.
+//
+// use:   #include "sgbake.glsl"       (or a single family: #include "sgbake/sg.glsl")
+// Each family file is guarded, so including this and a family file both is harmless.
+#ifndef SGBAKE_GLSL
+#define SGBAKE_GLSL
+
+#include "sgbake/sg.glsl"
+#include "sgbake/sphere.glsl"
+
+#endif // SGBAKE_GLSL
