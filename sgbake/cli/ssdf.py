@@ -1,0 +1,166 @@
+"""``sgbake ssdf``: bake SSDF visibility for meshes (OBJ/PLY/STL/... or USD), the whole scene occluding.
+
+Example::
+
+    sgbake ssdf bunny.ply ground.ply --domain vertex --resolution 32 -o out/ --json
+
+Writes ``OUT/<mesh>.ssdf.exr`` + ``OUT/<mesh>.ssdf.samples.npz`` per occluded target (a mesh that
+nothing occludes gets domain ``none`` and no file) and, for USD inputs, ``OUT/<stem>.ssdf.usda``:
+a layer that sublayers the input and applies ``SgbakeVisibilityAPI`` to each baked mesh prim.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from sgbake.cli.options import command_options
+from sgbake.errors import UsageError
+
+
+def _load_inputs(paths):
+    """Meshes of every input: ``(meshes, origins)``; origin = (usd file, prim path) or None."""
+    from sgbake.io.meshes import USD_SUFFIXES, load_mesh, mesh_from_usd
+
+    meshes, origins = [], []
+    for p in paths:
+        p = Path(p)
+        if p.suffix.lower() in USD_SUFFIXES:
+            import sgbake.usd  # noqa: F401  (register the schemas before the first stage)
+            from pxr import Usd, UsdGeom
+
+            from sgbake.errors import InputError
+
+            if not p.exists():
+                raise InputError("file not found", p)
+            stage = Usd.Stage.Open(str(p))
+            if stage is None:
+                raise InputError("cannot open USD stage", p)
+            prims = [prim for prim in stage.Traverse() if prim.IsA(UsdGeom.Mesh)]
+            if not prims:
+                raise InputError("USD stage has no UsdGeom.Mesh", p)
+            for prim in prims:
+                meshes.append(mesh_from_usd(prim))
+                origins.append((p, str(prim.GetPath())))
+        else:
+            meshes.append(load_mesh(p))
+            origins.append(None)
+    return meshes, origins
+
+
+@click.command()
+@click.argument("meshes", nargs=-1, required=True, type=click.Path())
+@click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Output folder.")
+@click.option("--domain", type=click.Choice(["vertex", "texel", "volume"]), default="vertex",
+              show_default=True, help="Where to sample visibility.")
+@click.option("--resolution", "-r", type=int, default=32, show_default=True,
+              help="Ray map resolution R (R x R octahedral directions per sample).")
+@click.option("--stored-resolution", type=int, default=None,
+              help="Stored tile resolution Rs <= R [default: min(16, R)].")
+@click.option("--quantization", type=click.Choice(["8", "16"]), default="8", show_default=True,
+              help="Bits per stored distance.")
+@click.option("--target", "targets", multiple=True,
+              help="Mesh to sample (name or USD prim path; repeatable) [default: every mesh].")
+@click.option("--box", "volume_box", nargs=6, type=float, default=None,
+              help="Volume domain: x0 y0 z0 x1 y1 z1 [default: scene bounds].")
+@click.option("--dims", "volume_dims", nargs=3, type=int, default=None,
+              help="Volume domain: probes per axis [default: about 512 probes].")
+@click.option("--lightmap-size", type=int, default=None, help="Texel domain: lightmap side in texels.")
+@click.option("--threads", type=int, default=None, help="Ray-casting threads [default: every CPU].")
+@click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
+@command_options
+def ssdf(run, meshes, out_dir, domain, resolution, stored_resolution, quantization, targets,
+         volume_box, volume_dims, lightmap_size, threads, overwrite):
+    """Bake SSDF visibility for MESHES (every mesh occludes every other)."""
+    from sgbake.visibility import bake_visibility
+
+    out = Path(out_dir)
+    with run.stage("load"):
+        loaded, origins = _load_inputs(meshes)
+    names = [m.name for m in loaded]
+    if targets:
+        chosen = []
+        for t in targets:
+            hits = [i for i, (m, o) in enumerate(zip(loaded, origins))
+                    if t == m.name or (o is not None and t == o[1]) or t == Path(m.source).name]
+            if not hits:
+                raise UsageError(f"--target {t!r} matches no mesh; meshes: {', '.join(names)}")
+            chosen.extend(hits)
+        target_ids = sorted(set(chosen))
+    else:
+        target_ids = list(range(len(loaded)))
+    if threads is not None and threads < 1:
+        raise UsageError(f"--threads must be >= 1, got {threads}")
+
+    from sgbake.visibility import unique_names
+
+    if not overwrite:
+        names_safe = unique_names(loaded)
+        for t in target_ids[:1] if domain == "volume" else target_ids:
+            candidate = out / f"{names_safe[t]}.ssdf.exr"
+            if candidate.exists():
+                raise UsageError(f"{candidate} exists; pass --overwrite to replace it")
+
+    rays = sum(loaded[t].vertex_count for t in target_ids) * resolution * resolution // 2
+    with run.stage("bake"), run.progress(rays, "rays") as bar:
+        results = bake_visibility(loaded, target_ids, domain=domain, resolution=resolution,
+                                  stored_resolution=stored_resolution, quantization=int(quantization),
+                                  out_dir=out, volume_box=None if volume_box is None else
+                                  [volume_box[:3], volume_box[3:]],
+                                  volume_dims=volume_dims, threads=threads, progress=bar,
+                                  lightmap_size=lightmap_size)
+    for r in results:
+        if r.path is not None:
+            run.output(r.path)
+            run.output(r.samples_path)
+        run.info(f"{r.name}: domain {r.domain}"
+                 + (f", {r.counts['samples']} samples, {r.counts['rays']} rays -> {r.path}" if r.path else
+                    f" ({r.report.get('why', '')})"))
+
+    usd_inputs = sorted({o[0] for o in origins if o is not None})
+    if usd_inputs:
+        with run.stage("usd"):
+            for usd_path in usd_inputs:
+                layer = _write_layer(out, usd_path, results, origins, resolution)
+                run.output(layer)
+    total_rays = sum(r.counts.get("rays", 0) for r in results)
+    bake_s = run.timings.get("bake", 0.0)
+    run.record(domain=domain, resolution=resolution, meshes=len(loaded),
+               results=[r.summary() for r in results],
+               rays=total_rays, rays_per_second=total_rays / bake_s if bake_s > 0 else None)
+
+
+def _write_layer(out: Path, usd_path: Path, results, origins, resolution):
+    """``OUT/<stem>.ssdf.usda``: SgbakeVisibilityAPI overs on the baked mesh prims of one input."""
+    from sgbake.usd.layer import relative_asset, write_baked_layer
+
+    layer_path = out / f"{usd_path.stem}.ssdf.usda"
+    overs = {}
+    for r in results:
+        origin = origins[r.target]
+        if origin is None or origin[0] != usd_path:
+            continue
+        values = {"sgbake:visibility:domain": r.domain}
+        if r.path is not None:
+            values.update({"sgbake:visibility:file": relative_asset(r.path, layer_path),
+                           "sgbake:visibility:samplesFile": relative_asset(r.samples_path, layer_path),
+                           "sgbake:visibility:resolution": int(r.counts.get("stored_resolution", 0) or
+                                                               _stored(r)),
+                           "sgbake:visibility:samples": int(r.counts["samples"])})
+            if r.domain == "texel":
+                source = r.report.get("uv_source", "")
+                values["sgbake:visibility:reason"] = (
+                    "lightmap laid out in the mesh's st primvar" if source == "mesh" else
+                    f"lightmap UVs from {source}: uvs, uv_vertex, uv_faces in the samples file")
+        else:
+            values["sgbake:visibility:reason"] = "unoccluded: " + r.report.get("why", "")
+        overs[origin[1]] = ("SgbakeVisibilityAPI", values)
+    return write_baked_layer(layer_path, usd_path, overs, {"command": "ssdf", "resolution": resolution})
+
+
+def _stored(result) -> int:
+    from sgbake.io.images import read_attributes
+
+    return int(read_attributes(result.path)["sgbake:storedResolution"])

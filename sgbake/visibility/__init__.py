@@ -1,0 +1,330 @@
+"""Visibility: SSDF baking per vertex, per lightmap texel and in probe volumes, and its reader.
+
+Entry points:
+
+* :func:`bake_visibility` — the library call the scene baker and ``sgbake ssdf`` make;
+* :func:`is_occluded_anywhere` — the cheap test that decides domain ``none``;
+* :func:`load` — read an asset back (``.positions``, ``.normals``, ``.visible_fraction``).
+
+The pipeline (DESIGN.md, "SSDF and the visibility integral"): samples -> rays through Embree over
+every mesh given (the whole scene occludes) -> binary maps on the equal-area octahedral map of
+resolution R -> exact signed angular distances at resolution Rs (``sgbake.visibility.ssdf``) ->
+quantized tiles with gutters in an EXR atlas (``sgbake.visibility.asset``). Conventions: a
+direction ``w`` with ``dot(n, w) <= 0`` is occluded at a sample with normal ``n``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sgbake.errors import UsageError, check_range
+from sgbake.visibility.ssdf import DEFAULT_MAX_DISTANCE, add_gutter, dequantize_constants, quantize
+
+DOMAINS = ("vertex", "texel", "volume")
+#: Defaults chosen from the accuracy table in docs/visibility.md (benchmarks/visibility.py).
+DEFAULT_RESOLUTION = 32
+DEFAULT_STORED_RESOLUTION = 16
+DEFAULT_QUANTIZATION = 8
+GUTTER = 1
+
+
+@dataclasses.dataclass
+class VisibilityResult:
+    """What :func:`bake_visibility` did for one target mesh.
+
+    ``domain`` is ``"none"`` (and ``path`` None) when nothing occludes the mesh.
+    """
+
+    target: int
+    name: str
+    domain: str
+    path: Path | None = None
+    samples_path: Path | None = None
+    counts: dict = dataclasses.field(default_factory=dict)
+    timings: dict = dataclasses.field(default_factory=dict)
+    errors: dict = dataclasses.field(default_factory=dict)
+    report: dict = dataclasses.field(default_factory=dict)
+
+    def summary(self) -> dict:
+        return {"target": self.target, "name": self.name, "domain": self.domain,
+                "path": None if self.path is None else str(self.path),
+                "samples": None if self.samples_path is None else str(self.samples_path),
+                "counts": self.counts, "timings": self.timings, "errors": self.errors,
+                "report": self.report}
+
+
+def load(path):
+    """Read an SSDF asset written by ``sgbake ssdf`` / :func:`bake_visibility`.
+
+    Returns a :class:`sgbake.visibility.asset.VisibilityAsset` with ``.positions``, ``.normals``
+    (one per sample), ``.visible_fraction(index, axis, sharpness)`` and, for volumes,
+    ``.visible_fraction_at(positions, normals, axis, sharpness)``.
+    """
+    from sgbake.visibility.asset import read_asset
+
+    return read_asset(path)
+
+
+def _clean_all(meshes):
+    """Clean every mesh for tracing (merging by position only, UVs ignored)."""
+    from sgbake.io.meshes import clean_mesh
+
+    cleaned, reports, maps = [], [], []
+    for m in meshes:
+        c, r, vmap = clean_mesh(dataclasses.replace(m, uvs=None), return_map=True)
+        cleaned.append(c)
+        reports.append(r)
+        maps.append(vmap)
+    return cleaned, reports, maps
+
+
+def _vertex_normals_for(mesh, cleaned, vmap):
+    """Sample normals at the original vertex ids: the file's, or the merged mesh's computed ones
+    (so that both copies of a vertex split at a UV seam get the same normal)."""
+    if mesh.normals_from_source:
+        return np.asarray(mesh.normals, np.float64)
+    out = np.asarray(mesh.normals, np.float64).copy()
+    ok = vmap >= 0
+    out[ok] = cleaned.normals[vmap[ok]]
+    return out
+
+
+def is_occluded_anywhere(meshes, target: int, *, resolution: int = 8, max_samples: int = 4096,
+                         threads=None, scene=None) -> bool:
+    """Whether anything in the scene occludes any direction above the horizon of ``target``.
+
+    A low-resolution pass: at most ``max_samples`` vertices (evenly strided), ``resolution`` x
+    ``resolution`` directions. It can miss occluders thinner than about ``4 pi / resolution^2`` sr
+    seen from every sampled vertex; :func:`bake_visibility` falls back to domain ``none`` after
+    the full pass too when no ray hits.
+    """
+    from sgbake.visibility.rays import RayScene
+    from sgbake.visibility.trace import trace_hits
+
+    if scene is None:
+        cleaned, _, _ = _clean_all(meshes)
+        scene = RayScene(cleaned)
+        mesh = cleaned[target]
+    else:
+        mesh = meshes[target]
+    step = max(1, mesh.vertex_count // max_samples)
+    hit, _ = trace_hits(scene, mesh.positions[::step], mesh.normals[::step], resolution, threads=threads)
+    return bool(hit.any())
+
+
+def _safe_name(name: str, index: int) -> str:
+    base = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_.") or f"mesh{index}"
+    return base
+
+
+#: Lobes in the spot check of every bake (and rays per lobe of its reference).
+SPOT_CHECK_LOBES = 64
+SPOT_CHECK_RAYS = 1024
+
+
+def spot_check(scene, tiles, positions, normals, stored, bits, max_distance, *, covered=None,
+               threads=None, seed=0):
+    """Visible-fraction error of the baked tiles on a few random (sample, lobe) pairs.
+
+    :data:`SPOT_CHECK_LOBES` lobes of sharpness 2..2000 (log-uniform) at random samples, against
+    ray-traced ``∫ G V`` with :data:`SPOT_CHECK_RAYS` rays each (``sgbake.visibility.reference``,
+    integration error at most 0.005, measured). Returns ``{"spot_mean": ..., "spot_max": ..., "spot_lobes": n}``.
+    A cheap guard in every bake's report, not a substitute for benchmarks/visibility.py.
+    """
+    from sgbake.sg import halfspace_fraction
+    from sgbake.visibility.reference import reference_visible_fraction
+    from sgbake.visibility.ssdf import dequantize, tile_bilinear
+
+    candidates = np.arange(len(positions)) if covered is None else np.flatnonzero(covered)
+    if candidates.size == 0:
+        return {}
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(candidates, size=min(SPOT_CHECK_LOBES, candidates.size), replace=False)
+    axis = rng.normal(size=(idx.size, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    n = None if normals is None else np.asarray(normals, np.float64)[idx]
+    if n is not None:
+        axis = np.where((np.sum(axis * n, axis=1) < 0)[:, None], -axis, axis)
+    eta = np.exp(rng.uniform(np.log(2.0), np.log(2000.0), idx.size))
+    ref = reference_visible_fraction(scene, np.asarray(positions, np.float64)[idx], n, axis, eta,
+                                     n=SPOT_CHECK_RAYS, threads=threads)
+    local = dequantize(tiles[idx], bits, max_distance)
+    est = halfspace_fraction(eta, tile_bilinear(local, np.arange(idx.size), axis, stored))
+    err = np.abs(est - ref)
+    return {"spot_mean": float(err.mean()), "spot_max": float(err.max()), "spot_lobes": int(idx.size)}
+
+
+def unique_names(meshes):
+    """File-safe asset names, one per mesh; repeated names get ``-<index>`` (never two targets
+    writing the same file)."""
+    base = [_safe_name(m.name, i) for i, m in enumerate(meshes)]
+    return [b if base.count(b) == 1 else f"{b}-{i}" for i, b in enumerate(base)]
+
+
+def bake_visibility(meshes, targets=None, domain: str = "vertex", resolution: int = DEFAULT_RESOLUTION,
+                    stored_resolution: int | None = None, quantization: int = DEFAULT_QUANTIZATION,
+                    out_dir=".", volume_box=None, volume_dims=None, threads=None, progress=None,
+                    max_distance: float = DEFAULT_MAX_DISTANCE, lightmap_size: int | None = None,
+                    skip_unoccluded: bool = True):
+    """Bake SSDF visibility for each target mesh, the whole scene occluding.
+
+    Parameters
+    ----------
+    meshes : list of Mesh
+        Every mesh of the scene (all occlude).
+    targets : list of int, optional
+        Which meshes to sample (default: all). For ``domain="volume"`` one grid covers the scene
+        and the result is reported once, for the first target.
+    domain : {"vertex", "texel", "volume"}
+    resolution : int
+        Ray map resolution R (R x R directions on the equal-area octahedral map), 4..256.
+    stored_resolution : int, optional
+        Stored tile resolution Rs <= R (default ``min(16, R)``).
+    quantization : {8, 16}
+        Bits per stored distance.
+    out_dir : path
+        Where ``<name>.ssdf.exr`` and ``<name>.ssdf.samples.npz`` go.
+    volume_box : array (2, 3), optional
+    volume_dims : array (3,), optional
+    threads : int, optional
+        Ray-casting threads (default: every CPU).
+    progress : object with ``update(n)``, optional
+        Called with the number of rays of each finished chunk.
+    max_distance : float
+        Clamp of stored distances (radians, <= pi).
+    lightmap_size : int, optional
+        Texel domain: lightmap width = height (default from the mesh area, 64..1024).
+    skip_unoccluded : bool
+        Return domain ``"none"`` (no file) for a target nothing occludes.
+
+    Returns
+    -------
+    list of VisibilityResult
+    """
+    from sgbake.visibility.asset import layout_text, write_asset
+    from sgbake.visibility.rays import RayScene
+    from sgbake.visibility.trace import bake_ssdf
+
+    if domain not in DOMAINS:
+        raise UsageError(f"domain must be one of {', '.join(DOMAINS)}, got {domain!r}")
+    resolution = int(check_range("resolution", resolution, 4, 256, integer=True))
+    stored = min(16, resolution) if stored_resolution is None else stored_resolution
+    stored = int(check_range("stored resolution", stored, 2, resolution, integer=True))
+    if quantization not in (8, 16):
+        raise UsageError(f"quantization must be 8 or 16 bits, got {quantization!r}")
+    max_distance = check_range("max distance", max_distance, 1e-3, np.pi)
+    if not meshes:
+        raise UsageError("no meshes given")
+    targets = list(range(len(meshes))) if targets is None else list(targets)
+    for t in targets:
+        if not 0 <= int(t) < len(meshes):
+            raise UsageError(f"target {t} out of range for {len(meshes)} meshes")
+    out_dir = Path(out_dir)
+
+    t0 = time.perf_counter()
+    cleaned, reports, maps = _clean_all(meshes)
+    scene = RayScene(cleaned)
+    t_prepare = time.perf_counter() - t0
+
+    results = []
+    jobs = targets[:1] if domain == "volume" else targets
+    names = unique_names(meshes)
+    for t in jobs:
+        timings = {"prepare_s": t_prepare}
+        name = names[t]
+        result = VisibilityResult(target=t, name=name, domain=domain, report=dict(reports[t]))
+        t1 = time.perf_counter()
+        if domain != "volume" and skip_unoccluded and not is_occluded_anywhere(cleaned, t, scene=scene,
+                                                                               threads=threads):
+            result.domain = "none"
+            result.timings = {**timings, "occlusion_test_s": time.perf_counter() - t1}
+            result.report["why"] = "no ray from the mesh hits any geometry (low-resolution pass)"
+            results.append(result)
+            continue
+        timings["occlusion_test_s"] = time.perf_counter() - t1
+
+        t2 = time.perf_counter()
+        extras = {}
+        if domain == "vertex":
+            positions = np.asarray(meshes[t].positions, np.float64)
+            normals = _vertex_normals_for(meshes[t], cleaned[t], maps[t])
+        elif domain == "volume":
+            from sgbake.visibility.samples import volume_samples
+
+            positions, normals, extras = volume_samples(scene, volume_box, volume_dims, threads=threads)
+        else:
+            from sgbake.visibility.texel import texel_samples
+
+            positions, normals, extras = texel_samples(meshes[t], cleaned[t], maps[t], lightmap_size)
+            result.report["uv_source"] = str(extras["uv_source"])
+            result.report["lightmap_size"] = int(extras["lightmap_size"][0])
+        timings["samples_s"] = time.perf_counter() - t2
+
+        ssdf, stats = bake_ssdf(scene, positions, normals, resolution, stored, max_distance=max_distance,
+                                threads=threads, progress=progress)
+        timings["trace_s"] = stats["trace_s"]
+        timings["ssdf_s"] = stats["ssdf_s"]
+        if skip_unoccluded and domain != "volume" and stats["occluded_rays"] == 0:
+            result.domain = "none"
+            result.report["why"] = "no ray from the mesh hits any geometry (full pass)"
+            result.timings = timings
+            results.append(result)
+            continue
+        if domain == "texel":
+            from sgbake.visibility.texel import expand_lightmap
+
+            ssdf, positions, normals, covered = expand_lightmap(ssdf, positions, normals, extras)
+            extras["covered"] = covered
+
+        t3 = time.perf_counter()
+        codes = quantize(ssdf, quantization, max_distance)
+        tiles = add_gutter(codes, stored, GUTTER)
+        scale, bias = dequantize_constants(quantization, max_distance)
+        attrs = {
+            "sgbake:domain": domain, "sgbake:resolution": int(resolution),
+            "sgbake:storedResolution": int(stored), "sgbake:tileSize": int(stored + 2 * GUTTER),
+            "sgbake:gutter": GUTTER, "sgbake:quantization": int(quantization),
+            "sgbake:maxDistance": float(max_distance), "sgbake:sampleCount": int(len(positions)),
+            "sgbake:dequantize": [scale, bias], "sgbake:mapping": "equal-area octahedral (Clarberg 2008), +Z centre",
+            "sgbake:layout": layout_text(domain), "sgbake:epsilon": float(scene.epsilon),
+            "sgbake:mesh": str(meshes[t].source or meshes[t].name),
+        }
+        if domain == "volume":
+            attrs["sgbake:volumeBox"] = np.asarray(extras["box"]).tolist()
+            attrs["sgbake:volumeDims"] = np.asarray(extras["dims"]).tolist()
+        if domain == "texel":
+            attrs["sgbake:lightmapSize"] = np.asarray(extras["lightmap_size"]).tolist()
+        samples = {"positions": np.asarray(positions, np.float32),
+                   "normals": np.zeros((len(positions), 3), np.float32) if normals is None
+                   else np.asarray(normals, np.float32)}
+        samples.update(extras)
+        path, npz, size = write_asset(out_dir / f"{name}.ssdf.exr", tiles, attrs, samples, bits=quantization)
+        timings["write_s"] = time.perf_counter() - t3
+        timings["total_s"] = time.perf_counter() - t0 if len(jobs) == 1 else sum(
+            v for k, v in timings.items() if k != "total_s")
+        result.path, result.samples_path = path, npz
+        result.timings = timings
+        result.counts = {"samples": int(len(positions)), "rays": stats["rays"],
+                         "occluded_rays": stats["occluded_rays"],
+                         "occluded_samples": stats["occluded_samples"], "bytes": int(size),
+                         "gpu_bytes": int(tiles.size * quantization // 8)}
+        t4 = time.perf_counter()
+        result.errors = spot_check(scene, tiles, positions, normals, stored, quantization, max_distance,
+                                   covered=extras.get("covered"), threads=threads)
+        timings["spot_check_s"] = time.perf_counter() - t4
+        if domain == "texel":
+            result.counts["covered_texels"] = int(extras["covered"].sum())
+        if domain == "volume":
+            flags = extras["flags"]
+            result.counts["probes_moved"] = int((flags == 1).sum())
+            result.counts["probes_inside"] = int((flags == 2).sum())
+        results.append(result)
+    return results
+
+
+__all__ = ["load", "bake_visibility", "is_occluded_anywhere", "unique_names", "VisibilityResult", "DOMAINS"]

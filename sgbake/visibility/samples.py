@@ -1,0 +1,92 @@
+"""Sample points of the three domains: vertices, lightmap texels, probe grids.
+
+Each function returns ``positions (S, 3)`` and ``normals (S, 3)`` (float64; ``None`` normals for
+probes, which have no horizon) plus the domain's extras for the asset's sidecar file.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sgbake.errors import UsageError
+from sgbake.sphere import fibonacci_directions
+
+#: Rays per probe for the inside-geometry test: a probe is inside when more than half of them hit
+#: a back face first. 64 Fibonacci directions (about 0.2 sr each) are enough for closed shells;
+#: a probe in a gap thinner than the spacing of the directions can be misjudged.
+INSIDE_RAYS = 64
+
+
+def vertex_samples(mesh):
+    """Every vertex of a cleaned mesh, with its normal."""
+    return np.asarray(mesh.positions, np.float64), np.asarray(mesh.normals, np.float64), {}
+
+
+def default_volume_dims(box, probes: int = 512):
+    """Grid dimensions with about ``probes`` probes, spaced alike on every axis (>= 2 per axis)."""
+    extent = np.maximum(np.asarray(box[1], float) - np.asarray(box[0], float), 1e-12)
+    spacing = (np.prod(extent) / probes) ** (1.0 / 3.0)
+    return np.maximum(2, np.round(extent / spacing).astype(np.int64) + 1)
+
+
+def volume_samples(scene, box=None, dims=None, *, threads=None):
+    """A probe grid over ``box`` (default: the scene bounds), probes inside geometry moved out.
+
+    Probes sit on the grid nodes ``lo + (hi - lo) * i / (n - 1)`` (corners included), so trilinear
+    interpolation covers the whole box. A probe counts as inside geometry when more than half of
+    :data:`INSIDE_RAYS` rays first hit a back face; it is then moved just past the nearest
+    back face it saw (``2 epsilon`` beyond the hit, along that ray) and tested again; one that is
+    still inside keeps its place and is flagged 2 (moved ones: 1).
+
+    Returns
+    -------
+    positions : ndarray (S, 3)
+    normals : None
+    extras : dict with ``box``, ``dims``, ``flags``
+    """
+    if box is None:
+        box = np.stack([scene.lower, scene.upper])
+    box = np.asarray(box, np.float64).reshape(2, 3)
+    if not np.isfinite(box).all() or (box[1] < box[0]).any():
+        raise UsageError(f"volume box must be finite with lower <= upper, got {box.tolist()}")
+    dims = default_volume_dims(box) if dims is None else np.asarray(dims, np.int64).reshape(3)
+    if (dims < 1).any() or np.prod(dims) > 4_000_000:
+        raise UsageError(f"volume dims must be >= 1 per axis and at most 4M probes, got {dims.tolist()}")
+    axes = [np.linspace(box[0, k], box[1, k], int(dims[k])) if dims[k] > 1 else
+            np.array([0.5 * (box[0, k] + box[1, k])]) for k in range(3)]
+    zz, yy, xx = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
+    positions = np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)  # index ix + nx (iy + ny iz)
+    flags = np.zeros(len(positions), np.int8)
+    inside, exit_point = _inside(scene, positions, threads)
+    if inside.any():
+        moved = positions.copy()
+        moved[inside] = exit_point[inside]
+        still, _ = _inside(scene, moved[inside], threads)
+        idx = np.flatnonzero(inside)
+        ok = idx[~still]
+        positions[ok] = moved[ok]
+        flags[ok] = 1
+        flags[idx[still]] = 2
+    return positions, None, {"box": box, "dims": dims, "flags": flags}
+
+
+def _inside(scene, positions, threads):
+    """Per probe: inside geometry? and the point just beyond its nearest back-face hit."""
+    dirs = fibonacci_directions(INSIDE_RAYS)
+    n = len(positions)
+    origins = np.repeat(positions, INSIDE_RAYS, axis=0)
+    d = np.tile(dirs, (n, 1))
+    geom, prim, dist = scene.first_hit(origins, d, threads=threads)
+    back = np.zeros(len(geom), bool)
+    hitm = geom >= 0
+    for g, fn in enumerate(scene.face_normals):
+        m = hitm & (geom == g)
+        back[m] = np.einsum("ij,ij->i", fn[prim[m]], d[m]) > 0.0
+    back = back.reshape(n, INSIDE_RAYS)
+    dist = np.where(back, dist.reshape(n, INSIDE_RAYS), np.inf)
+    inside = back.sum(axis=1) * 2 > INSIDE_RAYS
+    k = np.argmin(dist, axis=1)
+    best = dist[np.arange(n), k]
+    best = np.where(np.isfinite(best), best, 0.0)
+    exit_point = positions + dirs[k] * (best + 2.0 * scene.epsilon)[:, None]
+    return inside, exit_point

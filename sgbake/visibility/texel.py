@@ -1,0 +1,222 @@
+"""Texel domain: one sample per covered lightmap texel, from the mesh's UVs or from xatlas.
+
+UV set: the mesh's own (``Mesh.uvs``) when it is *suitable*: inside [0, 1]^2 and with less than
+1 % of the covered lightmap texels covered twice (overlapping charts would share samples). Else
+xatlas unwraps the mesh; it is superlinear and single-threaded (16 k triangles of the bunny's
+res2 model: 5.2 s here; DESIGN.md quotes 50 s for 82 k), so meshes above :data:`XATLAS_CHUNK` triangles are cut into spatial chunks of at
+most that many triangles (median splits of the triangle centroids), which xatlas charts one by
+one and packs into one atlas; the result's ``uv_source`` says ``xatlas`` or ``xatlas-chunked-K``.
+
+Rasterization: a texel is covered when its centre ``((x + 0.5)/W, (y + 0.5)/H)`` lies in a
+triangle (edge functions with a tiny tolerance); its sample is the barycentric interpolation of the
+triangle's positions and (normalized) vertex normals. Uncovered texels inherit the SSDF of the
+nearest covered texel by iterative 8-neighbour dilation, so bilinear lookups at chart borders
+never read empty texels.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+XATLAS_CHUNK = 20000
+
+
+@numba.njit(cache=True)
+def _rasterize(uv, faces, width, height, owner, bary, count):
+    """For every texel centre, the covering triangle (``owner``) and barycentrics; ``count``
+    counts coverings (overlap detection)."""
+    for f in range(faces.shape[0]):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        ax, ay = uv[a, 0] * width, uv[a, 1] * height
+        bx, by = uv[b, 0] * width, uv[b, 1] * height
+        cx, cy = uv[c, 0] * width, uv[c, 1] * height
+        area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        if abs(area) < 1e-20:
+            continue
+        x0 = max(int(np.floor(min(ax, bx, cx) - 0.5)), 0)
+        x1 = min(int(np.ceil(max(ax, bx, cx) - 0.5)), width - 1)
+        y0 = max(int(np.floor(min(ay, by, cy) - 0.5)), 0)
+        y1 = min(int(np.ceil(max(ay, by, cy) - 0.5)), height - 1)
+        for y in range(y0, y1 + 1):
+            py = y + 0.5
+            for x in range(x0, x1 + 1):
+                px = x + 0.5
+                w0 = ((bx - px) * (cy - py) - (by - py) * (cx - px)) / area
+                w1 = ((cx - px) * (ay - py) - (cy - py) * (ax - px)) / area
+                w2 = 1.0 - w0 - w1
+                if w0 >= -1e-9 and w1 >= -1e-9 and w2 >= -1e-9:
+                    # overlap counts only strict interiors: a centre on a shared edge is no overlap
+                    if w0 > 1e-6 and w1 > 1e-6 and w2 > 1e-6:
+                        count[y, x] += 1
+                    if owner[y, x] < 0:
+                        owner[y, x] = f
+                        bary[y, x, 0] = w0
+                        bary[y, x, 1] = w1
+                        bary[y, x, 2] = w2
+
+
+def rasterize(uv, faces, size):
+    """``(owner (H, W) int64, -1 uncovered; bary (H, W, 3); count (H, W))`` for a square map."""
+    owner = np.full((size, size), -1, np.int64)
+    bary = np.zeros((size, size, 3))
+    count = np.zeros((size, size), np.int64)
+    _rasterize(np.ascontiguousarray(uv, np.float64), np.ascontiguousarray(faces, np.int64), size, size,
+               owner, bary, count)
+    return owner, bary, count
+
+
+def uvs_suitable(uvs, faces, size) -> bool:
+    """Inside [0, 1]^2 (1e-6 slack) and under 1 % of covered texels covered twice."""
+    if uvs is None or not np.isfinite(uvs).all():
+        return False
+    if uvs.min() < -1e-6 or uvs.max() > 1 + 1e-6:
+        return False
+    owner, _, count = rasterize(uvs, faces, size)
+    covered = (owner >= 0).sum()
+    return covered > 0 and (count > 1).sum() < 0.01 * covered
+
+
+def _chunks(positions, faces, limit):
+    """Face index groups of at most ``limit`` faces, by median splits of centroids."""
+    centroids = positions[faces].mean(axis=1)
+    groups, stack = [], [np.arange(len(faces))]
+    while stack:
+        g = stack.pop()
+        if len(g) <= limit:
+            groups.append(g)
+            continue
+        c = centroids[g]
+        axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
+        order = g[np.argsort(c[:, axis], kind="stable")]
+        half = len(order) // 2
+        stack.extend([order[:half], order[half:]])
+    return groups
+
+
+def xatlas_unwrap(positions, faces, size):
+    """Lightmap UVs by xatlas: ``(vertex_map (V',) into positions, faces (F, 3), uvs (V', 2), source)``."""
+    import xatlas
+
+    pack = xatlas.PackOptions()
+    pack.resolution = int(size)
+    pack.padding = 1
+    pack.bilinear = True
+    groups = [np.arange(len(faces))] if len(faces) <= XATLAS_CHUNK else _chunks(positions, faces, XATLAS_CHUNK)
+    atlas = xatlas.Atlas()
+    locals_ = []
+    for g in groups:
+        used, local = np.unique(faces[g].reshape(-1), return_inverse=True)
+        atlas.add_mesh(np.ascontiguousarray(positions[used], np.float32),
+                       np.ascontiguousarray(local.reshape(-1, 3), np.uint32))
+        locals_.append(used)
+    atlas.generate(pack_options=pack)
+    vmaps, all_faces, all_uvs = [], [], []
+    offset = 0
+    for k, used in enumerate(locals_):
+        vmap, idx, uv = atlas[k] if hasattr(atlas, "__getitem__") else atlas.get_mesh(k)
+        vmaps.append(used[np.asarray(vmap, np.int64)])
+        all_faces.append(np.asarray(idx, np.int64) + offset)
+        all_uvs.append(np.asarray(uv, np.float64))
+        offset += len(vmap)
+    source = "xatlas" if len(groups) == 1 else f"xatlas-chunked-{len(groups)}"
+    return np.concatenate(vmaps), np.concatenate(all_faces), np.concatenate(all_uvs), source
+
+
+def default_lightmap_size(face_count: int) -> int:
+    """A power of two near ``sqrt(faces)``, in [32, 1024]: about one texel per triangle."""
+    return int(np.clip(2 ** np.round(np.log2(max(np.sqrt(face_count), 1.0))), 32, 1024))
+
+
+def texel_samples(mesh, cleaned, vmap_clean, size=None):
+    """Samples of the covered lightmap texels.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The mesh as loaded (its UVs, if any, are tried first).
+    cleaned, vmap_clean :
+        The position-merged mesh and the original-to-cleaned vertex map (for smooth normals).
+    size : int, optional
+        Lightmap side (default :func:`default_lightmap_size`).
+
+    Returns
+    -------
+    positions, normals : ndarray (S, 3) of the covered texels
+    extras : dict ``lightmap_size (2,)``, ``texel (S, 2)``, ``uvs (V', 2)``, ``uv_vertex (V',)``
+        (the original vertex of each UV vertex), ``uv_faces (F', 3)``, ``uv_source``.
+    """
+    size = default_lightmap_size(mesh.face_count) if size is None else int(size)
+    if not 4 <= size <= 4096:
+        from sgbake.errors import UsageError
+
+        raise UsageError(f"lightmap size must be in [4, 4096], got {size}")
+    if mesh.uvs is not None and uvs_suitable(mesh.uvs, mesh.faces, size):
+        uv_vertex = np.arange(mesh.vertex_count)
+        faces, uvs, source = np.asarray(mesh.faces, np.int64), np.asarray(mesh.uvs, np.float64), "mesh"
+    else:
+        uv_vertex, faces, uvs, source = xatlas_unwrap(mesh.positions, mesh.faces, size)
+    owner, bary, _ = rasterize(uvs, faces, size)
+    ys, xs = np.nonzero(owner >= 0)
+    f = faces[owner[ys, xs]]
+    w = bary[ys, xs]
+    orig = uv_vertex[f]  # (S, 3) original vertex ids
+    positions = np.einsum("sk,skj->sj", w, mesh.positions[orig])
+    normal_of = np.asarray(mesh.normals, np.float64).copy()
+    ok = vmap_clean >= 0
+    if not mesh.normals_from_source:
+        normal_of[ok] = cleaned.normals[vmap_clean[ok]]
+    normals = np.einsum("sk,skj->sj", w, normal_of[orig])
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+    extras = {"lightmap_size": np.array([size, size]), "texel": np.stack([xs, ys], 1).astype(np.int32),
+              "uvs": uvs.astype(np.float32), "uv_vertex": uv_vertex.astype(np.int64),
+              "uv_faces": faces.astype(np.int64), "uv_source": np.array(source)}
+    return positions, normals, extras
+
+
+def expand_lightmap(ssdf, positions, normals, extras, passes: int = 64):
+    """Scatter covered-texel results onto the full ``W x H`` grid and dilate into the rest.
+
+    Returns ``(ssdf (W*H, Q), positions (W*H, 3), normals (W*H, 3), covered (W*H,))``; sample
+    ``y * W + x``. Texels further than ``passes`` texels from any chart keep the value of ... the
+    nearest one found within ``passes`` (else 0: nothing looks them up).
+    """
+    w, h = (int(v) for v in extras["lightmap_size"])
+    q = ssdf.shape[1]
+    grid = np.zeros((h, w, q), np.float32)
+    pos = np.zeros((h, w, 3))
+    nrm = np.zeros((h, w, 3))
+    covered = np.zeros((h, w), bool)
+    xs, ys = extras["texel"][:, 0], extras["texel"][:, 1]
+    grid[ys, xs] = ssdf
+    pos[ys, xs] = positions
+    nrm[ys, xs] = normals
+    covered[ys, xs] = True
+    filled = covered.copy()
+    for _ in range(passes):
+        if filled.all():
+            break
+        acc = np.zeros_like(grid)
+        cnt = np.zeros((h, w))
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                if not (dx or dy):
+                    continue
+                src = np.roll(np.roll(filled, dy, 0), dx, 1)
+                # no wrap-around: blank the rolled-in border
+                if dy == 1:
+                    src[0] = False
+                if dy == -1:
+                    src[-1] = False
+                if dx == 1:
+                    src[:, 0] = False
+                if dx == -1:
+                    src[:, -1] = False
+                vals = np.roll(np.roll(grid, dy, 0), dx, 1)
+                take = src & ~filled
+                acc[take] += vals[take]
+                cnt[take] += 1
+        new = cnt > 0
+        grid[new] = acc[new] / cnt[new][:, None]
+        filled |= new
+    return grid.reshape(h * w, q), pos.reshape(-1, 3), nrm.reshape(-1, 3), covered.reshape(-1)

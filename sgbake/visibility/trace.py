@@ -1,0 +1,110 @@
+"""The one visibility pipeline every domain runs: samples -> rays -> binary maps -> SSDF.
+
+Samples come in batches so that memory stays bounded (a batch of 4096 samples at R = 32 is
+about 2 M rays, 50 MB of float32 rays); each batch is traced over all threads and its SSDF
+computed before the next one starts.
+
+Rays are cast only for texel directions above the sample's horizon (``dot(n, w) > 0``): the others
+are occluded by the convention, and the SSDF handles the horizon analytically (``sgbake.visibility
+.ssdf``). That halves the ray count for surface samples.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numba
+import numpy as np
+
+from sgbake.visibility.ssdf import DEFAULT_MAX_DISTANCE, map_directions, ssdf_from_hits
+
+BATCH = 4096
+
+
+@numba.njit(cache=True, nogil=True)
+def _make_rays(positions, normals, has_normal, dirs, epsilon):
+    """Origins ``p + eps n`` and texel directions above the horizon; float32 rays plus the flat
+    (sample * R^2 + texel) index of each ray."""
+    n_samples = positions.shape[0]
+    n_dirs = dirs.shape[0]
+    count = 0
+    for s in range(n_samples):
+        for t in range(n_dirs):
+            if (not has_normal) or (normals[s, 0] * dirs[t, 0] + normals[s, 1] * dirs[t, 1]
+                                    + normals[s, 2] * dirs[t, 2] > 0.0):
+                count += 1
+    origins = np.empty((count, 3), np.float32)
+    out_dirs = np.empty((count, 3), np.float32)
+    flat = np.empty(count, np.int64)
+    k = 0
+    for s in range(n_samples):
+        ox = positions[s, 0]
+        oy = positions[s, 1]
+        oz = positions[s, 2]
+        if has_normal:
+            ox += epsilon * normals[s, 0]
+            oy += epsilon * normals[s, 1]
+            oz += epsilon * normals[s, 2]
+        for t in range(n_dirs):
+            if (not has_normal) or (normals[s, 0] * dirs[t, 0] + normals[s, 1] * dirs[t, 1]
+                                    + normals[s, 2] * dirs[t, 2] > 0.0):
+                origins[k, 0] = ox
+                origins[k, 1] = oy
+                origins[k, 2] = oz
+                out_dirs[k, 0] = dirs[t, 0]
+                out_dirs[k, 1] = dirs[t, 1]
+                out_dirs[k, 2] = dirs[t, 2]
+                flat[k] = s * n_dirs + t
+                k += 1
+    return origins, out_dirs, flat
+
+
+def make_rays(positions, normals, resolution: int, epsilon: float):
+    """Rays of a batch of samples: ``(origins (N, 3) f32, directions (N, 3) f32, flat (N,))``."""
+    has_normal = normals is not None
+    positions = np.ascontiguousarray(positions, np.float64)
+    normals = np.ascontiguousarray(np.zeros_like(positions) if normals is None else normals, np.float64)
+    return _make_rays(positions, normals, has_normal, map_directions(resolution), float(epsilon))
+
+
+def trace_hits(scene, positions, normals, resolution: int, *, epsilon=None, threads=None, progress=None):
+    """Binary ray maps of samples: ``(hit (S, R*R) bool, rays traced)``; untraced texels False."""
+    eps = scene.epsilon if epsilon is None else epsilon
+    origins, dirs, flat = make_rays(positions, normals, resolution, eps)
+    occluded = scene.occluded(origins, dirs, threads=threads, progress=progress)
+    hit = np.zeros(len(positions) * resolution * resolution, np.bool_)
+    hit[flat[occluded]] = True
+    return hit.reshape(len(positions), resolution * resolution), int(len(flat))
+
+
+def bake_ssdf(scene, positions, normals, resolution: int, stored_resolution: int, *,
+              max_distance: float = DEFAULT_MAX_DISTANCE, threads=None, progress=None,
+              batch: int = BATCH):
+    """SSDF maps of samples, batch by batch.
+
+    Returns
+    -------
+    ssdf : ndarray of shape (S, Rs*Rs), float32, radians
+    stats : dict
+        ``rays`` traced, ``occluded_rays`` (hits by geometry), ``trace_s``, ``ssdf_s``.
+    """
+    positions = np.asarray(positions, np.float64)
+    n = positions.shape[0]
+    out = np.empty((n, stored_resolution * stored_resolution), np.float32)
+    rays = hits = 0
+    t_trace = t_ssdf = 0.0
+    occluded_samples = np.zeros(n, bool)
+    for lo in range(0, n, batch):
+        hi = min(lo + batch, n)
+        nb = None if normals is None else normals[lo:hi]
+        t0 = time.perf_counter()
+        hit, count = trace_hits(scene, positions[lo:hi], nb, resolution, threads=threads, progress=progress)
+        t1 = time.perf_counter()
+        out[lo:hi] = ssdf_from_hits(hit, nb, resolution, stored_resolution, max_distance, threads)
+        t_ssdf += time.perf_counter() - t1
+        t_trace += t1 - t0
+        rays += count
+        hits += int(hit.sum())
+        occluded_samples[lo:hi] = hit.any(axis=1)
+    return out, {"rays": rays, "occluded_rays": hits, "trace_s": t_trace, "ssdf_s": t_ssdf,
+                 "occluded_samples": int(occluded_samples.sum())}
