@@ -237,7 +237,8 @@ def irradiance_hill(axis, sharpness, amplitude, normal):
     ``scale = 1 + 2 e^{-2 eta} - 1/eta``, ``bias = (e^{-eta} - e^{-2 eta})/eta - e^{-2 eta}``,
     ``x = sqrt(1 - scale)``, ``x0 = 0.36 (n.xi)``, ``x1 = x / (4 * 0.36)``, then a smooth blend
     near the horizon, times BakingLab's approximate integral ``2 pi mu / eta``. Measured largest
-    error 0.026 of the SG's energy for eta >= 1 (REFERENCES.md quotes 0.020), 0.016 for eta >= 8. Below eta ≈ 0.7 the
+    error 0.037 of the SG's energy for eta >= 1 (at eta = 1.3, light at the normal;
+    REFERENCES.md quotes 0.020), 0.016 for eta >= 8. Below eta ≈ 0.7 the
     published fit turns negative; it is clamped at 0 here, and it should not be used there (0.34
     at eta = 0.5; ``irradiance_tokuyoshi`` is valid everywhere).
     """

@@ -50,7 +50,8 @@ def test_tokuyoshi_tight_at_small_and_large_sharpness():
 
 
 def test_hill_bound():
-    assert worst_error(sg.irradiance_hill, np.geomspace(1.0, 1e5, 21)) <= 0.026
+    etas = np.concatenate([np.linspace(1.0, 2.0, 11), np.geomspace(2.0, 1e5, 15)])
+    assert worst_error(sg.irradiance_hill, etas) <= 0.037  # worst: eta = 1.3 at normal incidence
     assert worst_error(sg.irradiance_hill, np.geomspace(8.0, 1e5, 15)) <= 0.016
 
 
