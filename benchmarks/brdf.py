@@ -1,0 +1,201 @@
+"""BRDF lobe LUT: build time against resolution and J, and accuracy against quadrature.
+
+    python -m benchmarks.brdf [--full] [--write-docs]
+
+Accuracy (issue #4, item 5; definitions in :mod:`sgbake.brdf.accuracy`): for GGX with F = 1, the
+error of ``Σ_j ∫ G_j L`` against ``∫ rho_s cos L`` for single-SG lights (sharpness 1 to 1e4;
+divided by the exact response to the same light at the mirror direction, maximised over light
+directions) and for the shared environment maps (plain relative error of the reflected luminance,
+maximised over surface orientations), tabulated by roughness, theta_o and J, for both variants.
+The evaluation points are off the LUT's nodes, so the tables include interpolation.
+
+Quick mode (about 40 s on the loaded 2-core machine): 16 x 16 LUTs, J = 1 and 3, a few settings.
+Full mode: 64 x 64 LUTs, J = 1..4, both variants, every table. Timings are wall seconds under
+whatever else the machine runs, with the CPU seconds of this process beside them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _envmaps(limit=None, height=64):
+    from sgbake.brdf.accuracy import downsample
+    from sgbake.io.images import read_image
+
+    data = ROOT.parent / "shared" / "data" / "envmaps"
+    paths = sorted(data.glob("*.hdr")) if data.is_dir() else []
+    if limit is not None:
+        paths = paths[:limit]
+    out = {}
+    for p in paths:
+        pixels, _ = read_image(p, channels=3)
+        out[p.stem] = downsample(pixels, height)
+    return out
+
+
+def _build(model, lobes, res, variant):
+    from sgbake.brdf import build_lut
+
+    t, c = time.perf_counter(), time.process_time()
+    lut = build_lut(model, lobes, res, variant)
+    return lut, time.perf_counter() - t, time.process_time() - c
+
+
+def _table(title, rows, cols, cell):
+    head = "| " + title + " | " + " | ".join(cols) + " |"
+    sep = "| --- |" + " --- |" * len(cols)
+    lines = [head, sep]
+    for r in rows:
+        lines.append("| " + r + " | " + " | ".join(cell(r, c) for c in cols) + " |")
+    return "\n".join(lines)
+
+
+def run(mode: str = "quick") -> dict:
+    from sgbake.brdf import accuracy as acc
+
+    full = mode == "full"
+    res = (64, 64) if full else (16, 16)
+    js = (1, 2, 3, 4) if full else (1, 3)
+    variants = ("cosine-weighted", "seed") if full else ("cosine-weighted", "seed")
+    rough_list = (0.1, 0.25, 0.5, 0.75, 1.0) if full else (0.1, 0.5)
+    theta_list = (0.0, 30.0, 60.0, 80.0, 85.0) if full else (30.0, 80.0)
+    sharp_list = (1.0, 10.0, 100.0, 1e3, 1e4) if full else (10.0, 1e3)
+    rows, checks, notes, tables = [], [], [], {}
+
+    luts = {}
+    for variant in variants:
+        for j in js:
+            if not full and variant == "seed" and j != 3:
+                continue
+            lut, wall, cpu = _build("ggx", j, res, variant)
+            luts[(variant, j)] = lut
+            rows.append({"setting": {"J": j, "resolution": f"{res[0]}x{res[1]}", "variant": variant},
+                         "time_s": wall, "error": float(np.median(lut.fit_error)),
+                         "error_name": "median fit rel. L2", "baseline": None,
+                         "group": "LUT build", "metrics": {"cpu_s": cpu, "max_fit_error": float(lut.fit_error.max())}})
+            if full and variant == "cosine-weighted" and j == 3:
+                checks.append({"name": "64x64 J=3 LUT builds in <= 30 s", "value": wall, "limit": 30.0,
+                               "passed": wall <= 30.0})
+    # build time against resolution (J = 3)
+    scaling_sizes = (8, 16, 32, 64) if full else (8, 16)
+    times = []
+    for n in scaling_sizes:
+        if (n, n) == res and ("cosine-weighted", 3) in luts:
+            times.append(next(r["time_s"] for r in rows if r["setting"] == {"J": 3, "resolution": f"{n}x{n}",
+                                                                             "variant": "cosine-weighted"}))
+            continue
+        _, wall, _ = _build("ggx", 3, (n, n), "cosine-weighted")
+        times.append(wall)
+    scaling = [{"name": "build_lut J=3", "parameter": "nodes per axis", "sizes": list(scaling_sizes),
+                "time_s": times, "peak_mb": [None] * len(times)}]
+
+    keys = list(luts)
+    labels = [f"{v[:4]} J={j}" for v, j in keys]
+    # SG lights
+    sg_err = {}
+    for rough in rough_list:
+        for theta in theta_list:
+            c = math.cos(math.radians(theta))
+            for eta in sharp_list:
+                errs = acc.sg_light_errors([luts[k] for k in keys], "ggx", c, rough, eta)
+                for k, e in zip(keys, errs):
+                    sg_err[(k, rough, theta, eta)] = e
+    for k, lab in zip(keys, labels):
+        worst = {}
+        for rough in rough_list:
+            for theta in theta_list:
+                worst[(rough, theta)] = max(sg_err[(k, rough, theta, eta)] for eta in sharp_list)
+        tables[f"SG lights, {lab}: max error (%) over sharpness {', '.join(f'{e:g}' for e in sharp_list)}"] = _table(
+            "roughness \\ theta_o", [f"{r:g}" for r in rough_list], [f"{t:g}" for t in theta_list],
+            lambda r, t: f"{100 * worst[(float(r), float(t))]:.1f}")
+        for (rough, theta), e in worst.items():
+            rows.append({"setting": {"J": k[1], "variant": k[0], "roughness": rough, "theta_o": theta},
+                         "time_s": None, "error": e, "error_name": "SG light rel. error", "baseline": None,
+                         "group": "accuracy"})
+    # per-sharpness detail for J = 3 (cosine-weighted)
+    if ("cosine-weighted", 3) in luts:
+        k = ("cosine-weighted", 3)
+        for rough in rough_list:
+            tables[f"SG lights, cosine-weighted J=3, roughness {rough:g}: error (%) by light sharpness"] = _table(
+                "sharpness \\ theta_o", [f"{e:g}" for e in sharp_list], [f"{t:g}" for t in theta_list],
+                lambda e, t: f"{100 * sg_err[(k, rough, float(t), float(e))]:.1f}")
+    # environment maps
+    maps = _envmaps(None if full else 2, height=64)
+    if maps:
+        env_err = {}
+        for name, pixels in maps.items():
+            for rough in rough_list:
+                for theta in theta_list:
+                    c = math.cos(math.radians(theta))
+                    for horizon in ((False, True) if full else (True,)):
+                        errs = acc.envmap_errors([luts[k] for k in keys], "ggx", pixels, c, rough,
+                                                 orientations=2, horizon=horizon)
+                        for k, e in zip(keys, errs):
+                            env_err[(k, name, rough, theta, horizon)] = e
+        for k, lab in zip(keys, labels):
+            for horizon, hname in (((False, "raw lobes"),) if full else ()) + ((True, "lobes x horizon"),):
+                for stat, fn in (("max", max), ("median", lambda v: float(np.median(list(v))))):
+                    if not horizon and stat == "median":
+                        continue
+                    tables[f"Environment maps ({len(maps)}), {lab}, {hname}: {stat} rel. error (%) over maps"] = _table(
+                        "roughness \\ theta_o", [f"{r:g}" for r in rough_list], [f"{t:g}" for t in theta_list],
+                        lambda r, t, fn=fn, horizon=horizon: f"{100 * fn([env_err[(k, n, float(r), float(t), horizon)] for n in maps]):.1f}")
+        if ("cosine-weighted", 3) in luts:
+            k = ("cosine-weighted", 3)
+            tables["Environment maps, cosine-weighted J=3, lobes x horizon, per map: max over roughness >= 0.1, theta_o <= 60 (%)"] = (
+                "| map | error |\n| --- | --- |\n" + "\n".join(
+                    f"| {n} | {100 * max(env_err[(k, n, r, t, True)] for r in rough_list for t in theta_list if t <= 60):.1f} |"
+                    for n in maps))
+    else:
+        notes.append("../shared/data/envmaps is absent: no environment-map table")
+    # interpolation: lobes interpolated at cell midpoints against a direct fit there
+    if ("cosine-weighted", 3) in luts:
+        interp = acc.interpolation_error(luts[("cosine-weighted", 3)], "ggx")
+        lines = ["| cos theta_o | roughness | interpolated rel. L2 | direct fit rel. L2 |", "| --- | --- | --- | --- |"]
+        for (c, r), (a, b) in sorted(interp.items()):
+            lines.append(f"| {c:.3f} | {r:.3f} | {a:.3f} | {b:.3f} |")
+        tables["Interpolation (cosine-weighted J=3): lobe-sum error at cell midpoints"] = "\n".join(lines)
+    # the done-when accuracy check: J = 3 GGX, roughness >= 0.1, theta_o <= 80
+    if ("cosine-weighted", 3) in luts:
+        k = ("cosine-weighted", 3)
+        worst = max(v for (kk, r, t, e), v in sg_err.items() if kk == k and r >= 0.1 and t <= 80)
+        checks.append({"name": "J=3 GGX SG-light error <= 3 % (roughness >= 0.1, theta_o <= 80)",
+                       "value": worst, "limit": 0.03, "passed": worst <= 0.03})
+    notes.append("Errors are fractions of the exact response (see sgbake.brdf.accuracy); timings are wall "
+                 "seconds on a shared 2-core machine (cpu_s: the parent process only; the rows run in 2 workers).")
+    return {"stage": "brdf", "title": "BRDF lobe LUT (GGX, F = 1)", "rows": rows, "tables": tables,
+            "notes": notes, "scaling": scaling, "checks": checks, "pareto": False, "row_table": False}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--full", action="store_true")
+    args = parser.parse_args(argv)
+    t = time.perf_counter()
+    result = run("full" if args.full else "quick")
+    for row in result["rows"]:
+        if row["group"] == "LUT build":
+            print(f"build {row['setting']}: {row['time_s']:.2f} s wall, {row['metrics']['cpu_s']:.2f} s cpu, "
+                  f"median fit error {row['error']:.3f}")
+    for s in result["scaling"]:
+        print(f"{s['name']}: " + ", ".join(f"{n}^2 {t:.2f} s" for n, t in zip(s["sizes"], s["time_s"])))
+    for name, table in result["tables"].items():
+        print(f"\n### {name}\n\n{table}")
+    for c in result["checks"]:
+        print(f"check {c['name']}: {c['value']:.4g} (limit {c['limit']}) {'PASS' if c['passed'] else 'FAIL'}")
+    for n in result["notes"]:
+        print(f"note: {n}")
+    print(f"total {time.perf_counter() - t:.1f} s", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

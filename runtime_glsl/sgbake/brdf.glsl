@@ -1,0 +1,108 @@
+// sgbake/brdf.glsl — world-space BRDF lobes from a baked lobe LUT; twin of sgbake/brdf/lut.py.
+//
+// use:   #include "sgbake/brdf.glsl"
+//        (a sampler2D uniform `lut` holding the LUT EXR, RGBA float; any filter, it uses texelFetch)
+//        SG lobes[SGBAKE_BRDF_MAX_LOBES];
+//        sgBrdfLobes(lut, lobeCount, roughnessRange, n, v, roughness, f0, lobes);
+//        // or one lobe: SG g = sgBrdfLobe(lut, lobeCount, roughnessRange, j, n, v, roughness, f0);
+//        // then  radiance = sum_j sgInnerProduct(lobes[j], light) ... (Iwasaki 2013, eq. (18)-(20))
+// options: SGBAKE_BRDF_MAX_LOBES (default 4), the size of the array sgBrdfLobes fills.
+// Profiles: GLSL 330 core, 450 core, ES 300 (texelFetch and textureSize only).
+//
+// The LUT (layout "lobes-side-by-side", docs/brdf.md): lobeCount tiles of nCos x nRough texels side
+// by side, texel (j nCos + i, k) holds lobe j at node cos(theta_o) = i / (nCos - 1) and roughness
+// r0 (r1 / r0)^(k / (nRough - 1)) (a log axis), as RGBA = (delta, log sharpness, E_A, E_B). All of it is
+// prescaled by the baker: this file only applies definitions, it has no fitted constant.
+//   axis      = cos(theta_o + delta) n - sin(theta_o + delta) t,  t = unit(v - (n.v) n)
+//   sharpness = exp(log sharpness)
+//   amplitude = (f0 E_A + E_B) * sgNormalizedAmplitude(sharpness)   (Schlick is linear in f0)
+// f0 = vec3(1.0) is the F = 1 mode (Python: f0=None).
+//
+// Interpolation is bilinear between texel centres, done here with texelFetch and float weights, not
+// by the sampler: hardware filtering uses 8-bit weights on many GPUs (and in llvmpipe), a 1/256 step
+// of the parameter spacing that would show as banding in sharp lobes.
+// Parity with Lut.lobes (tests/brdf/test_glsl_parity.py, llvmpipe, float32 against float64): axis
+// within 2e-5 absolute, sharpness and amplitude within 1e-4 relative (the tested bounds).
+
+#ifndef SGBAKE_BRDF_GLSL
+#define SGBAKE_BRDF_GLSL
+
+#include "sgbake/sg.glsl"
+
+#ifndef SGBAKE_BRDF_MAX_LOBES
+#define SGBAKE_BRDF_MAX_LOBES 4
+#endif
+
+// A unit tangent of n (Duff et al. 2017, "Building an orthonormal basis, revisited"), the same as
+// sgbake.sphere.orthonormal_basis(n)[0]; used only where the plane of incidence is undefined.
+vec3 sgBrdfFallbackTangent(vec3 n) {
+    float s = n.z >= 0.0 ? 1.0 : -1.0;
+    float a = -1.0 / (s + n.z);
+    float b = n.x * n.y * a;
+    return vec3(1.0 + s * n.x * n.x * a, s * b, -s * n.x);
+}
+
+// The four stored parameters of lobe j, bilinear in (cos theta_o, roughness) between texel centres,
+// clamped at the table's edges (Lut.interpolate).
+vec4 sgBrdfLutParams(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, float cosO, float roughness) {
+    ivec2 size = textureSize(lut, 0);
+    int nCos = size.x / lobeCount;
+    int nRough = size.y;
+    float x = clamp(cosO, 0.0, 1.0) * float(nCos - 1);
+    int i0 = clamp(int(floor(x)), 0, max(nCos - 2, 0));
+    int i1 = min(i0 + 1, nCos - 1);
+    float fx = x - float(i0);
+    float y = 0.0;
+    if (nRough > 1 && roughnessRange.y > roughnessRange.x) {
+        // logarithmic roughness axis (sgbake:roughnessAxis = "log")
+        float r = clamp(roughness, roughnessRange.x, roughnessRange.y);
+        y = log(r / roughnessRange.x) / log(roughnessRange.y / roughnessRange.x) * float(nRough - 1);
+    }
+    int k0 = clamp(int(floor(y)), 0, max(nRough - 2, 0));
+    int k1 = min(k0 + 1, nRough - 1);
+    float fy = y - float(k0);
+    int base = j * nCos;
+    vec4 p00 = texelFetch(lut, ivec2(base + i0, k0), 0);
+    vec4 p01 = texelFetch(lut, ivec2(base + i1, k0), 0);
+    vec4 p10 = texelFetch(lut, ivec2(base + i0, k1), 0);
+    vec4 p11 = texelFetch(lut, ivec2(base + i1, k1), 0);
+    return mix(mix(p00, p01, fx), mix(p10, p11, fx), fy);
+}
+
+// Lobe j of the BRDF at normal n, view v (unit, towards the viewer), roughness in [0, 1] and
+// Schlick f0; its sum over j approximates rho_s(wi, v) max(0, n.wi) (Lut.lobes).
+SG sgBrdfLobe(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, vec3 n, vec3 v,
+              float roughness, vec3 f0) {
+    // A view below the horizon is treated as grazing (n.v = 0), as on the Python side.
+    float cosO = clamp(dot(n, v), 0.0, 1.0);
+    float sinO = sqrt(max(1.0 - cosO * cosO, 0.0));
+    vec3 t = v - cosO * n;
+    float len = length(t);
+    // Below 1e-6 the projected view is float32 rounding noise: take a fixed tangent (delta is 0
+    // at normal incidence, so the lobes do not depend on it).
+    t = len > 1e-6 ? t / len : sgBrdfFallbackTangent(n);
+    vec4 p = sgBrdfLutParams(lut, lobeCount, roughnessRange, j, cosO, roughness);
+    float cd = cos(p.x);
+    float sd = sin(p.x);
+    float c = cosO * cd - sinO * sd;  // cos(theta_o + delta)
+    float s = sinO * cd + cosO * sd;  // sin(theta_o + delta)
+    SG g;
+    g.axis = normalize(c * n - s * t);
+    g.sharpness = exp(p.y);
+    g.amplitude = (f0 * p.z + vec3(p.w)) * sgNormalizedAmplitude(g.sharpness);
+    return g;
+}
+
+// All lobes (lobeCount <= SGBAKE_BRDF_MAX_LOBES); unused slots get amplitude 0.
+void sgBrdfLobes(sampler2D lut, int lobeCount, vec2 roughnessRange, vec3 n, vec3 v, float roughness,
+                 vec3 f0, out SG lobes[SGBAKE_BRDF_MAX_LOBES]) {
+    for (int j = 0; j < SGBAKE_BRDF_MAX_LOBES; ++j) {
+        if (j < lobeCount) {
+            lobes[j] = sgBrdfLobe(lut, lobeCount, roughnessRange, j, n, v, roughness, f0);
+        } else {
+            lobes[j] = SG(n, 1.0, vec3(0.0));
+        }
+    }
+}
+
+#endif  // SGBAKE_BRDF_GLSL

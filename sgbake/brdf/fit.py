@@ -1,0 +1,500 @@
+"""Fit J spherical Gaussians to one BRDF slice: the per-texel work of the BRDF LUT.
+
+The slice is fixed by the view angle ``theta_o`` and the roughness, in a local frame with the
+normal ``n = +Z`` and the view ``wo = (sin theta_o, 0, cos theta_o)``, so the mirror direction is
+``r = (-sin theta_o, 0, cos theta_o)`` and the plane of incidence is ``y = 0``. Lobe ``j`` has its
+axis in that plane at the polar angle ``theta_o + delta_j`` on the mirror side,
+``a_j = (-sin(theta_o + delta_j), 0, cos(theta_o + delta_j))``, a sharpness ``eta_j`` and a
+Fresnel-linear amplitude ``mu_j = f0 A_j + B_j``.
+
+Two variants (Iwasaki 2013, eq. (18)-(20)):
+
+``"cosine-weighted"``
+    the lobes are fitted to the cosine-weighted slice ``rho_s(wi, wo) max(0, n.wi)`` directly;
+``"seed"``
+    the seed's way: the lobes are fitted to ``rho_s`` alone, then each is multiplied by the
+    single-SG clamped cosine (Wang et al. 2009, sharpness 2.133, amplitude 1.170, axis ``n``)
+    with the exact SG product (Iwasaki 2013, eq. (2)-(5)); the stored lobes are the products.
+
+Loss: the L2 distance ``∫ (Σ_j G_j(w) - f(w))^2 dw`` over the sphere, by a quadrature in
+half-vector space (below), divided by ``∫ f^2``, plus ``lambda (E - E_t)^2 / E_t^2`` on the
+energy (:data:`ENERGY_WEIGHT`; plain L2 loses GGX's long tail) and, from a warm start, a
+smoothness prior towards the neighbouring texel (:data:`SMOOTHNESS`); minimised with nlopt's
+LD_LBFGS on ``(delta_j, log eta_j, log mu_j)`` with the analytic gradient (numba). Then, with the
+lobe shapes fixed, the Fresnel pair comes from two non-negative least-squares fits
+(``scipy.optimize.nnls``, same loss) to the two Fresnel-linear parts of the target: Schlick ``F = f0 (1 - s) + s``, ``s = (1 - wi.h)^5``, so
+``f = f0 f_A + f_B`` with ``f_A = rho_1 (1 - s) cos`` and ``f_B = rho_1 s cos`` (``rho_1``: the
+BRDF with F = 1). Non-negative A and B keep every lobe non-negative for any f0 in [0, 1].
+
+Quadrature: the half vector ``h`` on the hemisphere about ``n`` in polar coordinates
+``(t = 1 - n.h, phi)``, ``t`` in panels graded geometrically from ``1 / (16 eta_h)`` to 1 with
+``eta_h = 2 / alpha^2`` (the sharpness of GGX's D as an SG, Wang et al. 2009) and 4 Gauss-Legendre
+nodes per panel, ``phi`` in [0, pi] with midpoint nodes (the slice and the lobes are symmetric
+about the plane of incidence, so the half circle counts twice); ``wi = 2 (wo.h) h - wo`` with the
+Jacobian ``dwi = 4 (wo.h) dh`` (Walter et al. 2007, eq. (14)). Half vectors with ``wo.h <= 0`` map
+nowhere and are dropped; directions whose half vector is below the horizon of ``n`` (where every
+target is 0) get 512 spherical-Fibonacci points of equal weight, so no lobe can hide there. The
+measured error of this grid on the albedo is below 1 % (tests/brdf/test_fit.py). The accuracy of the fitted lobes is measured against independent
+quadrature in ``sgbake.brdf.accuracy``, not assumed from this grid.
+"""
+
+from __future__ import annotations
+
+import math
+
+import nlopt
+import numba
+import numpy as np
+from scipy.optimize import nnls
+
+from sgbake.brdf import models
+
+#: The single-SG clamped cosine of the seed variant (Wang et al. 2009, section 4).
+COSINE_SHARPNESS = 2.133
+COSINE_AMPLITUDE = 1.170
+
+#: Bounds of the fitted parameters: a lobe axis stays within 90 degrees of the mirror direction,
+#: sharpness in [1e-3, 1e8] (wider than any model needs; the bounds only stop runaway steps).
+DELTA_BOUND = 0.5 * math.pi
+LOG_SHARPNESS_BOUNDS = (math.log(1e-3), math.log(1e8))
+LOG_AMPLITUDE_BOUNDS = (-60.0, 40.0)
+
+#: Weight lambda of the energy term of the loss (see :func:`_loss_grad`). Without it the L2 fit
+#: misses the long GGX tail: 24 % of the slice's energy with one lobe, 3 to 30 % with three
+#: (worst at grazing), which shows directly as error under broad lighting. With lambda = 4 the
+#: lobes' exact energy is within about 3 % of the slice's albedo (3.2 % measured at cos 0.4,
+#: roughness 0.3, J = 2; tests/brdf/test_fit.py) for at most 0.03 more relative L2 error.
+ENERGY_WEIGHT = 4.0
+
+#: kappa of the smoothness prior towards the warm start (see :func:`fit_shapes`). Chosen by
+#: measurement on 16 x 16 LUTs: without it, at roughness >= 0.6 lobes changed slots between
+#: neighbouring texels and interpolated responses were off by up to 150 %; 1e-4 was too weak.
+SMOOTHNESS = 1e-3
+
+#: nlopt's generic failure class (a SWIG wrapper, not a RuntimeError in every build).
+_NLOPT_FAILURE = getattr(nlopt, "runtime_error", RuntimeError)
+
+_GL4_X, _GL4_W = np.polynomial.legendre.leggauss(4)
+
+
+def _fibonacci(n):
+    from sgbake.sphere import fibonacci_directions
+
+    return fibonacci_directions(n)
+
+
+_FIB = _fibonacci(512)
+
+
+# --------------------------------------------------------------------------------------------
+# the slice and its quadrature
+# --------------------------------------------------------------------------------------------
+
+def view_vector(cos_o):
+    """``wo`` in the local frame for ``n.wo = cos_o``: ``(sin, 0, cos)``."""
+    cos_o = float(np.clip(cos_o, 0.0, 1.0))
+    return np.array([math.sqrt(max(1.0 - cos_o * cos_o, 0.0)), 0.0, cos_o])
+
+
+def slice_nodes(cos_o: float, alpha: float, n_azimuth: int = 16):
+    """Quadrature nodes for one slice: directions ``wi`` ``(K, 3)`` and weights ``(K,)``.
+
+    See the module docstring. Weights include the half-circle doubling and the reflection Jacobian.
+    """
+    wo = view_vector(cos_o)
+    eta_h = 2.0 / max(alpha * alpha, 1e-12)
+    t0 = 1.0 / (16.0 * eta_h)
+    edges = [0.0]
+    e = t0
+    while e < 1.0:
+        edges.append(e)
+        e *= 2.0
+    edges.append(1.0)
+    edges = np.asarray(edges)
+    a, b = edges[:-1, None], edges[1:, None]
+    t = (0.5 * (b - a) * _GL4_X[None] + 0.5 * (b + a)).ravel()
+    wt = (0.5 * (b - a) * _GL4_W[None]).ravel()
+    phi = (np.arange(n_azimuth) + 0.5) * (math.pi / n_azimuth)
+    wphi = 2.0 * math.pi / n_azimuth  # half circle, counted twice
+    cos_h = 1.0 - t
+    sin_h = np.sqrt(np.maximum(t * (2.0 - t), 0.0))
+    h = np.stack([sin_h[:, None] * np.cos(phi)[None], sin_h[:, None] * np.sin(phi)[None],
+                  np.broadcast_to(cos_h[:, None], (t.size, n_azimuth))], axis=-1).reshape(-1, 3)
+    w_h = np.repeat(wt * wphi, n_azimuth)
+    wo_h = h @ wo
+    keep = wo_h > 1e-12
+    h, w_h, wo_h = h[keep], w_h[keep], wo_h[keep]
+    wi = 2.0 * wo_h[:, None] * h - wo[None]
+    wi /= np.linalg.norm(wi, axis=-1, keepdims=True)
+    # The rest of the sphere (half vector below the horizon, where every target is 0) gets coarse
+    # equal-weight points, so that a lobe cannot park there with an unconstrained amplitude.
+    rest = _FIB
+    hr = rest + wo[None]
+    rest = rest[(hr[:, 2] <= 0.0)]
+    w_rest = np.full(rest.shape[0], 4.0 * math.pi / _FIB.shape[0])
+    return np.concatenate([wi, rest]), np.concatenate([w_h * 4.0 * wo_h, w_rest])
+
+
+def slice_targets(model: str, cos_o: float, roughness: float, wi, variant: str, brdf=None):
+    """The two Fresnel-linear parts ``(f_A, f_B)`` of the target at ``wi`` ``(K, 3)``.
+
+    ``"cosine-weighted"``: ``rho_1 (1 - s) cos`` and ``rho_1 s cos``; ``"seed"``: the same
+    without the cosine. ``brdf`` (a callable ``(wi, wo) -> rho_1``) replaces the model, for
+    measured BRDFs, whose colour and Fresnel are in the data: then ``f_A = 0`` and ``f_B`` is all.
+    """
+    wo = view_vector(cos_o)
+    n = np.array([0.0, 0.0, 1.0])
+    cos_i = np.maximum(wi[:, 2], 0.0)
+    weight = cos_i if variant == "cosine-weighted" else np.ones_like(cos_i)
+    if brdf is not None:
+        rho = brdf(wi, wo)
+        return np.zeros_like(rho), rho * weight
+    rho = models.evaluate(model, wi, wo[None], n[None], roughness)
+    if model == "lambert":
+        # Lambert has no Fresnel: all of it goes to B (amplitude independent of f0).
+        return np.zeros_like(rho), rho * weight
+    h = wi + wo[None]
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    s = models.schlick_weight(np.sum(wi * h, axis=-1))
+    return rho * (1.0 - s) * weight, rho * s * weight
+
+
+# --------------------------------------------------------------------------------------------
+# loss and gradient
+# --------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, fastmath=False)
+def _loss_grad(params, theta_o, wi, weight, eweight, target, scale, energy_weight, target_energy, grad):
+    """Loss and gradient in ``params = [delta, log eta, log mu] * J``.
+
+    ``loss = Σ_k w_k (Σ_j G_j(wi_k) - f_k)^2 / scale + lambda (E - E_t)^2 / E_t^2`` with the
+    lobes' exact energy ``E = Σ_j mu_j 2 pi (1 - e^{-2 eta_j}) / eta_j`` (Iwasaki 2013, eq. (7);
+    over the whole sphere, so a lobe's leak below the horizon counts, and a lobe between
+    quadrature nodes cannot hide a large amplitude) and the target's ``E_t = Σ_k e_k f_k``
+    (``w``: the L2 weights, ``e``: the solid-angle weights, unused here but kept for the caller).
+    ``G_j = exp(log mu_j + eta_j (a_j.w - 1))``; ``dG/dlog mu = G``,
+    ``dG/dlog eta = G eta (a.w - 1)``, ``dG/ddelta = G eta (da/ddelta . w)`` with
+    ``da/ddelta = (-cos, 0, -sin)`` of the lobe's polar angle.
+    """
+    nlobes = params.size // 3
+    k_count = wi.shape[0]
+    eg = np.zeros(params.size)
+    for p in range(params.size):
+        grad[p] = 0.0
+    ax = np.empty(nlobes)
+    az = np.empty(nlobes)
+    dx = np.empty(nlobes)
+    dz = np.empty(nlobes)
+    eta = np.empty(nlobes)
+    logmu = np.empty(nlobes)
+    for j in range(nlobes):
+        ang = theta_o + params[3 * j]
+        ax[j] = -math.sin(ang)
+        az[j] = math.cos(ang)
+        dx[j] = -math.cos(ang)
+        dz[j] = -math.sin(ang)
+        eta[j] = math.exp(params[3 * j + 1])
+        logmu[j] = params[3 * j + 2]
+    g = np.empty(nlobes)
+    c1 = np.empty(nlobes)
+    loss = 0.0
+    energy = 0.0
+    for k in range(k_count):
+        x, z = wi[k, 0], wi[k, 2]
+        total = 0.0
+        for j in range(nlobes):
+            c = ax[j] * x + az[j] * z - 1.0
+            c1[j] = c
+            g[j] = math.exp(logmu[j] + eta[j] * c)
+            total += g[j]
+        res = total - target[k]
+        wr = weight[k] * res
+        loss += wr * res
+        for j in range(nlobes):
+            gj = 2.0 * wr * g[j]
+            grad[3 * j] += gj * eta[j] * (dx[j] * x + dz[j] * z)
+            grad[3 * j + 1] += gj * eta[j] * c1[j]
+            grad[3 * j + 2] += gj
+    for j in range(nlobes):
+        # I(eta) = 2 pi (1 - e^{-2 eta}) / eta = 4 pi expm1_over_x(-2 eta); dI/dlog eta =
+        # 2 pi (2 eta e^{-2 eta} - (1 - e^{-2 eta})) / eta
+        e2 = math.exp(-2.0 * eta[j])
+        om = -math.expm1(-2.0 * eta[j])
+        integral = 2.0 * math.pi * om / eta[j]
+        mu = math.exp(logmu[j])
+        energy += mu * integral
+        eg[3 * j + 1] += mu * 2.0 * math.pi * (2.0 * eta[j] * e2 - om) / eta[j]
+        eg[3 * j + 2] += mu * integral
+    rel = (energy - target_energy) / target_energy
+    for p in range(params.size):
+        grad[p] = grad[p] / scale + 2.0 * energy_weight * rel * eg[p] / target_energy
+    return loss / scale + energy_weight * rel * rel
+
+
+def _lobe_basis(params, theta_o, wi):
+    """Unit-amplitude lobe values ``(K, J)`` for the shape parameters."""
+    nlobes = params.size // 3
+    delta = params[0::3]
+    eta = np.exp(params[1::3])
+    ang = theta_o + delta
+    axes = np.stack([-np.sin(ang), np.zeros(nlobes), np.cos(ang)], axis=-1)
+    return np.exp(eta[None] * (wi @ axes.T - 1.0))
+
+
+# --------------------------------------------------------------------------------------------
+# one slice
+# --------------------------------------------------------------------------------------------
+
+def initial_guess(lobes: int, cos_o: float, alpha: float, target_peak: float):
+    """A starting point: lobes at the mirror direction with sharpness spread by factors of 3
+    about the reflected-NDF sharpness ``2 / alpha^2 / (4 cos_o)`` (the warp of Wang et al. 2009),
+    sharing the peak value."""
+    eta0 = 2.0 / (alpha * alpha) / (4.0 * max(cos_o, 0.1))
+    eta0 = float(np.clip(eta0, 0.5, 1e7))
+    spread = 3.0 ** (np.arange(lobes) - 0.5 * (lobes - 1))
+    params = np.empty(3 * lobes)
+    params[0::3] = 0.0
+    params[1::3] = np.log(eta0 * spread)
+    params[2::3] = math.log(max(target_peak, 1e-30) / lobes)
+    return params
+
+
+def fit_shapes(params0, theta_o, wi, weight, target, *, fix_delta=False, maxeval=300,
+               energy_weight=None, eweight=None, anchor=None, smoothness=0.0):
+    """Minimise the L2 loss from ``params0``; returns ``(params, relative L2 error)``.
+
+    With an ``anchor`` (the neighbouring texel's parameters) the loss gets the smoothness prior
+    ``kappa Σ_j ((delta_j - delta'_j)^2 + (log eta_j - log eta'_j)^2)``, ``kappa = smoothness``:
+    it keeps each lobe in its slot from texel to texel, so bilinear interpolation between texels
+    blends like with like. The returned error is the L2 error alone.
+
+    nlopt's LD_LBFGS; a ``RoundoffLimited`` stop (the loss is flat to rounding) keeps the best
+    point seen, which is what the objective records.
+    """
+    if energy_weight is None:
+        energy_weight = ENERGY_WEIGHT
+    scale = float(np.sum(weight * target * target))
+    scale = scale if scale > 0 else 1.0
+    if eweight is None:
+        eweight = weight
+    target_energy = float(np.sum(eweight * target))
+    target_energy = target_energy if target_energy > 0 else 1.0
+    n = params0.size
+    best = {"f": np.inf, "x": params0.copy(), "l2": np.inf}
+    gbuf = np.empty(n)
+
+    mask = np.zeros(n)
+    mask[0::3] = 1.0
+    mask[1::3] = 1.0
+    anchor_v = None if anchor is None else np.asarray(anchor, float)
+
+    def objective(x, grad):
+        f = _loss_grad(x, theta_o, wi, weight, eweight, target, scale, energy_weight, target_energy, gbuf)
+        if anchor_v is not None and smoothness > 0.0:
+            dx = (x - anchor_v) * mask
+            f_total = f + smoothness * float(dx @ dx)
+            g_total = gbuf + 2.0 * smoothness * dx
+        else:
+            f_total, g_total = f, gbuf
+        if grad.size > 0:
+            grad[:] = g_total
+        if f_total < best["f"]:
+            best["f"], best["x"], best["l2"] = f_total, x.copy(), f
+        return f_total
+
+    lb = np.empty(n)
+    ub = np.empty(n)
+    # The axis's polar angle theta_o + delta stays within [-pi/2, pi/2]: above the horizon,
+    # inside the region the quadrature covers (a lobe below it would only leak light).
+    lb[0::3], ub[0::3] = (-1e-12, 1e-12) if fix_delta else (-DELTA_BOUND, DELTA_BOUND - theta_o)
+    lb[1::3], ub[1::3] = LOG_SHARPNESS_BOUNDS
+    lb[2::3], ub[2::3] = LOG_AMPLITUDE_BOUNDS
+    x0 = np.clip(params0, lb, ub)
+    opt = nlopt.opt(nlopt.LD_LBFGS, n)
+    opt.set_lower_bounds(lb)
+    opt.set_upper_bounds(ub)
+    opt.set_min_objective(objective)
+    opt.set_ftol_rel(1e-10)
+    opt.set_xtol_rel(1e-8)
+    opt.set_maxeval(maxeval)
+    try:
+        opt.optimize(x0)
+    except nlopt.RoundoffLimited:
+        pass
+    except (ValueError, RuntimeError, _NLOPT_FAILURE):
+        # nlopt raises ValueError for a NaN objective and a generic failure (RuntimeError) when
+        # a line search cannot progress from a boundary; the best finite point is kept.
+        pass
+    return best["x"], math.sqrt(max(best["l2"], 0.0))
+
+
+def fresnel_pair(params, theta_o, wi, weight, target_a, target_b, energy_weight=None, eweight=None):
+    """With the shapes fixed, non-negative least squares for the amplitudes ``A_j``, ``B_j``.
+
+    The same loss as :func:`fit_shapes` (L2 plus the energy term, one extra row of the system),
+    solved once for ``f_A`` and once for ``f_B``; since the loss is linear in the amplitudes, their
+    sum is the F = 1 fit.
+    """
+    if energy_weight is None:
+        energy_weight = ENERGY_WEIGHT
+    if eweight is None:
+        eweight = weight
+    target = target_a + target_b
+    scale = float(np.sum(weight * target * target)) or 1.0
+    total_energy = float(np.sum(eweight * target)) or 1.0
+    basis = _lobe_basis(params, theta_o, wi)
+    rows = basis * np.sqrt(weight / scale)[:, None]
+    # exact lobe integrals (Iwasaki 2013, eq. (7)), as in the shape fit's energy term
+    from sgbake.sg import integral
+
+    energy_row = math.sqrt(energy_weight) / total_energy * integral(np.exp(params[1::3]), 1.0)
+    system = np.vstack([rows, energy_row[None]])
+    out = []
+    for part in (target_a, target_b):
+        rhs = np.concatenate([part * np.sqrt(weight / scale),
+                              [math.sqrt(energy_weight) / total_energy * float(eweight @ part)]])
+        out.append(nnls(system, rhs)[0])
+    return out[0], out[1]
+
+
+def seed_product(theta_o, delta, sharpness, amplitude_a, amplitude_b):
+    """The seed variant's product with the cosine SG about ``n`` (Iwasaki 2013, eq. (2)-(5)).
+
+    In the plane of incidence, with the polar angle ``phi = theta_o + delta`` of a lobe:
+    ``v = eta a + eta_c n``, new sharpness ``|v|``, new polar angle ``atan2(-v_x, v_z)``, and
+    the amplitude factor ``mu_c exp(|v| - eta - eta_c)`` with the exponent in the stable form
+    ``-eta eta_c |a - n|^2 / (|v| + eta + eta_c)`` (sgbake.sg.product).
+    """
+    from sgbake import sg
+
+    phi = theta_o + np.asarray(delta)
+    axes = np.stack([-np.sin(phi), np.zeros_like(phi), np.cos(phi)], axis=-1)
+    nrm = np.broadcast_to(np.array([0.0, 0.0, 1.0]), axes.shape)
+    ax, eta, fa = sg.product(axes, sharpness, amplitude_a, nrm, np.full(np.shape(sharpness), COSINE_SHARPNESS),
+                             np.full(np.shape(sharpness), COSINE_AMPLITUDE))
+    fb = sg.product(axes, sharpness, amplitude_b, nrm, np.full(np.shape(sharpness), COSINE_SHARPNESS),
+                    np.full(np.shape(sharpness), COSINE_AMPLITUDE))[2]
+    new_phi = np.arctan2(-ax[..., 0], ax[..., 2])
+    return new_phi - theta_o, eta, fa, fb
+
+
+def _share_merged(params, a, b, tol=1e-2):
+    """Lobes whose shapes coincide (``|d log eta|`` and ``sqrt(eta) |d delta|`` below ``tol``)
+    share their amplitudes equally.
+
+    Where the fit merges lobes (a broad slice that one lobe fits as well as three), NNLS gives the
+    whole amplitude to an arbitrary one of them, a different one from texel to texel; bilinear
+    interpolation between such texels would mix a live lobe's energy with a dead lobe's shape.
+    Equal shares make the split the same everywhere; the sum of the lobes is unchanged.
+    """
+    p = np.asarray(params, float).reshape(-1, 3)
+    a, b = a.copy(), b.copy()
+    n = p.shape[0]
+    group = list(range(n))
+    for i in range(n):
+        for j in range(i):
+            eta = math.exp(0.5 * (p[i, 1] + p[j, 1]))
+            if abs(p[i, 1] - p[j, 1]) < tol and math.sqrt(eta) * abs(p[i, 0] - p[j, 0]) < tol:
+                group[i] = group[j]
+                break
+    for g in set(group):
+        members = [k for k in range(n) if group[k] == g]
+        if len(members) > 1:
+            a[members] = a[members].mean()
+            b[members] = b[members].mean()
+    return a, b
+
+
+def match_order(params, reference):
+    """Permute the lobes of ``params`` (shape parameters, ``3 J``) to sit closest to ``reference``.
+
+    The distance is ``Σ_j (log eta_j - log eta'_j)^2 + (delta_j - delta'_j)^2``, minimised over
+    all J! orders (J <= 4). Used where a fresh fit replaces a warm start, so that each LUT slot
+    keeps holding the same lobe and bilinear interpolation never mixes two different lobes.
+    """
+    import itertools
+
+    p = np.asarray(params, float).reshape(-1, 3)
+    q = np.asarray(reference, float).reshape(-1, 3)
+    best, best_cost = None, np.inf
+    for perm in itertools.permutations(range(p.shape[0])):
+        pp = p[list(perm)]
+        cost = float(np.sum((pp[:, 1] - q[:, 1]) ** 2 + (pp[:, 0] - q[:, 0]) ** 2))
+        if cost < best_cost:
+            best, best_cost = list(perm), cost
+    return best
+
+
+class SliceFit:
+    """Result of one slice fit: lobe arrays of shape ``(J,)`` and the fit's relative L2 error."""
+
+    __slots__ = ("delta", "sharpness", "a", "b", "shape_params", "error")
+
+    def __init__(self, delta, sharpness, a, b, shape_params, error):
+        self.delta, self.sharpness, self.a, self.b = delta, sharpness, a, b
+        self.shape_params, self.error = shape_params, error
+
+
+def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: str = "cosine-weighted",
+              warm=None, brdf=None, n_azimuth: int = 16, alpha=None) -> SliceFit:
+    """Fit ``lobes`` SGs to one slice.
+
+    Parameters
+    ----------
+    model : str
+        A key of :data:`sgbake.brdf.models.MODELS` (ignored when ``brdf`` is given).
+    cos_o : float
+        ``n.wo``, clamped to ``[COS_MIN, 1]`` by the caller.
+    roughness : float
+    lobes : int
+        J, 1..4.
+    variant : {"cosine-weighted", "seed"}
+    warm : ndarray of shape (3 J,), optional
+        Shape parameters to start from (a neighbouring texel's); without it a few starts are tried.
+    brdf : callable, optional
+        ``(wi (K, 3), wo (3,)) -> rho (K,)`` for a measured BRDF in the local frame.
+    alpha : float, optional
+        The width used for the quadrature grid (default: the model's alpha).
+
+    Returns
+    -------
+    SliceFit
+        Lobes in the stored form: ``delta`` (radians from the mirror direction), ``sharpness``
+        and the Fresnel pair ``a``, ``b`` (for the seed variant, after the cosine product).
+    """
+    if alpha is None:
+        alpha = float(models.alpha_from_roughness(roughness))
+    theta_o = math.acos(min(max(cos_o, 0.0), 1.0))
+    wi, weight = slice_nodes(cos_o, alpha, n_azimuth)
+    fa, fb = slice_targets(model, cos_o, roughness, wi, variant, brdf=brdf)
+    target = fa + fb
+    eweight = weight
+    fix_delta = cos_o >= 1.0 - 1e-12
+    if warm is not None:
+        warm = np.asarray(warm, float)
+        params, err = fit_shapes(warm, theta_o, wi, weight, target, fix_delta=fix_delta,
+                                 eweight=eweight, anchor=warm, smoothness=SMOOTHNESS)
+    else:
+        peak = float(target.max()) if target.size else 1.0
+        params, err = None, np.inf
+        for eta_scale in (1.0, 0.3, 3.0):
+            p0 = initial_guess(lobes, cos_o, alpha, peak)
+            p0[1::3] += math.log(eta_scale)
+            p, e = fit_shapes(p0, theta_o, wi, weight, target, fix_delta=fix_delta, maxeval=600,
+                              eweight=eweight)
+            if e < err:
+                params, err = p, e
+    a, b = fresnel_pair(params, theta_o, wi, weight, fa, fb, eweight=eweight)
+    a, b = _share_merged(params, a, b)
+    if warm is None:
+        # A fresh start orders its lobes by sharpness; warm starts keep their neighbour's order, so
+        # a lobe keeps its slot across the LUT (sorting there would swap lobes where two sharpnesses
+        # cross, a jump that bilinear interpolation would smear).
+        order = np.argsort(params[1::3])
+        params = params.reshape(-1, 3)[order].ravel()
+        a, b = a[order], b[order]
+    delta = params[0::3].copy()
+    sharpness = np.exp(params[1::3])
+    if variant == "seed":
+        delta, sharpness, a, b = seed_product(theta_o, delta, sharpness, a, b)
+    return SliceFit(delta, sharpness, a, b, params, err)

@@ -1,0 +1,80 @@
+"""``sgbake brdf``: fit a BRDF lobe LUT and write it as an EXR.
+
+Example: ``sgbake brdf --model ggx --lobes 3 -o ggx_lut.exr --json``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from sgbake.cli.options import command_options
+from sgbake.errors import UsageError
+
+
+def _resolution(text: str):
+    try:
+        parts = [int(p) for p in text.lower().replace("x", " ").replace(",", " ").split()]
+    except ValueError:
+        raise UsageError(f"--resolution must look like 64x64, got {text!r}") from None
+    if len(parts) == 1:
+        parts = parts * 2
+    if len(parts) != 2:
+        raise UsageError(f"--resolution must look like 64x64, got {text!r}")
+    return tuple(parts)
+
+
+@click.command()
+@click.option("--model", default="ggx", show_default=True,
+              type=click.Choice(["ggx", "blinn-phong", "ward", "lambert", "merl"]),
+              help="BRDF model to fit.")
+@click.option("--merl", "merl_path", type=click.Path(), default=None,
+              help="A measured BRDF in the MERL binary format (with --model merl).")
+@click.option("--lobes", default=3, show_default=True, type=int, help="Lobes per texel, 1..4.")
+@click.option("--resolution", default="64x64", show_default=True,
+              help="LUT nodes, cos(theta_o) x roughness.")
+@click.option("--variant", default="cosine-weighted", show_default=True,
+              type=click.Choice(["cosine-weighted", "seed"]),
+              help="Fit the cosine-weighted slice, or the seed's rho_s times the cosine SG.")
+@click.option("-o", "--output", required=True, type=click.Path(), help="EXR file to write.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
+@command_options
+def brdf(run, model, merl_path, lobes, resolution, variant, output, overwrite):
+    """Fit J spherical Gaussians per (cos theta_o, roughness) texel and write the LUT."""
+    from sgbake.brdf import build_lut, write_lut
+    from sgbake.errors import check_range
+
+    check_range("lobes", lobes, 1, 4, integer=True)
+    res = _resolution(resolution)
+    out = Path(output)
+    if out.exists() and not overwrite:
+        raise UsageError(f"{out} exists; pass --overwrite to replace it")
+    if out.suffix.lower() != ".exr":
+        raise UsageError(f"output must be an .exr file, got {out.name!r}")
+    brdf_fn, alpha = None, None
+    if model == "merl":
+        if merl_path is None:
+            raise UsageError("--model merl needs --merl FILE")
+        from sgbake.brdf.merl import load_merl
+
+        with run.stage("read"):
+            measured = load_merl(merl_path)
+            brdf_fn, alpha = measured.local_brdf(), measured.width_alpha()
+    elif merl_path is not None:
+        raise UsageError("--merl is only used with --model merl")
+    with run.stage("fit"):
+        with run.progress(res[1] if brdf_fn is None else 1, "fitting rows") as bar:
+            lut = build_lut(model, lobes, res, variant, progress=bar, brdf=brdf_fn, brdf_alpha=alpha)
+    with run.stage("write"):
+        write_lut(lut, out)
+    run.output(out)
+    import numpy as np
+
+    err = lut.fit_error
+    run.record(model=model, lobes=lobes, variant=variant, resolution=list(lut.resolution),
+               roughness_range=list(lut.roughness_range), key=lut.header()["sgbake:key"],
+               build_seconds=lut.build_seconds,
+               fit_error={"median": float(np.median(err)), "max": float(err.max())})
+    run.info(f"wrote {out} ({lut.resolution[0]}x{lut.resolution[1]} texels, {lobes} lobes, "
+             f"{lut.build_seconds:.1f} s)")

@@ -1,0 +1,93 @@
+"""One slice's fit: the analytic gradient, the Fresnel pair, the quadrature, bounded lobes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from sgbake import sg
+from sgbake.brdf import fit, models
+from sgbake.testing import integrate_sphere
+
+
+def test_gradient_matches_finite_differences():
+    cos_o, rough = 0.6, 0.3
+    wi, w = fit.slice_nodes(cos_o, rough ** 2)
+    target = sum(fit.slice_targets("ggx", cos_o, rough, wi, "cosine-weighted"))
+    theta = math.acos(cos_o)
+    p = np.array([0.05, math.log(20.0), math.log(2.0), -0.1, math.log(60.0), math.log(1.0)])
+    g = np.empty_like(p)
+    scale, et = float(np.sum(w * target ** 2)), float(np.sum(w * target))
+    f0 = fit._loss_grad(p, theta, wi, w, w, target, scale, 4.0, et, g)
+    num = np.empty_like(p)
+    tmp = np.empty_like(p)
+    for k in range(p.size):
+        h = 1e-6
+        pp, pm = p.copy(), p.copy()
+        pp[k] += h
+        pm[k] -= h
+        num[k] = (fit._loss_grad(pp, theta, wi, w, w, target, scale, 4.0, et, tmp)
+                  - fit._loss_grad(pm, theta, wi, w, w, target, scale, 4.0, et, tmp)) / (2 * h)
+    # central differences with h = 1e-6 on an O(1) loss: 1e-6 relative is their truncation
+    assert np.allclose(g, num, rtol=1e-5, atol=1e-8)
+    assert np.isfinite(f0)
+
+
+@pytest.mark.parametrize("cos_o, rough", [(1.0, 0.1), (0.5, 0.4), (0.2, 0.8)])
+def test_slice_quadrature_integrates_the_albedo(cos_o, rough):
+    # The fit's half-vector grid against sgbake.testing's graded quadrature in wi: the directional
+    # albedo ∫ rho cos of GGX. 1 %: the fit grid is deliberately coarse (4 nodes per panel).
+    wi, w = fit.slice_nodes(cos_o, rough ** 2)
+    fa, fb = fit.slice_targets("ggx", cos_o, rough, wi, "cosine-weighted")
+    wo = fit.view_vector(cos_o)
+    r = np.array([-wo[0], 0.0, wo[2]])
+    n = np.array([0.0, 0.0, 1.0])
+    ref = integrate_sphere(lambda x: models.ggx(x, wo, n, rough) * np.maximum(x[:, 2], 0), r,
+                           1.0 / (2 * rough ** 4 * max(cos_o, 0.1)), n_azimuth=256)
+    assert float(np.sum(w * (fa + fb))) == pytest.approx(float(ref), rel=1e-2)
+
+
+def test_fresnel_pair_reproduces_coloured_f0():
+    # amplitude = f0 A + B must be (nearly) as good for f0 = 0.04 as refitting the amplitudes to
+    # the f0 = 0.04 target with the same shapes: the two least-squares problems differ only in the
+    # normalisation of the energy row, so within 0.01 of relative L2 error.
+    cos_o, rough = 0.4, 0.3
+    res = fit.fit_slice("ggx", cos_o, rough, 2)
+    wi, w = fit.slice_nodes(cos_o, rough ** 2)
+    fa, fb = fit.slice_targets("ggx", cos_o, rough, wi, "cosine-weighted")
+    theta = math.acos(cos_o)
+    basis = fit._lobe_basis(res.shape_params, theta, wi)
+    target = 0.04 * fa + fb
+    a, b = fit.fresnel_pair(res.shape_params, theta, wi, w, 0.04 * fa, fb)
+
+    def rel(g):
+        return math.sqrt(np.sum(w * (g - target) ** 2) / np.sum(w * target ** 2))
+
+    assert rel(basis @ (0.04 * res.a + res.b)) <= rel(basis @ (a + b)) + 0.01
+    # and the F = 1 lobes' exact energy is close to the slice's albedo (the loss's energy term
+    # with lambda = 4 trades a few percent of energy for L2 error; measured 3.2 % here): 5 %
+    energy = float(np.sum(sg.integral(res.sharpness, res.a + res.b)))
+    assert energy == pytest.approx(float(np.sum(w * (fa + fb))), rel=0.05)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.sampled_from(["ggx", "blinn-phong", "ward", "lambert"]),
+       st.integers(1, 4), st.sampled_from(["cosine-weighted", "seed"]))
+def test_fit_is_finite_and_bounded(cos_o, rough, model, lobes, variant):
+    # Every model, every lobe count and variant, grazing to normal view, roughness 0 to 1: finite
+    # lobes with positive sharpness, non-negative Fresnel pairs, axes above the horizon, and an
+    # energy no larger than 1.2x the slice's albedo (the energy term keeps it near 1x).
+    cos_o = max(cos_o, 0.01)
+    res = fit.fit_slice(model, cos_o, rough, lobes, variant)
+    for arr in (res.delta, res.sharpness, res.a, res.b):
+        assert np.all(np.isfinite(arr))
+    assert np.all(res.sharpness > 0) and np.all(res.a >= 0) and np.all(res.b >= 0)
+    assert np.all(math.acos(cos_o) + res.delta <= 0.5 * math.pi + 1e-9)
+    if variant == "cosine-weighted":
+        wi, w = fit.slice_nodes(cos_o, float(models.alpha_from_roughness(rough)))
+        albedo = float(np.sum(w * sum(fit.slice_targets(model, cos_o, rough, wi, variant))))
+        energy = float(np.sum(sg.integral(res.sharpness, res.a + res.b)))
+        assert energy <= 1.2 * albedo + 1e-12
