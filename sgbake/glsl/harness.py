@@ -196,12 +196,13 @@ class Harness:
     # ------------------------------------------------------------------------------------------
     def _source(self, expression, arrays, output, includes, prelude, body, textures, defines):
         src = bundle_source(list(includes or ()), "450", defines=defines)
-        declared = src.text
+        # Look for existing declarations in code only: a usage comment must not count.
+        declared = _strip_comments(src.text + "\n" + prelude)
         lines = []
         for name, spec in textures.items():
             sampler = _SAMPLERS[spec.get("kind", "2d")]
             if re.search(rf"\buniform\s+(highp\s+|mediump\s+|lowp\s+)?{sampler}\s+{name}\b",
-                         declared + prelude):
+                         declared):
                 continue  # an include (or the prelude) declares it already
             lines.append(f"uniform {sampler} {name};")
         src.add(lines, "<harness>", 1)
@@ -284,6 +285,11 @@ class Harness:
 
 
 # ----------------------------------------------------------------------------------------------
+def _strip_comments(text: str) -> str:
+    """GLSL source without ``//`` and ``/* */`` comments."""
+    return re.sub(r"//[^\n]*|/\*.*?\*/", " ", text, flags=re.S)
+
+
 def _prepare_inputs(inputs):
     """Pack each input as its std430 array: ``name -> (packed (N, stride), glsl type)``."""
     if not inputs:

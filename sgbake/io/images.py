@@ -103,6 +103,8 @@ def write_exr(path, pixels, attributes: dict | None = None, *, compression: str 
         spec.channelnames = tuple(channel_names)
     spec.attribute("compression", compression)
     spec.attribute("sgbake:formatVersion", int(FORMAT_VERSION))
+    # OpenImageIO stamps the wall-clock time otherwise: the same inputs must give the same bytes.
+    spec.attribute("DateTime", "")
     for key, value in (attributes or {}).items():
         if isinstance(value, bool) or not isinstance(value, (str, int, float)):
             value = json.dumps(value)

@@ -1,0 +1,80 @@
+"""``sgbake bake SCENE -o DIR``: plan, skip, reuse, run and publish the bake of a USD scene."""
+
+from __future__ import annotations
+
+import os
+
+import click
+
+from sgbake.cli.options import command_options
+from sgbake.errors import UsageError
+
+
+def _pair(text: str, name: str):
+    try:
+        a, b = (int(p) for p in str(text).lower().split("x"))
+    except ValueError:
+        raise UsageError(f"{name} must look like 32x32, got {text!r}") from None
+    return a, b
+
+
+def print_plan(stages, echo=click.echo):
+    """The plan as text: one stage per line, its action and why."""
+    width = max(len(s["name"]) for s in stages)
+    for s in stages:
+        echo(f"{s['action']:7s} {s['name']:{width}s}  {s['reason']}")
+
+
+@click.command()
+@click.argument("scene_path", metavar="SCENE", type=click.Path())
+@click.option("-o", "--output", required=True, type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--dry-run", is_flag=True, help="Print the plan (each stage baked, cached or skipped, and why); write nothing.")
+@click.option("-j", "--jobs", type=int, default=None, help="Local worker processes (default: CPUs, at most one per stage).")
+@click.option("--scheduler", metavar="ADDRESS", help="Run stages on this Dask distributed scheduler (tcp://host:8786).")
+@click.option("--cache", "cache_dir", type=click.Path(file_okay=False), help="Stage cache folder (default DIR/.sgbake-cache).")
+@click.option("--lobes", type=int, default=None, help="Fixed number of lighting lobes (default: follow --max-error).")
+@click.option("--max-error", type=float, default=0.05, show_default=True, help="Relative L2 error target of the lobe fit.")
+@click.option("--base-size", type=int, default=256, show_default=True,
+              help="Largest cube-face size of the first prefiltered level (a power of two); the chain uses the smallest that resolves the sharpest level the scene needs.")
+@click.option("--brdf-lobes", type=int, default=3, show_default=True, help="SG lobes per BRDF table texel.")
+@click.option("--brdf-resolution", default="32x32", show_default=True, help="BRDF table size, COSxROUGHNESS.")
+@click.option("--visibility", type=click.Choice(["vertex", "texel", "volume", "none"]), default="vertex",
+              show_default=True, help="Where SSDF visibility is sampled.")
+@click.option("--ssdf-resolution", type=int, default=16, show_default=True, help="Ray map side per sample.")
+@click.option("--force", is_flag=True, help="Ignore the cache and run every stage.")
+@command_options
+def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, max_error, base_size,
+         brdf_lobes, brdf_resolution, visibility, ssdf_resolution, force):
+    """Bake SCENE (a USD file with a DomeLight, meshes, UsdPreviewSurface materials) into DIR."""
+    from sgbake.scene.bake import bake_scene
+    from sgbake.scene.plan import BakeOptions
+
+    if jobs is not None and jobs < 1:
+        raise UsageError(f"-j must be at least 1, got {jobs}")
+    if jobs is not None and scheduler:
+        raise UsageError("give -j or --scheduler, not both")
+    options = BakeOptions(lobes=lobes, max_error=max_error, base_size=base_size, brdf_lobes=brdf_lobes,
+                          brdf_resolution=_pair(brdf_resolution, "--brdf-resolution"), visibility=visibility,
+                          ssdf_resolution=ssdf_resolution, force=force)
+
+    def progress(total):
+        return run.progress(total, "stages")
+
+    if jobs is None:
+        jobs = max(1, min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1, 4))
+    with run.stage("bake" if not dry_run else "plan"):
+        report = bake_scene(scene_path, output, options, jobs=jobs, scheduler=scheduler,
+                            cache_dir=cache_dir, dry_run=dry_run, progress=progress)
+    summary = report.summary()
+    for path in report.outputs:
+        run.output(path)
+    run.record(dry_run=dry_run, plan=summary["stages"], ran=summary["ran"], baked=summary["baked"],
+               cached=summary["cached"], skipped=summary["skipped"], executor=summary["executor"],
+               layer=summary["layer"], stage_timings=report.timings)
+    if not run.json_mode:
+        if dry_run:
+            print_plan(summary["stages"])
+        elif run.verbosity >= 0:
+            print_plan(summary["stages"], echo=lambda m: click.echo(m, err=True))
+            run.info(f"wrote {report.layer} ({len(summary['ran'])} stage(s) ran, {summary['cached']} cached, "
+                     f"{summary['skipped']} skipped)")

@@ -1,0 +1,50 @@
+"""``sgbake scene``: compose a USD scene from an environment map, meshes and material specs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from sgbake.cli.options import command_options
+from sgbake.errors import UsageError
+
+
+@click.command()
+@click.option("--env", required=True, type=click.Path(), help="Lat-long environment map (.exr/.hdr).")
+@click.option("--mesh", "meshes", multiple=True, required=True, type=click.Path(),
+              help="A mesh file (OBJ, PLY, STL, USD ...); repeatable.")
+@click.option("--material", "materials", multiple=True,
+              help="MODEL:key=value,... e.g. ggx:roughness=0.3,f0=0.04 or diffuse:color=0.8,0.2,0.1. "
+                   "Once for every mesh, or once per mesh in order. Default diffuse:color=0.8.")
+@click.option("--rotate", type=float, default=0.0, show_default=True, help="Dome rotation about +Y, degrees.")
+@click.option("--fov", type=float, default=35.0, show_default=True, help="Camera vertical field of view, degrees.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="SCENE.usda to write.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing output.")
+@command_options
+def scene(run, env, meshes, materials, rotate, fov, output, overwrite):
+    """Compose a scene from loose files: one command from an env map and meshes to SCENE.usda."""
+    from sgbake.errors import check_range
+    from sgbake.io.meshes import load_mesh
+    from sgbake.scene.compose import MaterialSpec, MeshPart, parse_material, write_scene
+
+    if Path(output).exists() and not overwrite:
+        raise UsageError(f"{output} exists; pass --overwrite to replace it")
+    check_range("--fov", fov, 1.0, 170.0)
+    specs = [parse_material(m) for m in materials] or [MaterialSpec("diffuse")]
+    if len(specs) not in (1, len(meshes)):
+        raise UsageError(f"give --material once or once per --mesh ({len(meshes)}), got {len(specs)}")
+    with run.stage("load"):
+        parts = []
+        for i, path in enumerate(meshes):
+            mesh = load_mesh(path)
+            parts.append(MeshPart(Path(path).stem, mesh, material=i if len(specs) > 1 else 0))
+    for i, spec in enumerate(specs):
+        spec.name = spec.name or (parts[i].name + "_material" if len(specs) > 1 else "Material")
+    with run.stage("write"):
+        out = write_scene(output, env=env, parts=parts, materials=specs, dome_rotation=rotate,
+                          fov_y_degrees=fov)
+    run.output(out)
+    run.record(meshes=len(parts), materials=len(specs),
+               triangles=int(sum(p.mesh.face_count for p in parts)))
+    run.info(f"wrote {out}")

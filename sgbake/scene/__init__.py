@@ -1,0 +1,6 @@
+"""Scenes: composing them (``compose``, ``examples``), reading them (``read``), and baking them
+(``plan``, ``cache``, ``tasks``, ``bake``), and validating what was baked (``validate``)."""
+
+from sgbake.scene.read import CameraInfo, Dome, Material, Scene, SceneMesh, read_scene
+
+__all__ = ["read_scene", "Scene", "Dome", "Material", "SceneMesh", "CameraInfo"]

@@ -1,0 +1,315 @@
+"""``sgbake bake``: read a scene, plan, run the stages that are not cached, publish, write the layer.
+
+Safe writes (the order matters):
+
+1. every stage computes into a temporary folder of the cache and renames it into place;
+2. its files are copied into ``DIR/assets/`` under names that carry the stage key, each through a
+   temporary name and a rename, so an asset a previous layer points to is never overwritten;
+3. the layer ``DIR/<scene>.sgbake.usda`` is written to a temporary name and renamed: the switch
+   from the previous bake to this one is this single rename;
+4. only then are assets that no layer in DIR refers to any more removed.
+
+A bake killed at any moment therefore leaves either the previous layer with all its assets or the
+new layer with all its assets, and a rerun finds every completed stage in the cache. The folder is
+locked for the whole bake (:mod:`sgbake.scene.lock`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+from sgbake.errors import InputError
+from sgbake.io.atomic import atomic_path
+from sgbake.scene.cache import Cache, combine_keys, stage_key
+from sgbake.scene.lock import bake_lock
+from sgbake.scene.plan import BakeOptions, brdf_model_of, make_plan
+from sgbake.scene.read import read_scene
+from sgbake.scene import tasks
+
+ASSETS = "assets"
+CACHE = ".sgbake-cache"
+
+
+def layer_path_for(scene_path, out_dir) -> Path:
+    """``DIR/<scene stem>.sgbake.usda``."""
+    stem = Path(scene_path).name.split(".")[0]
+    return Path(out_dir) / f"{stem}.sgbake.usda"
+
+
+def dome_input_hash(plan) -> str:
+    """The DomeLight's ``sgbake:inputHash``: its lobe stage and (when baked) its chain stage."""
+    return combine_keys(plan.by_name("lighting").key, plan.by_name("prefiltered").key)
+
+
+def diffuse_material_key() -> str:
+    """The ``sgbake:inputHash`` of a diffuse material: it depends on nothing but the versions."""
+    return stage_key("brdf", {}, {"model": "diffuse"})
+
+
+@dataclasses.dataclass
+class BakeReport:
+    plan: object
+    layer: Path | None
+    outputs: list
+    ran: list
+    timings: dict
+    executor: str = ""
+
+    def summary(self) -> dict:
+        stages = self.plan.to_json()
+        return {"layer": None if self.layer is None else str(self.layer), "stages": stages,
+                "ran": self.ran, "executor": self.executor,
+                "baked": sum(s["action"] == "bake" for s in stages),
+                "cached": sum(s["action"] == "cached" for s in stages),
+                "skipped": sum(s["action"] == "skip" for s in stages)}
+
+
+def _asset_folder(stage) -> str:
+    """``<label>-<key16>``: one folder per stage result, so files keep the names their headers
+    use for each other and a changed input never overwrites an asset a previous layer names."""
+    if stage.kind == "visibility":
+        label = "ssdf-" + stage.targets[0].strip("/").replace("/", "_")
+    else:
+        label = stage.name.replace(":", "-")
+    return f"{label}-{stage.key[:16]}"
+
+
+def _publish(cache: Cache, stage, result, assets: Path) -> dict:
+    """Copy a stage's cached files into ``assets/<folder>/`` (atomically, skipping ones already
+    there); returns ``{file name: published path}``."""
+    published = {}
+    folder = assets / _asset_folder(stage)
+    for filename in result.get("files", []):
+        source = cache.entry(stage.key) / filename
+        target = folder / filename
+        if not target.is_file() or target.stat().st_size != source.stat().st_size:
+            # A copy, not a hard link: editing an asset in DIR must not corrupt the cache.
+            with atomic_path(target) as tmp:
+                shutil.copyfile(source, tmp)
+                os.chmod(tmp, 0o644)
+        published[filename] = target
+    return published
+
+
+def _run_stages(plan, cache: Cache, executor, progress):
+    """Submit every stage to bake; return ``{stage name: result}`` and the names that ran."""
+    meshes = [m.mesh for m in plan.scene.meshes]
+    futures = {}
+    submitted = set()
+    for stage in plan.stages:
+        if stage.action != "bake" or stage.key in submitted:
+            continue  # stages sharing a key (a volume shared by every mesh) run once
+        submitted.add(stage.key)
+        if stage.kind == "lighting":
+            f = executor.submit(tasks.run_lighting, stage.key, stage.params, str(cache.root))
+        elif stage.kind == "prefiltered":
+            f = executor.submit(tasks.run_prefiltered, stage.key, stage.params, str(cache.root))
+        elif stage.kind == "brdf":
+            f = executor.submit(tasks.run_brdf, stage.key, stage.params, str(cache.root))
+        elif stage.kind == "visibility":
+            f = executor.submit(tasks.run_visibility, stage.key, stage.params, meshes, str(cache.root))
+        else:
+            continue
+        futures[f] = stage.name
+    results = {}
+    try:
+        for f in executor.as_completed(list(futures)):
+            results[futures[f]] = f.result()
+            if progress is not None:
+                progress.update(1)
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        raise
+    return results, sorted(results)
+
+
+def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs: int = 1,
+               scheduler: str | None = None, client=None, cache_dir=None, dry_run: bool = False,
+               progress=None, occlusion=None) -> BakeReport:
+    """Bake ``scene_path`` into ``out_dir``.
+
+    Parameters
+    ----------
+    scene_path : path
+        The input USD scene.
+    out_dir : path
+        Gets ``<scene>.sgbake.usda``, ``assets/`` and (unless ``cache_dir``) ``.sgbake-cache/``.
+    options : BakeOptions
+    jobs, scheduler, client
+        Where stages run (:func:`sgbake.scene.tasks.make_executor`).
+    dry_run : bool
+        Plan only: nothing is written, no stage runs.
+    progress : callable ``progress(total) -> reporter with update(n)``, optional
+    occlusion : callable, optional
+        Passed to :func:`sgbake.scene.plan.make_plan`.
+
+    Returns
+    -------
+    BakeReport
+    """
+    t0 = time.perf_counter()
+    timings = {}
+    options = (options or BakeOptions()).check()
+    scene_path = Path(scene_path).resolve()
+    out_dir = Path(out_dir).resolve()
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError("output exists and is not a folder", out_dir)
+    scene = read_scene(scene_path)
+    timings["read"] = time.perf_counter() - t0
+    cache = Cache(Path(cache_dir).resolve() if cache_dir else out_dir / CACHE)
+    layer = layer_path_for(scene_path, out_dir)
+    if layer == scene_path:
+        raise InputError("the output layer would overwrite the input scene; choose another -o", out_dir)
+
+    if dry_run:
+        t1 = time.perf_counter()
+        plan = make_plan(scene, options, cache=cache, occlusion=occlusion)
+        timings["plan"] = time.perf_counter() - t1
+        return BakeReport(plan, None, [], [], timings, "dry run")
+
+    with bake_lock(out_dir):
+        cache.clear_stale_temporaries()
+        _clear_temporaries(out_dir)
+        t1 = time.perf_counter()
+        plan = make_plan(scene, options, cache=cache, occlusion=occlusion)
+        timings["plan"] = time.perf_counter() - t1
+
+        # Record "no SSDF" decisions so the next plan of the same geometry casts no rays.
+        for stage in plan.stages:
+            if stage.kind == "visibility" and stage.action == "skip" and stage.key and cache.lookup(stage.key) is None:
+                tasks.run_visibility(stage.key, dict(stage.params, reason=stage.reason), [], str(cache.root))
+
+        t2 = time.perf_counter()
+        to_run = [s for s in plan.stages if s.action == "bake"]
+        executor = None
+        ran = []
+        if to_run:
+            executor = tasks.make_executor(min(jobs, len(to_run)), scheduler, client)
+            reporter = progress(len(to_run)) if progress else None
+            try:
+                _, ran = _run_stages(plan, cache, executor, reporter)
+            finally:
+                executor.close()
+        timings["stages"] = time.perf_counter() - t2
+
+        t3 = time.perf_counter()
+        assets = out_dir / ASSETS
+        overs, outputs = _overs(plan, cache, assets, layer)
+        keys = {s.name: s.key for s in plan.stages if s.key}
+        data = {"scene": os.path.relpath(scene_path, out_dir), "stages": json.dumps(keys, sort_keys=True),
+                "options": json.dumps(dataclasses.asdict(options), sort_keys=True)}
+        from sgbake.usd.layer import write_baked_layer
+
+        write_baked_layer(layer, scene_path, overs, data, stage_metadata=_stage_metadata(scene_path))
+        outputs.append(layer)
+        _collect_garbage(out_dir, assets)
+        timings["publish"] = time.perf_counter() - t3
+    timings["total"] = time.perf_counter() - t0
+    return BakeReport(plan, layer, outputs, ran, timings,
+                      executor.describe() if executor is not None else "none needed")
+
+
+def _overs(plan, cache: Cache, assets: Path, layer: Path):
+    """The sgbake properties of every prim, publishing each stage's files on the way."""
+    from sgbake.usd.layer import relative_asset
+
+    overs, outputs = {}, []
+    scene = plan.scene
+    light = plan.by_name("lighting")
+    result = cache.lookup(light.key)
+    if result is None:
+        raise InputError(f"lighting stage {light.key[:12]} has no cache entry after the bake", cache.root)
+    chain = plan.by_name("prefiltered")
+    dome = {"sgbake:inputHash": dome_input_hash(plan), "sgbake:lobes:axis": result["axis"],
+            "sgbake:lobes:sharpness": result["sharpness"], "sgbake:lobes:amplitude": result["amplitude"],
+            "sgbake:lobes:fitError": result.get("fit_error", -1.0)}
+    if chain.key:
+        result = cache.lookup(chain.key)
+        if result is None:
+            raise InputError(f"prefiltered stage {chain.key[:12]} has no cache entry after the bake", cache.root)
+        files = _publish(cache, chain, result, assets)
+        outputs += files.values()
+        dome.update({"sgbake:prefiltered:file": relative_asset(files[result["file"]], layer),
+                     "sgbake:prefiltered:sharpness": result["level_sharpness"],
+                     "sgbake:prefiltered:layout": result.get("layout", "cube"),
+                     "sgbake:prefiltered:baseSize": int(result.get("base_size", 0))})
+    overs[scene.dome.path] = ("SgbakeEnvironmentAPI", dome)
+
+    for path, material in scene.materials.items():
+        model = brdf_model_of(material)
+        if model == "diffuse":
+            overs[path] = ("SgbakeBrdfAPI", {"sgbake:inputHash": diffuse_material_key(),
+                                             "sgbake:brdf:model": "diffuse"})
+            continue
+        stage = plan.by_name(f"brdf:{model}")
+        result = cache.lookup(stage.key)
+        files = _publish(cache, stage, result, assets)
+        outputs += files.values()
+        overs[path] = ("SgbakeBrdfAPI", {"sgbake:inputHash": stage.key, "sgbake:brdf:model": model,
+                                         "sgbake:brdf:file": relative_asset(files[result["file"]], layer),
+                                         "sgbake:brdf:lobes": int(result["lobes"])})
+
+    for item in scene.meshes:
+        stage = plan.by_name(f"visibility:{item.path}")
+        values = {"sgbake:visibility:domain": "none", "sgbake:visibility:reason": stage.reason}
+        if stage.key:
+            values["sgbake:inputHash"] = stage.key
+            result = cache.lookup(stage.key)
+            if result is not None and result.get("domain", "none") != "none":
+                files = _publish(cache, stage, result, assets)
+                outputs += files.values()
+                values.update({"sgbake:visibility:domain": result["domain"],
+                               "sgbake:visibility:file": relative_asset(files[result["file"]], layer),
+                               "sgbake:visibility:resolution": int(result["resolution"]),
+                               "sgbake:visibility:samples": int(result["samples"]),
+                               "sgbake:visibility:reason": result.get("reason", "")})
+                if result.get("samples_file"):
+                    values["sgbake:visibility:samplesFile"] = relative_asset(files[result["samples_file"]], layer)
+        overs[item.path] = ("SgbakeVisibilityAPI", values)
+    return overs, [Path(p) for p in outputs]
+
+
+def _clear_temporaries(out_dir: Path):
+    """Remove temporary files a killed bake left in DIR and DIR/assets (``.name.XXXX.tmp.ext``,
+    the names of :func:`sgbake.io.atomic.atomic_path`); safe under the lock, since no other bake
+    writes here."""
+    folders = [out_dir, out_dir / ASSETS]
+    if (out_dir / ASSETS).is_dir():
+        folders += [p for p in (out_dir / ASSETS).iterdir() if p.is_dir()]
+    for folder in folders:
+        if folder.is_dir():
+            for path in folder.glob(".*.tmp.*"):
+                if path.is_file():
+                    path.unlink(missing_ok=True)
+
+
+def _stage_metadata(scene_path) -> dict:
+    """The input's root-layer metadata a stage reads from its root layer only."""
+    from pxr import Sdf
+
+    layer = Sdf.Layer.FindOrOpen(str(scene_path))
+    out = {}
+    for key in ("defaultPrim", "upAxis", "metersPerUnit"):
+        if layer.pseudoRoot.HasInfo(key):
+            out[key] = layer.pseudoRoot.GetInfo(key)
+    return out
+
+
+def _collect_garbage(out_dir: Path, assets: Path):
+    """Remove asset folders that no baked layer in ``out_dir`` names (after the new layer is in place)."""
+    if not assets.is_dir():
+        return
+    texts = [p.read_text(errors="replace") for p in out_dir.glob("*.sgbake.usda")]
+    for path in assets.iterdir():
+        if any(f"/{ASSETS}/{path.name}/" in text for text in texts):
+            continue
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)

@@ -1,0 +1,189 @@
+"""Procedural parts of the example scenes: lat-long skies and studios, and simple meshes.
+
+Written by sgbake's own code so the examples work on a fresh machine with no downloaded data.
+All maps follow the lat-long convention of DESIGN.md (``u = 0.5`` is +Z, top row +Y; see
+:mod:`sgbake.sphere`), radiance in linear RGB, computed in float64 and stored as float32 EXR.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sgbake import sphere
+from sgbake.io.meshes import Mesh
+
+#: Sub-samples per texel side when rasterizing small bright shapes (sun disk, softbox edges):
+#: measured for a 1.5 degree sun at 256x128 against the analytic solid angle 2 pi (1 - cos r):
+#: 4x4 samples are 2.2 % off, 8x8 within 0.03 %, 16x16 0.12 % (tests/scene/test_procedural.py
+#: holds 8x8 to 0.5 %).
+SUPERSAMPLE = 8
+
+
+def _supersampled_directions(width: int, height: int, n: int = SUPERSAMPLE):
+    """Directions of ``n x n`` sub-samples of every texel: ``(height, width, n*n, 3)``."""
+    off = (np.arange(n) + 0.5) / n
+    u = (np.arange(width)[:, None] + off[None, :]).reshape(-1) / width
+    v = (np.arange(height)[:, None] + off[None, :]).reshape(-1) / height
+    d = sphere.latlong_to_direction(*np.meshgrid(u, v))  # (H*n, W*n, 3)
+    d = d.reshape(height, n, width, n, 3).transpose(0, 2, 1, 3, 4)
+    return d.reshape(height, width, n * n, 3)
+
+
+def sky_map(width: int = 256, height: int = 128, *, sun_direction=(0.5, 0.6, 0.35),
+            sun_radiance: float = 3000.0, sun_radius_degrees: float = 1.5,
+            zenith=(0.25, 0.45, 0.95), horizon=(0.9, 0.95, 1.0), ground=(0.25, 0.22, 0.2)):
+    """A clear sky with a sun: a zenith-to-horizon gradient, a dark ground, a bright disk.
+
+    The sky ramps from ``horizon`` at the horizon to ``zenith`` as ``(1 - y)^3`` falls (a
+    qualitative stand-in for Rayleigh scattering, not a physical model). The sun is a disk of
+    ``sun_radiance`` (about 3000 times the sky: a clear sun's irradiance is a few times the sky's
+    at these sizes, the ratio sharp SG lobes must capture). The disk is wider than the real 0.27
+    degrees so a 256-wide map resolves it.
+
+    Returns
+    -------
+    ndarray of shape (height, width, 3), float64
+    """
+    d = sphere.latlong_directions(width, height)
+    y = d[..., 1:2]
+    t = np.clip(1.0 - y, 0.0, 1.0) ** 3
+    sky = np.asarray(zenith) * (1.0 - t) + np.asarray(horizon) * t
+    # A soft 3-degree blend from sky to ground at the horizon avoids a one-texel discontinuity.
+    blend = np.clip(y / np.sin(np.radians(3.0)) * 0.5 + 0.5, 0.0, 1.0)
+    pixels = sky * blend + np.asarray(ground) * (1.0 - blend)
+    sun = np.asarray(sun_direction, np.float64)
+    sun /= np.linalg.norm(sun)
+    sub = _supersampled_directions(width, height)
+    inside = (sub @ sun) >= np.cos(np.radians(sun_radius_degrees))
+    coverage = inside.mean(axis=-1)[..., None]
+    sun_colour = np.array([1.0, 0.95, 0.88])
+    return pixels * (1.0 - coverage) + coverage * sun_radiance * sun_colour
+
+
+def studio_map(width: int = 256, height: int = 128, *, background: float = 0.03, boxes=None):
+    """A dark studio with rectangular softboxes.
+
+    Each softbox is ``(direction, half_width_deg, half_height_deg, radiance)``: a rectangle in the
+    tangent frame of ``direction`` (its height along the projection of +Y), edges anti-aliased by
+    sub-sampling. The default is a key, a fill and a rim light plus a faint floor bounce.
+
+    Returns
+    -------
+    ndarray of shape (height, width, 3), float64
+    """
+    if boxes is None:
+        boxes = [((0.8, 0.55, 0.6), 18.0, 12.0, 40.0),    # key
+                 ((-0.9, 0.3, 0.5), 25.0, 15.0, 8.0),     # fill
+                 ((0.0, 0.5, -1.0), 8.0, 30.0, 25.0),     # rim, a tall strip behind
+                 ((0.0, 1.0, 0.0001), 30.0, 30.0, 4.0)]   # overhead
+    d = sphere.latlong_directions(width, height)
+    y = d[..., 1:2]
+    pixels = np.full(d.shape, background) * np.where(y < 0, 0.5, 1.0)
+    sub = _supersampled_directions(width, height)
+    for direction, hw, hh, radiance in boxes:
+        a = np.asarray(direction, np.float64)
+        a /= np.linalg.norm(a)
+        up = np.array([0.0, 1.0, 0.0]) - a[1] * a
+        if np.linalg.norm(up) < 1e-6:
+            up = np.array([0.0, 0.0, 1.0]) - a[2] * a
+        up /= np.linalg.norm(up)
+        right = np.cross(up, a)
+        facing = sub @ a
+        # Gnomonic projection onto the box's plane: a flat rectangle seen from the centre.
+        safe = np.where(facing > 1e-6, facing, 1.0)
+        x, z = (sub @ right) / safe, (sub @ up) / safe
+        inside = (facing > 1e-6) & (np.abs(x) <= np.tan(np.radians(hw))) & (np.abs(z) <= np.tan(np.radians(hh)))
+        coverage = inside.mean(axis=-1)[..., None]
+        pixels = pixels * (1.0 - coverage) + coverage * radiance
+    return pixels
+
+
+# --------------------------------------------------------------------------------------------
+# meshes (counter-clockwise about the outward normal, per-vertex unit normals and UVs)
+# --------------------------------------------------------------------------------------------
+
+def _grid_faces(rows: int, cols: int, wrap_cols: bool = False):
+    """Two triangles per cell of a ``(rows+1) x (cols+1)`` vertex grid, counter-clockwise when
+    ``u`` runs along columns and ``v`` along rows in a right-handed (u, v, n) frame."""
+    r, c = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    stride = cols + 1
+    a = r * stride + c
+    b = a + 1
+    cc = a + stride
+    dd = cc + 1
+    tri = np.concatenate([np.stack([a, cc, b], -1).reshape(-1, 3), np.stack([b, cc, dd], -1).reshape(-1, 3)])
+    return tri.astype(np.int64)
+
+
+def uv_sphere(radius: float = 1.0, rings: int = 24, segments: int = 48, name: str = "sphere") -> Mesh:
+    """A UV sphere about the origin: a seam column doubled for the UVs; at each pole one vertex per
+    segment (each with its own UV), the degenerate triangles dropped."""
+    theta = np.linspace(0.0, np.pi, rings + 1)
+    phi = np.linspace(0.0, 2.0 * np.pi, segments + 1)
+    tt, pp = np.meshgrid(theta, phi, indexing="ij")
+    n = np.stack([np.sin(tt) * np.sin(pp), np.cos(tt), np.sin(tt) * np.cos(pp)], -1).reshape(-1, 3)
+    uv = np.stack([pp / (2 * np.pi), 1.0 - tt / np.pi], -1).reshape(-1, 2)
+    faces = _grid_faces(rings, segments)
+    p = radius * n
+    area = np.linalg.norm(np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]]), axis=1)
+    faces = faces[area > 1e-12 * radius * radius]
+    # Drop the pole vertices no triangle uses, so the USD points are exactly the mesh's vertices
+    # (a vertex-domain SSDF has one sample per point).
+    used = np.unique(faces)
+    remap = np.full(p.shape[0], -1, np.int64)
+    remap[used] = np.arange(used.size)
+    return Mesh(p[used], remap[faces], n[used], uv[used], name=name, source="procedural:uv_sphere",
+                normals_from_source=True)
+
+
+def plane(size: float = 10.0, divisions: int = 1, name: str = "ground") -> Mesh:
+    """A square in the XZ plane at y = 0, normal +Y, side ``size``."""
+    s = np.linspace(-0.5 * size, 0.5 * size, divisions + 1)
+    xx, zz = np.meshgrid(s, s, indexing="ij")
+    p = np.stack([xx, np.zeros_like(xx), zz], -1).reshape(-1, 3)
+    n = np.tile([0.0, 1.0, 0.0], (p.shape[0], 1))
+    uv = (p[:, [0, 2]] / size) + 0.5
+    faces = _grid_faces(divisions, divisions)
+    # rows run along +X, columns along +Z: (x, z, y) is left-handed, so flip for +Y outward.
+    faces = faces[:, [0, 2, 1]]
+    return Mesh(p, faces, n, uv, name=name, source="procedural:plane", normals_from_source=True)
+
+
+def torus(major: float = 1.0, minor: float = 0.4, rings: int = 48, sides: int = 24,
+          name: str = "torus") -> Mesh:
+    """A torus about +Y: self-occluding (its inner wall sees itself), so it needs an SSDF."""
+    u = np.linspace(0.0, 2.0 * np.pi, rings + 1)
+    v = np.linspace(0.0, 2.0 * np.pi, sides + 1)
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    centre = np.stack([np.sin(uu), np.zeros_like(uu), np.cos(uu)], -1)
+    n = np.cos(vv)[..., None] * centre + np.sin(vv)[..., None] * np.array([0.0, 1.0, 0.0])
+    p = major * centre + minor * n
+    uv = np.stack([uu / (2 * np.pi), vv / (2 * np.pi)], -1).reshape(-1, 2)
+    faces = _grid_faces(rings, sides)
+    p, n = p.reshape(-1, 3), n.reshape(-1, 3)
+    # orient by the normal: flip every face whose geometric normal disagrees with the vertex normal
+    fn = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])
+    if np.mean(np.sum(fn * n[faces[:, 0]], axis=1)) < 0:
+        faces = faces[:, [0, 2, 1]]
+    return Mesh(p, faces, n, uv, name=name, source="procedural:torus", normals_from_source=True)
+
+
+def box(size=(1.0, 1.0, 1.0), name: str = "box") -> Mesh:
+    """An axis-aligned box about the origin, 24 vertices (flat normals), counter-clockwise outward."""
+    half = 0.5 * np.asarray(size, np.float64)
+    positions, normals, uvs, faces = [], [], [], []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            n = np.zeros(3)
+            n[axis] = sign
+            t = np.zeros(3)
+            t[(axis + 1) % 3] = 1.0
+            b = np.cross(n, t)
+            base = len(positions)
+            for su, sv in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                positions.append((n + su * t + sv * b) * half)
+                normals.append(n)
+                uvs.append(((su + 1) / 2, (sv + 1) / 2))
+            faces += [(base, base + 1, base + 2), (base, base + 2, base + 3)]
+    return Mesh(np.array(positions), np.array(faces, np.int64), np.array(normals), np.array(uvs, np.float64),
+                name=name, source="procedural:box", normals_from_source=True)

@@ -1,0 +1,340 @@
+"""Read a USD scene into plain Python: the DomeLight, the meshes in world space, their
+UsdPreviewSurface materials and a camera.
+
+:func:`read_scene` is the one place sgbake interprets a scene; the baker, the planner, the
+validator and the preview renderer all use it, so they agree on what a scene contains. Field names
+are part of the team's internal contract (docs/architecture.md): keep them stable.
+
+Matrices are float64 4x4 in **column-vector** form (``p_world = M @ p_local``), the transpose of
+USD's row-vector ``GfMatrix4d``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+import sgbake.usd  # noqa: F401  (registers the schemas before the first stage opens)
+from sgbake.errors import InputError
+
+
+@dataclasses.dataclass
+class Dome:
+    """The scene's DomeLight.
+
+    Attributes
+    ----------
+    path : str
+        Prim path.
+    texture : Path or None
+        ``inputs:texture:file`` resolved to an absolute path (None when unauthored).
+    to_world : ndarray of shape (4, 4), float64
+        Local-to-world transform, column-vector form.
+    rotation_y : float
+        The transform's rotation about +Y in degrees (the only dome rotation sgbake bakes).
+    intensity, exposure : float
+        ``inputs:intensity`` and ``inputs:exposure``; the radiance scale is ``intensity * 2**exposure``.
+    color : ndarray of shape (3,)
+        ``inputs:color``.
+    texture_format : str
+        ``inputs:texture:format`` (``automatic``, ``latlong``, ...).
+    """
+
+    path: str
+    texture: Path | None
+    to_world: np.ndarray
+    rotation_y: float = 0.0
+    intensity: float = 1.0
+    exposure: float = 0.0
+    color: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
+    texture_format: str = "automatic"
+
+    @property
+    def radiance_scale(self) -> np.ndarray:
+        """``color * intensity * 2**exposure`` (usdLux): what a renderer multiplies the texture by."""
+        return np.asarray(self.color, np.float64) * self.intensity * 2.0 ** self.exposure
+
+
+@dataclasses.dataclass
+class Material:
+    """UsdPreviewSurface parameters of one Material (fallbacks of the UsdPreviewSurface spec).
+
+    Attributes
+    ----------
+    path : str
+        Material prim path.
+    diffuse_color, specular_color : ndarray of shape (3,)
+    metallic, roughness, ior, opacity, clearcoat, clearcoat_roughness : float
+    use_specular_workflow : bool
+    """
+
+    path: str
+    diffuse_color: np.ndarray = dataclasses.field(default_factory=lambda: np.full(3, 0.18))
+    specular_color: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    metallic: float = 0.0
+    roughness: float = 0.5
+    ior: float = 1.5
+    opacity: float = 1.0
+    clearcoat: float = 0.0
+    clearcoat_roughness: float = 0.01
+    use_specular_workflow: bool = False
+
+    @property
+    def f0(self) -> np.ndarray:
+        """Normal-incidence reflectance (3,): ``specularColor`` (specular workflow) or the metallic
+        mix of the dielectric ``((ior - 1)/(ior + 1))^2`` and ``diffuseColor`` (UsdPreviewSurface
+        spec, "metallic")."""
+        if self.use_specular_workflow:
+            return np.asarray(self.specular_color, np.float64)
+        dielectric = ((self.ior - 1.0) / (self.ior + 1.0)) ** 2
+        return (1.0 - self.metallic) * dielectric + self.metallic * np.asarray(self.diffuse_color, np.float64)
+
+    @property
+    def is_specular(self) -> bool:
+        """True when the material reflects anything specularly (non-zero F0 or a clearcoat)."""
+        return bool(np.max(self.f0) > 0.0 or self.clearcoat > 0.0)
+
+
+class SceneMesh(NamedTuple):
+    """One mesh of the scene: its prim path, the :class:`sgbake.io.meshes.Mesh` in world space,
+    and the bound material's prim path (None when unbound)."""
+
+    path: str
+    mesh: object
+    material: str | None
+
+
+@dataclasses.dataclass
+class CameraInfo:
+    """The scene camera.
+
+    Attributes
+    ----------
+    path : str
+    to_world : ndarray of shape (4, 4), float64
+        Camera-to-world, column-vector form (pass to ``sgbake.render.camera.Camera.from_matrix``).
+    fov_y : float
+        Full vertical field of view, radians (from the vertical aperture and focal length).
+    aspect : float
+        Horizontal / vertical aperture.
+    near, far : float
+        Clipping range, scene units.
+    """
+
+    path: str
+    to_world: np.ndarray
+    fov_y: float
+    aspect: float
+    near: float
+    far: float
+
+
+@dataclasses.dataclass
+class Scene:
+    """Everything sgbake reads from a scene file.
+
+    Attributes
+    ----------
+    path : Path
+        The scene file (absolute).
+    dome : Dome or None
+    meshes : list of SceneMesh
+    materials : dict of str to Material
+        Every Material bound to a mesh, by prim path.
+    camera : CameraInfo or None
+    up_axis : str
+    meters_per_unit : float
+    """
+
+    path: Path
+    dome: Dome | None
+    meshes: list
+    materials: dict
+    camera: CameraInfo | None
+    up_axis: str = "Y"
+    meters_per_unit: float = 1.0
+
+
+def open_stage(path):
+    """Open a USD stage; :class:`InputError` naming the file when it is missing or unreadable."""
+    from pxr import Tf, Usd
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError("file not found", path)
+    try:
+        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+    except Tf.ErrorException as exc:
+        message = " ".join(str(exc).split())
+        raise InputError(f"cannot open USD stage: {message[-200:]}", path) from None
+    if stage is None:
+        raise InputError("cannot open USD stage", path)
+    return stage
+
+
+def _matrix(prim) -> np.ndarray:
+    from pxr import Usd, UsdGeom
+
+    m = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
+    return np.array(m, dtype=np.float64).T
+
+
+def _rotation_y(to_world: np.ndarray, where: str) -> float:
+    """Rotation about +Y (degrees) of a transform; :class:`InputError` for other rotations.
+
+    sgbake bakes dome lighting for a dome that only turns about the up axis: a tilted dome would
+    need the lobes rotated in 3D, which the lighting stage does not take (DESIGN.md, conventions).
+    """
+    lin = to_world[:3, :3]
+    scale = np.linalg.norm(lin, axis=0)
+    if np.any(scale <= 0):
+        raise InputError("DomeLight transform is singular", where)
+    rot = lin / scale
+    # A pure rotation about Y leaves +Y fixed; 1e-6 is float32 rounding of authored matrices.
+    if np.linalg.norm(rot[:, 1] - np.array([0.0, 1.0, 0.0])) > 1e-5:
+        raise InputError("DomeLight is rotated about an axis other than +Y; sgbake supports only "
+                         "rotations about the up axis", where)
+    return math.degrees(math.atan2(rot[0, 2], rot[0, 0]))
+
+
+def _dome(stage, scene_path: Path):
+    from pxr import Usd, UsdLux
+
+    domes = [p for p in stage.Traverse() if p.IsA(UsdLux.DomeLight)]
+    if not domes:
+        return None
+    if len(domes) > 1:
+        names = ", ".join(str(p.GetPath()) for p in domes)
+        raise InputError(f"the scene has {len(domes)} DomeLights ({names}); sgbake bakes one", scene_path)
+    prim = domes[0]
+    light = UsdLux.DomeLight(prim)
+    tex_attr = light.GetTextureFileAttr()
+    texture = None
+    value = tex_attr.Get()
+    if value is not None and value.path:
+        resolved = value.resolvedPath
+        if not resolved:
+            # Unresolved: anchor to the layer that authored the value, then report a missing file.
+            spec_layer = _authoring_layer(tex_attr)
+            base = Path(spec_layer.realPath).parent if spec_layer and spec_layer.realPath else scene_path.parent
+            candidate = (base / value.path).resolve()
+            raise InputError(f"DomeLight texture {value.path!r} not found (looked for {candidate})",
+                             scene_path)
+        texture = Path(resolved).resolve()
+    to_world = _matrix(prim)
+    where = f"{scene_path}:{prim.GetPath()}"
+    return Dome(
+        path=str(prim.GetPath()), texture=texture, to_world=to_world,
+        rotation_y=_rotation_y(to_world, where),
+        intensity=float(light.GetIntensityAttr().Get()), exposure=float(light.GetExposureAttr().Get()),
+        color=np.array(light.GetColorAttr().Get(), np.float64),
+        texture_format=str(light.GetTextureFormatAttr().Get()),
+    )
+
+
+def _authoring_layer(attr):
+    stack = attr.GetPropertyStack()
+    return stack[0].layer if stack else None
+
+
+def _input(shader, name, default):
+    inp = shader.GetInput(name)
+    if not inp:
+        return default
+    # Follow a connection to an upstream value (e.g. a NodeGraph interface input).
+    source = inp.GetValueProducingAttributes()
+    value = source[0].Get() if source else None
+    if value is None:
+        return default
+    return value
+
+
+def _material(prim) -> Material:
+    from pxr import UsdShade
+
+    mat = UsdShade.Material(prim)
+    out = Material(path=str(prim.GetPath()))
+    surface = mat.ComputeSurfaceSource()[0]
+    if not surface or surface.GetIdAttr().Get() != "UsdPreviewSurface":
+        return out  # not a preview surface: read with the spec's fallbacks
+    out.diffuse_color = np.array(_input(surface, "diffuseColor", (0.18, 0.18, 0.18)), np.float64)
+    out.specular_color = np.array(_input(surface, "specularColor", (0.0, 0.0, 0.0)), np.float64)
+    out.metallic = float(_input(surface, "metallic", 0.0))
+    out.roughness = float(_input(surface, "roughness", 0.5))
+    out.ior = float(_input(surface, "ior", 1.5))
+    out.opacity = float(_input(surface, "opacity", 1.0))
+    out.clearcoat = float(_input(surface, "clearcoat", 0.0))
+    out.clearcoat_roughness = float(_input(surface, "clearcoatRoughness", 0.01))
+    out.use_specular_workflow = bool(_input(surface, "useSpecularWorkflow", 0))
+    return out
+
+
+def _camera(stage, explicit=None):
+    from pxr import Usd, UsdGeom
+
+    if explicit:
+        prim = stage.GetPrimAtPath(str(explicit))
+        if not prim or not prim.IsA(UsdGeom.Camera):
+            raise InputError(f"{explicit} is not a UsdGeom.Camera", stage.GetRootLayer().identifier)
+    else:
+        cams = [p for p in stage.Traverse() if p.IsA(UsdGeom.Camera)]
+        if not cams:
+            return None
+        prim = cams[0]
+    cam = UsdGeom.Camera(prim).GetCamera(Usd.TimeCode.Default())
+    vfov = 2.0 * math.atan(0.5 * cam.verticalAperture / cam.focalLength)
+    clip = cam.clippingRange
+    return CameraInfo(path=str(prim.GetPath()), to_world=_matrix(prim), fov_y=vfov,
+                      aspect=float(cam.horizontalAperture / cam.verticalAperture),
+                      near=float(clip.min), far=float(clip.max))
+
+
+def read_scene(path, *, meshes: bool = True, camera: str | None = None) -> Scene:
+    """Read a USD scene.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.usd``/``.usda``/``.usdc`` file (a baked layer works too: it sublayers its input).
+    meshes : bool
+        Load mesh geometry (``False`` skips it, for callers that need only the light and materials).
+    camera : str, optional
+        Prim path of the camera to use; by default the first camera found.
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, more than one DomeLight, a missing dome texture, a tilted dome,
+        a mesh with bad geometry (see :func:`sgbake.io.meshes.mesh_from_usd`).
+    """
+    from pxr import UsdGeom, UsdShade
+
+    from sgbake.io.meshes import mesh_from_usd
+
+    path = Path(path).resolve()
+    stage = open_stage(path)
+    dome = _dome(stage, path)
+    scene_meshes = []
+    materials = {}
+    for prim in stage.Traverse():
+        if not prim.IsA(UsdGeom.Mesh):
+            continue
+        if UsdGeom.Imageable(prim).ComputeVisibility() == UsdGeom.Tokens.invisible:
+            continue
+        bound = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
+        mat_path = str(bound.GetPath()) if bound else None
+        if bound and mat_path not in materials:
+            materials[mat_path] = _material(bound.GetPrim())
+        mesh = mesh_from_usd(prim) if meshes else None
+        scene_meshes.append(SceneMesh(str(prim.GetPath()), mesh, mat_path))
+    return Scene(path=path, dome=dome, meshes=scene_meshes, materials=materials,
+                 camera=_camera(stage, camera), up_axis=str(UsdGeom.GetStageUpAxis(stage)),
+                 meters_per_unit=float(UsdGeom.GetStageMetersPerUnit(stage)))

@@ -1,0 +1,374 @@
+"""``sgbake validate``: USD's own validators plus the checks of the sgbake asset contract.
+
+Each problem has a ``code`` (one per kind of corruption, listed in :data:`CHECKS`), the prim or
+file it concerns and a one-line message. The checks:
+
+* ``usd``: every ``pxr.UsdValidation`` validator on the composed stage (errors only);
+* ``layer``: the file is a readable baked layer with ``customLayerData["sgbake"]`` of this format;
+* ``schema``: the DomeLight, every bound Material and every Mesh has its sgbake API applied;
+* ``format-version``: ``sgbake:formatVersion`` on each prim is the one this sgbake reads;
+* ``token``: tokens hold allowed values;
+* ``array-length``: lobe arrays agree in length and are not empty; level counts agree;
+* ``non-finite``: no NaN/Inf in any sgbake array;
+* ``unit-axis``: lobe axes are unit vectors (within 1e-3: float32 storage is 1e-7, anything
+  further was edited or corrupted);
+* ``sharpness``: lobe and level sharpness positive, levels increasing;
+* ``amplitude``: amplitudes non-negative;
+* ``asset-missing``: referenced files exist;
+* ``asset-unreadable``: referenced files open and decode (not truncated);
+* ``asset-header``: an asset's header matches USD: format version, content, sizes, level sharpness,
+  lobe counts, sample counts;
+* ``asset-values``: an asset's pixels are finite;
+* ``domain``: visibility domain, file and sample count agree with each other and with the mesh;
+* ``stale``: ``sgbake:inputHash`` no longer matches the hash of the current inputs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+import sgbake.usd  # noqa: F401  (schemas)
+from sgbake import FORMAT_VERSION
+from sgbake.errors import SgbakeError
+from sgbake.usd._spec import SCHEMAS
+
+CHECKS = ("usd", "layer", "schema", "format-version", "token", "array-length", "non-finite", "unit-axis",
+          "sharpness", "amplitude", "asset-missing", "asset-unreadable", "asset-header", "asset-values",
+          "domain", "stale")
+
+#: Tolerance on |axis| - 1: float32 storage rounds a unit vector's length by about 1e-7; anything
+#: beyond 1e-3 is an edit or a corruption, not rounding.
+UNIT_TOLERANCE = 1e-3
+
+#: sgbake.brdf model names whose USD token is spelled differently (tokens are camelCase).
+_MODEL_TOKENS = {"blinn-phong": "blinnPhong"}
+
+
+@dataclasses.dataclass
+class Problem:
+    code: str
+    where: str
+    message: str
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def __str__(self) -> str:
+        return f"{self.code}: {self.where}: {self.message}"
+
+
+@dataclasses.dataclass
+class Report:
+    path: str
+    problems: list
+    checked: dict
+
+    @property
+    def valid(self) -> bool:
+        return not self.problems
+
+    def to_json(self) -> dict:
+        return {"path": self.path, "valid": self.valid, "problems": [p.to_json() for p in self.problems],
+                "checked": self.checked}
+
+    def to_text(self) -> str:
+        if self.valid:
+            return f"{self.path}: valid ({', '.join(f'{k} {v}' for k, v in self.checked.items())})"
+        lines = [f"{self.path}: {len(self.problems)} problem(s)"]
+        lines += [f"  {p}" for p in self.problems]
+        return "\n".join(lines)
+
+    def to_junit(self) -> str:
+        """JUnit XML: one test case per check kind, a failure per problem of that kind."""
+        cases = []
+        for code in CHECKS:
+            found = [p for p in self.problems if p.code == code]
+            body = "".join(f"<failure message={quoteattr(p.where + ': ' + p.message)} type={quoteattr(code)}/>"
+                           for p in found)
+            cases.append(f'  <testcase classname="sgbake.validate" name={quoteattr(code)}>{body}</testcase>')
+        return ('<?xml version="1.0" encoding="UTF-8"?>\n'
+                f'<testsuite name={quoteattr("sgbake validate " + self.path)} tests="{len(CHECKS)}" '
+                f'failures="{len({p.code for p in self.problems})}" errors="0">\n' + "\n".join(cases) +
+                "\n</testsuite>\n")
+
+
+def _usd_problems(stage):
+    from pxr import UsdValidation
+
+    registry = UsdValidation.ValidationRegistry()
+    context = UsdValidation.ValidationContext(registry.GetOrLoadAllValidators())
+    out = []
+    for error in context.Validate(stage):
+        if error.GetType() != UsdValidation.ValidationErrorType.Error:
+            continue
+        sites = [str(s.GetPrim().GetPath()) for s in error.GetSites() if s.GetPrim()]
+        where = sites[0] if sites else str(stage.GetRootLayer().identifier)
+        out.append(Problem("usd", where, f"{error.GetName()}: {' '.join(error.GetMessage().split())[:300]}"))
+    return out
+
+
+def _get(prim, name):
+    attr = prim.GetAttribute(name)
+    return attr.Get() if attr and attr.HasAuthoredValue() else None
+
+
+def _array(value, width=None):
+    if value is None:
+        return np.zeros((0,) if width is None else (0, width))
+    arr = np.asarray(value, np.float64)
+    return arr.reshape(-1, width) if width else arr.reshape(-1)
+
+
+def _asset(prim, name, problems, where):
+    """Resolved path of an asset attribute (None when empty); reports a missing file."""
+    attr = prim.GetAttribute(name)
+    value = attr.Get() if attr else None
+    if value is None or not value.path:
+        return None
+    if not value.resolvedPath or not Path(value.resolvedPath).is_file():
+        problems.append(Problem("asset-missing", where, f"{name} {value.path!r} does not exist"))
+        return None
+    return Path(value.resolvedPath)
+
+
+def _read_asset(path, problems, where, *, pixels=True):
+    """Header (and pixels) of an EXR; reports unreadable files, non-finite pixels, format version."""
+    from sgbake.io.images import read_attributes, read_image
+
+    try:
+        header = read_attributes(path)
+        data = read_image(path)[0] if pixels else None
+    except SgbakeError as exc:
+        problems.append(Problem("asset-unreadable", str(path), exc.message))
+        return None, None
+    version = header.get("sgbake:formatVersion")
+    if version != FORMAT_VERSION:
+        problems.append(Problem("asset-header", str(path), f"sgbake:formatVersion is {version!r}, "
+                                                           f"expected {FORMAT_VERSION} ({where})"))
+    if data is not None and not np.all(np.isfinite(data)):
+        bad = int((~np.isfinite(data)).sum())
+        problems.append(Problem("asset-values", str(path), f"{bad} pixel value(s) are NaN or infinite"))
+    return header, data
+
+
+def _common(prim, schema, problems, counts):
+    where = str(prim.GetPath())
+    if not prim.HasAPI(schema):
+        problems.append(Problem("schema", where, f"{schema} is not applied"))
+    version = _get(prim, "sgbake:formatVersion")
+    if version != FORMAT_VERSION:
+        problems.append(Problem("format-version", where, f"sgbake:formatVersion is {version!r}, "
+                                                         f"expected {FORMAT_VERSION}"))
+    for name, (type_name, _, _, allowed, _) in SCHEMAS[schema][1].items():
+        if allowed:
+            value = _get(prim, name)
+            if value is not None and value not in allowed:
+                problems.append(Problem("token", where, f"{name} is {value!r}, expected one of {', '.join(allowed)}"))
+    counts[schema] = counts.get(schema, 0) + 1
+
+
+def _check_dome(prim, problems):
+    where = str(prim.GetPath())
+    axis = _array(_get(prim, "sgbake:lobes:axis"), 3)
+    sharp = _array(_get(prim, "sgbake:lobes:sharpness"))
+    amp = _array(_get(prim, "sgbake:lobes:amplitude"), 3)
+    if not (len(axis) == len(sharp) == len(amp)) or len(axis) == 0:
+        problems.append(Problem("array-length", where, f"lobe arrays have lengths axis {len(axis)}, sharpness "
+                                                       f"{len(sharp)}, amplitude {len(amp)} (equal and > 0 expected)"))
+    for name, arr in (("axis", axis), ("sharpness", sharp), ("amplitude", amp)):
+        if not np.all(np.isfinite(arr)):
+            problems.append(Problem("non-finite", where, f"sgbake:lobes:{name} has NaN or infinite values"))
+    finite_axis = axis[np.all(np.isfinite(axis), axis=1)] if axis.size else axis
+    if finite_axis.size:
+        dev = np.abs(np.linalg.norm(finite_axis, axis=1) - 1.0)
+        if dev.max() > UNIT_TOLERANCE:
+            problems.append(Problem("unit-axis", where, f"{int((dev > UNIT_TOLERANCE).sum())} lobe axis/axes are not "
+                                                        f"unit length (worst |axis| - 1 = {dev.max():.3g})"))
+    if np.any(sharp[np.isfinite(sharp)] <= 0):
+        problems.append(Problem("sharpness", where, "sgbake:lobes:sharpness has values <= 0"))
+    if np.any(amp[np.isfinite(amp)] < 0):
+        problems.append(Problem("amplitude", where, "sgbake:lobes:amplitude has negative values"))
+
+    levels = _array(_get(prim, "sgbake:prefiltered:sharpness"))
+    if not np.all(np.isfinite(levels)):
+        problems.append(Problem("non-finite", where, "sgbake:prefiltered:sharpness has NaN or infinite values"))
+    elif levels.size and (np.any(levels <= 0) or np.any(np.diff(levels) >= 0)):
+        problems.append(Problem("sharpness", where, "sgbake:prefiltered:sharpness must be positive and decreasing "
+                                                    "(level 0 sharpest)"))
+    attr = prim.GetAttribute("sgbake:prefiltered:file")
+    authored = bool(attr and attr.Get() and attr.Get().path)
+    if levels.size and not authored:
+        problems.append(Problem("asset-missing", where, "prefiltered levels are listed but sgbake:prefiltered:file is empty"))
+    path = _asset(prim, "sgbake:prefiltered:file", problems, where)
+    if path is None:
+        return
+    header, _ = _read_asset(path, problems, where)
+    if header is None:
+        return
+    if header.get("sgbake:content") != "prefiltered-radiance":
+        problems.append(Problem("asset-header", str(path), f"sgbake:content is {header.get('sgbake:content')!r}, "
+                                                           f"expected 'prefiltered-radiance'"))
+    stored = header.get("sgbake:levelSharpness")
+    if stored is None or len(stored) != levels.size or not np.allclose(np.asarray(stored, np.float64), levels, rtol=1e-5):
+        problems.append(Problem("asset-header", str(path), f"level sharpness in the header ({stored}) does not "
+                                                           f"match sgbake:prefiltered:sharpness ({levels.tolist()})"))
+    base = _get(prim, "sgbake:prefiltered:baseSize")
+    sizes = header.get("sgbake:levelSizes")
+    stored_base = sizes[0] if isinstance(sizes, list) and sizes else None
+    if base is not None and stored_base is not None and int(stored_base) != int(base):
+        problems.append(Problem("asset-header", str(path), f"base size in the file is {stored_base}, USD says {base}"))
+
+
+def _check_material(prim, problems):
+    where = str(prim.GetPath())
+    model = _get(prim, "sgbake:brdf:model") or "diffuse"
+    path = _asset(prim, "sgbake:brdf:file", problems, where)
+    lobes = _get(prim, "sgbake:brdf:lobes")
+    if model == "diffuse":
+        return
+    attr = prim.GetAttribute("sgbake:brdf:file")
+    if path is None and not (attr and attr.Get() and attr.Get().path):
+        problems.append(Problem("asset-missing", where, f"model {model} needs sgbake:brdf:file, which is empty"))
+        return
+    if path is None:
+        return
+    header, _ = _read_asset(path, problems, where)
+    if header is None:
+        return
+    if header.get("sgbake:content") != "brdf-lut":
+        problems.append(Problem("asset-header", str(path), f"sgbake:content is {header.get('sgbake:content')!r}, "
+                                                           f"expected 'brdf-lut'"))
+    stored_model = _MODEL_TOKENS.get(header.get("sgbake:model"), header.get("sgbake:model"))
+    if stored_model != model:
+        problems.append(Problem("asset-header", str(path), f"the table is for {stored_model!r}, USD says {model!r}"))
+    if lobes is None or header.get("sgbake:lobes") != lobes:
+        problems.append(Problem("asset-header", str(path), f"the table has {header.get('sgbake:lobes')} lobes, "
+                                                           f"USD says {lobes}"))
+
+
+def _check_mesh(prim, problems):
+    from pxr import UsdGeom
+
+    where = str(prim.GetPath())
+    domain = _get(prim, "sgbake:visibility:domain") or "none"
+    path = _asset(prim, "sgbake:visibility:file", problems, where)
+    attr = prim.GetAttribute("sgbake:visibility:file")
+    authored = bool(attr and attr.Get() and attr.Get().path)
+    if domain == "none":
+        if authored:
+            problems.append(Problem("domain", where, "domain none, but sgbake:visibility:file is set"))
+        return
+    if not authored:
+        problems.append(Problem("domain", where, f"domain {domain} needs sgbake:visibility:file, which is empty"))
+        return
+    _asset(prim, "sgbake:visibility:samplesFile", problems, where)
+    samples = _get(prim, "sgbake:visibility:samples")
+    resolution = _get(prim, "sgbake:visibility:resolution")
+    if domain == "vertex":
+        points = UsdGeom.Mesh(prim).GetPointsAttr().Get()
+        n = 0 if points is None else len(points)
+        if samples != n:
+            problems.append(Problem("domain", where, f"vertex domain with {samples} samples, but the mesh has {n} points"))
+    if path is None:
+        return
+    header, _ = _read_asset(path, problems, where)
+    if header is None:
+        return
+    if header.get("sgbake:domain") != domain:
+        problems.append(Problem("asset-header", str(path), f"the file holds domain {header.get('sgbake:domain')!r}, "
+                                                           f"USD says {domain!r}"))
+    if header.get("sgbake:sampleCount") != samples:
+        problems.append(Problem("asset-header", str(path), f"the file has {header.get('sgbake:sampleCount')} samples, "
+                                                           f"USD says {samples}"))
+    if header.get("sgbake:storedResolution") != resolution:
+        problems.append(Problem("asset-header", str(path), f"the file's tiles are {header.get('sgbake:storedResolution')} "
+                                                           f"wide, USD says {resolution}"))
+
+
+def _stale(layer_path, data, stage, problems):
+    """Recompute every stage key from the current inputs; report prims whose hash differs."""
+    from sgbake.scene.bake import diffuse_material_key, dome_input_hash
+    from sgbake.scene.plan import BakeOptions, brdf_model_of, make_plan
+    from sgbake.scene.read import read_scene
+
+    try:
+        fields = {f.name for f in dataclasses.fields(BakeOptions)}
+        stored = json.loads(data.get("options", "{}"))
+        options = BakeOptions(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in stored.items() if k in fields})
+        scene = read_scene(layer_path)
+        plan = make_plan(scene, options, cache=None, occlusion=lambda meshes, index: True)
+    except SgbakeError as exc:
+        problems.append(Problem("stale", str(layer_path), f"cannot recompute the input hashes: {exc}"))
+        return
+    expected = {scene.dome.path: dome_input_hash(plan)}
+    for path, material in scene.materials.items():
+        model = brdf_model_of(material)
+        expected[path] = diffuse_material_key() if model == "diffuse" else plan.by_name(f"brdf:{model}").key
+    for item in scene.meshes:
+        stage_ = plan.by_name(f"visibility:{item.path}")
+        if stage_.key:
+            expected[item.path] = stage_.key
+    for prim_path, key in expected.items():
+        prim = stage.GetPrimAtPath(prim_path)
+        have = _get(prim, "sgbake:inputHash") if prim else None
+        if have != key:
+            problems.append(Problem("stale", prim_path, f"baked from other inputs (hash {str(have)[:12]}, inputs "
+                                                        f"now hash to {key[:12]}): rebake"))
+
+
+def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
+    """Validate a baked layer; returns a :class:`Report` (``.valid``, ``.problems``)."""
+    from pxr import Tf, Usd, UsdGeom, UsdLux, UsdShade
+
+    from sgbake.usd.layer import read_layer_data
+
+    path = Path(path)
+    problems: list = []
+    counts: dict = {}
+    if not path.is_file():
+        return Report(str(path), [Problem("layer", str(path), "file not found")], counts)
+    try:
+        stage = Usd.Stage.Open(str(path))
+    except Tf.ErrorException as exc:
+        return Report(str(path), [Problem("layer", str(path), f"cannot open: {' '.join(str(exc).split())[-200:]}")], counts)
+    if stage is None:
+        return Report(str(path), [Problem("layer", str(path), "cannot open as a USD stage")], counts)
+    data = read_layer_data(path)
+    if not data:
+        problems.append(Problem("layer", str(path), "no customLayerData['sgbake']: not a baked layer"))
+    elif data.get("formatVersion") != FORMAT_VERSION:
+        problems.append(Problem("layer", str(path), f"layer format version {data.get('formatVersion')!r}, "
+                                                    f"expected {FORMAT_VERSION}"))
+    if usd:
+        problems += _usd_problems(stage)
+
+    domes = [p for p in stage.Traverse() if p.IsA(UsdLux.DomeLight)]
+    if len(domes) != 1:
+        problems.append(Problem("schema", str(path), f"expected one DomeLight, found {len(domes)}"))
+    for prim in domes:
+        _common(prim, "SgbakeEnvironmentAPI", problems, counts)
+        _check_dome(prim, problems)
+    materials = {}
+    for prim in stage.Traverse():
+        if prim.IsA(UsdGeom.Mesh):
+            _common(prim, "SgbakeVisibilityAPI", problems, counts)
+            _check_mesh(prim, problems)
+            bound = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
+            if bound:
+                materials[str(bound.GetPath())] = bound.GetPrim()
+    for prim in materials.values():
+        _common(prim, "SgbakeBrdfAPI", problems, counts)
+        _check_material(prim, problems)
+    if stale and data:
+        _stale(path, data, stage, problems)
+    # A file shared by several prims (one BRDF table) is reported once.
+    unique = list(dict.fromkeys((p.code, p.where, p.message) for p in problems))
+    problems = [Problem(*key) for key in unique]
+    checked = {"lights": counts.get("SgbakeEnvironmentAPI", 0), "materials": counts.get("SgbakeBrdfAPI", 0),
+               "meshes": counts.get("SgbakeVisibilityAPI", 0)}
+    return Report(str(path), problems, checked)
