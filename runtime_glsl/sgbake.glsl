@@ -7,5 +7,9 @@
 
 #include "sgbake/sg.glsl"
 #include "sgbake/sphere.glsl"
+#include "sgbake/brdf.glsl"
+#include "sgbake/lighting.glsl"
+#include "sgbake/visibility.glsl"
+#include "sgbake/shade.glsl"
 
 #endif // SGBAKE_GLSL

@@ -1,0 +1,220 @@
+"""The runtime judged against the reference: relative RMSE per scene and material, and frame time.
+
+For each scene (an environment and an unoccluded sphere: the GL preview does not yet apply SSDF
+visibility, see docs/runtime.md) and each material (diffuse; glossy GGX at roughness 0.2 and 0.5),
+the GL render of ``shade.glsl`` is compared with the Monte Carlo reference (``--spp`` samples, Latin
+hypercube stratified, MIS), with the seed's cosine SG and with Tokuyoshi 2024's irradiance.
+
+Scenes: ``analytic`` (an environment made of known SG lobes, so the lighting fit is exact and only
+the shading approximations show) and, in ``full`` mode, maps from ``../shared/data/envmaps``
+(lobes fitted by ``sgbake.lighting.fit.fit_mixture``, 32 lobes, so the fit error is included).
+
+Frame time: ``shade.glsl`` and a split-sum prefiltered-IBL baseline (Karis 2013, "Real shading in
+Unreal Engine 4", with the analytic environment-BRDF fit of Karis 2014, "Physically based shading on
+mobile"; diffuse from the prefiltered level nearest the cosine lobe's sharpness) drawn by the same
+loop in the same run on Mesa llvmpipe, best of several frames. Timings are taken on a shared
+2-core machine under load from other work: compare the two shaders within one run.
+
+``python -m benchmarks.render [--full]`` prints a table; :func:`run` returns the dict.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "render"))
+
+BASELINE_FRAG = """
+uniform vec3 sgEyePosition;
+uniform vec3 sgDiffuseColor;
+uniform vec3 sgSpecularColor;
+uniform float sgMetallic;
+uniform float sgRoughness;
+uniform float sgIor;
+uniform int sgUseSpecularWorkflow;
+in vec3 vWorldPosition;
+in vec3 vWorldNormal;
+layout(location = 0) out vec4 fragColor;
+// Karis 2014, "Physically based shading on mobile": analytic fit of the split-sum BRDF term.
+vec2 envBrdfApprox(float roughness, float nv) {
+    const vec4 c0 = vec4(-1.0, -0.0275, -0.572, 0.022);
+    const vec4 c1 = vec4(1.0, 0.0425, 1.04, -0.04);
+    vec4 r = roughness * c0 + c1;
+    float a004 = min(r.x * r.x, exp2(-9.28 * nv)) * r.x + r.y;
+    return vec2(-1.04, 1.04) * a004 + r.zw;
+}
+void main() {
+    vec3 n = normalize(vWorldNormal);
+    vec3 v = normalize(sgEyePosition - vWorldPosition);
+    if (dot(n, v) < 0.0) n = -n;
+    float nv = max(dot(n, v), 1e-4);
+    SgMaterial m = sgMaterialFromPreviewSurface(sgDiffuseColor, sgSpecularColor, sgMetallic,
+                                                sgRoughness, sgIor, sgUseSpecularWorkflow != 0);
+    // Irradiance: prefiltered radiance at the cosine lobe's sharpness (2.133), times its integral.
+    vec3 diffuse = m.kd / SGBAKE_PI * sgIntegral(2.133, vec3(1.170)) * sgPrefiltered(n, 2.133);
+    float a = max(m.roughness, 0.05); a = a * a;
+    vec3 r = reflect(-v, n);
+    vec2 ab = envBrdfApprox(m.roughness, nv);
+    // NDF as an SG of sharpness 2/alpha^2 warped by 1/(4 n.v) (Wang et al. 2009).
+    vec3 specular = sgPrefiltered(r, 2.0 / (a * a) / (4.0 * nv)) * (m.f0 * ab.x + ab.y);
+    fragColor = vec4((diffuse + specular) * sgLightScale.rgb, 1.0);
+}
+"""
+
+MATERIALS = {
+    "diffuse": dict(kd=(0.8, 0.8, 0.8), f0=(0.0, 0.0, 0.0), roughness=0.5),
+    "glossy-0.2": dict(kd=(0.05, 0.05, 0.05), f0=(0.9, 0.8, 0.7), roughness=0.2),
+    "glossy-0.5": dict(kd=(0.05, 0.05, 0.05), f0=(0.9, 0.8, 0.7), roughness=0.5),
+}
+
+
+def _scenes(mode):
+    import test_gl as T
+
+    from sgbake.render.inputs import Lighting, prefiltered_from_latlong
+
+    px = T._env_pixels()
+    yield "analytic", px, Lighting(T.LOBE_AXIS, T.LOBE_SHARPNESS, T.LOBE_AMPLITUDE,
+                                   prefiltered_from_latlong(px, base_size=64, levels=7))
+
+
+def _shared_scenes():
+    from sgbake.lighting.environment import load_environment, resample_latlong
+    from sgbake.lighting.fit import fit_mixture
+    from sgbake.render.inputs import Lighting, prefiltered_from_latlong
+
+    root = Path(__file__).resolve().parents[2] / "shared" / "data" / "envmaps"
+    for name in ("studio_small_03_1k.hdr", "venice_sunset_1k.hdr", "rooitou_park_1k.hdr"):
+        path = root / name
+        if not path.exists():
+            continue
+        env, _ = load_environment(path)
+        px = np.asarray(resample_latlong(np.asarray(env, np.float64), 128), np.float64)
+        fit = fit_mixture(px, lobes=32)
+        yield path.stem, px, Lighting(fit.axis, fit.sharpness, fit.amplitude,
+                                      prefiltered_from_latlong(px, base_size=128, levels=8))
+
+
+def run(mode: str = "quick") -> dict:
+    from render_helpers import scene_of, uv_sphere
+
+    from sgbake.glsl.bundle import bundle
+    from sgbake.render.camera import Camera
+    from sgbake.render.gl import GLRenderer
+    from sgbake.render.inputs import brdf_lut
+    from sgbake.render.metrics import relative_rmse
+    from sgbake.render.reference import Environment, Materials, render_reference
+
+    size = 64 if mode == "quick" else 96
+    spp = 128 if mode == "quick" else 256
+    v, n, f = uv_sphere(rings=32, segments=64)
+    cam = Camera.look_at((0, 0.5, 3.5), (0, 0, 0), fov_y_degrees=40)
+    renderers = {k: GLRenderer(k) for k in ("cosine", "tokuyoshi")}
+    lut = brdf_lut(resolution=(16, 20))
+    scenes = list(_scenes("quick"))
+    if mode == "full":
+        scenes += list(_shared_scenes())
+    rows = []
+    for scene_name, px, light in scenes:
+        env = Environment.from_latlong(px)
+        for mat_name, m in MATERIALS.items():
+            mats = Materials.single(kd=m["kd"], f0=m["f0"], roughness=m["roughness"])
+            t0 = time.perf_counter()
+            ref = render_reference(scene_of((v, n, f, 0), materials=mats), env, cam, size, size, spp=spp, seed=3)
+            ref_s = time.perf_counter() - t0
+            ref2 = render_reference(scene_of((v, n, f, 0), materials=mats), env, cam, size, size, spp=spp, seed=4)
+            noise = relative_rmse(ref2, ref) / np.sqrt(2.0)
+            row = {"scene": scene_name, "material": mat_name, "reference_noise": noise, "reference_seconds": ref_s}
+            for irr, r in renderers.items():
+                img, _ = r.render([(v, n, f, 0)], [dict(diffuseColor=m["kd"], specularColor=m["f0"],
+                                                       roughness=m["roughness"], useSpecularWorkflow=1)],
+                                  light, lut if max(m["f0"]) > 0 else None, cam, size, size)
+                row[f"rel_rmse_{irr}"] = relative_rmse(img, ref)
+            rows.append(row)
+    rows += _occluded_rows(scenes[0][1], scenes[0][2], size, spp, renderers)
+    # frame time, same run, same loop
+    frame = 128 if mode == "quick" else 512
+    big = uv_sphere(rings=64, segments=128)
+    _, light = scenes[0][1], scenes[0][2]
+    base_src = bundle("sgbake/shade.glsl", "450") + BASELINE_FRAG
+    base = GLRenderer(fragment_source=base_src)
+    timing = {}
+    for name, r in (("sgShade", renderers["tokuyoshi"]), ("split-sum baseline", base)):
+        best = float("inf")
+        for _ in range(3):
+            _, s = r.render([(*big, 0)], [dict(diffuseColor=(0.1,) * 3, specularColor=(0.9,) * 3, roughness=0.3,
+                                              useSpecularWorkflow=1)], light, lut, cam,
+                            frame, frame, timing_frames=3)
+            best = min(best, s)
+        timing[name] = best
+    k, j = len(light.sharpness), lut.lobe_count
+    # Per pixel: K irradiance lobes + J BRDF lobes. Fetches: per BRDF lobe 4 LUT texels
+    # (brdf.glsl's bilinear texelFetch) + 2 prefiltered levels; with a vertex SSDF every lobe
+    # (K + J) adds 3 vertices x 4 tile texels. The baseline: 2 levels each for diffuse, specular.
+    cost = {"sgShade": {"sg_lobes": k + j, "texture_fetches": j * (4 + 2),
+                        "texture_fetches_with_vertex_ssdf": j * (4 + 2) + (k + j) * 12},
+            "split-sum baseline": {"sg_lobes": 0, "texture_fetches": 4}}
+    for r in list(renderers.values()) + [base]:
+        r.release()
+    return {"mode": mode, "size": size, "spp": spp, "rows": rows, "frame_size": frame,
+            "frame_seconds": timing, "cost_per_pixel": cost}
+
+
+def _occluded_rows(px, light, size, spp, renderers):
+    """Sphere on a floor (contact shadow), diffuse: runtime with and without the vertex SSDF."""
+    import tempfile
+
+    import test_gl as T
+    from render_helpers import grid_quad, scene_of, uv_sphere
+
+    from sgbake.render.camera import Camera
+    from sgbake.render.metrics import relative_rmse
+    from sgbake.render.reference import Environment, Materials, render_reference
+
+    sv, sn, sf = uv_sphere(centre=(0, 0.6, 0), radius=0.6, rings=24, segments=48)
+    fv, fn, ff = grid_quad(size=4.0, cells=24)
+    meshes = [(sv, sn, sf, 0), (fv, fn, ff, 1)]
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        vis = T._bake_vertex_ssdf(Path(tmp), meshes)
+        bake_s = time.perf_counter() - t0
+    mats_gl = [dict(diffuseColor=(0.7, 0.6, 0.5), useSpecularWorkflow=1), dict(diffuseColor=(0.5, 0.5, 0.5), useSpecularWorkflow=1)]
+    mats = Materials([[0.7, 0.6, 0.5], [0.5, 0.5, 0.5]], [[0, 0, 0], [0, 0, 0]], [0.5, 0.5])
+    cam = Camera.look_at((0.0, 1.8, 3.4), (0, 0.4, 0), fov_y_degrees=40)
+    env = Environment.from_latlong(px)
+    ref = render_reference(scene_of(*meshes, materials=mats), env, cam, size, size, spp=spp, seed=2)
+    ref2 = render_reference(scene_of(*meshes, materials=mats), env, cam, size, size, spp=spp, seed=5)
+    row = {"scene": "analytic sphere+floor", "material": "diffuse", "reference_noise": relative_rmse(ref2, ref) / np.sqrt(2),
+           "reference_seconds": float("nan"), "ssdf_bake_seconds": bake_s}
+    for irr, r in renderers.items():
+        img, _ = r.render(meshes, mats_gl, light, None, cam, size, size, visibility=vis)
+        row[f"rel_rmse_{irr}"] = relative_rmse(img, ref)
+        img, _ = r.render(meshes, mats_gl, light, None, cam, size, size)
+        row[f"rel_rmse_{irr}_no_visibility"] = relative_rmse(img, ref)
+    return [row]
+
+
+def main(argv=None):
+    import json
+
+    argv = sys.argv[1:] if argv is None else argv
+    res = run("full" if "--full" in argv else "quick")
+    if "--json" in argv:
+        print(json.dumps(res, default=float))
+    print(f"{'scene':24s} {'material':12s} {'ref noise':>9s} {'cosine SG':>9s} {'Tokuyoshi':>9s}")
+    for r in res["rows"]:
+        extra = (f"  (without SSDF: {r['rel_rmse_cosine_no_visibility']:.4f} / {r['rel_rmse_tokuyoshi_no_visibility']:.4f})"
+                 if "rel_rmse_tokuyoshi_no_visibility" in r else "")
+        print(f"{r['scene']:24s} {r['material']:12s} {r['reference_noise']:9.4f} {r['rel_rmse_cosine']:9.4f} "
+              f"{r['rel_rmse_tokuyoshi']:9.4f}{extra}")
+    for name, s in res["frame_seconds"].items():
+        print(f"{name:20s} {res['frame_size']}x{res['frame_size']}: {1e3 * s:8.2f} ms  {res['cost_per_pixel'][name]}")
+    return res
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,32 @@
+// Minimal vertex shader for sgbake_example.frag: world-space position and normal to the fragment.
+// Bundle it with sgbake.glsl.bundle (or `sgbake glsl`) for your GLSL profile (it has no #version).
+// Attributes: sgPosition (location 0), sgNormal (location 1), world space (apply your model matrix
+// here if the mesh is not pre-transformed).
+// option: SGBAKE_EXAMPLE_SSDF_VERTEX — vertex-domain SSDF visibility. The mesh is drawn
+// de-indexed (three vertices per triangle) with two more attributes: sgSsdfIds (location 2), the
+// SSDF sample indices of the triangle's three corners (the same ivec3 on all three), and
+// sgBarycentric (location 3), (1,0,0), (0,1,0), (0,0,1) at the three corners.
+
+layout(location = 0) in vec3 sgPosition;
+layout(location = 1) in vec3 sgNormal;
+#ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
+layout(location = 2) in ivec3 sgSsdfIds;
+layout(location = 3) in vec3 sgBarycentric;
+flat out ivec3 vSsdfIds;
+out vec3 vBarycentric;
+#endif
+
+uniform mat4 sgViewProjection;   // clip = sgViewProjection * vec4(world, 1)
+
+out vec3 vWorldPosition;
+out vec3 vWorldNormal;
+
+void main() {
+    vWorldPosition = sgPosition;
+    vWorldNormal = sgNormal;
+#ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
+    vSsdfIds = sgSsdfIds;
+    vBarycentric = sgBarycentric;
+#endif
+    gl_Position = sgViewProjection * vec4(sgPosition, 1.0);
+}

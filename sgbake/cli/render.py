@@ -1,0 +1,149 @@
+"""``sgbake render``: preview a baked scene through the GLSL runtime, or render the Monte Carlo
+reference, and compare two renders."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+import numpy as np
+
+from sgbake.cli.options import command_options
+from sgbake.errors import UsageError
+
+
+@click.command()
+@click.argument("baked", type=click.Path())
+@click.option("-o", "--output", required=True, type=click.Path(), help="Image to write (.exr linear RGBA, .png tone mapped).")
+@click.option("--size", default="256x256", show_default=True, help="Image size WxH.")
+@click.option("--camera", "camera_path", default=None, help="Camera prim path (default: the scene's first camera, else a framing camera).")
+@click.option("--reference", is_flag=True, help="Monte Carlo reference of eq. (13) on the CPU instead of the GL preview.")
+@click.option("--spp", default=64, show_default=True, type=int, help="Reference: samples per pixel (two shadow rays each).")
+@click.option("--seed", default=0, show_default=True, type=int, help="Reference: random seed.")
+@click.option("--compare", "compare_path", default=None, type=click.Path(), help="Compare with this EXR (the reference): print metrics and write an error map.")
+@click.option("--error-map", "error_map_path", default=None, type=click.Path(), help="Heat map PNG (default: OUTPUT with -error.png).")
+@click.option("--irradiance", type=click.Choice(["tokuyoshi", "cosine"]), default="tokuyoshi", show_default=True, help="GL preview: diffuse irradiance form.")
+@click.option("--lobes", default=32, show_default=True, type=int, help="GL preview: SG lobes to fit when the layer carries none.")
+@click.option("--exposure", default=0.0, show_default=True, type=float, help="Tone mapping exposure in stops (PNG and metrics on display values).")
+@click.option("--tonemap", "operator", type=click.Choice(["aces", "reinhard", "clamp"]), default="aces", show_default=True)
+@click.option("--overwrite", is_flag=True, help="Replace an existing output.")
+@command_options
+def render(run, baked, output, size, camera_path, reference, spp, seed, compare_path, error_map_path,
+           irradiance, lobes, exposure, operator, overwrite):
+    """Render BAKED (the layer sgbake bake writes, or any sgbake scene) to OUTPUT."""
+    from sgbake.render.camera import parse_size
+    from sgbake.render.tonemap import write_image
+
+    width, height = parse_size(size)
+    out = Path(output)
+    if out.suffix.lower() not in (".exr", ".png"):
+        raise UsageError(f"-o must end in .exr or .png, got {out.name!r}")
+    if out.exists() and not overwrite:
+        raise UsageError(f"{out} exists; pass --overwrite to replace it")
+    if spp < 1:
+        raise UsageError(f"--spp must be at least 1, got {spp}")
+    with run.stage("read"):
+        from sgbake.render.scene_input import load_inputs
+
+        inputs = load_inputs(baked, camera_path)
+    if reference:
+        image = _reference(run, inputs, width, height, spp, seed)
+    else:
+        image = _preview(run, inputs, width, height, irradiance, lobes)
+    with run.stage("write"):
+        write_image(out, image, exposure, operator,
+                    attributes={"sgbake:content": "render", "sgbake:renderer": "reference" if reference else "gl",
+                                "sgbake:spp": spp if reference else 0})
+        run.output(out)
+    run.record(renderer="reference" if reference else "gl", size=[width, height])
+    if compare_path is not None:
+        _compare(run, image, compare_path, out, error_map_path, exposure, operator)
+
+
+def _reference(run, inputs, width, height, spp, seed):
+    from sgbake.render.reference import Environment, Materials, TriangleScene, material_from_preview_surface, render_reference
+
+    with run.stage("reference"):
+        params = [material_from_preview_surface(m) for m in inputs.materials]
+        mats = Materials([p[0] for p in params], [p[1] for p in params], [p[2] for p in params])
+        scene = TriangleScene.from_meshes(inputs.meshes, mats)
+        with run.progress(width * height, "reference") as bar:
+            image = render_reference(scene, Environment.from_latlong(inputs.environment), inputs.camera,
+                                     width, height, spp=spp, seed=seed, progress=bar.update)
+    return image
+
+
+def _preview(run, inputs, width, height, irradiance, lobes):
+    from sgbake.render.gl import GLRenderer
+    from sgbake.render.inputs import Lighting, brdf_lut
+
+    with run.stage("lighting"):
+        # Baked lighting is in texture units (asset contract, "Radiance units"); the usdLux scale
+        # goes to sgLightScale once, for the lobes and the chain alike.
+        scale = np.asarray(inputs.radiance_scale if inputs.radiance_scale is not None else np.ones(3), np.float64)
+        if inputs.lobes is not None:
+            axis, sharp, amp = inputs.lobes
+        else:
+            from sgbake.lighting.fit import fit_mixture
+
+            run.info("the layer carries no sgbake:lobes; fitting them in memory")
+            texture_units = inputs.environment / np.where(scale > 0, scale, 1.0)
+            fit = fit_mixture(texture_units, lobes=lobes)
+            axis, sharp, amp = fit.axis, fit.sharpness, fit.amplitude
+        chain = None
+        if inputs.prefiltered_file:
+            from sgbake.lighting import load_prefiltered
+
+            chain = load_prefiltered(inputs.prefiltered_file)
+            run.record(prefiltered_levels=len(chain.sharpness))
+        light = Lighting(axis, sharp, amp, chain, scale)
+    with run.stage("brdf"):
+        from sgbake.render.reference import material_from_preview_surface
+
+        specular = any(np.max(material_from_preview_surface(m)[1]) > 0 for m in inputs.materials)
+        if specular and light.prefiltered is None:
+            run.info("the layer carries no sgbake:prefiltered:file; shading without the specular term")
+            specular = False
+        lut = None
+        if specular and inputs.brdf_file:
+            from sgbake.brdf.lut import load_lut
+
+            lut = load_lut(inputs.brdf_file)
+        elif specular:
+            run.info("the layer carries no BRDF LUT; fitting a 16x20 GGX table in memory")
+            lut = brdf_lut(resolution=(16, 20))
+    with run.stage("visibility"):
+        from sgbake.render.gl import VertexSsdf
+        from sgbake.visibility import load
+
+        vis = [None if f is None else VertexSsdf.from_asset(load(f), mesh[0])
+               for f, mesh in zip(inputs.visibility_files or [None] * len(inputs.meshes), inputs.meshes)]
+        run.record(visibility=[f is not None for f in vis])
+    with run.stage("gl"):
+        gl = GLRenderer(irradiance, max_lobes=len(light.sharpness))
+        try:
+            image, _ = gl.render(inputs.meshes, inputs.materials, light, lut, inputs.camera, width, height,
+                                 visibility=vis)
+        finally:
+            gl.release()
+    return image
+
+
+def _compare(run, image, compare_path, out, error_map_path, exposure, operator):
+    from sgbake.io.images import read_image
+    from sgbake.render.metrics import compare, write_error_map
+
+    with run.stage("compare"):
+        other, _ = read_image(compare_path)
+        if other.shape[:2] != image.shape[:2]:
+            raise UsageError(f"--compare {compare_path} is {other.shape[1]}x{other.shape[0]}, "
+                             f"the render is {image.shape[1]}x{image.shape[0]}")
+        if other.shape[2] == 3:
+            other = np.concatenate([other, np.ones(other.shape[:2] + (1,), np.float32)], axis=2)
+        metrics = compare(image, other[..., :4], exposure, operator)
+        heat = Path(error_map_path) if error_map_path else out.with_name(out.stem + "-error.png")
+        write_error_map(heat, image, other[..., :4])
+        run.output(heat)
+    run.record(metrics=metrics)
+    run.info("relative RMSE {relative_rmse:.4f}  relMSE {relmse:.5f}  SSIM {ssim:.4f}".format(**metrics)
+             + (f"  FLIP {metrics['flip']:.4f}" if "flip" in metrics else ""))

@@ -1,0 +1,339 @@
+"""The GL preview: meshes shaded by ``runtime_glsl/sgbake/shade.glsl`` in a headless OpenGL context.
+
+It uses the runtime exactly as an engine would: the example shaders of ``runtime_glsl/examples``
+bundled for GLSL 4.5 core, the ``SgbakeLighting`` uniform block of ``sgbake/lighting.glsl`` (packed
+by :func:`sgbake.lighting.runtime.pack_lighting_block`, the layout of lighting.glsl's header), the
+baked prefiltered chain as the ``sgPrefilteredMap`` cube texture (level m of the ``cube-mip-strip``
+EXR as mip m, trilinear, seamless cube filtering on), one ``sgBrdfLut`` per material, an offscreen
+RGBA32F framebuffer with a depth buffer (no multisampling: one sample per pixel centre, like the
+reference's primary rays). Output rows are flipped so that row 0 is the top of the picture
+(OpenGL's origin is bottom-left). A scene without a chain (a diffuse-only bake) is shaded with
+J = 0: no specular term, as the Python twin does.
+
+Visibility: vertex-domain SSDF through the example's ``SGBAKE_EXAMPLE_SSDF_VERTEX`` option
+(``sgbake/visibility.glsl``): meshes are drawn de-indexed, each corner carrying the SSDF sample
+indices of its triangle and its barycentric coordinates, so the fragment interpolates the three
+vertices' signed distances (Wang et al. 2009) before turning them into visible fractions. A mesh
+without an asset (nothing occludes it) is shaded unoccluded, which is then exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sgbake.errors import UsageError
+
+
+def _set(program, name, value):
+    """Set a uniform if the program uses it (a shader that ignores one lets the linker drop it)."""
+    if name in program:
+        program[name].value = value
+
+
+_GL_TEXTURE_CUBE_MAP_SEAMLESS = 0x884F
+_GL_TEXTURE_CUBE_MAP_POSITIVE_X = 0x8515
+_GL_RGBA, _GL_FLOAT = 0x1908, 0x1406
+
+#: lighting.glsl's defaults for the block's array sizes (SGBAKE_LIGHTING_MAX_LOBES / _LEVELS).
+MAX_LOBES, MAX_LEVELS = 64, 16
+#: The most lobes a block can hold in the 16 KiB every GL 3.3 / ES 3.0 driver guarantees for a
+#: uniform block (GL_MAX_UNIFORM_BLOCK_SIZE): 32 bytes a lobe plus 4 MAX_LEVELS + 32 bytes.
+LOBE_LIMIT = (16384 - 4 * MAX_LEVELS - 32) // 32
+
+
+def block_lobes(count: int) -> int:
+    """``SGBAKE_LIGHTING_MAX_LOBES`` for ``count`` lobes: lighting.glsl's 64, else ``count``
+    rounded up to a multiple of 64 (one program per size; :class:`UsageError` past LOBE_LIMIT)."""
+    count = int(count)
+    if count > LOBE_LIMIT:
+        raise UsageError(f"{count} lighting lobes exceed the {LOBE_LIMIT} a 16 KiB uniform block holds")
+    return min(max(MAX_LOBES, -(-count // 64) * 64), LOBE_LIMIT)
+
+
+def _lighting_block(lighting, max_lobes: int = MAX_LOBES) -> bytes:
+    """The ``SgbakeLighting`` block (std140, lighting.glsl's layout; levels sharpest first)."""
+    from sgbake.lighting.runtime import pack_lighting_block
+
+    k = len(lighting.sharpness)
+    env = lighting.prefiltered
+    level_sharpness = [] if env is None else np.asarray(env.sharpness, np.float64)
+    if k > max_lobes:
+        raise UsageError(f"{k} lighting lobes exceed SGBAKE_LIGHTING_MAX_LOBES = {max_lobes} "
+                         f"(make the renderer with max_lobes={block_lobes(k)})")
+    if len(level_sharpness) > MAX_LEVELS:
+        raise UsageError(f"{len(level_sharpness)} prefiltered levels exceed SGBAKE_LIGHTING_MAX_LEVELS = {MAX_LEVELS}")
+    return pack_lighting_block(lighting.axis, lighting.sharpness, lighting.amplitude, level_sharpness,
+                               max_lobes=max_lobes, max_levels=MAX_LEVELS,
+                               scale=tuple(float(x) for x in np.broadcast_to(lighting.scale, 3)))
+
+
+def _cube_levels(env):
+    """The chain's levels as RGBA float32 ``(6, S_m, S_m, 4)``, checked to form a mip chain."""
+    from sgbake.errors import AssetError
+
+    levels = env.levels
+    s0 = int(levels[0].shape[1])
+    out = []
+    for m, lv in enumerate(levels):
+        size = s0 >> m
+        if size == 0:
+            raise AssetError(f"prefiltered chain has {len(levels)} levels, a {s0}-texel cube has "
+                             f"{s0.bit_length()} mips", getattr(env, "path", None))
+        if lv.shape[:3] != (6, size, size):
+            raise AssetError(f"prefiltered level {m} is {tuple(lv.shape[:3])}, a mip chain needs "
+                             f"(6, {size}, {size})", getattr(env, "path", None))
+        rgba = np.ones((6, size, size, 4), np.float32)
+        rgba[..., :3] = lv[..., :3]
+        out.append(rgba)
+    return out
+
+
+def _prefiltered_texture(ctx, env):
+    """Upload the chain as one cube map, level m as mip m (lighting.glsl's ``sgPrefilteredMap``)."""
+    import ctypes
+
+    import moderngl
+
+    from sgbake.glsl.context import gl_function
+
+    levels = _cube_levels(env)
+    s0 = levels[0].shape[1]
+    tex = ctx.texture_cube((s0, s0), 4, np.ascontiguousarray(levels[0]).tobytes(), dtype="f4")
+    if len(levels) > 1:
+        tex.build_mipmaps(0, len(levels) - 1)  # allocates mips 1..M-1; their contents are replaced
+        tex.use(location=0)
+        # moderngl 5.13's TextureCube.write has no mip level: the raw call, as the GL harness does.
+        sub2d = gl_function("glTexSubImage2D", None, *([ctypes.c_uint] + [ctypes.c_int] * 6
+                                                       + [ctypes.c_uint, ctypes.c_void_p]))
+        for m, lv in enumerate(levels[1:], start=1):
+            for face in range(6):
+                f = np.ascontiguousarray(lv[face])
+                sub2d(_GL_TEXTURE_CUBE_MAP_POSITIVE_X + face, m, 0, 0, f.shape[1], f.shape[0],
+                      _GL_RGBA, _GL_FLOAT, f.ctypes.data)
+        tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+    else:
+        tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+    return tex
+
+
+@dataclass
+class VertexSsdf:
+    """A vertex-domain SSDF prepared for upload.
+
+    Attributes
+    ----------
+    atlas : ndarray of shape (rows T, per_row T), float32
+        Signed distances in radians (already dequantized), tiles with gutters.
+    tile_size, gutter, stored_resolution, per_row : int
+    vertex_samples : ndarray of shape (V,), int
+        The SSDF sample of every vertex of the mesh as drawn.
+    """
+
+    atlas: np.ndarray
+    tile_size: int
+    gutter: int
+    stored_resolution: int
+    per_row: int
+    vertex_samples: np.ndarray
+
+    @staticmethod
+    def from_asset(asset, vertices, tolerance: float = 1e-5) -> "VertexSsdf":
+        """Match the mesh's vertices to the asset's samples by position (the baker may weld or
+        reorder vertices); a vertex farther than ``tolerance`` x the mesh size from every sample
+        is an :class:`~sgbake.errors.AssetError`."""
+        from scipy.spatial import cKDTree
+
+        from sgbake.errors import AssetError
+        from sgbake.visibility.asset import pack_atlas
+
+        if asset.domain != "vertex":
+            raise AssetError(f"the preview reads vertex-domain SSDFs, this one is {asset.domain!r}", asset.path)
+        vertices = np.asarray(vertices, np.float64)
+        dist, index = cKDTree(asset.positions).query(vertices)
+        size = float(np.linalg.norm(vertices.max(0) - vertices.min(0))) or 1.0
+        if np.any(dist > tolerance * size):
+            raise AssetError(f"{int(np.sum(dist > tolerance * size))} mesh vertices have no SSDF sample "
+                             "(the asset is stale: rebake)", asset.path)
+        atlas, per_row = pack_atlas(np.asarray(asset.tiles, np.float32))
+        return VertexSsdf(atlas, int(asset.tiles.shape[1]), asset.gutter, asset.stored_resolution,
+                          per_row, index)
+
+
+class GLRenderer:
+    """A reusable context + program (compiling costs more than a small frame).
+
+    Parameters
+    ----------
+    irradiance : {"tokuyoshi", "cosine"}
+        ``SGBAKE_SHADE_IRRADIANCE``: Tokuyoshi et al. 2024's fit (default) or the seed's cosine SG.
+    max_lobes : int
+        ``SGBAKE_LIGHTING_MAX_LOBES``, the most lighting lobes a frame can carry (see
+        :func:`block_lobes`).
+    """
+
+    def __init__(self, irradiance: str = "tokuyoshi", ctx=None, defines=None, fragment_source=None,
+                 max_lobes: int = MAX_LOBES):
+        from sgbake.glsl.bundle import bundle
+        from sgbake.glsl.context import create_context
+
+        if irradiance not in ("tokuyoshi", "cosine"):
+            raise UsageError(f"irradiance must be tokuyoshi or cosine, got {irradiance!r}")
+        defs = {"SGBAKE_SHADE_IRRADIANCE": 1 if irradiance == "tokuyoshi" else 0,
+                "SGBAKE_EXAMPLE_SSDF_VERTEX": 1, "SGBAKE_LIGHTING_MAX_LOBES": block_lobes(max_lobes)}
+        defs.update(defines or {})
+        # The block is packed for the size the program was compiled with.
+        self.max_lobes = int(defs["SGBAKE_LIGHTING_MAX_LOBES"])
+        self.ctx = ctx or create_context(450)
+        self._own_ctx = ctx is None
+        self.vertex_source = bundle("examples/sgbake_example.vert", "450", defines={"SGBAKE_EXAMPLE_SSDF_VERTEX": 1})
+        # A caller may pass its own fragment shader with the same bindings (the benchmarks' split-sum
+        # baseline), so both are timed through the same draw loop.
+        self.fragment_source = fragment_source or bundle("examples/sgbake_example.frag", "450", defines=defs)
+        # A shared context (the test harness's) must be made current before any GL call.
+        with self.ctx:
+            self.program = self.ctx.program(vertex_shader=self.vertex_source,
+                                            fragment_shader=self.fragment_source)
+
+    def release(self):
+        with self.ctx:
+            self.program.release()
+        if self._own_ctx:
+            self.ctx.release()
+
+    # ----------------------------------------------------------------------------------------
+    def render(self, meshes, materials, lighting, brdf_lut, camera, width: int, height: int,
+               timing_frames: int = 0, visibility=None):
+        """Render ``meshes`` with ``sgShade``.
+
+        Parameters
+        ----------
+        meshes : list of (vertices (V, 3), normals (V, 3), faces (F, 3), material index)
+            World space.
+        materials : list of dict
+            UsdPreviewSurface inputs (``diffuseColor``, ``specularColor``, ``metallic``,
+            ``roughness``, ``ior``, ``useSpecularWorkflow``).
+        lighting : sgbake.render.inputs.Lighting
+        brdf_lut : sgbake.brdf.lut.Lut or None
+            The baked lobe table (None: no specular anywhere).
+        camera : sgbake.render.camera.Camera
+        visibility : list of (VertexSsdf or None), optional
+            One per mesh (default: all unoccluded).
+
+        Returns
+        -------
+        image : ndarray of shape (height, width, 4), float32
+            Linear radiance, coverage in alpha.
+        seconds : float
+            Mean GPU-side frame time over ``timing_frames`` extra frames (0 when not timed).
+        """
+        with self.ctx:
+            return self._render(meshes, materials, lighting, brdf_lut, camera, width, height,
+                                timing_frames, visibility or [None] * len(meshes))
+
+    def _render(self, meshes, materials, lighting, brdf_lut, camera, width, height, timing_frames,
+                visibility):
+        import moderngl
+
+        ctx, prog = self.ctx, self.program
+        resources = []
+        try:
+            color = ctx.texture((width, height), 4, dtype="f4")
+            depth = ctx.depth_renderbuffer((width, height))
+            fbo = ctx.framebuffer([color], depth)
+            resources += [color, depth, fbo]
+            ubo = ctx.buffer(_lighting_block(lighting, self.max_lobes))
+            resources.append(ubo)
+            prog["SgbakeLighting"].binding = 0
+            ubo.bind_to_uniform_block(0)
+            # Bilinear taps across face edges come from the neighbouring face (lighting.glsl's
+            # interpolation, and its Python twin PrefilteredEnvironment.sample, assume it).
+            ctx.enable_direct(_GL_TEXTURE_CUBE_MAP_SEAMLESS)
+            if lighting.prefiltered is not None:
+                pre = _prefiltered_texture(ctx, lighting.prefiltered)
+            else:
+                # No chain: J = 0 below; the sampler still needs a complete cube texture.
+                pre = ctx.texture_cube((1, 1), 4, np.zeros(24, np.float32).tobytes(), dtype="f4")
+            resources.append(pre)
+            pre.use(0)
+            _set(prog, "sgPrefilteredMap", 0)
+            dummy = ctx.texture((1, 1), 4, np.zeros(4, np.float32).tobytes(), dtype="f4")
+            resources.append(dummy)
+            lut_tex = None
+            if brdf_lut is not None:
+                tex = brdf_lut.texture()
+                lut_tex = ctx.texture((tex.shape[1], tex.shape[0]), 4, tex.tobytes(), dtype="f4")
+                lut_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+                resources.append(lut_tex)
+            vaos = []
+            for (vertices, normals, faces, mat), vis in zip(meshes, visibility):
+                faces = np.asarray(faces, np.int64)
+                corners = faces.reshape(-1)
+                ids = np.zeros((len(faces), 3), np.int32)
+                atlas = None
+                if vis is not None:
+                    ids = np.asarray(vis.vertex_samples, np.int32)[faces]
+                    a = np.ascontiguousarray(vis.atlas, np.float32)
+                    atlas = ctx.texture((a.shape[1], a.shape[0]), 1, a.tobytes(), dtype="f4")
+                    atlas.filter = (moderngl.NEAREST, moderngl.NEAREST)
+                    resources.append(atlas)
+                # De-indexed: every corner its own vertex, carrying its triangle's sample ids.
+                bary = np.tile(np.eye(3, dtype=np.float32), (len(faces), 1))
+                vbo = ctx.buffer(np.concatenate([vertices[corners], normals[corners]], axis=1).astype("f4").tobytes())
+                ibo = ctx.buffer(np.repeat(ids, 3, axis=0).astype("i4").tobytes())
+                bbo = ctx.buffer(bary.tobytes())
+                content = [(vbo, "3f 3f", "sgPosition", "sgNormal"), (ibo, "3i", "sgSsdfIds"),
+                           (bbo, "3f", "sgBarycentric")]
+                vao = ctx.vertex_array(prog, [c for c in content if all(n in prog for n in c[2:])])
+                resources += [vbo, ibo, bbo, vao]
+                vaos.append((vao, int(mat), atlas, vis))
+            view_proj = camera.projection_matrix(width, height) @ camera.view_matrix()
+            prog["sgViewProjection"].write(view_proj.T.astype("f4").tobytes())  # column-major
+            prog["sgEyePosition"].value = tuple(float(x) for x in camera.eye)
+
+            def draw():
+                fbo.use()
+                ctx.viewport = (0, 0, width, height)
+                ctx.enable(moderngl.DEPTH_TEST)
+                ctx.disable(moderngl.CULL_FACE)
+                fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+                for vao, mat, atlas, vis in vaos:
+                    p = materials[mat]
+                    _set(prog, "sgDiffuseColor", tuple(np.broadcast_to(np.asarray(p.get("diffuseColor", (0.18,) * 3), float), 3)))
+                    _set(prog, "sgSpecularColor", tuple(np.broadcast_to(np.asarray(p.get("specularColor", (0.0,) * 3), float), 3)))
+                    _set(prog, "sgMetallic", float(p.get("metallic", 0.0)))
+                    _set(prog, "sgRoughness", float(p.get("roughness", 0.5)))
+                    _set(prog, "sgIor", float(p.get("ior", 1.5)))
+                    _set(prog, "sgUseSpecularWorkflow", int(p.get("useSpecularWorkflow", 0)))
+                    (lut_tex or dummy).use(1)
+                    if lut_tex is None or lighting.prefiltered is None:
+                        _set(prog, "sgBrdfLutInfo", (0.0, 0.0, 1.0, 0.0))
+                    else:
+                        r0, r1 = brdf_lut.roughness_range
+                        _set(prog, "sgBrdfLutInfo", (float(brdf_lut.lobe_count), float(r0), float(r1), 0.0))
+                    _set(prog, "sgBrdfLut", 1)
+                    (atlas or dummy).use(2)
+                    _set(prog, "sgSsdfAtlas", 2)
+                    _set(prog, "sgSsdfEnabled", 0 if vis is None else 1)
+                    if vis is not None:
+                        _set(prog, "sgSsdfTiles", (vis.tile_size, vis.gutter, vis.stored_resolution, vis.per_row))
+                        _set(prog, "sgSsdfDequantize", (1.0, 0.0))
+                    vao.render(moderngl.TRIANGLES)
+
+            draw()
+            pixels = np.frombuffer(color.read(), np.float32).reshape(height, width, 4)[::-1].copy()
+            seconds = 0.0
+            if timing_frames > 0:
+                import time
+
+                ctx.finish()
+                t0 = time.perf_counter()
+                for _ in range(timing_frames):
+                    draw()
+                ctx.finish()
+                seconds = (time.perf_counter() - t0) / timing_frames
+            return pixels, seconds
+        finally:
+            for r in reversed(resources):
+                r.release()

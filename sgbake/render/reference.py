@@ -1,0 +1,676 @@
+"""Ground-truth Monte Carlo render of the rendering equation's direct term (Iwasaki 2013, eq. (13)).
+
+``L(x, wo) = ∫ L_env(wi) V(x, wi) rho(x, wi, wo) max(0, n·wi) dwi``
+
+with ``rho = kd/pi + ks·rho_s`` (Iwasaki 2013, eq. (14)-(15): the diffuse and specular terms simply
+add, as in the SG method; no energy-conserving coupling). **Direct illumination only**: the
+environment is the only light, surfaces do not light each other (no interreflection), exactly the
+quantity the SG runtime approximates.
+
+Estimator, per shading point and sample (two shadow rays):
+
+* one direction from the environment map's piecewise-constant distribution over lat-long texels
+  (luminance × exact texel solid angle, sampled uniformly in solid angle inside the texel, so the
+  pdf is ``p_texel / Ω_texel``; Pharr, Jakob & Humphreys, *PBR* 4th ed., sec. 12.5);
+* one direction from the BRDF: with probability ``P_s`` (specular luminance share) a GGX visible
+  normal (Heitz 2018, "Sampling the GGX Distribution of Visible Normals", JCGT 7(4)), else a cosine
+  direction (Malley's method);
+* the spp samples of a point Latin-hypercube stratified in each of their 8 dimensions;
+* combined with the power heuristic (Veach 1997, eq. 9.13, beta = 2), the BRDF's pdf being the
+  one-sample mixture ``(1 - P_s) cos/pi + P_s pdf_vndf``.
+
+Visibility rays go through Embree (embreex), split over two threads (one Embree call is
+single-threaded and releases the GIL). Random numbers come from ``numpy.random.PCG64(seed)`` in a
+fixed order: a render is bit-for-bit repeatable for the same seed and sample count.
+
+The specular BRDF (``ggx_brdf`` below): GGX / Trowbridge-Reitz NDF (Walter et al. 2007, eq. 33) with
+``alpha = roughness^2``, Smith masking-shadowing either height-correlated (Heitz 2014,
+"Understanding the masking-shadowing function", eq. 99) or separable (Heitz 2014, eq. 98; what
+Mitsuba's ``roughconductor`` uses), and Schlick's Fresnel (Schlick 1994, eq. 15) or none.
+
+Direction conventions: world frame +Y up; the environment is a lat-long map in the
+``sgbake.sphere`` convention, oriented by ``env_to_world`` (``w_world = R @ w_map``).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from sgbake.errors import InputError, UsageError, check_range
+
+LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance weights (ITU-R BT.709-6, item 3.3)
+
+MASKING = ("correlated", "separable")
+
+#: Roughness clamp, the same as ``sgbake.brdf.models.ROUGHNESS_MIN`` (its docstring gives the reason).
+ROUGHNESS_MIN = 0.05
+
+
+# --------------------------------------------------------------------------------------------
+# scene description (pure arrays)
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class Materials:
+    """Per-material BRDF parameters (``M`` materials).
+
+    Attributes
+    ----------
+    kd : ndarray of shape (M, 3)
+        Diffuse albedo (the Lambert term is ``kd / pi``).
+    f0 : ndarray of shape (M, 3)
+        Specular colour: Fresnel reflectance at normal incidence (Schlick) or, with
+        ``fresnel=False``, a constant factor.
+    roughness : ndarray of shape (M,)
+        Perceptual roughness in [0, 1]; the GGX ``alpha = roughness^2``.
+    """
+
+    kd: np.ndarray
+    f0: np.ndarray
+    roughness: np.ndarray
+
+    def __post_init__(self):
+        self.kd = np.atleast_2d(np.asarray(self.kd, np.float64))
+        self.f0 = np.atleast_2d(np.asarray(self.f0, np.float64))
+        self.roughness = np.atleast_1d(np.asarray(self.roughness, np.float64))
+        m = len(self.roughness)
+        if self.kd.shape != (m, 3) or self.f0.shape != (m, 3):
+            raise UsageError(f"materials: kd and f0 must be ({m}, 3), got {self.kd.shape}, {self.f0.shape}")
+        if np.any(~np.isfinite(self.kd)) or np.any(~np.isfinite(self.f0)):
+            raise UsageError("materials: kd and f0 must be finite")
+        if np.any((self.roughness < 0) | (self.roughness > 1)):
+            raise UsageError(f"materials: roughness must be in [0, 1], got {self.roughness.tolist()}")
+
+    @staticmethod
+    def single(kd=(0.0, 0.0, 0.0), f0=(0.0, 0.0, 0.0), roughness=0.5) -> "Materials":
+        return Materials(np.asarray(kd, np.float64)[None] * np.ones((1, 3)),
+                         np.asarray(f0, np.float64)[None] * np.ones((1, 3)), [roughness])
+
+
+def material_from_preview_surface(params: dict):
+    """``(kd, f0, roughness)`` of UsdPreviewSurface inputs.
+
+    Specular workflow (``useSpecularWorkflow = 1``): ``kd = diffuseColor``, ``f0 = specularColor``.
+    Metallic workflow (the default): ``f0 = mix(((1 - ior)/(1 + ior))^2, diffuseColor, metallic)``
+    (the dielectric Fresnel at normal incidence, 0.04 for the default ior 1.5) and
+    ``kd = diffuseColor (1 - metallic)`` (UsdPreviewSurface specification, inputs ``metallic``,
+    ``ior``, ``specularColor``). Missing inputs take the specification's fallbacks.
+    """
+    diffuse = np.asarray(params.get("diffuseColor", (0.18, 0.18, 0.18)), np.float64) * np.ones(3)
+    roughness = float(params.get("roughness", 0.5))
+    if int(params.get("useSpecularWorkflow", 0)):
+        f0 = np.asarray(params.get("specularColor", (0.0, 0.0, 0.0)), np.float64) * np.ones(3)
+        kd = diffuse
+    else:
+        metallic = float(np.clip(params.get("metallic", 0.0), 0.0, 1.0))
+        ior = float(params.get("ior", 1.5))
+        dielectric = ((1.0 - ior) / (1.0 + ior)) ** 2
+        f0 = dielectric * (1.0 - metallic) + diffuse * metallic
+        kd = diffuse * (1.0 - metallic)
+    return kd, f0, float(np.clip(roughness, 0.0, 1.0))
+
+
+@dataclass
+class TriangleScene:
+    """Triangle meshes merged into one array set, world space.
+
+    Attributes
+    ----------
+    vertices : ndarray of shape (V, 3)
+    normals : ndarray of shape (V, 3)
+        Per-vertex shading normals (interpolated barycentrically, then normalized).
+    faces : ndarray of shape (F, 3), int
+    face_material : ndarray of shape (F,), int
+        Index into ``materials``.
+    materials : Materials
+    """
+
+    vertices: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+    face_material: np.ndarray
+    materials: Materials
+    _embree: object = field(default=None, repr=False)
+
+    def __post_init__(self):
+        self.vertices = np.asarray(self.vertices, np.float64)
+        self.normals = np.asarray(self.normals, np.float64)
+        self.faces = np.asarray(self.faces, np.int64)
+        self.face_material = np.asarray(self.face_material, np.int64)
+        if self.vertices.ndim != 2 or self.vertices.shape[1] != 3 or self.normals.shape != self.vertices.shape:
+            raise UsageError("scene: vertices and normals must both be (V, 3)")
+        if self.faces.ndim != 2 or self.faces.shape[1] != 3 or len(self.faces) == 0:
+            raise UsageError("scene: faces must be (F, 3) with F > 0")
+        if self.faces.min() < 0 or self.faces.max() >= len(self.vertices):
+            raise UsageError("scene: a face index is out of range")
+        if self.face_material.shape != (len(self.faces),):
+            raise UsageError("scene: face_material must have one entry per face")
+        if self.face_material.min() < 0 or self.face_material.max() >= len(self.materials.roughness):
+            raise UsageError("scene: a face material index is out of range")
+
+    @staticmethod
+    def from_meshes(meshes, materials: Materials) -> "TriangleScene":
+        """Merge ``[(vertices, normals, faces, material_index), ...]``."""
+        vs, ns, fs, ms, base = [], [], [], [], 0
+        for vertices, normals, faces, mat in meshes:
+            vs.append(np.asarray(vertices, np.float64))
+            ns.append(np.asarray(normals, np.float64))
+            fs.append(np.asarray(faces, np.int64) + base)
+            ms.append(np.full(len(faces), int(mat)))
+            base += len(vertices)
+        return TriangleScene(np.concatenate(vs), np.concatenate(ns), np.concatenate(fs),
+                             np.concatenate(ms), materials)
+
+    @property
+    def extent(self) -> float:
+        return float(np.linalg.norm(self.vertices.max(0) - self.vertices.min(0)))
+
+    def embree(self):
+        """The Embree scene (built once)."""
+        if self._embree is None:
+            from embreex import rtcore_scene
+            from embreex.mesh_construction import TriangleMesh
+
+            scene = rtcore_scene.EmbreeScene()
+            TriangleMesh(scene, self.vertices.astype(np.float32), self.faces.astype(np.int32))
+            self._embree = scene
+        return self._embree
+
+
+# --------------------------------------------------------------------------------------------
+# Embree, threaded
+# --------------------------------------------------------------------------------------------
+
+_THREADS = 2
+
+
+def _split_run(scene, origins, directions, query, dists=None, output=False):
+    """Run an Embree query over ``_THREADS`` contiguous chunks in parallel."""
+    n = len(origins)
+    o = np.ascontiguousarray(origins, np.float32)
+    d = np.ascontiguousarray(directions, np.float32)
+    dist = None if dists is None else np.ascontiguousarray(dists, np.float32)
+    bounds = np.linspace(0, n, _THREADS + 1).astype(int)
+
+    def job(k):
+        a, b = bounds[k], bounds[k + 1]
+        if b <= a:
+            return None
+        kwargs = {"query": query}
+        if dist is not None:
+            kwargs["dists"] = dist[a:b]
+        if output:
+            kwargs["output"] = 1
+        return scene.run(o[a:b], d[a:b], **kwargs)
+
+    if n < 4096:
+        parts = [job(k) for k in range(_THREADS)]
+    else:
+        with concurrent.futures.ThreadPoolExecutor(_THREADS) as pool:
+            parts = list(pool.map(job, range(_THREADS)))
+    parts = [p for p in parts if p is not None]
+    if output:
+        return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    return np.concatenate(parts)
+
+
+def occluded(scene: TriangleScene, origins, directions) -> np.ndarray:
+    """Boolean ``(N,)``: does the ray ``origin + t·direction``, ``t > 0``, hit any triangle?"""
+    if len(origins) == 0:
+        return np.zeros(0, bool)
+    # embreex's OCCLUDED query returns -1 for a free ray and a non-negative id when blocked.
+    return _split_run(scene.embree(), origins, directions, "OCCLUDED") != -1
+
+
+@dataclass
+class Hits:
+    """Primary hits of ``N`` rays: ``mask`` (N,) bool and, for hits, float64 geometry."""
+
+    mask: np.ndarray
+    points: np.ndarray
+    geometric_normals: np.ndarray
+    shading_normals: np.ndarray
+    material: np.ndarray
+    wo: np.ndarray
+
+
+def intersect(scene: TriangleScene, origins, directions) -> Hits:
+    """First hits of rays ``(N, 3)``; normals face the viewer (surfaces are two-sided)."""
+    origins = np.asarray(origins, np.float64)
+    directions = np.asarray(directions, np.float64)
+    res = _split_run(scene.embree(), origins, directions, "INTERSECT", output=True)
+    prim = res["primID"].astype(np.int64)
+    mask = prim >= 0
+    prim = prim[mask]
+    u = res["u"][mask].astype(np.float64)[:, None]
+    v = res["v"][mask].astype(np.float64)[:, None]
+    tri = scene.faces[prim]
+    p0, p1, p2 = (scene.vertices[tri[:, k]] for k in range(3))
+    # Recompute the point from the barycentrics in float64 (Embree's t is float32).
+    points = (1.0 - u - v) * p0 + u * p1 + v * p2
+    ng = np.cross(p1 - p0, p2 - p0)
+    ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
+    n0, n1, n2 = (scene.normals[tri[:, k]] for k in range(3))
+    ns = (1.0 - u - v) * n0 + u * n1 + v * n2
+    ns /= np.maximum(np.linalg.norm(ns, axis=1, keepdims=True), 1e-300)
+    wo = -directions[mask]
+    flip = np.sum(ng * wo, axis=1) < 0.0
+    ng[flip] *= -1.0
+    # Keep the shading normal in the geometric normal's hemisphere (two-sided shading).
+    ns[np.sum(ns * ng, axis=1) < 0.0] *= -1.0
+    return Hits(mask, points, ng, ns, scene.face_material[prim], wo)
+
+
+# --------------------------------------------------------------------------------------------
+# environment distribution
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class Environment:
+    """A lat-long environment (``sgbake.sphere`` convention) with its sampling distribution.
+
+    Attributes
+    ----------
+    radiance : ndarray of shape (H, W, 3), float64
+    to_world : ndarray of shape (3, 3)
+        ``w_world = to_world @ w_map`` (the DomeLight's rotation).
+    row_cdf : ndarray of shape (H + 1,)
+    col_cdf : ndarray of shape (H, W + 1)
+    texel_pdf : ndarray of shape (H, W)
+        Probability per unit solid angle of a direction inside each texel.
+    """
+
+    radiance: np.ndarray
+    to_world: np.ndarray
+    row_cdf: np.ndarray
+    col_cdf: np.ndarray
+    texel_pdf: np.ndarray
+    cos_edges: np.ndarray
+
+    @staticmethod
+    def from_latlong(pixels, to_world=None) -> "Environment":
+        """Build the sampling tables of a lat-long map ``(H, W, 3)``.
+
+        Texel weights are luminance × exact solid angle; a texel with zero luminance still gets a
+        tiny weight (1e-6 of the mean) where the map is not all black, so that every direction
+        keeps a positive pdf and MIS stays unbiased for coloured texels of zero luminance.
+        """
+        from sgbake.sphere import latlong_solid_angles
+
+        rad = np.asarray(pixels, np.float64)
+        if rad.ndim != 3 or rad.shape[2] < 3:
+            raise InputError(f"environment must be (H, W, 3), got {rad.shape}")
+        rad = rad[..., :3]
+        if not np.all(np.isfinite(rad)) or np.any(rad < 0):
+            raise InputError("environment has negative or non-finite radiance")
+        h, w, _ = rad.shape
+        omega = latlong_solid_angles(w, h) * np.ones((1, w))
+        lum = np.maximum(rad @ LUMA, np.max(rad, axis=2) * 1e-3)
+        weight = lum * omega
+        total = weight.sum()
+        if total <= 0:
+            weight = omega.copy()
+        else:
+            weight = weight + 1e-6 * total / weight.size
+        weight /= weight.sum()
+        row = weight.sum(axis=1)
+        row_cdf = np.concatenate([[0.0], np.cumsum(row)])
+        row_cdf /= row_cdf[-1]
+        safe = np.where(row > 0, row, 1.0)
+        col_cdf = np.concatenate([np.zeros((h, 1)), np.cumsum(weight / safe[:, None], axis=1)], axis=1)
+        col_cdf /= col_cdf[:, -1:]
+        texel_pdf = weight / omega
+        theta = np.pi * np.arange(h + 1) / h
+        r = np.eye(3) if to_world is None else np.asarray(to_world, np.float64)
+        return Environment(rad, r, row_cdf, col_cdf, texel_pdf, np.cos(theta))
+
+    @staticmethod
+    def uniform(value, height: int = 16, width: int = 32) -> "Environment":
+        return Environment.from_latlong(np.ones((height, width, 3)) * np.asarray(value, np.float64))
+
+
+# --------------------------------------------------------------------------------------------
+# numba kernels
+# --------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True)
+def _dir_to_texel(d0, d1, d2, h, w):
+    # sgbake.sphere.direction_to_latlong: u = 0.5 - atan2(x, z)/(2 pi), v = atan2(|xz|, y)/pi.
+    u = 0.5 - math.atan2(d0, d2) / (2.0 * math.pi)
+    u = u - math.floor(u)
+    v = math.atan2(math.sqrt(d0 * d0 + d2 * d2), d1) / math.pi
+    i = min(int(v * h), h - 1)
+    j = min(int(u * w), w - 1)
+    return i, j
+
+
+@numba.njit(cache=True)
+def _smith_lambda(cos_t, a2):
+    # Heitz 2014, eq. 72 for GGX: Lambda = (-1 + sqrt(1 + alpha^2 tan^2)) / 2.
+    c2 = cos_t * cos_t
+    t2 = max(1.0 - c2, 0.0) / max(c2, 1e-300)
+    return 0.5 * (-1.0 + math.sqrt(1.0 + a2 * t2))
+
+
+@numba.njit(cache=True)
+def _ggx_terms(nl, nv, nh, vh, alpha, separable):
+    """D * G / (4 nl nv) (without Fresnel) and the VNDF pdf of the reflected direction."""
+    a2 = max(alpha * alpha, 1e-12)
+    # Walter et al. 2007, eq. 33.
+    dd = nh * nh * (a2 - 1.0) + 1.0
+    D = a2 / (math.pi * dd * dd)
+    lv = _smith_lambda(nv, a2)
+    ll = _smith_lambda(nl, a2)
+    if separable:
+        G = 1.0 / ((1.0 + lv) * (1.0 + ll))  # Heitz 2014, eq. 98
+    else:
+        G = 1.0 / (1.0 + lv + ll)  # Heitz 2014, eq. 99
+    g1v = 1.0 / (1.0 + lv)
+    # Heitz 2018, eq. 3 with the reflection Jacobian 1/(4 v.h): pdf(l) = G1(v) D / (4 n.v).
+    pdf = g1v * D / (4.0 * nv)
+    return D * G / (4.0 * nl * nv), pdf
+
+
+@numba.njit(cache=True)
+def _frame(n0, n1, n2):
+    # Duff et al. 2017, "Building an orthonormal basis, revisited".
+    sign = 1.0 if n2 >= 0.0 else -1.0
+    a = -1.0 / (sign + n2)
+    b = n0 * n1 * a
+    return (1.0 + sign * n0 * n0 * a, sign * b, -sign * n0), (b, sign + n1 * n1 * a, -n1)
+
+
+@numba.njit(cache=True)
+def _sample_kernel(ns, ng, wo, mat, kd, f0, rough, fresnel, separable,
+                   rad, to_world, row_cdf, col_cdf, texel_pdf, cos_edges, uni, power,
+                   out_dirs, out_contrib):
+    """Two MIS-weighted samples per point (environment, BRDF): directions and contributions.
+
+    ``out_dirs`` (N, 2, 3) gets the directions (zero where the sample is dead), ``out_contrib``
+    (N, 2, 3) the estimator values without visibility.
+    """
+    n = ns.shape[0]
+    h, w = rad.shape[0], rad.shape[1]
+    for p in range(n):
+        m = mat[p]
+        n0, n1, n2 = ns[p, 0], ns[p, 1], ns[p, 2]
+        v0, v1, v2 = wo[p, 0], wo[p, 1], wo[p, 2]
+        nv = max(n0 * v0 + n1 * v1 + n2 * v2, 1e-6)
+        alpha = max(rough[m], ROUGHNESS_MIN) ** 2
+        lum_d = 0.2126 * kd[m, 0] + 0.7152 * kd[m, 1] + 0.0722 * kd[m, 2]
+        lum_s = 0.2126 * f0[m, 0] + 0.7152 * f0[m, 1] + 0.0722 * f0[m, 2]
+        if fresnel:
+            lum_s = max(lum_s, 0.05 * (lum_s > 0.0))  # grazing Fresnel brightens any specular
+        total = lum_d + lum_s
+        ps = lum_s / total if total > 0.0 else 0.0
+        t, b = _frame(n0, n1, n2)
+        for k in range(2):
+            for c in range(3):
+                out_dirs[p, k, c] = 0.0
+                out_contrib[p, k, c] = 0.0
+        if total <= 0.0:
+            continue
+        for k in range(2):
+            u1, u2, u3 = uni[p, k, 0], uni[p, k, 1], uni[p, k, 2]
+            if k == 0:
+                # --- environment sample: row, column, then uniform solid angle inside the texel
+                i = np.searchsorted(row_cdf, u1, side="right") - 1
+                i = min(max(i, 0), h - 1)
+                j = np.searchsorted(col_cdf[i], u2, side="right") - 1
+                j = min(max(j, 0), w - 1)
+                ct = cos_edges[i] + u3 * (cos_edges[i + 1] - cos_edges[i])
+                st = math.sqrt(max(1.0 - ct * ct, 0.0))
+                uu = (j + uni[p, k, 3]) / w
+                a = 2.0 * math.pi * (0.5 - uu)
+                l0m, l1m, l2m = st * math.sin(a), ct, st * math.cos(a)
+                l0 = to_world[0, 0] * l0m + to_world[0, 1] * l1m + to_world[0, 2] * l2m
+                l1 = to_world[1, 0] * l0m + to_world[1, 1] * l1m + to_world[1, 2] * l2m
+                l2 = to_world[2, 0] * l0m + to_world[2, 1] * l1m + to_world[2, 2] * l2m
+            else:
+                # --- BRDF sample
+                if u3 < ps:
+                    # Heitz 2018, listing 1, in the shading frame (t, b, n).
+                    lv0 = t[0] * v0 + t[1] * v1 + t[2] * v2
+                    lv1 = b[0] * v0 + b[1] * v1 + b[2] * v2
+                    lv2 = nv
+                    hx, hy, hz = alpha * lv0, alpha * lv1, lv2
+                    hl = math.sqrt(hx * hx + hy * hy + hz * hz)
+                    hx, hy, hz = hx / hl, hy / hl, hz / hl
+                    lensq = hx * hx + hy * hy
+                    if lensq > 0.0:
+                        il = 1.0 / math.sqrt(lensq)
+                        T1x, T1y, T1z = -hy * il, hx * il, 0.0
+                    else:
+                        T1x, T1y, T1z = 1.0, 0.0, 0.0
+                    T2x = hy * T1z - hz * T1y
+                    T2y = hz * T1x - hx * T1z
+                    T2z = hx * T1y - hy * T1x
+                    r = math.sqrt(u1)
+                    phi = 2.0 * math.pi * u2
+                    s1 = r * math.cos(phi)
+                    s2 = r * math.sin(phi)
+                    sw = 0.5 * (1.0 + hz)
+                    s2 = (1.0 - sw) * math.sqrt(max(1.0 - s1 * s1, 0.0)) + sw * s2
+                    s3 = math.sqrt(max(0.0, 1.0 - s1 * s1 - s2 * s2))
+                    nx = s1 * T1x + s2 * T2x + s3 * hx
+                    ny = s1 * T1y + s2 * T2y + s3 * hy
+                    nz = s1 * T1z + s2 * T2z + s3 * hz
+                    mx, my, mz = alpha * nx, alpha * ny, max(nz, 0.0)
+                    ml = math.sqrt(mx * mx + my * my + mz * mz)
+                    if ml <= 0.0:
+                        continue
+                    mx, my, mz = mx / ml, my / ml, mz / ml
+                    m0 = t[0] * mx + b[0] * my + n0 * mz
+                    m1 = t[1] * mx + b[1] * my + n1 * mz
+                    m2 = t[2] * mx + b[2] * my + n2 * mz
+                    vm = v0 * m0 + v1 * m1 + v2 * m2
+                    l0, l1, l2 = 2.0 * vm * m0 - v0, 2.0 * vm * m1 - v1, 2.0 * vm * m2 - v2
+                else:
+                    # Malley's method: a uniform disk point lifted to the hemisphere.
+                    r = math.sqrt(u1)
+                    phi = 2.0 * math.pi * u2
+                    x, y = r * math.cos(phi), r * math.sin(phi)
+                    z = math.sqrt(max(1.0 - u1, 0.0))
+                    l0 = t[0] * x + b[0] * y + n0 * z
+                    l1 = t[1] * x + b[1] * y + n1 * z
+                    l2 = t[2] * x + b[2] * y + n2 * z
+            nl = n0 * l0 + n1 * l1 + n2 * l2
+            gl = ng[p, 0] * l0 + ng[p, 1] * l1 + ng[p, 2] * l2
+            # Below the shading or the geometric horizon: no contribution (the visibility
+            # convention of DESIGN.md counts dot(n, w) <= 0 as occluded).
+            if nl <= 0.0 or gl <= 0.0:
+                continue
+            # pdfs of both strategies for this direction
+            lm0 = to_world[0, 0] * l0 + to_world[1, 0] * l1 + to_world[2, 0] * l2
+            lm1 = to_world[0, 1] * l0 + to_world[1, 1] * l1 + to_world[2, 1] * l2
+            lm2 = to_world[0, 2] * l0 + to_world[1, 2] * l1 + to_world[2, 2] * l2
+            ti, tj = _dir_to_texel(lm0, lm1, lm2, h, w)
+            pdf_env = texel_pdf[ti, tj]
+            hx, hy, hz = l0 + v0, l1 + v1, l2 + v2
+            hl = math.sqrt(hx * hx + hy * hy + hz * hz)
+            spec = 0.0
+            pdf_spec = 0.0
+            vh = 1.0
+            if hl > 0.0 and ps > 0.0:
+                hx, hy, hz = hx / hl, hy / hl, hz / hl
+                nh = max(n0 * hx + n1 * hy + n2 * hz, 0.0)
+                vh = max(v0 * hx + v1 * hy + v2 * hz, 0.0)
+                spec, pdf_spec = _ggx_terms(nl, nv, nh, vh, alpha, separable)
+            pdf_brdf = (1.0 - ps) * nl / math.pi + ps * pdf_spec
+            pdf_k = pdf_env if k == 0 else pdf_brdf
+            pdf_o = pdf_brdf if k == 0 else pdf_env
+            if pdf_k <= 0.0:
+                continue
+            if power:
+                weight = pdf_k * pdf_k / (pdf_k * pdf_k + pdf_o * pdf_o)
+            else:
+                weight = pdf_k / (pdf_k + pdf_o)
+            fw = 1.0 - vh
+            fw5 = fw * fw * fw * fw * fw
+            out_dirs[p, k, 0] = l0
+            out_dirs[p, k, 1] = l1
+            out_dirs[p, k, 2] = l2
+            for c in range(3):
+                if fresnel:
+                    F = f0[m, c] + (1.0 - f0[m, c]) * fw5  # Schlick 1994, eq. 15
+                else:
+                    F = f0[m, c]
+                f = kd[m, c] / math.pi + F * spec
+                out_contrib[p, k, c] = rad[ti, tj, c] * f * nl * weight / pdf_k
+
+
+@numba.njit(cache=True)
+def _ggx_eval(wi, wo, n, alpha, f0, fresnel, separable, out):
+    for p in range(wi.shape[0]):
+        nl = wi[p, 0] * n[p, 0] + wi[p, 1] * n[p, 1] + wi[p, 2] * n[p, 2]
+        nv = wo[p, 0] * n[p, 0] + wo[p, 1] * n[p, 1] + wo[p, 2] * n[p, 2]
+        if nl <= 0.0 or nv <= 0.0:
+            for c in range(3):
+                out[p, c] = 0.0
+            continue
+        hx, hy, hz = wi[p, 0] + wo[p, 0], wi[p, 1] + wo[p, 1], wi[p, 2] + wo[p, 2]
+        hl = math.sqrt(hx * hx + hy * hy + hz * hz)
+        hx, hy, hz = hx / hl, hy / hl, hz / hl
+        nh = hx * n[p, 0] + hy * n[p, 1] + hz * n[p, 2]
+        vh = hx * wo[p, 0] + hy * wo[p, 1] + hz * wo[p, 2]
+        spec, _ = _ggx_terms(nl, nv, nh, vh, alpha[p], separable)
+        fw = 1.0 - max(vh, 0.0)
+        for c in range(3):
+            F = f0[p, c] + (1.0 - f0[p, c]) * fw ** 5 if fresnel else f0[p, c]
+            out[p, c] = F * spec
+
+
+def ggx_brdf(wi, wo, normal, roughness, f0, *, fresnel: bool = True, masking: str = "correlated"):
+    """The GGX specular BRDF ``F D G / (4 n·l n·v)`` (no cosine), float64 ``(N, 3)``.
+
+    Zero where either direction is below the surface. ``alpha = max(roughness, 0.05)^2``, the
+    clamp of ``sgbake.brdf.models.ROUGHNESS_MIN`` (a delta lobe cannot be sampled finitely). This is the BRDF the reference integrates.
+    """
+    wi, wo, normal = (np.ascontiguousarray(np.broadcast_to(np.asarray(x, np.float64), np.broadcast_shapes(
+        np.shape(wi), np.shape(wo), np.shape(normal)))).reshape(-1, 3) for x in (wi, wo, normal))
+    n = len(wi)
+    alpha = np.maximum(np.broadcast_to(np.asarray(roughness, np.float64), (n,)), ROUGHNESS_MIN) ** 2
+    f0 = np.ascontiguousarray(np.broadcast_to(np.asarray(f0, np.float64) * np.ones(3), (n, 3)))
+    out = np.empty((n, 3))
+    _ggx_eval(wi, wo, normal, np.ascontiguousarray(alpha), f0, bool(fresnel), masking == "separable", out)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# the estimator
+# --------------------------------------------------------------------------------------------
+
+def _check_options(spp, masking):
+    check_range("spp", spp, 1, 1 << 20, integer=True)
+    if masking not in MASKING:
+        raise UsageError(f"masking must be one of {', '.join(MASKING)}, got {masking!r}")
+
+
+def shade_points(scene: TriangleScene, env: Environment, points, geometric_normals, shading_normals,
+                 wo, material, *, spp: int = 64, seed: int = 0, fresnel: bool = True,
+                 masking: str = "correlated", heuristic: str = "power", progress=None):
+    """Outgoing radiance (Iwasaki 2013, eq. (13), direct only) at ``N`` shading points.
+
+    Parameters
+    ----------
+    scene : TriangleScene
+        Occluders and materials (``material`` indexes ``scene.materials``).
+    env : Environment
+    points, geometric_normals, shading_normals, wo : ndarray of shape (N, 3)
+        Positions, unit normals (same hemisphere as ``wo``) and unit directions to the viewer.
+    material : ndarray of shape (N,), int
+    spp : int
+        Samples per point; each costs two shadow rays (environment and BRDF sample, MIS).
+    seed : int
+        Seed of the PCG64 stream (deterministic for a given seed and ``spp``).
+
+    Returns
+    -------
+    radiance : ndarray of shape (N, 3), float64
+    """
+    _check_options(spp, masking)
+    if heuristic not in ("power", "balance"):
+        raise UsageError(f"heuristic must be power or balance, got {heuristic!r}")
+    points = np.ascontiguousarray(points, np.float64)
+    ng = np.ascontiguousarray(geometric_normals, np.float64)
+    ns = np.ascontiguousarray(shading_normals, np.float64)
+    wo = np.ascontiguousarray(wo, np.float64)
+    material = np.ascontiguousarray(material, np.int64)
+    n = len(points)
+    out = np.zeros((n, 3))
+    if n == 0:
+        return out
+    rng = np.random.Generator(np.random.PCG64(seed))
+    mats = scene.materials
+    eps = 1e-4 * max(scene.extent, 1e-6)
+    origins = points + ng * eps
+    # Points in blocks, so the stratification table (block x 8 x spp int32) stays under 64 MiB.
+    block = max(256, min(n, (64 << 20) // (8 * 4 * spp)))
+    for a in range(0, n, block):
+        b = min(n, a + block)
+        m = b - a
+        # Latin hypercube over the spp samples of each point (McKay et al. 1979): in every one of
+        # the 8 dimensions, sample s falls in stratum perm[s] of [0, 1). Unbiased like independent
+        # sampling, with much less variance for the smooth integrands of environment lighting.
+        perm = rng.permuted(np.broadcast_to(np.arange(spp, dtype=np.int32), (m, 8, spp)), axis=2)
+        dirs = np.empty((m, 2, 3))
+        contrib = np.empty((m, 2, 3))
+        sl = slice(a, b)
+        for k in range(spp):
+            uni = ((perm[:, :, k] + rng.random((m, 8))) / spp).reshape(m, 2, 4)
+            _sample_kernel(ns[sl], ng[sl], wo[sl], material[sl], mats.kd, mats.f0, mats.roughness,
+                           bool(fresnel), masking == "separable", env.radiance, env.to_world,
+                           env.row_cdf, env.col_cdf, env.texel_pdf, env.cos_edges, uni,
+                           heuristic == "power", dirs, contrib)
+            live = np.any(contrib != 0.0, axis=2)
+            idx_p, idx_k = np.nonzero(live)
+            if len(idx_p):
+                blocked = occluded(scene, origins[sl][idx_p], dirs[idx_p, idx_k])
+                keep = ~blocked
+                np.add.at(out[sl], idx_p[keep], contrib[idx_p[keep], idx_k[keep]])
+        if progress is not None:
+            progress(m)
+    return out / spp
+
+
+def render_reference(scene: TriangleScene, env: Environment, camera, width: int, height: int, *,
+                     spp: int = 64, seed: int = 0, fresnel: bool = True, masking: str = "correlated",
+                     heuristic: str = "power", background: bool = False, progress=None):
+    """Monte Carlo image of eq. (13) (direct illumination only) seen through ``camera``.
+
+    Returns
+    -------
+    image : ndarray of shape (height, width, 4), float32
+        Linear RGB radiance and coverage in alpha (1 where a surface is seen). Missed pixels are
+        0, or the environment's radiance with ``background=True`` (alpha stays 0).
+    """
+    _check_options(spp, masking)
+    origins, dirs = camera.rays(width, height)
+    hits = intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
+    rgb = np.zeros((width * height, 3))
+    rgb[hits.mask] = shade_points(scene, env, hits.points, hits.geometric_normals,
+                                  hits.shading_normals, hits.wo, hits.material, spp=spp, seed=seed,
+                                  fresnel=fresnel, masking=masking, heuristic=heuristic,
+                                  progress=progress)
+    if background:
+        miss = ~hits.mask
+        rgb[miss] = environment_radiance(env, dirs.reshape(-1, 3)[miss])
+    image = np.concatenate([rgb, hits.mask[:, None].astype(np.float64)], axis=1)
+    return image.reshape(height, width, 4).astype(np.float32)
+
+
+def environment_radiance(env: Environment, directions) -> np.ndarray:
+    """Nearest-texel radiance of the environment in world ``directions`` (N, 3)."""
+    from sgbake.sphere import direction_to_latlong
+
+    local = np.asarray(directions, np.float64) @ env.to_world
+    u, v = direction_to_latlong(local)
+    h, w, _ = env.radiance.shape
+    i = np.minimum((v * h).astype(int), h - 1)
+    j = np.minimum((u * w).astype(int), w - 1)
+    return env.radiance[i, j]

@@ -1,0 +1,259 @@
+"""The GL runtime (shade.glsl through sgbake.render.gl on Mesa llvmpipe) against the reference.
+
+The environment is built from known SG lobes (an almost-constant sky lobe plus a sun-like lobe),
+so the lighting fit is exact and the comparison measures what the runtime approximates: the
+irradiance of each lobe, the J-lobe BRDF and the prefiltered lighting of eq. (18)-(21). The chain
+is the lighting stage's cube mip chain, written to EXR and read back by ``load_prefiltered``: the
+same file and reader a baked scene gives the preview.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from render_helpers import box, scene_of, uv_sphere
+from sgbake.render.camera import Camera
+from sgbake.render.inputs import Lighting, brdf_lut, prefiltered_from_latlong
+from sgbake.render.metrics import relative_rmse
+from sgbake.render.reference import Environment, Materials, render_reference
+
+LOBE_AXIS = np.array([[0.0, 1.0, 0.0], [0.3, 0.8, 0.5]])
+LOBE_AXIS = LOBE_AXIS / np.linalg.norm(LOBE_AXIS, axis=1, keepdims=True)
+LOBE_SHARPNESS = np.array([0.3, 20.0])
+LOBE_AMPLITUDE = np.array([[0.4, 0.45, 0.5], [10.0, 8.0, 6.0]])
+W = H = 64
+# 16 cos(theta_o) nodes, 20 roughness nodes 0.05 apart (0.2 and 0.5 fall on nodes: the table's
+# roughness interpolation is the BRDF stage's to measure; with 8 rows it adds 4 % at 0.5).
+LUT_RESOLUTION = (16, 20)
+
+
+def _env_pixels(height=64):
+    from sgbake.sphere import latlong_directions
+
+    d = latlong_directions(2 * height, height)
+    out = np.zeros((height, 2 * height, 3))
+    for a, s, mu in zip(LOBE_AXIS, LOBE_SHARPNESS, LOBE_AMPLITUDE):
+        out += mu * np.exp(s * (d @ a - 1.0))[..., None]
+    return out
+
+
+@pytest.fixture(scope="module")
+def lighting(tmp_path_factory):
+    from sgbake.lighting import load_prefiltered, write_prefiltered
+    from sgbake.lighting.prefilter import PrefilteredChain
+
+    px = _env_pixels()
+    # Face size 128 at level 0 (eta 1024, the sharpest lobe the glossy tests' BRDF lobes reach)
+    # down to 1 texel (eta 1/16): 8 mips, a factor 4 in sharpness apart.
+    env = prefiltered_from_latlong(px, base_size=128, levels=8)
+    path = tmp_path_factory.mktemp("chain") / "prefiltered.exr"
+    write_prefiltered(path, PrefilteredChain([lv.astype(np.float32) for lv in env.levels], env.sharpness))
+    return px, Lighting(LOBE_AXIS, LOBE_SHARPNESS, LOBE_AMPLITUDE, load_prefiltered(path))
+
+
+@pytest.fixture(scope="module")
+def renderers(gl):
+    from sgbake.render.gl import GLRenderer
+
+    out = {k: GLRenderer(k, ctx=gl.ctx) for k in ("tokuyoshi", "cosine")}
+    yield out
+    for r in out.values():
+        r.release()
+
+
+def _sphere_scene(kd, f0, roughness):
+    v, n, f = uv_sphere(rings=32, segments=64)
+    mats = Materials.single(kd=kd, f0=f0, roughness=roughness)
+    return [(v, n, f, 0)], mats
+
+
+def _compare(renderers, lighting, kd, f0, roughness, irradiance, spp=128):
+    px, light = lighting
+    meshes, mats = _sphere_scene(kd, f0, roughness)
+    cam = Camera.look_at((0, 0.5, 3.5), (0, 0, 0), fov_y_degrees=40)
+    ref = render_reference(scene_of(*meshes, materials=mats), Environment.from_latlong(px), cam, W, H,
+                           spp=spp, seed=7)
+    img, _ = renderers[irradiance].render(meshes, [dict(diffuseColor=kd, specularColor=f0, roughness=roughness,
+                                                        useSpecularWorkflow=1)], light, brdf_lut(resolution=LUT_RESOLUTION), cam, W, H)
+    return img, ref
+
+
+def test_white_furnace_gl(renderers):
+    # Uniform environment L = 1 as one lobe of sharpness ~0 (amplitude 1, eta 1e-4: G = 1 within
+    # 2e-4): an unoccluded Lambert surface gives kd L with Tokuyoshi 2024's irradiance (its error
+    # bound: 1e-3 of the energy). The seed's cosine SG gives kd L (∫ cosine SG)/pi instead,
+    # 2 pi 1.170 (1 - e^{-4.266})/2.133 / pi = 1.0816: 8 % too bright, its known bias under a
+    # uniform sky (Iwasaki 2013, eq. (16); the integral is eq. (7)).
+    from sgbake.lighting import PrefilteredEnvironment
+
+    chain = PrefilteredEnvironment([np.ones((6, 8 >> m, 8 >> m, 3)) for m in range(4)], [64.0, 16.0, 4.0, 1.0])
+    light = Lighting(np.array([[0.0, 1.0, 0.0]]), np.array([1e-4]), np.array([[1.0, 1.0, 1.0]]), chain)
+    meshes, _ = _sphere_scene((0.5, 0.7, 0.9), (0, 0, 0), 0.5)
+    cam = Camera.look_at((0, 0, 3.5), (0, 0, 0), fov_y_degrees=40)
+    cosine_gain = 2 * np.pi * 1.170 * -np.expm1(-2 * 2.133) / 2.133 / np.pi
+    for name, gain, tol in (("tokuyoshi", 1.0, 2e-3), ("cosine", cosine_gain, 1e-3)):
+        img, _ = renderers[name].render(meshes, [dict(diffuseColor=(0.5, 0.7, 0.9), useSpecularWorkflow=1)],
+                                        light, None, cam, 32, 32)
+        cov = img[..., 3] > 0
+        assert cov.sum() > 200
+        np.testing.assert_allclose(img[cov][:, :3], gain * np.tile([0.5, 0.7, 0.9], (cov.sum(), 1)), rtol=tol)
+
+
+def test_diffuse_against_reference(renderers, lighting):
+    img, ref = _compare(renderers, lighting, (0.8, 0.8, 0.8), (0, 0, 0), 0.5, "tokuyoshi")
+    err = relative_rmse(img, ref)
+    # Done-criterion of issue #7: at most 3 % on diffuse (the reference's own noise at 128 spp is
+    # about 1 %, measured as the difference of two seeds / sqrt(2)).
+    assert err < 0.03, err
+    # The seed's single cosine SG is measurably worse on the same picture (its 16 % irradiance
+    # excess for sharp lights): the better fit must win.
+    img_cos, _ = _compare(renderers, lighting, (0.8, 0.8, 0.8), (0, 0, 0), 0.5, "cosine", spp=1)
+    assert relative_rmse(img_cos, ref) > err
+
+
+@pytest.mark.parametrize("roughness", [0.2, 0.5])
+def test_glossy_against_reference(renderers, lighting, roughness):
+    img, ref = _compare(renderers, lighting, (0.05, 0.05, 0.05), (0.9, 0.8, 0.7), roughness, "tokuyoshi",
+                        spp=256)
+    err = relative_rmse(img, ref)
+    # Done-criterion of issue #7: at most 5 % on glossy materials, roughness 0.2 to 0.5. Measured
+    # with the baked cube chain (8 levels, face 128 at eta 1024): 2.1 % (0.2) and 4.0 % (0.5, of
+    # which about 2 % is the reference's noise at this spp and 2 % a mean bias of the 3-lobe fit,
+    # darkest at grazing view); the lat-long chain it replaced gave 2.3 % and 4.0 %.
+    assert err < 0.05, err
+
+
+def test_coverage_matches_reference(renderers, lighting):
+    # The rasterizer and the ray tracer see the same pixels (both sample pixel centres): at most a
+    # few silhouette pixels differ where a centre grazes the tessellated edge.
+    img, ref = _compare(renderers, lighting, (0.5, 0.5, 0.5), (0, 0, 0), 0.5, "tokuyoshi", spp=1)
+    assert np.sum((img[..., 3] > 0.5) != (ref[..., 3] > 0.5)) <= 0.01 * W * H
+
+
+def _bake_vertex_ssdf(tmp_path, meshes, resolution=16):
+    """Vertex-domain SSDF of every mesh through the visibility stage; None where unoccluded."""
+    from sgbake.io.meshes import Mesh
+    from sgbake.render.gl import VertexSsdf
+    from sgbake.visibility import bake_visibility, load
+
+    ms = [Mesh(np.asarray(v, float), np.asarray(f, np.int64), np.asarray(n, float), name=f"m{k}")
+          for k, (v, n, f, _) in enumerate(meshes)]
+    results = bake_visibility(ms, domain="vertex", resolution=resolution, out_dir=tmp_path, threads=2)
+    out = []
+    for res, (v, _, _, _) in zip(results, meshes):
+        out.append(None if res.domain == "none" else VertexSsdf.from_asset(load(res.path), v))
+    return out
+
+
+def test_sealed_surface_is_dark_in_gl(renderers, lighting, tmp_path):
+    # A sphere sealed inside a closed room (a box with inward normals: an SSDF describes the side
+    # its normal faces), seen by a camera inside: every visible surface is enclosed, so the SSDF says "occluded" in every direction and the picture is (almost)
+    # black. "Almost": the SSDF's great-circle model saturates at d = -pi/2, where a lobe keeps
+    # T(eta, -pi/2) = e^-eta / (1 + e^-eta) of its mass (8 % for the sky's product lobe, eta about
+    # 2.4; nothing for the sharp sun lobe). Measured 3.8 % of the lit sphere's mean radiance; bound
+    # 5 % (the reference gives exactly 0: test_reference.py). Without the SSDF it would be 100 %.
+    _, light = lighting
+    sv, sn, sf = uv_sphere(radius=0.4, rings=16, segments=32)
+    bv, bn, bf = box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5), inward=True)
+    meshes = [(sv, sn, sf, 0), (bv, bn, bf, 0)]
+    vis = _bake_vertex_ssdf(tmp_path, meshes)
+    assert vis[0] is not None and vis[1] is not None  # both are occluded: both have an SSDF
+    cam = Camera.look_at((0, 0.2, 1.3), (0, 0, 0), fov_y_degrees=60)
+    mat = [dict(diffuseColor=(0.8, 0.8, 0.8), specularColor=(0.5, 0.5, 0.5), roughness=0.4, useSpecularWorkflow=1)]
+    r = renderers["tokuyoshi"]
+    dark, _ = r.render(meshes, mat, light, brdf_lut(resolution=LUT_RESOLUTION), cam, 32, 32, visibility=vis)
+    lit, _ = r.render(meshes[:1], mat, light, brdf_lut(resolution=LUT_RESOLUTION), cam, 32, 32)
+    cov = lit[..., 3] > 0
+    assert np.all(dark[..., 3] > 0)  # the box fills the view
+    assert dark[..., :3].max() < 0.05 * lit[..., :3][cov].mean(), (dark[..., :3].max(), lit[..., :3][cov].mean())
+
+
+def test_occluded_scene_against_reference(renderers, lighting, tmp_path):
+    # A sphere resting on a floor: contact shadow and occluded sky. With the SSDF the runtime
+    # must be closer to the reference than without it, and within the bound measured here
+    # (the SG visibility split of eq. (17)/(20) and a 16x16 ray map per vertex are the limits).
+    px, light = lighting
+    sv, sn, sf = uv_sphere(centre=(0, 0.6, 0), radius=0.6, rings=24, segments=48)
+    from render_helpers import grid_quad
+
+    fv, fn, ff = grid_quad(size=4.0, cells=24)
+    meshes = [(sv, sn, sf, 0), (fv, fn, ff, 1)]
+    vis = _bake_vertex_ssdf(tmp_path, meshes)
+    mats_gl = [dict(diffuseColor=(0.7, 0.6, 0.5), useSpecularWorkflow=1), dict(diffuseColor=(0.5, 0.5, 0.5), useSpecularWorkflow=1)]
+    mats = Materials([[0.7, 0.6, 0.5], [0.5, 0.5, 0.5]], [[0, 0, 0], [0, 0, 0]], [0.5, 0.5])
+    cam = Camera.look_at((0.0, 1.8, 3.4), (0, 0.4, 0), fov_y_degrees=40)
+    ref = render_reference(scene_of(*meshes, materials=mats), Environment.from_latlong(px), cam, W, H, spp=128, seed=2)
+    r = renderers["tokuyoshi"]
+    with_vis, _ = r.render(meshes, mats_gl, light, None, cam, W, H, visibility=vis)
+    without, _ = r.render(meshes, mats_gl, light, None, cam, W, H)
+    e_vis, e_none = relative_rmse(with_vis, ref), relative_rmse(without, ref)
+    assert e_vis < 0.7 * e_none, (e_vis, e_none)
+    assert e_vis < 0.10, e_vis
+
+
+def test_no_chain_shades_no_specular(renderers, lighting):
+    # A diffuse-only bake has no prefiltered chain: the runtime must shade J = 0 (diffuse only),
+    # which is exactly the render without a BRDF LUT, and the Python twin agrees. The same
+    # material with the chain must differ (the specular term is there): the test can fail both ways.
+    from sgbake.render.shade import sg_shade
+
+    _, light = lighting
+    no_chain = Lighting(light.axis, light.sharpness, light.amplitude, None)
+    meshes, _ = _sphere_scene((0.3, 0.3, 0.3), (0.9, 0.8, 0.7), 0.3)
+    mat = [dict(diffuseColor=(0.3, 0.3, 0.3), specularColor=(0.9, 0.8, 0.7), roughness=0.3, useSpecularWorkflow=1)]
+    cam = Camera.look_at((0, 0.5, 3.5), (0, 0, 0), fov_y_degrees=40)
+    lut = brdf_lut(resolution=LUT_RESOLUTION)
+    r = renderers["tokuyoshi"]
+    got, _ = r.render(meshes, mat, no_chain, lut, cam, 32, 32)
+    diffuse_only, _ = r.render(meshes, mat, no_chain, None, cam, 32, 32)
+    with_chain, _ = r.render(meshes, mat, light, lut, cam, 32, 32)
+    np.testing.assert_array_equal(got, diffuse_only)
+    cov = got[..., 3] > 0
+    assert np.mean(with_chain[cov][:, :3]) > 1.2 * np.mean(got[cov][:, :3])
+    n = np.array([[0.0, 1.0, 0.0]])
+    np.testing.assert_array_equal(sg_shade(n, n, 0.3, (0.9, 0.8, 0.7), 0.3, no_chain, lut),
+                                  sg_shade(n, n, 0.3, (0.9, 0.8, 0.7), 0.3, no_chain, None))
+
+
+def test_many_lobes_block(gl, lighting):
+    # A bake may carry more lobes than lighting.glsl's default 64: the renderer compiles the block
+    # for them (128 here). Splitting every lobe into 50 equal copies (100 lobes) is the same light
+    # (the mixture is linear in the amplitudes), so the image must match the 2-lobe render to
+    # float32 summation order: 1e-5 relative.
+    from sgbake.render.gl import GLRenderer, block_lobes
+
+    _, light = lighting
+    many = Lighting(np.repeat(light.axis, 50, axis=0), np.repeat(light.sharpness, 50),
+                    np.repeat(light.amplitude, 50, axis=0) / 50.0, light.prefiltered)
+    assert block_lobes(100) == 128 and block_lobes(3) == 64
+    meshes, _ = _sphere_scene((0.8, 0.8, 0.8), (0, 0, 0), 0.5)
+    mat = [dict(diffuseColor=(0.8, 0.8, 0.8), useSpecularWorkflow=1)]
+    cam = Camera.look_at((0, 0.5, 3.5), (0, 0, 0), fov_y_degrees=40)
+    wide = GLRenderer(ctx=gl.ctx, max_lobes=100)
+    small = GLRenderer(ctx=gl.ctx)
+    try:
+        a, _ = wide.render(meshes, mat, many, None, cam, 24, 24)
+        b, _ = small.render(meshes, mat, light, None, cam, 24, 24)
+        from sgbake.errors import UsageError
+
+        with pytest.raises(UsageError, match="max_lobes=128"):
+            small.render(meshes, mat, many, None, cam, 24, 24)
+    finally:
+        wide.release()
+        small.release()
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
+
+
+def test_chain_must_be_a_mip_chain(renderers, lighting):
+    # Level m of the cube-mip-strip must be S_0 >> m a side to be mip m of one cube texture.
+    from sgbake.errors import AssetError
+    from sgbake.lighting import PrefilteredEnvironment
+
+    _, light = lighting
+    bad = PrefilteredEnvironment([np.ones((6, 8, 8, 3)), np.ones((6, 8, 8, 3))], [16.0, 4.0])
+    meshes, _ = _sphere_scene((0.5, 0.5, 0.5), (0, 0, 0), 0.5)
+    with pytest.raises(AssetError, match="level 1"):
+        renderers["tokuyoshi"].render(meshes, [dict(diffuseColor=(0.5,) * 3)],
+                                      Lighting(light.axis, light.sharpness, light.amplitude, bad), None,
+                                      Camera.look_at((0, 0, 3.5), (0, 0, 0)), 8, 8)
