@@ -1,0 +1,203 @@
+"""Lighting benchmarks (issue #3): SG mixture fit against baselines, prefiltered chain against
+brute force and Filament's cmgen.
+
+``python -m benchmarks.lighting [--full]`` prints a table; ``run(mode)`` returns the stage result
+of :mod:`benchmarks.harness`. Quick: one map at 256x128, K in {4, 32}, a 64-base chain (under
+about 40 s). Full: every map of ``../shared/data/envmaps`` at 256x128, 512x256 and 1024x512,
+K in {4, 8, 16, 32, 64, 128}, the 256-base 8-level chain on every map at 1024x512, cmgen on the
+same maps. ``SGBAKE_BENCH_LOBES=4,32`` and ``SGBAKE_BENCH_MAPS=venice`` narrow a full run.
+
+Timings are wall seconds on whatever else the machine is running; the 2 s checks take the best
+of three runs.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _maps():
+    env = os.environ.get("SGBAKE_SHARED_DATA")
+    base = Path(env) if env else ROOT.parent / "shared" / "data"
+    return sorted((base / "envmaps").glob("*.hdr"))
+
+
+def _best(fn, repeats):
+    best, out = np.inf, None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return out, best
+
+
+def _cmgen(path, size):
+    exe = shutil.which("cmgen")
+    if exe is None:
+        return None, "cmgen not found (apt-get install libfilament-tools)"
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        proc = subprocess.run([exe, "-q", f"--size={size}", "-f", "exr", f"--ibl-ld={tmp}", str(path)],
+                              capture_output=True, text=True, timeout=600)
+        wall = time.perf_counter() - t
+        files = list(Path(tmp).rglob("*.exr"))
+        if proc.returncode != 0 or not files:
+            return None, f"cmgen failed: {proc.stderr.strip()[:200]}"
+        levels = len({f.name.split("_")[0] for f in files if f.name.startswith("m")})
+        return wall, f"{len(files)} files, {levels} levels"
+
+
+def _level_errors(img, chain, n=2000):
+    from sgbake import sphere
+    from sgbake.lighting.prefilter import brute_force_prefiltered
+
+    errs = []
+    rng = np.random.default_rng(0)
+    for lv, eta in zip(chain.levels, chain.sharpness):
+        dirs = sphere.cube_directions(lv.shape[1]).reshape(-1, 3)
+        idx = rng.choice(dirs.shape[0], min(n, dirs.shape[0]), replace=False)
+        ref = brute_force_prefiltered(img, dirs[idx], eta)
+        got = lv.reshape(-1, 3)[idx].astype(np.float64)
+        errs.append(float(np.sqrt(np.sum((got - ref) ** 2) / np.sum(ref ** 2))))
+    return errs
+
+
+def run(mode: str = "quick") -> dict:
+    from sgbake.lighting import metrics
+    from sgbake.lighting.environment import load_environment, resample_latlong
+    from sgbake.lighting.fit import adaptive_samples, fit_mixture
+    from sgbake.lighting.prefilter import prefilter
+
+    full = mode == "full"
+    maps = _maps()
+    rows, checks, notes, tables = [], [], [], {}
+    if not maps:
+        return {"stage": "lighting", "title": "Lighting", "rows": [],
+                "notes": ["../shared/data/envmaps is absent: nothing measured"]}
+    if not full:
+        maps = [m for m in maps if "venice" in m.name][:1] or maps[:1]
+    only = os.environ.get("SGBAKE_BENCH_MAPS")
+    if only:
+        maps = [m for m in maps if any(k in m.name for k in only.split(","))]
+    widths = (256, 512, 1024) if full else (256,)
+    lobes = (4, 8, 16, 32, 64, 128) if full else (4, 32)
+    if os.environ.get("SGBAKE_BENCH_LOBES"):
+        lobes = tuple(int(k) for k in os.environ["SGBAKE_BENCH_LOBES"].split(","))
+    summary = []
+    for path in maps:
+        name = path.stem.replace("_1k", "")
+        src, _ = load_environment(path)
+        for width in widths:
+            img = resample_latlong(src, width)
+            group = f"{name} {width}x{width // 2}"
+            ref = metrics.reference_figures(img)
+            for order in (2, 4):
+                (err), t = _best(lambda: metrics.sh_irradiance_error(img, order, ref), 1)
+                rows.append({"setting": {"map": name, "width": width, "order": order}, "time_s": t,
+                             "error": err, "error_name": "irradiance rel. RMSE",
+                             "baseline": f"SH order {order}", "group": group})
+            sh2 = rows[-2]["error"]
+            samples = adaptive_samples(img)
+            for k in lobes:
+                repeats = 3 if (full and k == 32 and width == 1024) else 1
+                fit, t = _best(lambda: fit_mixture(img, lobes=k), repeats)
+                e = metrics.fit_errors(img, fit, reference=ref)
+                base, tb = _best(lambda: metrics.fixed_layout_fit(samples, k), 1)
+                eb = metrics.fit_errors(img, base, reference=ref)
+                extra = {"irradiance": e["irradiance"], "irradiance_runtime": e["irradiance_runtime"],
+                         **{f"gamma_{s}": v for s, v in e["gamma"].items()}}
+                rows.append({"setting": {"map": name, "width": width, "K": k}, "time_s": t,
+                             "error": e["radiance"], "error_name": "radiance rel. L2", "baseline": None,
+                             "group": group, "metrics": extra})
+                rows.append({"setting": {"map": name, "width": width, "K": k}, "time_s": t,
+                             "error": e["irradiance"], "error_name": "irradiance rel. RMSE",
+                             "baseline": None, "group": group})
+                rows.append({"setting": {"map": name, "width": width, "K": k}, "time_s": tb,
+                             "error": eb["radiance"], "error_name": "radiance rel. L2",
+                             "baseline": "fixed-layout NNLS", "group": group,
+                             "metrics": {"irradiance": eb["irradiance"],
+                                         "shared_sharpness": float(base.sharpness[0])}})
+                summary.append((name, width, k, t, e["radiance"], eb["radiance"], e["irradiance"],
+                                eb["irradiance"], sh2, e["gamma"]))
+                if k == 32 and width == max(widths):
+                    ratio = e["radiance"] / max(eb["radiance"], 1e-30)
+                    checks.append({"name": f"{name}: K=32 radiance error <= 0.5 x fixed layout",
+                                   "value": ratio, "limit": 0.5, "passed": ratio <= 0.5})
+                    checks.append({"name": f"{name}: K=32 irradiance rel. RMSE <= 3 % (SH2 {sh2:.4f})",
+                                   "value": e["irradiance"], "limit": 0.03,
+                                   "passed": e["irradiance"] <= 0.03})
+                    if width == 1024:
+                        checks.append({"name": f"{name}: K=32 fit at 1024x512 <= 2 s", "value": t,
+                                       "limit": 2.0, "passed": t <= 2.0})
+        # prefiltered chain
+        base_size, levels = (256, 8) if full else (64, 6)
+        img = resample_latlong(src, 1024) if full else resample_latlong(src, 256)
+        chain, t = _best(lambda: prefilter(img, None, base_size, levels=levels), 3 if full else 1)
+        errs = _level_errors(img, chain, 2000 if full else 500)
+        for m, (eta, err) in enumerate(zip(chain.sharpness, errs)):
+            rows.append({"setting": {"map": name, "level": m, "sharpness": float(eta),
+                                     "size": chain.sizes[m]},
+                         "time_s": chain.seconds[m], "error": err,
+                         "error_name": "prefiltered level rel. RMSE vs brute force", "baseline": None,
+                         "group": f"{name} chain {base_size}", "metrics": {"method": chain.methods[m]}})
+        rows.append({"setting": {"map": name, "base": base_size, "levels": levels}, "time_s": t,
+                     "error": max(errs), "error_name": "prefiltered chain max level rel. RMSE",
+                     "baseline": None, "group": f"{name} chain {base_size}"})
+        checks.append({"name": f"{name}: every level within 0.5 % of brute force", "value": max(errs),
+                       "limit": 0.005, "passed": max(errs) <= 0.005})
+        if full:
+            checks.append({"name": f"{name}: chain 256 x 8 levels <= 2 s", "value": t, "limit": 2.0,
+                           "passed": t <= 2.0})
+        cm, note = _cmgen(path, base_size)
+        if cm is None:
+            notes.append(f"{name}: {note}")
+        else:
+            rows.append({"setting": {"map": name, "base": base_size}, "time_s": cm, "error": None,
+                         "error_name": "prefiltered chain max level rel. RMSE", "baseline": "cmgen",
+                         "group": f"{name} chain {base_size}", "note": note})
+            checks.append({"name": f"{name}: chain >= 5x faster than cmgen {base_size} ({note})",
+                           "value": cm / t, "limit": 5.0, "passed": cm / t >= 5.0})
+    head = ("| map | size | K | fit s | radiance | NNLS radiance | irradiance | NNLS irr. | SH2 irr. "
+            "| Γ 1/10/100/1000 |")
+    lines = [head, "|" + " --- |" * 10]
+    for name, w, k, t, er, eb, ei, ebi, sh2, g in summary:
+        gs = "/".join(f"{g[s]:.3f}" for s in g)
+        lines.append(f"| {name} | {w} | {k} | {t:.2f} | {er:.4f} | {eb:.4f} | {ei:.4f} | {ebi:.4f} "
+                     f"| {sh2:.4f} | {gs} |")
+    tables["fit"] = "\n".join(lines)
+    notes.append("timings are wall seconds on a 2-core machine shared with the rest of the team")
+    return {"stage": "lighting", "title": "Lighting: SG fit and prefiltered chain", "rows": rows,
+            "tables": tables, "notes": notes, "checks": checks}
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    res = run("full" if "--full" in argv else "quick")
+    for table in res["tables"].values():
+        print(table)
+    print()
+    print("| chain row | time s | error |")
+    print("| --- | --- | --- |")
+    for r in res["rows"]:
+        if "chain" in r.get("group", ""):
+            err = "-" if r["error"] is None else f"{r['error']:.2e}"
+            print(f"| {r['setting']} {r.get('baseline') or ''} | {r['time_s']:.2f} | {err} |")
+    print()
+    for c in res["checks"]:
+        print(f"{'PASS' if c['passed'] else 'FAIL'}  {c['name']}: {c['value']:.4g} (limit {c['limit']})")
+    for n in res["notes"]:
+        print("note:", n)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,115 @@
+// sgbake/lighting.glsl — environment lighting from `sgbake light`: the SG lobes and the
+// prefiltered radiance chain. Python twins: sgbake/lighting/runtime.py (sg_light_radiance,
+// sg_light_irradiance) and sgbake.lighting.PrefilteredEnvironment.sample (sg_prefiltered).
+//
+// use:   #include "sgbake/lighting.glsl"
+//        vec3 p = sgPrefiltered(xi, eta);     // P(xi, eta): SG-weighted mean radiance about xi
+//        vec3 l = sgLightRadiance(w);         // the K-lobe mixture in direction w
+//        vec3 e = sgLightIrradiance(n);       // its irradiance (Tokuyoshi et al. 2024 per lobe)
+//
+// options (#define before the include):
+//   SGBAKE_LIGHTING_MAX_LOBES   size of the lobe arrays of the block (default 64)
+//   SGBAKE_LIGHTING_MAX_LEVELS  prefiltered levels at most, a multiple of 4 (default 16)
+//
+// Bindings (std140; the same block as sgbake/shade.glsl declares, so one buffer serves both):
+//   uniform block SgbakeLighting:
+//     vec4  sgLobeAxisSharpness[MAX_LOBES]   xyz: unit axis (world), w: sharpness eta_k
+//     vec4  sgLobeAmplitude[MAX_LOBES]       rgb: mu_k (linear radiance), a: unused
+//     vec4  sgLevelSharpness[MAX_LEVELS/4]   eta_m of level m, packed 4 per vec4, in level
+//                                            (mip) order: level 0 is the sharpest
+//     ivec4 sgLightingCounts                 x: K lobes, y: M levels
+//     vec4  sgLightScale                     rgb: a scale the engine applies (not used here)
+//     byte offsets: lobes at 0 and 16 MAX_LOBES, levels at 32 MAX_LOBES, counts at
+//     32 MAX_LOBES + 4 MAX_LEVELS, scale 16 bytes later; 32 MAX_LOBES + 4 MAX_LEVELS + 32 in all.
+//   samplerCube sgPrefilteredMap: mip m is level m of the `cube-mip-strip` EXR (face size
+//     S_0 >> m); filter GL_LINEAR_MIPMAP_LINEAR (or _NEAREST), GL_TEXTURE_CUBE_MAP_SEAMLESS on.
+// Profiles: GLSL 330 core, 450 core, ES 300 (a uniform block and texture fetches only).
+//
+// Interpolation: bilinear inside a level with seamless cube filtering, linear in log(eta)
+// between the two levels that bracket eta (DESIGN.md, "Conventions"), the end level outside the
+// chain's range. Both level fetches use integer LODs, so the blend is exact and not limited by
+// the driver's LOD precision.
+
+#ifndef SGBAKE_LIGHTING_GLSL
+#define SGBAKE_LIGHTING_GLSL
+
+#include "sgbake/sg.glsl"
+
+#ifndef SGBAKE_LIGHTING_MAX_LOBES
+#define SGBAKE_LIGHTING_MAX_LOBES 64
+#endif
+#ifndef SGBAKE_LIGHTING_MAX_LEVELS
+#define SGBAKE_LIGHTING_MAX_LEVELS 16
+#endif
+
+layout(std140) uniform SgbakeLighting {
+    vec4 sgLobeAxisSharpness[SGBAKE_LIGHTING_MAX_LOBES];
+    vec4 sgLobeAmplitude[SGBAKE_LIGHTING_MAX_LOBES];
+    vec4 sgLevelSharpness[SGBAKE_LIGHTING_MAX_LEVELS / 4];
+    ivec4 sgLightingCounts;
+    vec4 sgLightScale;
+};
+
+uniform samplerCube sgPrefilteredMap;
+
+float sgLightingLevelSharpness(int m) {
+    vec4 v = sgLevelSharpness[m / 4];
+    int c = m - 4 * (m / 4);
+    return c == 0 ? v.x : (c == 1 ? v.y : (c == 2 ? v.z : v.w));
+}
+
+// Fractional level of eta: 0 at level 0 (sharpest), linear in log(eta) between levels.
+float sgPrefilteredLevel(float eta) {
+    int levels = sgLightingCounts.y;
+    if (levels < 2) return 0.0;
+    float le = log(max(eta, 1e-30));
+    if (le >= log(sgLightingLevelSharpness(0))) return 0.0;
+    if (le <= log(sgLightingLevelSharpness(levels - 1))) return float(levels - 1);
+    float x = float(levels - 1);
+    for (int m = 0; m < SGBAKE_LIGHTING_MAX_LEVELS - 1; ++m) {
+        if (m + 1 >= levels) break;
+        float a = log(sgLightingLevelSharpness(m));
+        float b = log(sgLightingLevelSharpness(m + 1));
+        if (le >= b) {
+            x = float(m) + (a - le) / max(a - b, 1e-6);
+            break;
+        }
+    }
+    return x;
+}
+
+// P(xi, eta) = ∫ L G(.; xi, eta, 1) / ∫ G(.; xi, eta, 1) (Iwasaki 2013, eq. (21) over eq. (7)).
+vec3 sgPrefiltered(vec3 xi, float eta) {
+    float x = sgPrefilteredLevel(eta);
+    float m0 = floor(x);
+    float t = x - m0;
+    float last = float(max(sgLightingCounts.y - 1, 0));
+    vec3 p0 = textureLod(sgPrefilteredMap, xi, m0).rgb;
+    vec3 p1 = textureLod(sgPrefilteredMap, xi, min(m0 + 1.0, last)).rgb;
+    return mix(p0, p1, t);
+}
+
+// The light as K lobes (Iwasaki 2013, section 4): sum_k mu_k exp(eta_k (w.xi_k - 1)).
+vec3 sgLightRadiance(vec3 w) {
+    vec3 sum = vec3(0.0);
+    for (int k = 0; k < SGBAKE_LIGHTING_MAX_LOBES; ++k) {
+        if (k >= sgLightingCounts.x) break;
+        vec4 a = sgLobeAxisSharpness[k];
+        sum += sgEvaluate(w, a.xyz, a.w, sgLobeAmplitude[k].rgb);
+    }
+    return sum;
+}
+
+// Irradiance of the lobes, ∫ L max(0, n.w) dw, with Tokuyoshi et al. 2024's fit per lobe
+// (at most 0.0013 of each lobe's energy off; sgbake.sg.irradiance_tokuyoshi).
+vec3 sgLightIrradiance(vec3 n) {
+    vec3 sum = vec3(0.0);
+    for (int k = 0; k < SGBAKE_LIGHTING_MAX_LOBES; ++k) {
+        if (k >= sgLightingCounts.x) break;
+        vec4 a = sgLobeAxisSharpness[k];
+        sum += sgIrradianceTokuyoshi(a.xyz, a.w, sgLobeAmplitude[k].rgb, n);
+    }
+    return sum;
+}
+
+#endif

@@ -1,0 +1,182 @@
+"""``bake_environment``: map in, SG lobes + prefiltered chain + ``light.usda`` out.
+
+Outputs are written only after every computation succeeded, each atomically, so a bad map
+leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import time
+
+import numpy as np
+
+from sgbake import FORMAT_VERSION
+from sgbake.errors import UsageError, check_range
+from sgbake.lighting.chain import LAYOUT, write_prefiltered
+from sgbake.lighting.environment import load_environment
+from sgbake.lighting.fit import fit_mixture
+from sgbake.lighting.metrics import fit_errors
+from sgbake.lighting.prefilter import (default_level_sharpness, level_sharpness_from_range,
+                                       prefilter)
+
+PREFILTERED_NAME = "prefiltered.exr"
+USD_NAME = "light.usda"
+
+
+@dataclass
+class EnvironmentResult:
+    """What :func:`bake_environment` made. Lobe arrays are float64."""
+
+    axis: np.ndarray
+    sharpness: np.ndarray
+    amplitude: np.ndarray
+    prefiltered_path: Path | None
+    level_sharpness: list
+    usd_path: Path | None
+    errors: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+    counts: dict = field(default_factory=dict)
+
+
+def _level_sharpness(sharpness, sharpness_range, levels, base_size):
+    if sharpness is not None and sharpness_range is not None:
+        raise UsageError("give at most one of sharpness and sharpness_range")
+    if sharpness is not None:
+        eta = sorted((float(check_range("sharpness", e, 1e-3, 1e7)) for e in sharpness), reverse=True)
+        if len(set(eta)) != len(eta):
+            raise UsageError("level sharpness values must be distinct")
+        return np.array(eta)
+    if levels == 0:
+        return np.zeros(0)
+    if sharpness_range is not None:
+        lo, hi = (float(check_range("sharpness range", v, 1e-3, 1e7)) for v in sharpness_range)
+        if not lo < hi:
+            raise UsageError(f"sharpness range must have low < high, got {lo:g}, {hi:g}")
+        return level_sharpness_from_range(lo, hi, levels)
+    return default_level_sharpness(base_size, levels)
+
+
+def write_light_usd(path, env_path, axis, sharpness, amplitude, *, prefiltered_path=None,
+                    level_sharpness=(), fit_error=None):
+    """Write ``light.usda``: a DomeLight textured with the map, with ``SgbakeEnvironmentAPI``."""
+    from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, Vt
+
+    from sgbake.io.atomic import atomic_path
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        stage = Usd.Stage.CreateNew(str(tmp))
+        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+        root = UsdGeom.Xform.Define(stage, "/Environment")
+        stage.SetDefaultPrim(root.GetPrim())
+        dome = UsdLux.DomeLight.Define(stage, "/Environment/DomeLight")
+        rel_env = os.path.relpath(Path(env_path).resolve(), path.parent.resolve())
+        dome.CreateTextureFileAttr(Sdf.AssetPath(rel_env if rel_env.startswith("..") else "./" + rel_env))
+        dome.CreateTextureFormatAttr(UsdLux.Tokens.latlong)
+        prim = dome.GetPrim()
+        prim.AddAppliedSchema("SgbakeEnvironmentAPI")
+        f3 = Sdf.ValueTypeNames
+        prim.CreateAttribute("sgbake:lobes:axis", f3.Vector3fArray, custom=False).Set(
+            Vt.Vec3fArray([Gf.Vec3f(*map(float, a)) for a in axis]))
+        prim.CreateAttribute("sgbake:lobes:sharpness", f3.FloatArray, custom=False).Set(
+            Vt.FloatArray([float(e) for e in sharpness]))
+        prim.CreateAttribute("sgbake:lobes:amplitude", f3.Color3fArray, custom=False).Set(
+            Vt.Vec3fArray([Gf.Vec3f(*map(float, a)) for a in amplitude]))
+        if prefiltered_path is not None:
+            rel = os.path.relpath(Path(prefiltered_path).resolve(), path.parent.resolve())
+            prim.CreateAttribute("sgbake:prefiltered:file", f3.Asset, custom=False).Set(
+                Sdf.AssetPath("./" + rel))
+            prim.CreateAttribute("sgbake:prefiltered:sharpness", f3.FloatArray, custom=False).Set(
+                Vt.FloatArray([float(e) for e in level_sharpness]))
+            prim.CreateAttribute("sgbake:prefiltered:layout", f3.Token, custom=False).Set(LAYOUT)
+        if fit_error is not None:
+            prim.CreateAttribute("sgbake:lobes:fitError", f3.Float, custom=False).Set(float(fit_error))
+        prim.CreateAttribute("sgbake:formatVersion", f3.Int, custom=False).Set(int(FORMAT_VERSION))
+        stage.GetRootLayer().Save()
+    return path
+
+
+def bake_environment(env_path, out_dir, *, lobes=None, max_error=None, sharpness=None,
+                     sharpness_range=None, levels=8, base_size=256, rotate=0.0, sanitize=False,
+                     write_usd=True, progress=None) -> EnvironmentResult:
+    """Fit, prefilter and write the lighting of one environment map.
+
+    Parameters
+    ----------
+    env_path : path
+        Lat-long or cube map (:func:`~sgbake.lighting.environment.load_environment`).
+    out_dir : path
+        Receives ``prefiltered.exr`` (unless ``levels == 0`` and no ``sharpness``) and
+        ``light.usda`` (``write_usd``).
+    lobes, max_error
+        The lobe count, or the radiance error target that picks it (default 32 lobes).
+    sharpness, sharpness_range, levels, base_size
+        Level sharpness as a list, or log-spaced over a range, or the default; face size of level 0.
+    progress : callable, optional
+        ``progress(stage_name)`` at the start of each stage.
+
+    Returns
+    -------
+    EnvironmentResult
+    """
+    if lobes is None and max_error is None:
+        lobes = 32
+    levels = int(check_range("levels", levels, 0, 14, integer=True))
+    base_size = int(check_range("base_size", base_size, 1, 8192, integer=True))
+    level_eta = _level_sharpness(sharpness, sharpness_range, levels, base_size)
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UsageError(f"output {out_dir} exists and is not a directory")
+    timings = {}
+
+    def stage(name):
+        if progress is not None:
+            progress(name)
+        return time.perf_counter()
+
+    t = stage("load")
+    latlong, report = load_environment(env_path, rotate=rotate, sanitize=sanitize)
+    timings["load"] = time.perf_counter() - t
+
+    t = stage("fit")
+    fit = fit_mixture(latlong, lobes=lobes, max_error=max_error)
+    timings["fit"] = time.perf_counter() - t
+
+    t = stage("errors")
+    errors = fit_errors(latlong, fit)
+    timings["errors"] = time.perf_counter() - t
+
+    chain = None
+    if level_eta.size:
+        t = stage("prefilter")
+        chain = prefilter(latlong, level_eta, base_size)
+        timings["prefilter"] = time.perf_counter() - t
+
+    t = stage("write")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pre_path = None
+    if chain is not None:
+        pre_path = write_prefiltered(out_dir / PREFILTERED_NAME, chain, source=str(env_path),
+                                     parameters={"rotate": float(rotate), "sanitize": bool(sanitize),
+                                                 "base_size": base_size, "methods": chain.methods,
+                                                 "source_size": list(report.size)})
+    usd_path = None
+    if write_usd:
+        usd_path = write_light_usd(out_dir / USD_NAME, env_path, fit.axis, fit.sharpness,
+                                   fit.amplitude, prefiltered_path=pre_path,
+                                   level_sharpness=[] if chain is None else chain.sharpness,
+                                   fit_error=errors["radiance"])
+    timings["write"] = time.perf_counter() - t
+    counts = {"lobes": fit.lobes, "levels": 0 if chain is None else len(chain.levels),
+              "level_sizes": [] if chain is None else chain.sizes,
+              "sanitized": report.sanitized, "source_size": list(report.source_size),
+              "layout": report.layout}
+    return EnvironmentResult(fit.axis, fit.sharpness, fit.amplitude, pre_path,
+                             [] if chain is None else [float(e) for e in chain.sharpness],
+                             usd_path, errors, timings, counts)
+
+
+__all__ = ["bake_environment", "EnvironmentResult", "write_light_usd"]

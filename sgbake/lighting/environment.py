@@ -1,0 +1,263 @@
+"""Environment maps in: lat-long or cube (cross, strip) through OpenImageIO, checked, rotated.
+
+Everything downstream works on a lat-long map in the convention of :mod:`sgbake.sphere`
+(OpenEXR / USD DomeLight: ``u = 0.5`` is +Z, ``u = 0.25`` is +X, the top row is +Y).
+
+Cube layouts, recognised by the image's aspect ratio (faces in the OpenGL orientation of
+:func:`sgbake.sphere.cube_directions`, ``face[t][s]``, row ``t = 0`` at the top of the image):
+
+* horizontal cross (4:3)::
+
+       .  +Y   .   .
+      -X  +Z  +X  -Z
+       .  -Y   .   .
+
+* vertical cross (3:4): ``+Y`` / ``-X +Z +X`` / ``-Y`` / ``-Z``, the ``-Z`` face turned 180
+  degrees (the usual vertical-cross convention, so that every edge of the unfolded cube meets its
+  neighbour);
+* horizontal strip (6:1) and vertical strip (1:6): the six faces in OpenGL order
+  ``+X -X +Y -Y +Z -Z``, unturned.
+
+With these placements every shared edge of the unfolded cube is continuous (checked in
+``tests/lighting/test_environment.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sgbake import sphere
+from sgbake.errors import InputError, UsageError
+
+#: Lat-long maps are 2:1; cube layouts are told apart from them by aspect ratio.
+LAYOUTS = ("latlong", "hcross", "vcross", "hstrip", "vstrip")
+
+
+@dataclass
+class LoadReport:
+    """What :func:`load_environment` found and did.
+
+    Attributes
+    ----------
+    path : str
+    layout : str
+        One of :data:`LAYOUTS`.
+    source_size : tuple of int
+        ``(width, height)`` of the file.
+    size : tuple of int
+        ``(width, height)`` of the lat-long map returned.
+    channels : int
+        Channels in the file (alpha and beyond are dropped).
+    rotate : float
+        Degrees about +Y applied.
+    sanitized : dict
+        ``{"nan": n, "inf": n, "negative": n}`` pixels replaced by 0 (``sanitize=True``).
+    """
+
+    path: str
+    layout: str
+    source_size: tuple
+    size: tuple
+    channels: int
+    rotate: float = 0.0
+    sanitized: dict = field(default_factory=lambda: {"nan": 0, "inf": 0, "negative": 0})
+
+    def as_dict(self) -> dict:
+        return {"path": self.path, "layout": self.layout, "source_size": list(self.source_size),
+                "size": list(self.size), "channels": self.channels, "rotate": self.rotate,
+                "sanitized": dict(self.sanitized)}
+
+
+def detect_layout(width: int, height: int, path=None) -> str:
+    """Layout of an environment image from its size; :class:`InputError` if none fits."""
+    if width == 2 * height:
+        return "latlong"
+    if 3 * width == 4 * height:
+        return "hcross"
+    if 4 * width == 3 * height:
+        return "vcross"
+    if width == 6 * height:
+        return "hstrip"
+    if height == 6 * width:
+        return "vstrip"
+    raise InputError(f"cannot tell the layout of a {width}x{height} image: expected lat-long (2:1), "
+                     "cube cross (4:3 or 3:4) or cube strip (6:1 or 1:6)", path)
+
+
+def cube_faces_from_image(image, layout: str):
+    """The six faces ``(6, S, S, C)`` in OpenGL order from a cross or strip image ``(H, W, C)``."""
+    h, w = image.shape[:2]
+    if layout == "hstrip":
+        s = h
+        return np.stack([image[:, f * s:(f + 1) * s] for f in range(6)])
+    if layout == "vstrip":
+        s = w
+        return np.stack([image[f * s:(f + 1) * s] for f in range(6)])
+    if layout == "hcross":
+        s = w // 4
+        cell = lambda col, row: image[row * s:(row + 1) * s, col * s:(col + 1) * s]  # noqa: E731
+        return np.stack([cell(2, 1), cell(0, 1), cell(1, 0), cell(1, 2), cell(1, 1), cell(3, 1)])
+    if layout == "vcross":
+        s = w // 3
+        cell = lambda col, row: image[row * s:(row + 1) * s, col * s:(col + 1) * s]  # noqa: E731
+        return np.stack([cell(2, 1), cell(0, 1), cell(1, 0), cell(1, 2), cell(1, 1),
+                         cell(1, 3)[::-1, ::-1]])
+    raise UsageError(f"not a cube layout: {layout!r}")
+
+
+def cube_to_latlong(faces, width: int | None = None):
+    """Resample cube faces ``(6, S, S, C)`` to a lat-long map ``(W/2, W, C)``, bilinear per face.
+
+    The default width is ``4 S`` (the same texel density at the equator). Bilinear filtering
+    clamps at face edges; the texels of a ``4S x 2S`` lat-long map are as large as the cube's, so
+    the edge clamp shifts at most half a texel.
+    """
+    faces = np.asarray(faces, np.float64)
+    s = faces.shape[1]
+    width = 4 * s if width is None else int(width)
+    dirs = sphere.latlong_directions(width, width // 2)
+    face, fs, ft = sphere.direction_to_cube(dirs)
+    x = np.clip(fs * s - 0.5, 0.0, s - 1.0)
+    y = np.clip(ft * s - 0.5, 0.0, s - 1.0)
+    x0 = np.minimum(np.floor(x).astype(np.int64), s - 2 if s > 1 else 0)
+    y0 = np.minimum(np.floor(y).astype(np.int64), s - 2 if s > 1 else 0)
+    x1, y1 = np.minimum(x0 + 1, s - 1), np.minimum(y0 + 1, s - 1)
+    ax, ay = (x - x0)[..., None], (y - y0)[..., None]
+    out = ((1 - ax) * (1 - ay) * faces[face, y0, x0] + ax * (1 - ay) * faces[face, y0, x1]
+           + (1 - ax) * ay * faces[face, y1, x0] + ax * ay * faces[face, y1, x1])
+    return out.astype(np.float32)
+
+
+def rotate_latlong(latlong, degrees: float):
+    """Rotate a lat-long map by ``degrees`` about +Y (right-handed: +Z turns towards +X).
+
+    A rotation about +Y is a shift along ``u`` by ``-degrees / 360``: exact (a roll) when the shift
+    is a whole number of texels, else linear interpolation along the row, periodic in ``u``.
+    """
+    latlong = np.asarray(latlong)
+    width = latlong.shape[1]
+    shift = -float(degrees) / 360.0 * width  # texels; new[u] = old[u + degrees/360]
+    shift = np.mod(shift, width)
+    whole = int(np.floor(shift))
+    frac = shift - whole
+    rolled = np.roll(latlong, whole, axis=1)
+    if frac < 1e-9:
+        return rolled
+    nxt = np.roll(latlong, whole + 1, axis=1)
+    return ((1.0 - frac) * rolled.astype(np.float64) + frac * nxt.astype(np.float64)).astype(latlong.dtype)
+
+
+def check_finite(pixels, path=None, *, sanitize: bool = False):
+    """Reject or replace NaN, Inf and negative pixels.
+
+    Returns
+    -------
+    pixels : ndarray, the same shape (a copy when anything was replaced)
+    counts : dict ``{"nan", "inf", "negative"}``, pixels (not channels) of each kind
+
+    Raises
+    ------
+    InputError
+        Without ``sanitize``, naming the counts and the first bad pixel (row, column).
+    """
+    nan = np.isnan(pixels)
+    inf = np.isinf(pixels)
+    neg = pixels < 0  # NaN compares False
+    bad_any = nan | inf | neg
+    per_pixel = bad_any.any(axis=-1)
+    counts = {"nan": int(nan.any(axis=-1).sum()), "inf": int(inf.any(axis=-1).sum()),
+              "negative": int(neg.any(axis=-1).sum())}
+    if not per_pixel.any():
+        return pixels, counts
+    if not sanitize:
+        row, col = np.argwhere(per_pixel)[0]
+        value = pixels[row, col]
+        parts = ", ".join(f"{n} {k}" for k, n in counts.items() if n)
+        raise InputError(f"{parts} pixel(s); first at row {row}, column {col} "
+                         f"(value {np.array2string(value, precision=4, separator=' ')}); "
+                         "use --sanitize to replace them with 0", path)
+    clean = np.where(bad_any, 0.0, pixels).astype(pixels.dtype)
+    return clean, counts
+
+
+def load_environment(path, rotate: float = 0.0, sanitize: bool = False, *, width: int | None = None):
+    """Read an environment map as a float32 lat-long ``(H, 2H, 3)`` and a :class:`LoadReport`.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.hdr``, ``.exr`` or anything OpenImageIO reads; lat-long or a cube layout (module doc).
+    rotate : float
+        Degrees about +Y.
+    sanitize : bool
+        Replace NaN, Inf and negative pixels with 0 and count them, instead of failing.
+    width : int, optional
+        Resample a cube layout to this lat-long width (default ``4 S``).
+
+    Raises
+    ------
+    InputError
+        Missing, truncated or unreadable file; fewer than 3 channels; an unknown layout; NaN, Inf
+        or negative pixels without ``sanitize``. A sun of 65,000 is ordinary input.
+    """
+    from sgbake.io.images import read_image
+
+    rotate = float(rotate)
+    if not np.isfinite(rotate):
+        raise UsageError(f"rotate must be finite, got {rotate!r}")
+    path = Path(path)
+    pixels, _ = read_image(path)
+    h, w, nch = pixels.shape
+    if nch not in (3, 4):
+        raise InputError(f"expected an RGB or RGBA image, found {nch} channel(s)", path)
+    pixels = pixels[..., :3]
+    layout = detect_layout(w, h, path)
+    pixels, counts = check_finite(pixels, path, sanitize=sanitize)
+    if layout != "latlong":
+        pixels = cube_to_latlong(cube_faces_from_image(pixels, layout), width)
+    if rotate != 0.0:
+        pixels = rotate_latlong(pixels, rotate)
+    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
+    report = LoadReport(str(path), layout, (w, h), (pixels.shape[1], pixels.shape[0]), nch,
+                        rotate, counts)
+    return pixels, report
+
+
+# --------------------------------------------------------------------------------------------
+# resampling
+# --------------------------------------------------------------------------------------------
+
+def _overlap_matrix(edges_out, edges_in, weight_in):
+    """``M[i, j]`` = measure of input cell ``j`` inside output cell ``i`` (1D, sorted edges)."""
+    lo = np.maximum(edges_out[:-1, None], edges_in[None, :-1])
+    hi = np.minimum(edges_out[1:, None], edges_in[None, 1:])
+    frac = np.clip(hi - lo, 0.0, None) / (edges_in[1:] - edges_in[:-1])[None, :]
+    return frac * weight_in[None, :]
+
+
+def resample_latlong(latlong, width: int, height: int | None = None):
+    """Area-average a lat-long map to ``(height, width)`` (default height ``width // 2``).
+
+    Each output texel is the solid-angle-weighted mean of the input over its area (rows weighted
+    by their exact band solid angle, partial overlaps measured in solid angle), so the integral of
+    the map over any output texel is kept exactly; float64 inside, float32 out.
+    """
+    img = np.asarray(latlong, np.float64)
+    h_in, w_in = img.shape[:2]
+    height = width // 2 if height is None else int(height)
+    if (h_in, w_in) == (height, width):
+        return np.asarray(latlong, np.float32)
+    # rows overlap in z = -cos(theta), in which solid angle is uniform: partial rows count exactly
+    z_in = -np.cos(np.pi * np.linspace(0.0, 1.0, h_in + 1))
+    z_out = -np.cos(np.pi * np.linspace(0.0, 1.0, height + 1))
+    rows = _overlap_matrix(z_out, z_in, z_in[1:] - z_in[:-1])     # (height, h_in)
+    cols = _overlap_matrix(np.linspace(0, 1, width + 1), np.linspace(0, 1, w_in + 1),
+                           np.ones(w_in))                          # (width, w_in)
+    rows /= rows.sum(axis=1, keepdims=True)
+    cols /= cols.sum(axis=1, keepdims=True)
+    out = np.einsum("ij,jkc->ikc", rows, img)
+    out = np.einsum("kl,ilc->ikc", cols, out)
+    return out.astype(np.float32)

@@ -1,0 +1,450 @@
+"""Fit a mixture of K spherical Gaussians to a lat-long environment map.
+
+``L(w) ≈ sum_k mu_k exp(eta_k (w . xi_k - 1))`` (Iwasaki 2013, eq. (1), the light as K lobes of
+section 4), found by minimising the solid-angle-weighted squared error
+
+    E = sum_texels Omega_j |f(w_j) - L(w_j)|^2 / sum_texels Omega_j |L(w_j)|^2
+
+(the square of the relative L2 error over the sphere, with exact texel solid angles) with
+nlopt's LD_LBFGS and analytic gradients over every axis, sharpness and amplitude.
+
+Parameterisation (one 7-vector per lobe): a free 3-vector ``v`` with ``xi = v / |v|``,
+``eta = exp(s)`` and ``mu_c = exp(a_c)``, so sharpness and amplitudes stay positive without
+constraints; ``s`` is bounded to the sharpness the sample set can resolve.
+
+Coarse to fine, deterministic (no random numbers anywhere; ``seed`` only breaks ties and is kept
+for the API):
+
+1. a coarse adaptive sample set (:func:`adaptive_samples`): the map averaged to 64 x 32 blocks,
+   except the blocks holding most of the within-block variance (a sun, lamps, window edges),
+   which keep every texel of the full map. Two deterministic starts, each followed by L-BFGS on
+   all lobes, the lower loss kept: lobes placed greedily, one at a time, on the largest residual
+   radiance, each with the sharpness and amplitude (a least-squares projection) that remove the
+   most residual energy (wins on maps with a sun); and the fixed-layout NNLS fit (wins on studios
+   and overcast skies: at 1024x512, K = 32 it took studio_small_03's irradiance error from 0.69
+   to 0.011);
+2. a finer adaptive set (128 x 64 blocks, more texels kept); L-BFGS again. The loss of an
+   adaptive set differs from the full-resolution loss by the variance that the averaged blocks
+   hide (which no fit can change) and by the lobes' variation inside a block.
+
+The error reported (:mod:`sgbake.lighting.metrics`) is always measured on the full map.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import time
+
+import numpy as np
+
+from sgbake import sphere
+from sgbake.errors import UsageError, check_range
+from sgbake.lighting import _kernels
+from sgbake.lighting.environment import resample_latlong
+
+#: Largest lobe count accepted (the runtime's uniform block holds at most this many).
+MAX_LOBES = 256
+#: Candidate sharpness values of the greedy placement.
+_GREEDY_SHARPNESS = np.geomspace(0.5, 131072.0, 19)
+
+
+@dataclass
+class FitResult:
+    """An SG mixture: ``axis (K, 3)``, ``sharpness (K,)``, ``amplitude (K, 3)``, float64.
+
+    ``loss`` is the relative squared error on the last stage's sample set; ``stages`` holds per
+    stage ``{"samples", "evaluations", "loss", "seconds"}``.
+    """
+
+    axis: np.ndarray
+    sharpness: np.ndarray
+    amplitude: np.ndarray
+    loss: float = float("nan")
+    stages: list = field(default_factory=list)
+
+    @property
+    def lobes(self) -> int:
+        return int(self.sharpness.shape[0])
+
+    def evaluate(self, directions):
+        """Radiance of the mixture in ``directions (..., 3)``: ``(..., 3)`` float64."""
+        d = np.asarray(directions, np.float64)
+        flat = np.ascontiguousarray(d.reshape(-1, 3))
+        out = _kernels.mixture_evaluate(flat, self.axis, self.sharpness, self.amplitude)
+        return out.reshape(d.shape[:-1] + (3,))
+
+
+# --------------------------------------------------------------------------------------------
+# sample sets
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class SampleSet:
+    """Directions ``(N, 3)``, solid angles ``(N,)`` and radiance ``(N, 3)`` standing for a map."""
+
+    dirs: np.ndarray
+    omega: np.ndarray
+    radiance: np.ndarray
+    max_sharpness: float
+    #: Per sample, the largest sharpness it resolves (``max_sharpness`` for full-resolution
+    #: texels, less for averaged blocks); a lobe may not be sharper than its nearest sample
+    #: resolves, or it could hide between the samples of an averaged region.
+    resolves: np.ndarray | None = None
+
+    def sharpness_bound(self, axis):
+        """Upper sharpness bound of lobes on ``axis (K, 3)``: what their nearest sample resolves."""
+        if self.resolves is None:
+            return np.full(axis.shape[0], self.max_sharpness)
+        nearest = np.argmax(axis @ self.dirs.T, axis=1)
+        return self.resolves[nearest]
+
+    @property
+    def energy(self) -> float:
+        return float(np.sum(self.omega[:, None] * self.radiance ** 2))
+
+
+def _resolvable_sharpness(height: int) -> float:
+    """Largest sharpness a map of ``height`` rows resolves: lobe width ``1/sqrt(eta)`` >= a quarter
+    texel (``pi / height``); sharper lobes only fit single texels (a sun smaller than a texel)."""
+    h = np.pi / height
+    return 16.0 / (h * h)
+
+
+def uniform_samples(latlong, width: int) -> SampleSet:
+    """The map area-averaged to ``width x width/2`` texels (exact band solid angles)."""
+    width = int(min(width, latlong.shape[1]))
+    img = resample_latlong(latlong, width).astype(np.float64)
+    h = img.shape[0]
+    dirs = sphere.latlong_directions(width, h).reshape(-1, 3)
+    omega = np.broadcast_to(sphere.latlong_solid_angles(width, h), (h, width)).reshape(-1)
+    return SampleSet(np.ascontiguousarray(dirs), np.ascontiguousarray(omega),
+                     np.ascontiguousarray(img.reshape(-1, 3)), _resolvable_sharpness(h))
+
+
+def adaptive_samples(latlong, block_width: int = 128, budget: int = 8192,
+                     keep: float = 0.999999) -> SampleSet:
+    """Blocks of the map averaged, except the high-variance blocks, which keep their texels.
+
+    The map is cut into ``block_width x block_width/2`` blocks (of ``b x b`` texels). Blocks are
+    split back into their texels in decreasing order of their hidden variance
+    ``sum Omega |L - mean|^2`` until ``keep`` of the total hidden variance is kept or ``budget``
+    extra samples are used. Falls back to :func:`uniform_samples` when the map does not divide
+    into blocks.
+    """
+    latlong = np.asarray(latlong)
+    h, w = latlong.shape[:2]
+    if w <= block_width or w % block_width or h % (block_width // 2) or w // block_width != h // (block_width // 2):
+        return uniform_samples(latlong, min(w, 2 * block_width))
+    b = w // block_width
+    hb, wb = h // b, w // b
+    img = latlong.astype(np.float64)
+    omega_row = sphere.latlong_solid_angles(w, h)[:, 0]                      # (h,)
+    blocks = img.reshape(hb, b, wb, b, 3)
+    om = omega_row.reshape(hb, b)[:, :, None, None, None]                   # (hb, b, 1, 1, 1)
+    om_block = om.sum(axis=1)[:, 0, 0, 0] * b                                  # (hb,)
+    mean = (blocks * om).sum(axis=(1, 3)) / om_block[:, None, None]          # (hb, wb, 3)
+    dev = blocks - mean[:, None, :, None, :]
+    hidden = (om * dev * dev).sum(axis=(1, 3, 4))                            # (hb, wb)
+    order = np.argsort(hidden.ravel(), kind="stable")[::-1]
+    cum = np.cumsum(hidden.ravel()[order])
+    total = cum[-1] if cum.size else 0.0
+    n_split = 0
+    if total > 0:
+        n_split = int(np.searchsorted(cum, keep * total) + 1)
+        n_split = min(n_split, budget // (b * b - 1), order.size)
+    split = np.zeros(hb * wb, bool)
+    split[order[:n_split]] = True
+    split = split.reshape(hb, wb)
+
+    cdirs = sphere.latlong_directions(wb, hb)
+    comega = np.broadcast_to(om_block[:, None], (hb, wb))
+    parts_d = [cdirs[~split]]
+    parts_o = [comega[~split]]
+    parts_l = [mean[~split]]
+    if n_split:
+        fdirs = sphere.latlong_directions(w, h).reshape(hb, b, wb, b, 3)
+        fom = np.broadcast_to(omega_row.reshape(hb, b)[:, :, None, None], (hb, b, wb, b))
+        bi, bj = np.nonzero(split)
+        parts_d.append(fdirs[bi, :, bj].reshape(-1, 3))
+        parts_o.append(fom[bi, :, bj].reshape(-1))
+        parts_l.append(blocks[bi, :, bj].reshape(-1, 3))
+    dirs = np.concatenate([p.reshape(-1, 3) for p in parts_d])
+    omega = np.concatenate([p.reshape(-1) for p in parts_o])
+    rad = np.concatenate([p.reshape(-1, 3) for p in parts_l])
+    max_eta = _resolvable_sharpness(h if n_split else hb)
+    resolves = np.full(dirs.shape[0], _resolvable_sharpness(hb))
+    resolves[parts_d[0].reshape(-1, 3).shape[0]:] = _resolvable_sharpness(h)
+    return SampleSet(np.ascontiguousarray(dirs), np.ascontiguousarray(omega),
+                     np.ascontiguousarray(rad), max_eta, resolves)
+
+
+# --------------------------------------------------------------------------------------------
+# the fit
+# --------------------------------------------------------------------------------------------
+
+def greedy_init(samples: SampleSet, lobes: int):
+    """Deterministic placement: each lobe on the largest remaining residual radiance.
+
+    The axis is the sample with the largest positive residual luminance; the sharpness is the
+    candidate (geometric, 0.5..4096, capped by the samples' resolution) whose least-squares
+    amplitude ``mu_c = <r_c, G> / <G, G>`` (solid-angle weighted) removes the most residual
+    energy ``sum_c <r_c, G>^2 / <G, G>``. Ties go to the first sample in scan order.
+    """
+    dirs, om = samples.dirs, samples.omega
+    resid = samples.radiance.copy()
+    lum_w = np.array([0.2126, 0.7152, 0.0722])
+    cands = _GREEDY_SHARPNESS[_GREEDY_SHARPNESS <= samples.max_sharpness]
+    if cands.size == 0:
+        cands = _GREEDY_SHARPNESS[:1]
+    axis = np.zeros((lobes, 3))
+    eta = np.zeros(lobes)
+    mu = np.zeros((lobes, 3))
+    # a floor well above 0: the log-amplitude's gradient is proportional to the amplitude, so a
+    # lobe started at 1e-6 of the mean could never come back to life
+    floor = max(1e-3 * float(np.mean(samples.radiance)), 1e-12)
+    blocked = np.zeros(dirs.shape[0], bool)
+    for k in range(lobes):
+        score = np.where(blocked, -np.inf, resid @ lum_w)
+        j = int(np.argmax(score))
+        xi = dirs[j]
+        h = 0.5 * np.sum((dirs - xi) ** 2, axis=1)
+        best = (-np.inf, cands[0], np.full(3, floor))
+        for c in cands:
+            g = np.exp(-c * h)
+            gg = np.sum(om * g * g)
+            proj = (om * g) @ resid
+            amp = np.maximum(proj / gg, floor)
+            gain = float(np.sum(2.0 * amp * proj - amp * amp * gg))
+            if gain > best[0]:
+                best = (gain, c, amp)
+        _, c, amp = best
+        axis[k], eta[k], mu[k] = xi, c, amp
+        # a second lobe on the same sample would only repeat this one
+        blocked |= h < 0.5 / c
+        resid -= np.exp(-c * h)[:, None] * amp[None, :]
+    return axis, eta, mu
+
+
+def _pack(axis, eta, mu):
+    return np.concatenate([axis, np.log(eta)[:, None], np.log(mu)], axis=1).ravel()
+
+
+def _unpack(x, k):
+    p = x.reshape(k, 7)
+    v = p[:, :3]
+    # |v| -> 0 would make the axis undefined; the bounds keep v in a box, not off the origin
+    norm = np.maximum(np.linalg.norm(v, axis=1), 1e-9)
+    axis = v / norm[:, None]
+    return axis, np.exp(p[:, 3]), np.exp(p[:, 4:7]), v, norm
+
+
+#: Sharpness of the blur in the low-frequency term of the loss (a lobe about as wide as the
+#: clamped cosine's best single-SG fit, 2.133, Wang et al. 2009), and its weight. Measured at
+#: 1024x512, K = 32, irradiance error on venice_sunset / rooitou_park / potsdamer_platz: weight 3:
+#: 6.7 / 12.2 / 0.9 %; weight 10: 6.1 / 4.7 / 0.7 % (radiance error 0.066 / 0.133 / 0.241);
+#: weight 30 made venice's radiance error 1.33 (worse than no light at all).
+BLUR_SHARPNESS = 2.0
+BLUR_WEIGHT = 10.0
+_BLUR_AXES = 128
+_BLUR_CELLS = 64
+
+
+def _blur_operator(samples: SampleSet):
+    """The blur ``B r`` as ``(matrix, cell)``: residuals are summed (solid-angle weighted) into a
+    64 x 32 lat-long grid of cells, and ``B[i, c] = G(x_c; a_i, BLUR_SHARPNESS)`` for 128
+    spherical-Fibonacci axes ``a_i`` and cell centres ``x_c``. Moving a sample to its cell centre
+    (at most 0.07 rad) changes a sharpness-2 kernel by under 15 %: enough for a term that only has
+    to keep the low frequencies in the loss, and 30 times cheaper than the per-sample matrix."""
+    axes = sphere.fibonacci_directions(_BLUR_AXES)
+    u, v = sphere.direction_to_latlong(samples.dirs)
+    cols = np.minimum((u * _BLUR_CELLS).astype(np.int64), _BLUR_CELLS - 1)
+    rows = np.minimum((v * (_BLUR_CELLS // 2)).astype(np.int64), _BLUR_CELLS // 2 - 1)
+    cell = rows * _BLUR_CELLS + cols
+    centres = sphere.latlong_directions(_BLUR_CELLS, _BLUR_CELLS // 2).reshape(-1, 3)
+    return np.exp(BLUR_SHARPNESS * (axes @ centres.T - 1.0)), cell
+
+
+def _cell_sum(values, cell, n):
+    return np.stack([np.bincount(cell, weights=values[:, c], minlength=n) for c in range(values.shape[1])], axis=1)
+
+
+def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur_weight: float | None = None):
+    """L-BFGS (nlopt LD_LBFGS) on all lobe parameters over ``samples``; returns the best found.
+
+    The loss is ``|r|^2 / |L|^2 + w |B r|^2 / |B L|^2`` (w = ``BLUR_WEIGHT``) with ``r = f - L`` solid-angle
+    weighted and ``B`` a broad SG blur (sharpness 2) sampled at 128 axes: the first term is the
+    radiance error, the second keeps the low frequencies (what irradiance sees) from being
+    traded away for the last digits of a sun, whose texels dominate the first term by 1e5 on
+    maps with one. ``nlopt.RoundoffLimited`` (the line search cannot improve further in
+    floating point) ends the run with the best point seen, which is what it means.
+    """
+    import nlopt
+
+    k = eta.shape[0]
+    norm_e = samples.energy
+    if norm_e <= 0:
+        return axis, eta, mu, 0.0, 0
+    nchunks = _kernels._chunks(samples.dirs.shape[0])
+    blur_weight = BLUR_WEIGHT if blur_weight is None else float(blur_weight)
+    blur = None
+    if blur_weight > 0:
+        blur, cell = _blur_operator(samples)
+        ncell = blur.shape[1]
+        bl = blur @ _cell_sum(samples.omega[:, None] * samples.radiance, cell, ncell)
+        norm_b = float(np.sum(bl * bl))
+        if norm_b <= 0:
+            blur = None
+    best = {"loss": np.inf, "x": None, "n": 0, "radiance": np.inf}
+
+    def objective(x, grad):
+        ax, et, am, v, vn = _unpack(x, k)
+        f = _kernels.mixture_evaluate(samples.dirs, ax, et, am)
+        r = f - samples.radiance
+        rad = float(np.sum(samples.omega[:, None] * r * r)) / norm_e
+        sens = (2.0 / norm_e) * samples.omega[:, None] * r
+        loss = rad
+        if blur is not None:
+            br = blur @ _cell_sum(samples.omega[:, None] * r, cell, ncell)
+            loss += blur_weight * float(np.sum(br * br)) / norm_b
+            sens += (2.0 * blur_weight / norm_b) * samples.omega[:, None] * (blur.T @ br)[cell]
+        best["n"] += 1
+        if best["n"] == 1:
+            best["start"] = (rad, x.copy())
+        if loss < best["loss"]:
+            best["loss"], best["x"], best["radiance"] = loss, x.copy(), rad
+        if grad.size:
+            d_axis, d_eta, d_mu = _kernels.mixture_grad(samples.dirs, np.ascontiguousarray(sens),
+                                                        ax, et, am, nchunks)
+            # xi = v/|v|: d xi / d v = (I - xi xi^T) / |v|
+            radial = np.sum(d_axis * ax, axis=1, keepdims=True)
+            g_v = (d_axis - radial * ax) / vn[:, None]
+            g = np.concatenate([g_v, (d_eta * et)[:, None], d_mu * am], axis=1)
+            grad[:] = g.ravel()
+        return float(loss)
+
+    x0 = _pack(axis, eta, mu)
+    lo = np.tile(np.array([-2.0, -2.0, -2.0, np.log(0.05), -60.0, -60.0, -60.0]), k)
+    hi_amp = np.log(max(float(samples.radiance.max()), 1e-30) * 1e3)
+    hi = np.tile(np.array([2.0, 2.0, 2.0, 0.0, hi_amp, hi_amp, hi_amp]), k).reshape(k, 7)
+    hi[:, 3] = np.log(samples.max_sharpness)
+    hi = hi.ravel()
+    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+    opt = nlopt.opt(nlopt.LD_LBFGS, x0.size)
+    opt.set_lower_bounds(lo)
+    opt.set_upper_bounds(hi)
+    opt.set_min_objective(objective)
+    opt.set_maxeval(int(max_evaluations))
+    opt.set_ftol_rel(1e-9)
+    opt.set_vector_storage(12)
+    try:
+        opt.optimize(x0)
+    except (nlopt.RoundoffLimited, RuntimeError, ValueError):
+        pass
+    x = best["x"] if best["x"] is not None else x0
+    rad = best["radiance"]
+    total = best["loss"]
+    if "start" in best and rad > best["start"][0]:
+        # the blur term bought its low frequencies with more radiance error than the start had:
+        # keep the start (a guard; measured on venice_sunset with a blur weight of 30)
+        rad, x = best["start"]
+        total = np.inf
+    ax, et, am, _, _ = _unpack(x, k)
+    optimise.last_total = float(total)
+    return ax, et, am, float(rad), int(best["n"])
+
+
+def layout_init(samples: SampleSet, lobes: int):
+    """The fixed-layout NNLS fit (spherical-Fibonacci axes, best shared sharpness) as a start."""
+    from sgbake.lighting.metrics import fixed_layout_fit
+
+    base = fixed_layout_fit(samples, lobes, np.geomspace(0.25, 4.0, 5) * max(lobes / np.pi, 0.25))
+    floor = max(1e-3 * float(np.mean(samples.radiance)), 1e-12)
+    return base.axis.copy(), base.sharpness.copy(), np.maximum(base.amplitude, floor)
+
+
+def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = None, seed: int = 0,
+                *, coarse_width: int = 64, block_width: int = 128, evaluations=(150, 60)) -> FitResult:
+    """Fit K SG lobes to a lat-long map ``(H, 2H, 3)`` (see the module doc for the method).
+
+    Parameters
+    ----------
+    latlong : ndarray of shape (H, 2H, 3)
+        Linear radiance, finite and non-negative.
+    lobes : int, optional
+        K, 1..256.
+    max_error : float, optional
+        Instead of ``lobes``: the smallest K (searched by doubling, then bisection) whose relative
+        L2 radiance error on the full map is at most this.
+    seed : int
+        Kept for the API; the fit uses no random numbers, so the same input gives the same output.
+
+    Returns
+    -------
+    FitResult
+        float64 parameters; same input, same output (bit for bit on the same machine).
+    """
+    if (lobes is None) == (max_error is None):
+        raise UsageError("give exactly one of lobes and max_error")
+    latlong = np.asarray(latlong)
+    if latlong.ndim != 3 or latlong.shape[2] != 3 or latlong.shape[1] != 2 * latlong.shape[0]:
+        raise UsageError(f"expected a lat-long map of shape (H, 2H, 3), got {latlong.shape}")
+    if max_error is not None:
+        return _fit_to_error(latlong, check_range("max_error", max_error, 1e-6, 10.0), seed,
+                             coarse_width=coarse_width, block_width=block_width,
+                             evaluations=evaluations)
+    lobes = int(check_range("lobes", lobes, 1, MAX_LOBES, integer=True))
+    with _kernels.threads(1):
+        return _fit_k(latlong, lobes, coarse_width, block_width, evaluations)
+
+
+def _fit_k(latlong, lobes, coarse_width, block_width, evaluations) -> FitResult:
+    stages = []
+    t0 = time.perf_counter()
+    coarse = adaptive_samples(latlong, coarse_width, budget=2048)
+    # two deterministic starts, each optimised on the coarse set; the lower total loss goes on
+    best = None
+    for start in (greedy_init, layout_init):
+        a0, e0, m0 = start(coarse, lobes)
+        cand = optimise(coarse, a0, e0, m0, evaluations[0])
+        if best is None or optimise.last_total < best[0]:
+            best = (optimise.last_total, cand)
+    axis, eta, mu, loss, n = best[1]
+    stages.append({"name": "coarse", "samples": int(coarse.dirs.shape[0]), "evaluations": n,
+                   "loss": loss, "seconds": time.perf_counter() - t0})
+    if len(evaluations) > 1 and evaluations[1] > 0:
+        t1 = time.perf_counter()
+        fine = adaptive_samples(latlong, block_width)
+        axis, eta, mu, loss, n = optimise(fine, axis, eta, mu, evaluations[1])
+        stages.append({"name": "adaptive", "samples": int(fine.dirs.shape[0]), "evaluations": n,
+                       "loss": loss, "seconds": time.perf_counter() - t1})
+    order = np.lexsort((axis[:, 2], axis[:, 1], axis[:, 0], -eta))  # a stable, readable order
+    return FitResult(axis[order], eta[order], mu[order], loss, stages)
+
+
+def _fit_to_error(latlong, target, seed, **kw) -> FitResult:
+    from sgbake.lighting.metrics import radiance_error
+
+    cache = {}
+
+    def fit_k(k):
+        if k not in cache:
+            res = fit_mixture(latlong, lobes=k, seed=seed, **kw)
+            cache[k] = (res, radiance_error(latlong, res))
+        return cache[k]
+
+    k = 1
+    while True:
+        res, err = fit_k(k)
+        if err <= target or k >= MAX_LOBES:
+            break
+        k = min(2 * k, MAX_LOBES)
+    if err > target:
+        return res  # the best we can do; the caller reports the error it reached
+    lo, hi = k // 2, k  # fit_k(lo) misses (or lo == 0), fit_k(hi) meets
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if fit_k(mid)[1] <= target:
+            hi = mid
+        else:
+            lo = mid
+    return fit_k(hi)[0]

@@ -1,0 +1,212 @@
+"""Prefiltered radiance: a cube-map chain whose level m holds ``P(xi, eta_m)``.
+
+``P(xi, eta) = ∫ L(w) G(w; xi, eta, 1) dw / ∫ G(w; xi, eta, 1) dw`` (DESIGN.md, "Conventions";
+Iwasaki 2013, eq. (21) divided by the lobe's integral, eq. (7)), the SG-weighted mean radiance.
+
+The chain is a mip chain: level m is a cube map of ``S_m = base >> m`` texels a side, so one
+``samplerCube`` with mip levels holds it and the runtime blends two levels with ``textureLod``
+(linear in ``log eta`` when the levels are log-spaced). The default level sharpness ties the
+resolution to the lobe width: ``eta_0 = (S_0 / 4)^2`` (the lobe's width ``1/sqrt(eta)`` is two
+texels of ``2 / S_0`` radians at a face centre) and ``eta_m = eta_0 / 4^m``, so every level keeps
+the same two texels per lobe width.
+
+How a level is computed (both paths give the brute-force texel quadrature of the definition,
+``sum_j L_j Omega_j G(w_j; xi, eta) / sum_j Omega_j G(w_j; xi, eta)`` with the exact texel
+solid angles of the source; the discrete normaliser makes a constant map exactly constant even
+for lobes sharper than the source's texels, where the closed-form integral would not):
+
+* **spherical harmonics** (broad and medium lobes, the usual case): the map's SH coefficients by
+  FFT along rows and Legendre sums down columns (:mod:`sgbake.lighting.sh`), times the SG's zonal
+  factors ``i_l(eta) / i_0(eta)``, truncated where they fall below 1e-5; synthesised on a lat-long
+  grid with four grid steps per lobe width, then resampled to the cube texel centres by cubic
+  convolution (Keys 1981) across the poles and the azimuth seam;
+* **windowed direct sum** (very sharp lobes, where it is cheaper than degree ``4.8 sqrt(eta)``):
+  for each cube texel, the texels of the source map within the lobe's window
+  (``eta (1 - cos) <= 40``), evaluated at the texel itself.
+
+The measured error of either path against the full brute-force sum is in ``docs/lighting.md``
+(below 0.1 % relative RMSE on every shared map; the tests check 0.5 %). Every cube texel is
+computed at its own direction, so the faces meet without seams; the runtime filters across them
+with seamless cube-map filtering.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import time
+
+import numpy as np
+
+from sgbake import sphere
+from sgbake.errors import UsageError, check_range
+from sgbake.lighting import _kernels, sh
+
+#: Zonal factors below this are dropped (relative RMSE of the truncated kernel: about 1e-6).
+SH_TOLERANCE = 1e-5
+#: Lat-long grid steps per lobe width ``1/sqrt(eta)`` before resampling to the cube.
+GRID_STEPS_PER_WIDTH = 4.0
+
+
+def default_level_sharpness(base_size: int, levels: int):
+    """``eta_m = (base / 4)^2 / 4^m``: two texels per lobe width on every level."""
+    eta0 = (base_size / 4.0) ** 2
+    return eta0 / 4.0 ** np.arange(levels)
+
+
+def level_sharpness_from_range(lo: float, hi: float, levels: int):
+    """Log-spaced sharpness from ``hi`` (level 0, sharpest) down to ``lo``."""
+    if levels == 1:
+        return np.array([float(hi)])
+    return np.geomspace(float(hi), float(lo), int(levels))
+
+
+@dataclass
+class PrefilteredChain:
+    """Levels ``(6, S_m, S_m, 3)`` float32, OpenGL face order, ``[face][t][s]``."""
+
+    levels: list
+    sharpness: np.ndarray
+    methods: list = field(default_factory=list)
+    seconds: list = field(default_factory=list)
+
+    @property
+    def sizes(self):
+        return [int(lv.shape[1]) for lv in self.levels]
+
+
+def _check_levels(level_sharpness, base_size):
+    eta = np.asarray(level_sharpness, np.float64).ravel()
+    base_size = int(check_range("base_size", base_size, 1, 8192, integer=True))
+    if base_size & (base_size - 1):
+        raise UsageError(f"base_size must be a power of two, got {base_size}")
+    if eta.size == 0:
+        raise UsageError("at least one prefiltered level is needed")
+    if eta.size > int(np.log2(base_size)) + 1:
+        raise UsageError(f"{eta.size} levels do not fit a mip chain from size {base_size} "
+                         f"(at most {int(np.log2(base_size)) + 1})")
+    for v in eta:
+        check_range("level sharpness", v, 1e-3, 1e7)
+    if np.any(np.diff(eta) >= 0):
+        raise UsageError("level sharpness must decrease from level 0 (sharpest) on")
+    return eta, base_size
+
+
+def _resample_to_cube(grid, size):
+    """Cubic interpolation (Keys 1981) of a lat-long grid ``(H, W, C)`` at cube texel centres.
+
+    The grid is padded across the poles (row ``-1 - i`` is row ``i`` half a turn around) and
+    periodically in azimuth, so the interpolation sees a continuous field everywhere, seams
+    included.
+    """
+    h, w, nch = grid.shape
+    pad = 3
+    top = np.roll(grid[:pad][::-1], w // 2, axis=1)
+    bottom = np.roll(grid[-pad:][::-1], w // 2, axis=1)
+    ext = np.concatenate([top, grid, bottom], axis=0)
+    ext = np.ascontiguousarray(np.concatenate([ext[:, -pad:], ext, ext[:, :pad]], axis=1))
+    dirs = sphere.cube_directions(size).reshape(-1, 3)
+    u, v = sphere.direction_to_latlong(dirs)
+    rows = np.ascontiguousarray(v * h - 0.5 + pad)
+    cols = np.ascontiguousarray(u * w - 0.5 + pad)
+    out = _kernels.bicubic_sample(ext, rows, cols)
+    return out.reshape(6, size, size, nch)
+
+
+def _normalise(level, img, size):
+    """``sum L Omega G / sum Omega G``; where no source texel lies inside the lobe's window (a lobe
+    far sharper than the source's texels) the weighted mean's limit, the nearest texel, is used."""
+    weight = level[..., 3:4]
+    bad = ~(weight > 1e-12 * max(float(np.max(weight)), 1e-300))
+    out = level[..., :3] / np.where(bad, 1.0, weight)
+    if bad.any():
+        h, w = img.shape[:2]
+        dirs = sphere.cube_directions(size)[bad[..., 0]]
+        u, v = sphere.direction_to_latlong(dirs)
+        rows = np.clip((v * h).astype(int), 0, h - 1)
+        cols = np.clip((u * w).astype(int), 0, w - 1)
+        out[bad[..., 0]] = img[rows, cols]
+    return out
+
+
+def _sh_cost(eta, lmax):
+    rows = int(np.ceil(GRID_STEPS_PER_WIDTH * np.pi * np.sqrt(eta)))
+    return rows * (lmax + 1) ** 2 * 2.0
+
+
+def _direct_cost(eta, size, src_texels):
+    window = min(1.0, 40.0 / eta / 2.0)  # fraction of the sphere with eta (1 - cos) <= 40
+    return 6.0 * size * size * src_texels * window * 4.0
+
+
+def prefilter(latlong, level_sharpness=None, base_size: int = 256, *, levels: int = 8,
+              method: str = "auto", progress=None) -> PrefilteredChain:
+    """Compute the prefiltered chain of a lat-long map.
+
+    Parameters
+    ----------
+    latlong : ndarray of shape (H, 2H, 3)
+    level_sharpness : sequence of float, optional
+        Sharpness of every level, decreasing; default :func:`default_level_sharpness`.
+    base_size : int
+        Face size of level 0 (a power of two); level m has ``base_size >> m``.
+    method : {"auto", "sh", "direct"}
+        Force one path (tests); ``auto`` takes the cheaper one per level.
+
+    Returns
+    -------
+    PrefilteredChain
+        float32 levels (computed in float64).
+    """
+    if level_sharpness is None:
+        level_sharpness = default_level_sharpness(int(base_size), int(levels))
+    eta, base_size = _check_levels(level_sharpness, base_size)
+    if method not in ("auto", "sh", "direct"):
+        raise UsageError(f"method must be auto, sh or direct, got {method!r}")
+    img = np.asarray(latlong, np.float64)
+    h, w = img.shape[:2]
+    band = sphere.latlong_solid_angles(w, h)[:, 0]
+    sizes = [max(base_size >> m, 1) for m in range(eta.size)]
+    lmax = [sh.sg_band_limit(e, SH_TOLERANCE) for e in eta]
+    use_sh = []
+    for e, L, s in zip(eta, lmax, sizes):
+        if method == "auto":
+            use_sh.append(_sh_cost(e, L) <= _direct_cost(e, s, h * w))
+        else:
+            use_sh.append(method == "sh")
+    coeff = None
+    if any(use_sh):
+        lproj = max(L for L, u in zip(lmax, use_sh) if u)
+        # a fourth channel of ones gives the discrete normaliser sum_j Omega_j G(w_j)
+        ones = np.ones(img.shape[:2] + (1,))
+        coeff = sh.project_latlong(np.concatenate([img, ones], axis=2), lproj)
+    out, methods, seconds = [], [], []
+    for m, (e, L, s, u) in enumerate(zip(eta, lmax, sizes, use_sh)):
+        t0 = time.perf_counter()
+        if u:
+            rows = max(16, int(np.ceil(GRID_STEPS_PER_WIDTH * np.pi * np.sqrt(e))))
+            grid = sh.synthesise_latlong(coeff[:L + 1, :L + 1], sh.sg_zonal_kernel(e, L), 2 * rows, rows)
+            level = _resample_to_cube(grid, s)
+            methods.append(f"sh:{L}")
+        else:
+            dirs = np.ascontiguousarray(sphere.cube_directions(s).reshape(-1, 3))
+            level = _kernels.latlong_convolve_windowed(np.ascontiguousarray(img), band, dirs, e)
+            level = level.reshape(6, s, s, 4)
+            methods.append("direct")
+        level = _normalise(level, img, s)
+        # P is a weighted mean of non-negative radiance: clip the interpolation's undershoot
+        out.append(np.maximum(level, 0.0).astype(np.float32))
+        seconds.append(time.perf_counter() - t0)
+        if progress is not None:
+            progress(m + 1, eta.size)
+    return PrefilteredChain(out, eta, methods, seconds)
+
+
+def brute_force_prefiltered(latlong, directions, sharpness):
+    """Reference ``P(xi, eta)`` at ``directions (N, 3)``: the texel sum ``sum L Omega G`` over
+    ``sum Omega G`` (windowed, exact to ``exp(-40)`` of the peak). ``(N, 3)`` float64."""
+    img = np.ascontiguousarray(np.asarray(latlong, np.float64))
+    h, w = img.shape[:2]
+    band = sphere.latlong_solid_angles(w, h)[:, 0]
+    d = np.ascontiguousarray(np.asarray(directions, np.float64).reshape(-1, 3))
+    out = _kernels.latlong_convolve_windowed(img, band, d, float(sharpness))
+    return out[:, :3] / out[:, 3:4]

@@ -1,0 +1,127 @@
+"""SG mixture fit: gradients against finite differences, recovery of known lobes, determinism,
+and the error report against independent quadrature (sgbake.testing)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from sgbake import sphere, testing
+from sgbake.errors import UsageError
+from sgbake.lighting import _kernels, metrics
+from sgbake.lighting.fit import fit_mixture, uniform_samples
+
+from .conftest import sg_map
+
+
+def test_gradient_matches_finite_differences():
+    rng = np.random.default_rng(0)
+    n, k = 400, 3
+    dirs = sphere.fibonacci_directions(n)
+    om = np.full(n, 4 * np.pi / n)
+    target = rng.random((n, 3))
+    axis = sphere.normalize(rng.normal(size=(k, 3)))
+    eta = np.array([0.7, 5.0, 40.0])
+    mu = rng.random((k, 3)) + 0.1
+
+    def loss(ax, et, m):
+        f = _kernels.mixture_evaluate(dirs, ax, et, m)
+        return np.sum(om[:, None] * (f - target) ** 2)
+
+    f = _kernels.mixture_evaluate(dirs, axis, eta, mu)
+    d_axis, d_eta, d_mu = _kernels.mixture_grad(dirs, 2 * om[:, None] * (f - target), axis, eta, mu, 2)
+    h = 1e-6
+    for i in range(k):
+        e2 = eta.copy(); e2[i] += h
+        e1 = eta.copy(); e1[i] -= h
+        # central differences: truncation O(h^2) and rounding 1e-16/h
+        assert np.isclose((loss(axis, e2, mu) - loss(axis, e1, mu)) / (2 * h), d_eta[i], rtol=1e-5, atol=1e-9)
+        for c in range(3):
+            m2 = mu.copy(); m2[i, c] += h
+            m1 = mu.copy(); m1[i, c] -= h
+            assert np.isclose((loss(axis, eta, m2) - loss(axis, eta, m1)) / (2 * h), d_mu[i, c], rtol=1e-5, atol=1e-9)
+            # the axis stays a unit vector: compare the tangential part, the only one the fit
+            # uses (d/dh loss(normalize(xi + h e_c)) = ((I - xi xi^T) g)_c)
+            a2 = axis.copy(); a2[i, c] += h; a2 = sphere.normalize(a2)
+            a1 = axis.copy(); a1[i, c] -= h; a1 = sphere.normalize(a1)
+            tangential = d_axis[i] - (d_axis[i] @ axis[i]) * axis[i]
+            assert np.isclose((loss(a2, eta, mu) - loss(a1, eta, mu)) / (2 * h), tangential[c], rtol=1e-5, atol=1e-9)
+
+
+def test_recovers_known_lobes_and_is_deterministic():
+    axes = [sphere.normalize([0.2, 0.9, 0.3]), sphere.normalize([-0.7, 0.1, 0.7]), [0.0, -1.0, 0.0]]
+    img = sg_map(64, axes, [40.0, 8.0, 1.5], [[5.0, 4.0, 3.0], [0.5, 1.0, 2.0], [0.3, 0.3, 0.2]])
+    a = fit_mixture(img, lobes=3)
+    b = fit_mixture(img, lobes=3, seed=7)
+    np.testing.assert_array_equal(a.amplitude, b.amplitude)   # no randomness anywhere
+    err = metrics.radiance_error(img, a)
+    # the map is exactly a 3-lobe mixture, sampled on 64 x 32 texels: the fit finds it to well
+    # under 1 % (measured 2e-3; the blur term of the loss and the evaluation cap keep it from 0)
+    assert err < 0.02, err
+    assert a.stages and all(s["evaluations"] > 0 for s in a.stages)
+
+
+def test_more_lobes_do_not_fit_worse(sun_map):
+    img = sun_map
+    errs = [metrics.radiance_error(img, fit_mixture(img, lobes=k)) for k in (2, 8)]
+    assert errs[1] <= errs[0] * 1.001
+    # and the free fit beats the fixed-layout baseline at equal K on a sun map
+    base = metrics.fixed_layout_fit(uniform_samples(img, 128), 8)
+    assert errs[1] < 0.5 * metrics.radiance_error(img, base)
+
+
+def test_max_error_picks_a_lobe_count():
+    axes = [sphere.normalize([0.2, 0.9, 0.3]), sphere.normalize([-0.7, 0.1, 0.7])]
+    img = sg_map(64, axes, [30.0, 5.0], [[5.0, 4.0, 3.0], [0.5, 1.0, 2.0]], 0.0)
+    res = fit_mixture(img, max_error=0.05)
+    assert metrics.radiance_error(img, res) <= 0.05 and 1 <= res.lobes <= 4
+
+
+def test_irradiance_reference_matches_quadrature():
+    """The SH irradiance of a one-lobe map against sgbake.testing's radial quadrature."""
+    axis = sphere.normalize([0.3, 0.5, -0.8])
+    eta = 6.0
+    img = sg_map(256, [axis], [eta], [[1.0, 1.0, 1.0]])
+    e = metrics.irradiance_map(img)[..., 0]
+    normals = sphere.latlong_directions(metrics.REPORT_GRID, metrics.REPORT_GRID // 2)
+    idx = [(5, 7), (20, 40), (32, 64), (50, 100), (60, 3)]
+    for r, c in idx:
+        ref = testing.reference_irradiance(eta, float(normals[r, c] @ axis))
+        # texel quadrature of a 256 x 128 map (midpoint rule, texels of 0.025 rad on a lobe of
+        # width 0.4 rad) and the degree-128 truncation: 2e-3 of the lobe's energy
+        assert abs(e[r, c] - ref) < 2e-3 * testing.reference_integral(eta), (r, c, e[r, c], ref)
+
+
+def test_error_report_of_an_exact_fit_is_small():
+    axis = sphere.normalize([0.3, 0.5, -0.8])
+    img = sg_map(64, [axis], [6.0], [[1.0, 2.0, 3.0]])
+    from sgbake.lighting.fit import FitResult
+    exact = FitResult(axis[None], np.array([6.0]), np.array([[1.0, 2.0, 3.0]]))
+    errs = metrics.fit_errors(img, exact)
+    # the map is the mixture sampled at its texels (float32 storage): every figure is rounding
+    assert errs["radiance"] < 1e-6 and errs["irradiance"] < 1e-6
+    assert all(v < 1e-6 for v in errs["gamma"].values())
+    # the runtime irradiance adds Tokuyoshi 2024's fit error (<= 0.0013 of the lobe energy)
+    # and the map's texel quadrature: under 1 %
+    assert errs["irradiance_runtime"] < 0.01
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.floats(1e-4, 1e5), st.floats(1e-6, 6.5e4))
+def test_fit_never_returns_nan(eta, peak):
+    img = sg_map(32, [[0.0, 0.6, 0.8]], [eta], [[peak, peak, peak]], 1e-3)
+    res = fit_mixture(img, lobes=2, evaluations=(30, 10))
+    for arr in (res.axis, res.sharpness, res.amplitude):
+        assert np.all(np.isfinite(arr))
+    assert np.all(res.sharpness > 0) and np.all(res.amplitude > 0)
+
+
+def test_bad_arguments():
+    img = np.ones((16, 32, 3), np.float32)
+    with pytest.raises(UsageError):
+        fit_mixture(img)
+    with pytest.raises(UsageError):
+        fit_mixture(img, lobes=0)
+    with pytest.raises(UsageError):
+        fit_mixture(np.ones((16, 16, 3)), lobes=2)
