@@ -136,8 +136,9 @@ def _asset(prim, name, problems, where):
     return Path(value.resolvedPath)
 
 
-def _read_asset(path, problems, where, *, pixels=True):
-    """Header (and pixels) of an EXR; reports unreadable files, non-finite pixels, format version."""
+def _read_asset(path, problems, where, *, pixels=True, content=None):
+    """Header (and pixels) of an EXR; reports unreadable files, non-finite pixels, format version
+    and, when ``content`` is given, a header whose ``sgbake:content`` is not that."""
     from sgbake.io.images import read_attributes, read_image
 
     try:
@@ -146,6 +147,9 @@ def _read_asset(path, problems, where, *, pixels=True):
     except SgbakeError as exc:
         problems.append(Problem("asset-unreadable", str(path), exc.message))
         return None, None
+    if content is not None and header.get("sgbake:content") != content:
+        problems.append(Problem("asset-header", str(path), f"sgbake:content is {header.get('sgbake:content')!r}, "
+                                                           f"expected {content!r}"))
     version = header.get("sgbake:formatVersion")
     if version != FORMAT_VERSION:
         problems.append(Problem("asset-header", str(path), f"sgbake:formatVersion is {version!r}, "
@@ -207,12 +211,9 @@ def _check_dome(prim, problems):
     path = _asset(prim, "sgbake:prefiltered:file", problems, where)
     if path is None:
         return
-    header, _ = _read_asset(path, problems, where)
+    header, _ = _read_asset(path, problems, where, content="prefiltered-radiance")
     if header is None:
         return
-    if header.get("sgbake:content") != "prefiltered-radiance":
-        problems.append(Problem("asset-header", str(path), f"sgbake:content is {header.get('sgbake:content')!r}, "
-                                                           f"expected 'prefiltered-radiance'"))
     stored = header.get("sgbake:levelSharpness")
     if stored is None or len(stored) != levels.size or not np.allclose(np.asarray(stored, np.float64), levels, rtol=1e-5):
         problems.append(Problem("asset-header", str(path), f"level sharpness in the header ({stored}) does not "
@@ -237,12 +238,9 @@ def _check_material(prim, problems):
         return
     if path is None:
         return
-    header, _ = _read_asset(path, problems, where)
+    header, _ = _read_asset(path, problems, where, content="brdf-lut")
     if header is None:
         return
-    if header.get("sgbake:content") != "brdf-lut":
-        problems.append(Problem("asset-header", str(path), f"sgbake:content is {header.get('sgbake:content')!r}, "
-                                                           f"expected 'brdf-lut'"))
     stored_model = _MODEL_TOKENS.get(header.get("sgbake:model"), header.get("sgbake:model"))
     if stored_model != model:
         problems.append(Problem("asset-header", str(path), f"the table is for {stored_model!r}, USD says {model!r}"))
