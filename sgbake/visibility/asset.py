@@ -78,11 +78,29 @@ def write_asset(path, codes_tiles, attributes: dict, samples: dict, *, bits: int
     # piz (lossless wavelet): on the bunny's atlas 8.8 MB in 0.87 s, against zip's 9.6 MB in 1.6 s
     write_exr(path, atlas[..., None], attrs, half=(bits <= 11), channel_names=("ssdf",),
               compression="piz")
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **samples)
     with atomic_path(npz_path) as tmp:
-        tmp.write_bytes(buf.getvalue())
+        tmp.write_bytes(_npz_bytes(samples))
     return path, npz_path, path.stat().st_size + npz_path.stat().st_size
+
+
+def _npz_bytes(arrays: dict) -> bytes:
+    """A compressed ``.npz`` (readable by ``numpy.load``) whose bytes depend only on the arrays.
+
+    ``numpy.savez_compressed`` stamps every zip member with the time it was written, so two bakes
+    of the same inputs would differ; here every member gets the zip epoch (1980-01-01) instead.
+    """
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, value in arrays.items():
+            member = io.BytesIO()
+            np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            zf.writestr(info, member.getvalue())
+    return buf.getvalue()
 
 
 class VisibilityAsset:

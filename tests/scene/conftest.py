@@ -72,39 +72,10 @@ def copy_baked(baked_entry, tmp_path):
     return out_dir / layer.name, scene_dir / scene.name, out_dir
 
 
-def exr_bytes_without_timestamp(path) -> bytes:
-    """A file's bytes with the value of the EXR ``capDate`` header attribute blanked.
-
-    OpenImageIO stamps every EXR it writes with the wall-clock time (its ``DateTime``, stored as
-    OpenEXR's ``capDate``); until
-    ``sgbake.io.images.write_exr`` stops it (requested of its owner), two bakes of the same inputs
-    differ in those 19 bytes only. Everything else must be byte-identical.
-    """
-    data = bytearray(open(path, "rb").read())
-    marker = b"capDate\x00string\x00"
-    at = data.find(marker)
-    if at >= 0:
-        start = at + len(marker)
-        size = int.from_bytes(data[start:start + 4], "little")
-        data[start + 4:start + 4 + size] = b"\x00" * size
-    return bytes(data)
-
-
 def assert_same_asset(a, b):
-    """Two assets hold the same bytes: EXRs except their timestamp, NPZs member by member.
-
-    ``numpy.savez`` stamps each zip member with the time it was written, so NPZ archives of equal
-    arrays differ in those fields; their members' bytes (the ``.npy`` data) must be identical.
-    """
-    import zipfile
-
-    if str(a).endswith(".npz"):
-        with zipfile.ZipFile(a) as za, zipfile.ZipFile(b) as zb:
-            assert za.namelist() == zb.namelist(), a
-            for name in za.namelist():
-                assert za.read(name) == zb.read(name), f"{a}:{name}"
-        return
-    assert exr_bytes_without_timestamp(a) == exr_bytes_without_timestamp(b), a
+    """Two asset files hold the same bytes (EXR headers carry no timestamp, NPZ members carry the
+    zip epoch: ``sgbake.io.images.write_exr`` and ``sgbake.visibility.asset``)."""
+    assert open(a, "rb").read() == open(b, "rb").read(), a
 
 
 def asset_files(out_dir):
@@ -114,7 +85,7 @@ def asset_files(out_dir):
 
 
 def assert_same_assets(out_a, out_b):
-    """Two bakes published the same asset names with the same bytes (see :func:`assert_same_asset`)."""
+    """Two bakes published the same asset names with the same bytes."""
     a, b = asset_files(out_a), asset_files(out_b)
     assert a == b and a
     for rel in a:
