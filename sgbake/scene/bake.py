@@ -96,11 +96,24 @@ def _publish(cache: Cache, stage, result, assets: Path) -> dict:
     return published
 
 
+def _distribute_samples(stage, meshes) -> bool:
+    """Split this visibility stage's samples into chunks across the executor? Probe grids always
+    (their size is known only inside the stage; small grids stay one chunk), vertex bakes of meshes
+    with more than ``CHUNK_SAMPLES`` vertices; texel atlases run as one task per mesh."""
+    from sgbake.visibility import CHUNK_SAMPLES
+
+    domain = stage.params.get("domain")
+    if domain == "volume":
+        return True
+    return domain == "vertex" and len(meshes[stage.params["index"]].positions) > CHUNK_SAMPLES
+
+
 def _run_stages(plan, cache: Cache, executor, progress):
     """Submit every stage to bake; return ``{stage name: result}`` and the names that ran."""
     meshes = [m.mesh for m in plan.scene.meshes]
     futures = {}
     submitted = set()
+    chunked = []
     for stage in plan.stages:
         if stage.action != "bake" or stage.key in submitted:
             continue  # stages sharing a key (a volume shared by every mesh) run once
@@ -112,12 +125,20 @@ def _run_stages(plan, cache: Cache, executor, progress):
         elif stage.kind == "brdf":
             f = executor.submit(tasks.run_brdf, stage.key, stage.params, str(cache.root))
         elif stage.kind == "visibility":
+            if _distribute_samples(stage, meshes):
+                chunked.append(stage)  # run below, its sample chunks spread over the executor
+                continue
             f = executor.submit(tasks.run_visibility, stage.key, stage.params, meshes, str(cache.root))
         else:
             continue
         futures[f] = stage.name
     results = {}
     try:
+        for stage in chunked:
+            results[stage.name] = tasks.run_visibility(stage.key, stage.params, meshes, str(cache.root),
+                                                       tasks.chunk_mapper(executor))
+            if progress is not None:
+                progress.update(1)
         for f in executor.as_completed(list(futures)):
             results[futures[f]] = f.result()
             if progress is not None:

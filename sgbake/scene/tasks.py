@@ -114,8 +114,12 @@ def run_brdf(key: str, params: dict, cache_root: str) -> dict:
     return cache.lookup(key)
 
 
-def run_visibility(key: str, params: dict, meshes: list, cache_root: str) -> dict:
-    """Bake the SSDF of mesh ``params['index']`` with every mesh occluding (or record ``none``)."""
+def run_visibility(key: str, params: dict, meshes: list, cache_root: str, map_chunks=None) -> dict:
+    """Bake the SSDF of mesh ``params['index']`` with every mesh occluding (or record ``none``).
+
+    With ``map_chunks`` (see :func:`chunk_mapper`) the samples are split into chunks that run as
+    separate tasks: the bake calls this on the driver for large meshes and probe grids.
+    """
     cache = Cache(cache_root)
     hit = cache.lookup(key)
     if hit is not None:
@@ -131,7 +135,8 @@ def run_visibility(key: str, params: dict, meshes: list, cache_root: str) -> dic
             work = tmp / "work"
             work.mkdir()
             (result,) = bake_visibility(meshes, [params["index"]], domain=params["domain"],
-                                        resolution=params["resolution"], out_dir=work)
+                                        resolution=params["resolution"], out_dir=work,
+                                        map_chunks=map_chunks)
             if result.domain == "none" or result.path is None:
                 out = {"kind": "visibility", "key": key, "files": [], "domain": "none",
                        "reason": "unoccluded: no ray from the mesh hits any geometry"}
@@ -151,6 +156,13 @@ def run_visibility(key: str, params: dict, meshes: list, cache_root: str) -> dic
             shutil.rmtree(work, ignore_errors=True)
         Cache.commit(tmp, out)
     return cache.lookup(key)
+
+
+def chunk_mapper(executor):
+    """``map_chunks(fn, argument_tuples)`` for ``bake_visibility`` on any executor of this module."""
+    def map_chunks(fn, args):
+        return executor.gather(executor.map(fn, *zip(*args)))
+    return map_chunks
 
 
 # --------------------------------------------------------------------------------------------

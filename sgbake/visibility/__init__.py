@@ -166,11 +166,41 @@ def unique_names(meshes):
     return [b if base.count(b) == 1 else f"{b}-{i}" for i, b in enumerate(base)]
 
 
+#: Samples per chunk when a bake distributes one mesh's (or one probe grid's) samples.
+CHUNK_SAMPLES = 16384
+
+
+def ssdf_chunk(meshes, positions, normals, resolution: int, stored_resolution: int, max_distance: float):
+    """SSDF maps of one chunk of samples, a self-contained task for a worker process.
+
+    ``meshes`` are the cleaned meshes of the whole scene (all occlude); the worker builds its own
+    Embree scene from them (the BVH cannot be pickled). Returns what ``trace.bake_ssdf`` returns.
+    """
+    from sgbake.visibility.rays import RayScene
+    from sgbake.visibility.trace import bake_ssdf
+
+    return bake_ssdf(RayScene(meshes), positions, normals, resolution, stored_resolution,
+                     max_distance=max_distance)
+
+
+def _chunked_ssdf(map_chunks, cleaned, positions, normals, resolution, stored, max_distance, size):
+    """Split the samples into chunks, run :func:`ssdf_chunk` on each through ``map_chunks``, merge."""
+    starts = range(0, len(positions), size)
+    args = [(cleaned, np.asarray(positions[lo:lo + size]),
+             None if normals is None else np.asarray(normals[lo:lo + size]),
+             resolution, stored, max_distance) for lo in starts]
+    parts = map_chunks(ssdf_chunk, args)
+    ssdf = np.concatenate([part[0] for part in parts], axis=0)
+    stats = {name: sum(part[1][name] for part in parts)
+             for name in ("rays", "occluded_rays", "occluded_samples", "trace_s", "ssdf_s")}
+    return ssdf, stats
+
+
 def bake_visibility(meshes, targets=None, domain: str = "vertex", resolution: int = DEFAULT_RESOLUTION,
                     stored_resolution: int | None = None, quantization: int = DEFAULT_QUANTIZATION,
                     out_dir=".", volume_box=None, volume_dims=None, threads=None, progress=None,
                     max_distance: float = DEFAULT_MAX_DISTANCE, lightmap_size: int | None = None,
-                    skip_unoccluded: bool = True):
+                    skip_unoccluded: bool = True, map_chunks=None, chunk_samples: int | None = None):
     """Bake SSDF visibility for each target mesh, the whole scene occluding.
 
     Parameters
@@ -201,6 +231,14 @@ def bake_visibility(meshes, targets=None, domain: str = "vertex", resolution: in
         Texel domain: lightmap width = height (default from the mesh area, 64..1024).
     skip_unoccluded : bool
         Return domain ``"none"`` (no file) for a target nothing occludes.
+    map_chunks : callable, optional
+        ``map_chunks(fn, list_of_argument_tuples) -> list of results, in order``: when given, the
+        samples are split into chunks of ``chunk_samples`` and each chunk's rays and SSDF run as
+        one call of :func:`ssdf_chunk` through it (the scene baker passes its process pool or Dask
+        cluster here). Every sample's SSDF depends only on that sample, so the asset is
+        byte-identical to the unchunked bake (tests/visibility/test_chunks.py).
+    chunk_samples : int, optional
+        Samples per chunk with ``map_chunks`` (default :data:`CHUNK_SAMPLES`).
 
     Returns
     -------
@@ -265,8 +303,14 @@ def bake_visibility(meshes, targets=None, domain: str = "vertex", resolution: in
             result.report["lightmap_size"] = int(extras["lightmap_size"][0])
         timings["samples_s"] = time.perf_counter() - t2
 
-        ssdf, stats = bake_ssdf(scene, positions, normals, resolution, stored, max_distance=max_distance,
-                                threads=threads, progress=progress)
+        chunk_samples = CHUNK_SAMPLES if chunk_samples is None else int(chunk_samples)
+        if map_chunks is not None and len(positions) > chunk_samples:
+            ssdf, stats = _chunked_ssdf(map_chunks, cleaned, positions, normals, resolution, stored,
+                                        max_distance, int(chunk_samples))
+            result.report["chunks"] = -(-len(positions) // int(chunk_samples))
+        else:
+            ssdf, stats = bake_ssdf(scene, positions, normals, resolution, stored, max_distance=max_distance,
+                                    threads=threads, progress=progress)
         timings["trace_s"] = stats["trace_s"]
         timings["ssdf_s"] = stats["ssdf_s"]
         if skip_unoccluded and domain != "volume" and stats["occluded_rays"] == 0:
@@ -327,4 +371,5 @@ def bake_visibility(meshes, targets=None, domain: str = "vertex", resolution: in
     return results
 
 
-__all__ = ["load", "bake_visibility", "is_occluded_anywhere", "unique_names", "VisibilityResult", "DOMAINS"]
+__all__ = ["load", "bake_visibility", "is_occluded_anywhere", "unique_names", "VisibilityResult", "DOMAINS",
+           "ssdf_chunk", "CHUNK_SAMPLES"]

@@ -170,3 +170,33 @@ def test_layer_values_equal_the_stage_results(baked):
     assert models == {"ggx", "diffuse"}
     domains = {p: m["sgbake:visibility:domain"] for p, m in data["meshes"].items()}
     assert domains["/World/Geometry/Ground"] == "vertex"  # the spheres shadow the ground
+
+
+@pytest.mark.slow  # spawned workers import numba, pxr and Embree
+def test_probe_volume_split_into_chunks_across_the_pool(baked, tmp_path, monkeypatch):
+    # A probe grid is baked as sample chunks spread over the executor (issue 6, item 7); every
+    # probe's SSDF depends only on that probe, so the assets equal the one-chunk bake's bytes.
+    import sgbake.visibility as visibility
+    from sgbake.scene import tasks
+
+    layer, scene, _ = copy_baked(baked["studio"], tmp_path)
+    whole, chunked = tmp_path / "whole", tmp_path / "chunked"
+    bake_scene(scene, whole, tiny_options(visibility="volume"), jobs=1)
+
+    handed = []  # chunk counts the executor was handed
+    real_mapper = tasks.chunk_mapper
+
+    def spying_mapper(executor):
+        inner = real_mapper(executor)
+
+        def map_chunks(fn, args):
+            handed.append(len(args))
+            return inner(fn, args)
+        return map_chunks
+
+    monkeypatch.setattr(visibility, "CHUNK_SAMPLES", 50)
+    monkeypatch.setattr(tasks, "chunk_mapper", spying_mapper)
+    report = bake_scene(scene, chunked, tiny_options(visibility="volume"), jobs=2)
+    assert any(name.startswith("visibility") for name in report.ran)
+    assert len(handed) == 1 and handed[0] > 1  # one grid, several chunks through the pool
+    assert_same_assets(whole, chunked)
