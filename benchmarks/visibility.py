@@ -124,12 +124,20 @@ def _accuracy_scene(name="bumpy"):
     return [ball, floor]
 
 
+#: "Clearly lower" between samples: the SSDF's mean error at most this fraction of binary's.
+CLEARLY = 0.9
+
+#: Sharpness bands of the accuracy breakdown (lobes are drawn log-uniform in 2..2000).
+SHARPNESS_BANDS = ((2.0, 20.0), (20.0, 200.0), (200.0, 2001.0))
+
+
 def accuracy(configs, n_lobes=400, seed=0, scene_name="bumpy"):
     """Rows of mean / p95 error at vertices and between them for each (R, Rs, bits)."""
     from sgbake.sg import halfspace_fraction
     from sgbake.visibility import bake_visibility, load
     from sgbake.visibility.rays import RayScene
     from sgbake.visibility.reference import reference_visible_fraction, vmf_directions
+    from sgbake.visibility.runtime import lobe_visible_fraction
     from sgbake.visibility.ssdf import containing_texel
     from sgbake.visibility.trace import trace_hits
 
@@ -154,8 +162,17 @@ def accuracy(configs, n_lobes=400, seed=0, scene_name="bumpy"):
             t = time.perf_counter() - t0
             asset = load(res.path)
             err = np.abs(asset.visible_fraction(idx, axis, eta) - ref)
-            d = 0.5 * (asset.signed_distance(edges[:, 0], axis_m) + asset.signed_distance(edges[:, 1], axis_m))
-            err_mid = np.abs(halfspace_fraction(eta_m, d) - ref_mid)
+            # the single-direction estimate T(eta, SSDF(axis)) of the first version, for comparison
+            err_single = np.abs(halfspace_fraction(eta, asset.signed_distance(idx, axis)) - ref)
+
+            def mid_distance(dirs):
+                extra = (1,) * (dirs.ndim - 2)
+                return 0.5 * (asset.signed_distance(edges[:, 0].reshape((-1,) + extra), dirs)
+                              + asset.signed_distance(edges[:, 1].reshape((-1,) + extra), dirs))
+
+            # the runtime's estimator on the interpolated distances (sgSsdfVertexVisibleFraction)
+            err_mid = np.abs(lobe_visible_fraction(mid_distance, axis_m, eta_m, mid_n) - ref_mid)
+            err_mid_single = np.abs(halfspace_fraction(eta_m, mid_distance(axis_m)) - ref_mid)
             # binary maps of the same R at both vertices, interpolated: V = (V0 + V1) / 2
             hits = []
             for k in range(2):
@@ -170,6 +187,14 @@ def accuracy(configs, n_lobes=400, seed=0, scene_name="bumpy"):
                 occ = np.take_along_axis(hit, cell, axis=1)
                 vis = vis + 0.5 * (above & ~occ)
             err_bin = np.abs(vis.mean(axis=1) - ref_mid)
+            by_sharpness = {}
+            for lo, hi in SHARPNESS_BANDS:
+                at, mid_band = (eta >= lo) & (eta < hi), (eta_m >= lo) & (eta_m < hi)
+                by_sharpness[f"{lo:g}-{hi:g}"] = {
+                    "mean": float(err[at].mean()), "single_mean": float(err_single[at].mean()),
+                    "mid_edge_mean": float(err_mid[mid_band].mean()),
+                    "single_mid_edge_mean": float(err_mid_single[mid_band].mean()),
+                    "binary_mid_edge_mean": float(err_bin[mid_band].mean())}
             rows.append({"setting": {"R": r, "Rs": rs, "bits": bits}, "time_s": t,
                          "error": float(err.mean()), "error_name": "visible fraction mean abs",
                          "group": scene_name,
@@ -179,7 +204,10 @@ def accuracy(configs, n_lobes=400, seed=0, scene_name="bumpy"):
                                      "binary_mid_edge_mean": float(err_bin.mean()),
                                      "binary_mid_edge_p95": float(np.percentile(err_bin, 95)),
                                      "bytes": res.counts["bytes"], "gpu_bytes": res.counts["gpu_bytes"],
-                                     "bytes_per_sample": res.counts["gpu_bytes"] / res.counts["samples"]}})
+                                     "bytes_per_sample": res.counts["gpu_bytes"] / res.counts["samples"],
+                                     "single_mean": float(err_single.mean()),
+                                     "single_mid_edge_mean": float(err_mid_single.mean()),
+                                     "by_sharpness": by_sharpness}})
     return rows
 
 
@@ -206,7 +234,7 @@ def scaling(resolutions=(32,), subdivisions=(4, 5, 6, 7)):
 
 def run(mode: str = "quick") -> dict:
     """Quick (about 40 s on an idle 2-core machine): the bunny's res2 model for throughput, three
-    accuracy settings, 200 lobes. Full: the bunny itself (the done-when figures), every setting,
+    accuracy settings, 400 lobes. Full: the bunny itself (the done-when figures), every setting,
     1000 lobes, and the scaling sweep."""
     full = mode == "full"
     mesh, mesh_name = _bunny(full)
@@ -216,10 +244,10 @@ def run(mode: str = "quick") -> dict:
                    (64, 16, 8), (64, 32, 8), (64, 32, 16), (64, 64, 16), (128, 32, 8)]
     else:
         configs = [(16, 8, 8), (32, 16, 8), (32, 32, 16)]
-    rows = accuracy(configs, n_lobes=1000 if full else 200)
+    rows = accuracy(configs, n_lobes=1000 if full else 400)
     default = next(r for r in rows if r["setting"] == {"R": 32, "Rs": 16, "bits": 8})
     rows_pb = accuracy([(32, 16, 8), (32, 32, 16)] if full else [(32, 16, 8)],
-                       n_lobes=1000 if full else 200, scene_name="plane-box")
+                       n_lobes=1000 if full else 400, scene_name="plane-box")
     rows += rows_pb
     checks = [
         {"name": f"end-to-end >= 80 % of raw Embree ({mesh_name}, R=32)", "value": tp["ratio"],
@@ -230,13 +258,13 @@ def run(mode: str = "quick") -> dict:
          "passed": tp["bake_s"] <= 20.0},
         {"name": "mean abs error at samples <= 0.03 (defaults)", "value": default["error"], "limit": 0.03,
          "passed": default["error"] <= 0.03},
-        {"name": "mid-edge: SSDF below binary interpolation (defaults, bumpy: dense vertices)",
-         "value": default["metrics"]["mid_edge_mean"], "limit": default["metrics"]["binary_mid_edge_mean"],
-         "passed": default["metrics"]["mid_edge_mean"] < default["metrics"]["binary_mid_edge_mean"]},
-        {"name": "mid-edge: SSDF below binary interpolation (defaults, plane-box: sparse vertices)",
-         "value": rows_pb[0]["metrics"]["mid_edge_mean"], "limit": rows_pb[0]["metrics"]["binary_mid_edge_mean"],
-         "passed": rows_pb[0]["metrics"]["mid_edge_mean"] < rows_pb[0]["metrics"]["binary_mid_edge_mean"]},
     ]
+    # "clearly lower" read as: at least CLEARLY (10 %) below binary interpolation's mean error
+    for label, row in (("bumpy: dense vertices", default), ("plane-box: sparse vertices", rows_pb[0])):
+        limit = CLEARLY * row["metrics"]["binary_mid_edge_mean"]
+        checks.append({"name": f"mid-edge: SSDF clearly (>= 10 %) below binary interpolation (defaults, {label})",
+                       "value": row["metrics"]["mid_edge_mean"], "limit": limit,
+                       "passed": row["metrics"]["mid_edge_mean"] <= limit})
     table = ["| scene | R | Rs | bits | mean | p95 | mid-edge mean | mid-edge p95 | binary mid-edge mean | "
              "binary mid-edge p95 | GPU bytes/sample | bake s |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -246,9 +274,18 @@ def run(mode: str = "quick") -> dict:
                      f"{m['mid_edge_mean']:.4f} | {m['mid_edge_p95']:.4f} | {m['binary_mid_edge_mean']:.4f} | "
                      f"{m['binary_mid_edge_p95']:.4f} | "
                      f"{m['bytes_per_sample']:.0f} | {r['time_s']:.2f} |")
+    bands = ["| scene | sharpness | mean | single-direction mean | mid-edge mean | single-direction mid-edge "
+             "mean | binary mid-edge mean |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in (default, rows_pb[0]):
+        for band, b in r["metrics"]["by_sharpness"].items():
+            bands.append(f"| {r['group']} | {band} | {b['mean']:.4f} | {b['single_mean']:.4f} | {b['mid_edge_mean']:.4f} | "
+                         f"{b['single_mid_edge_mean']:.4f} | {b['binary_mid_edge_mean']:.4f} |")
+        m = r["metrics"]
+        bands.append(f"| {r['group']} | all | {r['error']:.4f} | {m['single_mean']:.4f} | {m['mid_edge_mean']:.4f} | "
+                     f"{m['single_mid_edge_mean']:.4f} | {m['binary_mid_edge_mean']:.4f} |")
     result = {
         "stage": "visibility", "title": "Visibility (SSDF)", "rows": rows, "checks": checks,
-        "tables": {"accuracy": "\n".join(table),
+        "tables": {"accuracy": "\n".join(table), "accuracy by sharpness (defaults)": "\n".join(bands),
                    "throughput": json.dumps({k: v for k, v in tp.items() if k != "timings"}),
                    "bake stages (s)": json.dumps(tp["timings"])},
         "notes": [f"throughput mesh: {mesh_name}, {mesh.face_count} triangles; timings taken while "

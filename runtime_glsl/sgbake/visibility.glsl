@@ -6,8 +6,13 @@
 //        float d = sgSsdfVertex(atlas, L, ivec3(id0, id1, id2), barycentrics, axis);  // vertex
 //        float d = sgSsdfTexel(atlas, L, lightmapSize, lightmapUv, axis);           // texel
 //        float d = sgSsdfVolume(atlas, L, dims, boxLower, boxUpper, position, axis); // volume
-//        float v = sgSsdfVisibleFraction(sharpness, d);   // ∫ G V / ∫ G of a normalized lobe
-// options: none. Profiles: GLSL 330 core, 450 core, ES 300 (texelFetch only; no buffers).
+//        float v = sgSsdfVertexVisibleFraction(atlas, L, ids, barycentrics, normal, axis, sharpness);
+//        (and sgSsdfTexelVisibleFraction, sgSsdfVolumeVisibleFraction): ∫ G V / ∫ G of a
+//        normalized lobe, broad lobes over SGBAKE_SSDF_TAPS taps; sgSsdfVisibleFraction(sharpness,
+//        d) is the one-direction estimate from a distance d (narrow lobes)
+// options: SGBAKE_SSDF_TAPS (32), SGBAKE_SSDF_TAP_SHARPNESS (50.0), defined before the include,
+//        trade accuracy for fetches (Python: lobe_visible_fraction's taps, tap_sharpness).
+// Profiles: GLSL 330 core, 450 core, ES 300 (texelFetch only; no buffers).
 //
 // Asset layout (sgbake/visibility/asset.py, the EXR header of an `sgbake ssdf` asset): sample s
 // owns the tile at column s % tilesPerRow, row s / tilesPerRow of the atlas, tileSize =
@@ -19,7 +24,8 @@
 // The signed distance is interpolated bilinearly inside a tile, then across the samples around
 // the shading point (the triangle's three vertices, four lightmap texels, eight probes): the
 // point of an SSDF is that distances interpolate where binary visibility would ghost
-// (Wang et al. 2009). The visible fraction is T(eta, d) = sgHalfspaceFraction (sgbake/sg.glsl).
+// (Wang et al. 2009). The visible fraction is T(eta, d) = sgHalfspaceFraction (sgbake/sg.glsl)
+// at the axis for narrow lobes, averaged over taps of the lobe for broad ones.
 // Float32 parity with the Python twins on Mesa llvmpipe: distances within 2e-5 rad (measured
 // 3e-6), visible fractions within 5e-4 (measured 7e-6) (tests/visibility/test_glsl.py).
 #ifndef SGBAKE_VISIBILITY_GLSL
@@ -109,9 +115,123 @@ float sgSsdfWithHorizon(float d, vec3 normal, vec3 axis) {
     return min(d, atan(c, sqrt(max(1.0 - c * c, 0.0))));
 }
 
-// ∫ G V / ∫ G of a normalized lobe (axis, sharpness) whose SSDF at its axis is d.
+// ∫ G V / ∫ G of a normalized lobe (axis, sharpness) whose SSDF at its axis is d: the
+// single-direction estimate, right for narrow lobes (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS). For
+// any lobe prefer sgSsdfVertexVisibleFraction / sgSsdfTexelVisibleFraction /
+// sgSsdfVolumeVisibleFraction, which integrate broad lobes over taps.
 float sgSsdfVisibleFraction(float sharpness, float d) {
     return sgHalfspaceFraction(sharpness, d);
+}
+
+// Broad lobes (sharpness below SGBAKE_SSDF_TAP_SHARPNESS) read the SSDF at SGBAKE_SSDF_TAPS
+// equal-weight directions of the lobe and average sgHalfspaceFraction(TAPS * sharpness, d_k):
+// one great circle cannot follow the boundary across a broad lobe (measured on the scenes of
+// benchmarks/visibility.py, sharpness 2..20: mean error 0.043 -> 0.012 and 0.028 -> 0.007;
+// docs/visibility.md). With the shading normal the exact horizon is taken out of the quadrature.
+// Twins: sgbake.visibility.runtime.lobe_visible_fraction, lobe_taps.
+#ifndef SGBAKE_SSDF_TAPS
+#define SGBAKE_SSDF_TAPS 32
+#endif
+#ifndef SGBAKE_SSDF_TAP_SHARPNESS
+#define SGBAKE_SSDF_TAP_SHARPNESS 50.0
+#endif
+
+// log(1 + x) and exp(x) - 1 without cancellation (Goldberg / Kahan's correction).
+float sgSsdfLog1p(float x) {
+    float u = 1.0 + x;
+    return u == 1.0 ? x : log(u) * x / (u - 1.0);
+}
+float sgSsdfExpm1(float x) {
+    float u = exp(x);
+    if (u == 1.0) return x;
+    float um1 = u - 1.0;
+    return um1 == -1.0 ? -1.0 : um1 * x / log(u);
+}
+
+// Tap i of count: polar quantile xi = (i + 0.5) / count of the lobe's density
+// (1 - cos theta = -log1p(xi expm1(-2 eta)) / eta), golden-angle azimuth about the Duff et al.
+// 2017 basis of the axis (sgbake.sphere.orthonormal_basis).
+vec3 sgSsdfLobeTap(vec3 axis, float sharpness, int i, int count) {
+    float eta = max(sharpness, 1e-6);
+    float xi = (float(i) + 0.5) / float(count);
+    float omc = clamp(-sgSsdfLog1p(xi * sgSsdfExpm1(-2.0 * eta)) / eta, 0.0, 2.0);
+    float sinT = sqrt(max(omc * (2.0 - omc), 0.0));
+    float phi = SGBAKE_TWO_PI * fract(float(i) * 0.618033988749895);
+    float s = axis.z >= 0.0 ? 1.0 : -1.0;
+    float a = -1.0 / (s + axis.z);
+    float b = axis.x * axis.y * a;
+    vec3 t = vec3(1.0 + s * axis.x * axis.x * a, s * b, -s * axis.x);
+    vec3 bt = vec3(b, s + axis.y * axis.y * a, -axis.y);
+    return sinT * (cos(phi) * t + sin(phi) * bt) + (1.0 - omc) * axis;
+}
+
+// asin(n . w), written as atan (see sgSsdfWithHorizon).
+float sgSsdfHorizon(vec3 normal, vec3 w) {
+    float c = clamp(dot(normal, w), -1.0, 1.0);
+    return atan(c, sqrt(max(1.0 - c * c, 0.0)));
+}
+
+// The broad-lobe estimate from the taps' mean fractions: with a normal, the horizon, known exactly,
+// is taken out of the quadrature, T(eta, H(axis)) + mean T(d_k) - mean T(H(w_k)), clamped to
+// [0, T(eta, H(axis))]; a zero normal (none known) keeps the plain mean.
+float sgSsdfTapsCombine(float sharpness, float meanTaps, float meanHorizonTaps, vec3 normal, vec3 axis) {
+    if (dot(normal, normal) <= 0.25) return meanTaps;
+    float horizon = sgHalfspaceFraction(sharpness, sgSsdfHorizon(normal, axis));
+    return clamp(horizon + meanTaps - meanHorizonTaps, 0.0, horizon);
+}
+
+// Vertex domain: ∫ G V / ∫ G at a point of a triangle with shading normal `normal` (barycentric
+// SSDF at every tap).
+float sgSsdfVertexVisibleFraction(sampler2D atlas, SgSsdfLayout tiles, ivec3 ids, vec3 barycentrics,
+                                  vec3 normal, vec3 axis, float sharpness) {
+    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS)
+        return sgHalfspaceFraction(sharpness, sgSsdfVertex(atlas, tiles, ids, barycentrics, axis));
+    float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
+    float sum = 0.0;
+    float sumH = 0.0;
+    for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
+        vec3 w = sgSsdfLobeTap(axis, sharpness, i, SGBAKE_SSDF_TAPS);
+        sum += sgHalfspaceFraction(sub, sgSsdfVertex(atlas, tiles, ids, barycentrics, w));
+        sumH += sgHalfspaceFraction(sub, sgSsdfHorizon(normal, w));
+    }
+    float inv = 1.0 / float(SGBAKE_SSDF_TAPS);
+    return sgSsdfTapsCombine(sharpness, sum * inv, sumH * inv, normal, axis);
+}
+
+// Texel domain: ∫ G V / ∫ G at lightmap coordinates with shading normal `normal`.
+float sgSsdfTexelVisibleFraction(sampler2D atlas, SgSsdfLayout tiles, ivec2 lightmapSize, vec2 lightmapUv,
+                                 vec3 normal, vec3 axis, float sharpness) {
+    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS)
+        return sgHalfspaceFraction(sharpness, sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, axis));
+    float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
+    float sum = 0.0;
+    float sumH = 0.0;
+    for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
+        vec3 w = sgSsdfLobeTap(axis, sharpness, i, SGBAKE_SSDF_TAPS);
+        sum += sgHalfspaceFraction(sub, sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, w));
+        sumH += sgHalfspaceFraction(sub, sgSsdfHorizon(normal, w));
+    }
+    float inv = 1.0 / float(SGBAKE_SSDF_TAPS);
+    return sgSsdfTapsCombine(sharpness, sum * inv, sumH * inv, normal, axis);
+}
+
+// Volume domain: ∫ G V / ∫ G at a point with normal `normal` (its horizon joins every direction).
+float sgSsdfVolumeVisibleFraction(sampler2D atlas, SgSsdfLayout tiles, ivec3 dims, vec3 boxLower, vec3 boxUpper,
+                                  vec3 position, vec3 normal, vec3 axis, float sharpness) {
+    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS)
+        return sgHalfspaceFraction(sharpness, sgSsdfWithHorizon(
+            sgSsdfVolume(atlas, tiles, dims, boxLower, boxUpper, position, axis), normal, axis));
+    float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
+    float sum = 0.0;
+    float sumH = 0.0;
+    for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
+        vec3 w = sgSsdfLobeTap(axis, sharpness, i, SGBAKE_SSDF_TAPS);
+        float d = sgSsdfWithHorizon(sgSsdfVolume(atlas, tiles, dims, boxLower, boxUpper, position, w), normal, w);
+        sum += sgHalfspaceFraction(sub, d);
+        sumH += sgHalfspaceFraction(sub, sgSsdfHorizon(normal, w));
+    }
+    float inv = 1.0 / float(SGBAKE_SSDF_TAPS);
+    return sgSsdfTapsCombine(sharpness, sum * inv, sumH * inv, normal, axis);
 }
 
 #endif // SGBAKE_VISIBILITY_GLSL

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from sgbake.errors import UsageError, check_range
-from sgbake.visibility.ssdf import DEFAULT_MAX_DISTANCE, add_gutter, dequantize_constants, quantize
+from sgbake.visibility.ssdf import DEFAULT_MAX_DISTANCE, dequantize_constants, quantized_tiles
 
 DOMAINS = ("vertex", "texel", "volume")
 #: Defaults chosen from the accuracy table in docs/visibility.md (benchmarks/visibility.py).
@@ -94,6 +94,10 @@ def _vertex_normals_for(mesh, cleaned, vmap):
     return out
 
 
+#: Samples per block of :func:`is_occluded_anywhere` (at R = 8: about 8 k rays a block).
+PRETEST_BLOCK = 256
+
+
 def is_occluded_anywhere(meshes, target: int, *, resolution: int = 8, max_samples: int = 4096,
                          threads=None, scene=None) -> bool:
     """Whether anything in the scene occludes any direction above the horizon of ``target``.
@@ -101,7 +105,9 @@ def is_occluded_anywhere(meshes, target: int, *, resolution: int = 8, max_sample
     A low-resolution pass: at most ``max_samples`` vertices (evenly strided), ``resolution`` x
     ``resolution`` directions. It can miss occluders thinner than about ``4 pi / resolution^2`` sr
     seen from every sampled vertex; :func:`bake_visibility` falls back to domain ``none`` after
-    the full pass too when no ray hits.
+    the full pass too when no ray hits. The samples go in interleaved blocks of
+    :data:`PRETEST_BLOCK` and the test stops at the first block with a hit (the answer is the same
+    as tracing them all at once).
     """
     from sgbake.visibility.rays import RayScene
     from sgbake.visibility.trace import trace_hits
@@ -113,8 +119,15 @@ def is_occluded_anywhere(meshes, target: int, *, resolution: int = 8, max_sample
     else:
         mesh = meshes[target]
     step = max(1, mesh.vertex_count // max_samples)
-    hit, _ = trace_hits(scene, mesh.positions[::step], mesh.normals[::step], resolution, threads=threads)
-    return bool(hit.any())
+    positions, normals = mesh.positions[::step], mesh.normals[::step]
+    # blocks of samples spread over the whole mesh (every k-th of the strided set), stopping at the
+    # first hit: an occluded mesh (the usual case) pays for one block, not for all of them
+    blocks = max(1, len(positions) // PRETEST_BLOCK)
+    for b in range(blocks):
+        hit, _ = trace_hits(scene, positions[b::blocks], normals[b::blocks], resolution, threads=threads)
+        if hit.any():
+            return True
+    return False
 
 
 def _safe_name(name: str, index: int) -> str:
@@ -136,8 +149,8 @@ def spot_check(scene, tiles, positions, normals, stored, bits, max_distance, *, 
     integration error at most 0.005, measured). Returns ``{"spot_mean": ..., "spot_max": ..., "spot_lobes": n}``.
     A cheap guard in every bake's report, not a substitute for benchmarks/visibility.py.
     """
-    from sgbake.sg import halfspace_fraction
     from sgbake.visibility.reference import reference_visible_fraction
+    from sgbake.visibility.runtime import lobe_visible_fraction
     from sgbake.visibility.ssdf import dequantize, tile_bilinear
 
     candidates = np.arange(len(positions)) if covered is None else np.flatnonzero(covered)
@@ -154,7 +167,9 @@ def spot_check(scene, tiles, positions, normals, stored, bits, max_distance, *, 
     ref = reference_visible_fraction(scene, np.asarray(positions, np.float64)[idx], n, axis, eta,
                                      n=SPOT_CHECK_RAYS, threads=threads)
     local = dequantize(tiles[idx], bits, max_distance)
-    est = halfspace_fraction(eta, tile_bilinear(local, np.arange(idx.size), axis, stored))
+    rows = np.arange(idx.size)
+    est = lobe_visible_fraction(lambda dirs: tile_bilinear(local, rows.reshape(rows.shape + (1,) * (dirs.ndim - 2)),
+                                                           dirs, stored), axis, eta, n)
     err = np.abs(est - ref)
     return {"spot_mean": float(err.mean()), "spot_max": float(err.max()), "spot_lobes": int(idx.size)}
 
@@ -326,8 +341,7 @@ def bake_visibility(meshes, targets=None, domain: str = "vertex", resolution: in
             extras["covered"] = covered
 
         t3 = time.perf_counter()
-        codes = quantize(ssdf, quantization, max_distance)
-        tiles = add_gutter(codes, stored, GUTTER)
+        tiles = quantized_tiles(ssdf, quantization, max_distance, stored, GUTTER)
         scale, bias = dequantize_constants(quantization, max_distance)
         attrs = {
             "sgbake:domain": domain, "sgbake:resolution": int(resolution),

@@ -150,15 +150,21 @@ class VisibilityAsset:
     def visible_fraction(self, index, axis, sharpness):
         """``∫ G V / ∫ G`` for normalized lobes ``(axis (..., 3), sharpness (...))`` at samples.
 
-        ``halfspace_fraction(sharpness, SSDF(axis))`` (DESIGN.md, "SSDF and the visibility
-        integral"). Measured against ray-traced ``∫ G V`` for sharpness 2..2000 at the defaults
-        (R = 32, Rs = 16, 8 bits): mean absolute error 0.017-0.028, 95th percentile 0.10-0.16, on
-        the scenes of benchmarks/visibility.py (table in docs/visibility.md); the tail is the
-        half-space model at corners and thin occluders.
+        The runtime's estimator, ``sgbake.visibility.runtime.lobe_visible_fraction``:
+        ``halfspace_fraction(sharpness, SSDF(axis))`` for lobes of sharpness >= 50, the mean of
+        ``halfspace_fraction`` over 32 taps of the lobe for broader ones (DESIGN.md, "SSDF and the
+        visibility integral"). Measured against ray-traced ``∫ G V`` for sharpness 2..2000 at the
+        defaults (R = 32, Rs = 16, 8 bits) on the scenes of benchmarks/visibility.py: mean
+        absolute error 0.006-0.010 at samples (table in docs/visibility.md).
         """
-        from sgbake.sg import halfspace_fraction
+        from sgbake.visibility.runtime import lobe_visible_fraction
 
-        return halfspace_fraction(sharpness, self.signed_distance(index, axis))
+        index = np.asarray(index, np.int64)
+        axis = np.asarray(axis, np.float64)
+        normal = self.normals[index] if self.domain != "volume" else None
+        return lobe_visible_fraction(
+            lambda dirs: self.signed_distance(index.reshape(index.shape + (1,) * (dirs.ndim - axis.ndim)), dirs),
+            axis, sharpness, normal)
 
     # -- lightmaps ----------------------------------------------------------------------------
     def signed_distance_uv(self, uv, axis):
@@ -182,11 +188,17 @@ class VisibilityAsset:
         b = at(i0[..., 0], i1[..., 1]) * (1 - f[..., 0]) + at(i1[..., 0], i1[..., 1]) * f[..., 0]
         return a * (1 - f[..., 1]) + b * f[..., 1]
 
-    def visible_fraction_uv(self, uv, axis, sharpness):
-        """Texel domain: visible fraction at lightmap coordinates (bilinear SSDF, then T)."""
-        from sgbake.sg import halfspace_fraction
+    def visible_fraction_uv(self, uv, axis, sharpness, normals=None):
+        """Texel domain: visible fraction at lightmap coordinates (bilinear SSDF, then the
+        estimator of :meth:`visible_fraction`; ``normals``, the shading normals, take the
+        horizon out of the broad lobes' quadrature: pass them where known)."""
+        from sgbake.visibility.runtime import lobe_visible_fraction
 
-        return halfspace_fraction(sharpness, self.signed_distance_uv(uv, axis))
+        uv = np.asarray(uv, np.float64)
+        axis = np.asarray(axis, np.float64)
+        return lobe_visible_fraction(
+            lambda dirs: self.signed_distance_uv(uv.reshape(uv.shape[:-1] + (1,) * (dirs.ndim - axis.ndim) + (2,)), dirs),
+            axis, sharpness, normals)
 
     # -- volumes ------------------------------------------------------------------------------
     def _grid(self):
@@ -227,10 +239,21 @@ class VisibilityAsset:
         return d
 
     def visible_fraction_at(self, positions, normals, axis, sharpness):
-        """Visible fraction at arbitrary points of a volume (trilinear SSDF, then the horizon)."""
-        from sgbake.sg import halfspace_fraction
+        """Visible fraction at arbitrary points of a volume (trilinear SSDF joined with the
+        point's horizon at every direction read, then the estimator of :meth:`visible_fraction`);
+        ``normals`` None: no horizon."""
+        from sgbake.visibility.runtime import lobe_visible_fraction
 
-        return halfspace_fraction(sharpness, self.signed_distance_at(positions, axis, normals))
+        p = np.asarray(positions, np.float64)
+        axis = np.asarray(axis, np.float64)
+        n = None if normals is None else np.asarray(normals, np.float64)
+
+        def distance(dirs):
+            shape = p.shape[:-1] + (1,) * (dirs.ndim - axis.ndim) + (3,)
+            return self.signed_distance_at(np.broadcast_to(p.reshape(shape), dirs.shape), dirs,
+                                           None if n is None else np.broadcast_to(n.reshape(shape), dirs.shape))
+
+        return lobe_visible_fraction(distance, axis, sharpness, n)
 
 
 def read_asset(path) -> VisibilityAsset:

@@ -13,7 +13,14 @@ import dataclasses
 import numpy as np
 
 from sgbake.sg import halfspace_fraction
-from sgbake.sphere import direction_to_octahedral
+from sgbake.sphere import direction_to_octahedral, orthonormal_basis
+
+#: Lobes broader than this sharpness are integrated over :data:`LOBE_TAPS` directions of the lobe
+#: (:func:`lobe_visible_fraction`); sharper ones read the SSDF at the axis alone.
+TAP_SHARPNESS = 50.0
+#: Directions per broad lobe.
+LOBE_TAPS = 32
+_INV_GOLDEN = 0.5 * (5.0 ** 0.5 - 1.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,3 +117,113 @@ def ssdf_with_horizon(d, normal, axis):
 def ssdf_visible_fraction(sharpness, d):
     """``∫ G V / ∫ G`` of a normalized lobe whose SSDF at its axis is ``d``: ``halfspace_fraction``."""
     return halfspace_fraction(sharpness, d)
+
+
+def lobe_taps(axis, sharpness, count: int = LOBE_TAPS):
+    """``count`` equal-weight directions of the normalized lobe: ``(..., count, 3)``.
+
+    Tap ``i`` sits at the polar quantile ``xi = (i + 0.5) / count`` of the lobe's density
+    (``1 - cos theta = -log1p(xi expm1(-2 eta)) / eta``) and at the golden-angle azimuth
+    ``2 pi frac(i / golden)`` about ``sgbake.sphere.orthonormal_basis(axis)``. Twin of
+    ``sgSsdfLobeTap``.
+    """
+    axis = np.asarray(axis, np.float64)
+    eta = np.maximum(np.asarray(sharpness, np.float64), 1e-6)[..., None]
+    i = np.arange(count, dtype=np.float64)
+    xi = (i + 0.5) / count
+    one_minus_cos = np.clip(-np.log1p(xi * np.expm1(-2.0 * eta)) / eta, 0.0, 2.0)
+    sin_t = np.sqrt(np.maximum(one_minus_cos * (2.0 - one_minus_cos), 0.0))
+    phi = 2.0 * np.pi * np.mod(i * _INV_GOLDEN, 1.0)
+    t, b = orthonormal_basis(axis)
+    return (sin_t[..., None] * (np.cos(phi)[:, None] * t[..., None, :] + np.sin(phi)[:, None] * b[..., None, :])
+            + (1.0 - one_minus_cos)[..., None] * axis[..., None, :])
+
+
+def lobe_visible_fraction(distance, axis, sharpness, normal=None, *, taps: int = LOBE_TAPS,
+                          tap_sharpness: float = TAP_SHARPNESS):
+    """``∫ G V / ∫ G`` of normalized lobes from a signed-distance lookup, the runtime's estimator.
+
+    ``distance(directions)`` returns the (interpolated) SSDF at directions ``(..., 3)``; it is
+    called with ``axis (..., 3)`` and with the taps ``(..., taps, 3)``, so it must broadcast a
+    trailing tap axis (callers pass their sample indices with a ``[..., None]``). ``normal
+    (..., 3)``: the shading point's normal, None where there is none (free probes).
+
+    * sharpness >= ``tap_sharpness``: ``T(eta, SSDF(axis))`` (``halfspace_fraction``: the boundary
+      near a narrow lobe is close to a great circle);
+    * broader lobes, where one great circle cannot follow the boundary (an occluder smaller than
+      the lobe, a corner): the SSDF at the :func:`lobe_taps` ``w_k``, each standing for
+      ``1 / taps`` of the lobe's mass, a lobe about ``taps`` times narrower:
+      ``mean_k T(taps eta, SSDF(w_k))``. With a normal, the horizon, known exactly, is taken out
+      of the quadrature: ``T(eta, H(axis)) + mean_k [T(taps eta, SSDF(w_k)) - T(taps eta, H(w_k))]``
+      (``H(w) = asin(n . w)``), clamped to ``[0, T(eta, H(axis))]``; so a lobe that only the horizon
+      cuts gets the closed form, and the taps carry only what geometry occludes.
+
+    Measured on benchmarks/visibility.py's scenes at R = 32, Rs = 16, 8 bits, sharpness 2..20
+    (400 lobes): mean error at vertices 0.043 -> 0.012 (bumpy), 0.028 -> 0.007 (plane-box)
+    against the single direction; all sharpness: 0.022 -> 0.010 and 0.014 -> 0.006
+    (docs/visibility.md, "Accuracy").
+    """
+    axis = np.asarray(axis, np.float64)
+    eta = np.asarray(sharpness, np.float64)
+    eta, _ = np.broadcast_arrays(eta, axis[..., 0])
+    single = halfspace_fraction(eta, distance(axis))
+    broad = eta < tap_sharpness
+    if not np.any(broad):
+        return single
+    dirs = lobe_taps(axis, eta, taps)
+    sub = taps * eta[..., None]
+    tapped = halfspace_fraction(sub, distance(dirs)).mean(axis=-1)
+    if normal is not None:
+        n = np.asarray(normal, np.float64)
+        horizon = halfspace_fraction(eta, _asin_dot(n, axis))
+        corrected = horizon + tapped - halfspace_fraction(sub, _asin_dot(n[..., None, :], dirs)).mean(axis=-1)
+        # zero normals (uncovered lightmap texels, probes) have no horizon: plain taps there
+        tapped = np.where(np.sum(n * n, axis=-1) > 0.25, np.clip(corrected, 0.0, horizon), tapped)
+    return np.where(broad, tapped, single)
+
+
+def _asin_dot(n, w):
+    return np.arcsin(np.clip(np.sum(n * w, axis=-1), -1.0, 1.0))
+
+
+def ssdf_vertex_visible_fraction(atlas, layout, ids, barycentrics, normal, axis, sharpness):
+    """Vertex domain: visible fraction at a point of a triangle with shading normal ``normal``
+    (twin of ``sgSsdfVertexVisibleFraction``): :func:`lobe_visible_fraction` over
+    :func:`ssdf_vertex`."""
+    ids = np.asarray(ids, np.int64)
+    bary = np.asarray(barycentrics, np.float64)
+
+    def distance(dirs):
+        extra = dirs.ndim - np.asarray(axis).ndim
+        i = ids.reshape(ids.shape[:-1] + (1,) * extra + ids.shape[-1:])
+        b = bary.reshape(bary.shape[:-1] + (1,) * extra + bary.shape[-1:])
+        return ssdf_vertex(atlas, layout, i, b, dirs)
+
+    return lobe_visible_fraction(distance, axis, sharpness, normal)
+
+
+def ssdf_texel_visible_fraction(atlas, layout, lightmap_size, lightmap_uv, normal, axis, sharpness):
+    """Texel domain: visible fraction at lightmap coordinates with shading normal ``normal``
+    (twin of ``sgSsdfTexelVisibleFraction``)."""
+    uv = np.asarray(lightmap_uv, np.float64)
+
+    def distance(dirs):
+        extra = dirs.ndim - np.asarray(axis).ndim
+        return ssdf_texel(atlas, layout, lightmap_size, uv.reshape(uv.shape[:-1] + (1,) * extra + (2,)), dirs)
+
+    return lobe_visible_fraction(distance, axis, sharpness, normal)
+
+
+def ssdf_volume_visible_fraction(atlas, layout, dims, box_lower, box_upper, position, normal, axis, sharpness):
+    """Volume domain: visible fraction at a point with normal ``normal`` (the point's horizon
+    joins every direction read, :func:`ssdf_with_horizon`); twin of ``sgSsdfVolumeVisibleFraction``."""
+    p = np.asarray(position, np.float64)
+    n = np.asarray(normal, np.float64)
+
+    def distance(dirs):
+        extra = dirs.ndim - np.asarray(axis).ndim
+        shape = p.shape[:-1] + (1,) * extra + (3,)
+        d = ssdf_volume(atlas, layout, dims, box_lower, box_upper, np.broadcast_to(p.reshape(shape), dirs.shape), dirs)
+        return ssdf_with_horizon(d, n.reshape(shape), dirs)
+
+    return lobe_visible_fraction(distance, axis, sharpness, normal)

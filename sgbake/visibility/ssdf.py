@@ -317,6 +317,42 @@ def dequantize(codes, bits: int, max_distance: float):
     return np.asarray(codes, np.float64) / float((1 << bits) - 1) * scale + bias
 
 
+@numba.njit(cache=True, nogil=True)
+def _quantized_tiles(distance, src, levels, max_distance, out):
+    n_samples = distance.shape[0]
+    n_out = src.shape[0]
+    scale = 2.0 * max_distance
+    for s in range(n_samples):
+        for k in range(n_out):
+            d = min(max(np.float64(distance[s, src[k]]), -max_distance), max_distance)
+            out[s, k] = np.float32(np.rint((d + max_distance) / scale * levels))
+
+
+def quantized_tiles(distance, bits: int, max_distance: float, stored_resolution: int, gutter: int = 1):
+    """``add_gutter(quantize(distance, bits, max_distance), stored_resolution, gutter)`` in one
+    pass (numba, the same float64 arithmetic and round-half-even, so the same codes; checked in
+    tests/visibility/test_ssdf.py): ``(S, T, T)`` float32 codes. The numpy chain made three
+    full-size temporaries (float64 distances, codes, gathered tiles); this writes the tiles once.
+    """
+    rs = stored_resolution
+    size = rs + 2 * gutter
+    src = _gutter_source(rs, gutter)
+    distance = np.asarray(distance)
+    distance = np.ascontiguousarray(distance, distance.dtype if distance.dtype in (np.float32, np.float64)
+                                    else np.float64)
+    out = np.empty((distance.shape[0], size * size), np.float32)
+    _quantized_tiles(distance, src, float((1 << bits) - 1), float(max_distance), out)
+    return out.reshape(distance.shape[0], size, size)
+
+
+@functools.lru_cache(maxsize=16)
+def _gutter_source(stored_resolution: int, gutter: int) -> np.ndarray:
+    """Source texel of every texel of a tile with gutters (the octahedral fold), flat int64."""
+    size = stored_resolution + 2 * gutter
+    jj, ii = np.meshgrid(np.arange(size) - gutter, np.arange(size) - gutter, indexing="ij")
+    return _folded_index(ii.reshape(-1), jj.reshape(-1), stored_resolution)
+
+
 # --------------------------------------------------------------------------------------------
 # tiles with gutters, and the bilinear lookup (Python twin of visibilityTileLookup)
 # --------------------------------------------------------------------------------------------
@@ -374,5 +410,5 @@ def tile_bilinear(tiles, index, directions, stored_resolution: int, gutter: int 
 __all__ = [
     "DEFAULT_MAX_DISTANCE", "texel_pitch", "fold_octahedral", "neighbour_table", "map_directions",
     "containing_texel", "ssdf_from_hits", "ssdf_brute_force", "quantize", "dequantize",
-    "dequantize_constants", "add_gutter", "tile_bilinear",
+    "dequantize_constants", "add_gutter", "tile_bilinear", "quantized_tiles",
 ]

@@ -151,7 +151,7 @@ def test_volume_visible_fraction_at_points(tmp_path):
     axis = rng.normal(size=(len(p), 3))
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)
     eta = np.exp(rng.uniform(np.log(2.0), np.log(200.0), len(p)))
-    est = halfspace_fraction(eta, asset.signed_distance_at(p, axis))
+    est = asset.visible_fraction_at(p, None, axis, eta)
     ref = reference_visible_fraction(scene, p, None, axis, eta)
     # between probes (spacing 0.4-0.5) parallax moves the boundary: measured mean 0.034 (0.015
     # at the probes themselves), p95 0.12
@@ -159,7 +159,8 @@ def test_volume_visible_fraction_at_points(tmp_path):
     # the horizon joins in with a normal
     n = np.tile([0.0, 1.0, 0.0], (len(p), 1))
     with_h = asset.visible_fraction_at(p, n, axis, eta)
-    assert (with_h <= est + 1e-12).all()
+    # ... and nothing is more visible than the horizon alone lets it be
+    assert (with_h <= halfspace_fraction(eta, np.arcsin(np.clip(axis[:, 1], -1, 1))) + 1e-12).all()
 
 
 def test_bad_parameters_are_usage_errors(tmp_path):

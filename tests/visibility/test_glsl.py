@@ -15,7 +15,8 @@ import pytest
 
 from sgbake.visibility import bake_visibility, load
 from sgbake.visibility.runtime import (
-    SsdfLayout, ssdf_lookup, ssdf_texel, ssdf_vertex, ssdf_visible_fraction, ssdf_volume,
+    SsdfLayout, lobe_taps, ssdf_lookup, ssdf_texel, ssdf_texel_visible_fraction, ssdf_vertex,
+    ssdf_vertex_visible_fraction, ssdf_visible_fraction, ssdf_volume, ssdf_volume_visible_fraction,
     ssdf_with_horizon,
 )
 from sgbake.visibility.shapes import plane_with_box
@@ -108,6 +109,50 @@ def test_volume_and_texel_parity(gl, baked):
     assert np.abs(got - want).max() < 2e-5
 
 
+def test_lobe_taps_parity(gl):
+    rng = np.random.default_rng(5)
+    n = 500
+    axis = _axes(rng, n)
+    eta = np.exp(rng.uniform(np.log(0.01), np.log(60.0), n)).astype(np.float32)
+    i = rng.integers(0, 32, n).astype(np.int32)
+    got = gl.run(None, {"axis": axis, "eta": eta, "i": i}, output="vec3", includes=("sgbake/visibility.glsl",),
+                 body="result = sgSsdfLobeTap(axis, eta, i, 32);")
+    want = lobe_taps(axis.astype(np.float64), eta.astype(np.float64), 32)[np.arange(n), i]
+    # float32 log/exp/cos/sin of the tap's angles on llvmpipe: measured 2.1e-5 at worst (a
+    # direction error that moves a bilinear tap by 2e-5 * Rs / pi texels: negligible)
+    assert np.abs(got - want).max() < 1e-4
+
+
+def test_visible_fraction_parity(gl, baked):
+    # broad lobes go through 32 taps, narrow ones through one direction; each tap's fraction has
+    # slope at most sqrt(32 eta / 2 pi) = 16 in d (eta < 50): 16 * 2e-5 rad = 3.2e-4
+    meshes, atlas, attrs, layout, _ = baked
+    rng = np.random.default_rng(6)
+    n = 600
+    axis = _axes(rng, n)
+    normal = _axes(rng, n)
+    faces = meshes[0].faces[rng.integers(0, meshes[0].face_count, n)].astype(np.int32)
+    bary = rng.dirichlet([1, 1, 1], n).astype(np.float32)
+    eta = np.exp(rng.uniform(np.log(1), np.log(2000), n)).astype(np.float32)
+    uv = rng.uniform(-0.1, 1.1, size=(n, 2)).astype(np.float32)
+    pos = rng.uniform(-1.2, 1.2, size=(n, 3)).astype(np.float32)
+    body = _layout_glsl(layout) + (
+        "result = vec3(sgSsdfVertexVisibleFraction(atlas, L, ids, bary, normal, axis, eta),"
+        " sgSsdfTexelVisibleFraction(atlas, L, ivec2(7, 7), uv, normal, axis, eta),"
+        " sgSsdfVolumeVisibleFraction(atlas, L, ivec3(7, 7, 1), vec3(-1.0, 0.0, -1.0), vec3(1.0), pos, normal, axis, eta));")
+    got = gl.run(None, {"axis": axis, "normal": normal, "ids": faces, "bary": bary, "eta": eta, "uv": uv, "pos": pos},
+                 output="vec3", includes=("sgbake/visibility.glsl",), textures=_texture(atlas), body=body)
+    a64 = atlas.astype(np.float64)
+    ax, nn, e = axis.astype(np.float64), normal.astype(np.float64), eta.astype(np.float64)
+    want_v = ssdf_vertex_visible_fraction(a64, layout, faces, bary.astype(np.float64), nn, ax, e)
+    want_t = ssdf_texel_visible_fraction(a64, layout, [7, 7], uv.astype(np.float64), nn, ax, e)
+    want_p = ssdf_volume_visible_fraction(a64, layout, np.array([7, 7, 1]), np.array([-1.0, 0.0, -1.0]),
+                                          np.ones(3), pos.astype(np.float64), nn, ax, e)
+    assert np.abs(got[:, 0] - want_v).max() < 5e-4
+    assert np.abs(got[:, 1] - want_t).max() < 5e-4
+    assert np.abs(got[:, 2] - want_p).max() < 5e-4
+
+
 def test_runtime_twins_match_the_reader(baked):
     # The GPU-side twins on normalized codes and the reader on dequantized tiles are the same
     # numbers (float64 both): the layout in the header is all a runtime needs.
@@ -135,7 +180,10 @@ void main() {
     float d = sgSsdfVertex(atlas, L, ivec3(0, 1, 2), vec3(0.2, 0.3, 0.5), a)
             + sgSsdfTexel(atlas, L, ivec2(4, 4), vec2(0.3), a)
             + sgSsdfWithHorizon(sgSsdfVolume(atlas, L, ivec3(2), vec3(0.0), vec3(1.0), vec3(0.5), a), a, a);
-    color = vec4(sgSsdfVisibleFraction(20.0, d));
+    color = vec4(sgSsdfVisibleFraction(20.0, d)
+                 + sgSsdfVertexVisibleFraction(atlas, L, ivec3(0, 1, 2), vec3(0.2, 0.3, 0.5), a, a, 5.0)
+                 + sgSsdfTexelVisibleFraction(atlas, L, ivec2(4, 4), vec2(0.3), a, a, 5.0)
+                 + sgSsdfVolumeVisibleFraction(atlas, L, ivec3(2), vec3(0.0), vec3(1.0), vec3(0.5), a, a, 5.0));
 }
 """
     for profile in PROFILES:

@@ -150,3 +150,17 @@ def test_visible_fraction_is_finite_in_unit_interval(eta, x, y, z, bits):
     d = ssdf_lookup(tiles[0], layout, 0, v[None])
     f = ssdf_visible_fraction(eta, d)
     assert np.isfinite(f).all() and (f >= 0).all() and (f <= 1).all()
+
+
+@pytest.mark.parametrize("bits", [8, 16])
+def test_quantized_tiles_equal_the_numpy_chain(bits):
+    # the fused numba pass must give the codes of quantize + add_gutter exactly, ties included
+    from sgbake.visibility.ssdf import quantized_tiles
+
+    rng = np.random.default_rng(bits)
+    d = rng.uniform(-2.0, 2.0, (50, 16 * 16)).astype(np.float32)
+    m = 0.5 * np.pi
+    levels = float((1 << bits) - 1)
+    d[0, :200] = ((np.arange(200) + 0.5) / levels * 2 * m - m).astype(np.float32)  # half-way codes
+    d[1, :3] = [m, -m, 0.0]
+    np.testing.assert_array_equal(quantized_tiles(d, bits, m, 16, 1), add_gutter(quantize(d, bits, m), 16, 1))
