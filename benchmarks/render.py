@@ -2,8 +2,14 @@
 
 For each scene (an environment and an unoccluded sphere: the GL preview does not yet apply SSDF
 visibility, see docs/runtime.md) and each material (diffuse; glossy GGX at roughness 0.2 and 0.5),
-the GL render of ``shade.glsl`` is compared with the Monte Carlo reference (``--spp`` samples, Latin
-hypercube stratified, MIS), with the seed's cosine SG and with Tokuyoshi 2024's irradiance.
+the GL render of ``shade.glsl`` is compared with the reference integral of eq. (13): ``error`` is
+against its noise-free texel quadrature on the reference's own primary hits
+(``sgbake.render.budget``; exact for the unoccluded sphere), ``metrics`` against the Monte Carlo
+reference (``--spp`` samples, Latin hypercube stratified, MIS) with its two-seed noise and the
+noise-corrected ``sqrt(max(0, rmse^2 - noise^2))``; with the seed's cosine SG, with Tokuyoshi 2024's
+irradiance, with J = 4 lobes (``--full``) and, as a row with ``"baseline": "split-sum IBL shader"``,
+the split-sum shader below. Rows follow the harness's contract (``setting``, ``time_s``, ``error``,
+``error_name``, ``baseline``, ``group``, ``metrics``).
 
 Scenes: ``analytic`` (an environment made of known SG lobes, so the lighting fit is exact and only
 the shading approximations show) and, in ``full`` mode, maps from ``../shared/data/envmaps``
@@ -99,6 +105,23 @@ def _shared_scenes():
                                       prefiltered_from_latlong(px, base_size=128, levels=8))
 
 
+def _exact_image(px, hits, size, m):
+    """The reference integral of eq. (13) on the reference's own primary hits, by texel
+    quadrature (``sgbake.render.budget``): no Monte Carlo noise; exact for an unoccluded convex
+    object. ``(size, size, 4)`` like ``render_reference``."""
+    from sgbake.render import budget
+
+    sub = 4 if m["roughness"] < 0.35 and max(m["f0"]) > 0 else 2
+    dirs, vals, om = budget.cells(px, sub)
+    rgb = np.asarray(m["kd"]) / np.pi * budget.exact_irradiance(hits.shading_normals, dirs, vals, om)
+    if max(m["f0"]) > 0:
+        rgb = rgb + budget.exact_specular(hits.shading_normals, hits.wo, m["roughness"], m["f0"], dirs, vals, om)
+    img = np.zeros((size * size, 4))
+    img[hits.mask, :3] = rgb
+    img[hits.mask, 3] = 1.0
+    return img.reshape(size, size, 4)
+
+
 def run(mode: str = "quick") -> dict:
     from render_helpers import scene_of, uv_sphere
 
@@ -107,41 +130,63 @@ def run(mode: str = "quick") -> dict:
     from sgbake.render.gl import GLRenderer
     from sgbake.render.inputs import brdf_lut
     from sgbake.render.metrics import relative_rmse
-    from sgbake.render.reference import Environment, Materials, render_reference
+    from sgbake.render.reference import Environment, Materials, intersect, render_reference
 
     size = 64 if mode == "quick" else 96
     spp = 128 if mode == "quick" else 256
     v, n, f = uv_sphere(rings=32, segments=64)
     cam = Camera.look_at((0, 0.5, 3.5), (0, 0, 0), fov_y_degrees=40)
     renderers = {k: GLRenderer(k) for k in ("cosine", "tokuyoshi")}
-    lut = brdf_lut(resolution=(16, 20))
+    base_src = bundle("sgbake/shade.glsl", "450") + BASELINE_FRAG
+    base = GLRenderer(fragment_source=base_src)
+    luts = {3: brdf_lut(resolution=(16, 20))}
+    if mode == "full":
+        luts[4] = brdf_lut(4, resolution=(16, 20))  # brdf.glsl's SGBAKE_BRDF_MAX_LOBES default
     scenes = list(_scenes("quick"))
     if mode == "full":
         scenes += list(_shared_scenes())
+    origins, dirs = cam.rays(size, size)
     rows = []
     for scene_name, px, light in scenes:
         env = Environment.from_latlong(px)
         for mat_name, m in MATERIALS.items():
             mats = Materials.single(kd=m["kd"], f0=m["f0"], roughness=m["roughness"])
+            scene = scene_of((v, n, f, 0), materials=mats)
             t0 = time.perf_counter()
-            ref = render_reference(scene_of((v, n, f, 0), materials=mats), env, cam, size, size, spp=spp, seed=3)
+            ref = render_reference(scene, env, cam, size, size, spp=spp, seed=3)
             ref_s = time.perf_counter() - t0
-            ref2 = render_reference(scene_of((v, n, f, 0), materials=mats), env, cam, size, size, spp=spp, seed=4)
+            ref2 = render_reference(scene, env, cam, size, size, spp=spp, seed=4)
             noise = relative_rmse(ref2, ref) / np.sqrt(2.0)
-            row = {"scene": scene_name, "material": mat_name, "reference_noise": noise, "reference_seconds": ref_s}
-            for irr, r in renderers.items():
-                img, _ = r.render([(v, n, f, 0)], [dict(diffuseColor=m["kd"], specularColor=m["f0"],
-                                                       roughness=m["roughness"], useSpecularWorkflow=1)],
-                                  light, lut if max(m["f0"]) > 0 else None, cam, size, size)
-                row[f"rel_rmse_{irr}"] = relative_rmse(img, ref)
-            rows.append(row)
+            t0 = time.perf_counter()
+            exact = _exact_image(px, intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3)), size, m)
+            exact_s = time.perf_counter() - t0
+            common = {"scene": scene_name, "material": mat_name}
+            ref_metrics = {"reference_noise": noise, "reference_seconds": ref_s,
+                           "quadrature_seconds": exact_s, "reference_vs_quadrature": relative_rmse(ref, exact)}
+            gl_mats = [dict(diffuseColor=m["kd"], specularColor=m["f0"], roughness=m["roughness"],
+                            useSpecularWorkflow=1)]
+            shaders = [(dict(irradiance=irr, lobes=3), r, None) for irr, r in renderers.items()]
+            if 4 in luts and max(m["f0"]) > 0:
+                shaders.append((dict(irradiance="tokuyoshi", lobes=4), renderers["tokuyoshi"], None))
+            shaders.append((dict(irradiance="prefiltered", lobes=0), base, "split-sum IBL shader"))
+            for setting, r, baseline in shaders:
+                lut = luts[setting["lobes"] or 3] if max(m["f0"]) > 0 else None
+                img, s = r.render([(v, n, f, 0)], gl_mats, light, lut, cam, size, size, timing_frames=1)
+                err_mc = relative_rmse(img, ref)
+                rows.append({
+                    "setting": {**common, **setting}, "baseline": baseline,
+                    "group": f"{scene_name} {mat_name}", "time_s": s,
+                    "error": relative_rmse(img, exact),
+                    "error_name": "rel. RMSE vs reference (noise-free quadrature)",
+                    "metrics": {**ref_metrics, "rel_rmse_vs_mc_reference": err_mc,
+                                "rel_rmse_vs_mc_noise_corrected": float(np.sqrt(max(0.0, err_mc ** 2 - noise ** 2)))},
+                })
     rows += _occluded_rows(scenes[0][1], scenes[0][2], size, spp, renderers)
     # frame time, same run, same loop
     frame = 128 if mode == "quick" else 512
     big = uv_sphere(rings=64, segments=128)
-    _, light = scenes[0][1], scenes[0][2]
-    base_src = bundle("sgbake/shade.glsl", "450") + BASELINE_FRAG
-    base = GLRenderer(fragment_source=base_src)
+    light = scenes[0][2]
+    lut = luts[3]
     timing = {}
     for name, r in (("sgShade", renderers["tokuyoshi"]), ("split-sum baseline", base)):
         best = float("inf")
@@ -158,10 +203,21 @@ def run(mode: str = "quick") -> dict:
     cost = {"sgShade": {"sg_lobes": k + j, "texture_fetches": j * (4 + 2),
                         "texture_fetches_with_vertex_ssdf": j * (4 + 2) + (k + j) * 12},
             "split-sum baseline": {"sg_lobes": 0, "texture_fetches": 4}}
+    for name, baseline in (("sgShade", None), ("split-sum baseline", "split-sum IBL shader")):
+        rows.append({"setting": {"scene": "analytic", "frame": f"{frame}x{frame}", "shader": name, "K": int(k),
+                                 "J": int(j) if baseline is None else 0},
+                     "baseline": baseline, "group": f"frame time {frame}x{frame}", "time_s": timing[name],
+                     "error": None, "error_name": "frame time", "metrics": dict(cost[name])})
     for r in list(renderers.values()) + [base]:
         r.release()
-    return {"mode": mode, "size": size, "spp": spp, "rows": rows, "frame_size": frame,
-            "frame_seconds": timing, "cost_per_pixel": cost}
+    return {"stage": "render", "title": "End-to-end image error of the runtime", "mode": mode,
+            "size": size, "spp": spp, "rows": rows, "frame_size": frame,
+            "frame_seconds": timing, "cost_per_pixel": cost,
+            "notes": ["error: relative RMSE of the GL image against the reference integral of eq. (13) "
+                      "evaluated by texel quadrature on the reference's own primary hits (no Monte Carlo "
+                      "noise; exact for the unoccluded sphere; sgbake/render/budget.py); metrics give the "
+                      "same against the Monte Carlo reference, its two-seed noise and the noise-corrected "
+                      "sqrt(max(0, rmse^2 - noise^2))."]}
 
 
 def _occluded_rows(px, light, size, spp, renderers):
@@ -188,14 +244,20 @@ def _occluded_rows(px, light, size, spp, renderers):
     env = Environment.from_latlong(px)
     ref = render_reference(scene_of(*meshes, materials=mats), env, cam, size, size, spp=spp, seed=2)
     ref2 = render_reference(scene_of(*meshes, materials=mats), env, cam, size, size, spp=spp, seed=5)
-    row = {"scene": "analytic sphere+floor", "material": "diffuse", "reference_noise": relative_rmse(ref2, ref) / np.sqrt(2),
-           "reference_seconds": float("nan"), "ssdf_bake_seconds": bake_s}
+    noise = relative_rmse(ref2, ref) / np.sqrt(2)
+    rows = []
     for irr, r in renderers.items():
-        img, _ = r.render(meshes, mats_gl, light, None, cam, size, size, visibility=vis)
-        row[f"rel_rmse_{irr}"] = relative_rmse(img, ref)
-        img, _ = r.render(meshes, mats_gl, light, None, cam, size, size)
-        row[f"rel_rmse_{irr}_no_visibility"] = relative_rmse(img, ref)
-    return [row]
+        for ssdf, v in (("vertex 16^2", vis), ("none", None)):
+            img, s = r.render(meshes, mats_gl, light, None, cam, size, size, visibility=v, timing_frames=1)
+            err = relative_rmse(img, ref)
+            rows.append({"setting": {"scene": "analytic sphere+floor", "material": "diffuse", "irradiance": irr,
+                                     "lobes": 0, "ssdf": ssdf},
+                         "baseline": None, "group": "analytic sphere+floor diffuse", "time_s": s,
+                         "error": float(np.sqrt(max(0.0, err ** 2 - noise ** 2))),
+                         "error_name": "rel. RMSE vs MC reference, noise-corrected",
+                         "metrics": {"rel_rmse_vs_mc_reference": err, "reference_noise": noise,
+                                     "ssdf_bake_seconds": bake_s}})
+    return rows
 
 
 def main(argv=None):
@@ -205,14 +267,15 @@ def main(argv=None):
     res = run("full" if "--full" in argv else "quick")
     if "--json" in argv:
         print(json.dumps(res, default=float))
-    print(f"{'scene':24s} {'material':12s} {'ref noise':>9s} {'cosine SG':>9s} {'Tokuyoshi':>9s}")
+    print(f"{'scene':22s} {'material':11s} {'shader':24s} {'error':>7s} {'vs MC':>7s} {'MC noise':>8s} {'time s':>8s}")
     for r in res["rows"]:
-        extra = (f"  (without SSDF: {r['rel_rmse_cosine_no_visibility']:.4f} / {r['rel_rmse_tokuyoshi_no_visibility']:.4f})"
-                 if "rel_rmse_tokuyoshi_no_visibility" in r else "")
-        print(f"{r['scene']:24s} {r['material']:12s} {r['reference_noise']:9.4f} {r['rel_rmse_cosine']:9.4f} "
-              f"{r['rel_rmse_tokuyoshi']:9.4f}{extra}")
-    for name, s in res["frame_seconds"].items():
-        print(f"{name:20s} {res['frame_size']}x{res['frame_size']}: {1e3 * s:8.2f} ms  {res['cost_per_pixel'][name]}")
+        st, mt = r["setting"], r.get("metrics", {})
+        shader = r["baseline"] or f"{st.get('irradiance', st.get('shader'))} J={st.get('lobes', st.get('J'))}" + (
+            f" ssdf {st['ssdf']}" if "ssdf" in st else "")
+        err = "" if r["error"] is None else f"{r['error']:.4f}"
+        print(f"{st.get('scene', ''):22s} {st.get('material', st.get('frame', '')):11s} {shader:24s} {err:>7s} "
+              f"{mt.get('rel_rmse_vs_mc_reference', float('nan')):7.4f} {mt.get('reference_noise', float('nan')):8.4f} "
+              f"{r['time_s']:8.4f}")
     return res
 
 

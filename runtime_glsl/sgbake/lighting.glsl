@@ -4,6 +4,7 @@
 //
 // use:   #include "sgbake/lighting.glsl"
 //        vec3 p = sgPrefiltered(xi, eta);     // P(xi, eta): SG-weighted mean radiance about xi
+//        vec3 q = sgPrefilteredSqrtBlend(xi, eta);  // the same levels, blended linearly in sqrt(eta)
 //        vec3 l = sgLightRadiance(w);         // the K-lobe mixture in direction w
 //        vec3 e = sgLightIrradiance(n);       // its irradiance (Tokuyoshi et al. 2024 per lobe)
 //
@@ -86,6 +87,30 @@ vec3 sgPrefiltered(vec3 xi, float eta) {
     float last = float(max(sgLightingCounts.y - 1, 0));
     vec3 p0 = textureLod(sgPrefilteredMap, xi, m0).rgb;
     vec3 p1 = textureLod(sgPrefilteredMap, xi, min(m0 + 1.0, last)).rgb;
+    return mix(p0, p1, t);
+}
+
+// P(xi, eta) from the same two bracketing levels as sgPrefiltered, blended linearly in sqrt(eta)
+// (the inverse lobe width) instead of log(eta). Why: the chain's levels are a factor 4 apart in
+// sharpness (a mip chain halves the face size per level); across that gap P grows like eta for a
+// light smaller than the lobe and stays flat for a light broader than it, so neither blend in
+// log(eta) (exact for the flat case, 25 % high at the log-midpoint for the small one) nor in eta
+// fits both; sqrt(eta) lies between. Measured on three shared maps (docs/runtime.md, "Error
+// budget"): the chain's error in the GGX 0.2 image 4.1/3.3/6.9 % -> 3.0/2.0/4.0 %, at 0.5
+// 8.6/1.3/3.6 % -> 8.7/1.9/3.9 %. Python twin: sgbake.render.shade.prefiltered(blend="sqrt").
+vec3 sgPrefilteredSqrtBlend(vec3 xi, float eta) {
+    float m0 = floor(sgPrefilteredLevel(eta));
+    float last = float(max(sgLightingCounts.y - 1, 0));
+    float m1 = min(m0 + 1.0, last);
+    float t = 0.0;
+    if (m1 > m0) {
+        float a = sqrt(sgLightingLevelSharpness(int(m0)));
+        float b = sqrt(sgLightingLevelSharpness(int(m1)));
+        // levels decrease in sharpness, so a > b; outside the chain t clamps to an end level
+        t = clamp((a - sqrt(max(eta, 0.0))) / max(a - b, 1e-20), 0.0, 1.0);
+    }
+    vec3 p0 = textureLod(sgPrefilteredMap, xi, m0).rgb;
+    vec3 p1 = textureLod(sgPrefilteredMap, xi, m1).rgb;
     return mix(p0, p1, t);
 }
 

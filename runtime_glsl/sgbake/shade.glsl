@@ -15,6 +15,12 @@
 //                               al. 2009, 2.133/1.170; up to 0.17 of the SG energy wrong);
 //                               1 (default): Tokuyoshi et al. 2024's fitted SG irradiance
 //                               (<= 0.001 of the SG energy; sgIrradianceTokuyoshi in sg.glsl)
+//   SGBAKE_SHADE_PREFILTERED    how P(xi, eta) blends the two chain levels that bracket eta:
+//                               0: linear in log(eta), sgPrefiltered (the asset contract's rule);
+//                               1 (default): linear in sqrt(eta), sgPrefilteredSqrtBlend of
+//                               lighting.glsl (same two fetches; on the shared maps the
+//                               glossy error at roughness 0.2 falls by up to 2.7 points, at 0.5
+//                               it is within 0.2 points; docs/runtime.md "Error budget" (d))
 //   SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal)
 //                               visible fraction in [0, 1] of a normalized lobe (the ratio
 //                               (∫ G V) / (∫ G) of eq. (17) and (20)); default 1.0 (unoccluded).
@@ -44,6 +50,9 @@
 
 #ifndef SGBAKE_SHADE_IRRADIANCE
 #define SGBAKE_SHADE_IRRADIANCE 1
+#endif
+#ifndef SGBAKE_SHADE_PREFILTERED
+#define SGBAKE_SHADE_PREFILTERED 1
 #endif
 #ifndef SGBAKE_SHADE_VISIBILITY
 #define SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal) 1.0
@@ -116,7 +125,11 @@ vec3 sgShadeSpecular(vec3 position, vec3 normal, vec3 viewDir, vec3 f0, float ro
     for (int j = 0; j < SGBAKE_BRDF_MAX_LOBES; ++j) {
         if (j >= lobes) break;
         SG g = sgBrdfLobe(sgBrdfLut, lobes, range, j, normal, viewDir, roughness, f0);
+#if SGBAKE_SHADE_PREFILTERED == 0
         vec3 incoming = sgIntegral(g) * sgPrefiltered(g.axis, g.sharpness);
+#else
+        vec3 incoming = sgIntegral(g) * sgPrefilteredSqrtBlend(g.axis, g.sharpness);
+#endif
         sum += incoming * (SGBAKE_SHADE_VISIBILITY(g.axis, g.sharpness, position, normal));
     }
     return sum;

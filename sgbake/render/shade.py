@@ -8,9 +8,11 @@ test_shade_parity.py) and so pipelines can shade points without a GPU:
   seed's cosine SG) and ``V_k`` asked for the product lobe ``G_k × cosine SG``;
 * specular (eq. (15), (18)-(21)): lobes from :meth:`sgbake.brdf.lut.Lut.lobes` (the twin of
   ``sgBrdfLobe``), each ``∫G_j P(xi_j, eta_j) V_j``;
-* ``P``: :meth:`sgbake.lighting.PrefilteredEnvironment.sample`, the twin of lighting.glsl's
-  ``sgPrefiltered`` (seamless bilinear inside a cube level, linear in ``log eta`` between the two
-  bracketing levels, clamped at the ends); with no chain (``lighting.prefiltered is None``) the
+* ``P``: the chain's seamless bilinear levels (:meth:`sgbake.lighting.PrefilteredEnvironment.sample_level`)
+  blended between the two levels that bracket ``eta`` linearly in ``sqrt(eta)`` (the twin of
+  lighting.glsl's ``sgPrefilteredSqrtBlend``, shade.glsl's default) or in ``log eta``
+  (``blend="log"``: the chain reader's ``sample``, the twin of ``sgPrefiltered``), clamped at
+  the ends; with no chain (``lighting.prefiltered is None``) the
   specular term is 0, as the GPU's J = 0.
 
 Visibility is a callable ``visibility(axis, sharpness) -> (...)`` (default: 1, unoccluded), the
@@ -25,17 +27,41 @@ from sgbake import sg
 from sgbake.errors import UsageError
 
 
-def prefiltered(lighting, axis, sharpness):
+def prefiltered(lighting, axis, sharpness, blend: str = "log"):
     """``P(xi, eta)`` from the lighting's chain at ``axis (..., 3)``, ``sharpness (...)``:
-    ``(..., 3)`` float64 (the chain's own reader, module doc)."""
+    ``(..., 3)`` float64.
+
+    ``blend="log"``: the chain reader's own lookup (linear in ``log eta`` between the bracketing
+    levels, the twin of lighting.glsl's ``sgPrefiltered``); ``blend="sqrt"``: the same two levels
+    blended linearly in ``sqrt(eta)``, the twin of ``sgPrefilteredSqrtBlend`` (why, and its
+    measured error, in lighting.glsl and docs/runtime.md "Error budget").
+    """
+    if blend not in ("log", "sqrt"):
+        raise UsageError(f"blend must be log or sqrt, got {blend!r}")
+    env = lighting.prefiltered
     axis = np.asarray(axis, np.float64)
     shape = axis.shape[:-1]
-    eta = np.broadcast_to(np.asarray(sharpness, np.float64), shape)
-    return lighting.prefiltered.sample(axis.reshape(-1, 3), eta.reshape(-1)).reshape(shape + (3,))
+    eta = np.broadcast_to(np.asarray(sharpness, np.float64), shape).reshape(-1)
+    d = axis.reshape(-1, 3)
+    if blend == "log":
+        return env.sample(d, eta).reshape(shape + (3,))
+    levels = len(env.levels)
+    level_eta = np.asarray(env.sharpness, np.float64)
+    m0 = np.clip(np.floor(env.level_coordinate(eta)).astype(int), 0, levels - 1)
+    m1 = np.minimum(m0 + 1, levels - 1)
+    a, b = np.sqrt(level_eta[m0]), np.sqrt(level_eta[m1])
+    t = np.where(m1 > m0, (a - np.sqrt(np.maximum(eta, 0.0))) / np.maximum(a - b, 1e-300), 0.0)
+    t = np.clip(t, 0.0, 1.0)[:, None]
+    out = np.zeros((len(d), 3))
+    for m in np.unique(np.concatenate([m0, m1])):
+        for sel, w in ((m0 == m, 1.0 - t), (m1 == m, t)):
+            if sel.any():
+                out[sel] += w[sel] * env.sample_level(int(m), d[sel])
+    return out.reshape(shape + (3,))
 
 
 def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance="tokuyoshi",
-             visibility=None):
+             visibility=None, blend="sqrt"):
     """Outgoing radiance of ``sgShade`` at ``N`` points: ``(N, 3)`` float64.
 
     Parameters
@@ -49,6 +75,9 @@ def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance=
     irradiance : {"tokuyoshi", "cosine"}
     visibility : callable, optional
         ``visibility(axis (..., 3), sharpness (...)) -> (...)`` in [0, 1].
+    blend : {"sqrt", "log"}
+        How ``P`` blends chain levels (:func:`prefiltered`): ``SGBAKE_SHADE_PREFILTERED`` 1
+        (default) or 0.
     """
     if irradiance not in ("tokuyoshi", "cosine"):
         raise UsageError(f"irradiance must be tokuyoshi or cosine, got {irradiance!r}")
@@ -67,7 +96,7 @@ def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance=
     out = diffuse
     if lut is not None and lighting.prefiltered is not None and np.any(f0 > 0):
         la, ls, lm = lut.lobes(n, v, roughness, f0)  # (J, N, 3), (J, N), (J, N, 3)
-        incoming = sg.integral(ls, lm) * prefiltered(lighting, la, ls)
+        incoming = sg.integral(ls, lm) * prefiltered(lighting, la, ls, blend)
         spec = np.sum(incoming * vis(la, ls)[..., None], axis=0)
         out = out + np.where(np.any(f0 > 0, axis=-1, keepdims=True), spec, 0.0)
     return out * np.asarray(lighting.scale, np.float64)

@@ -70,11 +70,12 @@ def test_twin_prefiltered_lookup_is_a_bounded_mean(log_eta, seed):
     light = Lighting(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), env)
     d = normalize(np.concatenate([rng.normal(size=(64, 3)),
                                   rng.choice([-1.0, 1.0], size=(8, 3)) * [1.0, 1.0, rng.uniform(0, 1)]]))
-    p = prefiltered(light, d.reshape(8, 9, 3), np.full((8, 9), np.exp(log_eta)))
     lo = min(lv.min() for lv in env.levels)
     hi = max(lv.max() for lv in env.levels)
-    assert p.shape == (8, 9, 3) and np.all(np.isfinite(p))
-    assert p.min() >= lo * (1 - 1e-12) and p.max() <= hi * (1 + 1e-12)
+    for blend in ("log", "sqrt"):
+        p = prefiltered(light, d.reshape(8, 9, 3), np.full((8, 9), np.exp(log_eta)), blend)
+        assert p.shape == (8, 9, 3) and np.all(np.isfinite(p))
+        assert p.min() >= lo * (1 - 1e-12) and p.max() <= hi * (1 + 1e-12)
 
 
 @functools.lru_cache(maxsize=1)
