@@ -5,7 +5,9 @@
 // option: SGBAKE_EXAMPLE_SSDF_VERTEX — visibility from a vertex-domain SSDF asset
 // (sgbake/visibility.glsl): uniforms sgSsdfAtlas (the atlas, R32F radians or UNORM codes),
 // sgSsdfTiles (x tile size, y gutter, z stored resolution, w tiles per row), sgSsdfDequantize
-// (d = value * x + y) and sgSsdfEnabled (0 for a mesh that nothing occludes: no asset).
+// (d = value * x + y) and sgSsdfEnabled (0 for a mesh that nothing occludes: no asset); broad
+// lobes read SGBAKE_SSDF_TAPS taps each (define it lower before the include to trade accuracy
+// for fetches).
 
 #ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
 float sgExampleVisibility(vec3 axis, float sharpness, vec3 normal);
@@ -27,8 +29,7 @@ float sgExampleVisibility(vec3 axis, float sharpness, vec3 normal) {
     if (sgSsdfEnabled == 0) return 1.0;
     SgSsdfLayout tiles = SgSsdfLayout(sgSsdfTiles.x, sgSsdfTiles.y, sgSsdfTiles.z, sgSsdfTiles.w,
                                       sgSsdfDequantize);
-    float d = sgSsdfVertex(sgSsdfAtlas, tiles, vSsdfIds, vBarycentric, axis);
-    return sgSsdfVisibleFraction(sharpness, d);
+    return sgSsdfVertexVisibleFraction(sgSsdfAtlas, tiles, vSsdfIds, vBarycentric, normal, axis, sharpness);
 }
 #endif
 

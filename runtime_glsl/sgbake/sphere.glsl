@@ -67,9 +67,10 @@ vec3 sgOctahedralToDirection(vec2 uv) {
 // Equal-area octahedral uv in [0, 1]^2 of a unit direction (twin of direction_to_octahedral).
 vec2 sgDirectionToOctahedral(vec3 w) {
     vec3 d = abs(w);
-    // r = sqrt(1 - |z|), taken from the 1 - |z| the caller's float32 z carries (as the Python
-    // twin does); (x^2 + y^2) / (1 + |z|) would differ from it by the input's |w| - 1.
-    float r = sqrt(max(1.0 - d.z, 0.0));
+    // r = sqrt(1 - |z|), written (x^2 + y^2) / (1 + |z|) as the Python twin does: near the poles
+    // a float32 z rounds to 1 and 1 - |z| loses every digit (hypothesis found x = y = 6.1e-5,
+    // z = 1: uv off by 1.5e-5, 4e-5 rad); elsewhere the two differ by (|w|^2 - 1) / (1 + |z|).
+    float r = sqrt((d.x * d.x + d.y * d.y) / (1.0 + d.z));
     float a = max(d.x, d.y);
     float b = min(d.x, d.y);
     float phi = a > 0.0 ? atan(b / a) * (2.0 / SGBAKE_PI) : 0.0;  // in [0, 1/2]

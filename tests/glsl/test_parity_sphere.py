@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -52,6 +52,8 @@ def test_octahedral_to_direction(gl, uv):
 
 @SETTINGS
 @given(vecs)
+# near the pole a float32 z rounds to 1: r must come from x and y, not from 1 - |z| (found by hypothesis)
+@example(np.array([[6.103515625e-05, 6.103515625e-05, 1.0]]))
 def test_direction_to_octahedral(gl, v):
     d = _dirs(v)
     got = gl.run("sgDirectionToOctahedral(d)", {"d": d}, output="vec2", includes=INC)
