@@ -74,13 +74,15 @@ RESULT_SCHEMA = 1
 #: The suite, in run order (cheap and self-contained first). Per-stage timeouts in seconds for
 #: quick and full mode; quick mode also has a total budget (QUICK_BUDGET_S) that every stage's
 #: timeout is cut to, so ``python -m benchmarks`` ends in under 3 minutes whatever a stage does.
+#: Full-mode timeouts: about 2-4x each stage's measured or estimated full run on the team's 2-core
+#: machine (benchmarks/README.md, "Full mode: time"), so that --full ends within their sum.
 STAGES = {
     "sg_micro": {"title": "SG evaluations per second (numpy vs compiled)", "quick": 20, "full": 300},
-    "stability": {"title": "Numerical stability of sgbake.sg (float64)", "quick": 25, "full": 1500},
+    "stability": {"title": "Numerical stability of sgbake.sg (float64)", "quick": 25, "full": 1200},
     "glsl_stability": {"title": "Numerical stability of sg.glsl (float32, llvmpipe)", "quick": 20,
-                       "full": 600},
-    "lighting": {"title": "Lighting: SG mixture fit and prefiltered chain", "quick": 40, "full": 1800},
-    "brdf": {"title": "BRDF lobe LUT", "quick": 40, "full": 1200},
+                       "full": 300},
+    "lighting": {"title": "Lighting: SG mixture fit and prefiltered chain", "quick": 40, "full": 3600},
+    "brdf": {"title": "BRDF lobe LUT", "quick": 40, "full": 1800},
     "visibility": {"title": "Visibility: SSDF per vertex, texel and volume", "quick": 40,
                    "full": 1800},
     "render": {"title": "End-to-end image error of the runtime", "quick": 40, "full": 1200},
@@ -88,17 +90,27 @@ STAGES = {
 }
 QUICK_BUDGET_S = 160.0  # leaves ~20 s for the plots and the report under load
 
-#: The baselines issue #8 asks for, with the lowercase fragments that identify them in a row's
-#: ``baseline`` (or a scaling entry's name); the report lists which stage covers each.
+#: The baselines issue #8 asks for, with the lowercase fragments that identify them. A baseline
+#: counts as measured when a fragment appears in (see ``baseline_evidence``): a row's ``baseline``
+#: (a competitor with its own time and error: ratios), a row's ``error_name`` (the baseline is the
+#: reference that sgbake's error is measured against, e.g. "... vs brute force"), a scaling
+#: entry's ``name`` or ``baseline``, a check's name, a table's name or header row, or a key of a
+#: result entry outside the contract (e.g. ``frame_seconds["split-sum baseline"]``). Notes only
+#: count as "mentioned" (a stage that found a tool missing says so there).
 REQUIRED_BASELINES = {
     "brute force": ("brute",),
-    "spherical harmonics order 2": ("sh order 2", "sh2", "sh 2", "sh-2", "sh l=2", "order 2"),
-    "spherical harmonics order 4": ("sh order 4", "sh4", "sh 4", "sh-4", "sh l=4", "order 4"),
+    "spherical harmonics order 2": ("sh order 2", "sh2", "sh 2", "sh-2", "sh l=2"),
+    "spherical harmonics order 4": ("sh order 4", "sh4", "sh 4", "sh-4", "sh l=4"),
     "fixed-layout NNLS SG fit": ("nnls",),
     "Filament cmgen": ("cmgen",),
     "raw Embree throughput": ("embree",),
-    "split-sum IBL shader": ("split",),
+    "split-sum IBL shader": ("split-sum", "split sum", "splitsum"),
 }
+
+#: Keys of a stage result that the contract defines; any other key is shown in the report under
+#: "Other results" and searched for baselines.
+_RESULT_KEYS = ("stage", "title", "rows", "tables", "notes", "scaling", "checks", "pareto",
+                "row_table")
 
 #: Exit code of a child whose stage module does not exist (reported as "missing", not "failed").
 _EXIT_MISSING = 3
@@ -201,6 +213,14 @@ _ROW_KEYS = ("time_s", "error", "error_name", "baseline", "group", "metrics", "n
              "machine", "date")
 
 
+def _is_label(value) -> bool:
+    """A row value that names a setting (text, integer, flag) rather than a measured float; the
+    strings "nan"/"inf" are floats made JSON-safe by ``jsonable``."""
+    if isinstance(value, str):
+        return value.lower() not in ("nan", "inf", "-inf")
+    return value is None or isinstance(value, (bool, int))
+
+
 def validate_result(result, name: str) -> tuple[dict, list[str]]:
     """Check a stage result against the shape above; return it normalised and a list of problems.
 
@@ -223,11 +243,24 @@ def validate_result(result, name: str) -> tuple[dict, list[str]]:
             continue
         row = dict(row)
         if "setting" not in row:
-            # A row in another shape: show its own keys as the setting rather than lose them.
-            row = {"setting": {k: v for k, v in row.items() if k not in _ROW_KEYS},
+            # A row in another shape: rather than lose its keys, show the labels (text, integers)
+            # as the setting and the measured numbers (floats) as metrics.
+            own = {k: v for k, v in row.items() if k not in _ROW_KEYS}
+            labels = [k for k, v in own.items() if _is_label(v)]
+            numbers = [k for k in own if k not in labels]
+            metrics = {k: own[k] for k in numbers}
+            if isinstance(row.get("metrics"), dict):
+                metrics.update(row["metrics"])
+            row = {"setting": {k: own[k] for k in labels},
                    **{k: v for k, v in row.items() if k in _ROW_KEYS}}
+            if metrics:
+                row["metrics"] = metrics
             if not foreign:
-                problems.append("rows have no 'setting' (their keys are shown as the setting)")
+                problems.append(
+                    "rows have no 'setting': their text and integer keys ("
+                    + (", ".join(labels) or "none") + ") are shown as the setting, their float keys ("
+                    + (", ".join(numbers) or "none") + ") as metrics; a row in the contract's shape "
+                    "gives 'setting', 'time_s', 'error' and 'error_name' (benchmarks/README.md)")
                 foreign = True
         if not isinstance(row.get("setting", {}), dict):
             row["setting"] = {"value": row.get("setting")}
@@ -475,7 +508,13 @@ def _groups(rows):
 
 
 def baseline_ratios(rows) -> list[dict]:
-    """For each baseline row: time ratio and error ratio against sgbake's rows (see module doc)."""
+    """For each baseline row: time ratio and error ratio against sgbake's rows (see module doc).
+
+    A baseline row with a time but no error (a tool whose output is not compared, e.g. cmgen, or a
+    frame time) gets a time ratio against the *slowest* sgbake setting of its group and error name
+    (conservative: every sgbake setting is at least that much faster); one with an error but no
+    time gets an error ratio against sgbake's *largest* error there. Their ``basis`` says so.
+    """
     out = []
     for (error_name, group), members in _groups(rows).items():
         ours = [r for r in members if r.get("baseline") in (None, "")]
@@ -487,7 +526,29 @@ def baseline_ratios(rows) -> list[dict]:
             e_ratio = be / min(as_fast) if as_fast and min(as_fast) > 0 else None
             out.append({"baseline": base["baseline"], "setting": base.get("setting", {}),
                         "group": group, "error_name": error_name, "time_s": bt, "error": be,
-                        "time_ratio": t_ratio, "error_ratio": e_ratio})
+                        "time_ratio": t_ratio, "error_ratio": e_ratio, "basis": "front"})
+    # one-sided baselines: a time without an error, or an error without a time
+    for row in rows:
+        if row.get("baseline") in (None, ""):
+            continue
+        bt, be = as_float(row.get("time_s")), as_float(row.get("error"))
+        finite = [v for v in (bt, be) if v is not None and math.isfinite(v)]
+        if len(finite) != 1:
+            continue
+        key = (str(row.get("error_name", "error")), str(row.get("group") or ""))
+        ours = [r for r in rows if r.get("baseline") in (None, "")
+                and (str(r.get("error_name", "error")), str(r.get("group") or "")) == key]
+        if bt is not None and math.isfinite(bt):
+            times = [as_float(r.get("time_s")) for r in ours]
+            times = [t for t in times if t is not None and math.isfinite(t) and t > 0]
+            ratio, e_ratio, basis = (bt / max(times) if times else None), None, "time only: vs slowest sgbake"
+        else:
+            errs = [as_float(r.get("error")) for r in ours]
+            errs = [e for e in errs if e is not None and math.isfinite(e) and e > 0]
+            ratio, e_ratio, basis = None, (be / max(errs) if errs else None), "error only: vs largest sgbake error"
+        out.append({"baseline": row["baseline"], "setting": row.get("setting", {}), "group": key[1],
+                    "error_name": key[0], "time_s": bt, "error": be, "time_ratio": ratio,
+                    "error_ratio": e_ratio, "basis": basis})
     return out
 
 
@@ -690,8 +751,11 @@ def write_outputs(records, out: Path):
     out = Path(out)
     for record in records:
         name = record["stage"]
-        if record["status"] == "skipped" and (out / "results" / f"{name}.json").exists():
+        stored_path = out / "results" / f"{name}.json"
+        if record["status"] == "skipped" and stored_path.exists():
             continue  # not run for lack of time: keep the stage's last real result
+        if record["status"] != "ok" and not record.get("result"):
+            record = _keep_previous(record, stored_path)
         plots = {}
         result = record.get("result")
         if result:
@@ -706,6 +770,24 @@ def write_outputs(records, out: Path):
         record["plots"] = plots
         write_text(out / "results" / f"{name}.json", json.dumps(jsonable(record), indent=1) + "\n")
     write_text(out / "RESULTS.md", render_report(load_records(out)))
+
+
+def _keep_previous(record: dict, stored_path: Path) -> dict:
+    """A run that produced nothing (timeout without a partial result, failure, invalid) keeps the
+    stage's last result that has one, marked: the report shows this run's status and error and,
+    under them, the previous result with its own date and commit (its rows keep their stamps)."""
+    try:
+        old = json.loads(stored_path.read_text())
+    except (OSError, ValueError):
+        return record
+    if not isinstance(old, dict) or not old.get("result"):
+        return record
+    prev = old.get("previous_result_of") or {k: old.get(k) for k in
+                                              ("status", "mode", "date", "commit", "wall_s")}
+    record = dict(record)
+    record["result"] = old["result"]
+    record["previous_result_of"] = prev
+    return record
 
 
 def render_report(records) -> str:
@@ -734,7 +816,8 @@ def render_report(records) -> str:
         res = r.get("result") or {}
         checks = res.get("checks") or []
         passed = sum(1 for c in checks if isinstance(c, dict) and c.get("passed"))
-        lines.append(f"| [{r['stage']}](#{_anchor(r['stage'])}) | {r['status']} | {r.get('mode')} | "
+        status = r["status"] + (" (previous result shown)" if r.get("previous_result_of") else "")
+        lines.append(f"| [{r['stage']}](#{_anchor(r['stage'])}) | {status} | {r.get('mode')} | "
                      f"{_fmt(r.get('wall_s'))} | {_fmt(r.get('peak_rss_mb'))} | "
                      f"{len(res.get('rows', []))} | {f'{passed}/{len(checks)}' if checks else '–'} | "
                      f"{r.get('commit')} | {r.get('date')} |")
@@ -745,26 +828,99 @@ def render_report(records) -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
+def baseline_evidence(result: dict) -> tuple[dict, dict]:
+    """Where a stage result measures each baseline of ``REQUIRED_BASELINES``.
+
+    Returns ``(measured, mentioned)``: for each baseline a list of places, e.g.
+    ``'2 rows, baseline "SH order 2" (ratios)'`` or ``'check "end-to-end >= 80 % of raw
+    Embree"'``; ``mentioned`` lists notes that name a baseline nowhere measured in this result.
+    The sources, most direct first: rows' ``baseline`` (a competitor with time and error, so the
+    report gives ratios), rows' ``error_name`` (the baseline is the reference sgbake is measured
+    against), scaling entries' ``name``/``baseline``, check names, table names and header rows,
+    and keys of result entries outside the contract.
+    """
+    found = {name: [] for name in REQUIRED_BASELINES}
+    mentioned = {name: [] for name in REQUIRED_BASELINES}
+    places = []  # (lowercase text to search, description)
+    rows = [r for r in result.get("rows", []) if isinstance(r, dict)]
+    for key in ("baseline", "error_name"):
+        counts, kinds = {}, {}
+        for row in rows:
+            value = row.get(key)
+            if value in (None, "") or (key == "error_name" and row.get("baseline") not in (None, "")):
+                continue
+            counts[str(value)] = counts.get(str(value), 0) + 1
+            t, e = as_float(row.get("time_s")), as_float(row.get("error"))
+            kinds.setdefault(str(value), set()).add(
+                "ratios" if t is not None and e is not None else "time only" if t is not None
+                else "error only" if e is not None else "neither time nor error")
+        for value, n in counts.items():
+            what = ("sgbake's error measured against it" if key == "error_name" else
+                    "ratios" if "ratios" in kinds[value] else ", ".join(sorted(kinds[value])))
+            places.append((value.lower(), f'{n} row{"s" if n > 1 else ""}, {key.replace("_", " ")} '
+                                          f'"{value}" ({what})'))
+    for e in result.get("scaling", []) or []:
+        if isinstance(e, dict):
+            text = f"{e.get('name', '')} {e.get('baseline') or ''}"
+            places.append((text.lower(), f'scaling entry "{e.get("name")}"'))
+    for c in result.get("checks", []) or []:
+        if isinstance(c, dict):
+            places.append((str(c.get("name", "")).lower(), f'check "{c.get("name")}"'))
+    for tname, table in (result.get("tables") or {}).items():
+        header = str(table).strip().splitlines()[0] if isinstance(table, str) and table.strip() else ""
+        header = header if header.startswith("|") else ""
+        text = f"{tname} {header}" if isinstance(table, str) else f"{tname} {' '.join(_keys(table))}"
+        places.append((text.lower(), f'table "{tname}"'))
+    for key, value in result.items():
+        if key in _RESULT_KEYS:
+            continue
+        for sub in [key] + _keys(value):
+            places.append((str(sub).lower(), f'result["{key}"]' + (f'["{sub}"]' if sub != key else "")))
+    for base, frags in REQUIRED_BASELINES.items():
+        for text, where in places:
+            if any(f in text for f in frags) and where not in found[base]:
+                found[base].append(where)
+    notes = " ".join(str(n) for n in result.get("notes", []) or []).lower()
+    for base, frags in REQUIRED_BASELINES.items():
+        if not found[base] and any(f in notes for f in frags):
+            mentioned[base].append("notes")
+    return found, mentioned
+
+
+def _keys(value, depth: int = 2) -> list:
+    """The keys of nested dicts (to ``depth`` levels): where a stage outside the contract names
+    what it measured."""
+    if not isinstance(value, dict) or depth == 0:
+        return []
+    out = []
+    for k, v in value.items():
+        out.append(k)
+        out += _keys(v, depth - 1)
+    return out
+
+
 def _coverage(records) -> list[str]:
-    """Which stage measured each baseline of issue #8 (and, when none did, whether a note
-    mentions it: a stage that found a tool missing says so there)."""
+    """Which stage measured each baseline of issue #8, and exactly where (see
+    ``baseline_evidence``); when none did, which stages' notes mention it."""
     found = {name: [] for name in REQUIRED_BASELINES}
     mentioned = {name: [] for name in REQUIRED_BASELINES}
     for r in records:
-        res = r.get("result") or {}
-        names = [str(row.get("baseline") or "").lower() for row in res.get("rows", [])]
-        names += [str(e.get("name", "")).lower() for e in res.get("scaling", []) if isinstance(e, dict)]
-        notes = " ".join(str(n) for n in res.get("notes", [])).lower()
-        for base, keys in REQUIRED_BASELINES.items():
-            if any(k in n for n in names for k in keys):
-                found[base].append(r["stage"])
-            elif any(k in notes for k in keys):
+        measured, notes = baseline_evidence(r.get("result") or {})
+        for base in REQUIRED_BASELINES:
+            if measured[base]:
+                found[base].append(f"{r['stage']}: " + "; ".join(measured[base][:4])
+                                   + (f" (+{len(measured[base]) - 4} more)" if len(measured[base]) > 4 else ""))
+            if notes[base]:
                 mentioned[base].append(r["stage"])
-    lines = ["## Baselines (issue #8)", "", "| baseline | measured in | otherwise mentioned in |",
-             "| --- | --- | --- |"]
+    lines = ["## Baselines (issue #8)", "",
+             "Where each baseline is measured: rows with a `baseline` are compared with sgbake as "
+             "ratios in the stage's section; an `error name` row measures sgbake against the "
+             "baseline as its reference; checks, tables, scaling entries and other result entries "
+             "report it in the stage's own terms.", "",
+             "| baseline | measured in | otherwise mentioned in |", "| --- | --- | --- |"]
     for base in REQUIRED_BASELINES:
-        lines.append(f"| {base} | {', '.join(found[base]) or '**not measured**'} | "
-                     f"{', '.join(mentioned[base]) or '–'} |")
+        lines.append(f"| {base} | {_md_escape(' / '.join(found[base])) or '**not measured**'} | "
+                     f"{', '.join(mentioned[base]) if not found[base] and mentioned[base] else '–'} |")
     return lines + [""]
 
 
@@ -788,6 +944,11 @@ def _render_stage(r: dict) -> list[str]:
     lines += [run_line + ".", ""]
     if r.get("error"):
         lines += ["```", str(r["error"])[-2000:], "```", ""]
+    prev = r.get("previous_result_of")
+    if prev:
+        lines += [f"**This run produced no result; shown below is the previous one** ({prev.get('mode')} "
+                  f"mode, status {prev.get('status')}, commit `{prev.get('commit')}`, {prev.get('date')}, "
+                  f"{_fmt(prev.get('wall_s'))} s wall).", ""]
     for p in r.get("problems") or []:
         lines.append(f"- problem in the result: {_md_escape(p)}")
     if r.get("problems"):
@@ -808,13 +969,15 @@ def _render_stage(r: dict) -> list[str]:
     if ratios:
         lines += ["Baselines against sgbake (ratio > 1: sgbake is better; time ratio: baseline time / "
                   "fastest sgbake setting at least as accurate; error ratio: baseline error / best "
-                  "sgbake error at most as slow):", "",
-                  "| baseline | setting | group | error name | time (s) | error | time ratio | error ratio |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+                  "sgbake error at most as slow; a baseline with only a time or only an error is compared with the "
+                  "slowest sgbake setting or the largest sgbake error of its group, see basis):", "",
+                  "| baseline | setting | group | error name | time (s) | error | time ratio | error ratio | basis |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for b in ratios:
             lines.append(f"| {_md_escape(b['baseline'])} | {_md_escape(_fmt_setting(b['setting']))} | "
                          f"{_md_escape(b['group'])} | {_md_escape(b['error_name'])} | {_fmt(b['time_s'])} | "
-                         f"{_fmt(b['error'])} | {_fmt(b['time_ratio'])} | {_fmt(b['error_ratio'])} |")
+                         f"{_fmt(b['error'])} | {_fmt(b['time_ratio'])} | {_fmt(b['error_ratio'])} | "
+                         f"{_md_escape(b.get('basis', 'front'))} |")
         lines.append("")
     rows = res.get("rows", [])
     if rows and res.get("row_table", True):
@@ -823,7 +986,7 @@ def _render_stage(r: dict) -> list[str]:
             for k in (row.get("metrics") or {}):
                 if k not in metric_keys:
                     metric_keys.append(k)
-        metric_keys = metric_keys[:6]
+        metric_keys = metric_keys[:8]
         header = ["method", "setting", "group", "time (s)", "error", "error name"] + metric_keys + ["commit · machine"]
         lines += ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
         limit = 80
@@ -858,11 +1021,66 @@ def _render_stage(r: dict) -> list[str]:
         if plots.get("scaling"):
             lines += [f"![{name} scaling]({plots['scaling']})", ""]
     for tname, table in (res.get("tables") or {}).items():
-        lines += [f"### {tname}", "", str(table).strip(), ""]
+        lines += [f"### {tname}", ""] + _render_value(table) + [""]
+    other = {k: v for k, v in res.items() if k not in _RESULT_KEYS}
+    if other:
+        # entries outside the contract: shown, not lost (the stage should move them to
+        # rows, tables or notes)
+        lines += ["### Other results", "",
+                  f"Entries of the result outside the stage contract ({', '.join(other)}):", ""]
+        scalars = {k: v for k, v in other.items() if not isinstance(v, (dict, list))}
+        if scalars:
+            lines += _render_value(scalars) + [""]
+        for k, v in other.items():
+            if k not in scalars:
+                lines += [f"`{k}`:", ""] + _render_value(v) + [""]
     notes = res.get("notes") or []
     if notes:
         lines += [f"- {_md_escape(n)}" for n in notes] + [""]
     return lines
+
+
+def _render_value(value) -> list[str]:
+    """Markdown for a table value: a string as it is; a dict of scalars as a key/value table; a
+    dict of dicts as a table with one row per outer key; a list of dicts as a table with one row
+    per entry; anything else as JSON."""
+    if isinstance(value, str):
+        text = value.strip()
+        if text.startswith("{"):  # a dict passed through json.dumps: render it as a dict
+            try:
+                parsed = json.loads(text)
+            except ValueError:
+                parsed = None
+            if isinstance(parsed, dict):
+                return _render_value(parsed)
+        return [text]
+    if isinstance(value, dict) and value and all(isinstance(v, dict) for v in value.values()):
+        cols = []
+        for v in value.values():
+            cols += [k for k in v if k not in cols]
+        out = ["| | " + " | ".join(_md_escape(c) for c in cols) + " |", "|" + " --- |" * (len(cols) + 1)]
+        for k, v in value.items():
+            out.append(f"| {_md_escape(k)} | " + " | ".join(_md_escape(_fmt_cell(v.get(c))) for c in cols) + " |")
+        return out
+    if isinstance(value, dict) and value and not any(isinstance(v, (dict, list)) for v in value.values()):
+        out = ["| key | value |", "| --- | --- |"]
+        out += [f"| {_md_escape(k)} | {_md_escape(_fmt_cell(v))} |" for k, v in value.items()]
+        return out
+    if isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+        cols = []
+        for v in value:
+            cols += [k for k in v if k not in cols and not isinstance(v[k], (dict, list))]
+        out = ["| " + " | ".join(_md_escape(c) for c in cols) + " |", "|" + " --- |" * len(cols)]
+        out += ["| " + " | ".join(_md_escape(_fmt_cell(v.get(c))) for c in cols) + " |" for v in value[:200]]
+        if len(value) > 200:
+            out.append(f"\n({len(value) - 200} more entries in the JSON result.)")
+        return out
+    return ["```", json.dumps(jsonable(value), indent=1)[:4000], "```"]
+
+
+def _fmt_cell(value) -> str:
+    return _fmt(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else (
+        "–" if value is None else str(value))
 
 
 # --------------------------------------------------------------------------------------------

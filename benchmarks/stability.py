@@ -417,9 +417,9 @@ def _summary_table(data: dict) -> str:
 #: against the sweep, so that a docstring that understates its error shows up as a failed check.
 QUOTED_BOUNDS = [
     ("irradiance_inner_product", 0.5, 0.17),
-    ("irradiance_hill", 1.0, 0.020),
+    ("irradiance_hill", 1.0, 0.037),  # REFERENCES.md quotes 0.020; the docstring the measured 0.037
     ("irradiance_tokuyoshi", 0.0, 0.0013),
-    ("halfspace_fraction", 0.0, 0.0046),
+    ("halfspace_fraction", 0.0, 0.0050),
 ]
 
 

@@ -98,9 +98,10 @@ def test_validation_keeps_and_flags_nan_and_foreign_rows():
     # a NaN error is kept and flagged, never silently dropped
     assert clean["rows"][0]["error"] == "nan"
     assert any("error is 'nan'" in p for p in problems)
-    # a row in another shape keeps its keys as the setting
-    assert clean["rows"][1]["setting"] == {"function": "sgEvaluate", "max_error": 1e-7}
-    assert any("no 'setting'" in p for p in problems)
+    # a row in another shape keeps its keys: labels as the setting, measured floats as metrics
+    assert clean["rows"][1]["setting"] == {"function": "sgEvaluate"}
+    assert clean["rows"][1]["metrics"] == {"max_error": 1e-7}
+    assert any("no 'setting'" in p and "(function)" in p and "(max_error)" in p for p in problems)
     assert harness.validate_result([1, 2], "s")[1] == ["run() returned list, not a dict"]
 
 
@@ -217,3 +218,137 @@ def test_scaling_kernel_entry_is_roughly_linear():
     # N directions x 32 lobes is linear in N; a shared, loaded machine and tiny sizes (fixed
     # call overhead) leave a wide margin.
     assert 0.3 < k < 1.7
+
+
+# A result in the render stage's current shape (rows without 'setting', the split-sum timing
+# in an entry outside the contract) next to contract-shaped baselines of every other kind.
+FOREIGN = {
+    "rows": [
+        {"scene": "analytic", "material": "diffuse", "reference_noise": 0.027, "rel_rmse": 0.068},
+        {"setting": {"level": 0}, "time_s": 0.05, "error": 2e-4,
+         "error_name": "prefiltered level rel. RMSE vs brute force"},
+        {"setting": {"order": 2}, "time_s": 0.01, "error": 0.014, "error_name": "irr",
+         "baseline": "SH order 2"},
+        {"setting": {"base": 64}, "time_s": 0.45, "error": None, "error_name": "chain",
+         "baseline": "cmgen"},
+    ],
+    "frame_seconds": {"sgShade": 0.034, "split-sum baseline": 0.0079},
+    "cost_per_pixel": {"sgShade": {"sg_lobes": 5}, "split-sum baseline": {"sg_lobes": 0}},
+    "spp": 128,
+    "checks": [{"name": "end-to-end >= 80 % of raw Embree", "value": 0.9, "limit": 0.8,
+                "passed": True}],
+    "tables": {"throughput": '{"rays": 4182048, "raw_rays_per_s": 8.4e6}'},
+    "notes": ["fixed-layout NNLS was not run (no time)"],
+}
+
+
+def test_baseline_coverage_finds_every_kind_of_evidence_and_says_where():
+    result, _ = harness.validate_result(harness.jsonable(FOREIGN), "render")
+    found, mentioned = harness.baseline_evidence(result)
+    assert found["brute force"] == ['1 row, error name "prefiltered level rel. RMSE vs brute force" '
+                                    "(sgbake's error measured against it)"]
+    assert found["spherical harmonics order 2"] == ['1 row, baseline "SH order 2" (ratios)']
+    assert found["Filament cmgen"] == ['1 row, baseline "cmgen" (time only)']
+    assert found["raw Embree throughput"] == ['check "end-to-end >= 80 % of raw Embree"']
+    assert 'result["frame_seconds"]["split-sum baseline"]' in found["split-sum IBL shader"]
+    # only a note names the NNLS fit: mentioned, not measured; SH order 4 nowhere
+    assert not found["fixed-layout NNLS SG fit"] and mentioned["fixed-layout NNLS SG fit"] == ["notes"]
+    assert not found["spherical harmonics order 4"] and not mentioned["spherical harmonics order 4"]
+    md = harness.render_report([{"stage": "render", "status": "ok", "result": result,
+                                 "machine": {}, "problems": []}])
+    cover = md[md.index("## Baselines"):md.index('<a id="stage-render">')]
+    assert cover.count("**not measured**") == 2  # SH order 4 and the NNLS fit
+    assert "| split-sum IBL shader | render: " in cover
+
+
+def test_foreign_rows_and_entries_are_rendered_as_tables():
+    result, problems = harness.validate_result(harness.jsonable(FOREIGN), "render")
+    row = result["rows"][0]
+    assert row["setting"] == {"scene": "analytic", "material": "diffuse"}
+    assert row["metrics"] == {"reference_noise": 0.027, "rel_rmse": 0.068}
+    md = "\n".join(harness._render_stage({"stage": "render", "status": "ok", "result": result,
+                                           "machine": {}, "problems": problems}))
+    assert "| sgbake | scene=analytic, material=diffuse |" in md
+    assert "| error name | reference_noise | rel_rmse |" in md  # the floats as metric columns
+    # entries outside the contract: scalars as key/value, a dict of dicts as a matrix
+    assert "### Other results" in md and "| spp | 128 |" in md
+    assert "| split-sum baseline | 0.0079 |" in md
+    assert "| | sg_lobes |" in md and "| sgShade | 5 |" in md
+    # a table given as a JSON string of a dict is shown as a table, not as raw JSON
+    assert "| rays | 4182048 |" in md and '{"rays"' not in md
+
+
+def test_scaling_peak_memory_is_the_call_s_own_in_process_and_isolated():
+    from benchmarks import scaling
+
+    # evaluate_mixture's output is N x 3 float64: N * 24 bytes is what a size must add (the
+    # kernel keeps no other array of size N). Tolerance 1 MiB: Linux counts a process's resident
+    # pages in per-thread/per-CPU batches (up to 64 pages each, and numba runs 2 threads here),
+    # so VmRSS/VmHWM are exact only to a few hundred KiB (seen: 0.14 and 0.29 MiB for a 0.375 MiB
+    # output); sizes of 1.5 and 6 MiB keep that small against the expected value.
+    for isolate in (False, True):
+        entry, _ = scaling.run_entry("sg kernel", [1 << 16, 1 << 18], 10.0, isolate=isolate)
+        for n, mb in zip(entry["sizes"], entry["peak_mb"]):
+            expected = n * 24 / 2**20
+            assert abs(mb - expected) <= 1.0, (isolate, n, mb)
+        if isolate:
+            assert all(p > 20 for p in entry["process_peak_mb"])  # the interpreter and numpy
+
+
+def test_freed_memory_does_not_hide_a_later_peak():
+    # Without return_freed_memory, glibc keeps a freed 10 MiB block on its heap after a larger
+    # one raised the mmap threshold, and the next 10 MiB call reads as ~0 MiB.
+    code = textwrap.dedent('''
+        import numpy as np
+        from benchmarks.harness import PeakMemory
+        from benchmarks.scaling import return_freed_memory
+        assert return_freed_memory()
+        a = np.ones(20 << 17); del a
+        b = np.ones(10 << 17); del b
+        with PeakMemory() as m:
+            c = np.ones(10 << 17); del c
+        print(m.mb)
+    ''')
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120, env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+    assert out.returncode == 0, out.stderr
+    assert 9.0 <= float(out.stdout.strip()) <= 11.0  # 10 MiB, in MiB
+
+
+def test_one_sided_baselines_get_conservative_ratios():
+    rows = [{"setting": {"base": b}, "time_s": t, "error": e, "error_name": "chain", "group": "g",
+             "baseline": None} for b, t, e in ((64, 0.1, 0.01), (128, 0.3, 0.005))]
+    rows += [{"setting": {}, "time_s": 0.9, "error": None, "error_name": "chain", "group": "g",
+              "baseline": "cmgen"},
+             {"setting": {}, "time_s": None, "error": 0.02, "error_name": "chain", "group": "g",
+              "baseline": "SH order 2"}]
+    by = {r["baseline"]: r for r in harness.baseline_ratios(rows)}
+    # time only: 0.9 s against the slowest sgbake setting (0.3 s); error only: 0.02 / 0.01
+    assert by["cmgen"]["time_ratio"] == pytest.approx(3.0) and by["cmgen"]["error_ratio"] is None
+    assert by["SH order 2"]["error_ratio"] == pytest.approx(2.0)
+    assert by["SH order 2"]["time_ratio"] is None
+
+
+def test_a_run_without_result_keeps_the_previous_one_marked(tmp_path):
+    ok = {"stage": "s", "status": "ok", "mode": "quick", "date": "d1", "commit": "c1", "wall_s": 3.0,
+          "machine": {}, "problems": [], "error": None,
+          "result": {"stage": "s", "rows": [{"setting": {"K": 1}, "time_s": 0.1, "error": 0.2}]}}
+    harness.write_outputs([ok], tmp_path)
+    dead = {**ok, "status": "timeout", "date": "d2", "commit": "c2", "error": "killed after 5 s",
+            "result": None}
+    harness.write_outputs([dead], tmp_path)
+    stored = json.loads((tmp_path / "results" / "s.json").read_text())
+    assert stored["status"] == "timeout" and stored["error"] == "killed after 5 s"
+    assert stored["result"]["rows"][0]["setting"] == {"K": 1}
+    assert stored["previous_result_of"]["date"] == "d1"
+    md = (tmp_path / "RESULTS.md").read_text()
+    assert "timeout (previous result shown)" in md and "previous one** (quick mode, status ok" in md
+    # a second empty run still points at the run that measured the rows
+    harness.write_outputs([{**dead, "date": "d3"}], tmp_path)
+    assert json.loads((tmp_path / "results" / "s.json").read_text())["previous_result_of"]["date"] == "d1"
+
+
+def test_a_list_of_dicts_is_a_table():
+    md = harness._render_value([{"eta1": 1, "error": 0.17669}, {"eta1": 10, "error": 0.012, "x": None}])
+    assert md[0] == "| eta1 | error | x |"
+    assert md[2] == "| 1 | 0.177 | – |" and md[3] == "| 10 | 0.012 | – |"
