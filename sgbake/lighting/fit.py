@@ -23,9 +23,22 @@ for the API):
    most residual energy (wins on maps with a sun); and the fixed-layout NNLS fit (wins on studios
    and overcast skies: at 1024x512, K = 32 it took studio_small_03's irradiance error from 0.69
    to 0.011);
-2. a finer adaptive set (128 x 64 blocks, more texels kept); L-BFGS again. The loss of an
-   adaptive set differs from the full-resolution loss by the variance that the averaged blocks
-   hide (which no fit can change) and by the lobes' variation inside a block.
+2. a finer adaptive set (128 x 64 blocks, more texels kept, and the 8 neighbours of the blocks
+   holding a sun or a lamp kept too, so a sharp lobe's tail is on full-resolution texels);
+   L-BFGS again. The loss of an adaptive set differs from the full-resolution loss by the
+   variance that the averaged blocks hide (which no fit can change) and by the lobes' variation
+   inside a block; an averaged block only bounds a lobe to at least its own width (a sharper one
+   would sit between the samples, and its energy on the samples was measured 2.5 times its
+   energy on the map);
+3. the amplitudes re-solved (:func:`resolve_amplitudes`, non-negative least squares per channel,
+   axes and sharpness fixed) on radiance plus ``w`` times the irradiance at 32 x 16 normals, for
+   ``w`` in :data:`RESOLVE_WEIGHTS`; the smallest ``w`` whose irradiance error on the samples is
+   under 1 % is kept (else the lowest irradiance error within 2 x the best radiance error).
+   The radiance loss is dominated by a sun's few texels, irradiance is a low-pass quantity that
+   the optimiser trades away; irradiance is linear in the amplitudes, so this costs a few
+   ``K x K`` solves. Measured at 1024x512, K = 32 (full table in docs/lighting.md):
+   irradiance error 13.2 -> 1.5 % on moonless_golf, 6.4 -> 3.2 % on empty_warehouse_01,
+   6.1 -> 4.2 % on venice_sunset, 5.1 -> 1.5 % on rooitou_park.
 
 The error reported (:mod:`sgbake.lighting.metrics`) is always measured on the full map.
 """
@@ -95,8 +108,17 @@ class SampleSet:
         """Upper sharpness bound of lobes on ``axis (K, 3)``: what their nearest sample resolves."""
         if self.resolves is None:
             return np.full(axis.shape[0], self.max_sharpness)
-        nearest = np.argmax(axis @ self.dirs.T, axis=1)
-        return self.resolves[nearest]
+        cos = axis @ self.dirs.T
+        nearest = np.argmax(cos, axis=1)
+        out = self.resolves[nearest].copy()
+        # a lobe just outside a run of full-resolution texels has one of them as its nearest
+        # sample, but its nearest texel of the map is in the averaged block next to it, which the
+        # samples do not see (measured on moonless_golf: sampled energy 0.001 of the map's); such
+        # a lobe is resolved only as an averaged block is. 0.75 texel: past the half diagonal.
+        texel = 4.0 / np.sqrt(self.max_sharpness)
+        far = np.max(cos, axis=1) < np.cos(0.75 * texel)
+        out[far] = np.minimum(out[far], float(np.min(self.resolves)))
+        return out
 
     @property
     def energy(self) -> float:
@@ -122,14 +144,15 @@ def uniform_samples(latlong, width: int) -> SampleSet:
 
 
 def adaptive_samples(latlong, block_width: int = 128, budget: int = 8192,
-                     keep: float = 0.999999) -> SampleSet:
+                     keep: float = 0.999999, dilate: bool = False) -> SampleSet:
     """Blocks of the map averaged, except the high-variance blocks, which keep their texels.
 
     The map is cut into ``block_width x block_width/2`` blocks (of ``b x b`` texels). Blocks are
     split back into their texels in decreasing order of their hidden variance
     ``sum Omega |L - mean|^2`` until ``keep`` of the total hidden variance is kept or ``budget``
-    extra samples are used. Falls back to :func:`uniform_samples` when the map does not divide
-    into blocks.
+    extra samples are used; with ``dilate``, when 99 % of it is in at most 16 blocks (a sun,
+    lamps), those blocks also split their 8 neighbours, within another quarter of ``budget``.
+    Falls back to :func:`uniform_samples` when the map does not divide into blocks.
     """
     latlong = np.asarray(latlong)
     h, w = latlong.shape[:2]
@@ -155,6 +178,23 @@ def adaptive_samples(latlong, block_width: int = 128, budget: int = 8192,
     split = np.zeros(hb * wb, bool)
     split[order[:n_split]] = True
     split = split.reshape(hb, wb)
+    if n_split and dilate:
+        # the blocks holding 99 % of the hidden variance (a sun, a lamp: at most 16) take their
+        # 8 neighbours with them, so that a sharp lobe on the edge of such a block has its tail
+        # on full-resolution texels too (measured on rooitou_park: a sun lobe on a block edge put
+        # 27 % more energy on the map than on the samples, and the fit's irradiance error was
+        # 0.26 on the map against 0.06 on the samples)
+        n_core = int(np.searchsorted(cum, 0.99 * total) + 1)
+        # only compact sources: where 99 % of the hidden variance is spread over more than 16
+        # blocks (an overcast sky, a city), no lobe is sharp enough to need it
+        for blk in order[:n_core if n_core <= 16 else 0]:
+            ci, cj = divmod(int(blk), wb)
+            grown = split.copy()
+            grown[max(ci - 1, 0):ci + 2, [(cj - 1) % wb, cj, (cj + 1) % wb]] = True
+            if int(grown.sum()) - n_split > budget // (4 * (b * b - 1)):
+                break  # at most a quarter of the budget more
+            split = grown
+        n_split = int(split.sum())
 
     cdirs = sphere.latlong_directions(wb, hb)
     comega = np.broadcast_to(om_block[:, None], (hb, wb))
@@ -172,7 +212,11 @@ def adaptive_samples(latlong, block_width: int = 128, budget: int = 8192,
     omega = np.concatenate([p.reshape(-1) for p in parts_o])
     rad = np.concatenate([p.reshape(-1, 3) for p in parts_l])
     max_eta = _resolvable_sharpness(h if n_split else hb)
-    resolves = np.full(dirs.shape[0], _resolvable_sharpness(hb))
+    # an averaged block's sample is the block mean, a lobe's value at its centre is not: only a
+    # lobe at least a block wide (sharpness <= 1 / block^2, a 16th of the quarter-texel bound)
+    # is seen faithfully. Measured on rooitou_park with the quarter-block bound: a lobe of
+    # sharpness 6640 on an averaged block had 2.5 times its map energy on the samples.
+    resolves = np.full(dirs.shape[0], _resolvable_sharpness(hb) / 16.0)
     resolves[parts_d[0].reshape(-1, 3).shape[0]:] = _resolvable_sharpness(h)
     return SampleSet(np.ascontiguousarray(dirs), np.ascontiguousarray(omega),
                      np.ascontiguousarray(rad), max_eta, resolves)
@@ -208,8 +252,14 @@ def greedy_init(samples: SampleSet, lobes: int):
         j = int(np.argmax(score))
         xi = dirs[j]
         h = 0.5 * np.sum((dirs - xi) ** 2, axis=1)
-        best = (-np.inf, cands[0], np.full(3, floor))
-        for c in cands:
+        # no sharper than the chosen sample resolves: a sharp lobe on an averaged block would sit
+        # between the samples, with no gradient to bring it back (measured: 17 of 32 lobes on
+        # rooitou_park were such dead lobes)
+        limit = samples.max_sharpness if samples.resolves is None else samples.resolves[j]
+        usable = cands[cands <= limit]
+        usable = usable if usable.size else cands[:1]
+        best = (-np.inf, usable[0], np.full(3, floor))
+        for c in usable:
             g = np.exp(-c * h)
             gg = np.sum(om * g * g)
             proj = (om * g) @ resid
@@ -322,11 +372,16 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
             grad[:] = g.ravel()
         return float(loss)
 
+    # a lobe sharper than its samples resolve starts at the bound with its energy (~ mu / eta) kept
+    bound = np.maximum(samples.sharpness_bound(axis), 0.06)
+    clipped = np.minimum(eta, bound)
+    mu = mu * (clipped / eta)[:, None]
+    eta = clipped
     x0 = _pack(axis, eta, mu)
     lo = np.tile(np.array([-2.0, -2.0, -2.0, np.log(0.05), -60.0, -60.0, -60.0]), k)
     hi_amp = np.log(max(float(samples.radiance.max()), 1e-30) * 1e3)
     hi = np.tile(np.array([2.0, 2.0, 2.0, 0.0, hi_amp, hi_amp, hi_amp]), k).reshape(k, 7)
-    hi[:, 3] = np.log(samples.max_sharpness)
+    hi[:, 3] = np.log(bound)
     hi = hi.ravel()
     x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
     opt = nlopt.opt(nlopt.LD_LBFGS, x0.size)
@@ -351,6 +406,135 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
     ax, et, am, _, _ = _unpack(x, k)
     optimise.last_total = float(total)
     return ax, et, am, float(rad), int(best["n"])
+
+
+#: Normals of the irradiance term of the amplitude re-solve: centres of a 32 x 16 lat-long grid
+#: (solid-angle weighted, as in the error report), and the 64 x 32 cells the samples are pooled in.
+_IRR_NORMALS = 32
+_IRR_CELLS = 64
+
+
+def _irradiance_operator(samples: SampleSet):
+    """``(C, cell, weight)``: irradiance at the 32 x 16 normals of values ``x`` on the samples is
+    ``C @ cellsum(Omega x)`` with ``C[i, c] = max(0, n_i . x_c)`` over the 64 x 32 cell centres."""
+    u, v = sphere.direction_to_latlong(samples.dirs)
+    cols = np.minimum((u * _IRR_CELLS).astype(np.int64), _IRR_CELLS - 1)
+    rows = np.minimum((v * (_IRR_CELLS // 2)).astype(np.int64), _IRR_CELLS // 2 - 1)
+    cell = rows * _IRR_CELLS + cols
+    centres = sphere.latlong_directions(_IRR_CELLS, _IRR_CELLS // 2).reshape(-1, 3)
+    normals = sphere.latlong_directions(_IRR_NORMALS, _IRR_NORMALS // 2).reshape(-1, 3)
+    weight = np.broadcast_to(sphere.latlong_solid_angles(_IRR_NORMALS, _IRR_NORMALS // 2),
+                             (_IRR_NORMALS // 2, _IRR_NORMALS)).reshape(-1)
+    return np.maximum(normals @ centres.T, 0.0), cell, weight
+
+
+def _nnls_gram(gram, rhs):
+    """``min |A x - b|^2, x >= 0`` from ``A^T A`` and ``A^T b`` (columns scaled to unit norm,
+    a 1e-10 ridge against duplicate lobes), by ``scipy.optimize.nnls`` on the Cholesky factor."""
+    from scipy.optimize import nnls
+
+    d = np.sqrt(np.maximum(np.diag(gram), 0.0))
+    live = d > 0
+    x = np.zeros(gram.shape[0])
+    if not np.any(live):
+        return x
+    g = gram[np.ix_(live, live)] / np.outer(d[live], d[live]) + 1e-10 * np.eye(int(live.sum()))
+    chol = np.linalg.cholesky(g)
+    y = np.linalg.solve(chol, rhs[live] / d[live])
+    sol, _ = nnls(chol.T, y, maxiter=50 * g.shape[0])
+    x[live] = sol / d[live]
+    return x
+
+
+def resolve_amplitudes(samples: SampleSet, axis, eta, mu, weights, full=None):
+    """Amplitudes re-solved per channel (non-negative least squares), axes and sharpness fixed,
+    on ``|r|^2 / |L|^2 + w |E r|^2 / |E L|^2`` with ``E`` the irradiance at 32 x 16 normals.
+
+    Irradiance is linear in the amplitudes, so this is a small ``K x K`` problem per weight.
+    Lobes sharper than their nearest sample resolves are dropped (amplitude 0). Returns
+    ``[(mu, radiance_loss, irradiance_loss), ...]`` per weight in ``weights``, the losses being
+    the two squared relative errors on the samples. ``full``: the lat-long map, whose texel sums
+    give the sharp lobes' energies.
+    """
+    k = eta.shape[0]
+    dirs, om, rad = samples.dirs, samples.omega, samples.radiance
+    g = np.exp(-0.5 * eta[None, :] * np.sum((dirs[:, None, :] - axis[None]) ** 2, axis=2))  # (N, K)
+    # a lobe is free when the samples see it faithfully (SampleSet.sharpness_bound)
+    free = eta <= samples.sharpness_bound(axis) * (1.0 + 1e-9)
+    # a lobe sharper than its samples resolve is dropped (amplitude 0 here, the floor later): its
+    # energy on the samples is not its energy on the map, so neither term can weigh it
+    mu = np.where(free[:, None], mu, 0.0)
+    target = rad
+    cos, cell, wn = _irradiance_operator(samples)
+    ncell = cos.shape[1]
+    e_lobe = cos @ _cell_sum(om[:, None] * g, cell, ncell)                 # (normals, K)
+    if full is not None:
+        # a sharp lobe near the edge of a run of full-resolution texels has part of its tail on
+        # texels of the map that the samples only see averaged: its irradiance takes the energy
+        # it has on the map's texels (what the error report integrates)
+        img = np.ascontiguousarray(full, np.float64)
+        band = sphere.latlong_solid_angles(img.shape[1], img.shape[0])[:, 0]
+        broad = float(np.min(samples.resolves)) if samples.resolves is not None else samples.max_sharpness
+        on_samples = np.sum(om[:, None] * g, axis=0)
+        scale = np.ones(k)
+        for i in np.nonzero(eta > broad)[0]:    # broader lobes are seen faithfully everywhere
+            on_map = _kernels.latlong_convolve_windowed(img, band, axis[i:i + 1], float(eta[i]))[0, 3]
+            if on_samples[i] > 0:
+                scale[i] = on_map / on_samples[i]
+        e_lobe *= scale[None, :]
+    e_map = cos @ _cell_sum(om[:, None] * rad, cell, ncell)                 # (normals, 3)
+    e_target = e_map
+    norm_r = max(samples.energy, 1e-300)
+    norm_e = max(float(np.sum(wn[:, None] * e_map ** 2)), 1e-300)
+    gf, ef = g[:, free], e_lobe[:, free]
+    gram_r = (gf * om[:, None]).T @ gf / norm_r
+    gram_e = (ef * wn[:, None]).T @ ef / norm_e
+    rhs_r = (gf * om[:, None]).T @ target / norm_r
+    rhs_e = (ef * wn[:, None]).T @ e_target / norm_e
+    out = []
+    for w in weights:
+        m = mu.copy()
+        for c in range(3):
+            m[free, c] = _nnls_gram(gram_r + w * gram_e, rhs_r[:, c] + w * rhs_e[:, c])
+        f = g @ m
+        lr = float(np.sum(om[:, None] * (f - rad) ** 2)) / norm_r
+        le = float(np.sum(wn[:, None] * (e_lobe @ m - e_map) ** 2)) / norm_e
+        out.append((m, lr, le))
+    return out
+
+
+#: Weights of the irradiance term tried by the final amplitude re-solve, the irradiance error
+#: (relative, on the samples) it aims under, and how much radiance error (relative to the best
+#: weight's) a lower irradiance error may cost when no weight reaches the aim; see
+#: :func:`_pick_amplitudes`. Slack 2 against 1.25, measured at 1024x512, K = 32: rooitou_park
+#: irradiance 4.4 -> 1.5 % (radiance 0.075 -> 0.120), venice_sunset 4.2 -> 4.2 % (radiance
+#: 0.068 -> 0.094), the other maps reach the aim and are unchanged.
+RESOLVE_WEIGHTS = (0.0, 1.0, 3.0, 10.0, 30.0, 100.0)
+RESOLVE_IRRADIANCE = 0.01
+RESOLVE_RADIANCE_SLACK = 2.0
+
+
+def _pick_amplitudes(samples: SampleSet, axis, eta, mu, full=None):
+    """The final re-solve: of the :data:`RESOLVE_WEIGHTS`, the smallest whose irradiance error on
+    the samples is under :data:`RESOLVE_IRRADIANCE`; when none is, the one with the lowest
+    irradiance error among those within ``RESOLVE_RADIANCE_SLACK`` x the best radiance error. Returns
+    ``(axis, eta, mu, radiance_loss, irradiance_loss, weight)``."""
+    cands = resolve_amplitudes(samples, axis, eta, mu, RESOLVE_WEIGHTS, full)
+    pick = None
+    for w, (m, lr, le) in zip(RESOLVE_WEIGHTS, cands):
+        if le <= RESOLVE_IRRADIANCE ** 2:
+            pick = (m, lr, le, w)
+            break
+    if pick is None:
+        best_r = min(c[1] for c in cands)
+        ok = [(c[2], i) for i, c in enumerate(cands) if c[1] <= RESOLVE_RADIANCE_SLACK ** 2 * best_r]
+        i = min(ok)[1]
+        pick = (*cands[i], RESOLVE_WEIGHTS[i])
+    m, lr, le, w = pick
+    # NNLS may zero a lobe; keep it alive (a positive floor, as the starts do) so the result stays
+    # a valid mixture with positive amplitudes
+    floor = max(1e-9 * float(np.mean(samples.radiance)), 1e-30)
+    return axis, eta, np.maximum(m, floor), lr, le, w
 
 
 def layout_init(samples: SampleSet, lobes: int):
@@ -397,7 +581,7 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
         return _fit_k(latlong, lobes, coarse_width, block_width, evaluations)
 
 
-def _fit_k(latlong, lobes, coarse_width, block_width, evaluations) -> FitResult:
+def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, resolve=True) -> FitResult:
     stages = []
     t0 = time.perf_counter()
     coarse = adaptive_samples(latlong, coarse_width, budget=2048)
@@ -411,12 +595,21 @@ def _fit_k(latlong, lobes, coarse_width, block_width, evaluations) -> FitResult:
     axis, eta, mu, loss, n = best[1]
     stages.append({"name": "coarse", "samples": int(coarse.dirs.shape[0]), "evaluations": n,
                    "loss": loss, "seconds": time.perf_counter() - t0})
+    fine = None
     if len(evaluations) > 1 and evaluations[1] > 0:
         t1 = time.perf_counter()
-        fine = adaptive_samples(latlong, block_width)
+        fine = adaptive_samples(latlong, block_width, dilate=True)
         axis, eta, mu, loss, n = optimise(fine, axis, eta, mu, evaluations[1])
         stages.append({"name": "adaptive", "samples": int(fine.dirs.shape[0]), "evaluations": n,
                        "loss": loss, "seconds": time.perf_counter() - t1})
+    if resolve:
+        t2 = time.perf_counter()
+        fine = fine if fine is not None else adaptive_samples(latlong, block_width, dilate=True)
+        axis, eta, mu, lr, le, w = _pick_amplitudes(fine, axis, eta, mu, latlong)
+        loss = lr
+        stages.append({"name": "amplitudes", "samples": int(fine.dirs.shape[0]),
+                       "evaluations": len(RESOLVE_WEIGHTS), "loss": lr, "irradiance_loss": le,
+                       "weight": w, "seconds": time.perf_counter() - t2})
     order = np.lexsort((axis[:, 2], axis[:, 1], axis[:, 0], -eta))  # a stable, readable order
     return FitResult(axis[order], eta[order], mu[order], loss, stages)
 

@@ -125,3 +125,30 @@ def test_bad_arguments():
         fit_mixture(img, lobes=0)
     with pytest.raises(UsageError):
         fit_mixture(np.ones((16, 16, 3)), lobes=2)
+
+
+def test_amplitude_resolve_recovers_amplitudes_and_estimates_irradiance():
+    """The re-solve on a map that is exactly a mixture: with the true axes and sharpness and wrong
+    amplitudes it finds the true ones at every weight (both terms vanish there), and its
+    irradiance loss estimate agrees with the error report's exact convolution."""
+    from sgbake.lighting.fit import FitResult, adaptive_samples, resolve_amplitudes
+
+    axes = sphere.normalize(np.array([[0.2, 0.9, 0.3], [-0.7, 0.1, 0.7], [0.0, -1.0, 0.0]]))
+    eta = np.array([40.0, 8.0, 1.5])
+    mu = np.array([[5.0, 4.0, 3.0], [0.5, 1.0, 2.0], [0.3, 0.3, 0.2]])
+    img = sg_map(256, axes, eta, mu)
+    samples = adaptive_samples(img, 64, dilate=True)
+    wrong = mu * np.array([[2.0], [0.5], [3.0]])
+    for m, lr, le in resolve_amplitudes(samples, axes, eta, wrong, (0.0, 10.0)):
+        # float32 storage of the map (rel. 6e-8) and the block averages of the sample set (the
+        # lobes vary inside a 4x4-texel block): amplitudes to 1e-3 relative
+        np.testing.assert_allclose(m, mu, rtol=1e-3)
+        # the same block averages against the lobes at block centres: measured 1.1e-6
+        assert lr < 1e-5
+    # a 2-lobe fit of the 3-lobe map: the estimate on 32 x 16 normals and 64 x 32 cells against
+    # the report's degree-128 SH convolution on 128 x 64 normals, within 20 % of the figure
+    ((m, lr, le),) = resolve_amplitudes(samples, axes[:2], eta[:2], mu[:2], (3.0,))
+    report = metrics.fit_errors(img, FitResult(axes[:2], eta[:2], m), gamma_sharpness=())
+    est = np.sqrt(le)
+    assert abs(est - report["irradiance"]) < 0.2 * report["irradiance"], (est, report["irradiance"])
+    assert abs(np.sqrt(lr) - report["radiance"]) < 0.05 * report["radiance"]
