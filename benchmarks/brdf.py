@@ -1,6 +1,6 @@
 """BRDF lobe LUT: build time against resolution and J, and accuracy against quadrature.
 
-    python -m benchmarks.brdf [--full] [--write-docs]
+    python -m benchmarks.brdf [--full | --j3]
 
 Accuracy (issue #4, item 5; definitions in :mod:`sgbake.brdf.accuracy`): for GGX with F = 1, the
 error of ``Σ_j ∫ G_j L`` against ``∫ rho_s cos L`` for single-SG lights (sharpness 1 to 1e4;
@@ -62,10 +62,11 @@ def _table(title, rows, cols, cell):
 def run(mode: str = "quick") -> dict:
     from sgbake.brdf import accuracy as acc
 
-    full = mode == "full"
+    j3 = mode == "j3"
+    full = mode in ("full", "j3")
     res = (64, 64) if full else (16, 16)
-    js = (1, 2, 3, 4) if full else (1, 3)
-    variants = ("cosine-weighted", "seed") if full else ("cosine-weighted", "seed")
+    js = (3,) if j3 else ((1, 2, 3, 4) if full else (1, 3))
+    variants = ("cosine-weighted",) if j3 else ("cosine-weighted", "seed")
     rough_list = (0.1, 0.25, 0.5, 0.75, 1.0) if full else (0.1, 0.5)
     theta_list = (0.0, 30.0, 60.0, 80.0, 85.0) if full else (30.0, 80.0)
     sharp_list = (1.0, 10.0, 100.0, 1e3, 1e4) if full else (10.0, 1e3)
@@ -86,7 +87,7 @@ def run(mode: str = "quick") -> dict:
                 checks.append({"name": "64x64 J=3 LUT builds in <= 30 s", "value": wall, "limit": 30.0,
                                "passed": wall <= 30.0})
     # build time against resolution (J = 3)
-    scaling_sizes = (8, 16, 32, 64) if full else (8, 16)
+    scaling_sizes = (64,) if j3 else ((8, 16, 32, 64) if full else (8, 16))
     times = []
     for n in scaling_sizes:
         if (n, n) == res and ("cosine-weighted", 3) in luts:
@@ -136,13 +137,13 @@ def run(mode: str = "quick") -> dict:
             for rough in rough_list:
                 for theta in theta_list:
                     c = math.cos(math.radians(theta))
-                    for horizon in ((False, True) if full else (True,)):
+                    for horizon in ((False, True) if full and not j3 else (True,)):
                         errs = acc.envmap_errors([luts[k] for k in keys], "ggx", pixels, c, rough,
                                                  orientations=2, horizon=horizon)
                         for k, e in zip(keys, errs):
                             env_err[(k, name, rough, theta, horizon)] = e
         for k, lab in zip(keys, labels):
-            for horizon, hname in (((False, "raw lobes"),) if full else ()) + ((True, "lobes x horizon"),):
+            for horizon, hname in (((False, "raw lobes"),) if full and not j3 else ()) + ((True, "lobes x horizon"),):
                 for stat, fn in (("max", max), ("median", lambda v: float(np.median(list(v))))):
                     if not horizon and stat == "median":
                         continue
@@ -179,9 +180,11 @@ def run(mode: str = "quick") -> dict:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--full", action="store_true")
+    parser.add_argument("--j3", action="store_true",
+                        help="the full tables for the cosine-weighted J = 3 LUT only (about 10 minutes)")
     args = parser.parse_args(argv)
     t = time.perf_counter()
-    result = run("full" if args.full else "quick")
+    result = run("j3" if args.j3 else ("full" if args.full else "quick"))
     for row in result["rows"]:
         if row["group"] == "LUT build":
             print(f"build {row['setting']}: {row['time_s']:.2f} s wall, {row['metrics']['cpu_s']:.2f} s cpu, "

@@ -18,11 +18,16 @@ Two variants (Iwasaki 2013, eq. (18)-(20)):
 
 Loss: the L2 distance ``∫ (Σ_j G_j(w) - f(w))^2 dw`` over the sphere, by a quadrature in
 half-vector space (below), divided by ``∫ f^2``, plus ``lambda (E - E_t)^2 / E_t^2`` on the
-energy (:data:`ENERGY_WEIGHT`; plain L2 loses GGX's long tail) and, from a warm start, a
-smoothness prior towards the neighbouring texel (:data:`SMOOTHNESS`); minimised with nlopt's
-LD_LBFGS on ``(delta_j, log eta_j, log mu_j)`` with the analytic gradient (numba). Then, with the
+energy (:data:`ENERGY_WEIGHT`; plain L2 loses GGX's long tail), plus ``beta V^2`` with ``V`` a
+power mean of issue #4's error measure over a dense family of SG test lights and of the pointwise
+error (:class:`WorstCase`, :data:`WORST_WEIGHT`; the L2 fit alone is not a small worst case:
+at roughness 0.5, 80 degrees it left 26 % under sharp lights where this loss leaves 14 %) and,
+from a warm start, a smoothness prior towards the neighbouring texel (:data:`SMOOTHNESS`);
+minimised with nlopt's LD_LBFGS on ``(delta_j, log eta_j, log mu_j)`` with the analytic gradient
+(numba). Then, with the
 lobe shapes fixed, the Fresnel pair comes from two non-negative least-squares fits
-(``scipy.optimize.nnls``, same loss) to the two Fresnel-linear parts of the target: Schlick ``F = f0 (1 - s) + s``, ``s = (1 - wi.h)^5``, so
+(``scipy.optimize.nnls``, L2 and energy) to the two Fresnel-linear parts of the target, which
+set how each lobe's amplitude from the shape fit splits between them: Schlick ``F = f0 (1 - s) + s``, ``s = (1 - wi.h)^5``, so
 ``f = f0 f_A + f_B`` with ``f_A = rho_1 (1 - s) cos`` and ``f_B = rho_1 s cos`` (``rho_1``: the
 BRDF with F = 1). Non-negative A and B keep every lobe non-negative for any f0 in [0, 1].
 
@@ -61,15 +66,29 @@ LOG_AMPLITUDE_BOUNDS = (-60.0, 40.0)
 
 #: Weight lambda of the energy term of the loss (see :func:`_loss_grad`). Without it the L2 fit
 #: misses the long GGX tail: 24 % of the slice's energy with one lobe, 3 to 30 % with three
-#: (worst at grazing), which shows directly as error under broad lighting. With lambda = 4 the
-#: lobes' exact energy is within about 3 % of the slice's albedo (3.2 % measured at cos 0.4,
-#: roughness 0.3, J = 2; tests/brdf/test_fit.py) for at most 0.03 more relative L2 error.
-ENERGY_WEIGHT = 4.0
+#: (worst at grazing), which shows directly as error under broad lighting. With the worst-case
+#: term (weight 10) lambda = 4 let the energy drop by 15 % (J = 2, cos 0.4, roughness 0.3);
+#: lambda = 16 keeps it within 1.5 % there and within 3 % at the other slices measured.
+ENERGY_WEIGHT = 16.0
 
 #: kappa of the smoothness prior towards the warm start (see :func:`fit_shapes`). Chosen by
 #: measurement on 16 x 16 LUTs: without it, at roughness >= 0.6 lobes changed slots between
 #: neighbouring texels and interpolated responses were off by up to 150 %; 1e-4 was too weak.
 SMOOTHNESS = 1e-3
+
+#: The worst-case term of the loss (:class:`WorstCase`, :func:`_loss_grad_worst`): weight beta of
+#: ``beta V^2``, the even power of its power mean, the light sharpness values it tests and the
+#: largest of them relative to the lobe's sharpness (sharper lights resolve finer than the
+#: quadrature; the pointwise part of ``V`` stands for them). Chosen on single slices against
+#: issue #4's measure (docs/brdf.md): p = 8 did as well as 16 or 32 and is smoother; beta = 100
+#: cost energy (above); with beta = 0 the fit is the old L2 fit.
+WORST_WEIGHT = 10.0
+WORST_POWER = 8
+WORST_LIGHTS = (1.0, 10.0, 100.0, 1e3, 1e4)
+WORST_LIGHT_LIMIT = 4.0
+#: Relative tolerance on the loss that ends a fit with the worst-case term (the loss is O(0.1-1);
+#: 1e-10 as for the plain fit spent evaluations on changes far below the measured errors).
+WORST_FTOL = 1e-7
 
 #: nlopt's generic failure class (a SWIG wrapper, not a RuntimeError in every build).
 _NLOPT_FAILURE = getattr(nlopt, "runtime_error", RuntimeError)
@@ -231,6 +250,192 @@ def _loss_grad(params, theta_o, wi, weight, eweight, target, scale, energy_weigh
     return loss / scale + energy_weight * rel * rel
 
 
+@numba.njit(cache=True, fastmath=False)
+def _loss_grad_worst(params, theta_o, wi, weight, target, scale, energy_weight, target_energy,
+                     beta, power, fpk, dirs, light_eta, light_scale, light_target, light_u, point_u,
+                     grad):
+    """:func:`_loss_grad` plus ``beta V^2`` with the worst-case term ``V`` of :class:`WorstCase`.
+
+    ``V = (Σ_k u_k (r_k / f_r)^p + Σ_d u_d e_d^p)^(1/p)``: ``r_k`` the pointwise residual at the
+    nodes, ``e_d = (Σ_j ∫ G_j L_d - T_d)`` for test light ``d`` (``T_d`` its target response, both
+    divided by the response to the same light at the mirror direction). The lobes' responses are
+    exact SG inner products (Iwasaki 2013, eq. (8)) ``2 pi mu (e^{R-s} - e^{-R-s}) / R`` with
+    ``R = |eta a + eta_L d|``, ``s = eta + eta_L``; their derivatives: ``dR/d eta = (eta +
+    eta_L a.d) / R``, ``dR/d delta = eta eta_L (da/d delta . d) / R``, ``d/d s = -1``.
+    """
+    nlobes = params.size // 3
+    eg = np.zeros(params.size)
+    gw = np.zeros(params.size)
+    for p in range(params.size):
+        grad[p] = 0.0
+    ax = np.empty(nlobes)
+    az = np.empty(nlobes)
+    dx = np.empty(nlobes)
+    dz = np.empty(nlobes)
+    eta = np.empty(nlobes)
+    logmu = np.empty(nlobes)
+    for j in range(nlobes):
+        ang = theta_o + params[3 * j]
+        ax[j] = -math.sin(ang)
+        az[j] = math.cos(ang)
+        dx[j] = -math.cos(ang)
+        dz[j] = -math.sin(ang)
+        eta[j] = math.exp(params[3 * j + 1])
+        logmu[j] = params[3 * j + 2]
+    g = np.empty(nlobes)
+    c1 = np.empty(nlobes)
+    loss = 0.0
+    ssum = 0.0
+    for k in range(wi.shape[0]):
+        x, z = wi[k, 0], wi[k, 2]
+        total = 0.0
+        for j in range(nlobes):
+            c = ax[j] * x + az[j] * z - 1.0
+            c1[j] = c
+            g[j] = math.exp(logmu[j] + eta[j] * c)
+            total += g[j]
+        res = total - target[k]
+        wr = weight[k] * res
+        loss += wr * res
+        q = res / fpk
+        qpm = 1.0
+        for _ in range(power - 1):
+            qpm *= q
+        ssum += point_u[k] * qpm * q
+        dq = point_u[k] * power * qpm / fpk
+        for j in range(nlobes):
+            gj = 2.0 * wr * g[j] / scale
+            gq = dq * g[j]
+            da = eta[j] * (dx[j] * x + dz[j] * z)
+            grad[3 * j] += gj * da
+            grad[3 * j + 1] += gj * eta[j] * c1[j]
+            grad[3 * j + 2] += gj
+            gw[3 * j] += gq * da
+            gw[3 * j + 1] += gq * eta[j] * c1[j]
+            gw[3 * j + 2] += gq
+    mus = np.empty(nlobes)
+    for j in range(nlobes):
+        mus[j] = math.exp(logmu[j])
+    for d in range(dirs.shape[0]):
+        el = light_eta[d]
+        px, py, pz = dirs[d, 0], dirs[d, 1], dirs[d, 2]
+        resp = 0.0
+        for j in range(nlobes):
+            vx = eta[j] * ax[j] + el * px
+            vy = el * py
+            vz = eta[j] * az[j] + el * pz
+            rr = math.sqrt(vx * vx + vy * vy + vz * vz)
+            sj = eta[j] + el
+            mu = mus[j] * light_scale[d]
+            if rr > 1e-8:
+                ep = math.exp(rr - sj)
+                em = math.exp(-rr - sj) if rr + sj < 700.0 else 0.0
+                h = (ep - em) / rr
+                dh = ((ep + em) * rr - (ep - em)) / (rr * rr)
+                dr_eta = (eta[j] + el * (ax[j] * px + az[j] * pz)) / rr
+                dr_delta = eta[j] * el * (dx[j] * px + dz[j] * pz) / rr
+            else:
+                h = 2.0 * math.exp(-sj)
+                dh = 0.0
+                dr_eta = 0.0
+                dr_delta = 0.0
+            val = 2.0 * math.pi * mu * h
+            resp += val
+            g[j] = val
+            c1[j] = 2.0 * math.pi * mu * (dh * dr_eta - h) * eta[j]  # d/d log eta
+            eg[3 * j] = 2.0 * math.pi * mu * dh * dr_delta  # d/d delta (eg reused as scratch)
+        e = resp - light_target[d]
+        epm = 1.0
+        for _ in range(power - 1):
+            epm *= e
+        ssum += light_u[d] * epm * e
+        de = light_u[d] * power * epm
+        for j in range(nlobes):
+            gw[3 * j] += de * eg[3 * j]
+            gw[3 * j + 1] += de * c1[j]
+            gw[3 * j + 2] += de * g[j]
+    for p in range(params.size):
+        eg[p] = 0.0
+    energy = 0.0
+    for j in range(nlobes):
+        e2 = math.exp(-2.0 * eta[j])
+        om = -math.expm1(-2.0 * eta[j])
+        integral = 2.0 * math.pi * om / eta[j]
+        mu = math.exp(logmu[j])
+        energy += mu * integral
+        eg[3 * j + 1] += mu * 2.0 * math.pi * (2.0 * eta[j] * e2 - om) / eta[j]
+        eg[3 * j + 2] += mu * integral
+    rel = (energy - target_energy) / target_energy
+    vw = 0.0
+    if ssum > 0.0:
+        vw = ssum ** (1.0 / power)
+    fac = 0.0
+    if ssum > 0.0:
+        fac = 2.0 * beta * vw * vw / (power * ssum)
+    for p in range(params.size):
+        grad[p] = grad[p] + 2.0 * energy_weight * rel * eg[p] / target_energy + fac * gw[p]
+    return loss / scale + energy_weight * rel * rel + beta * vw * vw
+
+
+class WorstCase:
+    """Test lights of the worst-case term of the loss: issue #4's error measure, densely.
+
+    For an SG light ``L`` of sharpness ``eta_L`` at ``d`` the error is
+    ``|Σ_j ∫ G_j L - ∫ f L| / ∫ f L_r`` with ``L_r`` the same light at the mirror direction. The
+    target responses ``∫ f L`` are sums over the slice's quadrature nodes, computed once; the
+    lobes' are exact SG inner products. Lights: every ``eta_L`` of :data:`WORST_LIGHTS` up to
+    :data:`WORST_LIGHT_LIMIT` times the lobe's sharpness ``eta_b = 1 / (2 alpha^2 cos theta_o)`` (sharper ones resolve
+    finer than the nodes; the pointwise term below stands for them) and always the broadest, at
+    the mirror direction and on rings about it at 0.5, 1, ... 2.5 combined widths
+    ``sqrt(1/eta_b + 1/eta_L)`` (at most 90 degrees), 5 azimuths over the half circle (the slice
+    is symmetric about the plane of incidence); and the limit of a light much sharper than the
+    lobe, ``r_k / f(mirror)`` at every node. :func:`_loss_grad_worst` takes the power mean of all
+    of these errors (each light's group and the pointwise group weighted equally), a smooth
+    stand-in for the largest one.
+    """
+
+    def __init__(self, theta_o, cos_o, alpha, wi, weight, target, f_mirror):
+        r = np.array([-math.sin(theta_o), 0.0, math.cos(theta_o)])
+        eta_b = 1.0 / (2.0 * alpha * alpha * max(cos_o, 0.1))
+        fpk = f_mirror if f_mirror > 0 else (float(target.max()) if target.size and target.max() > 0 else 1.0)
+        u_t = np.array([r[2], 0.0, -r[0]])
+        v_t = np.array([0.0, 1.0, 0.0])
+        dirs_all, eta_all, scale_all, tgt_all, u_all = [], [], [], [], []
+        for eta_l in WORST_LIGHTS:
+            if eta_l > WORST_LIGHT_LIMIT * eta_b and eta_l != WORST_LIGHTS[0]:
+                continue
+            width = math.sqrt(1.0 / eta_b + 1.0 / eta_l)
+            dirs = [r]
+            for k in np.arange(1, 6) * 0.5:
+                ang = min(k * width, 0.5 * math.pi)
+                for phi in np.linspace(0.0, math.pi, 5):
+                    dirs.append(math.cos(ang) * r + math.sin(ang) * (math.cos(phi) * u_t + math.sin(phi) * v_t))
+            dirs = np.asarray(dirs)
+            # the nodes cover the half space y >= 0 with double weights (the slice is symmetric
+            # about the plane of incidence), so a light off the plane is averaged with its mirror
+            mirror = dirs * np.array([1.0, -1.0, 1.0])
+            kernel = 0.5 * (np.exp(eta_l * (dirs @ wi.T - 1.0)) + np.exp(eta_l * (mirror @ wi.T - 1.0)))
+            resp = (kernel * weight[None]) @ target
+            ref = float(resp[0])
+            if not ref > 0:
+                continue
+            # dividing the lobes' response by ref is the same as dividing the light's amplitude
+            dirs_all.append(dirs)
+            eta_all.append(np.full(dirs.shape[0], eta_l))
+            scale_all.append(np.full(dirs.shape[0], 1.0 / ref))
+            tgt_all.append(resp / ref)
+            u_all.append(np.full(dirs.shape[0], 1.0 / dirs.shape[0]))
+        total = len(dirs_all) + 1
+        cat = (lambda parts, shape: np.concatenate(parts) if parts else np.zeros(shape))
+        self.dirs = cat(dirs_all, (0, 3))
+        self.light_eta = cat(eta_all, 0)
+        self.light_scale = cat(scale_all, 0)
+        self.light_target = cat(tgt_all, 0)
+        self.light_u = cat(u_all, 0) / total
+        self.point_u = np.full(wi.shape[0], 1.0 / (wi.shape[0] * total))
+        self.fpk = fpk
+
+
 def _lobe_basis(params, theta_o, wi):
     """Unit-amplitude lobe values ``(K, J)`` for the shape parameters."""
     nlobes = params.size // 3
@@ -260,8 +465,10 @@ def initial_guess(lobes: int, cos_o: float, alpha: float, target_peak: float):
 
 
 def fit_shapes(params0, theta_o, wi, weight, target, *, fix_delta=False, maxeval=300,
-               energy_weight=None, eweight=None, anchor=None, smoothness=0.0):
-    """Minimise the L2 loss from ``params0``; returns ``(params, relative L2 error)``.
+               energy_weight=None, eweight=None, anchor=None, smoothness=0.0, worst=None):
+    """Minimise the loss from ``params0``; returns ``(params, sqrt(loss))`` (without the prior).
+
+    ``worst``: a :class:`WorstCase` adds its term (``beta V^2``, :data:`WORST_WEIGHT`).
 
     With an ``anchor`` (the neighbouring texel's parameters) the loss gets the smoothness prior
     ``kappa Σ_j ((delta_j - delta'_j)^2 + (log eta_j - log eta'_j)^2)``, ``kappa = smoothness``:
@@ -289,7 +496,12 @@ def fit_shapes(params0, theta_o, wi, weight, target, *, fix_delta=False, maxeval
     anchor_v = None if anchor is None else np.asarray(anchor, float)
 
     def objective(x, grad):
-        f = _loss_grad(x, theta_o, wi, weight, eweight, target, scale, energy_weight, target_energy, gbuf)
+        if worst is None:
+            f = _loss_grad(x, theta_o, wi, weight, eweight, target, scale, energy_weight, target_energy, gbuf)
+        else:
+            f = _loss_grad_worst(x, theta_o, wi, weight, target, scale, energy_weight, target_energy,
+                                 WORST_WEIGHT, WORST_POWER, worst.fpk, worst.dirs, worst.light_eta,
+                                 worst.light_scale, worst.light_target, worst.light_u, worst.point_u, gbuf)
         if anchor_v is not None and smoothness > 0.0:
             dx = (x - anchor_v) * mask
             f_total = f + smoothness * float(dx @ dx)
@@ -314,7 +526,7 @@ def fit_shapes(params0, theta_o, wi, weight, target, *, fix_delta=False, maxeval
     opt.set_lower_bounds(lb)
     opt.set_upper_bounds(ub)
     opt.set_min_objective(objective)
-    opt.set_ftol_rel(1e-10)
+    opt.set_ftol_rel(1e-10 if worst is None else WORST_FTOL)
     opt.set_xtol_rel(1e-8)
     opt.set_maxeval(maxeval)
     try:
@@ -428,11 +640,13 @@ def match_order(params, reference):
 class SliceFit:
     """Result of one slice fit: lobe arrays of shape ``(J,)`` and the fit's relative L2 error."""
 
-    __slots__ = ("delta", "sharpness", "a", "b", "shape_params", "error")
+    __slots__ = ("delta", "sharpness", "a", "b", "shape_params", "error", "loss")
 
-    def __init__(self, delta, sharpness, a, b, shape_params, error):
+    def __init__(self, delta, sharpness, a, b, shape_params, error, loss=None):
         self.delta, self.sharpness, self.a, self.b = delta, sharpness, a, b
         self.shape_params, self.error = shape_params, error
+        #: the square root of the minimised loss (without the smoothness prior), for comparing fits
+        self.loss = error if loss is None else loss
 
 
 def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: str = "cosine-weighted",
@@ -470,10 +684,15 @@ def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: s
     target = fa + fb
     eweight = weight
     fix_delta = cos_o >= 1.0 - 1e-12
+    worst = None
+    if WORST_WEIGHT > 0.0:
+        r = np.array([[-math.sqrt(max(1.0 - cos_o * cos_o, 0.0)), 0.0, cos_o]])
+        f_mirror = float(sum(slice_targets(model, cos_o, roughness, r, variant, brdf=brdf))[0])
+        worst = WorstCase(theta_o, cos_o, alpha, wi, weight, target, f_mirror)
     if warm is not None:
         warm = np.asarray(warm, float)
         params, err = fit_shapes(warm, theta_o, wi, weight, target, fix_delta=fix_delta,
-                                 eweight=eweight, anchor=warm, smoothness=SMOOTHNESS)
+                                 eweight=eweight, anchor=warm, smoothness=SMOOTHNESS, worst=worst)
     else:
         peak = float(target.max()) if target.size else 1.0
         params, err = None, np.inf
@@ -481,10 +700,17 @@ def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: s
             p0 = initial_guess(lobes, cos_o, alpha, peak)
             p0[1::3] += math.log(eta_scale)
             p, e = fit_shapes(p0, theta_o, wi, weight, target, fix_delta=fix_delta, maxeval=600,
-                              eweight=eweight)
+                              eweight=eweight, worst=worst)
             if e < err:
                 params, err = p, e
     a, b = fresnel_pair(params, theta_o, wi, weight, fa, fb, eweight=eweight)
+    if worst is not None:
+        # The shape fit's own amplitudes minimise the worst-case loss; the least-squares pair only
+        # says how each lobe splits between the f0 part and the rest.
+        mu = np.exp(params[2::3])
+        tot = a + b
+        share = np.where(tot > 0, a / np.where(tot > 0, tot, 1.0), float(fa.sum() / max(target.sum(), 1e-300)))
+        a, b = mu * share, mu * (1.0 - share)
     a, b = _share_merged(params, a, b)
     if warm is None:
         # A fresh start orders its lobes by sharpness; warm starts keep their neighbour's order, so
@@ -495,6 +721,8 @@ def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: s
         a, b = a[order], b[order]
     delta = params[0::3].copy()
     sharpness = np.exp(params[1::3])
+    lobe_sum = _lobe_basis(params, theta_o, wi) @ (a + b)
+    l2 = math.sqrt(float(np.sum(weight * (lobe_sum - target) ** 2)) / max(float(np.sum(weight * target ** 2)), 1e-300))
     if variant == "seed":
         delta, sharpness, a, b = seed_product(theta_o, delta, sharpness, a, b)
-    return SliceFit(delta, sharpness, a, b, params, err)
+    return SliceFit(delta, sharpness, a, b, params, l2, err)

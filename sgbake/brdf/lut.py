@@ -55,7 +55,7 @@ VARIANTS = ("cosine-weighted", "seed")
 LAYOUT = "lobes-side-by-side"
 CHANNELS = ("delta", "logSharpness", "energyA", "energyB")
 #: Bumped when the fitting changes, so cached LUTs are rebuilt (part of :func:`lut_key`).
-FIT_VERSION = 2
+FIT_VERSION = 3
 
 
 def _check_lobes(lobes):
@@ -89,7 +89,8 @@ def lut_key(model: str, lobes: int, resolution=(64, 64), variant: str = "cosine-
     payload = {"model": model, "lobes": int(lobes), "resolution": [int(v) for v in resolution],
                "variant": variant, "format": FORMAT_VERSION, "fit": FIT_VERSION,
                "roughnessMin": models.ROUGHNESS_MIN, "cosMin": COS_MIN,
-               "energyWeight": _fit.ENERGY_WEIGHT, "smoothness": _fit.SMOOTHNESS}
+               "energyWeight": _fit.ENERGY_WEIGHT, "smoothness": _fit.SMOOTHNESS,
+               "worstWeight": _fit.WORST_WEIGHT}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -223,9 +224,10 @@ class Lut:
         Notes
         -----
         Accuracy (GGX, J = 3, 64 x 64, against quadrature of the exact BRDF, docs/brdf.md):
-        under single-SG lights within 1.3 % at normal incidence for roughness 0.1-0.5 and within
-        2.4-4.3 % at 30 degrees, but 8-11 % at 60 degrees and 19-26 % at 80 degrees (isotropic lobes
-        cannot follow the anisotropy of the reflected lobe), and 23 % at roughness 1 (merged lobes).
+        under single-SG lights (sharpness 1 to 1e4) within 1.4 % at normal incidence for
+        roughness 0.1-0.5, 1.4-4.2 % at 30 degrees, 5-8 % at 60 degrees and 14-22 % at 80 degrees
+        (isotropic lobes cannot follow the anisotropy of the reflected lobe), 8-11 % at roughness
+        0.75 and 19-42 % at roughness 1 (a positive SG sum is convex where the slice is concave).
         The lobes are not clipped at the horizon: multiply by visibility (which includes the
         local horizon) or they gather light from below the surface.
 
@@ -285,7 +287,7 @@ class Lut:
 def _reorder(res, order):
     """A :class:`~sgbake.brdf.fit.SliceFit` with its lobes permuted."""
     return _fit.SliceFit(res.delta[order], res.sharpness[order], res.a[order], res.b[order],
-                         res.shape_params.reshape(-1, 3)[order].ravel(), res.error)
+                         res.shape_params.reshape(-1, 3)[order].ravel(), res.error, res.loss)
 
 
 def _fit_row(args):
@@ -298,19 +300,47 @@ def _fit_row(args):
     prev_error = None
     for i in range(n_cos - 1, -1, -1):
         res = _fit.fit_slice(model, float(cos_fit[i]), float(rough), lobes, variant, warm=warm, brdf=brdf)
-        if prev_error is not None and res.error > 1.15 * prev_error + 0.005:
+        if prev_error is not None and res.loss > 1.3 * prev_error + 0.01:
             # The warm start got stuck (its error jumped from the neighbour's): a fresh fit, kept
             # if clearly better, with its lobes put in the slots they are closest to.
             fresh = _fit.fit_slice(model, float(cos_fit[i]), float(rough), lobes, variant, brdf=brdf)
-            if fresh.error < 0.9 * res.error:
+            if fresh.loss < 0.9 * res.loss:
                 res = _reorder(fresh, _fit.match_order(fresh.shape_params, res.shape_params))
-        warm, prev_error = res.shape_params, res.error
+        warm, prev_error = res.shape_params, res.loss
         out[i, :, 0] = res.delta
         out[i, :, 1] = np.log(res.sharpness)
         out[i, :, 2] = _energy(res.sharpness, res.a)
         out[i, :, 3] = _energy(res.sharpness, res.b)
         err[i] = res.error
     return out, err
+
+
+def _align_slots(data):
+    """Permute each node's lobes (in place) to sit in the slots of its neighbours' lobes.
+
+    Every row is fitted as its own warm-started chain, so two rows can hold the same lobes in
+    different slots; bilinear interpolation between them would then blend unrelated lobes (at
+    64 x 64 this made the error at roughness 0.25, 60 degrees 15 % against 9 % at the nodes).
+    Rows are aligned from the smoothest (lowest roughness) up, each node against the node below
+    it and its already aligned neighbour towards normal incidence: the permutation (of all J!)
+    with the least ``Σ_j (Δdelta_j^2 + Δlog eta_j^2)`` to both, the cost of
+    :func:`sgbake.brdf.fit.match_order` (the row below is shifted by the median log-sharpness step
+    between the rows, about the same for every lobe). A node's lobe sum is unchanged.
+    """
+    import itertools
+
+    n_rough, n_cos, nl, _ = data.shape
+    perms = np.array(list(itertools.permutations(range(nl))))  # (P, J), the identity first
+    for k in range(1, n_rough):
+        shift = np.median(data[k, :, :, 1] - data[k - 1, :, :, 1])
+        below = data[k - 1, :, :, :2].copy()
+        below[..., 1] += shift
+        for i in range(n_cos - 1, -1, -1):
+            cand = data[k, i][perms][..., :2]  # (P, J, 2): delta, log eta
+            cost = np.sum((cand - below[i]) ** 2, axis=(1, 2))
+            if i < n_cos - 1:
+                cost = cost + np.sum((cand - data[k, i + 1, :, :2]) ** 2, axis=(1, 2))
+            data[k, i] = data[k, i][perms[int(np.argmin(cost))]]
 
 
 def build_lut(model: str = "ggx", lobes: int = 3, resolution=(64, 64), variant: str = "cosine-weighted",
@@ -358,28 +388,6 @@ def build_lut(model: str = "ggx", lobes: int = 3, resolution=(64, 64), variant: 
     t0 = time.perf_counter()
     stored_cos, cos_fit = cos_nodes(n_cos)
     rough = roughness_nodes(n_rough)
-    # 1) the normal-incidence column, roughest first
-    starts = [None] * n_rough
-    warm = None
-    prev_alpha = None
-    for k in range(n_rough - 1, -1, -1):
-        alpha = float(models.alpha_from_roughness(rough[k])) if brdf_alpha is None else float(brdf_alpha)
-        if warm is not None:
-            warm = warm.copy()
-            scale = 2.0 * math.log(prev_alpha / alpha)
-            warm[1::3] += scale
-            warm[2::3] += scale
-        res = _fit.fit_slice(model, 1.0, float(rough[k]), lobes, variant, warm=warm, brdf=brdf, alpha=alpha)
-        if warm is not None:
-            # a warm start that lost to a fresh one (lobes merging) is retried fresh, its lobes put
-            # in the slots of the lobes they are closest to
-            fresh = _fit.fit_slice(model, 1.0, float(rough[k]), lobes, variant, brdf=brdf, alpha=alpha)
-            if fresh.error < res.error * 0.98:
-                res = _reorder(fresh, _fit.match_order(fresh.shape_params, res.shape_params))
-        starts[k] = res.shape_params
-        warm, prev_alpha = res.shape_params, alpha
-    # 2) the rows
-    tasks = [(model, lobes, variant, rough[k], cos_fit, starts[k], brdf) for k in range(n_rough)]
     if workers is None:
         workers = 2 if (n_rough >= 16 and brdf is None and (os.cpu_count() or 1) >= 2) else 1
     data = np.zeros((n_rough, n_cos, lobes, 4))
@@ -393,19 +401,44 @@ def build_lut(model: str = "ggx", lobes: int = 3, resolution=(64, 64), variant: 
         else:
             progress(1)
 
+    def _column():
+        """1) the normal-incidence column, roughest first: yields ``(k, row task)`` as each row's
+        start is known, so that the rows (2) can run while the column goes on."""
+        warm = None
+        prev_alpha = None
+        for k in range(n_rough - 1, -1, -1):
+            alpha = float(models.alpha_from_roughness(rough[k])) if brdf_alpha is None else float(brdf_alpha)
+            if warm is not None:
+                warm = warm.copy()
+                scale = 2.0 * math.log(prev_alpha / alpha)
+                warm[1::3] += scale
+                warm[2::3] += scale
+            res = _fit.fit_slice(model, 1.0, float(rough[k]), lobes, variant, warm=warm, brdf=brdf, alpha=alpha)
+            if warm is not None:
+                # a warm start that lost to a fresh one (lobes merging) is retried fresh, its lobes
+                # put in the slots of the lobes they are closest to
+                fresh = _fit.fit_slice(model, 1.0, float(rough[k]), lobes, variant, brdf=brdf, alpha=alpha)
+                if fresh.loss < res.loss * 0.98:
+                    res = _reorder(fresh, _fit.match_order(fresh.shape_params, res.shape_params))
+            warm, prev_alpha = res.shape_params, alpha
+            yield k, (model, lobes, variant, rough[k], cos_fit, res.shape_params, brdf)
+
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
         import multiprocessing
 
         ctx = multiprocessing.get_context("fork") if hasattr(os, "fork") else None
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            for k, (rows, e) in enumerate(pool.map(_fit_row, tasks)):
-                data[k], err[k] = rows, e
+            futures = {k: pool.submit(_fit_row, task) for k, task in _column()}
+            for k in range(n_rough - 1, -1, -1):
+                data[k], err[k] = futures[k].result()
                 _tick()
     else:
-        for k, task in enumerate(tasks):
+        for k, task in _column():
             data[k], err[k] = _fit_row(task)
             _tick()
+    if n_rough > 1 and lobes > 1:
+        _align_slots(data)
     lut = Lut(data=data.astype(np.float32), model=model, variant=variant,
               roughness_range=(float(rough[0]), 1.0) if n_rough > 1 else (1.0, 1.0),
               fit_error=err.astype(np.float32))

@@ -67,8 +67,8 @@ def test_fresnel_pair_reproduces_coloured_f0():
         return math.sqrt(np.sum(w * (g - target) ** 2) / np.sum(w * target ** 2))
 
     assert rel(basis @ (0.04 * res.a + res.b)) <= rel(basis @ (a + b)) + 0.01
-    # and the F = 1 lobes' exact energy is close to the slice's albedo (the loss's energy term
-    # with lambda = 4 trades a few percent of energy for L2 error; measured 3.2 % here): 5 %
+    # and the F = 1 lobes' exact energy is close to the slice's albedo (the loss's energy term,
+    # lambda = 16, against the worst-case term; measured 1.5 % here): 5 %
     energy = float(np.sum(sg.integral(res.sharpness, res.a + res.b)))
     assert energy == pytest.approx(float(np.sum(w * (fa + fb))), rel=0.05)
 
@@ -91,3 +91,51 @@ def test_fit_is_finite_and_bounded(cos_o, rough, model, lobes, variant):
         albedo = float(np.sum(w * sum(fit.slice_targets(model, cos_o, rough, wi, variant))))
         energy = float(np.sum(sg.integral(res.sharpness, res.a + res.b)))
         assert energy <= 1.2 * albedo + 1e-12
+
+
+@pytest.mark.parametrize("cos_o, rough", [(0.6, 0.3), (1.0, 0.8), (0.2, 0.1)])
+def test_worst_case_gradient_matches_finite_differences(cos_o, rough):
+    # The fused loss with the worst-case term (pointwise residuals and exact SG responses to the
+    # test lights) against central differences; 1e-5 relative as above.
+    theta, alpha = math.acos(cos_o), rough ** 2
+    wi, w = fit.slice_nodes(cos_o, alpha)
+    target = sum(fit.slice_targets("ggx", cos_o, rough, wi, "cosine-weighted"))
+    r = np.array([[-math.sin(theta), 0.0, cos_o]])
+    wc = fit.WorstCase(theta, cos_o, alpha, wi, w, target,
+                       float(sum(fit.slice_targets("ggx", cos_o, rough, r, "cosine-weighted"))[0]))
+    p = fit.fit_slice("ggx", cos_o, rough, 2).shape_params + np.array([0.01, 0.1, -0.1, -0.02, 0.2, 0.1])
+    scale, et = float(np.sum(w * target ** 2)), float(np.sum(w * target))
+
+    def loss(x, g):
+        return fit._loss_grad_worst(x, theta, wi, w, target, scale, 16.0, et, 10.0, 8, wc.fpk, wc.dirs,
+                                    wc.light_eta, wc.light_scale, wc.light_target, wc.light_u, wc.point_u, g)
+
+    g, tmp, num = np.empty_like(p), np.empty_like(p), np.empty_like(p)
+    assert np.isfinite(loss(p, g))
+    for k in range(p.size):
+        pp, pm = p.copy(), p.copy()
+        pp[k] += 1e-6
+        pm[k] -= 1e-6
+        num[k] = (loss(pp, tmp) - loss(pm, tmp)) / 2e-6
+    assert np.allclose(g, num, rtol=1e-5, atol=1e-8)
+
+
+def test_worst_case_light_targets_match_independent_quadrature():
+    # The test lights' target responses (sums over the fit's half-space nodes, mirrored lights)
+    # against sgbake.accuracy's graded quadrature of the exact BRDF over the whole sphere. At
+    # normal incidence every ring direction must see the same response (the bug this guards
+    # against: off-plane lights on the half-space nodes without their mirror). 1.5 %: the fit's
+    # grid has 4 nodes per panel and 16 azimuths (its albedo is within 1 %).
+    from sgbake.brdf import accuracy as acc
+
+    for cos_o, rough in [(1.0, 0.6), (0.5, 0.3)]:
+        theta, alpha = math.acos(cos_o), rough ** 2
+        wi, w = fit.slice_nodes(cos_o, alpha)
+        target = sum(fit.slice_targets("ggx", cos_o, rough, wi, "cosine-weighted"))
+        r = np.array([[-math.sin(theta), 0.0, cos_o]])
+        wc = fit.WorstCase(theta, cos_o, alpha, wi, w, target,
+                           float(sum(fit.slice_targets("ggx", cos_o, rough, r, "cosine-weighted"))[0]))
+        ref = acc.exact_sg_response("ggx", cos_o, rough, r[0], 1.0)
+        for d in range(0, 26, 5):
+            exact = acc.exact_sg_response("ggx", cos_o, rough, wc.dirs[d], wc.light_eta[d])
+            assert wc.light_target[d] * ref == pytest.approx(exact, rel=1.5e-2, abs=1e-3 * ref)

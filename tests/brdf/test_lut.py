@@ -156,10 +156,9 @@ def test_seed_variant_stores_cosine_product():
     res = fitmod.fit_slice("ggx", 1.0, 1.0, 1, "seed")
     eta = np.exp(res.shape_params[1])
     assert res.sharpness[0] == pytest.approx(eta + fitmod.COSINE_SHARPNESS, rel=1e-9)
-    wi, w = fitmod.slice_nodes(1.0, 1.0)
-    fa, fb = fitmod.slice_targets("ggx", 1.0, 1.0, wi, "seed")
-    a, b = fitmod.fresnel_pair(res.shape_params, 0.0, wi, w, fa, fb)
-    assert res.a[0] + res.b[0] == pytest.approx(fitmod.COSINE_AMPLITUDE * (a[0] + b[0]), rel=1e-9)
+    # the rho_s lobe's amplitude is the shape fit's (the Fresnel pair only splits it)
+    mu = np.exp(res.shape_params[2])
+    assert res.a[0] + res.b[0] == pytest.approx(fitmod.COSINE_AMPLITUDE * mu, rel=1e-9)
     lut = build_lut("ggx", 1, (3, 2), "seed", workers=1)
     assert np.isfinite(lut.data).all() and lut.variant == "seed"
 
@@ -178,3 +177,20 @@ def test_lobes_finite_everywhere(small_lut, cos_o, rough, phi, f0):
     assert np.all(np.isfinite(axis)) and np.allclose(np.linalg.norm(axis, axis=-1), 1.0)
     assert np.all(np.isfinite(eta)) and np.all(eta > 0)
     assert np.all(np.isfinite(amp)) and np.all(amp >= 0)
+
+
+def test_align_slots_undoes_a_row_permutation():
+    # Two rows holding the same lobes in different slots (a row's chain can settle that way):
+    # the alignment puts every node's lobes back in the slots of the row below, and only ever
+    # permutes a node's lobes (so its lobe sum is unchanged). Exact: it is a permutation.
+    from sgbake.brdf.lut import _align_slots
+
+    rng = np.random.default_rng(3)
+    base = np.stack([np.linspace(-0.1, 0.1, 3), np.log([50.0, 200.0, 800.0]), rng.random(3), rng.random(3)], -1)
+    data = np.stack([np.stack([base + 0.01 * i + 0.19 * k * np.array([0, 1, 0, 0]) for i in range(6)])
+                     for k in range(4)])
+    want = data.copy()
+    data[2] = data[2][:, [2, 0, 1]]
+    data[3, 4] = data[3, 4][[1, 0, 2]]
+    _align_slots(data)
+    assert np.array_equal(data, want)
