@@ -7,8 +7,9 @@ about 40 s). Full: every map of ``../shared/data/envmaps`` at 256x128, 512x256 a
 K in {4, 8, 16, 32, 64, 128}, the 256-base 8-level chain on every map at 1024x512, cmgen on the
 same maps. ``SGBAKE_BENCH_LOBES=4,32`` and ``SGBAKE_BENCH_MAPS=venice`` narrow a full run.
 
-Timings are wall seconds on whatever else the machine is running; the 2 s checks take the best
-of three runs.
+Timings are wall seconds on whatever else the machine is running; the 2 s checks take the median
+of three runs. Full mode measures the issue's checks on every map first, then the rest of the
+sweep while the stage's time budget lasts (saving partial results after every step).
 """
 
 from __future__ import annotations
@@ -73,14 +74,16 @@ def _level_errors(img, chain, n=2000):
 
 
 def run(mode: str = "quick") -> dict:
+    from benchmarks.harness import Budget, partial
     from sgbake.lighting import metrics
     from sgbake.lighting.environment import load_environment, resample_latlong
     from sgbake.lighting.fit import adaptive_samples, fit_mixture
     from sgbake.lighting.prefilter import prefilter
 
     full = mode == "full"
+    budget = Budget()
     maps = _maps()
-    rows, checks, notes, tables = [], [], [], {}
+    rows, checks, notes, tables, summary = [], [], [], {}, []
     if not maps:
         return {"stage": "lighting", "title": "Lighting", "rows": [],
                 "notes": ["../shared/data/envmaps is absent: nothing measured"]}
@@ -93,56 +96,69 @@ def run(mode: str = "quick") -> dict:
     lobes = (4, 8, 16, 32, 64, 128) if full else (4, 32)
     if os.environ.get("SGBAKE_BENCH_LOBES"):
         lobes = tuple(int(k) for k in os.environ["SGBAKE_BENCH_LOBES"].split(","))
-    summary = []
-    for path in maps:
-        name = path.stem.replace("_1k", "")
-        src, _ = load_environment(path)
-        for width in widths:
-            img = resample_latlong(src, width)
-            group = f"{name} {width}x{width // 2}"
+    check_width = max(widths)
+    sources, prepared = {}, {}
+
+    def source(path):
+        if path not in sources:
+            sources[path] = load_environment(path)[0]
+        return sources[path]
+
+    def prepare(path, width):
+        """Map at ``width``, its reference figures and the SH baselines (once per map and width)."""
+        key = (path, width)
+        if key not in prepared:
+            name = path.stem.replace("_1k", "")
+            img = resample_latlong(source(path), width)
             ref = metrics.reference_figures(img)
+            group = f"{name} {width}x{width // 2}"
             for order in (2, 4):
-                (err), t = _best(lambda: metrics.sh_irradiance_error(img, order, ref), 1)
+                err, t = _best(lambda: metrics.sh_irradiance_error(img, order, ref), 1)
                 rows.append({"setting": {"map": name, "width": width, "order": order}, "time_s": t,
                              "error": err, "error_name": "irradiance rel. RMSE",
                              "baseline": f"SH order {order}", "group": group})
-            sh2 = rows[-2]["error"]
-            samples = adaptive_samples(img)
-            for k in lobes:
-                repeats = 3 if (full and k == 32 and width == 1024) else 1
-                fit, t = _best(lambda: fit_mixture(img, lobes=k), repeats)
-                e = metrics.fit_errors(img, fit, reference=ref)
-                base, tb = _best(lambda: metrics.fixed_layout_fit(samples, k), 1)
-                eb = metrics.fit_errors(img, base, reference=ref)
-                extra = {"irradiance": e["irradiance"], "irradiance_runtime": e["irradiance_runtime"],
-                         **{f"gamma_{s}": v for s, v in e["gamma"].items()}}
-                rows.append({"setting": {"map": name, "width": width, "K": k}, "time_s": t,
-                             "error": e["radiance"], "error_name": "radiance rel. L2", "baseline": None,
-                             "group": group, "metrics": extra})
-                rows.append({"setting": {"map": name, "width": width, "K": k}, "time_s": t,
-                             "error": e["irradiance"], "error_name": "irradiance rel. RMSE",
-                             "baseline": None, "group": group})
-                rows.append({"setting": {"map": name, "width": width, "K": k}, "time_s": tb,
-                             "error": eb["radiance"], "error_name": "radiance rel. L2",
-                             "baseline": "fixed-layout NNLS", "group": group,
-                             "metrics": {"irradiance": eb["irradiance"],
-                                         "shared_sharpness": float(base.sharpness[0])}})
-                summary.append((name, width, k, t, e["radiance"], eb["radiance"], e["irradiance"],
-                                eb["irradiance"], sh2, e["gamma"]))
-                if k == 32 and width == max(widths):
-                    ratio = e["radiance"] / max(eb["radiance"], 1e-30)
-                    checks.append({"name": f"{name}: K=32 radiance error <= 0.5 x fixed layout",
-                                   "value": ratio, "limit": 0.5, "passed": ratio <= 0.5})
-                    checks.append({"name": f"{name}: K=32 irradiance rel. RMSE <= 3 % (SH2 {sh2:.4f})",
-                                   "value": e["irradiance"], "limit": 0.03,
-                                   "passed": e["irradiance"] <= 0.03})
-                    if width == 1024:
-                        checks.append({"name": f"{name}: K=32 fit at 1024x512 <= 2 s", "value": t,
-                                       "limit": 2.0, "passed": t <= 2.0})
-        # prefiltered chain
+            prepared[key] = (img, ref, rows[-2]["error"], adaptive_samples(img))
+        return prepared[key]
+
+    def fit_row(path, width, k):
+        name = path.stem.replace("_1k", "")
+        img, ref, sh2, samples = prepare(path, width)
+        group = f"{name} {width}x{width // 2}"
+        timed = full and k == 32 and width == 1024
+        fit, t = _median(lambda: fit_mixture(img, lobes=k), 3 if timed else 1)
+        e = metrics.fit_errors(img, fit, reference=ref)
+        base, tb = _best(lambda: metrics.fixed_layout_fit(samples, k), 1)
+        eb = metrics.fit_errors(img, base, reference=ref)
+        extra = {"irradiance": e["irradiance"], "irradiance_runtime": e["irradiance_runtime"],
+                 **{f"gamma_{s}": v for s, v in e["gamma"].items()}}
+        rows.append({"setting": {"map": name, "width": width, "K": k}, "time_s": t,
+                     "error": e["radiance"], "error_name": "radiance rel. L2", "baseline": None,
+                     "group": group, "metrics": extra})
+        rows.append({"setting": {"map": name, "width": width, "K": k}, "time_s": t,
+                     "error": e["irradiance"], "error_name": "irradiance rel. RMSE",
+                     "baseline": None, "group": group})
+        rows.append({"setting": {"map": name, "width": width, "K": k}, "time_s": tb,
+                     "error": eb["radiance"], "error_name": "radiance rel. L2",
+                     "baseline": "fixed-layout NNLS", "group": group,
+                     "metrics": {"irradiance": eb["irradiance"],
+                                 "shared_sharpness": float(base.sharpness[0])}})
+        summary.append((name, width, k, t, e["radiance"], eb["radiance"], e["irradiance"],
+                        eb["irradiance"], sh2, e["gamma"]))
+        if k == 32 and width == check_width:
+            ratio = e["radiance"] / max(eb["radiance"], 1e-30)
+            checks.append({"name": f"{name}: K=32 radiance error <= 0.5 x fixed layout",
+                           "value": ratio, "limit": 0.5, "passed": ratio <= 0.5})
+            checks.append({"name": f"{name}: K=32 irradiance rel. RMSE <= 3 % (SH2 {sh2:.4f})",
+                           "value": e["irradiance"], "limit": 0.03, "passed": e["irradiance"] <= 0.03})
+            if width == 1024:
+                checks.append({"name": f"{name}: K=32 fit at 1024x512 <= 2 s (median of 3)", "value": t,
+                               "limit": 2.0, "passed": t <= 2.0})
+
+    def chain_rows(path):
+        name = path.stem.replace("_1k", "")
         base_size, levels = (256, 8) if full else (64, 6)
-        img = resample_latlong(src, 1024) if full else resample_latlong(src, 256)
-        chain, t = _best(lambda: prefilter(img, None, base_size, levels=levels), 3 if full else 1)
+        img = resample_latlong(source(path), 1024 if full else 256)
+        chain, t = _median(lambda: prefilter(img, None, base_size, levels=levels), 3 if full else 1)
         errs = _level_errors(img, chain, 2000 if full else 500)
         for m, (eta, err) in enumerate(zip(chain.sharpness, errs)):
             rows.append({"setting": {"map": name, "level": m, "sharpness": float(eta),
@@ -156,8 +172,8 @@ def run(mode: str = "quick") -> dict:
         checks.append({"name": f"{name}: every level within 0.5 % of brute force", "value": max(errs),
                        "limit": 0.005, "passed": max(errs) <= 0.005})
         if full:
-            checks.append({"name": f"{name}: chain 256 x 8 levels <= 2 s", "value": t, "limit": 2.0,
-                           "passed": t <= 2.0})
+            checks.append({"name": f"{name}: chain 256 x 8 levels <= 2 s (median of 3)", "value": t,
+                           "limit": 2.0, "passed": t <= 2.0})
         cm, note = _cmgen(path, base_size)
         if cm is None:
             notes.append(f"{name}: {note}")
@@ -167,17 +183,54 @@ def run(mode: str = "quick") -> dict:
                          "group": f"{name} chain {base_size}", "note": note})
             checks.append({"name": f"{name}: chain >= 5x faster than cmgen {base_size} ({note})",
                            "value": cm / t, "limit": 5.0, "passed": cm / t >= 5.0})
+
+    # The issue's checks first (every map: K = 32 at the largest width, the chain, cmgen), then the
+    # rest of the K x width sweep while the stage's time budget lasts; partial results are saved
+    # after every step, so a timeout keeps what was measured.
+    done, skipped = set(), []
+    for path in maps:
+        if 32 in lobes:
+            fit_row(path, check_width, 32)
+            done.add((path, check_width, 32))
+        chain_rows(path)
+        partial(_result(rows, checks, notes, tables, summary))
+    for path in maps:
+        for width in widths:
+            for k in lobes:
+                if (path, width, k) in done:
+                    continue
+                if budget.spent(0.8):
+                    skipped.append(f"{path.stem} {width} K={k}")
+                    continue
+                fit_row(path, width, k)
+                partial(_result(rows, checks, notes, tables, summary))
+        prepared.clear()
+    if skipped:
+        notes.append(f"stopped at 80 % of the stage's time budget; not measured: {', '.join(skipped)}")
+    notes.append("timings are wall seconds on a 2-core machine; the 2 s checks are medians of three runs")
+    return _result(rows, checks, notes, tables, summary)
+
+
+def _median(fn, repeats):
+    times, out = [], None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return out, float(np.median(times))
+
+
+def _result(rows, checks, notes, tables, summary):
     head = ("| map | size | K | fit s | radiance | NNLS radiance | irradiance | NNLS irr. | SH2 irr. "
             "| Γ 1/10/100/1000 |")
     lines = [head, "|" + " --- |" * 10]
-    for name, w, k, t, er, eb, ei, ebi, sh2, g in summary:
+    for name, w, k, t, er, eb, ei, ebi, sh2, g in sorted(summary, key=lambda r: r[:3]):
         gs = "/".join(f"{g[s]:.3f}" for s in g)
         lines.append(f"| {name} | {w} | {k} | {t:.2f} | {er:.4f} | {eb:.4f} | {ei:.4f} | {ebi:.4f} "
                      f"| {sh2:.4f} | {gs} |")
-    tables["fit"] = "\n".join(lines)
-    notes.append("timings are wall seconds on a 2-core machine shared with the rest of the team")
-    return {"stage": "lighting", "title": "Lighting: SG fit and prefiltered chain", "rows": rows,
-            "tables": tables, "notes": notes, "checks": checks}
+    tables = dict(tables, fit="\n".join(lines))
+    return {"stage": "lighting", "title": "Lighting: SG fit and prefiltered chain", "rows": list(rows),
+            "tables": tables, "notes": list(notes), "checks": list(checks)}
 
 
 def main(argv=None):
