@@ -60,22 +60,37 @@ def _table(title, rows, cols, cell):
 
 
 def run(mode: str = "quick") -> dict:
+    from benchmarks.harness import Budget, partial
     from sgbake.brdf import accuracy as acc
+
+    budget = Budget()
 
     j3 = mode == "j3"
     full = mode in ("full", "j3")
     res = (64, 64) if full else (16, 16)
-    js = (3,) if j3 else ((1, 2, 3, 4) if full else (1, 3))
+    js = (3,) if j3 else ((3, 1, 2, 4) if full else (1, 3))  # J = 3 (the check) first
     variants = ("cosine-weighted",) if j3 else ("cosine-weighted", "seed")
     rough_list = (0.1, 0.25, 0.5, 0.75, 1.0) if full else (0.1, 0.5)
     theta_list = (0.0, 30.0, 60.0, 80.0, 85.0) if full else (30.0, 80.0)
     sharp_list = (1.0, 10.0, 100.0, 1e3, 1e4) if full else (10.0, 1e3)
     rows, checks, notes, tables = [], [], [], {}
+    scaling = []
 
+    def result():
+        return {"stage": "brdf", "title": "BRDF lobe LUT (GGX, F = 1)", "rows": list(rows),
+                "tables": dict(tables), "notes": list(notes), "scaling": scaling,
+                "checks": list(checks), "pareto": False, "row_table": False}
+
+    # Partial results are saved after each step; past 40 % of the stage's budget no more LUTs are
+    # built and past 85 % no more maps are measured (both said in the notes), so a full run ends
+    # with a report instead of a timeout.
     luts = {}
     for variant in variants:
         for j in js:
             if not full and variant == "seed" and j != 3:
+                continue
+            if luts and budget.spent(0.4):
+                notes.append(f"time budget: the {variant} J={j} LUT was not built")
                 continue
             lut, wall, cpu = _build("ggx", j, res, variant)
             luts[(variant, j)] = lut
@@ -86,6 +101,7 @@ def run(mode: str = "quick") -> dict:
             if full and variant == "cosine-weighted" and j == 3:
                 checks.append({"name": "64x64 J=3 LUT builds in <= 30 s", "value": wall, "limit": 30.0,
                                "passed": wall <= 30.0})
+            partial(result())
     # build time against resolution (J = 3)
     scaling_sizes = (64,) if j3 else ((8, 16, 32, 64) if full else (8, 16))
     times = []
@@ -96,8 +112,8 @@ def run(mode: str = "quick") -> dict:
             continue
         _, wall, _ = _build("ggx", 3, (n, n), "cosine-weighted")
         times.append(wall)
-    scaling = [{"name": "build_lut J=3", "parameter": "nodes per axis", "sizes": list(scaling_sizes),
-                "time_s": times, "peak_mb": [None] * len(times)}]
+    scaling[:] = [{"name": "build_lut J=3", "parameter": "nodes per axis", "sizes": list(scaling_sizes),
+                   "time_s": times, "peak_mb": [None] * len(times)}]
 
     keys = list(luts)
     labels = [f"{v[:4]} J={j}" for v, j in keys]
@@ -129,11 +145,16 @@ def run(mode: str = "quick") -> dict:
             tables[f"SG lights, cosine-weighted J=3, roughness {rough:g}: error (%) by light sharpness"] = _table(
                 "sharpness \\ theta_o", [f"{e:g}" for e in sharp_list], [f"{t:g}" for t in theta_list],
                 lambda e, t: f"{100 * sg_err[(k, rough, float(t), float(e))]:.1f}")
+    partial(result())
     # environment maps
     maps = _envmaps(None if full else 2, height=64)
     if maps:
         env_err = {}
-        for name, pixels in maps.items():
+        for name, pixels in list(maps.items()):
+            if env_err and budget.spent(0.85):
+                notes.append(f"time budget: map {name} not measured")
+                del maps[name]
+                continue
             for rough in rough_list:
                 for theta in theta_list:
                     c = math.cos(math.radians(theta))
@@ -173,8 +194,7 @@ def run(mode: str = "quick") -> dict:
                        "value": worst, "limit": 0.03, "passed": worst <= 0.03})
     notes.append("Errors are fractions of the exact response (see sgbake.brdf.accuracy); timings are wall "
                  "seconds on a shared 2-core machine (cpu_s: the parent process only; the rows run in 2 workers).")
-    return {"stage": "brdf", "title": "BRDF lobe LUT (GGX, F = 1)", "rows": rows, "tables": tables,
-            "notes": notes, "scaling": scaling, "checks": checks, "pareto": False, "row_table": False}
+    return result()
 
 
 def main(argv=None):

@@ -82,7 +82,7 @@ STAGES = {
     "glsl_stability": {"title": "Numerical stability of sg.glsl (float32, llvmpipe)", "quick": 20,
                        "full": 300},
     "lighting": {"title": "Lighting: SG mixture fit and prefiltered chain", "quick": 40, "full": 3600},
-    "brdf": {"title": "BRDF lobe LUT", "quick": 40, "full": 1800},
+    "brdf": {"title": "BRDF lobe LUT", "quick": 60, "full": 1800},
     "visibility": {"title": "Visibility: SSDF per vertex, texel and volume", "quick": 40,
                    "full": 1800},
     "render": {"title": "End-to-end image error of the runtime", "quick": 40, "full": 1200},
