@@ -183,6 +183,29 @@ def slice_targets(model: str, cos_o: float, roughness: float, wi, variant: str, 
 # --------------------------------------------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=False)
+def _lobe_terms(params, theta_o):
+    """Per lobe of ``params = [delta, log eta, log mu] * J``: the axis ``(ax, 0, az)`` at polar
+    angle ``theta_o + delta`` on the mirror side, its derivative ``(dx, 0, dz)`` by ``delta``,
+    ``eta`` and ``log mu``."""
+    nlobes = params.size // 3
+    ax = np.empty(nlobes)
+    az = np.empty(nlobes)
+    dx = np.empty(nlobes)
+    dz = np.empty(nlobes)
+    eta = np.empty(nlobes)
+    logmu = np.empty(nlobes)
+    for j in range(nlobes):
+        ang = theta_o + params[3 * j]
+        ax[j] = -math.sin(ang)
+        az[j] = math.cos(ang)
+        dx[j] = -math.cos(ang)
+        dz[j] = -math.sin(ang)
+        eta[j] = math.exp(params[3 * j + 1])
+        logmu[j] = params[3 * j + 2]
+    return ax, az, dx, dz, eta, logmu
+
+
+@numba.njit(cache=True, fastmath=False)
 def _loss_grad(params, theta_o, wi, weight, eweight, target, scale, energy_weight, target_energy, grad):
     """Loss and gradient in ``params = [delta, log eta, log mu] * J``.
 
@@ -200,20 +223,7 @@ def _loss_grad(params, theta_o, wi, weight, eweight, target, scale, energy_weigh
     eg = np.zeros(params.size)
     for p in range(params.size):
         grad[p] = 0.0
-    ax = np.empty(nlobes)
-    az = np.empty(nlobes)
-    dx = np.empty(nlobes)
-    dz = np.empty(nlobes)
-    eta = np.empty(nlobes)
-    logmu = np.empty(nlobes)
-    for j in range(nlobes):
-        ang = theta_o + params[3 * j]
-        ax[j] = -math.sin(ang)
-        az[j] = math.cos(ang)
-        dx[j] = -math.cos(ang)
-        dz[j] = -math.sin(ang)
-        eta[j] = math.exp(params[3 * j + 1])
-        logmu[j] = params[3 * j + 2]
+    ax, az, dx, dz, eta, logmu = _lobe_terms(params, theta_o)
     g = np.empty(nlobes)
     c1 = np.empty(nlobes)
     loss = 0.0
@@ -268,20 +278,7 @@ def _loss_grad_worst(params, theta_o, wi, weight, target, scale, energy_weight, 
     gw = np.zeros(params.size)
     for p in range(params.size):
         grad[p] = 0.0
-    ax = np.empty(nlobes)
-    az = np.empty(nlobes)
-    dx = np.empty(nlobes)
-    dz = np.empty(nlobes)
-    eta = np.empty(nlobes)
-    logmu = np.empty(nlobes)
-    for j in range(nlobes):
-        ang = theta_o + params[3 * j]
-        ax[j] = -math.sin(ang)
-        az[j] = math.cos(ang)
-        dx[j] = -math.cos(ang)
-        dz[j] = -math.sin(ang)
-        eta[j] = math.exp(params[3 * j + 1])
-        logmu[j] = params[3 * j + 2]
+    ax, az, dx, dz, eta, logmu = _lobe_terms(params, theta_o)
     g = np.empty(nlobes)
     c1 = np.empty(nlobes)
     loss = 0.0
