@@ -2,7 +2,8 @@
 
 Sizes (issue #8), full mode: maps 256, 512, 1024, 2048 wide (``lighting.fit_mixture`` with K = 32,
 ``lighting.prefilter`` into a fixed 128 x 6-level chain); vertex-domain SSDF on meshes of 5k, 50k
-and 500k triangles at a fixed R = 16; probe grids 8^3, 16^3, 32^3, 64^3 (R = 8); raw Embree BVH
+and 500k triangles at a fixed R = 16; texel-domain SSDF (xatlas unwrap, 128^2 lightmap, R = 16) on
+5k, 50k and 200k triangles; probe grids 8^3, 16^3, 32^3, 64^3 (R = 8); raw Embree BVH
 build and 2^17 occlusion rays on 5k to 500k triangles; BRDF LUTs of 8^2 to 64^2 texels. Quick mode
 takes the two smallest sizes of each (LUTs 4^2 and 8^2) and stops an entry before a size that,
 extrapolated from the last, would not fit in what is left of the stage's budget. Every entry drives a library function on procedural inputs
@@ -40,12 +41,12 @@ from benchmarks.harness import Budget, PeakMemory, partial
 
 SIZES = {
     "smoke": {"kernel": [1 << 14, 1 << 16], "mesh": [2000, 8000], "vmesh": [2000, 8000],
-              "map": [64, 128], "lut": [4, 8], "grid": [4, 8]},
+              "tmesh": [2000, 8000], "map": [64, 128], "lut": [4, 8], "grid": [4, 8]},
     "quick": {"kernel": [1 << 14, 1 << 16, 1 << 18], "mesh": [5000, 50000], "vmesh": [5000, 50000],
-              "map": [256, 512], "lut": [4, 8], "grid": [8, 16]},
+              "tmesh": [2000, 5000], "map": [256, 512], "lut": [4, 8], "grid": [8, 16]},
     "full": {"kernel": [1 << 14, 1 << 16, 1 << 18, 1 << 20],
              "mesh": [5000, 20000, 50000, 200000, 500000], "vmesh": [5000, 50000, 500000],
-             "map": [256, 512, 1024, 2048], "lut": [8, 16, 32, 64], "grid": [8, 16, 32, 64]},
+             "tmesh": [5000, 50000, 200000], "map": [256, 512, 1024, 2048], "lut": [8, 16, 32, 64], "grid": [8, 16, 32, 64]},
 }
 #: Stop growing an entry after a size that took longer than this (seconds).
 BUDGET = {"smoke": 2.0, "quick": 4.0, "full": 120.0}
@@ -247,6 +248,18 @@ def spec_ssdf_vertex():
                 _face_count)
 
 
+def spec_ssdf_texel():
+    (bake,) = _import("sgbake.visibility", "bake_visibility")
+
+    def run(meshes):
+        with tempfile.TemporaryDirectory() as tmp:
+            bake(meshes, [0], domain="texel", resolution=16, out_dir=tmp, lightmap_size=128)
+
+    run(_meshes(500))  # compile outside the timings
+    return Spec("triangles (texel domain: xatlas unwrap + 128^2 lightmap, R = 16, bumpy sphere)", run,
+                _meshes, _face_count)
+
+
 def spec_ssdf_volume():
     (bake,) = _import("sgbake.visibility", "bake_visibility")
     meshes = _meshes(5000)
@@ -268,6 +281,7 @@ ENTRIES = {
     "lighting.fit_mixture": (spec_fit, "map"),
     "lighting.prefilter": (spec_prefilter, "map"),
     "visibility (vertex)": (spec_ssdf_vertex, "vmesh"),
+    "visibility (texel)": (spec_ssdf_texel, "tmesh"),
     "visibility (volume)": (spec_ssdf_volume, "grid"),
     "brdf.build_lut": (spec_lut, "lut"),  # the slowest per size: last
 }
