@@ -206,6 +206,23 @@ def _lobe_terms(params, theta_o):
 
 
 @numba.njit(cache=True, fastmath=False)
+def _lobe_energy(eta, logmu, eg):
+    """``Σ_j mu_j I(eta_j)`` over the sphere; adds its derivatives by ``log eta_j`` and ``log mu_j``
+    into ``eg`` (``[delta, log eta, log mu] * J``). ``I(eta) = 2 pi (1 - e^{-2 eta}) / eta = 4 pi
+    expm1_over_x(-2 eta)``, ``dI/dlog eta = 2 pi (2 eta e^{-2 eta} - (1 - e^{-2 eta})) / eta``."""
+    energy = 0.0
+    for j in range(eta.size):
+        e2 = math.exp(-2.0 * eta[j])
+        om = -math.expm1(-2.0 * eta[j])
+        integral = 2.0 * math.pi * om / eta[j]
+        mu = math.exp(logmu[j])
+        energy += mu * integral
+        eg[3 * j + 1] += mu * 2.0 * math.pi * (2.0 * eta[j] * e2 - om) / eta[j]
+        eg[3 * j + 2] += mu * integral
+    return energy
+
+
+@numba.njit(cache=True, fastmath=False)
 def _loss_grad(params, theta_o, wi, weight, eweight, target, scale, energy_weight, target_energy, grad):
     """Loss and gradient in ``params = [delta, log eta, log mu] * J``.
 
@@ -227,7 +244,6 @@ def _loss_grad(params, theta_o, wi, weight, eweight, target, scale, energy_weigh
     g = np.empty(nlobes)
     c1 = np.empty(nlobes)
     loss = 0.0
-    energy = 0.0
     for k in range(k_count):
         x, z = wi[k, 0], wi[k, 2]
         total = 0.0
@@ -244,16 +260,7 @@ def _loss_grad(params, theta_o, wi, weight, eweight, target, scale, energy_weigh
             grad[3 * j] += gj * eta[j] * (dx[j] * x + dz[j] * z)
             grad[3 * j + 1] += gj * eta[j] * c1[j]
             grad[3 * j + 2] += gj
-    for j in range(nlobes):
-        # I(eta) = 2 pi (1 - e^{-2 eta}) / eta = 4 pi expm1_over_x(-2 eta); dI/dlog eta =
-        # 2 pi (2 eta e^{-2 eta} - (1 - e^{-2 eta})) / eta
-        e2 = math.exp(-2.0 * eta[j])
-        om = -math.expm1(-2.0 * eta[j])
-        integral = 2.0 * math.pi * om / eta[j]
-        mu = math.exp(logmu[j])
-        energy += mu * integral
-        eg[3 * j + 1] += mu * 2.0 * math.pi * (2.0 * eta[j] * e2 - om) / eta[j]
-        eg[3 * j + 2] += mu * integral
+    energy = _lobe_energy(eta, logmu, eg)
     rel = (energy - target_energy) / target_energy
     for p in range(params.size):
         grad[p] = grad[p] / scale + 2.0 * energy_weight * rel * eg[p] / target_energy
@@ -353,15 +360,7 @@ def _loss_grad_worst(params, theta_o, wi, weight, target, scale, energy_weight, 
             gw[3 * j + 2] += de * g[j]
     for p in range(params.size):
         eg[p] = 0.0
-    energy = 0.0
-    for j in range(nlobes):
-        e2 = math.exp(-2.0 * eta[j])
-        om = -math.expm1(-2.0 * eta[j])
-        integral = 2.0 * math.pi * om / eta[j]
-        mu = math.exp(logmu[j])
-        energy += mu * integral
-        eg[3 * j + 1] += mu * 2.0 * math.pi * (2.0 * eta[j] * e2 - om) / eta[j]
-        eg[3 * j + 2] += mu * integral
+    energy = _lobe_energy(eta, logmu, eg)
     rel = (energy - target_energy) / target_energy
     vw = 0.0
     if ssum > 0.0:
