@@ -38,7 +38,9 @@ for the API):
    the optimiser trades away; irradiance is linear in the amplitudes, so this costs a few
    ``K x K`` solves. Measured at 1024x512, K = 32 (full table in docs/lighting.md):
    irradiance error 13.2 -> 1.5 % on moonless_golf, 6.4 -> 3.2 % on empty_warehouse_01,
-   6.1 -> 4.2 % on venice_sunset, 5.1 -> 1.5 % on rooitou_park.
+   6.1 -> 4.2 % on venice_sunset, 5.1 -> 1.5 % on rooitou_park. In this term a lobe narrower
+   than its samples (a sun of one texel on a small map) weighs with its exact energy, as the
+   runtime integrates it, not with its texel sum.
 
 The error reported (:mod:`sgbake.lighting.metrics`) is always measured on the full map.
 """
@@ -446,16 +448,17 @@ def _nnls_gram(gram, rhs):
     return x
 
 
-def resolve_amplitudes(samples: SampleSet, axis, eta, mu, weights, full=None):
+def resolve_amplitudes(samples: SampleSet, axis, eta, mu, weights):
     """Amplitudes re-solved per channel (non-negative least squares), axes and sharpness fixed,
     on ``|r|^2 / |L|^2 + w |E r|^2 / |E L|^2`` with ``E`` the irradiance at 32 x 16 normals.
 
     Irradiance is linear in the amplitudes, so this is a small ``K x K`` problem per weight.
     Lobes sharper than their nearest sample resolves are dropped (amplitude 0). Returns
     ``[(mu, radiance_loss, irradiance_loss), ...]`` per weight in ``weights``, the losses being
-    the two squared relative errors on the samples. ``full``: the lat-long map, whose texel sums
-    give the sharp lobes' energies.
+    the two squared relative errors on the samples.
     """
+    from sgbake.sg import integral
+
     k = eta.shape[0]
     dirs, om, rad = samples.dirs, samples.omega, samples.radiance
     g = np.exp(-0.5 * eta[None, :] * np.sum((dirs[:, None, :] - axis[None]) ** 2, axis=2))  # (N, K)
@@ -468,20 +471,18 @@ def resolve_amplitudes(samples: SampleSet, axis, eta, mu, weights, full=None):
     cos, cell, wn = _irradiance_operator(samples)
     ncell = cos.shape[1]
     e_lobe = cos @ _cell_sum(om[:, None] * g, cell, ncell)                 # (normals, K)
-    if full is not None:
-        # a sharp lobe near the edge of a run of full-resolution texels has part of its tail on
-        # texels of the map that the samples only see averaged: its irradiance takes the energy
-        # it has on the map's texels (what the error report integrates)
-        img = np.ascontiguousarray(full, np.float64)
-        band = sphere.latlong_solid_angles(img.shape[1], img.shape[0])[:, 0]
-        broad = float(np.min(samples.resolves)) if samples.resolves is not None else samples.max_sharpness
-        on_samples = np.sum(om[:, None] * g, axis=0)
-        scale = np.ones(k)
-        for i in np.nonzero(eta > broad)[0]:    # broader lobes are seen faithfully everywhere
-            on_map = _kernels.latlong_convolve_windowed(img, band, axis[i:i + 1], float(eta[i]))[0, 3]
-            if on_samples[i] > 0:
-                scale[i] = on_map / on_samples[i]
-        e_lobe *= scale[None, :]
+    # A lobe narrower than the coarsest samples around it (a sun, a lamp) has a texel sum that is
+    # not its energy: at a texel centre it is sampled at its peak, beside one it is missed. The
+    # runtime integrates the lobe exactly, so its irradiance here takes the lobe's exact energy
+    # (Iwasaki 2013, eq. (7)). Measured at K = 32 (runtime irradiance error against the map's):
+    # rooitou_park 128x64 16.7 -> 0.97 %, moonless_golf 256x128 9.7 -> 1.8 %; at 1024x512 every
+    # map within 1e-4 of the texel-sum version (the sums of resolved lobes are their energies).
+    broad = samples.max_sharpness / 16.0 if samples.resolves is None else float(np.min(samples.resolves))
+    on_samples = np.sum(om[:, None] * g, axis=0)
+    sharp = (eta > broad) & (on_samples > 0)
+    scale = np.ones(k)
+    scale[sharp] = integral(eta[sharp], 1.0) / on_samples[sharp]
+    e_lobe *= scale[None, :]
     e_map = cos @ _cell_sum(om[:, None] * rad, cell, ncell)                 # (normals, 3)
     e_target = e_map
     norm_r = max(samples.energy, 1e-300)
@@ -514,12 +515,12 @@ RESOLVE_IRRADIANCE = 0.01
 RESOLVE_RADIANCE_SLACK = 2.0
 
 
-def _pick_amplitudes(samples: SampleSet, axis, eta, mu, full=None):
+def _pick_amplitudes(samples: SampleSet, axis, eta, mu):
     """The final re-solve: of the :data:`RESOLVE_WEIGHTS`, the smallest whose irradiance error on
     the samples is under :data:`RESOLVE_IRRADIANCE`; when none is, the one with the lowest
     irradiance error among those within ``RESOLVE_RADIANCE_SLACK`` x the best radiance error. Returns
     ``(axis, eta, mu, radiance_loss, irradiance_loss, weight)``."""
-    cands = resolve_amplitudes(samples, axis, eta, mu, RESOLVE_WEIGHTS, full)
+    cands = resolve_amplitudes(samples, axis, eta, mu, RESOLVE_WEIGHTS)
     pick = None
     for w, (m, lr, le) in zip(RESOLVE_WEIGHTS, cands):
         if le <= RESOLVE_IRRADIANCE ** 2:
@@ -605,7 +606,7 @@ def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, resolve=True)
     if resolve:
         t2 = time.perf_counter()
         fine = fine if fine is not None else adaptive_samples(latlong, block_width, dilate=True)
-        axis, eta, mu, lr, le, w = _pick_amplitudes(fine, axis, eta, mu, latlong)
+        axis, eta, mu, lr, le, w = _pick_amplitudes(fine, axis, eta, mu)
         loss = lr
         stages.append({"name": "amplitudes", "samples": int(fine.dirs.shape[0]),
                        "evaluations": len(RESOLVE_WEIGHTS), "loss": lr, "irradiance_loss": le,
