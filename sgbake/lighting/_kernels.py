@@ -56,6 +56,73 @@ def mixture_evaluate(dirs, axis, eta, mu):
     return out
 
 
+@numba.njit(cache=True, inline="always", fastmath=True)
+def exp_neg(e):
+    """``exp(-e)`` for ``0 <= e <= _CUT`` in plain arithmetic, so that loops calling it vectorise
+    (numba's ``np.exp`` is a scalar libm call here: no SVML). ``exp(-e / 64)`` by its Taylor
+    series to degree 15 (remainder under ``0.625^16 / 16! = 3e-17``), squared six times.
+    Measured relative error against ``math.exp`` on ``[0, 40]``: at most 1.5e-14 (the squarings
+    multiply the rounding error by 64); :mod:`tests.lighting.test_kernels` checks it."""
+    x = e * (1.0 / 64.0)
+    p = -1.0 / 1307674368000.0
+    p = p * x + 1.0 / 87178291200.0
+    p = p * x - 1.0 / 6227020800.0
+    p = p * x + 1.0 / 479001600.0
+    p = p * x - 1.0 / 39916800.0
+    p = p * x + 1.0 / 3628800.0
+    p = p * x - 1.0 / 362880.0
+    p = p * x + 1.0 / 40320.0
+    p = p * x - 1.0 / 5040.0
+    p = p * x + 1.0 / 720.0
+    p = p * x - 1.0 / 120.0
+    p = p * x + 1.0 / 24.0
+    p = p * x - 1.0 / 6.0
+    p = p * x + 0.5
+    p = p * x - 1.0
+    p = p * x + 1.0
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    return p * p
+
+
+@numba.njit(cache=True, fastmath=True)
+def mixture_evaluate_store(dirs, axis_t, eta, mu_t, g):
+    """The mixture at ``dirs (N, 3)`` (``(N, 3)``), writing every lobe's value ``g[j, i] =
+    G_i(w_j)`` (0 past ``_CUT``) for :func:`mixture_grad_stored`. Lobes are passed transposed
+    (``axis_t (3, K)``, ``mu_t (3, K)``) and the inner loop over lobes is branch-free, so it
+    vectorises: measured 1.6 ms against 4.2-6.2 ms for :func:`mixture_evaluate` on one thread
+    (16k samples, the 32 lobes of a fit). Serial: the fit runs it on one thread anyway."""
+    n = dirs.shape[0]
+    k = axis_t.shape[1]
+    out = np.zeros((n, 3))
+    x0, x1, x2 = axis_t[0], axis_t[1], axis_t[2]
+    m0, m1, m2 = mu_t[0], mu_t[1], mu_t[2]
+    for j in range(n):
+        wx, wy, wz = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        gj = g[j]
+        for i in range(k):
+            dx = wx - x0[i]
+            dy = wy - x1[i]
+            dz = wz - x2[i]
+            e = 0.5 * eta[i] * (dx * dx + dy * dy + dz * dz)
+            gi = exp_neg(min(e, _CUT))
+            gi = gi if e <= _CUT else 0.0
+            gj[i] = gi
+            a0 += m0[i] * gi
+            a1 += m1[i] * gi
+            a2 += m2[i] * gi
+        out[j, 0] = a0
+        out[j, 1] = a1
+        out[j, 2] = a2
+    return out
+
+
 @numba.njit(cache=True, parallel=True)
 def latlong_convolve_windowed(latlong, band_omega, out_dirs, eta):
     """``sum_texels L(w) Omega(w) exp(eta (w . xi - 1))`` over a lat-long map, windowed.
@@ -166,6 +233,41 @@ def bicubic_sample(grid, rows, cols):
                 for ch in range(nch):
                     out[i, ch] += wgt * grid[r0 - 1 + a, c0 - 1 + b, ch]
     return out
+
+
+@numba.njit(cache=True, fastmath=True)
+def mixture_grad_stored(dirs, sens, axis_t, eta, mu_t, g):
+    """:func:`mixture_grad` from the lobe values ``g`` that :func:`mixture_evaluate_store` wrote
+    at the same parameters (no exponentials; lobes transposed as there; vectorised over lobes)."""
+    n = dirs.shape[0]
+    k = axis_t.shape[1]
+    x0, x1, x2 = axis_t[0], axis_t[1], axis_t[2]
+    m0, m1, m2 = mu_t[0], mu_t[1], mu_t[2]
+    d_axis = np.zeros((3, k))
+    d_eta = np.zeros(k)
+    d_mu = np.zeros((3, k))
+    da0, da1, da2 = d_axis[0], d_axis[1], d_axis[2]
+    dm0, dm1, dm2 = d_mu[0], d_mu[1], d_mu[2]
+    for j in range(n):
+        wx, wy, wz = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+        s0, s1, s2 = sens[j, 0], sens[j, 1], sens[j, 2]
+        gj = g[j]
+        for i in range(k):
+            gi = gj[i]
+            dx = wx - x0[i]
+            dy = wy - x1[i]
+            dz = wz - x2[i]
+            h = 0.5 * (dx * dx + dy * dy + dz * dz)
+            dm0[i] += s0 * gi
+            dm1[i] += s1 * gi
+            dm2[i] += s2 * gi
+            rg = (s0 * m0[i] + s1 * m1[i] + s2 * m2[i]) * gi
+            d_eta[i] -= rg * h
+            t = rg * eta[i]
+            da0[i] += t * wx
+            da1[i] += t * wy
+            da2[i] += t * wz
+    return d_axis.T.copy(), d_eta, d_mu.T.copy()
 
 
 @numba.njit(cache=True, parallel=True)

@@ -17,12 +17,17 @@ for the API):
 
 1. a coarse adaptive sample set (:func:`adaptive_samples`): the map averaged to 64 x 32 blocks,
    except the blocks holding most of the within-block variance (a sun, lamps, window edges),
-   which keep every texel of the full map. Two deterministic starts, each followed by L-BFGS on
-   all lobes, the lower loss kept: lobes placed greedily, one at a time, on the largest residual
-   radiance, each with the sharpness and amplitude (a least-squares projection) that remove the
-   most residual energy (wins on maps with a sun); and the fixed-layout NNLS fit (wins on studios
-   and overcast skies: at 1024x512, K = 32 it took studio_small_03's irradiance error from 0.69
-   to 0.011);
+   which keep every texel of the full map. Two deterministic starts, each followed by 40
+   L-BFGS evaluations on all lobes, the one with the lower loss going on: the fixed-layout NNLS
+   fit (wins on studios and overcast skies: at 1024x512, K = 32 it took studio_small_03's
+   irradiance error from 0.69 to 0.011), and :func:`hybrid_init`, which places lobes greedily
+   on the compact sources (each lobe on the largest residual radiance, with the sharpness and
+   amplitude that remove the most residual energy, while one removes at least 2 % of it) and
+   the fixed layout on the rest. Measured at 1024x512, K = 32 against the purely greedy start
+   it replaced (radiance / irradiance error): moonless_golf 0.975 / 1.5 % -> 0.116 / 0.7 % (the
+   greedy start's lobes all went to the moon and lost to the layout, which has none there),
+   rooitou_park 0.120 / 1.5 % -> 0.068 / 0.2 %, venice_sunset 0.093 / 4.2 % -> 0.039 / 0.4 %,
+   empty_warehouse_01 0.912 / 3.1 % -> 0.923 / 0.85 %;
 2. a finer adaptive set (128 x 64 blocks, more texels kept, and the 8 neighbours of the blocks
    holding a sun or a lamp kept too, so a sharp lobe's tail is on full-resolution texels);
    L-BFGS again. The loss of an adaptive set differs from the full-resolution loss by the
@@ -228,13 +233,15 @@ def adaptive_samples(latlong, block_width: int = 128, budget: int = 8192,
 # the fit
 # --------------------------------------------------------------------------------------------
 
-def greedy_init(samples: SampleSet, lobes: int):
+def greedy_init(samples: SampleSet, lobes: int, min_gain: float = 0.0):
     """Deterministic placement: each lobe on the largest remaining residual radiance.
 
     The axis is the sample with the largest positive residual luminance; the sharpness is the
     candidate (geometric, 0.5..4096, capped by the samples' resolution) whose least-squares
     amplitude ``mu_c = <r_c, G> / <G, G>`` (solid-angle weighted) removes the most residual
-    energy ``sum_c <r_c, G>^2 / <G, G>``. Ties go to the first sample in scan order.
+    energy ``sum_c <r_c, G>^2 / <G, G>``. Ties go to the first sample in scan order. With
+    ``min_gain``, placement stops (and fewer lobes are returned) at the first lobe that would
+    remove less than that share of the samples' energy.
     """
     dirs, om = samples.dirs, samples.omega
     resid = samples.radiance.copy()
@@ -269,7 +276,9 @@ def greedy_init(samples: SampleSet, lobes: int):
             gain = float(np.sum(2.0 * amp * proj - amp * amp * gg))
             if gain > best[0]:
                 best = (gain, c, amp)
-        _, c, amp = best
+        gain, c, amp = best
+        if gain < min_gain * samples.energy:
+            return axis[:k], eta[:k], mu[:k]
         axis[k], eta[k], mu[k] = xi, c, amp
         # a second lobe on the same sample would only repeat this one
         blocked |= h < 0.5 / c
@@ -336,7 +345,6 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
     norm_e = samples.energy
     if norm_e <= 0:
         return axis, eta, mu, 0.0, 0
-    nchunks = _kernels._chunks(samples.dirs.shape[0])
     blur_weight = BLUR_WEIGHT if blur_weight is None else float(blur_weight)
     blur = None
     if blur_weight > 0:
@@ -347,10 +355,12 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
         if norm_b <= 0:
             blur = None
     best = {"loss": np.inf, "x": None, "n": 0, "radiance": np.inf}
+    gstore = np.empty((samples.dirs.shape[0], k))   # the lobes' values, shared by value and gradient
 
     def objective(x, grad):
         ax, et, am, v, vn = _unpack(x, k)
-        f = _kernels.mixture_evaluate(samples.dirs, ax, et, am)
+        ax_t, am_t = np.ascontiguousarray(ax.T), np.ascontiguousarray(am.T)
+        f = _kernels.mixture_evaluate_store(samples.dirs, ax_t, et, am_t, gstore)
         r = f - samples.radiance
         rad = float(np.sum(samples.omega[:, None] * r * r)) / norm_e
         sens = (2.0 / norm_e) * samples.omega[:, None] * r
@@ -361,12 +371,12 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
             sens += (2.0 * blur_weight / norm_b) * samples.omega[:, None] * (blur.T @ br)[cell]
         best["n"] += 1
         if best["n"] == 1:
-            best["start"] = (rad, x.copy())
+            best["start"] = (rad, x.copy(), loss)
         if loss < best["loss"]:
             best["loss"], best["x"], best["radiance"] = loss, x.copy(), rad
         if grad.size:
-            d_axis, d_eta, d_mu = _kernels.mixture_grad(samples.dirs, np.ascontiguousarray(sens),
-                                                        ax, et, am, nchunks)
+            d_axis, d_eta, d_mu = _kernels.mixture_grad_stored(samples.dirs, np.ascontiguousarray(sens),
+                                                               ax_t, et, am_t, gstore)
             # xi = v/|v|: d xi / d v = (I - xi xi^T) / |v|
             radial = np.sum(d_axis * ax, axis=1, keepdims=True)
             g_v = (d_axis - radial * ax) / vn[:, None]
@@ -403,7 +413,7 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
     if "start" in best and rad > best["start"][0]:
         # the blur term bought its low frequencies with more radiance error than the start had:
         # keep the start (a guard; measured on venice_sunset with a blur weight of 30)
-        rad, x = best["start"]
+        rad, x, _ = best["start"]
         total = np.inf
     ax, et, am, _, _ = _unpack(x, k)
     optimise.last_total = float(total)
@@ -547,6 +557,38 @@ def layout_init(samples: SampleSet, lobes: int):
     return base.axis.copy(), base.sharpness.copy(), np.maximum(base.amplitude, floor)
 
 
+#: A greedy lobe of :func:`hybrid_init` must remove at least this share of the samples' energy.
+HYBRID_GAIN = 0.02
+#: Evaluations each start gets on the coarse set before the better one goes on (measured at
+#: 1024x512, K = 32, every shared map: 40 trial + 110 evaluations give the same or lower errors
+#: than 150 on each start, in 0.6 of the time).
+START_EVALUATIONS = 40
+
+
+def hybrid_init(samples: SampleSet, lobes: int):
+    """Greedy lobes on the compact sources, the fixed layout on what is left.
+
+    :func:`greedy_init` places lobes while each removes at least :data:`HYBRID_GAIN` of the
+    samples' energy (a sun, a moon, a lamp), and the fixed-layout NNLS fit of the remaining lobes
+    takes the residual (the sky, the walls); without such a source this is :func:`layout_init`.
+    """
+    from sgbake.lighting.metrics import fixed_layout_fit
+
+    a, e, mu = greedy_init(samples, lobes, min_gain=HYBRID_GAIN)
+    m = e.shape[0]
+    if m == 0:
+        return layout_init(samples, lobes)
+    if m == lobes:
+        return a, e, mu
+    resid = samples.radiance - np.exp(e[None, :] * (samples.dirs @ a.T - 1.0)) @ mu
+    rest = SampleSet(samples.dirs, samples.omega, resid, samples.max_sharpness, samples.resolves)
+    k = lobes - m
+    base = fixed_layout_fit(rest, k, np.geomspace(0.25, 4.0, 5) * max(k / np.pi, 0.25))
+    floor = max(1e-3 * float(np.mean(samples.radiance)), 1e-12)
+    return (np.concatenate([a, base.axis]), np.concatenate([e, base.sharpness]),
+            np.concatenate([mu, np.maximum(base.amplitude, floor)]))
+
+
 def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = None, seed: int = 0,
                 *, coarse_width: int = 64, block_width: int = 128, evaluations=(150, 60)) -> FitResult:
     """Fit K SG lobes to a lat-long map ``(H, 2H, 3)`` (see the module doc for the method).
@@ -586,14 +628,21 @@ def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, resolve=True)
     stages = []
     t0 = time.perf_counter()
     coarse = adaptive_samples(latlong, coarse_width, budget=2048)
-    # two deterministic starts, each optimised on the coarse set; the lower total loss goes on
+    # two deterministic starts, each optimised briefly on the coarse set; the one with the lower
+    # total loss goes on for the rest of the coarse evaluations
+    trial = min(START_EVALUATIONS, evaluations[0])
     best = None
-    for start in (greedy_init, layout_init):
+    n_trial = 0
+    for start in (hybrid_init, layout_init):
         a0, e0, m0 = start(coarse, lobes)
-        cand = optimise(coarse, a0, e0, m0, evaluations[0])
+        cand = optimise(coarse, a0, e0, m0, trial)
+        n_trial += cand[4]
         if best is None or optimise.last_total < best[0]:
             best = (optimise.last_total, cand)
     axis, eta, mu, loss, n = best[1]
+    if evaluations[0] > trial:
+        axis, eta, mu, loss, n = optimise(coarse, axis, eta, mu, evaluations[0] - trial)
+    n += n_trial
     stages.append({"name": "coarse", "samples": int(coarse.dirs.shape[0]), "evaluations": n,
                    "loss": loss, "seconds": time.perf_counter() - t0})
     fine = None

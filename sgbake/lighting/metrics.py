@@ -7,13 +7,19 @@ Every figure is relative: ``sqrt(sum w |fit - ref|^2) / sqrt(sum w |ref|^2)`` ov
 * **irradiance**: ``E(n) = ∫ L(w) max(0, n.w) dw`` over all normals (the centres of a 128 x 64
   lat-long grid, solid-angle weighted), by the SH convolution of :mod:`sgbake.lighting.sh` that
   equals the brute-force texel sum with the clamped cosine truncated at degree 128 (relative
-  error of that truncation about 3e-4); the fit's by the same convolution of the mixture sampled
-  at the texels (so the figure is the fit's error, not a quadrature's); ``irradiance_runtime``
-  uses the runtime's closed form instead (Tokuyoshi et al. 2024, ``sgbake.sg.irradiance_tokuyoshi``,
-  error at most 0.0013 of each lobe's energy on top of the fit's);
+  error of that truncation about 3e-4); the fit's is the mixture's own irradiance, by the same
+  clamped-cosine kernel applied to each lobe's zonal (Funk-Hecke) series (:func:`mixture_irradiance`,
+  truncated at the same degree), so the figure is the fit's error and not a quadrature's, also
+  for a lobe narrower than a texel (a sun on a small map). ``irradiance_texels`` is the same
+  convolution of the mixture sampled at the texel centres (it differs from ``irradiance`` only
+  where a lobe is narrower than a texel: measured at K = 32 on moonless_golf 1024x512, whose moon
+  is two texels, 6.7 % against 0.71 %), ``irradiance_runtime`` uses the runtime's closed form
+  (Tokuyoshi et al. 2024, ``sgbake.sg.irradiance_tokuyoshi``, error at most 0.0013 of each lobe's
+  energy on top of the fit's);
 * **gamma**: ``Γ_L(xi, eta) = ∫ L G(w; xi, eta, 1) dw`` (Iwasaki 2013, eq. (21)) at several
-  sharpness values over the same grid of axes, by the same SH convolution with the SG's zonal
-  factors (truncated below 1e-7).
+  sharpness values over the same grid of axes: the map's by the same SH convolution with the
+  SG's zonal factors (truncated below 1e-7), the mixture's exactly (the SG inner product,
+  eq. (8)-(9)).
 
 Baselines, solved on the same sample set as the free fit and scored with the same code:
 
@@ -127,6 +133,43 @@ def gamma_map(latlong, sharpness):
     return _convolve_zonal(latlong, sh.sg_zonal_kernel(sharpness, lmax) * float(integral(sharpness, 1.0)))
 
 
+def mixture_irradiance(axis, sharpness, amplitude, normals, lmax: int = IRRADIANCE_DEGREE):
+    """The mixture's irradiance ``∫ f(w) max(0, n.w) dw`` at ``normals (M, 3)``: ``(M, 3)``.
+
+    Funk-Hecke per lobe: ``E(n) = mu ∫G sum_l (2l + 1) / (4 pi) k_l(eta) c_l P_l(n.xi)`` with
+    ``k_l`` the SG's normalised zonal factors (:func:`sgbake.lighting.sh.sg_zonal_kernel`) and
+    ``c_l`` the clamped cosine's (:func:`_cosine_zonal`), truncated at ``lmax`` like the map's
+    reference (so both carry the same truncation); exact for lobes of any sharpness.
+    """
+    from sgbake.lighting import sh
+
+    axis = np.asarray(axis, np.float64)
+    eta = np.asarray(sharpness, np.float64)
+    mu = np.asarray(amplitude, np.float64)
+    c = _cosine_zonal(lmax)
+    l = np.arange(lmax + 1)
+    # per lobe and band: (2l + 1) / (4 pi) k_l(eta) c_l, zero for the odd bands past 1
+    coef = np.stack([sh.sg_zonal_kernel(float(e), lmax) for e in eta], axis=1)   # (L+1, K)
+    coef *= ((2 * l + 1) / (4.0 * np.pi) * c)[:, None]
+    t = np.clip(np.asarray(normals, np.float64) @ axis.T, -1.0, 1.0)             # (M, K)
+    p_prev, p = np.ones_like(t), t
+    acc = coef[0] + coef[1] * t
+    for n in range(1, lmax):
+        p_prev, p = p, ((2 * n + 1) * t * p - n * p_prev) / (n + 1)
+        if coef[n + 1].any():
+            acc += coef[n + 1] * p
+    return acc @ (mu * sg.integral(eta, 1.0)[:, None])
+
+
+def mixture_gamma(axis, sharpness, amplitude, axes, eta: float):
+    """``Γ_f(x, eta) = ∫ f(w) G(w; x, eta, 1) dw`` of the mixture at ``axes (M, 3)``: ``(M, 3)``,
+    exact (Iwasaki 2013, eq. (8)-(9), :func:`sgbake.sg.inner_product`)."""
+    axes = np.asarray(axes, np.float64)
+    ip = sg.inner_product(axes[:, None, :], np.full((1, 1), float(eta)), 1.0,
+                          np.asarray(axis, np.float64)[None], np.asarray(sharpness, np.float64)[None], 1.0)
+    return ip @ np.asarray(amplitude, np.float64)
+
+
 def fit_errors(latlong, fit, *, gamma_sharpness=GAMMA_SHARPNESS, reference=None) -> dict:
     """All errors of a fit (module doc). ``reference`` (from :func:`reference_figures`) saves
     recomputing the map's convolutions when several fits of one map are scored.
@@ -141,14 +184,18 @@ def fit_errors(latlong, fit, *, gamma_sharpness=GAMMA_SHARPNESS, reference=None)
     wgt = _grid_weight()
     diff = values - img
     e_diff = irradiance_map(diff)
-    out["irradiance"] = _rel(ref["irradiance"] + e_diff, ref["irradiance"], wgt)
-    normals = sphere.latlong_directions(REPORT_GRID, REPORT_GRID // 2).reshape(-1, 1, 3)
+    out["irradiance_texels"] = _rel(ref["irradiance"] + e_diff, ref["irradiance"], wgt)
+    normals = sphere.latlong_directions(REPORT_GRID, REPORT_GRID // 2).reshape(-1, 3)
+    shape = ref["irradiance"].shape
+    e_fit = mixture_irradiance(fit.axis, fit.sharpness, fit.amplitude, normals).reshape(shape)
+    out["irradiance"] = _rel(e_fit, ref["irradiance"], wgt)
     e_rt = sg.irradiance_tokuyoshi(fit.axis[None], fit.sharpness[None], fit.amplitude[None],
-                                   normals).sum(axis=1).reshape(ref["irradiance"].shape)
+                                   normals[:, None]).sum(axis=1).reshape(shape)
     out["irradiance_runtime"] = _rel(e_rt, ref["irradiance"], wgt)
     out["gamma"] = {}
     for eta, g_ref in zip(ref["gamma_sharpness"], ref["gamma"]):
-        out["gamma"][f"{eta:g}"] = _rel(g_ref + gamma_map(diff, eta), g_ref, wgt)
+        g_fit = mixture_gamma(fit.axis, fit.sharpness, fit.amplitude, normals, eta).reshape(shape)
+        out["gamma"][f"{eta:g}"] = _rel(g_fit, g_ref, wgt)
     return out
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from sgbake import sphere, testing
+from sgbake import sg, sphere, testing
 from sgbake.errors import UsageError
 from sgbake.lighting import _kernels, metrics
 from sgbake.lighting.fit import fit_mixture, uniform_samples
@@ -95,16 +95,50 @@ def test_irradiance_reference_matches_quadrature():
 
 def test_error_report_of_an_exact_fit_is_small():
     axis = sphere.normalize([0.3, 0.5, -0.8])
-    img = sg_map(64, [axis], [6.0], [[1.0, 2.0, 3.0]])
+    img = sg_map(256, [axis], [6.0], [[1.0, 2.0, 3.0]])
     from sgbake.lighting.fit import FitResult
     exact = FitResult(axis[None], np.array([6.0]), np.array([[1.0, 2.0, 3.0]]))
     errs = metrics.fit_errors(img, exact)
-    # the map is the mixture sampled at its texels (float32 storage): every figure is rounding
-    assert errs["radiance"] < 1e-6 and errs["irradiance"] < 1e-6
-    assert all(v < 1e-6 for v in errs["gamma"].values())
+    # the map is the mixture sampled at its texels (float32 storage): the texel figures are rounding
+    assert errs["radiance"] < 1e-6 and errs["irradiance_texels"] < 1e-6
+    # the mixture's own irradiance and Γ are exact, the map's are the midpoint rule on 256 x 128
+    # texels of a lobe 0.4 rad wide (measured 2.0e-5; Γ at sharpness 1000, a lobe of 2.4 texels,
+    # 1.2e-4): a figure that measured the quadrature and not the fit would be 10x larger
+    assert errs["irradiance"] < 1e-4
+    assert all(v < 1e-3 for v in errs["gamma"].values()), errs["gamma"]
     # the runtime irradiance adds Tokuyoshi 2024's fit error (<= 0.0013 of the lobe energy)
-    # and the map's texel quadrature: under 1 %
     assert errs["irradiance_runtime"] < 0.01
+
+
+def test_mixture_irradiance_matches_quadrature_and_the_energy_of_a_point_light():
+    """The report's irradiance of a mixture (Funk-Hecke series, degree 128) against brute-force
+    quadrature for broad lobes, and against ``energy * max(0, n.xi)`` for a lobe far narrower than
+    any texel (a sun of sharpness 1e5, 0.2 degrees), where a texel-sampled figure fails."""
+    rng = np.random.default_rng(3)
+    axes = sphere.normalize(rng.normal(size=(4, 3)))
+    eta = np.array([0.01, 1.0, 10.0, 100.0])
+    mu = rng.random((4, 3)) + 0.1
+    normals = sphere.normalize(rng.normal(size=(40, 3)))
+    got = metrics.mixture_irradiance(axes, eta, mu, normals)
+    w = 1024
+    dirs = sphere.latlong_directions(w, w // 2).reshape(-1, 3)
+    om = np.broadcast_to(sphere.latlong_solid_angles(w, w // 2), (w // 2, w)).reshape(-1)
+    f = np.exp(eta[None] * (dirs @ axes.T - 1.0)) @ mu
+    ref = (np.maximum(normals @ dirs.T, 0.0) * om[None]) @ f
+    # midpoint rule of a 1024 x 512 map on lobes >= 0.1 rad wide, and the degree-128 truncation
+    # of the clamped cosine (3e-4 of the figure): measured 5e-7 relative
+    np.testing.assert_allclose(got, ref, rtol=2e-3, atol=2e-3 * np.abs(ref).max())
+    sun = sphere.normalize(np.array([[0.2, 0.7, -0.4]]))
+    e_sun = metrics.mixture_irradiance(sun, np.array([1e5]), np.array([[65000.0, 60000.0, 50000.0]]), normals)
+    energy = sg.integral(1e5, 1.0) * np.array([65000.0, 60000.0, 50000.0])
+    expect = np.maximum(normals @ sun[0], 0.0)[:, None] * energy[None]
+    # a lobe of width 3e-3 rad against a point: the cosine varies by 3e-3 across it, and the
+    # degree-128 truncation smooths the terminator (normals within ~1/128 rad of it)
+    far = np.abs(normals @ sun[0]) > 0.05
+    np.testing.assert_allclose(e_sun[far], expect[far], rtol=5e-3, atol=5e-3 * energy.max())
+    # behind the terminator the truncated series rings (measured -5e-4 of the energy; the map's
+    # reference carries the same truncation, so the figure compares like with like)
+    assert np.all(np.isfinite(e_sun)) and np.all(e_sun >= -1e-3 * energy.max())
 
 
 @settings(max_examples=10, deadline=None)
@@ -152,3 +186,23 @@ def test_amplitude_resolve_recovers_amplitudes_and_estimates_irradiance():
     est = np.sqrt(le)
     assert abs(est - report["irradiance"]) < 0.2 * report["irradiance"], (est, report["irradiance"])
     assert abs(np.sqrt(lr) - report["radiance"]) < 0.05 * report["radiance"]
+
+
+def test_a_moon_and_a_sky_both_get_lobes(shared_data):
+    """moonless_golf: a moon of two texels holds 90 % of the map's squared radiance, the dim sky
+    all of its irradiance. The greedy start alone spent its lobes on the moon and lost to the
+    fixed layout, which has none there (radiance error 0.66, as bad as the baseline's 1.0); the
+    hybrid start keeps both."""
+    from sgbake.lighting.environment import load_environment, resample_latlong
+    from sgbake.lighting.fit import adaptive_samples
+
+    path = shared_data / "envmaps" / "moonless_golf_1k.hdr"
+    if not path.exists():
+        pytest.skip("moonless_golf_1k.hdr is not in the shared data")
+    img = resample_latlong(load_environment(path)[0], 512)
+    fit = fit_mixture(img, lobes=32)
+    errs = metrics.fit_errors(img, fit, gamma_sharpness=())
+    base = metrics.radiance_error(img, metrics.fixed_layout_fit(adaptive_samples(img, 128, dilate=True), 32))
+    # measured at 512 x 256: radiance 0.139 against the baseline's 0.999, irradiance 0.94 %
+    assert errs["radiance"] < 0.5 * base, (errs["radiance"], base)
+    assert errs["irradiance"] < 0.03, errs["irradiance"]
