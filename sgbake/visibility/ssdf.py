@@ -111,16 +111,19 @@ def containing_texel(directions, resolution: int) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True)
-def _min_chord2(qx, qy, qz, cx, cy, cz, count):
-    """Smallest squared chord from ``q`` to the first ``count`` candidates (a tight scan)."""
-    best = np.float32(4.0)  # squared chord of antipodal points
-    for k in range(count):
-        dx = qx - cx[k]
-        dy = qy - cy[k]
-        dz = qz - cz[k]
-        c2 = dx * dx + dy * dy + dz * dz
-        best = min(best, c2)
-    return best
+def _min_chord2_many(px, py, pz, count, cx, cy, cz, ncand, best):
+    """``best[i]`` = smallest squared chord from ``p_i`` (``i < count``) to the first ``ncand``
+    candidates, float32. Candidates outer, points inner: the inner loop runs over contiguous
+    arrays and vectorises (the minimum is exact, so the order does not change the result)."""
+    for i in range(count):
+        best[i] = np.float32(4.0)  # squared chord of antipodal points
+    for k in range(ncand):
+        ax, ay, az = cx[k], cy[k], cz[k]
+        for i in range(count):
+            dx = px[i] - ax
+            dy = py[i] - ay
+            dz = pz[i] - az
+            best[i] = min(best[i], dx * dx + dy * dy + dz * dz)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -128,10 +131,13 @@ def _ssdf_kernel(hit, normals, has_normal, dirs, nbr, qdirs, qcell, half_pitch, 
     """Numba kernel of :func:`ssdf_from_hits`; ``out`` is ``(S, Q)`` float32.
 
     Per sample: classify texels (G: hit above the horizon; V: visible), keep those of each class
-    that touch another class (the only candidates for a nearest centre), then take exact minimum
-    angles ``2 asin(|a - b| / 2)`` (the half-chord form keeps precision at small angles). The
-    minimum runs over float32 squared chords: their rounding (about 1e-7 relative) moves an angle
-    by less than 1e-6 rad, far below the 8/16-bit quantization step.
+    that touch another class (the only candidates for a nearest centre), split the queries into
+    visible ones (nearest G candidate) and the others (nearest V candidate), and take exact
+    minimum angles ``2 asin(|a - b| / 2)`` (the half-chord form keeps precision at small angles).
+    The minimum runs over float32 squared chords: their rounding (about 1e-7 relative) moves an
+    angle by less than 1e-6 rad, far below the 8/16-bit quantization step. Grouping the queries
+    first lets the chord scan vectorise: 65 -> 33 us per sample (bunny res2, R = 32, Rs = 16, one
+    thread), with the same output bit for bit.
     """
     n_samples = hit.shape[0]
     n_texels = dirs.shape[0]
@@ -143,6 +149,18 @@ def _ssdf_kernel(hit, normals, has_normal, dirs, nbr, qdirs, qcell, half_pitch, 
     vx = np.empty(n_texels, np.float32)
     vy = np.empty(n_texels, np.float32)
     vz = np.empty(n_texels, np.float32)
+    hq = np.empty(n_query)
+    # queries split into visible (a) and not (b): coordinates, query index, nearest chord
+    pax = np.empty(n_query, np.float32)
+    pay = np.empty(n_query, np.float32)
+    paz = np.empty(n_query, np.float32)
+    pbx = np.empty(n_query, np.float32)
+    pby = np.empty(n_query, np.float32)
+    pbz = np.empty(n_query, np.float32)
+    ia = np.empty(n_query, np.int64)
+    ib = np.empty(n_query, np.int64)
+    best_a = np.empty(n_query, np.float32)
+    best_b = np.empty(n_query, np.float32)
     for s in range(n_samples):
         nx, ny, nz = normals[s, 0], normals[s, 1], normals[s, 2]
         for t in range(n_texels):
@@ -174,32 +192,45 @@ def _ssdf_kernel(hit, normals, has_normal, dirs, nbr, qdirs, qcell, half_pitch, 
                         vz[nv] = dirs[t, 2]
                         nv += 1
                     break
+        na = 0
+        nb = 0
         for q in range(n_query):
             qx, qy, qz = qdirs[q, 0], qdirs[q, 1], qdirs[q, 2]
             if has_normal:
-                hq = nx * qx + ny * qy + nz * qz
-                hq = np.arcsin(min(1.0, max(-1.0, hq)))
+                h = nx * qx + ny * qy + nz * qz
+                h = np.arcsin(min(1.0, max(-1.0, h)))
             else:
-                hq = np.inf
-            visible = hq > 0.0 and not hit[s, qcell[q]]
-            fx, fy, fz = np.float32(qx), np.float32(qy), np.float32(qz)
-            if visible:
-                if ng > 0:
-                    best = _min_chord2(fx, fy, fz, gx, gy, gz, ng)
-                    dg = max(2.0 * np.arcsin(min(1.0, 0.5 * np.sqrt(np.float64(best)))) - half_pitch, 0.0)
-                else:
-                    dg = np.inf
-                d = min(hq, dg)
+                h = np.inf
+            hq[q] = h
+            if h > 0.0 and not hit[s, qcell[q]]:
+                pax[na], pay[na], paz[na] = qx, qy, qz
+                ia[na] = q
+                na += 1
             else:
-                if nv > 0:
-                    best = _min_chord2(fx, fy, fz, vx, vy, vz, nv)
-                    dv = max(2.0 * np.arcsin(min(1.0, 0.5 * np.sqrt(np.float64(best)))) - half_pitch, 0.0)
-                else:
-                    dv = np.inf
-                if hq > 0.0:
-                    d = -dv
-                else:
-                    d = -max(-hq, dv)
+                pbx[nb], pby[nb], pbz[nb] = qx, qy, qz
+                ib[nb] = q
+                nb += 1
+        _min_chord2_many(pax, pay, paz, na, gx, gy, gz, ng, best_a)
+        _min_chord2_many(pbx, pby, pbz, nb, vx, vy, vz, nv, best_b)
+        for i in range(na):  # visible: distance to the nearest geometry or the horizon
+            q = ia[i]
+            if ng > 0:
+                dg = max(2.0 * np.arcsin(min(1.0, 0.5 * np.sqrt(np.float64(best_a[i])))) - half_pitch, 0.0)
+            else:
+                dg = np.inf
+            d = min(hq[q], dg)
+            out[s, q] = min(max(d, -max_distance), max_distance)
+        for i in range(nb):  # occluded: minus the distance to the nearest visible direction
+            q = ib[i]
+            if nv > 0:
+                dv = max(2.0 * np.arcsin(min(1.0, 0.5 * np.sqrt(np.float64(best_b[i])))) - half_pitch, 0.0)
+            else:
+                dv = np.inf
+            h = hq[q]
+            if h > 0.0:
+                d = -dv
+            else:
+                d = -max(-h, dv)
             out[s, q] = min(max(d, -max_distance), max_distance)
 
 
