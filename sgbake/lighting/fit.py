@@ -38,7 +38,7 @@ for the API):
 3. the amplitudes re-solved (:func:`resolve_amplitudes`, non-negative least squares per channel,
    axes and sharpness fixed) on radiance plus ``w`` times the irradiance at 32 x 16 normals, for
    ``w`` in :data:`RESOLVE_WEIGHTS`; the smallest ``w`` whose irradiance error on the samples is
-   under 1 % is kept (else the lowest irradiance error within 2 x the best radiance error).
+   under 1 % is kept (else the lowest irradiance error within 2 x the best radiance error + 0.05).
    The radiance loss is dominated by a sun's few texels, irradiance is a low-pass quantity that
    the optimiser trades away; irradiance is linear in the amplitudes, so this costs a few
    ``K x K`` solves. Measured at 1024x512, K = 32 (full table in docs/lighting.md):
@@ -523,12 +523,17 @@ def resolve_amplitudes(samples: SampleSet, axis, eta, mu, weights):
 RESOLVE_WEIGHTS = (0.0, 1.0, 3.0, 10.0, 30.0, 100.0)
 RESOLVE_IRRADIANCE = 0.01
 RESOLVE_RADIANCE_SLACK = 2.0
+#: ... plus this much radiance error (relative L2): with a tiny best radiance error the slack
+#: alone allows no trade at all (measured on rooitou_park at 128x64, K = 32: radiance 0.010 with
+#: irradiance 28 % was kept, weight 0).
+RESOLVE_RADIANCE_MARGIN = 0.05
 
 
 def _pick_amplitudes(samples: SampleSet, axis, eta, mu):
     """The final re-solve: of the :data:`RESOLVE_WEIGHTS`, the smallest whose irradiance error on
     the samples is under :data:`RESOLVE_IRRADIANCE`; when none is, the one with the lowest
-    irradiance error among those within ``RESOLVE_RADIANCE_SLACK`` x the best radiance error. Returns
+    irradiance error among those whose radiance error is within ``RESOLVE_RADIANCE_SLACK`` x the
+    best one plus :data:`RESOLVE_RADIANCE_MARGIN`. Returns
     ``(axis, eta, mu, radiance_loss, irradiance_loss, weight)``."""
     cands = resolve_amplitudes(samples, axis, eta, mu, RESOLVE_WEIGHTS)
     pick = None
@@ -538,7 +543,8 @@ def _pick_amplitudes(samples: SampleSet, axis, eta, mu):
             break
     if pick is None:
         best_r = min(c[1] for c in cands)
-        ok = [(c[2], i) for i, c in enumerate(cands) if c[1] <= RESOLVE_RADIANCE_SLACK ** 2 * best_r]
+        allowed = (RESOLVE_RADIANCE_SLACK * np.sqrt(best_r) + RESOLVE_RADIANCE_MARGIN) ** 2
+        ok = [(c[2], i) for i, c in enumerate(cands) if c[1] <= allowed]
         i = min(ok)[1]
         pick = (*cands[i], RESOLVE_WEIGHTS[i])
     m, lr, le, w = pick
