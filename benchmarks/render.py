@@ -13,7 +13,8 @@ the split-sum shader below. Rows follow the harness's contract (``setting``, ``t
 
 Scenes: ``analytic`` (an environment made of known SG lobes, so the lighting fit is exact and only
 the shading approximations show) and, in ``full`` mode, maps from ``../shared/data/envmaps``
-(lobes fitted by ``sgbake.lighting.fit.fit_mixture``, 32 lobes, so the fit error is included).
+(every map there, resampled to 128x64; lobes fitted by ``sgbake.lighting.fit.fit_mixture``, 32
+lobes, so the fit error is included).
 
 Frame time: ``shade.glsl`` and a split-sum prefiltered-IBL baseline (Karis 2013, "Real shading in
 Unreal Engine 4", with the analytic environment-BRDF fit of Karis 2014, "Physically based shading on
@@ -94,10 +95,7 @@ def _shared_scenes():
     from sgbake.render.inputs import Lighting, prefiltered_from_latlong
 
     root = Path(__file__).resolve().parents[2] / "shared" / "data" / "envmaps"
-    for name in ("studio_small_03_1k.hdr", "venice_sunset_1k.hdr", "rooitou_park_1k.hdr"):
-        path = root / name
-        if not path.exists():
-            continue
+    for path in sorted(root.glob("*.hdr")):   # every shared map (issue #7: at least three)
         env, _ = load_environment(path)
         px = np.asarray(resample_latlong(np.asarray(env, np.float64), 128), np.float64)
         fit = fit_mixture(px, lobes=32)
