@@ -7,7 +7,8 @@ against its noise-free texel quadrature on the reference's own primary hits
 (``sgbake.render.budget``; exact for the unoccluded sphere), ``metrics`` against the Monte Carlo
 reference (``--spp`` samples, Latin hypercube stratified, MIS) with its two-seed noise and the
 noise-corrected ``sqrt(max(0, rmse^2 - noise^2))``; with the seed's cosine SG, with Tokuyoshi 2024's
-irradiance, with J = 4 lobes (``--full``) and, as a row with ``"baseline": "split-sum IBL shader"``,
+irradiance, with J = 4 lobes (``--full``), in ``--full`` also the bundled examples end to end through
+the CLI (:func:`_example_rows`) and, as a row with ``"baseline": "split-sum IBL shader"``,
 the split-sum shader below. Rows follow the harness's contract (``setting``, ``time_s``, ``error``,
 ``error_name``, ``baseline``, ``group``, ``metrics``).
 
@@ -180,6 +181,8 @@ def run(mode: str = "quick") -> dict:
                                 "rel_rmse_vs_mc_noise_corrected": float(np.sqrt(max(0.0, err_mc ** 2 - noise ** 2)))},
                 })
     rows += _occluded_rows(scenes[0][1], scenes[0][2], size, spp, renderers)
+    if mode == "full":
+        rows += _example_rows(spp)
     # frame time, same run, same loop
     frame = 128 if mode == "quick" else 512
     big = uv_sphere(rings=64, segments=128)
@@ -216,6 +219,83 @@ def run(mode: str = "quick") -> dict:
                       "noise; exact for the unoccluded sphere; sgbake/render/budget.py); metrics give the "
                       "same against the Monte Carlo reference, its two-seed noise and the noise-corrected "
                       "sqrt(max(0, rmse^2 - noise^2))."]}
+
+
+#: Materials the issue's thresholds apply to: glossy means GGX roughness 0.2 to 0.5.
+_GLOSSY = (0.2, 0.5)
+
+
+def _example_rows(spp: int, size=(128, 96), detail: float = 0.5):
+    """The bundled examples (``sgbake example``), end to end as a user runs them: ``sgbake bake``,
+    then ``sgbake render`` (GL preview) against ``sgbake render --reference`` at two seeds, all
+    through the CLI. Errors per material class (pixels whose primary hit at the pixel centre, and
+    at its 8 neighbours, is one material of the class: edges, where the two renderers' pixel
+    footprints differ, are left out), noise-corrected ``sqrt(max(0, rmse^2 - noise^2))``."""
+    import subprocess
+    import tempfile
+
+    from sgbake.io.images import read_image
+    from sgbake.render.reference import Materials, TriangleScene, intersect, material_from_preview_surface
+    from sgbake.render.scene_input import load_inputs
+
+    exe = str(Path(sys.executable).with_name("sgbake"))
+    w, h = size
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in ("spheres", "studio", "diffuse"):
+            d = Path(tmp) / name
+            t0 = time.perf_counter()
+            subprocess.run([exe, "example", name, "-o", str(d), "--detail", str(detail), "-q"], check=True)
+            subprocess.run([exe, "bake", str(d / "scene.usda"), "-o", str(d / "baked"), "-q"], check=True)
+            bake_s = time.perf_counter() - t0
+            baked = next((d / "baked").glob("*.sgbake.usda"))
+            images = {}
+            seconds = {}
+            for key, extra in (("gl", []), ("ref3", ["--reference", "--spp", str(spp), "--seed", "3"]),
+                               ("ref4", ["--reference", "--spp", str(spp), "--seed", "4"])):
+                t1 = time.perf_counter()
+                subprocess.run([exe, "render", str(baked), "-o", str(d / f"{key}.exr"), "--size", f"{w}x{h}",
+                                "-q", *extra], check=True)
+                seconds[key] = time.perf_counter() - t1
+                images[key] = np.asarray(read_image(d / f"{key}.exr")[0][..., :3], np.float64)
+            inputs = load_inputs(baked)
+            params = [material_from_preview_surface(m) for m in inputs.materials]
+            scene = TriangleScene.from_meshes(inputs.meshes, Materials([p[0] for p in params], [p[1] for p in params],
+                                                                        [p[2] for p in params]))
+            origins, dirs = inputs.camera.rays(w, h)
+            hits = intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
+            mat = np.full(w * h, -1, np.int64)
+            mat[hits.mask] = hits.material
+            mat = mat.reshape(h, w)
+            pad = np.pad(mat, 1, constant_values=-1)
+            interior = np.ones((h, w), bool)
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    interior &= pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] == mat
+            classes = {}
+            for k, (kd, f0, rough) in enumerate(params):
+                if max(f0) <= 0:
+                    classes.setdefault("diffuse", []).append(k)
+                elif _GLOSSY[0] <= rough <= _GLOSSY[1]:
+                    classes.setdefault(f"glossy {_GLOSSY[0]}-{_GLOSSY[1]}", []).append(k)
+                else:
+                    classes.setdefault("other specular", []).append(k)
+            for cls, ids in classes.items():
+                sel = interior & np.isin(mat, ids)
+                if sel.sum() < 20:
+                    continue
+                a, r3, r4 = images["gl"][sel], images["ref3"][sel], images["ref4"][sel]
+                rmse = float(np.sqrt(np.sum((a - r3) ** 2) / np.sum(r3 ** 2)))
+                noise = float(np.sqrt(np.sum((r4 - r3) ** 2) / np.sum(r3 ** 2)) / np.sqrt(2.0))
+                rows.append({"setting": {"scene": f"example {name}", "material": cls, "irradiance": "tokuyoshi",
+                                         "lobes": 3, "pixels": int(sel.sum())},
+                             "baseline": None, "group": f"example {name} {cls}", "time_s": seconds["gl"],
+                             "error": float(np.sqrt(max(0.0, rmse ** 2 - noise ** 2))),
+                             "error_name": "rel. RMSE vs MC reference, noise-corrected",
+                             "metrics": {"rel_rmse_vs_mc_reference": rmse, "reference_noise": noise,
+                                         "bake_seconds": bake_s, "reference_seconds": seconds["ref3"],
+                                         "materials": [inputs.materials[k] for k in ids]}})
+    return rows
 
 
 def _occluded_rows(px, light, size, spp, renderers):
