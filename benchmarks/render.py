@@ -225,8 +225,9 @@ def run(mode: str = "quick") -> dict:
 _GLOSSY = (0.2, 0.5)
 
 
-def _example_rows(spp: int, size=(128, 96), detail: float = 0.5):
-    """The bundled examples (``sgbake example``), end to end as a user runs them: ``sgbake bake``,
+def _example_rows(spp: int, size=(128, 96), detail: float = 1.0):
+    """The bundled examples (``sgbake example``, the documented scenes: ``detail`` 1), end to end as a
+    user runs them: ``sgbake bake``,
     then ``sgbake render`` (GL preview) against ``sgbake render --reference`` at two seeds, all
     through the CLI. Errors per material class (pixels whose primary hit at the pixel centre, and
     at its 8 neighbours, is one material of the class: edges, where the two renderers' pixel
