@@ -126,6 +126,15 @@ def _min_chord2_many(px, py, pz, count, cx, cy, cz, ncand, best):
             best[i] = min(best[i], dx * dx + dy * dy + dz * dz)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _centre_distance(chord2, count, half_pitch):
+    """Angle ``2 asin(|a - b| / 2)`` of the nearest of ``count`` candidate centres, less half a
+    texel pitch (the class boundary lies between centres), at least 0; inf without candidates."""
+    if count == 0:
+        return np.inf
+    return max(2.0 * np.arcsin(min(1.0, 0.5 * np.sqrt(np.float64(chord2)))) - half_pitch, 0.0)
+
+
 @numba.njit(cache=True, nogil=True)
 def _ssdf_kernel(hit, normals, has_normal, dirs, nbr, qdirs, qcell, half_pitch, max_distance, out):
     """Numba kernel of :func:`ssdf_from_hits`; ``out`` is ``(S, Q)`` float32.
@@ -143,24 +152,21 @@ def _ssdf_kernel(hit, normals, has_normal, dirs, nbr, qdirs, qcell, half_pitch, 
     n_texels = dirs.shape[0]
     n_query = qdirs.shape[0]
     cls = np.empty(n_texels, np.int8)  # 0 visible, 1 geometry hit above horizon, 2 below horizon
-    gx = np.empty(n_texels, np.float32)
-    gy = np.empty(n_texels, np.float32)
-    gz = np.empty(n_texels, np.float32)
-    vx = np.empty(n_texels, np.float32)
-    vy = np.empty(n_texels, np.float32)
-    vz = np.empty(n_texels, np.float32)
+    # candidate directions of each class, one row per coordinate (contiguous for the scan)
+    gc = np.empty((3, n_texels), np.float32)
+    vc = np.empty((3, n_texels), np.float32)
+    gx, gy, gz = gc[0], gc[1], gc[2]
+    vx, vy, vz = vc[0], vc[1], vc[2]
     hq = np.empty(n_query)
     # queries split into visible (a) and not (b): coordinates, query index, nearest chord
-    pax = np.empty(n_query, np.float32)
-    pay = np.empty(n_query, np.float32)
-    paz = np.empty(n_query, np.float32)
-    pbx = np.empty(n_query, np.float32)
-    pby = np.empty(n_query, np.float32)
-    pbz = np.empty(n_query, np.float32)
+    pa = np.empty((3, n_query), np.float32)
+    pb = np.empty((3, n_query), np.float32)
+    pax, pay, paz = pa[0], pa[1], pa[2]
+    pbx, pby, pbz = pb[0], pb[1], pb[2]
     ia = np.empty(n_query, np.int64)
     ib = np.empty(n_query, np.int64)
-    best_a = np.empty(n_query, np.float32)
-    best_b = np.empty(n_query, np.float32)
+    best = np.empty((2, n_query), np.float32)
+    best_a, best_b = best[0], best[1]
     for s in range(n_samples):
         nx, ny, nz = normals[s, 0], normals[s, 1], normals[s, 2]
         for t in range(n_texels):
@@ -214,18 +220,11 @@ def _ssdf_kernel(hit, normals, has_normal, dirs, nbr, qdirs, qcell, half_pitch, 
         _min_chord2_many(pbx, pby, pbz, nb, vx, vy, vz, nv, best_b)
         for i in range(na):  # visible: distance to the nearest geometry or the horizon
             q = ia[i]
-            if ng > 0:
-                dg = max(2.0 * np.arcsin(min(1.0, 0.5 * np.sqrt(np.float64(best_a[i])))) - half_pitch, 0.0)
-            else:
-                dg = np.inf
-            d = min(hq[q], dg)
+            d = min(hq[q], _centre_distance(best_a[i], ng, half_pitch))
             out[s, q] = min(max(d, -max_distance), max_distance)
         for i in range(nb):  # occluded: minus the distance to the nearest visible direction
             q = ib[i]
-            if nv > 0:
-                dv = max(2.0 * np.arcsin(min(1.0, 0.5 * np.sqrt(np.float64(best_b[i])))) - half_pitch, 0.0)
-            else:
-                dv = np.inf
+            dv = _centre_distance(best_b[i], nv, half_pitch)
             h = hq[q]
             if h > 0.0:
                 d = -dv
