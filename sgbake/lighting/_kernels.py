@@ -62,7 +62,9 @@ def exp_neg(e):
     (numba's ``np.exp`` is a scalar libm call here: no SVML). ``exp(-e / 64)`` by its Taylor
     series to degree 15 (remainder under ``0.625^16 / 16! = 3e-17``), squared six times.
     Measured relative error against ``math.exp`` on ``[0, 40]``: at most 1.5e-14 (the squarings
-    multiply the rounding error by 64); :mod:`tests.lighting.test_kernels` checks it."""
+    multiply the rounding error by 64); :mod:`tests.lighting.test_kernels` checks it. Horner's
+    steps are written out: a loop over a tuple of the coefficients does not vectorise (measured
+    16 against 1.6 ms for :func:`mixture_evaluate_store` on 16k samples x 32 lobes)."""
     x = e * (1.0 / 64.0)
     p = -1.0 / 1307674368000.0
     p = p * x + 1.0 / 87178291200.0
