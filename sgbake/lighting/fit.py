@@ -122,7 +122,7 @@ class SampleSet:
         # sample, but its nearest texel of the map is in the averaged block next to it, which the
         # samples do not see (measured on moonless_golf: sampled energy 0.001 of the map's); such
         # a lobe is resolved only as an averaged block is. 0.75 texel: past the half diagonal.
-        texel = 4.0 / np.sqrt(self.max_sharpness)
+        texel = np.sqrt(2.0 * np.pi / self.max_sharpness)   # see _resolvable_sharpness
         far = np.max(cos, axis=1) < np.cos(0.75 * texel)
         out[far] = np.minimum(out[far], float(np.min(self.resolves)))
         return out
@@ -132,11 +132,22 @@ class SampleSet:
         return float(np.sum(self.omega[:, None] * self.radiance ** 2))
 
 
-def _resolvable_sharpness(height: int) -> float:
-    """Largest sharpness a map of ``height`` rows resolves: lobe width ``1/sqrt(eta)`` >= a quarter
-    texel (``pi / height``); sharper lobes only fit single texels (a sun smaller than a texel)."""
+def _texel_sharpness(height: int) -> float:
+    """Sharpness of a lobe one texel wide (``1/sqrt(eta) = pi / height``) on a map of ``height`` rows."""
     h = np.pi / height
-    return 16.0 / (h * h)
+    return 1.0 / (h * h)
+
+
+def _resolvable_sharpness(height: int) -> float:
+    """Largest sharpness a map of ``height`` rows resolves: ``2 pi / h^2``, the lobe whose energy
+    ``2 pi mu / eta`` is its peak times an equatorial texel's solid angle ``h^2`` (width
+    ``h / sqrt(2 pi)``, 0.4 texel). A sharper lobe can match a one-texel sun at the texel's centre
+    while carrying a fraction of its energy. Measured against the quarter-texel bound (``16 / h^2``)
+    it replaced, K = 32: a one-texel sun on a 64 x 32 sky, irradiance 50.8 -> 0.76 % (radiance
+    0.008 -> 0.244: the lobe no longer fits the texel centre alone); rooitou_park 128x64 irradiance
+    1.5 -> 0.76 %, moonless_golf 256x128 1.1 -> 0.58 %; at 1024x512 every map within 0.007 in
+    radiance and 0.3 points in irradiance."""
+    return 2.0 * np.pi * _texel_sharpness(height)
 
 
 def uniform_samples(latlong, width: int) -> SampleSet:
@@ -220,10 +231,10 @@ def adaptive_samples(latlong, block_width: int = 128, budget: int = 8192,
     rad = np.concatenate([p.reshape(-1, 3) for p in parts_l])
     max_eta = _resolvable_sharpness(h if n_split else hb)
     # an averaged block's sample is the block mean, a lobe's value at its centre is not: only a
-    # lobe at least a block wide (sharpness <= 1 / block^2, a 16th of the quarter-texel bound)
-    # is seen faithfully. Measured on rooitou_park with the quarter-block bound: a lobe of
-    # sharpness 6640 on an averaged block had 2.5 times its map energy on the samples.
-    resolves = np.full(dirs.shape[0], _resolvable_sharpness(hb) / 16.0)
+    # lobe at least a block wide (sharpness <= 1 / block^2) is seen faithfully. Measured on
+    # rooitou_park with the quarter-block bound: a lobe of sharpness 6640 on an averaged block had
+    # 2.5 times its map energy on the samples.
+    resolves = np.full(dirs.shape[0], _texel_sharpness(hb))
     resolves[parts_d[0].reshape(-1, 3).shape[0]:] = _resolvable_sharpness(h)
     return SampleSet(np.ascontiguousarray(dirs), np.ascontiguousarray(omega),
                      np.ascontiguousarray(rad), max_eta, resolves)
@@ -487,7 +498,8 @@ def resolve_amplitudes(samples: SampleSet, axis, eta, mu, weights):
     # (Iwasaki 2013, eq. (7)). Measured at K = 32 (runtime irradiance error against the map's):
     # rooitou_park 128x64 16.7 -> 0.97 %, moonless_golf 256x128 9.7 -> 1.8 %; at 1024x512 every
     # map within 1e-4 of the texel-sum version (the sums of resolved lobes are their energies).
-    broad = samples.max_sharpness / 16.0 if samples.resolves is None else float(np.min(samples.resolves))
+    # (one texel wide: see _resolvable_sharpness)
+    broad = samples.max_sharpness / (2.0 * np.pi) if samples.resolves is None else float(np.min(samples.resolves))
     on_samples = np.sum(om[:, None] * g, axis=0)
     sharp = (eta > broad) & (on_samples > 0)
     scale = np.ones(k)

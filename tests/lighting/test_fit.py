@@ -206,3 +206,19 @@ def test_a_moon_and_a_sky_both_get_lobes(shared_data):
     # measured at 512 x 256: radiance 0.139 against the baseline's 0.999, irradiance 0.94 %
     assert errs["radiance"] < 0.5 * base, (errs["radiance"], base)
     assert errs["irradiance"] < 0.03, errs["irradiance"]
+
+
+def test_a_sun_of_one_texel_keeps_its_energy():
+    """A sun of one texel on a 64 x 32 sky (1e4 times the sky's radiance): a lobe sharper than the
+    texel could match the texel's centre while carrying a fraction of its energy (measured with the
+    earlier quarter-texel sharpness bound: radiance 0.008 but irradiance 50.8 %). The exact
+    irradiance of the fitted mixture against the map's: measured 0.67 %."""
+    img = sg_map(64, [[0.0, 1.0, 0.0], sphere.normalize([0.6, -0.2, 0.7])], [1.5, 3.0],
+                 [[0.3, 0.4, 0.6], [0.1, 0.1, 0.08]]).astype(np.float64)
+    img[9, 40] += 1e4
+    fit = fit_mixture(img, lobes=8)
+    errs = metrics.fit_errors(img, fit, gamma_sharpness=())
+    assert errs["irradiance"] < 0.03, errs
+    # the lobe on the sun spreads over about one texel: its centre value is not the texel's, so the
+    # radiance error is that texel's (measured 0.245), bounded well below "no sun at all" (1.0)
+    assert errs["radiance"] < 0.4, errs
