@@ -382,7 +382,7 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
             sens += (2.0 * blur_weight / norm_b) * samples.omega[:, None] * (blur.T @ br)[cell]
         best["n"] += 1
         if best["n"] == 1:
-            best["start"] = (rad, x.copy(), loss)
+            best["start"] = (rad, x.copy())
         if loss < best["loss"]:
             best["loss"], best["x"], best["radiance"] = loss, x.copy(), rad
         if grad.size:
@@ -424,7 +424,7 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
     if "start" in best and rad > best["start"][0]:
         # the blur term bought its low frequencies with more radiance error than the start had:
         # keep the start (a guard; measured on venice_sunset with a blur weight of 30)
-        rad, x, _ = best["start"]
+        rad, x = best["start"]
         total = np.inf
     ax, et, am, _, _ = _unpack(x, k)
     optimise.last_total = float(total)
@@ -495,10 +495,10 @@ def resolve_amplitudes(samples: SampleSet, axis, eta, mu, weights):
     # A lobe narrower than the coarsest samples around it (a sun, a lamp) has a texel sum that is
     # not its energy: at a texel centre it is sampled at its peak, beside one it is missed. The
     # runtime integrates the lobe exactly, so its irradiance here takes the lobe's exact energy
-    # (Iwasaki 2013, eq. (7)). Measured at K = 32 (runtime irradiance error against the map's):
-    # rooitou_park 128x64 16.7 -> 0.97 %, moonless_golf 256x128 9.7 -> 1.8 %; at 1024x512 every
-    # map within 1e-4 of the texel-sum version (the sums of resolved lobes are their energies).
-    # (one texel wide: see _resolvable_sharpness)
+    # (Iwasaki 2013, eq. (7)). Measured at K = 32 with this change alone (runtime irradiance error
+    # against the map's): rooitou_park 128x64 16.7 -> 0.97 %, moonless_golf 256x128 9.7 -> 1.8 %;
+    # at 1024x512 every map within 1e-4 of the texel-sum version (the sums of resolved lobes are
+    # their energies). "Narrower" is sharper than one texel (see _resolvable_sharpness).
     broad = samples.max_sharpness / (2.0 * np.pi) if samples.resolves is None else float(np.min(samples.resolves))
     on_samples = np.sum(om[:, None] * g, axis=0)
     sharp = (eta > broad) & (on_samples > 0)
