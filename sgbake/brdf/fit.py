@@ -223,6 +223,19 @@ def _lobe_energy(eta, logmu, eg):
 
 
 @numba.njit(cache=True, fastmath=False)
+def _lobes_at(ax, az, eta, logmu, x, z, g, c1):
+    """``Σ_j G_j`` at the in-plane direction ``(x, ., z)``, writing each lobe's value ``g[j]`` and
+    its exponent's factor ``c1[j] = a_j.w - 1`` for the gradient."""
+    total = 0.0
+    for j in range(ax.shape[0]):
+        c = ax[j] * x + az[j] * z - 1.0
+        c1[j] = c
+        g[j] = math.exp(logmu[j] + eta[j] * c)
+        total += g[j]
+    return total
+
+
+@numba.njit(cache=True, fastmath=False)
 def _loss_grad(params, theta_o, wi, weight, eweight, target, scale, energy_weight, target_energy, grad):
     """Loss and gradient in ``params = [delta, log eta, log mu] * J``.
 
@@ -246,12 +259,7 @@ def _loss_grad(params, theta_o, wi, weight, eweight, target, scale, energy_weigh
     loss = 0.0
     for k in range(k_count):
         x, z = wi[k, 0], wi[k, 2]
-        total = 0.0
-        for j in range(nlobes):
-            c = ax[j] * x + az[j] * z - 1.0
-            c1[j] = c
-            g[j] = math.exp(logmu[j] + eta[j] * c)
-            total += g[j]
+        total = _lobes_at(ax, az, eta, logmu, x, z, g, c1)
         res = total - target[k]
         wr = weight[k] * res
         loss += wr * res
@@ -292,12 +300,7 @@ def _loss_grad_worst(params, theta_o, wi, weight, target, scale, energy_weight, 
     ssum = 0.0
     for k in range(wi.shape[0]):
         x, z = wi[k, 0], wi[k, 2]
-        total = 0.0
-        for j in range(nlobes):
-            c = ax[j] * x + az[j] * z - 1.0
-            c1[j] = c
-            g[j] = math.exp(logmu[j] + eta[j] * c)
-            total += g[j]
+        total = _lobes_at(ax, az, eta, logmu, x, z, g, c1)
         res = total - target[k]
         wr = weight[k] * res
         loss += wr * res
