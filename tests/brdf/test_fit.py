@@ -93,16 +93,23 @@ def test_fit_is_finite_and_bounded(cos_o, rough, model, lobes, variant):
         assert energy <= 1.2 * albedo + 1e-12
 
 
-@pytest.mark.parametrize("cos_o, rough", [(0.6, 0.3), (1.0, 0.8), (0.2, 0.1)])
-def test_worst_case_gradient_matches_finite_differences(cos_o, rough):
-    # The fused loss with the worst-case term (pointwise residuals and exact SG responses to the
-    # test lights) against central differences; 1e-5 relative as above.
+def _worst_case_setup(cos_o, rough):
+    """The GGX slice's nodes and targets and its :class:`fit.WorstCase`, as ``fit_slice`` builds
+    them: ``(theta, wi, w, target, r, wc)`` with ``r`` the mirror direction ``(1, 3)``."""
     theta, alpha = math.acos(cos_o), rough ** 2
     wi, w = fit.slice_nodes(cos_o, alpha)
     target = sum(fit.slice_targets("ggx", cos_o, rough, wi, "cosine-weighted"))
     r = np.array([[-math.sin(theta), 0.0, cos_o]])
     wc = fit.WorstCase(theta, cos_o, alpha, wi, w, target,
                        float(sum(fit.slice_targets("ggx", cos_o, rough, r, "cosine-weighted"))[0]))
+    return theta, wi, w, target, r, wc
+
+
+@pytest.mark.parametrize("cos_o, rough", [(0.6, 0.3), (1.0, 0.8), (0.2, 0.1)])
+def test_worst_case_gradient_matches_finite_differences(cos_o, rough):
+    # The fused loss with the worst-case term (pointwise residuals and exact SG responses to the
+    # test lights) against central differences; 1e-5 relative as above.
+    theta, wi, w, target, r, wc = _worst_case_setup(cos_o, rough)
     p = fit.fit_slice("ggx", cos_o, rough, 2).shape_params + np.array([0.01, 0.1, -0.1, -0.02, 0.2, 0.1])
     scale, et = float(np.sum(w * target ** 2)), float(np.sum(w * target))
 
@@ -129,12 +136,7 @@ def test_worst_case_light_targets_match_independent_quadrature():
     from sgbake.brdf import accuracy as acc
 
     for cos_o, rough in [(1.0, 0.6), (0.5, 0.3)]:
-        theta, alpha = math.acos(cos_o), rough ** 2
-        wi, w = fit.slice_nodes(cos_o, alpha)
-        target = sum(fit.slice_targets("ggx", cos_o, rough, wi, "cosine-weighted"))
-        r = np.array([[-math.sin(theta), 0.0, cos_o]])
-        wc = fit.WorstCase(theta, cos_o, alpha, wi, w, target,
-                           float(sum(fit.slice_targets("ggx", cos_o, rough, r, "cosine-weighted"))[0]))
+        theta, wi, w, target, r, wc = _worst_case_setup(cos_o, rough)
         ref = acc.exact_sg_response("ggx", cos_o, rough, r[0], 1.0)
         for d in range(0, 26, 5):
             exact = acc.exact_sg_response("ggx", cos_o, rough, wc.dirs[d], wc.light_eta[d])
