@@ -2,34 +2,63 @@
 // Bindings: the SgbakeLighting uniform block, sgPrefilteredMap (both from sgbake/lighting.glsl), sgBrdfLut, sgBrdfLutInfo (see
 // shade.glsl and docs/runtime.md), plus the material inputs and the eye position below.
 // Output: linear radiance in rgb (tone map it in your post-process), coverage 1 in alpha.
-// option: SGBAKE_EXAMPLE_SSDF_VERTEX — visibility from a vertex-domain SSDF asset
-// (sgbake/visibility.glsl): uniforms sgSsdfAtlas (the atlas, R32F radians or UNORM codes),
-// sgSsdfTiles (x tile size, y gutter, z stored resolution, w tiles per row), sgSsdfDequantize
-// (d = value * x + y) and sgSsdfEnabled (0 for a mesh that nothing occludes: no asset); broad
-// lobes read SGBAKE_SSDF_TAPS taps each (define it lower before the include to trade accuracy
-// for fetches).
+// options: SGBAKE_EXAMPLE_SSDF_VERTEX, SGBAKE_EXAMPLE_SSDF_TEXEL, SGBAKE_EXAMPLE_SSDF_VOLUME —
+// visibility from an `sgbake ssdf` asset of that domain (sgbake/visibility.glsl); define any of
+// them (the vertex shader's attributes of the first two are in sgbake_example.vert). Uniforms:
+// sgSsdfAtlas (the atlas, R32F radians or UNORM codes), sgSsdfTiles (x tile size, y gutter,
+// z stored resolution, w tiles per row), sgSsdfDequantize (d = value * x + y) and sgSsdfEnabled,
+// the domain of this draw's asset: 0 none (a mesh that nothing occludes), 1 vertex, 2 texel,
+// 3 volume; texel: sgSsdfLightmapSize (the asset's sgbake:lightmapSize); volume: sgSsdfVolumeDims,
+// sgSsdfVolumeLower, sgSsdfVolumeUpper (sgbake:volumeDims and the two corners of
+// sgbake:volumeBox). Broad lobes read SGBAKE_SSDF_TAPS taps each (define it lower before the
+// include to trade accuracy for fetches).
 
-#ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
-float sgExampleVisibility(vec3 axis, float sharpness, vec3 normal);
-#define SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal) sgExampleVisibility(axis, sharpness, normal)
+#if defined(SGBAKE_EXAMPLE_SSDF_VERTEX) || defined(SGBAKE_EXAMPLE_SSDF_TEXEL) || defined(SGBAKE_EXAMPLE_SSDF_VOLUME)
+#define SGBAKE_EXAMPLE_SSDF 1
+float sgExampleVisibility(vec3 axis, float sharpness, vec3 position, vec3 normal);
+#define SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal) sgExampleVisibility(axis, sharpness, position, normal)
 #endif
 
 #include "sgbake/shade.glsl"
 
-#ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
+#ifdef SGBAKE_EXAMPLE_SSDF
 #include "sgbake/visibility.glsl"
 uniform sampler2D sgSsdfAtlas;
 uniform ivec4 sgSsdfTiles;
 uniform vec2 sgSsdfDequantize;
 uniform int sgSsdfEnabled;
+#ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
 flat in ivec3 vSsdfIds;
 in vec3 vBarycentric;
+#endif
+#ifdef SGBAKE_EXAMPLE_SSDF_TEXEL
+uniform ivec2 sgSsdfLightmapSize;
+in vec2 vLightmapUv;
+#endif
+#ifdef SGBAKE_EXAMPLE_SSDF_VOLUME
+uniform ivec3 sgSsdfVolumeDims;
+uniform vec3 sgSsdfVolumeLower;
+uniform vec3 sgSsdfVolumeUpper;
+#endif
 
-float sgExampleVisibility(vec3 axis, float sharpness, vec3 normal) {
-    if (sgSsdfEnabled == 0) return 1.0;
+float sgExampleVisibility(vec3 axis, float sharpness, vec3 position, vec3 normal) {
     SgSsdfLayout tiles = SgSsdfLayout(sgSsdfTiles.x, sgSsdfTiles.y, sgSsdfTiles.z, sgSsdfTiles.w,
                                       sgSsdfDequantize);
-    return sgSsdfVertexVisibleFraction(sgSsdfAtlas, tiles, vSsdfIds, vBarycentric, normal, axis, sharpness);
+#ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
+    if (sgSsdfEnabled == 1)
+        return sgSsdfVertexVisibleFraction(sgSsdfAtlas, tiles, vSsdfIds, vBarycentric, normal, axis, sharpness);
+#endif
+#ifdef SGBAKE_EXAMPLE_SSDF_TEXEL
+    if (sgSsdfEnabled == 2)
+        return sgSsdfTexelVisibleFraction(sgSsdfAtlas, tiles, sgSsdfLightmapSize, vLightmapUv, normal, axis,
+                                          sharpness);
+#endif
+#ifdef SGBAKE_EXAMPLE_SSDF_VOLUME
+    if (sgSsdfEnabled == 3)
+        return sgSsdfVolumeVisibleFraction(sgSsdfAtlas, tiles, sgSsdfVolumeDims, sgSsdfVolumeLower,
+                                           sgSsdfVolumeUpper, position, normal, axis, sharpness);
+#endif
+    return 1.0;
 }
 #endif
 

@@ -6,6 +6,10 @@
 // de-indexed (three vertices per triangle) with two more attributes: sgSsdfIds (location 2), the
 // SSDF sample indices of the triangle's three corners (the same ivec3 on all three), and
 // sgBarycentric (location 3), (1,0,0), (0,1,0), (0,0,1) at the three corners.
+// option: SGBAKE_EXAMPLE_SSDF_TEXEL — texel-domain SSDF visibility: one more attribute,
+// sgLightmapUv (location 4), the vertex's coordinates in the asset's lightmap (its `uvs`, drawn
+// with its `uv_faces`; xatlas may have split vertices along chart seams).
+// (The volume domain needs no attribute: the fragment reads the probe grid at its position.)
 
 layout(location = 0) in vec3 sgPosition;
 layout(location = 1) in vec3 sgNormal;
@@ -14,6 +18,10 @@ layout(location = 2) in ivec3 sgSsdfIds;
 layout(location = 3) in vec3 sgBarycentric;
 flat out ivec3 vSsdfIds;
 out vec3 vBarycentric;
+#endif
+#ifdef SGBAKE_EXAMPLE_SSDF_TEXEL
+layout(location = 4) in vec2 sgLightmapUv;
+out vec2 vLightmapUv;
 #endif
 
 uniform mat4 sgViewProjection;   // clip = sgViewProjection * vec4(world, 1)
@@ -27,6 +35,9 @@ void main() {
 #ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
     vSsdfIds = sgSsdfIds;
     vBarycentric = sgBarycentric;
+#endif
+#ifdef SGBAKE_EXAMPLE_SSDF_TEXEL
+    vLightmapUv = sgLightmapUv;
 #endif
     gl_Position = sgViewProjection * vec4(sgPosition, 1.0);
 }

@@ -41,10 +41,12 @@ def print_plan(stages, echo=click.echo):
 @click.option("--visibility", type=click.Choice(["vertex", "texel", "volume", "none"]), default="vertex",
               show_default=True, help="Where SSDF visibility is sampled.")
 @click.option("--ssdf-resolution", type=int, default=16, show_default=True, help="Ray map side per sample.")
+@click.option("--lightmap-size", type=int, default=None,
+              help="Texel domain: lightmap side of every mesh (default: from each mesh's size).")
 @click.option("--force", is_flag=True, help="Ignore the cache and run every stage.")
 @command_options
 def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, max_error, base_size,
-         brdf_lobes, brdf_resolution, visibility, ssdf_resolution, force):
+         brdf_lobes, brdf_resolution, visibility, ssdf_resolution, lightmap_size, force):
     """Bake SCENE (a USD file with a DomeLight, meshes, UsdPreviewSurface materials) into DIR."""
     from sgbake.scene.bake import bake_scene
     from sgbake.scene.plan import BakeOptions
@@ -55,7 +57,7 @@ def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, ma
         raise UsageError("give -j or --scheduler, not both")
     options = BakeOptions(lobes=lobes, max_error=max_error, base_size=base_size, brdf_lobes=brdf_lobes,
                           brdf_resolution=_pair(brdf_resolution, "--brdf-resolution"), visibility=visibility,
-                          ssdf_resolution=ssdf_resolution, force=force)
+                          ssdf_resolution=ssdf_resolution, lightmap_size=lightmap_size, force=force)
 
     def progress(total):
         return run.progress(total, "stages")

@@ -113,12 +113,17 @@ def _preview(run, inputs, width, height, irradiance, lobes):
             run.info("the layer carries no BRDF LUT; fitting a 16x20 GGX table in memory")
             lut = brdf_lut(resolution=(16, 20))
     with run.stage("visibility"):
-        from sgbake.render.gl import VertexSsdf
+        from sgbake.render.gl import MeshSsdf
         from sgbake.visibility import load
 
-        vis = [None if f is None else VertexSsdf.from_asset(load(f), mesh[0])
-               for f, mesh in zip(inputs.visibility_files or [None] * len(inputs.meshes), inputs.meshes)]
-        run.record(visibility=[f is not None for f in vis])
+        assets = {}  # a probe volume is one file that every mesh names
+        vis = []
+        for f, mesh in zip(inputs.visibility_files or [None] * len(inputs.meshes), inputs.meshes):
+            if f is not None and f not in assets:
+                assets[f] = load(f)
+            vis.append(None if f is None else MeshSsdf.from_asset(assets[f], mesh[0]))
+        run.record(visibility=[f is not None for f in vis],
+                   visibility_domains=[None if f is None else f.domain for f in vis])
     with run.stage("gl"):
         gl = GLRenderer(irradiance, max_lobes=len(light.sharpness))
         try:

@@ -318,35 +318,57 @@ def _unpack(x, k):
 BLUR_SHARPNESS = 2.0
 BLUR_WEIGHT = 10.0
 _BLUR_AXES = 128
+#: A second, narrower blur term ``(sharpness, axes, weight)``: it keeps the energy right at the
+#: scale that shadows see (a lobe about 10 degrees wide). Without it a sun's lobe, broader than
+#: its disk, overshoots in a ring around it and L2 drives every neighbouring lobe towards zero: on
+#: the `diffuse` example's sky (256x128, K = 32) the mixture held 4.5 x the map's energy 3-6
+#: degrees from the sun and 27 / 40 / 65 % of it at 6-10 / 10-20 / 20-40 degrees, so everything in
+#: a shadow lost that sky (ground points in shadow, exact visibility: 5.6 % RMS irradiance error;
+#: with this term 3.3 %). Measured at 1024x512, K = 32 on the seven shared maps against weight 0:
+#: Γ_L error at sharpness 32 / 100 falls on every map (studio_small_03 8.9 / 9.9 -> 2.9 / 3.4 %,
+#: venice_sunset 12.9 / 18.7 -> 8.5 / 13.8 %, empty_warehouse_01 19.9 / 33.6 -> 13.1 / 22.8 %),
+#: irradiance within 0.3 points, radiance error up by <= 0.024 (venice 0.040 -> 0.064; rooitou
+#: 0.068 -> 0.061), fit time up by about 0.45 s. Weight 3 kept half of the gain.
+LOCAL_BLUR = (32.0, 384, 10.0)
 _BLUR_CELLS = 64
+#: Entries of the narrow blur below this fraction of its peak are dropped (a sparse matrix).
+BLUR_SPARSE = 1e-3
 
 
-def _blur_operator(samples: SampleSet):
+def _blur_operator(samples: SampleSet, sharpness: float = None, n_axes: int = None):
     """The blur ``B r`` as ``(matrix, cell)``: residuals are summed (solid-angle weighted) into a
-    64 x 32 lat-long grid of cells, and ``B[i, c] = G(x_c; a_i, BLUR_SHARPNESS)`` for 128
-    spherical-Fibonacci axes ``a_i`` and cell centres ``x_c``. Moving a sample to its cell centre
-    (at most 0.07 rad) changes a sharpness-2 kernel by under 15 %: enough for a term that only has
-    to keep the low frequencies in the loss, and 30 times cheaper than the per-sample matrix."""
-    axes = sphere.fibonacci_directions(_BLUR_AXES)
+    64 x 32 lat-long grid of cells, and ``B[i, c] = G(x_c; a_i, sharpness)`` for ``n_axes``
+    spherical-Fibonacci axes ``a_i`` and cell centres ``x_c`` (default: BLUR_SHARPNESS, 128 axes).
+    Moving a sample to its cell centre (at most 0.07 rad) changes a sharpness-2 kernel by under
+    15 %: enough for a term that only has to keep the low frequencies in the loss, and 30 times
+    cheaper than the per-sample matrix."""
+    sharpness = BLUR_SHARPNESS if sharpness is None else float(sharpness)
+    axes = sphere.fibonacci_directions(_BLUR_AXES if n_axes is None else int(n_axes))
     u, v = sphere.direction_to_latlong(samples.dirs)
     cols = np.minimum((u * _BLUR_CELLS).astype(np.int64), _BLUR_CELLS - 1)
     rows = np.minimum((v * (_BLUR_CELLS // 2)).astype(np.int64), _BLUR_CELLS // 2 - 1)
     cell = rows * _BLUR_CELLS + cols
     centres = sphere.latlong_directions(_BLUR_CELLS, _BLUR_CELLS // 2).reshape(-1, 3)
-    return np.exp(BLUR_SHARPNESS * (axes @ centres.T - 1.0)), cell
+    return np.exp(sharpness * (axes @ centres.T - 1.0)), cell
 
 
 def _cell_sum(values, cell, n):
     return np.stack([np.bincount(cell, weights=values[:, c], minlength=n) for c in range(values.shape[1])], axis=1)
 
 
+#: :func:`optimise` keeps its start when the best point's radiance loss (a squared relative
+#: error) exceeds this multiple of the start's: the relative L2 error doubled.
+START_GUARD = 4.0
+
+
 def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur_weight: float | None = None):
     """L-BFGS (nlopt LD_LBFGS) on all lobe parameters over ``samples``; returns the best found.
 
-    The loss is ``|r|^2 / |L|^2 + w |B r|^2 / |B L|^2`` (w = ``BLUR_WEIGHT``) with ``r = f - L`` solid-angle
-    weighted and ``B`` a broad SG blur (sharpness 2) sampled at 128 axes: the first term is the
-    radiance error, the second keeps the low frequencies (what irradiance sees) from being
-    traded away for the last digits of a sun, whose texels dominate the first term by 1e5 on
+    The loss is ``|r|^2 / |L|^2 + Σ_b w_b |B_b r|^2 / |B_b L|^2`` with ``r = f - L`` solid-angle
+    weighted and ``B_b`` SG blurs: a broad one (sharpness 2 at 128 axes, w = ``BLUR_WEIGHT``) and
+    :data:`LOCAL_BLUR` (sharpness 32 at 384 axes). The first term is the radiance error, the blurs
+    keep the low and middle frequencies (what irradiance and shadows see) from being traded away
+    for the last digits of a sun, whose texels dominate the first term by 1e5 on
     maps with one. ``nlopt.RoundoffLimited`` (the line search cannot improve further in
     floating point) ends the run with the best point seen, which is what it means.
     """
@@ -357,14 +379,26 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
     if norm_e <= 0:
         return axis, eta, mu, 0.0, 0
     blur_weight = BLUR_WEIGHT if blur_weight is None else float(blur_weight)
-    blur = None
-    if blur_weight > 0:
-        blur, cell = _blur_operator(samples)
-        ncell = blur.shape[1]
-        bl = blur @ _cell_sum(samples.omega[:, None] * samples.radiance, cell, ncell)
+    terms = []  # (matrix, weight, norm) per blur scale; every scale shares the cells
+    cell = None
+    scales = [(BLUR_SHARPNESS, _BLUR_AXES, blur_weight)]
+    if blur_weight > 0 and LOCAL_BLUR[2] > 0:
+        scales.append(LOCAL_BLUR)
+    for sharp, n_axes, weight in scales:
+        if weight <= 0:
+            continue
+        mat, cell = _blur_operator(samples, sharp, int(n_axes))
+        if sharp > BLUR_SHARPNESS:
+            # a narrow kernel is nearly zero on most cells: a sparse matrix (entries under
+            # BLUR_SPARSE of the peak dropped) multiplies several times faster
+            from scipy import sparse
+
+            mat = sparse.csr_matrix(np.where(mat >= BLUR_SPARSE, mat, 0.0))
+        bl = mat @ _cell_sum(samples.omega[:, None] * samples.radiance, cell, mat.shape[1])
         norm_b = float(np.sum(bl * bl))
-        if norm_b <= 0:
-            blur = None
+        if norm_b > 0:
+            terms.append((mat, float(weight), norm_b))
+    ncell = _BLUR_CELLS * (_BLUR_CELLS // 2)
     best = {"loss": np.inf, "x": None, "n": 0, "radiance": np.inf}
     gstore = np.empty((samples.dirs.shape[0], k))   # the lobes' values, shared by value and gradient
 
@@ -376,13 +410,17 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
         rad = float(np.sum(samples.omega[:, None] * r * r)) / norm_e
         sens = (2.0 / norm_e) * samples.omega[:, None] * r
         loss = rad
-        if blur is not None:
-            br = blur @ _cell_sum(samples.omega[:, None] * r, cell, ncell)
-            loss += blur_weight * float(np.sum(br * br)) / norm_b
-            sens += (2.0 * blur_weight / norm_b) * samples.omega[:, None] * (blur.T @ br)[cell]
+        if terms:
+            rc = _cell_sum(samples.omega[:, None] * r, cell, ncell)
+            back = np.zeros_like(rc)
+            for mat, weight, norm_b in terms:
+                br = mat @ rc
+                loss += weight * float(np.sum(br * br)) / norm_b
+                back += (2.0 * weight / norm_b) * (mat.T @ br)
+            sens += samples.omega[:, None] * back[cell]
         best["n"] += 1
         if best["n"] == 1:
-            best["start"] = (rad, x.copy())
+            best["start"] = (rad, x.copy(), float(loss))
         if loss < best["loss"]:
             best["loss"], best["x"], best["radiance"] = loss, x.copy(), rad
         if grad.size:
@@ -421,11 +459,13 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
     x = best["x"] if best["x"] is not None else x0
     rad = best["radiance"]
     total = best["loss"]
-    if "start" in best and rad > best["start"][0]:
-        # the blur term bought its low frequencies with more radiance error than the start had:
-        # keep the start (a guard; measured on venice_sunset with a blur weight of 30)
-        rad, x = best["start"]
-        total = np.inf
+    if "start" in best and rad > START_GUARD * best["start"][0]:
+        # the blur terms bought their frequencies with far more radiance error than the start had:
+        # keep the start (a guard; measured on venice_sunset with a blur weight of 30: radiance
+        # error 1.33). Its total loss is kept too, so that two starts still compare fairly (with
+        # an infinite one moonless_golf's hybrid start, the only one with a lobe on the moon, lost
+        # to the layout start: radiance error 0.99 at 512x256).
+        rad, x, total = best["start"]
     ax, et, am, _, _ = _unpack(x, k)
     optimise.last_total = float(total)
     return ax, et, am, float(rad), int(best["n"])
@@ -619,7 +659,8 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
         K, 1..256.
     max_error : float, optional
         Instead of ``lobes``: the smallest K (searched by doubling, then bisection) whose relative
-        L2 radiance error on the full map is at most this.
+        L2 radiance error on the full map is at most this; when doubling stops paying
+        (:data:`PLATEAU`) before the target is met, the smallest K near the lowest error seen.
     seed : int
         Kept for the API; the fit uses no random numbers, so the same input gives the same output.
 
@@ -682,6 +723,18 @@ def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, resolve=True)
     return FitResult(axis[order], eta[order], mu[order], loss, stages)
 
 
+#: ``max_error`` search: doubling K stops after two doublings in a row that do not bring the
+#: error below this factor of the lowest so far, and the smallest K within that factor of the
+#: lowest error seen is kept (the error is not monotonic in K: one fit per K, from deterministic
+#: starts). A sun's disk puts a floor under the radiance error that no SG count reaches: on the
+#: `spheres` / `diffuse` examples' 256x128 sky the error went 0.083 / 0.071 / 0.070 / 0.068 /
+#: 0.082 at K = 16 ... 256, and a 0.05 target took it to 256 lobes (5 s of fitting and 8 x the
+#: shader's lighting loop of K = 32) for nothing any other figure shows; it now stops at K = 32.
+#: (The `studio` example's softbox edges keep improving slowly, 0.37 at 32 to 0.29 at 256: it
+#: still goes to 256.)
+PLATEAU = 0.95
+
+
 def _fit_to_error(latlong, target, seed, **kw) -> FitResult:
     from sgbake.lighting.metrics import radiance_error
 
@@ -694,13 +747,21 @@ def _fit_to_error(latlong, target, seed, **kw) -> FitResult:
         return cache[k]
 
     k = 1
+    best, strikes = np.inf, 0
     while True:
         res, err = fit_k(k)
         if err <= target or k >= MAX_LOBES:
             break
+        strikes = strikes + 1 if err > PLATEAU * best else 0
+        best = min(best, err)
+        if strikes >= 2:
+            break
         k = min(2 * k, MAX_LOBES)
     if err > target:
-        return res  # the best we can do; the caller reports the error it reached
+        # the best we can do: the smallest K within 1 / PLATEAU of the lowest error seen (the caller
+        # reports the error it reached)
+        lowest = min(e for _, e in cache.values())
+        return min((kk, r) for kk, (r, e) in cache.items() if e <= lowest / PLATEAU)[1]
     lo, hi = k // 2, k  # fit_k(lo) misses (or lo == 0), fit_k(hi) meets
     while hi - lo > 1:
         mid = (lo + hi) // 2

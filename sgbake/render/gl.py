@@ -10,11 +10,15 @@ reference's primary rays). Output rows are flipped so that row 0 is the top of t
 (OpenGL's origin is bottom-left). A scene without a chain (a diffuse-only bake) is shaded with
 J = 0: no specular term, as the Python twin does.
 
-Visibility: vertex-domain SSDF through the example's ``SGBAKE_EXAMPLE_SSDF_VERTEX`` option
-(``sgbake/visibility.glsl``): meshes are drawn de-indexed, each corner carrying the SSDF sample
-indices of its triangle and its barycentric coordinates, so the fragment interpolates the three
-vertices' signed distances (Wang et al. 2009) before turning them into visible fractions. A mesh
-without an asset (nothing occludes it) is shaded unoccluded, which is then exact.
+Visibility: the SSDF asset of each mesh, any domain, through the example's
+``SGBAKE_EXAMPLE_SSDF_VERTEX`` / ``_TEXEL`` / ``_VOLUME`` options (``sgbake/visibility.glsl``;
+``sgSsdfEnabled`` picks the domain per draw). Meshes are drawn de-indexed, each corner carrying the
+SSDF sample indices of its triangle and its barycentric coordinates (vertex domain: the fragment
+interpolates the three vertices' signed distances, Wang et al. 2009, before turning them into
+visible fractions), or its lightmap coordinates (texel domain: the mesh is drawn with the asset's
+lightmap triangles, whose vertices xatlas may have split along chart seams); the volume domain
+reads the probe grid at the fragment's position. A mesh without an asset (nothing occludes it) is
+shaded unoccluded, which is then exact.
 """
 
 from __future__ import annotations
@@ -118,47 +122,107 @@ def _prefiltered_texture(ctx, env):
     return tex
 
 
+#: ``sgSsdfEnabled`` of the example fragment shader for each asset domain (0: unoccluded).
+DOMAIN_CODES = {"vertex": 1, "texel": 2, "volume": 3}
+
+
 @dataclass
-class VertexSsdf:
-    """A vertex-domain SSDF prepared for upload.
+class MeshSsdf:
+    """One mesh's SSDF asset prepared for upload (any domain).
 
     Attributes
     ----------
+    domain : {"vertex", "texel", "volume"}
     atlas : ndarray of shape (rows T, per_row T), float32
         Signed distances in radians (already dequantized), tiles with gutters.
     tile_size, gutter, stored_resolution, per_row : int
-    vertex_samples : ndarray of shape (V,), int
-        The SSDF sample of every vertex of the mesh as drawn.
+    vertex_samples : ndarray of shape (V,), int or None
+        Vertex domain: the SSDF sample of every vertex of the mesh as drawn.
+    uv_vertex, uv_faces, uvs : ndarray or None
+        Texel domain: the lightmap's own triangles (``uv_faces`` into ``uvs``; ``uv_vertex``, the
+        mesh vertex of each lightmap vertex), which the mesh is drawn with.
+    lightmap_size : tuple of int or None
+        Texel domain: lightmap width and height.
+    dims, box : ndarray or None
+        Volume domain: probes per axis ``(3,)`` and the grid's corners ``(2, 3)``.
     """
 
+    domain: str
     atlas: np.ndarray
     tile_size: int
     gutter: int
     stored_resolution: int
     per_row: int
-    vertex_samples: np.ndarray
+    vertex_samples: np.ndarray | None = None
+    uv_vertex: np.ndarray | None = None
+    uv_faces: np.ndarray | None = None
+    uvs: np.ndarray | None = None
+    lightmap_size: tuple | None = None
+    dims: np.ndarray | None = None
+    box: np.ndarray | None = None
+
+    @property
+    def code(self) -> int:
+        return DOMAIN_CODES[self.domain]
 
     @staticmethod
-    def from_asset(asset, vertices, tolerance: float = 1e-5) -> "VertexSsdf":
-        """Match the mesh's vertices to the asset's samples by position (the baker may weld or
-        reorder vertices); a vertex farther than ``tolerance`` x the mesh size from every sample
-        is an :class:`~sgbake.errors.AssetError`."""
-        from scipy.spatial import cKDTree
+    def from_asset(asset, vertices, tolerance: float = 1e-5) -> "MeshSsdf":
+        """Prepare ``asset`` for the mesh with ``vertices`` (world space, as drawn).
 
+        Vertex domain: the mesh's vertices are matched to the asset's samples by position (the
+        baker may weld or reorder vertices). Texel domain: the asset's lightmap triangles index
+        the mesh's vertices, which must all exist, and its covered texels must lie in the mesh's
+        bounds. Either check failing (beyond ``tolerance`` x the mesh size) is an
+        :class:`~sgbake.errors.AssetError` naming the asset: it is stale.
+        """
         from sgbake.errors import AssetError
         from sgbake.visibility.asset import pack_atlas
 
-        if asset.domain != "vertex":
-            raise AssetError(f"the preview reads vertex-domain SSDFs, this one is {asset.domain!r}", asset.path)
         vertices = np.asarray(vertices, np.float64)
-        dist, index = cKDTree(asset.positions).query(vertices)
         size = float(np.linalg.norm(vertices.max(0) - vertices.min(0))) or 1.0
-        if np.any(dist > tolerance * size):
-            raise AssetError(f"{int(np.sum(dist > tolerance * size))} mesh vertices have no SSDF sample "
-                             "(the asset is stale: rebake)", asset.path)
         atlas, per_row = pack_atlas(np.asarray(asset.tiles, np.float32))
-        return VertexSsdf(atlas, int(asset.tiles.shape[1]), asset.gutter, asset.stored_resolution,
-                          per_row, index)
+        common = dict(domain=asset.domain, atlas=atlas, tile_size=int(asset.tiles.shape[1]), gutter=asset.gutter,
+                      stored_resolution=asset.stored_resolution, per_row=per_row)
+        if asset.domain == "vertex":
+            from scipy.spatial import cKDTree
+
+            dist, index = cKDTree(asset.positions).query(vertices)
+            if np.any(dist > tolerance * size):
+                raise AssetError(f"{int(np.sum(dist > tolerance * size))} mesh vertices have no SSDF sample "
+                                 "(the asset is stale: rebake)", asset.path)
+            return MeshSsdf(vertex_samples=index, **common)
+        if asset.domain == "texel":
+            ex = asset.extras
+            uv_vertex = np.asarray(ex["uv_vertex"], np.int64)
+            covered = np.asarray(ex["covered"], bool)
+            lo, hi = vertices.min(0) - tolerance * size, vertices.max(0) + tolerance * size
+            inside = np.all((asset.positions[covered] >= lo) & (asset.positions[covered] <= hi), axis=1)
+            if uv_vertex.size and (uv_vertex.min() < 0 or uv_vertex.max() >= len(vertices)) or not inside.all():
+                raise AssetError("the lightmap does not fit the mesh's vertices (the asset is stale: rebake)",
+                                 asset.path)
+            w, h = (int(v) for v in ex["lightmap_size"])
+            return MeshSsdf(uv_vertex=uv_vertex, uv_faces=np.asarray(ex["uv_faces"], np.int64),
+                            uvs=np.asarray(ex["uvs"], np.float32), lightmap_size=(w, h), **common)
+        if asset.domain == "volume":
+            box, dims = asset._grid()
+            return MeshSsdf(dims=np.asarray(dims, np.int64), box=np.asarray(box, np.float64), **common)
+        raise AssetError(f"unknown SSDF domain {asset.domain!r}", asset.path)
+
+    def geometry(self, vertices, normals, faces):
+        """The de-indexed corners this mesh is drawn with: ``(positions, normals, uv or None,
+        sample ids (T, 3) int32)``; the texel domain draws the lightmap's triangles."""
+        if self.domain == "texel":
+            corners = self.uv_vertex[self.uv_faces].reshape(-1)
+            uv = self.uvs[self.uv_faces].reshape(-1, 2)
+            return vertices[corners], normals[corners], uv, np.zeros((len(self.uv_faces), 3), np.int32)
+        corners = np.asarray(faces, np.int64).reshape(-1)
+        ids = (np.asarray(self.vertex_samples, np.int32)[faces] if self.domain == "vertex"
+               else np.zeros((len(faces), 3), np.int32))
+        return vertices[corners], normals[corners], None, ids
+
+
+#: The example shaders' visibility options the preview compiles: every domain (sgSsdfEnabled picks).
+SSDF_OPTIONS = {"SGBAKE_EXAMPLE_SSDF_VERTEX": 1, "SGBAKE_EXAMPLE_SSDF_TEXEL": 1, "SGBAKE_EXAMPLE_SSDF_VOLUME": 1}
 
 
 class GLRenderer:
@@ -181,13 +245,13 @@ class GLRenderer:
         if irradiance not in ("tokuyoshi", "cosine"):
             raise UsageError(f"irradiance must be tokuyoshi or cosine, got {irradiance!r}")
         defs = {"SGBAKE_SHADE_IRRADIANCE": 1 if irradiance == "tokuyoshi" else 0,
-                "SGBAKE_EXAMPLE_SSDF_VERTEX": 1, "SGBAKE_LIGHTING_MAX_LOBES": block_lobes(max_lobes)}
+                "SGBAKE_LIGHTING_MAX_LOBES": block_lobes(max_lobes), **SSDF_OPTIONS}
         defs.update(defines or {})
         # The block is packed for the size the program was compiled with.
         self.max_lobes = int(defs["SGBAKE_LIGHTING_MAX_LOBES"])
         self.ctx = ctx or create_context(450)
         self._own_ctx = ctx is None
-        self.vertex_source = bundle("examples/sgbake_example.vert", "450", defines={"SGBAKE_EXAMPLE_SSDF_VERTEX": 1})
+        self.vertex_source = bundle("examples/sgbake_example.vert", "450", defines=SSDF_OPTIONS)
         # A caller may pass its own fragment shader with the same bindings (the benchmarks' split-sum
         # baseline), so both are timed through the same draw loop.
         self.fragment_source = fragment_source or bundle("examples/sgbake_example.frag", "450", defines=defs)
@@ -218,7 +282,7 @@ class GLRenderer:
         brdf_lut : sgbake.brdf.lut.Lut or None
             The baked lobe table (None: no specular anywhere).
         camera : sgbake.render.camera.Camera
-        visibility : list of (VertexSsdf or None), optional
+        visibility : list of (MeshSsdf or None), optional
             One per mesh (default: all unoccluded).
 
         Returns
@@ -269,24 +333,31 @@ class GLRenderer:
             vaos = []
             for (vertices, normals, faces, mat), vis in zip(meshes, visibility):
                 faces = np.asarray(faces, np.int64)
-                corners = faces.reshape(-1)
-                ids = np.zeros((len(faces), 3), np.int32)
+                vertices = np.asarray(vertices, np.float64)
+                normals = np.asarray(normals, np.float64)
                 atlas = None
-                if vis is not None:
-                    ids = np.asarray(vis.vertex_samples, np.int32)[faces]
+                if vis is None:
+                    pos, nrm, uv = vertices[faces.reshape(-1)], normals[faces.reshape(-1)], None
+                    ids = np.zeros((len(faces), 3), np.int32)
+                else:
+                    pos, nrm, uv, ids = vis.geometry(vertices, normals, faces)
                     a = np.ascontiguousarray(vis.atlas, np.float32)
                     atlas = ctx.texture((a.shape[1], a.shape[0]), 1, a.tobytes(), dtype="f4")
                     atlas.filter = (moderngl.NEAREST, moderngl.NEAREST)
                     resources.append(atlas)
+                triangles = len(ids)
+                if uv is None:
+                    uv = np.zeros((3 * triangles, 2), np.float32)
                 # De-indexed: every corner its own vertex, carrying its triangle's sample ids.
-                bary = np.tile(np.eye(3, dtype=np.float32), (len(faces), 1))
-                vbo = ctx.buffer(np.concatenate([vertices[corners], normals[corners]], axis=1).astype("f4").tobytes())
+                bary = np.tile(np.eye(3, dtype=np.float32), (triangles, 1))
+                vbo = ctx.buffer(np.concatenate([pos, nrm], axis=1).astype("f4").tobytes())
                 ibo = ctx.buffer(np.repeat(ids, 3, axis=0).astype("i4").tobytes())
                 bbo = ctx.buffer(bary.tobytes())
+                ubo_uv = ctx.buffer(np.ascontiguousarray(uv, np.float32).tobytes())
                 content = [(vbo, "3f 3f", "sgPosition", "sgNormal"), (ibo, "3i", "sgSsdfIds"),
-                           (bbo, "3f", "sgBarycentric")]
+                           (bbo, "3f", "sgBarycentric"), (ubo_uv, "2f", "sgLightmapUv")]
                 vao = ctx.vertex_array(prog, [c for c in content if all(n in prog for n in c[2:])])
-                resources += [vbo, ibo, bbo, vao]
+                resources += [vbo, ibo, bbo, ubo_uv, vao]
                 vaos.append((vao, int(mat), atlas, vis))
             view_proj = camera.projection_matrix(width, height) @ camera.view_matrix()
             prog["sgViewProjection"].write(view_proj.T.astype("f4").tobytes())  # column-major
@@ -315,10 +386,16 @@ class GLRenderer:
                     _set(prog, "sgBrdfLut", 1)
                     (atlas or dummy).use(2)
                     _set(prog, "sgSsdfAtlas", 2)
-                    _set(prog, "sgSsdfEnabled", 0 if vis is None else 1)
+                    _set(prog, "sgSsdfEnabled", 0 if vis is None else vis.code)
                     if vis is not None:
                         _set(prog, "sgSsdfTiles", (vis.tile_size, vis.gutter, vis.stored_resolution, vis.per_row))
                         _set(prog, "sgSsdfDequantize", (1.0, 0.0))
+                        if vis.domain == "texel":
+                            _set(prog, "sgSsdfLightmapSize", tuple(int(v) for v in vis.lightmap_size))
+                        if vis.domain == "volume":
+                            _set(prog, "sgSsdfVolumeDims", tuple(int(v) for v in vis.dims))
+                            _set(prog, "sgSsdfVolumeLower", tuple(float(v) for v in vis.box[0]))
+                            _set(prog, "sgSsdfVolumeUpper", tuple(float(v) for v in vis.box[1]))
                     vao.render(moderngl.TRIANGLES)
 
             draw()

@@ -28,7 +28,7 @@ class RenderInputs:
     lobes: tuple | None     # (axis, sharpness, amplitude) authored on the dome, world frame, texture units
     aspect: float = 1.0
     brdf_file: str | None = None   # sgbake:brdf:file of the first specular material
-    visibility_files: list = None  # per mesh: sgbake:visibility:file when the domain is vertex
+    visibility_files: list = None  # per mesh: sgbake:visibility:file (None: domain none, or not baked)
     prefiltered_file: str | None = None  # sgbake:prefiltered:file of the dome (None: not baked)
     radiance_scale: np.ndarray = None    # (3,) usdLux intensity * 2^exposure * color
 
@@ -120,7 +120,8 @@ def _resolved(prim, name):
 
 
 def _baked_files(scene):
-    """The BRDF LUT of the first specular material and each mesh's vertex-domain SSDF file."""
+    """The BRDF LUT of the first specular material and each mesh's SSDF file (vertex, texel or
+    volume domain; None where the domain is none or the mesh was not baked)."""
     from pxr import Usd
 
     stage = Usd.Stage.Open(str(scene.path))
@@ -135,7 +136,7 @@ def _baked_files(scene):
         prim = stage.GetPrimAtPath(item.path)
         domain = prim.GetAttribute("sgbake:visibility:domain") if prim else None
         vis.append(_resolved(prim, "sgbake:visibility:file")
-                   if domain and domain.Get() == "vertex" else None)
+                   if domain and domain.Get() in ("vertex", "texel", "volume") else None)
     return brdf, vis
 
 

@@ -125,6 +125,7 @@ class BakeOptions:
     brdf_resolution: tuple = (32, 32)
     visibility: str = "vertex"
     ssdf_resolution: int = 16
+    lightmap_size: int | None = None  # texel domain; None: sgbake.visibility.texel's default
     force: bool = False
 
     def check(self):
@@ -141,6 +142,8 @@ class BakeOptions:
             raise UsageError(f"--visibility must be one of {', '.join(VISIBILITY_DOMAINS)}, "
                              f"got {self.visibility!r}")
         check_range("--ssdf-resolution", self.ssdf_resolution, 4, 256, integer=True)
+        if self.lightmap_size is not None:
+            check_range("--lightmap-size", self.lightmap_size, 4, 4096, integer=True)
         return self
 
 
@@ -281,6 +284,8 @@ def make_plan(scene, options: BakeOptions, *, cache=None, occlusion=None) -> Pla
             inputs = {"scene": scene_geometry}
         else:
             params = {"domain": options.visibility, "resolution": options.ssdf_resolution, "index": index}
+            if options.visibility == "texel" and options.lightmap_size is not None:
+                params["lightmap_size"] = int(options.lightmap_size)
             inputs = {"target": geometry[index], "scene": scene_geometry}
         key = stage_key("visibility", inputs, params)
         stages.append(Stage(f"visibility:{item.path}", "visibility", "bake",

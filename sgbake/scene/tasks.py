@@ -136,7 +136,7 @@ def run_visibility(key: str, params: dict, meshes: list, cache_root: str, map_ch
             work.mkdir()
             (result,) = bake_visibility(meshes, [params["index"]], domain=params["domain"],
                                         resolution=params["resolution"], out_dir=work,
-                                        map_chunks=map_chunks)
+                                        lightmap_size=params.get("lightmap_size"), map_chunks=map_chunks)
             if result.domain == "none" or result.path is None:
                 out = {"kind": "visibility", "key": key, "files": [], "domain": "none",
                        "reason": "unoccluded: no ray from the mesh hits any geometry"}

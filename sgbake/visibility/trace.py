@@ -24,7 +24,9 @@ BATCH = 4096
 @numba.njit(cache=True, nogil=True)
 def _make_rays(positions, normals, has_normal, dirs, epsilon):
     """Origins ``p + eps n`` and texel directions above the horizon; float32 rays plus the flat
-    (sample * R^2 + texel) index of each ray."""
+    (sample * R^2 + texel) index of each ray. A sample without a normal (a probe) starts each ray
+    ``eps`` along its own direction instead (Embree's rays start at t = 0: a probe that lies on a
+    surface, a floor under a grid's bottom layer, would otherwise hit it in every direction)."""
     n_samples = positions.shape[0]
     n_dirs = dirs.shape[0]
     count = 0
@@ -48,9 +50,14 @@ def _make_rays(positions, normals, has_normal, dirs, epsilon):
         for t in range(n_dirs):
             if (not has_normal) or (normals[s, 0] * dirs[t, 0] + normals[s, 1] * dirs[t, 1]
                                     + normals[s, 2] * dirs[t, 2] > 0.0):
-                origins[k, 0] = ox
-                origins[k, 1] = oy
-                origins[k, 2] = oz
+                if has_normal:
+                    origins[k, 0] = ox
+                    origins[k, 1] = oy
+                    origins[k, 2] = oz
+                else:
+                    origins[k, 0] = ox + epsilon * dirs[t, 0]
+                    origins[k, 1] = oy + epsilon * dirs[t, 1]
+                    origins[k, 2] = oz + epsilon * dirs[t, 2]
                 out_dirs[k, 0] = dirs[t, 0]
                 out_dirs[k, 1] = dirs[t, 1]
                 out_dirs[k, 2] = dirs[t, 2]

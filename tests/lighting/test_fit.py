@@ -222,3 +222,53 @@ def test_a_sun_of_one_texel_keeps_its_energy():
     # the lobe on the sun spreads over about one texel: its centre value is not the texel's, so the
     # radiance error is that texel's (measured 0.245), bounded well below "no sun at all" (1.0)
     assert errs["radiance"] < 0.4, errs
+
+
+def _example_sky(width):
+    from sgbake.scene import procedural as proc
+
+    sun = sphere.normalize(np.array([-0.4, 0.5, 0.6]))
+    return proc.sky_map(width, width // 2, sun_direction=tuple(sun)), sun
+
+
+def test_sky_beside_a_sun_keeps_its_energy(monkeypatch):
+    # A sun's lobe is broader than its disk: its skirt overshoots the map a few degrees out, and
+    # plain L2 pays for that by starving every neighbouring lobe, so the sky around the sun (what a
+    # shadow takes away) loses energy. The sharpness-32 blur term (fit.LOCAL_BLUR) must keep the
+    # mixture's Γ_L at sharpness 32 (the sky seen through a lobe 10 degrees wide) within 3.2 % of the
+    # map's, where without it the error is above 3.5 % (measured on the `diffuse` example's sky,
+    # 256x128, K = 32: 2.4 % with the term, 4.0 % without); and the energy 6-40 degrees from the sun
+    # must be closer to the map's.
+    from sgbake.lighting import fit as fit_module
+
+    img, sun = _example_sky(256)
+    d = sphere.latlong_directions(256, 128).reshape(-1, 3)
+    om = np.broadcast_to(sphere.latlong_solid_angles(256, 128), (128, 256)).reshape(-1)
+    ring = (d @ sun < np.cos(np.radians(6.0))) & (d @ sun > np.cos(np.radians(40.0)))
+    luma = np.array([0.2126, 0.7152, 0.0722])
+
+    def score():
+        res = fit_mixture(img, lobes=32)
+        g32 = metrics.fit_errors(img, res, gamma_sharpness=(32.0,))["gamma"]["32"]
+        ring_ratio = np.sum((res.evaluate(d) @ luma * om)[ring]) / np.sum((img.reshape(-1, 3) @ luma * om)[ring])
+        return g32, ring_ratio
+
+    with_term = score()
+    monkeypatch.setattr(fit_module, "LOCAL_BLUR", (32.0, 384, 0.0))
+    without = score()
+    assert with_term[0] < 0.032 < 0.035 < without[0], (with_term, without)
+    assert abs(with_term[1] - 1.0) < abs(without[1] - 1.0), (with_term, without)
+
+
+def test_max_error_stops_where_more_lobes_do_not_help():
+    # A sun disk of two texels floors the radiance error near 0.025 for any K (an SG sum does not
+    # make a flat disk): a 1 % target must not run K up to 256; the search stops after two
+    # doublings without a 5 % gain and keeps the smallest K within 5 % of the lowest error it saw.
+    # Measured at 128x64: 0.047 / 0.053 / 0.026 / 0.031 / 0.025 / 0.024 at K = 2 ... 64 (not
+    # monotonic), the search keeps K = 8; the bound allows 10 % above the best of K = 8 ... 64.
+    img, _ = _example_sky(128)
+    res = fit_mixture(img, max_error=0.01)
+    err = metrics.radiance_error(img, res)
+    assert res.lobes <= 64, res.lobes
+    lowest = min(metrics.radiance_error(img, fit_mixture(img, lobes=k)) for k in (8, 16, 32, 64))
+    assert err <= lowest / 0.9, (res.lobes, err, lowest)

@@ -131,18 +131,22 @@ def test_coverage_matches_reference(renderers, lighting):
     assert np.sum((img[..., 3] > 0.5) != (ref[..., 3] > 0.5)) <= 0.01 * W * H
 
 
-def _bake_vertex_ssdf(tmp_path, meshes, resolution=16):
-    """Vertex-domain SSDF of every mesh through the visibility stage; None where unoccluded."""
+def _bake_ssdf(tmp_path, meshes, resolution=16, domain="vertex"):
+    """SSDF of every mesh through the visibility stage (any domain; a probe volume is one asset
+    that every mesh reads); None where unoccluded."""
     from sgbake.io.meshes import Mesh
-    from sgbake.render.gl import VertexSsdf
+    from sgbake.render.gl import MeshSsdf
     from sgbake.visibility import bake_visibility, load
 
     ms = [Mesh(np.asarray(v, float), np.asarray(f, np.int64), np.asarray(n, float), name=f"m{k}")
           for k, (v, n, f, _) in enumerate(meshes)]
-    results = bake_visibility(ms, domain="vertex", resolution=resolution, out_dir=tmp_path, threads=2)
+    results = bake_visibility(ms, domain=domain, resolution=resolution, out_dir=tmp_path, threads=2)
+    if domain == "volume":
+        asset = load(results[0].path)
+        return [MeshSsdf.from_asset(asset, v) for (v, _, _, _) in meshes]
     out = []
     for res, (v, _, _, _) in zip(results, meshes):
-        out.append(None if res.domain == "none" else VertexSsdf.from_asset(load(res.path), v))
+        out.append(None if res.domain == "none" else MeshSsdf.from_asset(load(res.path), v))
     return out
 
 
@@ -157,7 +161,7 @@ def test_sealed_surface_is_dark_in_gl(renderers, lighting, tmp_path):
     sv, sn, sf = uv_sphere(radius=0.4, rings=16, segments=32)
     bv, bn, bf = box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5), inward=True)
     meshes = [(sv, sn, sf, 0), (bv, bn, bf, 0)]
-    vis = _bake_vertex_ssdf(tmp_path, meshes)
+    vis = _bake_ssdf(tmp_path, meshes)
     assert vis[0] is not None and vis[1] is not None  # both are occluded: both have an SSDF
     cam = Camera.look_at((0, 0.2, 1.3), (0, 0, 0), fov_y_degrees=60)
     mat = [dict(diffuseColor=(0.8, 0.8, 0.8), specularColor=(0.5, 0.5, 0.5), roughness=0.4, useSpecularWorkflow=1)]
@@ -169,17 +173,26 @@ def test_sealed_surface_is_dark_in_gl(renderers, lighting, tmp_path):
     assert dark[..., :3].max() < 0.05 * lit[..., :3][cov].mean(), (dark[..., :3].max(), lit[..., :3][cov].mean())
 
 
-def test_occluded_scene_against_reference(renderers, lighting, tmp_path):
+#: Bounds of the occluded scene's error per SSDF domain: measured 0.045 (vertex), 0.045 (texel),
+#: 0.044 (volume) against 0.174 unoccluded; the reference's own noise at 128 spp is about 0.01.
+OCCLUDED_BOUNDS = {"vertex": 0.07, "texel": 0.07, "volume": 0.07}
+
+
+@pytest.mark.parametrize("domain", ["vertex", "texel", "volume"])
+def test_occluded_scene_against_reference(renderers, lighting, tmp_path, domain):
     # A sphere resting on a floor: contact shadow and occluded sky. With the SSDF the runtime
     # must be closer to the reference than without it, and within the bound measured here
-    # (the SG visibility split of eq. (17)/(20) and a 16x16 ray map per vertex are the limits).
+    # (the SG visibility split of eq. (17)/(20) and a 16x16 ray map per sample are the limits;
+    # the volume's probes add parallax: they see from the grid nodes, not from the surface).
+    # Every domain goes through the same preview code an `sgbake render` of a baked layer runs.
     px, light = lighting
     sv, sn, sf = uv_sphere(centre=(0, 0.6, 0), radius=0.6, rings=24, segments=48)
     from render_helpers import grid_quad
 
     fv, fn, ff = grid_quad(size=4.0, cells=24)
     meshes = [(sv, sn, sf, 0), (fv, fn, ff, 1)]
-    vis = _bake_vertex_ssdf(tmp_path, meshes)
+    vis = _bake_ssdf(tmp_path, meshes, domain=domain)
+    assert all(v is not None and v.domain == domain for v in vis)
     mats_gl = [dict(diffuseColor=(0.7, 0.6, 0.5), useSpecularWorkflow=1), dict(diffuseColor=(0.5, 0.5, 0.5), useSpecularWorkflow=1)]
     mats = Materials([[0.7, 0.6, 0.5], [0.5, 0.5, 0.5]], [[0, 0, 0], [0, 0, 0]], [0.5, 0.5])
     cam = Camera.look_at((0.0, 1.8, 3.4), (0, 0.4, 0), fov_y_degrees=40)
@@ -189,7 +202,7 @@ def test_occluded_scene_against_reference(renderers, lighting, tmp_path):
     without, _ = r.render(meshes, mats_gl, light, None, cam, W, H)
     e_vis, e_none = relative_rmse(with_vis, ref), relative_rmse(without, ref)
     assert e_vis < 0.7 * e_none, (e_vis, e_none)
-    assert e_vis < 0.10, e_vis
+    assert e_vis < OCCLUDED_BOUNDS[domain], e_vis
 
 
 def test_no_chain_shades_no_specular(renderers, lighting):

@@ -130,3 +130,41 @@ def test_cli_preview_reads_the_baked_chain(tmp_path):
     diffuse, summary = preview("diffuse.exr", 1.0)
     assert "prefiltered_levels" not in summary
     assert np.all(diffuse[cov][:, :3] <= one[cov][:, :3] + 1e-6) and diffuse[cov][:, :3].sum() < one[cov][:, :3].sum()
+
+
+def test_cli_preview_reads_every_visibility_domain(tmp_path):
+    # `sgbake render` of a layer baked with texel-domain (lightmap) or volume-domain (probe grid)
+    # visibility must shade with those assets, not as if unoccluded: on the `diffuse` example
+    # (objects resting on a ground under a sky with a sun) each domain must land closer to the
+    # Monte Carlo reference than the bake without visibility. Measured (32x24, 64 spp, detail
+    # 0.25: a ground of 8 x 8 cells, a box of 12 triangles): none 0.225, vertex 0.186, texel 0.115,
+    # volume 0.134; bounds 0.7 x none for the lightmap and the grid, below none for the vertices
+    # (their samples are the coarse mesh's corners).
+    import json
+
+    from sgbake.cli import cli
+    from sgbake.scene.examples import build_example
+
+    scene = build_example("diffuse", tmp_path / "ex", detail=0.25)
+    runner = CliRunner()
+    ref = tmp_path / "ref.exr"
+    res = runner.invoke(cli, ["render", str(scene), "-o", str(ref), "--reference", "--spp", "64", "--size", "32x24", "-q"])
+    assert res.exit_code == 0, res.output
+    errors = {}
+    for domain in ("none", "vertex", "texel", "volume"):
+        baked = tmp_path / f"baked-{domain}"
+        args = ["bake", str(scene), "-o", str(baked), "--visibility", domain, "--ssdf-resolution", "8", "-q"]
+        if domain == "texel":
+            args += ["--lightmap-size", "32"]
+        res = runner.invoke(cli, args)
+        assert res.exit_code == 0, res.output
+        res = runner.invoke(cli, ["render", str(baked / "scene.sgbake.usda"), "-o", str(tmp_path / f"{domain}.exr"),
+                                  "--size", "32x24", "--compare", str(ref), "--json", "-q"])
+        assert res.exit_code == 0, res.output
+        summary = json.loads(res.stdout.strip().splitlines()[-1])
+        expected = [None] * 3 if domain == "none" else [domain] * 3
+        assert summary["visibility_domains"] == expected, summary["visibility_domains"]
+        errors[domain] = summary["metrics"]["relative_rmse"]
+    assert errors["vertex"] < errors["none"], errors
+    for domain in ("texel", "volume"):
+        assert errors[domain] < 0.7 * errors["none"], errors

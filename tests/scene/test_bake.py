@@ -122,6 +122,10 @@ def test_bad_inputs_exit_codes(tmp_path, example_scenes):
     assert missing.exit_code == 1 and "nope.usda" in missing.output
     bad = CliRunner().invoke(cli, ["bake", str(example_scenes["studio"]), "-o", str(tmp_path / "o"), "--max-error", "-1"])
     assert bad.exit_code == 2 and "--max-error" in bad.output
+    bad = CliRunner().invoke(cli, ["bake", str(example_scenes["studio"]), "-o", str(tmp_path / "o"),
+                                   "--visibility", "texel", "--lightmap-size", "2"])
+    assert bad.exit_code == 2 and "--lightmap-size" in bad.output and len(bad.output.strip().splitlines()) == 1
+    assert not (tmp_path / "o" / "scene.sgbake.usda").exists()
 
 
 def test_readme_commands_example_then_bake(tmp_path, needs_lighting):
