@@ -138,6 +138,14 @@ def run(mode: str = "quick") -> dict:
             rows.append({"setting": {"J": k[1], "variant": k[0], "roughness": rough, "theta_o": theta},
                          "time_s": None, "error": e, "error_name": "SG light rel. error", "baseline": None,
                          "group": "accuracy"})
+    # the floor under that measure for any in-plane lobe set (sgbake.brdf.accuracy.in_plane_floor)
+    floor = {(r, t): acc.in_plane_floor("ggx", math.cos(math.radians(t)), r) for r in rough_list for t in theta_list}
+    tables["Floor of the SG-light error (%) for ANY lobe set with in-plane axes (any J; sharp-light limit)"] = _table(
+        "roughness \\ theta_o", [f"{r:g}" for r in rough_list], [f"{t:g}" for t in theta_list],
+        lambda r, t: f"{100 * floor[(float(r), float(t))]:.1f}")
+    notes.append("floor: half the largest gap between rho cos and its convex minorant on great circles through "
+                 "+-y, over f(mirror); every in-plane SG sum is convex in cos t there (proof in "
+                 "sgbake.brdf.accuracy.in_plane_floor). Where it exceeds 3 % no J meets the 3 % target.")
     # per-sharpness detail for J = 3 (cosine-weighted)
     if ("cosine-weighted", 3) in luts:
         k = ("cosine-weighted", 3)
@@ -192,6 +200,14 @@ def run(mode: str = "quick") -> dict:
         worst = max(v for (kk, r, t, e), v in sg_err.items() if kk == k and r >= 0.1 and t <= 80)
         checks.append({"name": "J=3 GGX SG-light error <= 3 % (roughness >= 0.1, theta_o <= 80)",
                        "value": worst, "limit": 0.03, "passed": worst <= 0.03})
+        feasible = [(v, r, t) for (kk, r, t, e), v in sg_err.items()
+                    if kk == k and r >= 0.1 and t <= 80 and floor[(r, t)] < 0.01]
+        if feasible:
+            v, r, t = max(feasible)
+            over = [f"{r:g}/{t:g}" for (r, t), f in sorted(floor.items()) if f > 0.03 and t <= 80]
+            notes.append(f"J=3 worst SG-light error where the in-plane floor is under 1 %: {100 * v:.1f} % "
+                         f"(roughness {r:g}, theta_o {t:g}); the floor exceeds 3 % (roughness/theta_o) at "
+                         + (", ".join(over) if over else "no cell of this grid"))
     notes.append("Errors are fractions of the exact response (see sgbake.brdf.accuracy); timings are wall "
                  "seconds on a shared 2-core machine (cpu_s: the parent process only; the rows run in 2 workers).")
     return result()

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from sgbake import sg
@@ -244,3 +245,72 @@ def interpolation_error(lut, model, samples=None):
         amp = direct.a + direct.b
         out[(round(cos_o, 4), round(rough, 4))] = (interp, rel(axes, direct.sharpness, amp))
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# a floor under the SG-light error of any in-plane lobe set
+# --------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True)
+def _concave_gap(u, f):
+    """``max (f - env)`` over the points, ``env`` the greatest convex minorant of ``f(u)`` (the lower
+    convex hull of the points ``(u, f)``, ``u`` increasing; Andrew's monotone chain)."""
+    n = u.shape[0]
+    hull = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        while m >= 2:
+            a, b = hull[m - 2], hull[m - 1]
+            # drop b while it lies on or above the segment a-i (not strictly below: not convex)
+            cross = (u[b] - u[a]) * (f[i] - f[a]) - (f[b] - f[a]) * (u[i] - u[a])
+            if cross <= 0.0:
+                m -= 1
+            else:
+                break
+        hull[m] = i
+        m += 1
+    gap = 0.0
+    k = 0
+    for i in range(n):
+        while k < m - 2 and u[hull[k + 1]] <= u[i]:
+            k += 1
+        a, b = hull[k], hull[k + 1]
+        env = f[a] + (f[b] - f[a]) * (u[i] - u[a]) / (u[b] - u[a])
+        gap = max(gap, f[i] - env)
+    return gap
+
+
+def in_plane_floor(model, cos_o, roughness, f0=None, n_points: int = 1001, n_circles: int = 91):
+    """A lower bound on the issue #4 error measure for sharp lights, for *any* lobe set whose axes
+    lie in the plane of incidence (any J, any sharpness, any positive amplitudes).
+
+    On a great circle through ``±y`` (perpendicular to the plane of incidence),
+    ``w(t) = cos t p + sin t y`` with ``p`` in the plane, every in-plane axis ``a`` has
+    ``a . w = (a . p) cos t``, so each lobe ``mu exp(eta (a . w - 1))`` is a convex function of
+    ``u = cos t`` and so is any positive sum ``g`` of them. If ``|g - f| <= e`` on the circle, then
+    for ``u1 < u < u2`` convexity gives ``f(u) - e <= g(u) <= chord_g(u) <= chord_f(u) + e``, so
+    ``e >= (f(u) - chord_f(u)) / 2``: half the largest gap between ``f`` and its greatest convex
+    minorant. For a light much sharper than the lobes the measure is ``|g - f| / f(r)`` at the
+    light's direction (its response divided by the response at the mirror direction ``r``), so
+    the returned ``max over circles of gap / (2 f(r))`` bounds it from below. ``f = rho_s cos``.
+
+    GGX at roughness 1 (``alpha = 1``, D constant) at normal incidence gives
+    ``f ∝ 2u / (1 + u)`` on every circle: the floor is ``(sqrt 2 - 1)^2 / 2 = 0.0858``
+    (tests/brdf/test_accuracy.py). The bound is loose where the lobe is narrow (its curvature
+    shows on a scale the sampled circles do not resolve): it says nothing below roughness 0.5.
+    """
+    wo, r = _frame(cos_o)
+    f_brdf = _cosine_brdf(model, wo, roughness, f0)
+    f_r = float(f_brdf(r[None])[0])
+    if not f_r > 0:
+        return 0.0
+    y = np.array([0.0, 1.0, 0.0])
+    u = np.linspace(-1.0, 1.0, n_points)
+    t = np.arccos(u)
+    best = 0.0
+    for psi in np.linspace(-0.5 * math.pi, 0.5 * math.pi, n_circles):
+        p = np.array([-math.sin(psi), 0.0, math.cos(psi)])
+        w = np.cos(t)[:, None] * p[None] + np.sin(t)[:, None] * y[None]
+        f = np.nan_to_num(f_brdf(w), nan=0.0, posinf=0.0)
+        best = max(best, _concave_gap(u, f) / (2.0 * f_r))
+    return best

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from sgbake import sg
 from sgbake.brdf import accuracy as acc
@@ -64,3 +65,67 @@ def test_lut_on_an_envmap_at_a_node(small_lut, shared_data):
     small = acc.downsample(pixels, 32)
     err = acc.envmap_error(small_lut, "ggx", small, 1.0, 0.05 * 20.0 ** (5.0 / 6.0), orientations=2)
     assert err < 0.04
+
+
+def test_in_plane_floor_at_roughness_one_normal_incidence():
+    # alpha = 1: D = 1/pi and, at normal incidence, height-correlated Smith gives G2 = 2u/(1+u), so
+    # rho cos is proportional to 2u/(1+u) on every circle through the normal; its gap to the chord
+    # from (0, 0) to (1, 1) peaks at u = sqrt 2 - 1 with (sqrt 2 - 1)^2: the floor is half of it.
+    assert acc.in_plane_floor("ggx", 1.0, 1.0) == pytest.approx((math.sqrt(2.0) - 1.0) ** 2 / 2.0, abs=1e-5)
+    # a narrow lobe has no measurable floor; a rough grazing one a large one (measured 37.9 %)
+    assert acc.in_plane_floor("ggx", math.cos(math.radians(60.0)), 0.25) < 1e-3
+    assert acc.in_plane_floor("ggx", math.cos(math.radians(80.0)), 1.0) > 0.3
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 6), st.integers(0, 2 ** 31 - 1), st.sampled_from([0.0, 30.0, 60.0, 80.0]))
+def test_no_in_plane_lobe_set_beats_the_floor(j, seed, theta):
+    # The floor is a bound for any in-plane lobe set: random sets (J up to 6, axes anywhere in
+    # the plane, sharpness 0.1-100, amplitudes scaled to the slice's peak) must all have a pointwise
+    # error, on the circles the bound uses, of at least the floor (the same grid of points, so the
+    # comparison is exact up to rounding).
+    rng = np.random.default_rng(seed)
+    c = math.cos(math.radians(theta))
+    wo, r = acc._frame(c)
+    f = acc._cosine_brdf("ggx", wo, 1.0, None)
+    f_r = float(f(r[None])[0])
+    phi = rng.uniform(-0.5 * math.pi, 0.5 * math.pi, j)
+    axes = np.stack([-np.sin(phi), np.zeros(j), np.cos(phi)], axis=1)
+    eta = np.exp(rng.uniform(math.log(0.1), math.log(100.0), j))
+    mu = rng.uniform(0.0, 1.5, j) * f_r
+    u = np.linspace(-1.0, 1.0, 1001)
+    t = np.arccos(u)
+    worst = 0.0
+    for psi in np.linspace(-0.5 * math.pi, 0.5 * math.pi, 91):
+        p = np.array([-math.sin(psi), 0.0, math.cos(psi)])
+        w = np.cos(t)[:, None] * p + np.sin(t)[:, None] * np.array([0.0, 1.0, 0.0])
+        g = np.sum(mu * np.exp(eta * (w @ axes.T - 1.0)), axis=1)
+        worst = max(worst, float(np.max(np.abs(g - np.nan_to_num(f(w))))) / f_r)
+    assert worst >= acc.in_plane_floor("ggx", c, 1.0) - 1e-9
+
+
+@pytest.mark.parametrize("theta, lobes", [(0.0, 3), (60.0, 3), (60.0, 4)])
+def test_fitted_lobes_do_not_beat_the_floor(theta, lobes):
+    # The fitted lobes of the LUT (the best sets sgbake finds) at roughness 1: their pointwise error
+    # on the bound's circles must be at least the floor, and not far above it (the fit is close
+    # to what the in-plane family allows: measured 19.4 / 33.3 / 33.3 % against 8.6 / 17.9 / 17.9 %).
+    from sgbake.brdf import fit
+
+    c = math.cos(math.radians(theta))
+    res = fit.fit_slice("ggx", c, 1.0, lobes)
+    phi = math.acos(c) + res.delta
+    axes = np.stack([-np.sin(phi), np.zeros_like(phi), np.cos(phi)], axis=1)
+    amp = res.a + res.b
+    wo, r = acc._frame(c)
+    f = acc._cosine_brdf("ggx", wo, 1.0, None)
+    f_r = float(f(r[None])[0])
+    u = np.linspace(-1.0, 1.0, 1001)
+    t = np.arccos(u)
+    worst = 0.0
+    for psi in np.linspace(-0.5 * math.pi, 0.5 * math.pi, 91):
+        p = np.array([-math.sin(psi), 0.0, math.cos(psi)])
+        w = np.cos(t)[:, None] * p + np.sin(t)[:, None] * np.array([0.0, 1.0, 0.0])
+        g = np.sum(amp * np.exp(res.sharpness * (w @ axes.T - 1.0)), axis=1)
+        worst = max(worst, float(np.max(np.abs(g - np.nan_to_num(f(w))))) / f_r)
+    floor = acc.in_plane_floor("ggx", c, 1.0)
+    assert floor - 1e-9 <= worst < 3.0 * floor, (worst, floor)
