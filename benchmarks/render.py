@@ -225,9 +225,16 @@ def run(mode: str = "quick") -> dict:
 _GLOSSY = (0.2, 0.5)
 
 
-def _example_rows(spp: int, size=(128, 96), detail: float = 1.0):
+#: Bake settings of the examples: the defaults (vertex-domain visibility) and the lightmap, the
+#: texel domain at 128 texels a side with 32^2 rays per texel (the domain for low-poly meshes:
+#: docs/visibility.md).
+EXAMPLE_BAKES = (("vertex (defaults)", []),
+                 ("texel 128, R 32", ["--visibility", "texel", "--lightmap-size", "128", "--ssdf-resolution", "32"]))
+
+
+def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_BAKES):
     """The bundled examples (``sgbake example``, the documented scenes: ``detail`` 1), end to end as a
-    user runs them: ``sgbake bake``,
+    user runs them: ``sgbake bake`` (each of ``bakes``),
     then ``sgbake render`` (GL preview) against ``sgbake render --reference`` at two seeds, all
     through the CLI. Errors per material class (pixels whose primary hit at the pixel centre, and
     at its 8 neighbours, is one material of the class: edges, where the two renderers' pixel
@@ -245,57 +252,64 @@ def _example_rows(spp: int, size=(128, 96), detail: float = 1.0):
     with tempfile.TemporaryDirectory() as tmp:
         for name in ("spheres", "studio", "diffuse"):
             d = Path(tmp) / name
-            t0 = time.perf_counter()
             subprocess.run([exe, "example", name, "-o", str(d), "--detail", str(detail), "-q"], check=True)
-            subprocess.run([exe, "bake", str(d / "scene.usda"), "-o", str(d / "baked"), "-q"], check=True)
-            bake_s = time.perf_counter() - t0
-            baked = next((d / "baked").glob("*.sgbake.usda"))
             images = {}
             seconds = {}
-            for key, extra in (("gl", []), ("ref3", ["--reference", "--spp", str(spp), "--seed", "3"]),
-                               ("ref4", ["--reference", "--spp", str(spp), "--seed", "4"])):
-                t1 = time.perf_counter()
-                subprocess.run([exe, "render", str(baked), "-o", str(d / f"{key}.exr"), "--size", f"{w}x{h}",
-                                "-q", *extra], check=True)
-                seconds[key] = time.perf_counter() - t1
-                images[key] = np.asarray(read_image(d / f"{key}.exr")[0][..., :3], np.float64)
-            inputs = load_inputs(baked)
-            params = [material_from_preview_surface(m) for m in inputs.materials]
-            scene = TriangleScene.from_meshes(inputs.meshes, Materials([p[0] for p in params], [p[1] for p in params],
-                                                                        [p[2] for p in params]))
-            origins, dirs = inputs.camera.rays(w, h)
-            hits = intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
-            mat = np.full(w * h, -1, np.int64)
-            mat[hits.mask] = hits.material
-            mat = mat.reshape(h, w)
-            pad = np.pad(mat, 1, constant_values=-1)
-            interior = np.ones((h, w), bool)
-            for dy in (-1, 0, 1):
-                for dx in (-1, 0, 1):
-                    interior &= pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] == mat
-            classes = {}
-            for k, (kd, f0, rough) in enumerate(params):
-                if max(f0) <= 0:
-                    classes.setdefault("diffuse", []).append(k)
-                elif _GLOSSY[0] <= rough <= _GLOSSY[1]:
-                    classes.setdefault(f"glossy {_GLOSSY[0]}-{_GLOSSY[1]}", []).append(k)
-                else:
-                    classes.setdefault("other specular", []).append(k)
-            for cls, ids in classes.items():
-                sel = interior & np.isin(mat, ids)
-                if sel.sum() < 20:
-                    continue
-                a, r3, r4 = images["gl"][sel], images["ref3"][sel], images["ref4"][sel]
-                rmse = float(np.sqrt(np.sum((a - r3) ** 2) / np.sum(r3 ** 2)))
-                noise = float(np.sqrt(np.sum((r4 - r3) ** 2) / np.sum(r3 ** 2)) / np.sqrt(2.0))
-                rows.append({"setting": {"scene": f"example {name}", "material": cls, "irradiance": "tokuyoshi",
-                                         "lobes": 3, "pixels": int(sel.sum())},
-                             "baseline": None, "group": f"example {name} {cls}", "time_s": seconds["gl"],
-                             "error": float(np.sqrt(max(0.0, rmse ** 2 - noise ** 2))),
-                             "error_name": "rel. RMSE vs MC reference, noise-corrected",
-                             "metrics": {"rel_rmse_vs_mc_reference": rmse, "reference_noise": noise,
-                                         "bake_seconds": bake_s, "reference_seconds": seconds["ref3"],
-                                         "materials": [inputs.materials[k] for k in ids]}})
+            for b, (label, options) in enumerate(bakes):
+                t0 = time.perf_counter()
+                subprocess.run([exe, "bake", str(d / "scene.usda"), "-o", str(d / f"baked{b}"), "-q", *options],
+                               check=True)
+                bake_s = time.perf_counter() - t0
+                baked = next((d / f"baked{b}").glob("*.sgbake.usda"))
+                renders = [("gl", [])]
+                if b == 0:  # the reference depends on the scene only: rendered once
+                    renders += [("ref3", ["--reference", "--spp", str(spp), "--seed", "3"]),
+                                ("ref4", ["--reference", "--spp", str(spp), "--seed", "4"])]
+                for key, extra in renders:
+                    t1 = time.perf_counter()
+                    subprocess.run([exe, "render", str(baked), "-o", str(d / f"{key}{b}.exr"), "--size", f"{w}x{h}",
+                                    "-q", *extra], check=True)
+                    seconds[key] = time.perf_counter() - t1
+                    images[key] = np.asarray(read_image(d / f"{key}{b}.exr")[0][..., :3], np.float64)
+                if b == 0:
+                    inputs = load_inputs(baked)
+                    params = [material_from_preview_surface(m) for m in inputs.materials]
+                    scene = TriangleScene.from_meshes(inputs.meshes, Materials([p[0] for p in params],
+                                                                                [p[1] for p in params],
+                                                                                [p[2] for p in params]))
+                    origins, dirs = inputs.camera.rays(w, h)
+                    hits = intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
+                    mat = np.full(w * h, -1, np.int64)
+                    mat[hits.mask] = hits.material
+                    mat = mat.reshape(h, w)
+                    pad = np.pad(mat, 1, constant_values=-1)
+                    interior = np.ones((h, w), bool)
+                    for dy in (-1, 0, 1):
+                        for dx in (-1, 0, 1):
+                            interior &= pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] == mat
+                    classes = {}
+                    for k, (kd, f0, rough) in enumerate(params):
+                        if max(f0) <= 0:
+                            classes.setdefault("diffuse", []).append(k)
+                        elif _GLOSSY[0] <= rough <= _GLOSSY[1]:
+                            classes.setdefault(f"glossy {_GLOSSY[0]}-{_GLOSSY[1]}", []).append(k)
+                        else:
+                            classes.setdefault("other specular", []).append(k)
+                for cls, ids in classes.items():
+                    sel = interior & np.isin(mat, ids)
+                    if sel.sum() < 20:
+                        continue
+                    a, r3, r4 = images["gl"][sel], images["ref3"][sel], images["ref4"][sel]
+                    rmse = float(np.sqrt(np.sum((a - r3) ** 2) / np.sum(r3 ** 2)))
+                    noise = float(np.sqrt(np.sum((r4 - r3) ** 2) / np.sum(r3 ** 2)) / np.sqrt(2.0))
+                    rows.append({"setting": {"scene": f"example {name}", "material": cls, "irradiance": "tokuyoshi",
+                                             "lobes": 3, "visibility": label, "pixels": int(sel.sum())},
+                                 "baseline": None, "group": f"example {name} {cls}", "time_s": seconds["gl"],
+                                 "error": float(np.sqrt(max(0.0, rmse ** 2 - noise ** 2))),
+                                 "error_name": "rel. RMSE vs MC reference, noise-corrected",
+                                 "metrics": {"rel_rmse_vs_mc_reference": rmse, "reference_noise": noise,
+                                             "bake_seconds": bake_s, "reference_seconds": seconds["ref3"],
+                                             "materials": [inputs.materials[k] for k in ids]}})
     return rows
 
 
@@ -315,7 +329,7 @@ def _occluded_rows(px, light, size, spp, renderers):
     meshes = [(sv, sn, sf, 0), (fv, fn, ff, 1)]
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        vis = T._bake_vertex_ssdf(Path(tmp), meshes)
+        vis = T._bake_ssdf(Path(tmp), meshes)
         bake_s = time.perf_counter() - t0
     mats_gl = [dict(diffuseColor=(0.7, 0.6, 0.5), useSpecularWorkflow=1), dict(diffuseColor=(0.5, 0.5, 0.5), useSpecularWorkflow=1)]
     mats = Materials([[0.7, 0.6, 0.5], [0.5, 0.5, 0.5]], [[0, 0, 0], [0, 0, 0]], [0.5, 0.5])
