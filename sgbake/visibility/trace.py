@@ -74,14 +74,60 @@ def make_rays(positions, normals, resolution: int, epsilon: float):
     return _make_rays(positions, normals, has_normal, map_directions(resolution), float(epsilon))
 
 
+@numba.njit(cache=True, nogil=True)
+def _scatter_hits(hit, flat, codes, base):
+    """``hit[base + flat[k]] = True`` where ray ``k`` hit (embreex's occlusion code 0)."""
+    for k in range(flat.shape[0]):
+        if codes[k] == 0:
+            hit[base + flat[k]] = True
+
+
 def trace_hits(scene, positions, normals, resolution: int, *, epsilon=None, threads=None, progress=None):
-    """Binary ray maps of samples: ``(hit (S, R*R) bool, rays traced)``; untraced texels False."""
+    """Binary ray maps of samples: ``(hit (S, R*R) bool, rays traced)``; untraced texels False.
+
+    The samples are cut into chunks of about :data:`sgbake.visibility.rays.CHUNK` rays, and each
+    worker thread makes its chunk's rays (numba, GIL released), traces them (Embree, GIL
+    released) and writes its hits (disjoint rows of ``hit``): nothing per ray runs on one thread
+    while the others wait. (Making every ray first and scattering the hits after, as before, left
+    one core idle for about a fifth of the bake on the bunny.) The rays, and so the maps, are the
+    same as :func:`make_rays` gives. Measured on the bunny at R = 32 (benchmarks/visibility.py, same
+    run as raw Embree): end-to-end 0.565 -> 0.672 of raw Embree, the ray stage 0.81 -> 0.98 of it,
+    the bake 5.4 -> 3.8 s.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from sgbake.visibility.rays import CHUNK, default_threads
+
     eps = scene.epsilon if epsilon is None else epsilon
-    origins, dirs, flat = make_rays(positions, normals, resolution, eps)
-    occluded = scene.occluded(origins, dirs, threads=threads, progress=progress)
-    hit = np.zeros(len(positions) * resolution * resolution, np.bool_)
-    hit[flat[occluded]] = True
-    return hit.reshape(len(positions), resolution * resolution), int(len(flat))
+    has_normal = normals is not None
+    pos = np.ascontiguousarray(positions, np.float64)
+    nrm = np.ascontiguousarray(np.zeros_like(pos) if normals is None else normals, np.float64)
+    dirs = map_directions(resolution)
+    n, r2 = pos.shape[0], resolution * resolution
+    hit = np.zeros(n * r2, np.bool_)
+    per = max(1, CHUNK // max(1, r2 // 2 if has_normal else r2))  # about half the map is above a horizon
+    bounds = [(lo, min(lo + per, n)) for lo in range(0, n, per)]
+    counts = np.zeros(len(bounds), np.int64)
+
+    def work(i):
+        lo, hi = bounds[i]
+        o, d, flat = _make_rays(pos[lo:hi], nrm[lo:hi], has_normal, dirs, float(eps))
+        if len(flat):
+            codes = np.asarray(scene.scene.run(o, d, query="OCCLUDED"))
+            _scatter_hits(hit, flat, codes, lo * r2)
+        counts[i] = len(flat)
+        if progress is not None:
+            progress.update(len(flat))
+
+    threads = threads or default_threads()
+    if threads <= 1 or len(bounds) <= 1:
+        for i in range(len(bounds)):
+            work(i)
+    else:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            for f in [pool.submit(work, i) for i in range(len(bounds))]:
+                f.result()
+    return hit.reshape(n, r2), int(counts.sum())
 
 
 def bake_ssdf(scene, positions, normals, resolution: int, stored_resolution: int, *,

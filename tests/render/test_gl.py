@@ -270,3 +270,26 @@ def test_chain_must_be_a_mip_chain(renderers, lighting):
         renderers["tokuyoshi"].render(meshes, [dict(diffuseColor=(0.5,) * 3)],
                                       Lighting(light.axis, light.sharpness, light.amplitude, bad), None,
                                       Camera.look_at((0, 0, 3.5), (0, 0, 0)), 8, 8)
+
+
+def test_stale_texel_asset_is_refused(tmp_path):
+    # A lightmap baked for one mesh, drawn on another (moved) mesh: its covered texels no longer
+    # lie on the mesh, and the preview must refuse it with the asset's path, not draw garbage.
+    from render_helpers import grid_quad
+
+    from sgbake.errors import AssetError
+    from sgbake.render.gl import MeshSsdf
+    from sgbake.visibility import load
+
+    sv, sn, sf = uv_sphere(centre=(0, 0.6, 0), radius=0.6, rings=8, segments=16)
+    fv, fn, ff = grid_quad(size=4.0, cells=4)
+    vis = _bake_ssdf(tmp_path, [(sv, sn, sf, 0), (fv, fn, ff, 1)], resolution=8, domain="texel")
+    assert vis[1].domain == "texel" and vis[1].uv_faces.shape[1] == 3
+    asset = load(tmp_path / "m1.ssdf.exr")
+    with pytest.raises(AssetError) as info:
+        MeshSsdf.from_asset(asset, fv + np.array([10.0, 0.0, 0.0]))
+    assert str(asset.path) in str(info.value)
+    # the same asset on its own mesh is accepted and draws the lightmap's triangles
+    ok = MeshSsdf.from_asset(asset, fv)
+    pos, nrm, uv, ids = ok.geometry(fv, fn, ff)
+    assert pos.shape == (3 * len(ok.uv_faces), 3) and uv.shape == (len(pos), 2) and np.all((uv >= 0) & (uv <= 1))
