@@ -232,7 +232,8 @@ EXAMPLE_BAKES = (("vertex (defaults)", []),
                  ("texel 128, R 32", ["--visibility", "texel", "--lightmap-size", "128", "--ssdf-resolution", "32"]))
 
 
-def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_BAKES):
+def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_BAKES,
+                  names=("spheres", "studio", "diffuse")):
     """The bundled examples (``sgbake example``, the documented scenes: ``detail`` 1), end to end as a
     user runs them: ``sgbake bake`` (each of ``bakes``),
     then ``sgbake render`` (GL preview) against ``sgbake render --reference`` at two seeds, all
@@ -250,7 +251,7 @@ def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_B
     w, h = size
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for name in ("spheres", "studio", "diffuse"):
+        for name in names:
             d = Path(tmp) / name
             subprocess.run([exe, "example", name, "-o", str(d), "--detail", str(detail), "-q"], check=True)
             images = {}

@@ -42,6 +42,7 @@ uniform vec3 sgSsdfVolumeUpper;
 #endif
 
 float sgExampleVisibility(vec3 axis, float sharpness, vec3 position, vec3 normal) {
+    if (sgSsdfEnabled == 0) return 1.0;
     SgSsdfLayout tiles = SgSsdfLayout(sgSsdfTiles.x, sgSsdfTiles.y, sgSsdfTiles.z, sgSsdfTiles.w,
                                       sgSsdfDequantize);
 #ifdef SGBAKE_EXAMPLE_SSDF_VERTEX

@@ -659,8 +659,7 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
         K, 1..256.
     max_error : float, optional
         Instead of ``lobes``: the smallest K (searched by doubling, then bisection) whose relative
-        L2 radiance error on the full map is at most this; when doubling stops paying
-        (:data:`PLATEAU`) before the target is met, the smallest K near the lowest error seen.
+        L2 radiance error on the full map is at most this.
     seed : int
         Kept for the API; the fit uses no random numbers, so the same input gives the same output.
 
@@ -723,18 +722,6 @@ def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, resolve=True)
     return FitResult(axis[order], eta[order], mu[order], loss, stages)
 
 
-#: ``max_error`` search: doubling K stops after two doublings in a row that do not bring the
-#: error below this factor of the lowest so far, and the smallest K within that factor of the
-#: lowest error seen is kept (the error is not monotonic in K: one fit per K, from deterministic
-#: starts). A sun's disk puts a floor under the radiance error that no SG count reaches: on the
-#: `spheres` / `diffuse` examples' 256x128 sky the error went 0.083 / 0.071 / 0.070 / 0.068 /
-#: 0.082 at K = 16 ... 256, and a 0.05 target took it to 256 lobes (5 s of fitting and 8 x the
-#: shader's lighting loop of K = 32) for nothing any other figure shows; it now stops at K = 32.
-#: (The `studio` example's softbox edges keep improving slowly, 0.37 at 32 to 0.29 at 256: it
-#: still goes to 256.)
-PLATEAU = 0.95
-
-
 def _fit_to_error(latlong, target, seed, **kw) -> FitResult:
     from sgbake.lighting.metrics import radiance_error
 
@@ -747,21 +734,17 @@ def _fit_to_error(latlong, target, seed, **kw) -> FitResult:
         return cache[k]
 
     k = 1
-    best, strikes = np.inf, 0
     while True:
         res, err = fit_k(k)
         if err <= target or k >= MAX_LOBES:
             break
-        strikes = strikes + 1 if err > PLATEAU * best else 0
-        best = min(best, err)
-        if strikes >= 2:
-            break
         k = min(2 * k, MAX_LOBES)
     if err > target:
-        # the best we can do: the smallest K within 1 / PLATEAU of the lowest error seen (the caller
-        # reports the error it reached)
-        lowest = min(e for _, e in cache.values())
-        return min((kk, r) for kk, (r, e) in cache.items() if e <= lowest / PLATEAU)[1]
+        # The best we can do; the caller reports the error it reached. (Stopping where doubling K
+        # stops lowering the radiance error, which a sun's disk floors, was tried and dropped: the
+        # `spheres` example went from 256 to 32 lobes and its glossy spheres' error against the
+        # reference from 2.3 to 4.8 %, as broad lobes split visibility coarsely; 64 lobes: 2.6 %.)
+        return res
     lo, hi = k // 2, k  # fit_k(lo) misses (or lo == 0), fit_k(hi) meets
     while hi - lo > 1:
         mid = (lo + hi) // 2

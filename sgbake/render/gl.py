@@ -221,8 +221,12 @@ class MeshSsdf:
         return vertices[corners], normals[corners], None, ids
 
 
-#: The example shaders' visibility options the preview compiles: every domain (sgSsdfEnabled picks).
-SSDF_OPTIONS = {"SGBAKE_EXAMPLE_SSDF_VERTEX": 1, "SGBAKE_EXAMPLE_SSDF_TEXEL": 1, "SGBAKE_EXAMPLE_SSDF_VOLUME": 1}
+#: The example shaders' visibility option of each domain. The preview compiles one program per set
+#: of domains a frame uses (always with the vertex domain, its default): on llvmpipe the program
+#: with all three took 0.81 s for the benchmark's 512x512 frame against 0.39 s with the vertex
+#: domain alone, even with every mesh unoccluded (sgSsdfEnabled = 0).
+SSDF_DEFINES = {"vertex": "SGBAKE_EXAMPLE_SSDF_VERTEX", "texel": "SGBAKE_EXAMPLE_SSDF_TEXEL",
+                "volume": "SGBAKE_EXAMPLE_SSDF_VOLUME"}
 
 
 class GLRenderer:
@@ -245,24 +249,39 @@ class GLRenderer:
         if irradiance not in ("tokuyoshi", "cosine"):
             raise UsageError(f"irradiance must be tokuyoshi or cosine, got {irradiance!r}")
         defs = {"SGBAKE_SHADE_IRRADIANCE": 1 if irradiance == "tokuyoshi" else 0,
-                "SGBAKE_LIGHTING_MAX_LOBES": block_lobes(max_lobes), **SSDF_OPTIONS}
+                "SGBAKE_LIGHTING_MAX_LOBES": block_lobes(max_lobes)}
         defs.update(defines or {})
         # The block is packed for the size the program was compiled with.
         self.max_lobes = int(defs["SGBAKE_LIGHTING_MAX_LOBES"])
         self.ctx = ctx or create_context(450)
         self._own_ctx = ctx is None
-        self.vertex_source = bundle("examples/sgbake_example.vert", "450", defines=SSDF_OPTIONS)
+        self._defines = defs
         # A caller may pass its own fragment shader with the same bindings (the benchmarks' split-sum
         # baseline), so both are timed through the same draw loop.
-        self.fragment_source = fragment_source or bundle("examples/sgbake_example.frag", "450", defines=defs)
-        # A shared context (the test harness's) must be made current before any GL call.
-        with self.ctx:
-            self.program = self.ctx.program(vertex_shader=self.vertex_source,
-                                            fragment_shader=self.fragment_source)
+        self._fragment_source = fragment_source
+        self._programs = {}
+        self.program = self._program(())
+
+    def _program(self, domains):
+        """The program for frames whose meshes use SSDF ``domains`` (compiled once per set)."""
+        from sgbake.glsl.bundle import bundle
+
+        key = tuple(sorted(set(domains) | {"vertex"}))
+        if key not in self._programs:
+            options = {SSDF_DEFINES[d]: 1 for d in key}
+            vertex = bundle("examples/sgbake_example.vert", "450", defines=options)
+            fragment = self._fragment_source or bundle("examples/sgbake_example.frag", "450",
+                                                       defines={**self._defines, **options})
+            # A shared context (the test harness's) must be made current before any GL call.
+            with self.ctx:
+                self._programs[key] = self.ctx.program(vertex_shader=vertex, fragment_shader=fragment)
+        return self._programs[key]
 
     def release(self):
         with self.ctx:
-            self.program.release()
+            for program in self._programs.values():
+                program.release()
+            self._programs.clear()
         if self._own_ctx:
             self.ctx.release()
 
@@ -292,15 +311,19 @@ class GLRenderer:
         seconds : float
             Mean GPU-side frame time over ``timing_frames`` extra frames (0 when not timed).
         """
+        visibility = visibility or [None] * len(meshes)
+        # compiled (when new) outside the context block below: _program enters it itself, and a
+        # nested exit would release the context mid-frame
+        prog = self._program({v.domain for v in visibility if v is not None})
         with self.ctx:
-            return self._render(meshes, materials, lighting, brdf_lut, camera, width, height,
-                                timing_frames, visibility or [None] * len(meshes))
+            return self._render(prog, meshes, materials, lighting, brdf_lut, camera, width, height,
+                                timing_frames, visibility)
 
-    def _render(self, meshes, materials, lighting, brdf_lut, camera, width, height, timing_frames,
+    def _render(self, prog, meshes, materials, lighting, brdf_lut, camera, width, height, timing_frames,
                 visibility):
         import moderngl
 
-        ctx, prog = self.ctx, self.program
+        ctx = self.ctx
         resources = []
         try:
             color = ctx.texture((width, height), 4, dtype="f4")

@@ -258,17 +258,3 @@ def test_sky_beside_a_sun_keeps_its_energy(monkeypatch):
     without = score()
     assert with_term[0] < 0.032 < 0.035 < without[0], (with_term, without)
     assert abs(with_term[1] - 1.0) < abs(without[1] - 1.0), (with_term, without)
-
-
-def test_max_error_stops_where_more_lobes_do_not_help():
-    # A sun disk of two texels floors the radiance error near 0.025 for any K (an SG sum does not
-    # make a flat disk): a 1 % target must not run K up to 256; the search stops after two
-    # doublings without a 5 % gain and keeps the smallest K within 5 % of the lowest error it saw.
-    # Measured at 128x64: 0.047 / 0.053 / 0.026 / 0.031 / 0.025 / 0.024 at K = 2 ... 64 (not
-    # monotonic), the search keeps K = 8; the bound allows 10 % above the best of K = 8 ... 64.
-    img, _ = _example_sky(128)
-    res = fit_mixture(img, max_error=0.01)
-    err = metrics.radiance_error(img, res)
-    assert res.lobes <= 64, res.lobes
-    lowest = min(metrics.radiance_error(img, fit_mixture(img, lobes=k)) for k in (8, 16, 32, 64))
-    assert err <= lowest / 0.9, (res.lobes, err, lowest)
