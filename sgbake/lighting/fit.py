@@ -53,6 +53,7 @@ The error reported (:mod:`sgbake.lighting.metrics`) is always measured on the fu
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import functools
 import time
 
 import numpy as np
@@ -343,13 +344,28 @@ def _blur_operator(samples: SampleSet, sharpness: float = None, n_axes: int = No
     15 %: enough for a term that only has to keep the low frequencies in the loss, and 30 times
     cheaper than the per-sample matrix."""
     sharpness = BLUR_SHARPNESS if sharpness is None else float(sharpness)
-    axes = sphere.fibonacci_directions(_BLUR_AXES if n_axes is None else int(n_axes))
     u, v = sphere.direction_to_latlong(samples.dirs)
     cols = np.minimum((u * _BLUR_CELLS).astype(np.int64), _BLUR_CELLS - 1)
     rows = np.minimum((v * (_BLUR_CELLS // 2)).astype(np.int64), _BLUR_CELLS // 2 - 1)
     cell = rows * _BLUR_CELLS + cols
+    return _blur_matrix(sharpness, _BLUR_AXES if n_axes is None else int(n_axes)), cell
+
+
+@functools.lru_cache(maxsize=4)
+def _blur_matrix(sharpness: float, n_axes: int):
+    """``G(x_c; a_i, sharpness)`` for the Fibonacci axes and the cell centres: the same for every
+    sample set, so it is built once per process (each fit runs four optimisations); the narrow
+    blur's is sparse (entries under :data:`BLUR_SPARSE` of the peak dropped: it multiplies several
+    times faster). Read-only."""
+    axes = sphere.fibonacci_directions(n_axes)
     centres = sphere.latlong_directions(_BLUR_CELLS, _BLUR_CELLS // 2).reshape(-1, 3)
-    return np.exp(sharpness * (axes @ centres.T - 1.0)), cell
+    mat = np.exp(sharpness * (axes @ centres.T - 1.0))
+    if sharpness > BLUR_SHARPNESS:
+        from scipy import sparse
+
+        return sparse.csr_matrix(np.where(mat >= BLUR_SPARSE, mat, 0.0))
+    mat.flags.writeable = False
+    return mat
 
 
 def _cell_sum(values, cell, n):
@@ -388,12 +404,6 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
         if weight <= 0:
             continue
         mat, cell = _blur_operator(samples, sharp, int(n_axes))
-        if sharp > BLUR_SHARPNESS:
-            # a narrow kernel is nearly zero on most cells: a sparse matrix (entries under
-            # BLUR_SPARSE of the peak dropped) multiplies several times faster
-            from scipy import sparse
-
-            mat = sparse.csr_matrix(np.where(mat >= BLUR_SPARSE, mat, 0.0))
         bl = mat @ _cell_sum(samples.omega[:, None] * samples.radiance, cell, mat.shape[1])
         norm_b = float(np.sum(bl * bl))
         if norm_b > 0:
