@@ -77,6 +77,23 @@ def test_in_plane_floor_at_roughness_one_normal_incidence():
     assert acc.in_plane_floor("ggx", math.cos(math.radians(80.0)), 1.0) > 0.3
 
 
+def _circle_error(cos_o, roughness, phi, eta, mu):
+    """Largest ``|g - f| / f(mirror)`` of the in-plane lobes (polar angles ``phi``, sharpness, amplitude)
+    on the great circles and points :func:`sgbake.brdf.accuracy.in_plane_floor` uses."""
+    wo, r = acc._frame(cos_o)
+    f = acc._cosine_brdf("ggx", wo, roughness, None)
+    f_r = float(f(r[None])[0])
+    axes = np.stack([-np.sin(phi), np.zeros_like(phi), np.cos(phi)], axis=1)
+    t = np.arccos(np.linspace(-1.0, 1.0, 1001))
+    worst = 0.0
+    for psi in np.linspace(-0.5 * math.pi, 0.5 * math.pi, 91):
+        p = np.array([-math.sin(psi), 0.0, math.cos(psi)])
+        w = np.cos(t)[:, None] * p + np.sin(t)[:, None] * np.array([0.0, 1.0, 0.0])
+        g = np.sum(mu * np.exp(eta * (w @ axes.T - 1.0)), axis=1)
+        worst = max(worst, float(np.max(np.abs(g - np.nan_to_num(f(w))))) / f_r)
+    return worst, f_r
+
+
 @settings(max_examples=25, deadline=None)
 @given(st.integers(1, 6), st.integers(0, 2 ** 31 - 1), st.sampled_from([0.0, 30.0, 60.0, 80.0]))
 def test_no_in_plane_lobe_set_beats_the_floor(j, seed, theta):
@@ -86,21 +103,11 @@ def test_no_in_plane_lobe_set_beats_the_floor(j, seed, theta):
     # comparison is exact up to rounding).
     rng = np.random.default_rng(seed)
     c = math.cos(math.radians(theta))
-    wo, r = acc._frame(c)
-    f = acc._cosine_brdf("ggx", wo, 1.0, None)
-    f_r = float(f(r[None])[0])
+    _, f_r = _circle_error(c, 1.0, np.zeros(1), np.ones(1), np.zeros(1))
     phi = rng.uniform(-0.5 * math.pi, 0.5 * math.pi, j)
-    axes = np.stack([-np.sin(phi), np.zeros(j), np.cos(phi)], axis=1)
     eta = np.exp(rng.uniform(math.log(0.1), math.log(100.0), j))
     mu = rng.uniform(0.0, 1.5, j) * f_r
-    u = np.linspace(-1.0, 1.0, 1001)
-    t = np.arccos(u)
-    worst = 0.0
-    for psi in np.linspace(-0.5 * math.pi, 0.5 * math.pi, 91):
-        p = np.array([-math.sin(psi), 0.0, math.cos(psi)])
-        w = np.cos(t)[:, None] * p + np.sin(t)[:, None] * np.array([0.0, 1.0, 0.0])
-        g = np.sum(mu * np.exp(eta * (w @ axes.T - 1.0)), axis=1)
-        worst = max(worst, float(np.max(np.abs(g - np.nan_to_num(f(w))))) / f_r)
+    worst, _ = _circle_error(c, 1.0, phi, eta, mu)
     assert worst >= acc.in_plane_floor("ggx", c, 1.0) - 1e-9
 
 
@@ -113,19 +120,6 @@ def test_fitted_lobes_do_not_beat_the_floor(theta, lobes):
 
     c = math.cos(math.radians(theta))
     res = fit.fit_slice("ggx", c, 1.0, lobes)
-    phi = math.acos(c) + res.delta
-    axes = np.stack([-np.sin(phi), np.zeros_like(phi), np.cos(phi)], axis=1)
-    amp = res.a + res.b
-    wo, r = acc._frame(c)
-    f = acc._cosine_brdf("ggx", wo, 1.0, None)
-    f_r = float(f(r[None])[0])
-    u = np.linspace(-1.0, 1.0, 1001)
-    t = np.arccos(u)
-    worst = 0.0
-    for psi in np.linspace(-0.5 * math.pi, 0.5 * math.pi, 91):
-        p = np.array([-math.sin(psi), 0.0, math.cos(psi)])
-        w = np.cos(t)[:, None] * p + np.sin(t)[:, None] * np.array([0.0, 1.0, 0.0])
-        g = np.sum(amp * np.exp(res.sharpness * (w @ axes.T - 1.0)), axis=1)
-        worst = max(worst, float(np.max(np.abs(g - np.nan_to_num(f(w))))) / f_r)
+    worst, _ = _circle_error(c, 1.0, math.acos(c) + res.delta, res.sharpness, res.a + res.b)
     floor = acc.in_plane_floor("ggx", c, 1.0)
     assert floor - 1e-9 <= worst < 3.0 * floor, (worst, floor)
