@@ -225,11 +225,12 @@ def run(mode: str = "quick") -> dict:
 _GLOSSY = (0.2, 0.5)
 
 
-#: Bake settings of the examples: the defaults (vertex-domain visibility) and the lightmap, the
-#: texel domain at 128 texels a side with 32^2 rays per texel (the domain for low-poly meshes:
-#: docs/visibility.md).
+#: Bake settings of the examples: the defaults (vertex-domain visibility, R 16) and the lightmap,
+#: the texel domain at 128 texels a side with 64^2 rays per texel (the setting for low-poly meshes
+#: under a sun: docs/visibility.md). Measured on the `diffuse` example (interior pixels): texel
+#: 128 at R 32 3.3 %, 256 at R 32 3.9 %, 128 at R 64 2.5 %; defaults 8.7 %.
 EXAMPLE_BAKES = (("vertex (defaults)", []),
-                 ("texel 128, R 32", ["--visibility", "texel", "--lightmap-size", "128", "--ssdf-resolution", "32"]))
+                 ("texel 128, R 64", ["--visibility", "texel", "--lightmap-size", "128", "--ssdf-resolution", "64"]))
 
 
 def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_BAKES,
