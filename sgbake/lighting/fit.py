@@ -324,9 +324,11 @@ _BLUR_AXES = 128
 #: its disk, overshoots in a ring around it and L2 drives every neighbouring lobe towards zero: on
 #: the `diffuse` example's sky (256x128, K = 32) the mixture held 4.5 x the map's energy 3-6
 #: degrees from the sun and 27 / 40 / 65 % of it at 6-10 / 10-20 / 20-40 degrees, so everything in
-#: a shadow lost that sky (ground points in shadow, exact visibility: 5.6 % RMS irradiance error;
-#: with this term 3.3 %). Measured at 1024x512, K = 32 on the seven shared maps against weight 0:
-#: Γ_L error at sharpness 32 / 100 falls on every map (studio_small_03 8.9 / 9.9 -> 2.9 / 3.4 %,
+#: a shadow lost that sky (the example as `sgbake bake` fits it, 256 lobes: ground points in
+#: shadow, exact visibility, 5.6 % RMS irradiance error; with this term 1.3 %, and the GL
+#: preview's umbra 0.936 -> 0.996 of the reference's). Measured at 1024x512, K = 32 on the seven shared maps against weight 0:
+#: Γ_L error at sharpness 32 falls on every map, at 100 on all but potsdamer_platz (9.5 -> 9.9 %)
+#: (studio_small_03 8.9 / 9.9 -> 2.9 / 3.4 %,
 #: venice_sunset 12.9 / 18.7 -> 8.5 / 13.8 %, empty_warehouse_01 19.9 / 33.6 -> 13.1 / 22.8 %),
 #: irradiance within 0.3 points, radiance error up by <= 0.024 (venice 0.040 -> 0.064; rooitou
 #: 0.068 -> 0.061), fit time up by about 0.45 s. Weight 3 kept half of the gain.
