@@ -209,16 +209,22 @@ class MeshSsdf:
         raise AssetError(f"unknown SSDF domain {asset.domain!r}", asset.path)
 
     def geometry(self, vertices, normals, faces):
-        """The de-indexed corners this mesh is drawn with: ``(positions, normals, uv or None,
-        sample ids (T, 3) int32)``; the texel domain draws the lightmap's triangles."""
-        if self.domain == "texel":
-            corners = self.uv_vertex[self.uv_faces].reshape(-1)
-            uv = self.uvs[self.uv_faces].reshape(-1, 2)
-            return vertices[corners], normals[corners], uv, np.zeros((len(self.uv_faces), 3), np.int32)
-        corners = np.asarray(faces, np.int64).reshape(-1)
-        ids = (np.asarray(self.vertex_samples, np.int32)[faces] if self.domain == "vertex"
-               else np.zeros((len(faces), 3), np.int32))
-        return vertices[corners], normals[corners], None, ids
+        """The de-indexed corners this mesh is drawn with (see :func:`draw_corners`)."""
+        return draw_corners(self, vertices, normals, faces)
+
+
+def draw_corners(vis, vertices, normals, faces):
+    """De-indexed corners of a mesh with SSDF ``vis`` (a :class:`MeshSsdf` or None):
+    ``(positions, normals, uv or None, sample ids (T, 3) int32)``. The texel domain draws the
+    lightmap's triangles; the others, and a mesh without an asset, the mesh's own."""
+    if vis is not None and vis.domain == "texel":
+        corners = vis.uv_vertex[vis.uv_faces].reshape(-1)
+        uv = vis.uvs[vis.uv_faces].reshape(-1, 2)
+        return vertices[corners], normals[corners], uv, np.zeros((len(vis.uv_faces), 3), np.int32)
+    corners = np.asarray(faces, np.int64).reshape(-1)
+    ids = (np.asarray(vis.vertex_samples, np.int32)[faces] if vis is not None and vis.domain == "vertex"
+           else np.zeros((len(faces), 3), np.int32))
+    return vertices[corners], normals[corners], None, ids
 
 
 #: The example shaders' visibility option of each domain. The preview compiles one program per set
@@ -359,11 +365,8 @@ class GLRenderer:
                 vertices = np.asarray(vertices, np.float64)
                 normals = np.asarray(normals, np.float64)
                 atlas = None
-                if vis is None:
-                    pos, nrm, uv = vertices[faces.reshape(-1)], normals[faces.reshape(-1)], None
-                    ids = np.zeros((len(faces), 3), np.int32)
-                else:
-                    pos, nrm, uv, ids = vis.geometry(vertices, normals, faces)
+                pos, nrm, uv, ids = draw_corners(vis, vertices, normals, faces)
+                if vis is not None:
                     a = np.ascontiguousarray(vis.atlas, np.float32)
                     atlas = ctx.texture((a.shape[1], a.shape[0]), 1, a.tobytes(), dtype="f4")
                     atlas.filter = (moderngl.NEAREST, moderngl.NEAREST)

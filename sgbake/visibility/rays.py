@@ -121,15 +121,22 @@ class RayScene:
 
     @staticmethod
     def _parallel(n, work, threads):
-        threads = threads or default_threads()
+        """``work(lo, hi)`` over contiguous chunks of :data:`CHUNK` of ``n`` rays, over threads."""
         bounds = [(lo, min(lo + CHUNK, n)) for lo in range(0, n, CHUNK)]
-        if threads <= 1 or len(bounds) <= 1:
-            for lo, hi in bounds:
-                work(lo, hi)
-            return
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            for f in [pool.submit(work, lo, hi) for lo, hi in bounds]:
-                f.result()
+        run_tasks(len(bounds), lambda i: work(*bounds[i]), threads)
+
+
+def run_tasks(count: int, work, threads=None):
+    """``work(i)`` for ``i`` in ``range(count)`` on ``threads`` threads (default: every CPU), in
+    order on the calling thread when there is one thread or one task; re-raises the first error."""
+    threads = threads or default_threads()
+    if threads <= 1 or count <= 1:
+        for i in range(count):
+            work(i)
+        return
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        for f in [pool.submit(work, i) for i in range(count)]:
+            f.result()
 
 
 def raw_occlusion_throughput(scene: RayScene, origins, directions, threads=None, repeats=3):

@@ -94,9 +94,7 @@ def trace_hits(scene, positions, normals, resolution: int, *, epsilon=None, thre
     run as raw Embree): end-to-end 0.565 -> 0.672 of raw Embree, the ray stage 0.81 -> 0.98 of it,
     the bake 5.4 -> 3.8 s.
     """
-    from concurrent.futures import ThreadPoolExecutor
-
-    from sgbake.visibility.rays import CHUNK, default_threads
+    from sgbake.visibility.rays import CHUNK, run_tasks
 
     eps = scene.epsilon if epsilon is None else epsilon
     has_normal = normals is not None
@@ -119,14 +117,7 @@ def trace_hits(scene, positions, normals, resolution: int, *, epsilon=None, thre
         if progress is not None:
             progress.update(len(flat))
 
-    threads = threads or default_threads()
-    if threads <= 1 or len(bounds) <= 1:
-        for i in range(len(bounds)):
-            work(i)
-    else:
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            for f in [pool.submit(work, i) for i in range(len(bounds))]:
-                f.result()
+    run_tasks(len(bounds), work, threads)
     return hit.reshape(n, r2), int(counts.sum())
 
 
