@@ -89,12 +89,15 @@ def write_exr(path, pixels, attributes: dict | None = None, *, compression: str 
     """Write ``pixels`` ``(H, W, C)`` as an EXR with sgbake attributes, atomically.
 
     Attribute values that are not str/int/float are stored as JSON strings. ``half`` stores
-    16-bit floats (about 3 significant digits), else 32-bit floats.
+    16-bit floats (about 3 significant digits), else 32-bit floats; float16 ``pixels`` with
+    ``half`` are written without a conversion.
     """
     oiio = _oiio()
     if compression not in EXR_COMPRESSIONS:
         raise UsageError(f"unknown EXR compression {compression!r}; expected one of {', '.join(EXR_COMPRESSIONS)}")
-    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
+    # float16 pixels for a half file go through as they are (no float32 round trip)
+    keep = half and np.asarray(pixels).dtype == np.float16
+    pixels = np.ascontiguousarray(pixels, dtype=np.float16 if keep else np.float32)
     if pixels.ndim == 2:
         pixels = pixels[..., None]
     height, width, nch = pixels.shape

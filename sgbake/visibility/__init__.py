@@ -341,7 +341,7 @@ def bake_visibility(meshes, targets=None, domain: str = "vertex", resolution: in
             extras["covered"] = covered
 
         t3 = time.perf_counter()
-        tiles = quantized_tiles(ssdf, quantization, max_distance, stored, GUTTER)
+        tiles = quantized_tiles(ssdf, quantization, max_distance, stored, GUTTER, half=quantization <= 11)
         scale, bias = dequantize_constants(quantization, max_distance)
         attrs = {
             "sgbake:domain": domain, "sgbake:resolution": int(resolution),

@@ -23,7 +23,12 @@ signed angle to the nearest visibility boundary; sgbake's discrete form):
 
 ``theta_G`` and ``theta_V`` are computed exactly: the minimum over texels of the wanted class that
 touch another class (8-neighbourhood with the octahedral fold); a test checks it against the
-minimum over *all* texels (``tests/visibility/test_ssdf.py``). (A nearest-first walk over a
+minimum over *all* texels (``tests/visibility/test_ssdf.py``). The candidates are found from the
+hit texels' neighbourhoods and from a thin band above the horizon (a texel further above it than
+its farthest neighbour cannot touch it), not by testing every texel's neighbours, and the angles
+come from a polynomial arcsine (:func:`asin_coefficients`, 3.6e-12 rad): with the same output
+to float32, about 0.75 -> 0.4 s on the bunny's 35,947 maps at R = 32, Rs = 16, one thread (0.49 s of
+it had been the every-texel neighbour test and ``np.arcsin``). (A nearest-first walk over a
 precomputed sorted texel list gives the same values but measured 1.8x slower on cap-shaped maps:
 visible queries far from any occluder walk half the sphere; so did bucketing the candidates by
 stored texel and visiting cells nearest-first, 1.6x slower: its per-sample bucketing costs more
@@ -126,39 +131,111 @@ def _min_chord2_many(px, py, pz, count, cx, cy, cz, ncand, best):
             best[i] = min(best[i], dx * dx + dy * dy + dz * dz)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _centre_distance(chord2, count, half_pitch):
-    """Angle ``2 asin(|a - b| / 2)`` of the nearest of ``count`` candidate centres, less half a
-    texel pitch (the class boundary lies between centres), at least 0; inf without candidates."""
-    if count == 0:
-        return np.inf
-    return max(2.0 * np.arcsin(min(1.0, 0.5 * np.sqrt(np.float64(chord2)))) - half_pitch, 0.0)
+#: Coefficients ``p_0 .. p_7`` of ``asin(y) = y + y^3 P(y^2)`` on ``y`` in ``[0, 1/2]``: the
+#: least-squares fit that :func:`asin_coefficients` computes (degree 7, 400 Chebyshev nodes),
+#: written out so that numba compiles them as constants; a test refits them and checks the error.
+ASIN_P = (0.16666666665689472, 0.07500000588851953, 0.04464235621032816, 0.030397779911881227,
+          0.022130185083162696, 0.01932177081000256, 0.005393423997253863, 0.02936606887959052)
+
+
+def asin_coefficients(degree: int = 7, nodes: int = 400) -> np.ndarray:
+    """Fit ``P(w) = (asin(sqrt w) - sqrt w) / w^1.5`` on ``w`` in ``[0, 1/4]`` by least squares.
+
+    With the identity ``asin(x) = pi/2 - 2 asin(sqrt((1 - x) / 2))`` for ``x > 1/2``, the
+    polynomial covers ``[-1, 1]``; :func:`_asin` with :data:`ASIN_P` (degree 7) is within 3.6e-12
+    rad of ``np.arcsin`` everywhere (measured on 2e6 points, ``tests/visibility/test_ssdf.py``),
+    and costs a fraction of libm's call (no branch but a select, so loops over it vectorise).
+    """
+    k = np.arange(nodes)
+    w = 0.125 * (1.0 - np.cos(np.pi * (k + 0.5) / nodes))
+    y = np.sqrt(w)
+    p = (np.arcsin(y) - y) / (y * w)
+    return np.polynomial.Polynomial.fit(w, p, degree, domain=[0.0, 0.25], window=[0.0, 0.25]).coef
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True, inline="always")
+def _asin(x):
+    """``asin(x)`` for ``x`` in ``[-1, 1]`` through :data:`ASIN_P` (error at most 3.6e-12 rad)."""
+    a = abs(x)
+    big = a > 0.5
+    y = np.sqrt(max(0.0, 0.5 * (1.0 - a))) if big else a
+    w = y * y
+    p = ASIN_P[7]
+    p = p * w + ASIN_P[6]
+    p = p * w + ASIN_P[5]
+    p = p * w + ASIN_P[4]
+    p = p * w + ASIN_P[3]
+    p = p * w + ASIN_P[2]
+    p = p * w + ASIN_P[1]
+    p = p * w + ASIN_P[0]
+    r = y + y * w * p
+    r = 0.5 * np.pi - 2.0 * r if big else r
+    return r if x >= 0.0 else -r
 
 
 @numba.njit(cache=True, nogil=True)
-def _ssdf_kernel(hit, normals, has_normal, dirs, nbr, qdirs, qcell, half_pitch, max_distance, out):
+def _asin_many(x, out):
+    """:func:`_asin` elementwise (tests and the error bound)."""
+    for i in range(x.shape[0]):
+        out[i] = _asin(x[i])
+
+
+@functools.lru_cache(maxsize=16)
+def horizon_band(resolution: int) -> np.ndarray:
+    """Per texel, ``sin`` of the largest angle to one of its 8 neighbours (slightly enlarged).
+
+    A texel whose direction has ``n . w`` above it lies further above the horizon than any of its
+    neighbours is from it, so none of them is below the horizon: only texels inside this band can
+    touch the below-horizon class (``|H(a) - H(b)| <= angle(a, b)`` for the angle ``H`` to a great
+    circle). The margin only widens the band (an exact neighbour test follows).
+    """
+    d = map_directions(resolution)
+    cos_min = np.min(np.sum(d[:, None, :] * d[neighbour_table(resolution)], axis=-1), axis=1)
+    delta = np.arccos(np.clip(cos_min, -1.0, 1.0))
+    return np.sin(np.minimum(delta * (1.0 + 1e-6) + 1e-9, 0.5 * np.pi))
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True)
+def _centre_distances(chord2, count, n_candidates, half_pitch, out):
+    """``out[i]``: angle ``2 asin(|a - b| / 2)`` of the nearest candidate centre of query ``i``,
+    less half a texel pitch (the class boundary lies between centres), at least 0; inf without
+    candidates (the half-chord form keeps precision at small angles)."""
+    if n_candidates == 0:
+        for i in range(count):
+            out[i] = np.inf
+        return
+    for i in range(count):
+        out[i] = max(2.0 * _asin(min(1.0, 0.5 * np.sqrt(np.float64(chord2[i])))) - half_pitch, 0.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _ssdf_kernel(hit, normals, has_normal, dirs_soa, nbr, band, qdirs, qcell, half_pitch, max_distance, out):
     """Numba kernel of :func:`ssdf_from_hits`; ``out`` is ``(S, Q)`` float32.
 
-    Per sample: classify texels (G: hit above the horizon; V: visible), keep those of each class
-    that touch another class (the only candidates for a nearest centre), split the queries into
-    visible ones (nearest G candidate) and the others (nearest V candidate), and take exact
-    minimum angles ``2 asin(|a - b| / 2)`` (the half-chord form keeps precision at small angles).
-    The minimum runs over float32 squared chords: their rounding (about 1e-7 relative) moves an
-    angle by less than 1e-6 rad, far below the 8/16-bit quantization step. Grouping the queries
-    first lets the chord scan vectorise: 65 -> 33 us per sample (bunny res2, R = 32, Rs = 16, one
-    thread), with the same output bit for bit.
+    Per sample: classify texels (0 visible, 1 geometry hit above the horizon, 2 below it); collect
+    the candidates for a nearest centre, the texels of class 1 and 0 that touch another class,
+    from the hit texels' neighbourhoods and from the band above the horizon
+    (:func:`horizon_band`); split the queries into visible ones (nearest class-1 candidate) and the
+    others (nearest class-0 candidate), and take exact minimum angles. The minimum runs over
+    float32 squared chords: their rounding (about 1e-7 relative) moves an angle by less than 1e-6
+    rad, far below the 8/16-bit quantization step. Grouping the queries first lets the chord scan
+    vectorise (65 -> 33 us per sample on bunny res2 when it came in, same output bit for bit).
     """
     n_samples = hit.shape[0]
-    n_texels = dirs.shape[0]
+    n_texels = dirs_soa.shape[1]
     n_query = qdirs.shape[0]
-    cls = np.empty(n_texels, np.int8)  # 0 visible, 1 geometry hit above horizon, 2 below horizon
+    dx, dy, dz = dirs_soa[0], dirs_soa[1], dirs_soa[2]
+    qx, qy, qz = qdirs[:, 0].copy(), qdirs[:, 1].copy(), qdirs[:, 2].copy()
+    cls = np.empty(n_texels, np.int8)
+    dots = np.empty(n_texels)
+    mark = np.zeros(n_texels, np.int64)  # == s + 1: already a visible candidate of sample s
     # candidate directions of each class, one row per coordinate (contiguous for the scan)
     gc = np.empty((3, n_texels), np.float32)
     vc = np.empty((3, n_texels), np.float32)
     gx, gy, gz = gc[0], gc[1], gc[2]
     vx, vy, vz = vc[0], vc[1], vc[2]
     hq = np.empty(n_query)
-    # queries split into visible (a) and not (b): coordinates, query index, nearest chord
+    # queries split into visible (a) and not (b): coordinates, query index, nearest chord, angle
     pa = np.empty((3, n_query), np.float32)
     pb = np.empty((3, n_query), np.float32)
     pax, pay, paz = pa[0], pa[1], pa[2]
@@ -167,69 +244,75 @@ def _ssdf_kernel(hit, normals, has_normal, dirs, nbr, qdirs, qcell, half_pitch, 
     ib = np.empty(n_query, np.int64)
     best = np.empty((2, n_query), np.float32)
     best_a, best_b = best[0], best[1]
+    angle = np.empty(n_query)
     for s in range(n_samples):
+        stamp = s + 1
         nx, ny, nz = normals[s, 0], normals[s, 1], normals[s, 2]
-        for t in range(n_texels):
-            above = True
-            if has_normal:
-                above = nx * dirs[t, 0] + ny * dirs[t, 1] + nz * dirs[t, 2] > 0.0
-            if not above:
-                cls[t] = 2
-            elif hit[s, t]:
-                cls[t] = 1
-            else:
-                cls[t] = 0
+        hs = hit[s]
+        if has_normal:
+            for t in range(n_texels):
+                dots[t] = nx * dx[t] + ny * dy[t] + nz * dz[t]
+            for t in range(n_texels):
+                cls[t] = np.int8(2) if dots[t] <= 0.0 else np.int8(hs[t])
+        else:
+            for t in range(n_texels):
+                cls[t] = np.int8(hs[t])
         ng = 0
         nv = 0
         for t in range(n_texels):
             c = cls[t]
-            if c == 2:
-                continue
-            for k in range(nbr.shape[1]):
-                if cls[nbr[t, k]] != c:
-                    if c == 1:
-                        gx[ng] = dirs[t, 0]
-                        gy[ng] = dirs[t, 1]
-                        gz[ng] = dirs[t, 2]
-                        ng += 1
-                    else:
-                        vx[nv] = dirs[t, 0]
-                        vy[nv] = dirs[t, 1]
-                        vz[nv] = dirs[t, 2]
+            if c == 1:
+                # a hit texel: a candidate if it touches another class; its visible neighbours are
+                edge = False
+                for k in range(nbr.shape[1]):
+                    u = nbr[t, k]
+                    cu = cls[u]
+                    if cu != 1:
+                        edge = True
+                        if cu == 0 and mark[u] != stamp:
+                            mark[u] = stamp
+                            vx[nv], vy[nv], vz[nv] = dx[u], dy[u], dz[u]
+                            nv += 1
+                if edge:
+                    gx[ng], gy[ng], gz[ng] = dx[t], dy[t], dz[t]
+                    ng += 1
+            elif c == 0 and has_normal and dots[t] <= band[t] and mark[t] != stamp:
+                # a visible texel near the horizon: a candidate if it touches the class below
+                for k in range(nbr.shape[1]):
+                    if cls[nbr[t, k]] == 2:
+                        mark[t] = stamp
+                        vx[nv], vy[nv], vz[nv] = dx[t], dy[t], dz[t]
                         nv += 1
-                    break
+                        break
+        if has_normal:
+            for q in range(n_query):
+                hq[q] = _asin(min(1.0, max(-1.0, nx * qx[q] + ny * qy[q] + nz * qz[q])))
+        else:
+            for q in range(n_query):
+                hq[q] = np.inf
         na = 0
         nb = 0
         for q in range(n_query):
-            qx, qy, qz = qdirs[q, 0], qdirs[q, 1], qdirs[q, 2]
-            if has_normal:
-                h = nx * qx + ny * qy + nz * qz
-                h = np.arcsin(min(1.0, max(-1.0, h)))
-            else:
-                h = np.inf
-            hq[q] = h
-            if h > 0.0 and not hit[s, qcell[q]]:
-                pax[na], pay[na], paz[na] = qx, qy, qz
+            if hq[q] > 0.0 and not hs[qcell[q]]:
+                pax[na], pay[na], paz[na] = qx[q], qy[q], qz[q]
                 ia[na] = q
                 na += 1
             else:
-                pbx[nb], pby[nb], pbz[nb] = qx, qy, qz
+                pbx[nb], pby[nb], pbz[nb] = qx[q], qy[q], qz[q]
                 ib[nb] = q
                 nb += 1
         _min_chord2_many(pax, pay, paz, na, gx, gy, gz, ng, best_a)
         _min_chord2_many(pbx, pby, pbz, nb, vx, vy, vz, nv, best_b)
+        _centre_distances(best_a, na, ng, half_pitch, angle)
         for i in range(na):  # visible: distance to the nearest geometry or the horizon
             q = ia[i]
-            d = min(hq[q], _centre_distance(best_a[i], ng, half_pitch))
+            d = min(hq[q], angle[i])
             out[s, q] = min(max(d, -max_distance), max_distance)
+        _centre_distances(best_b, nb, nv, half_pitch, angle)
         for i in range(nb):  # occluded: minus the distance to the nearest visible direction
             q = ib[i]
-            dv = _centre_distance(best_b[i], nv, half_pitch)
             h = hq[q]
-            if h > 0.0:
-                d = -dv
-            else:
-                d = -max(-h, dv)
+            d = -angle[i] if h > 0.0 else -max(-h, angle[i])
             out[s, q] = min(max(d, -max_distance), max_distance)
 
 
@@ -258,33 +341,40 @@ def ssdf_from_hits(hit, normals, resolution: int, stored_resolution: int,
     """
     hit = np.ascontiguousarray(hit, dtype=np.bool_)
     n = hit.shape[0]
-    has_normal = normals is not None
-    normals = (np.zeros((n, 3)) if normals is None else np.ascontiguousarray(normals, np.float64))
+    normals = None if normals is None else np.ascontiguousarray(normals, np.float64)
+    out = np.empty((n, stored_resolution * stored_resolution), np.float32)
+
+    def work(i):
+        lo, hi = bounds[i]
+        ssdf_rows(hit[lo:hi], None if normals is None else normals[lo:hi], resolution,
+                  stored_resolution, max_distance, out[lo:hi])
+
+    # The kernel releases the GIL (nogil): split the samples over threads like the rays, in
+    # several pieces per thread (maps of one region of a mesh cost alike, halves may not).
+    from sgbake.visibility.rays import run_tasks
+
+    threads = threads or _default_threads()
+    step = max(1, min(1024, -(-n // (4 * threads))))
+    bounds = [(lo, min(lo + step, n)) for lo in range(0, n, step)]
+    run_tasks(len(bounds), work, threads)
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _kernel_tables(resolution: int, stored_resolution: int):
     dirs = map_directions(resolution)
     qdirs = map_directions(stored_resolution)
-    qcell = containing_texel(qdirs, resolution)
-    out = np.empty((n, qdirs.shape[0]), np.float32)
-    half = 0.5 * texel_pitch(resolution)
-    nbr = neighbour_table(resolution)
+    return (np.ascontiguousarray(dirs.T), neighbour_table(resolution), horizon_band(resolution), qdirs,
+            containing_texel(qdirs, resolution), 0.5 * texel_pitch(resolution))
 
-    def work(lo, hi):
-        _ssdf_kernel(hit[lo:hi], normals[lo:hi], has_normal, dirs, nbr, qdirs, qcell, half,
-                     float(max_distance), out[lo:hi])
 
-    # The kernel releases the GIL (nogil): split the samples over threads like the rays.
-    threads = threads or _default_threads()
-    step = max(1, -(-n // threads))
-    bounds = [(lo, min(lo + step, n)) for lo in range(0, n, step)]
-    if len(bounds) <= 1:
-        for lo, hi in bounds:
-            work(lo, hi)
-    else:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(max_workers=len(bounds)) as pool:
-            for f in [pool.submit(work, lo, hi) for lo, hi in bounds]:
-                f.result()
-    return out
+def ssdf_rows(hit, normals, resolution: int, stored_resolution: int, max_distance: float, out):
+    """:func:`ssdf_from_hits` of a few samples on the calling thread, into ``out`` ``(S, Rs*Rs)``
+    float32 (the trace workers call it on each chunk they have traced; the GIL is released)."""
+    dirs_soa, nbr, band, qdirs, qcell, half = _kernel_tables(resolution, stored_resolution)
+    has_normal = normals is not None
+    nrm = np.zeros((hit.shape[0], 3)) if normals is None else normals
+    _ssdf_kernel(hit, nrm, has_normal, dirs_soa, nbr, band, qdirs, qcell, half, float(max_distance), out)
 
 
 def _default_threads():
@@ -358,10 +448,25 @@ def _quantized_tiles(distance, src, levels, max_distance, out):
             out[s, k] = np.float32(np.rint((d + max_distance) / scale * levels))
 
 
-def quantized_tiles(distance, bits: int, max_distance: float, stored_resolution: int, gutter: int = 1):
+@numba.njit(cache=True, nogil=True)
+def _quantized_tiles_half(distance, src, levels, max_distance, half_bits, out):
+    """:func:`_quantized_tiles` writing each code's float16 bit pattern (``half_bits[code]``)."""
+    n_samples = distance.shape[0]
+    n_out = src.shape[0]
+    scale = 2.0 * max_distance
+    for s in range(n_samples):
+        for k in range(n_out):
+            d = min(max(np.float64(distance[s, src[k]]), -max_distance), max_distance)
+            out[s, k] = half_bits[np.int64(np.rint((d + max_distance) / scale * levels))]
+
+
+def quantized_tiles(distance, bits: int, max_distance: float, stored_resolution: int, gutter: int = 1,
+                    *, half: bool = False):
     """``add_gutter(quantize(distance, bits, max_distance), stored_resolution, gutter)`` in one
     pass (numba, the same float64 arithmetic and round-half-even, so the same codes; checked in
-    tests/visibility/test_ssdf.py): ``(S, T, T)`` float32 codes. The numpy chain made three
+    tests/visibility/test_ssdf.py): ``(S, T, T)`` float32 codes, or float16 with ``half`` (codes of
+    at most 11 bits are exact in half; the EXR stores them so, and converting float32 to float16
+    afterwards cost numpy 0.07 s on the bunny's 3420 x 3420 atlas). The numpy chain made three
     full-size temporaries (float64 distances, codes, gathered tiles); this writes the tiles once.
     """
     rs = stored_resolution
@@ -370,9 +475,30 @@ def quantized_tiles(distance, bits: int, max_distance: float, stored_resolution:
     distance = np.asarray(distance)
     distance = np.ascontiguousarray(distance, distance.dtype if distance.dtype in (np.float32, np.float64)
                                     else np.float64)
-    out = np.empty((distance.shape[0], size * size), np.float32)
-    _quantized_tiles(distance, src, float((1 << bits) - 1), float(max_distance), out)
-    return out.reshape(distance.shape[0], size, size)
+    levels = (1 << bits) - 1
+    if half:
+        if bits > 11:
+            raise ValueError(f"{bits}-bit codes are not exact in float16")
+        half_bits = np.arange(levels + 1, dtype=np.float16).view(np.uint16)
+        out = np.empty((distance.shape[0], size * size), np.uint16)
+
+        def work(lo, hi):
+            _quantized_tiles_half(distance[lo:hi], src, float(levels), float(max_distance), half_bits, out[lo:hi])
+    else:
+        out = np.empty((distance.shape[0], size * size), np.float32)
+
+        def work(lo, hi):
+            _quantized_tiles(distance[lo:hi], src, float(levels), float(max_distance), out[lo:hi])
+
+    # rows are independent and the kernels release the GIL: one piece per thread
+    from sgbake.visibility.rays import run_tasks
+
+    n = distance.shape[0]
+    step = max(1, -(-n // _default_threads()))
+    bounds = [(lo, min(lo + step, n)) for lo in range(0, n, step)]
+    run_tasks(len(bounds), lambda i: work(*bounds[i]))
+    shaped = out.reshape(n, size, size)
+    return shaped.view(np.float16) if half else shaped
 
 
 @functools.lru_cache(maxsize=16)

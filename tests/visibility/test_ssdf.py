@@ -9,8 +9,9 @@ from hypothesis import strategies as st
 
 from sgbake.sphere import octahedral_to_direction
 from sgbake.visibility.ssdf import (
-    add_gutter, dequantize, fold_octahedral, map_directions, neighbour_table, quantize,
-    ssdf_brute_force, ssdf_from_hits, texel_pitch, tile_bilinear,
+    ASIN_P, _asin_many, add_gutter, asin_coefficients, dequantize, fold_octahedral, horizon_band,
+    map_directions, neighbour_table, quantize, ssdf_brute_force, ssdf_from_hits, texel_pitch,
+    tile_bilinear,
 )
 
 
@@ -45,7 +46,7 @@ def test_neighbours_are_near_and_symmetric(resolution):
     assert asym == 0
 
 
-@pytest.mark.parametrize("resolution,stored", [(8, 8), (16, 16), (16, 8), (32, 11)])
+@pytest.mark.parametrize("resolution,stored", [(4, 4), (8, 8), (16, 16), (16, 8), (32, 11), (64, 16)])
 def test_kernel_equals_brute_force(resolution, stored):
     # The kernel searches only texels of the other state that touch this one; the reference
     # searches every texel. Equal to float32 rounding of the squared chords (< 1e-6 rad).
@@ -60,6 +61,33 @@ def test_kernel_equals_brute_force(resolution, stored):
         ref = ssdf_brute_force(hit, normal, resolution, map_directions(stored))
         worst = max(worst, np.abs(fast - ref).max())
     assert worst < 1e-6
+
+
+def test_polynomial_arcsine_is_its_fit_and_within_its_bound():
+    # the written-out coefficients are the fit's (to the digits printed), and the stated bound
+    # (3.6e-12 rad, docstring of asin_coefficients) holds on a dense grid and at the ends
+    np.testing.assert_allclose(ASIN_P, asin_coefficients(7), rtol=1e-9, atol=1e-12)
+    x = np.concatenate([np.linspace(-1.0, 1.0, 2_000_001), [-1.0, -0.5, -0.0, 0.0, 0.5, 1.0],
+                        0.5 + np.array([-1e-16, 1e-16]), 1.0 - np.logspace(-16, -1, 50)])
+    got = np.empty_like(x)
+    _asin_many(x, got)
+    assert np.isfinite(got).all()
+    assert np.abs(got - np.arcsin(x)).max() < 3.6e-12
+
+
+@pytest.mark.parametrize("resolution", [4, 8, 32, 64])
+def test_horizon_band_holds_every_texel_that_touches_the_horizon(resolution):
+    # for random normals, every above-horizon texel with a below-horizon neighbour is in the band
+    rng = np.random.default_rng(resolution)
+    dirs = map_directions(resolution)
+    nbr = neighbour_table(resolution)
+    band = horizon_band(resolution)
+    for _ in range(50):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        dots = dirs @ n
+        touches = (dots > 0) & (dots[nbr] <= 0).any(axis=1)
+        assert (dots[touches] <= band[touches]).all()
 
 
 def test_cap_distance_matches_geometry():
@@ -163,4 +191,12 @@ def test_quantized_tiles_equal_the_numpy_chain(bits):
     levels = float((1 << bits) - 1)
     d[0, :200] = ((np.arange(200) + 0.5) / levels * 2 * m - m).astype(np.float32)  # half-way codes
     d[1, :3] = [m, -m, 0.0]
-    np.testing.assert_array_equal(quantized_tiles(d, bits, m, 16, 1), add_gutter(quantize(d, bits, m), 16, 1))
+    expected = add_gutter(quantize(d, bits, m), 16, 1)
+    np.testing.assert_array_equal(quantized_tiles(d, bits, m, 16, 1), expected)
+    if bits <= 11:  # the float16 tiles the EXR gets hold the same codes
+        half = quantized_tiles(d, bits, m, 16, 1, half=True)
+        assert half.dtype == np.float16
+        np.testing.assert_array_equal(half.astype(np.float32), expected)
+    else:
+        with pytest.raises(ValueError):
+            quantized_tiles(d, bits, m, 16, 1, half=True)
