@@ -38,9 +38,10 @@ def print_plan(stages, echo=click.echo):
               help="Largest cube-face size of the first prefiltered level (a power of two); the chain uses the smallest that resolves the sharpest level the scene needs.")
 @click.option("--brdf-lobes", type=int, default=3, show_default=True, help="SG lobes per BRDF table texel.")
 @click.option("--brdf-resolution", default="32x32", show_default=True, help="BRDF table size, COSxROUGHNESS.")
-@click.option("--visibility", type=click.Choice(["vertex", "texel", "volume", "none"]), default="vertex",
-              show_default=True, help="Where SSDF visibility is sampled.")
-@click.option("--ssdf-resolution", type=int, default=16, show_default=True, help="Ray map side per sample.")
+@click.option("--visibility", type=click.Choice(["auto", "vertex", "texel", "volume", "none"]), default="auto",
+              show_default=True,
+              help="Where SSDF visibility is sampled (auto: a lightmap for meshes of at most 10,000 vertices, else the vertices).")
+@click.option("--ssdf-resolution", type=int, default=32, show_default=True, help="Ray map side per sample.")
 @click.option("--lightmap-size", type=int, default=None,
               help="Texel domain: lightmap side of every mesh (default: from each mesh's size).")
 @click.option("--force", is_flag=True, help="Ignore the cache and run every stage.")

@@ -46,7 +46,23 @@ LOBE_SPREAD = 4.0
 #: between neighbours a factor of 4 apart.
 LADDER = tuple(4.0 ** k for k in range(-1, 11))  # 0.25 .. 1048576; 4^k needs a 2^(k+2) face
 
-VISIBILITY_DOMAINS = ("vertex", "texel", "volume", "none")
+VISIBILITY_DOMAINS = ("auto", "vertex", "texel", "volume", "none")
+
+#: ``--visibility auto``: a mesh of at most this many vertices is sampled in a lightmap (texel
+#: domain), a denser one at its vertices. A low-poly mesh's vertices are too far apart to carry
+#: its shadows (the vertex domain interpolates the signed distances across each triangle): on
+#: the bundled examples, interior-pixel diffuse error against the Monte Carlo reference at R 32,
+#: vertex -> texel (render benchmark): ``diffuse`` example (a 2,048-triangle ground under a sun)
+#: 8.7 % (vertex, R 16, the old defaults) -> 3.1 %, ``studio`` 1.6 -> 0.8 %, ``spheres`` 2.8 ->
+#: 2.0 %, with bake times within a few seconds of the old defaults. Above this size xatlas's
+#: unwrap (superlinear, single-threaded: about 2 s for 5 k triangles here) starts to cost more
+#: than the vertex domain's whole bake, and the vertices are dense enough to sample by.
+AUTO_TEXEL_VERTICES = 10_000
+
+
+def auto_domain(mesh) -> str:
+    """The domain ``--visibility auto`` picks for ``mesh`` (:data:`AUTO_TEXEL_VERTICES`)."""
+    return "texel" if mesh.vertex_count <= AUTO_TEXEL_VERTICES else "vertex"
 
 UNOCCLUDED = "unoccluded: nothing blocks any direction above the mesh's horizon, no SSDF"
 
@@ -123,8 +139,8 @@ class BakeOptions:
     sanitize: bool = False
     brdf_lobes: int = 3
     brdf_resolution: tuple = (32, 32)
-    visibility: str = "vertex"
-    ssdf_resolution: int = 16
+    visibility: str = "auto"
+    ssdf_resolution: int = 32
     lightmap_size: int | None = None  # texel domain; None: sgbake.visibility.texel's default
     force: bool = False
 
@@ -283,13 +299,16 @@ def make_plan(scene, options: BakeOptions, *, cache=None, occlusion=None) -> Pla
             params = {"domain": "volume", "resolution": options.ssdf_resolution, "index": 0}
             inputs = {"scene": scene_geometry}
         else:
-            params = {"domain": options.visibility, "resolution": options.ssdf_resolution, "index": index}
-            if options.visibility == "texel" and options.lightmap_size is not None:
+            domain = auto_domain(item.mesh) if options.visibility == "auto" else options.visibility
+            params = {"domain": domain, "resolution": options.ssdf_resolution, "index": index}
+            if domain == "texel" and options.lightmap_size is not None:
                 params["lightmap_size"] = int(options.lightmap_size)
             inputs = {"target": geometry[index], "scene": scene_geometry}
         key = stage_key("visibility", inputs, params)
+        why = (f" (auto: {item.mesh.vertex_count} vertices, texel at most {AUTO_TEXEL_VERTICES})"
+               if options.visibility == "auto" else "")
         stages.append(Stage(f"visibility:{item.path}", "visibility", "bake",
-                            f"{options.visibility} SSDF, {options.ssdf_resolution}^2 per sample", key,
+                            f"{params['domain']} SSDF, {options.ssdf_resolution}^2 per sample{why}", key,
                             params, [item.path]))
 
     plan = Plan(stages, scene, options)
