@@ -10,10 +10,11 @@ import pytest
 from sgbake.scene.plan import BakeOptions
 
 #: The smallest settings every stage accepts, so a bake of an example at detail 0.25 takes
-#: seconds: 2 lighting lobes, a 16-wide chain, a 4x4 two-lobe BRDF table, 4x4 ray maps.
-TINY = dict(lobes=2, base_size=16, brdf_resolution=(4, 4), brdf_lobes=2, ssdf_resolution=4)
+#: seconds: 2 lighting lobes, a 16-wide chain, a 4x4 two-lobe BRDF table, 4x4 ray maps at the
+#: vertices (``--visibility auto``, the default, has its own tests in test_plan.py / test_bake.py).
+TINY = dict(lobes=2, base_size=16, brdf_resolution=(4, 4), brdf_lobes=2, ssdf_resolution=4, visibility="vertex")
 TINY_CLI = ["--lobes", "2", "--base-size", "16", "--brdf-resolution", "4x4", "--brdf-lobes", "2",
-            "--ssdf-resolution", "4"]
+            "--ssdf-resolution", "4", "--visibility", "vertex"]
 
 
 def tiny_options(**overrides) -> BakeOptions:

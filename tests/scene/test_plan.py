@@ -114,3 +114,30 @@ def test_volume_domain_is_one_stage_shared_by_every_mesh(examples):
     assert len(keys) == 1 and None not in keys
     none = make_plan(examples["studio"], BakeOptions(base_size=32, visibility="none"))
     assert all(s.action == "skip" for s in none.stages if s.kind == "visibility")
+
+
+def test_auto_domain_samples_low_poly_meshes_in_lightmaps_and_dense_ones_at_vertices(examples):
+    # The default: every example mesh is low-poly (<= AUTO_TEXEL_VERTICES) -> texel; a mesh above
+    # the threshold (a 10k-vertex bumpy sphere added to the studio) -> vertex. The stage reason
+    # says which rule decided, and the choice is part of the stage key.
+    from sgbake.scene.plan import AUTO_TEXEL_VERTICES, auto_domain
+    from sgbake.scene.read import Scene
+    from sgbake.visibility.shapes import displaced_sphere
+
+    scene = examples["studio"]
+    plan = make_plan(scene, BakeOptions(base_size=32))
+    for item in scene.meshes:
+        stage = plan.by_name(f"visibility:{item.path}")
+        assert item.mesh.vertex_count <= AUTO_TEXEL_VERTICES
+        assert stage.params["domain"] == "texel" and "auto:" in stage.reason
+    dense = displaced_sphere(5, amplitude=0.1, frequency=3, name="dense")
+    assert dense.vertex_count > AUTO_TEXEL_VERTICES and auto_domain(dense) == "vertex"
+    first = scene.meshes[0]
+    big = first._replace(path="/World/Geometry/Dense", mesh=dense)
+    crowded = Scene(scene.path, scene.dome, list(scene.meshes) + [big], scene.materials, scene.camera)
+    stage = make_plan(crowded, BakeOptions(base_size=32)).by_name("visibility:/World/Geometry/Dense")
+    assert stage.params["domain"] == "vertex"
+    vertex = make_plan(scene, BakeOptions(base_size=32, visibility="vertex"))
+    torus = f"visibility:{scene.meshes[0].path}"
+    assert vertex.by_name(torus).params["domain"] == "vertex"
+    assert vertex.by_name(torus).key != plan.by_name(torus).key
