@@ -54,29 +54,29 @@ def _lobes(rng, normals):
     return axis, np.exp(rng.uniform(np.log(2.0), np.log(2000.0), k))
 
 
-def throughput(mesh, resolution=32, threads=None):
-    """End-to-end bake against raw Embree on the same rays. Returns a dict of figures."""
-    from sgbake.visibility import _clean_all, bake_visibility
+#: Rounds of (bake, raw Embree) in :func:`throughput`; the figure is the median round's ratio.
+ROUNDS = 3
+
+
+def throughput(mesh, resolution=32, threads=None, rounds=ROUNDS):
+    """End-to-end bake against raw Embree on the same rays. Returns a dict of figures.
+
+    ``rounds`` rounds, each a whole bake then one raw pass over the same rays (same chunks and
+    threads), back to back: the ratio of each round pairs two measurements taken under the same
+    machine state (this machine's clock moved raw Embree's time for the same rays by up to 1.5x
+    between runs), and the figures are the median round's. (Before: one bake against the best
+    of two raw passes, a protocol that favoured the baseline.)
+    """
+    from sgbake.visibility import _clean_all, _vertex_normals_for, bake_visibility
     from sgbake.visibility.rays import RayScene
+    from sgbake.visibility.shapes import plane_with_box
     from sgbake.visibility.trace import BATCH, make_rays
-
-    with tempfile.TemporaryDirectory() as tmp:
-        # warm-up: numba's cached kernels load, Embree initialises
-        from sgbake.visibility.shapes import plane_with_box
-
-        bake_visibility(plane_with_box(4), [0], "vertex", 8, out_dir=tmp)
-        t0 = time.perf_counter()
-        res = bake_visibility([mesh], [0], "vertex", resolution, out_dir=tmp, threads=threads)[0]
-        wall = time.perf_counter() - t0
-        size = res.counts["bytes"]
 
     cleaned, _, maps = _clean_all([mesh])
     scene = RayScene(cleaned)
-    from sgbake.visibility import _vertex_normals_for
-
     normals = _vertex_normals_for(mesh, cleaned[0], maps[0])
-    raw = np.inf
-    for _ in range(2):
+
+    def raw_pass():
         total = 0.0
         for lo in range(0, mesh.vertex_count, BATCH):
             hi = min(lo + BATCH, mesh.vertex_count)
@@ -88,7 +88,22 @@ def throughput(mesh, resolution=32, threads=None):
 
             RayScene._parallel(len(o), work, threads)
             total += time.perf_counter() - t1
-        raw = min(raw, total)
+        return total
+
+    per_round = []
+    with tempfile.TemporaryDirectory() as tmp:
+        # warm-up: numba's cached kernels load, Embree initialises
+        bake_visibility(plane_with_box(4), [0], "vertex", 8, out_dir=tmp)
+        raw_pass()
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            res = bake_visibility([mesh], [0], "vertex", resolution, out_dir=tmp, threads=threads)[0]
+            wall = time.perf_counter() - t0
+            raw = raw_pass()
+            per_round.append({"bake_s": wall, "raw_s": raw, "ratio": raw / wall,
+                              "ray_stage_ratio": raw / res.timings["trace_s"], "timings": dict(res.timings)})
+    mid = sorted(per_round, key=lambda r: r["ratio"])[len(per_round) // 2]
+    size = res.counts["bytes"]
     # does threading scale? the same 2 batches on 1 thread and on every CPU
     o, d, _ = make_rays(mesh.positions[:2 * BATCH], normals[:2 * BATCH], resolution, scene.epsilon)
     per_thread = {}
@@ -105,10 +120,11 @@ def throughput(mesh, resolution=32, threads=None):
         per_thread["1" if n_threads == 1 else "all"] = len(o) / best
     rays = res.counts["rays"]
     return {"rays": rays, "raw_rays_per_s_1_thread": per_thread["1"],
-            "raw_rays_per_s_all_threads": per_thread["all"], "bake_s": wall, "end_to_end_rays_per_s": rays / wall,
-            "raw_rays_per_s": rays / raw, "raw_s": raw, "ratio": raw / wall, "bytes": size,
-            "ray_stage_ratio": raw / res.timings["trace_s"],
-            "timings": res.timings}
+            "raw_rays_per_s_all_threads": per_thread["all"], "bake_s": mid["bake_s"],
+            "end_to_end_rays_per_s": rays / mid["bake_s"], "raw_rays_per_s": rays / mid["raw_s"],
+            "raw_s": mid["raw_s"], "ratio": mid["ratio"], "bytes": size,
+            "ray_stage_ratio": mid["ray_stage_ratio"], "timings": mid["timings"],
+            "rounds": [{k: v for k, v in r.items() if k != "timings"} for r in per_round]}
 
 
 def _accuracy_scene(name="bumpy"):
@@ -288,8 +304,10 @@ def run(mode: str = "quick") -> dict:
         "tables": {"accuracy": "\n".join(table), "accuracy by sharpness (defaults)": "\n".join(bands),
                    "throughput": json.dumps({k: v for k, v in tp.items() if k != "timings"}),
                    "bake stages (s)": json.dumps(tp["timings"])},
-        "notes": [f"throughput mesh: {mesh_name}, {mesh.face_count} triangles; timings taken while "
-                  "other work shares the 2 cores"],
+        "notes": [f"throughput mesh: {mesh_name}, {mesh.face_count} triangles; {len(tp['rounds'])} rounds of "
+                  "(whole bake, raw Embree pass over the same rays) back to back, figures from the median "
+                  "round; end-to-end / raw per round: "
+                  + ", ".join(f"{r['ratio']:.3f} ({r['bake_s']:.2f} / {r['raw_s']:.2f} s)" for r in tp["rounds"])],
     }
     if full:
         result["scaling"] = scaling((16, 32, 64))
