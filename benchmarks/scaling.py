@@ -397,7 +397,11 @@ def _too_long(done, times, next_report, clock):
 def run_entry(name, sizes, budget, isolate=False, clock=None):
     """One entry over ``sizes`` (stops after a size slower than ``budget`` s). Returns the
     scaling dict (``name, parameter, sizes, time_s, peak_mb`` and, isolated, ``process_peak_mb``)
-    and a list of notes."""
+    and a list of notes.
+
+    Without ``isolate`` the peaks are the call's own only in a process that has run no thread
+    pools: after a ThreadPoolExecutor had summed numpy arrays on 2 threads, a 1.5 MiB output read
+    0.03 MiB here (tests/benchmarks/test_bench_harness.py); full mode isolates every size."""
     fn, _ = ENTRIES[name]
     notes, done, times, peaks, process, cpus, workers = [], [], [], [], [], [], []
     if isolate:

@@ -286,8 +286,21 @@ def test_scaling_peak_memory_is_the_call_s_own_in_process_and_isolated():
     # pages in per-thread/per-CPU batches (up to 64 pages each, and numba runs 2 threads here),
     # so VmRSS/VmHWM are exact only to a few hundred KiB (seen: 0.14 and 0.29 MiB for a 0.375 MiB
     # output); sizes of 1.5 and 6 MiB keep that small against the expected value.
-    for isolate in (False, True):
-        entry, _ = scaling.run_entry("sg kernel", [1 << 16, 1 << 18], 10.0, isolate=isolate)
+    # The in-process mode runs in a fresh interpreter here: in a process where other threads have
+    # allocated (this test's xdist worker after a visibility bake; or after a ThreadPoolExecutor
+    # summing numpy arrays in 2 threads) the same 1.5 MiB output read 0.03 MiB, so in-process
+    # peaks are only the call's own in a process that has run no thread pools (full mode isolates).
+    code = textwrap.dedent('''
+        import json
+        from benchmarks import scaling
+        entry, _ = scaling.run_entry("sg kernel", [1 << 16, 1 << 18], 10.0, isolate=False)
+        print(json.dumps(entry))
+    ''')
+    root = Path(scaling.__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, check=True)
+    in_process = json.loads(out.stdout.strip().splitlines()[-1])
+    isolated, _ = scaling.run_entry("sg kernel", [1 << 16, 1 << 18], 10.0, isolate=True)
+    for isolate, entry in ((False, in_process), (True, isolated)):
         for n, mb in zip(entry["sizes"], entry["peak_mb"]):
             expected = n * 24 / 2**20
             assert abs(mb - expected) <= 1.0, (isolate, n, mb)
