@@ -370,7 +370,7 @@ def _kernel_tables(resolution: int, stored_resolution: int):
 
 def ssdf_rows(hit, normals, resolution: int, stored_resolution: int, max_distance: float, out):
     """:func:`ssdf_from_hits` of a few samples on the calling thread, into ``out`` ``(S, Rs*Rs)``
-    float32 (the trace workers call it on each chunk they have traced; the GIL is released)."""
+    float32 (each of ``ssdf_from_hits``'s pieces; the kernel releases the GIL)."""
     dirs_soa, nbr, band, qdirs, qcell, half = _kernel_tables(resolution, stored_resolution)
     has_normal = normals is not None
     nrm = np.zeros((hit.shape[0], 3)) if normals is None else normals
@@ -438,26 +438,16 @@ def dequantize(codes, bits: int, max_distance: float):
 
 
 @numba.njit(cache=True, nogil=True)
-def _quantized_tiles(distance, src, levels, max_distance, out):
+def _quantized_tiles(distance, src, levels, max_distance, table, out):
+    """``out[s, k] = table[code]`` of the clamped, rounded distance of sample ``s`` at gutter
+    source ``src[k]``: ``table`` holds every code as float32, or as float16 bit patterns (uint16)."""
     n_samples = distance.shape[0]
     n_out = src.shape[0]
     scale = 2.0 * max_distance
     for s in range(n_samples):
         for k in range(n_out):
             d = min(max(np.float64(distance[s, src[k]]), -max_distance), max_distance)
-            out[s, k] = np.float32(np.rint((d + max_distance) / scale * levels))
-
-
-@numba.njit(cache=True, nogil=True)
-def _quantized_tiles_half(distance, src, levels, max_distance, half_bits, out):
-    """:func:`_quantized_tiles` writing each code's float16 bit pattern (``half_bits[code]``)."""
-    n_samples = distance.shape[0]
-    n_out = src.shape[0]
-    scale = 2.0 * max_distance
-    for s in range(n_samples):
-        for k in range(n_out):
-            d = min(max(np.float64(distance[s, src[k]]), -max_distance), max_distance)
-            out[s, k] = half_bits[np.int64(np.rint((d + max_distance) / scale * levels))]
+            out[s, k] = table[np.int64(np.rint((d + max_distance) / scale * levels))]
 
 
 def quantized_tiles(distance, bits: int, max_distance: float, stored_resolution: int, gutter: int = 1,
@@ -476,21 +466,18 @@ def quantized_tiles(distance, bits: int, max_distance: float, stored_resolution:
     distance = np.ascontiguousarray(distance, distance.dtype if distance.dtype in (np.float32, np.float64)
                                     else np.float64)
     levels = (1 << bits) - 1
+    if half and bits > 11:
+        raise ValueError(f"{bits}-bit codes are not exact in float16")
     if half:
-        if bits > 11:
-            raise ValueError(f"{bits}-bit codes are not exact in float16")
-        half_bits = np.arange(levels + 1, dtype=np.float16).view(np.uint16)
-        out = np.empty((distance.shape[0], size * size), np.uint16)
-
-        def work(lo, hi):
-            _quantized_tiles_half(distance[lo:hi], src, float(levels), float(max_distance), half_bits, out[lo:hi])
+        table = np.arange(levels + 1, dtype=np.float16).view(np.uint16)
     else:
-        out = np.empty((distance.shape[0], size * size), np.float32)
+        table = np.arange(levels + 1, dtype=np.float32)
+    out = np.empty((distance.shape[0], size * size), table.dtype)
 
-        def work(lo, hi):
-            _quantized_tiles(distance[lo:hi], src, float(levels), float(max_distance), out[lo:hi])
+    def work(lo, hi):
+        _quantized_tiles(distance[lo:hi], src, float(levels), float(max_distance), table, out[lo:hi])
 
-    # rows are independent and the kernels release the GIL: one piece per thread
+    # rows are independent and the kernel releases the GIL: one piece per thread
     from sgbake.visibility.rays import run_tasks
 
     n = distance.shape[0]
