@@ -50,13 +50,14 @@ VISIBILITY_DOMAINS = ("auto", "vertex", "texel", "volume", "none")
 
 #: ``--visibility auto``: a mesh of at most this many vertices is sampled in a lightmap (texel
 #: domain), a denser one at its vertices. A low-poly mesh's vertices are too far apart to carry
-#: its shadows (the vertex domain interpolates the signed distances across each triangle): on
-#: the bundled examples, interior-pixel diffuse error against the Monte Carlo reference at R 32,
-#: vertex -> texel (render benchmark): ``diffuse`` example (a 2,048-triangle ground under a sun)
-#: 8.7 % (vertex, R 16, the old defaults) -> 3.1 %, ``studio`` 1.6 -> 0.8 %, ``spheres`` 2.8 ->
-#: 2.0 %, with bake times within a few seconds of the old defaults. Above this size xatlas's
-#: unwrap (superlinear, single-threaded: about 2 s for 5 k triangles here) starts to cost more
-#: than the vertex domain's whole bake, and the vertices are dense enough to sample by.
+#: its shadows (the vertex domain interpolates the signed distances across each triangle). On
+#: the bundled examples, interior-pixel diffuse error against the Monte Carlo reference (render
+#: benchmark; the texel R 16 column from its `_example_rows` with that bake), old defaults (vertex, R 16) -> texel at
+#: R 16 / texel at R 32 (the new defaults): ``diffuse`` (a 2,048-triangle ground under a sun)
+#: 8.7 -> 5.0 / 3.1 %, ``studio`` 1.6 -> 1.4 / 0.8 %, ``spheres`` 2.8 -> 3.0 / 2.0 %, bakes
+#: within about 2 s of the old defaults' (14-19 s). Above this size xatlas's unwrap
+#: (superlinear, single-threaded: a 5 k-triangle texel bake takes about 2 s here, 50 k 9 s)
+#: costs more than the vertex domain's whole bake, and the vertices are dense enough to sample by.
 AUTO_TEXEL_VERTICES = 10_000
 
 
