@@ -27,8 +27,8 @@ minimum over *all* texels (``tests/visibility/test_ssdf.py``). The candidates ar
 hit texels' neighbourhoods and from a thin band above the horizon (a texel further above it than
 its farthest neighbour cannot touch it), not by testing every texel's neighbours, and the angles
 come from a polynomial arcsine (:func:`asin_coefficients`, 3.6e-12 rad): with the same output
-to float32, about 0.75 -> 0.4 s on the bunny's 35,947 maps at R = 32, Rs = 16, one thread (0.49 s of
-it had been the every-texel neighbour test and ``np.arcsin``). (A nearest-first walk over a
+to float32, about 0.75 -> 0.4 s on the bunny's 35,947 maps at R = 32, Rs = 16, one thread (with
+``np.arcsin`` in place of the polynomial the new search alone took 0.6 s). (A nearest-first walk over a
 precomputed sorted texel list gives the same values but measured 1.8x slower on cap-shaped maps:
 visible queries far from any occluder walk half the sphere; so did bucketing the candidates by
 stored texel and visiting cells nearest-first, 1.6x slower: its per-sample bucketing costs more
