@@ -68,6 +68,7 @@ def throughput(mesh, resolution=32, threads=None, rounds=ROUNDS):
     of two raw passes, a protocol that favoured the baseline.)
     """
     from sgbake.visibility import _clean_all, _vertex_normals_for, bake_visibility
+    from sgbake.visibility.packets import trace_arrays
     from sgbake.visibility.rays import RayScene
     from sgbake.visibility.shapes import plane_with_box
     from sgbake.visibility.trace import BATCH, make_rays
@@ -76,15 +77,24 @@ def throughput(mesh, resolution=32, threads=None, rounds=ROUNDS):
     scene = RayScene(cleaned)
     normals = _vertex_normals_for(mesh, cleaned[0], maps[0])
 
-    def raw_pass():
+    def raw_pass(packets=False):
+        """Seconds of bare occlusion queries over the bake's rays, made beforehand (not timed), in
+        the same chunks over the same threads: ``embreex``'s one-ray ``run`` (the yardstick the
+        issue names), or with ``packets`` 16-ray packets through the same Embree library
+        (:func:`sgbake.visibility.packets.trace_arrays`, the bake's own tracer on bare arrays)."""
         total = 0.0
+        ps = scene.packets
         for lo in range(0, mesh.vertex_count, BATCH):
             hi = min(lo + BATCH, mesh.vertex_count)
             o, d, _ = make_rays(mesh.positions[lo:hi], normals[lo:hi], resolution, scene.epsilon)
+            out = np.zeros(len(o), np.bool_)
             t1 = time.perf_counter()
 
-            def work(a, b, o=o, d=d):
-                scene.scene.run(o[a:b], d[a:b], query="OCCLUDED")
+            def work(a, b, o=o, d=d, out=out):
+                if packets:
+                    trace_arrays(ps.fn, ps.scene, o[a:b], d[a:b], out[a:b])
+                else:
+                    scene.scene.run(o[a:b], d[a:b], query="OCCLUDED")
 
             RayScene._parallel(len(o), work, threads)
             total += time.perf_counter() - t1
@@ -94,14 +104,20 @@ def throughput(mesh, resolution=32, threads=None, rounds=ROUNDS):
     with tempfile.TemporaryDirectory() as tmp:
         # warm-up: numba's cached kernels load, Embree initialises
         bake_visibility(plane_with_box(4), [0], "vertex", 8, out_dir=tmp)
+        has_packets = scene.packets is not None
         raw_pass()
+        if has_packets:
+            raw_pass(packets=True)
         for _ in range(rounds):
             t0 = time.perf_counter()
             res = bake_visibility([mesh], [0], "vertex", resolution, out_dir=tmp, threads=threads)[0]
             wall = time.perf_counter() - t0
             raw = raw_pass()
-            per_round.append({"bake_s": wall, "raw_s": raw, "ratio": raw / wall,
-                              "ray_stage_ratio": raw / res.timings["trace_s"], "timings": dict(res.timings)})
+            raw_packets = raw_pass(packets=True) if has_packets else raw
+            per_round.append({"bake_s": wall, "raw_s": raw, "raw_packets_s": raw_packets, "ratio": raw / wall,
+                              "ratio_packets": raw_packets / wall, "ray_stage_ratio": raw / res.timings["trace_s"],
+                              "ray_stage_ratio_packets": raw_packets / res.timings["trace_s"],
+                              "timings": dict(res.timings)})
     mid = sorted(per_round, key=lambda r: r["ratio"])[len(per_round) // 2]
     size = res.counts["bytes"]
     # does threading scale? the same 2 batches on 1 thread and on every CPU
@@ -123,7 +139,10 @@ def throughput(mesh, resolution=32, threads=None, rounds=ROUNDS):
             "raw_rays_per_s_all_threads": per_thread["all"], "bake_s": mid["bake_s"],
             "end_to_end_rays_per_s": rays / mid["bake_s"], "raw_rays_per_s": rays / mid["raw_s"],
             "raw_s": mid["raw_s"], "ratio": mid["ratio"], "bytes": size,
-            "ray_stage_ratio": mid["ray_stage_ratio"], "timings": mid["timings"],
+            "raw_packets_s": mid["raw_packets_s"], "ratio_packets": mid["ratio_packets"],
+            "raw_packet_rays_per_s": rays / mid["raw_packets_s"], "tracer": scene.tracer,
+            "ray_stage_ratio": mid["ray_stage_ratio"], "ray_stage_ratio_packets": mid["ray_stage_ratio_packets"],
+            "timings": mid["timings"],
             "rounds": [{k: v for k, v in r.items() if k != "timings"} for r in per_round]}
 
 
@@ -270,6 +289,10 @@ def run(mode: str = "quick") -> dict:
          "limit": 0.8, "passed": tp["ratio"] >= 0.8},
         {"name": "ray stage (generate, cast, scatter hits) >= 80 % of raw Embree",
          "value": tp["ray_stage_ratio"], "limit": 0.8, "passed": tp["ray_stage_ratio"] >= 0.8},
+        # not in the issue: the bake against its own tracer on bare arrays (how much the bake
+        # costs beyond its rays); reported, not a pass/fail figure of the issue
+        {"name": "information: end-to-end / bare 16-ray packets on the same rays (no limit)",
+         "value": tp["ratio_packets"], "limit": 0.0, "passed": True},
         {"name": f"{mesh_name} R=32 vertex bake <= 20 s", "value": tp["bake_s"], "limit": 20.0,
          "passed": tp["bake_s"] <= 20.0},
         {"name": "mean abs error at samples <= 0.03 (defaults)", "value": default["error"], "limit": 0.03,
@@ -305,9 +328,11 @@ def run(mode: str = "quick") -> dict:
                    "throughput": json.dumps({k: v for k, v in tp.items() if k != "timings"}),
                    "bake stages (s)": json.dumps(tp["timings"])},
         "notes": [f"throughput mesh: {mesh_name}, {mesh.face_count} triangles; {len(tp['rounds'])} rounds of "
-                  "(whole bake, raw Embree pass over the same rays) back to back, figures from the median "
-                  "round; end-to-end / raw per round: "
-                  + ", ".join(f"{r['ratio']:.3f} ({r['bake_s']:.2f} / {r['raw_s']:.2f} s)" for r in tp["rounds"])],
+                  "(whole bake, raw embreex pass, bare packet pass over the same rays) back to back, figures "
+                  f"from the median round; the bake traces with {tp['tracer']}; end-to-end / raw embreex "
+                  "(end-to-end / bare packets) per round: "
+                  + ", ".join(f"{r['ratio']:.3f} ({r['ratio_packets']:.3f}; bake {r['bake_s']:.2f} s, raw "
+                              f"{r['raw_s']:.2f} s, packets {r['raw_packets_s']:.2f} s)" for r in tp["rounds"])],
     }
     if full:
         result["scaling"] = scaling((16, 32, 64))

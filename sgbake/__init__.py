@@ -8,6 +8,13 @@ command line (``cli``).
 
 __version__ = "0.1.0"
 
+import warnings  # noqa: E402
+
+# numba tries TBB first when it starts its parallel threads. embreex ships an older TBB (2021.5);
+# once Embree has run in the process numba finds that one, warns, and uses OpenMP, as it does
+# without Embree (numba.threading_layer() is "omp" either way): the warning says nothing to users.
+warnings.filterwarnings("ignore", message="The TBB threading layer requires TBB version", module=r"numba\.")
+
 #: Version of the asset contract (DESIGN.md, "Conventions"). Every EXR header and every baked USD
 #: layer records it; a change of any property name or layout bumps it.
 FORMAT_VERSION = 1

@@ -291,6 +291,7 @@ def bake_visibility(meshes, targets=None, domain: str = "vertex", resolution: in
         timings = {"prepare_s": t_prepare}
         name = names[t]
         result = VisibilityResult(target=t, name=name, domain=domain, report=dict(reports[t]))
+        result.report["tracer"] = scene.tracer
         t1 = time.perf_counter()
         if domain != "volume" and skip_unoccluded and not is_occluded_anywhere(cleaned, t, scene=scene,
                                                                                threads=threads):

@@ -7,6 +7,11 @@ directions of one octahedral map in order: coherent rays, about 2.5-3x faster in
 same number of random rays (measured on the bunny, one thread: 1.1-1.2 M random rays/s against
 2.8-3.6 M rays/s in per-vertex order).
 
+The bake itself traces in 16-ray packets through the same Embree library
+(:mod:`sgbake.visibility.packets`, :attr:`RayScene.packets`), 1.7-2x faster than ``run`` on the
+same rays; ``run`` stays behind :meth:`RayScene.occluded` and :meth:`RayScene.first_hit`, which
+the reference visibility of tests and spot checks uses, and is the bake's fallback.
+
 ``query="OCCLUDED"`` (any hit) is what visibility needs; embreex returns 0 for a hit, -1 for a
 miss. ``INTERSECT`` (closest hit, primitive id) is used only to find probes inside geometry.
 """
@@ -56,6 +61,8 @@ class RayScene:
         if not meshes:
             raise UsageError("no meshes to trace against")
         self.scene = rtc.EmbreeScene()
+        self._meshes = list(meshes)
+        self._packets = None
         self._keep = []
         lo = np.full(3, np.inf)
         hi = np.full(3, -np.inf)
@@ -75,6 +82,23 @@ class RayScene:
         self.lower, self.upper = lo, hi
         self.diagonal = float(np.linalg.norm(hi - lo)) or 1.0
         self.epsilon = EPSILON_SCALE * self.diagonal
+
+    @property
+    def packets(self):
+        """The same meshes as a :class:`sgbake.visibility.packets.PacketScene` (built on first
+        use), or None where packets are unavailable: the bake's tracer. ``self.scene``
+        (``embreex``) stays the one behind :meth:`occluded` and :meth:`first_hit`, so that the
+        reference visibility of tests and spot checks does not share the bake's code path."""
+        if self._packets is None:
+            from sgbake.visibility.packets import packet_scene
+
+            self._packets = packet_scene(self._meshes) or False
+        return self._packets or None
+
+    @property
+    def tracer(self) -> str:
+        """Which tracer :func:`sgbake.visibility.trace.trace_hits` uses, for reports."""
+        return "embree4 rtcOccluded16" if self.packets is not None else "embreex run (rtcOccluded1)"
 
     def occluded(self, origins, directions, *, threads: int | None = None, progress=None):
         """Whether each ray hits anything: ``(N,)`` bool.

@@ -16,6 +16,7 @@ import time
 import numba
 import numpy as np
 
+from sgbake.visibility.packets import trace_maps
 from sgbake.visibility.ssdf import DEFAULT_MAX_DISTANCE, map_directions, ssdf_from_hits
 
 BATCH = 4096
@@ -82,6 +83,55 @@ def _scatter_hits(hit, flat, codes, base):
             hit[base + flat[k]] = True
 
 
+#: Length of the touch probes of :func:`touching`, as a fraction of the origin offset.
+TOUCH_PROBE = 1.0 / 16.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _touch_probes(positions, normals, epsilon):
+    """Two rays per sample from its origin ``p + eps n``, 45 degrees off the normal toward two
+    perpendicular tangents: no plane through the origin contains both (a plane that does contains
+    ``n`` and both tangents), so a triangle the origin lies on is crossed by at least one."""
+    n = positions.shape[0]
+    o = np.empty((2 * n, 3), np.float32)
+    d = np.empty((2 * n, 3), np.float32)
+    for s in range(n):
+        nx, ny, nz = normals[s, 0], normals[s, 1], normals[s, 2]
+        # a tangent: n x (x axis), or n x (y axis) where n is near the x axis
+        if abs(nx) < 0.9:
+            ax, ay, az = 0.0, nz, -ny
+        else:
+            ax, ay, az = -nz, 0.0, nx
+        la = np.sqrt(ax * ax + ay * ay + az * az)
+        ax, ay, az = ax / la, ay / la, az / la
+        bx, by, bz = ny * az - nz * ay, nz * ax - nx * az, nx * ay - ny * ax
+        for k in range(2):
+            tx, ty, tz = (ax, ay, az) if k == 0 else (bx, by, bz)
+            wx, wy, wz = nx + tx, ny + ty, nz + tz
+            lw = np.sqrt(wx * wx + wy * wy + wz * wz)
+            o[2 * s + k, 0] = positions[s, 0] + epsilon * nx
+            o[2 * s + k, 1] = positions[s, 1] + epsilon * ny
+            o[2 * s + k, 2] = positions[s, 2] + epsilon * nz
+            d[2 * s + k, 0] = wx / lw
+            d[2 * s + k, 1] = wy / lw
+            d[2 * s + k, 2] = wz / lw
+    return o, d
+
+
+def touching(scene, positions, normals, epsilon):
+    """Samples whose ray origin touches a surface: ``(S,)`` bool.
+
+    A hit within ``TOUCH_PROBE * epsilon`` along either of two one-ray probes (``embreex``,
+    counting a touch at t = 0). Such samples are traced through ``embreex`` rather than in
+    packets (:mod:`sgbake.visibility.packets`: the two kernels disagree only about a touch at
+    t = 0). A sample flagged without a touch (a surface just ahead of the origin) costs time,
+    not accuracy: its rays are the same either way.
+    """
+    o, d = _touch_probes(positions, normals, float(epsilon))
+    codes = np.asarray(scene.scene.run(o, d, dists=float(TOUCH_PROBE * epsilon), query="OCCLUDED"))
+    return (codes == 0).reshape(-1, 2).any(axis=1)
+
+
 def trace_hits(scene, positions, normals, resolution: int, *, epsilon=None, threads=None, progress=None):
     """Binary ray maps of samples: ``(hit (S, R*R) bool, rays traced)``; untraced texels False.
 
@@ -106,16 +156,29 @@ def trace_hits(scene, positions, normals, resolution: int, *, epsilon=None, thre
     per = max(1, CHUNK // max(1, r2 // 2 if has_normal else r2))  # about half the map is above a horizon
     bounds = [(lo, min(lo + per, n)) for lo in range(0, n, per)]
     counts = np.zeros(len(bounds), np.int64)
+    packets = scene.packets
+
+    def one_ray(lo, rows):
+        """The rays of samples ``lo + rows`` through ``embreex`` (one ray per call)."""
+        o, d, flat = _make_rays(pos[lo + rows], nrm[lo + rows], has_normal, dirs, float(eps))
+        if len(flat):
+            codes = np.asarray(scene.scene.run(o, d, query="OCCLUDED"))
+            flat = (lo + rows[flat // r2]) * r2 + flat % r2
+            _scatter_hits(hit, flat, codes, 0)
+        return len(flat)
 
     def work(i):
         lo, hi = bounds[i]
-        o, d, flat = _make_rays(pos[lo:hi], nrm[lo:hi], has_normal, dirs, float(eps))
-        if len(flat):
-            codes = np.asarray(scene.scene.run(o, d, query="OCCLUDED"))
-            _scatter_hits(hit, flat, codes, lo * r2)
-        counts[i] = len(flat)
+        if packets is None:
+            counts[i] = one_ray(lo, np.arange(hi - lo))
+        else:
+            touch = touching(scene, pos[lo:hi], nrm[lo:hi], eps) if has_normal else np.zeros(hi - lo, np.bool_)
+            counts[i] = trace_maps(packets.fn, packets.scene, pos[lo:hi], nrm[lo:hi], has_normal, dirs,
+                                   float(eps), touch, hit, lo * r2)
+            if touch.any():
+                counts[i] += one_ray(lo, np.flatnonzero(touch))
         if progress is not None:
-            progress.update(len(flat))
+            progress.update(int(counts[i]))
 
     run_tasks(len(bounds), work, threads)
     return hit.reshape(n, r2), int(counts.sum())
