@@ -229,8 +229,8 @@ _GLOSSY = (0.2, 0.5)
 #: the texel domain at 128 texels a side with 64^2 rays per texel (the setting for low-poly meshes
 #: under a sun: docs/visibility.md). Measured on the `diffuse` example (interior pixels): texel
 #: 128 at R 32 3.3 %, 256 at R 32 3.9 %, 128 at R 64 2.5 %; defaults 8.7 %.
-EXAMPLE_BAKES = (("defaults (auto, R 32)", []),
-                 ("vertex, R 16 (the defaults before auto)", ["--visibility", "vertex", "--ssdf-resolution", "16"]),
+EXAMPLE_BAKES = (("defaults (auto, R 48)", []),
+                 ("auto, R 32 (the defaults before R 48)", ["--ssdf-resolution", "32"]),
                  ("texel 128, R 64", ["--visibility", "texel", "--lightmap-size", "128", "--ssdf-resolution", "64"]))
 
 

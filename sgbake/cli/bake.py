@@ -8,6 +8,7 @@ import click
 
 from sgbake.cli.options import command_options
 from sgbake.errors import UsageError
+from sgbake.scene.plan import DEFAULT_SSDF_RESOLUTION
 
 
 def _pair(text: str, name: str):
@@ -41,7 +42,8 @@ def print_plan(stages, echo=click.echo):
 @click.option("--visibility", type=click.Choice(["auto", "vertex", "texel", "volume", "none"]), default="auto",
               show_default=True,
               help="Where SSDF visibility is sampled (auto: a lightmap for meshes of at most 10,000 vertices, else the vertices).")
-@click.option("--ssdf-resolution", type=int, default=32, show_default=True, help="Ray map side per sample.")
+@click.option("--ssdf-resolution", type=int, default=DEFAULT_SSDF_RESOLUTION, show_default=True,
+              help="Ray map side per sample (the stored map is at most 16 a side).")
 @click.option("--lightmap-size", type=int, default=None,
               help="Texel domain: lightmap side of every mesh (default: from each mesh's size).")
 @click.option("--force", is_flag=True, help="Ignore the cache and run every stage.")

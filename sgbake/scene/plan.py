@@ -60,6 +60,16 @@ VISIBILITY_DOMAINS = ("auto", "vertex", "texel", "volume", "none")
 #: costs more than the vertex domain's whole bake, and the vertices are dense enough to sample by.
 AUTO_TEXEL_VERTICES = 10_000
 
+#: ``sgbake bake``'s ray map side per sample (``--ssdf-resolution``; ``sgbake ssdf`` keeps R 32).
+#: Sun shadows want fine ray maps: the examples' interior-pixel diffuse error against the Monte
+#: Carlo reference (128 x 96, 256 spp, noise-corrected; texel domain at the default lightmap size)
+#: at R 32 / 48 / 64 is diffuse 3.10 / 2.55 / 2.71 %, spheres 2.02 / 1.38 / 1.68 %, studio 0.78 /
+#: 0.54 / 0.47 % (the gold torus's glossy error 7.35 / 7.28 / 7.26 %), while the spheres
+#: example's whole bake took 23.6 s at R 32 and 24.4 s at R 48 (the other stages dominate). The
+#: stored map stays Rs 16 (``sgbake.visibility.bake_visibility``), so the GPU bytes do not change.
+#: Finer lightmaps did not help: 128 and 256 texels a side gave 3.27 and 3.85 % on ``diffuse``.
+DEFAULT_SSDF_RESOLUTION = 48
+
 
 def auto_domain(mesh) -> str:
     """The domain ``--visibility auto`` picks for ``mesh`` (:data:`AUTO_TEXEL_VERTICES`)."""
@@ -141,7 +151,7 @@ class BakeOptions:
     brdf_lobes: int = 3
     brdf_resolution: tuple = (32, 32)
     visibility: str = "auto"
-    ssdf_resolution: int = 32
+    ssdf_resolution: int = DEFAULT_SSDF_RESOLUTION
     lightmap_size: int | None = None  # texel domain; None: sgbake.visibility.texel's default
     force: bool = False
 
