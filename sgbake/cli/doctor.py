@@ -71,7 +71,14 @@ def _check_embree():
     tri = np.array([[[0, 0, 1], [1, 0, 1], [0, 1, 1]]], dtype=np.float32)
     TriangleMesh(scene, tri)
     hit = scene.run(np.array([[0.2, 0.2, 0]], np.float32), np.array([[0, 0, 1]], np.float32))
-    return bool(hit[0] == 0), "embreex: a test ray hit its triangle" if hit[0] == 0 else "embreex: test ray missed", ""
+    if hit[0] != 0:
+        return False, "embreex: test ray missed", ""
+    # the bake's own tracer: 16-ray packets through embreex's libembree4, else embreex's run
+    from sgbake.visibility.rays import RayScene
+    from sgbake.visibility.shapes import grid_plane
+
+    tracer = RayScene([grid_plane(1.0, 1)]).tracer
+    return True, f"embreex: a test ray hit its triangle; bake tracer: {tracer}", ""
 
 
 CHECKS = (
