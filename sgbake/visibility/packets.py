@@ -2,7 +2,7 @@
 
 ``embreex``'s ``EmbreeScene.run`` traces one ray per ``rtcOccluded1`` call. The rays of an SSDF
 bake come 16 at a time from one origin in neighbouring directions (one row of an octahedral map),
-which is what Embree's packet traversal (``rtcOccluded16``, one AVX-512 lane per ray) is built for.
+which is what Embree's packet traversal (``rtcOccluded16``: one SIMD lane per ray, a single AVX-512 register on this machine) is built for.
 This module builds its own Embree scene from the same vertex and index arrays, through ``ctypes``
 on the ``libembree4`` inside ``embreex.libs``, and calls ``rtcOccluded16`` from numba kernels
 (GIL released), so that ray generation, tracing and the hit scatter run in one compiled loop per
@@ -23,7 +23,8 @@ behind its origin would turn the exact touch into a hit, but the near one too (m
 ``diffuse`` example: the preview's vertex-domain error 0.19 -> 0.35), so
 :func:`sgbake.visibility.trace.trace_hits` instead finds the samples whose origin touches
 something (two short one-ray probes each) and traces those through ``embreex``: the maps equal
-``embreex``'s everywhere, and the touching samples keep its contact shadow (a floor that let
+``embreex``'s on every scene checked (all 18.4 M rays of a bunny bake, the test scenes, the
+examples), and the touching samples keep its contact shadow (a floor that let
 the rays under a box through would leak light).
 
 Where the library is not found, is not Embree 4, or ``SGBAKE_EMBREE_PACKETS=0`` is set,
@@ -59,7 +60,6 @@ _PROPERTY_VERSION_MAJOR = 1
 _LANES = 16
 _RAY16_FLOATS = 12 * _LANES
 _TFAR = 8 * _LANES
-
 
 
 @intrinsic

@@ -143,6 +143,12 @@ def trace_hits(scene, positions, normals, resolution: int, *, epsilon=None, thre
     same as :func:`make_rays` gives. Measured on the bunny at R = 32 (benchmarks/visibility.py, same
     run as raw Embree): end-to-end 0.565 -> 0.672 of raw Embree, the ray stage 0.81 -> 0.98 of it,
     the bake 5.4 -> 3.8 s.
+
+    With ``scene.packets`` (:mod:`sgbake.visibility.packets`) a chunk is one compiled call that
+    makes, traces (``rtcOccluded16``) and scatters its rays, except the samples that
+    :func:`touching` flags, which go through ``embreex`` as before: the maps are the same as the
+    one-ray path's (tests/visibility/test_packets.py); the ray stage went 0.98 -> 1.61 of raw
+    ``embreex`` (benchmark at 19cb025).
     """
     from sgbake.visibility.rays import CHUNK, run_tasks
 
