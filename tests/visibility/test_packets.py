@@ -121,3 +121,18 @@ def test_touch_at_t0_is_a_hit_as_in_embreex():
     above = dirs @ n[2] > 0
     assert hit[0][dirs @ n[0] > 0].all()
     assert hit[2][above & (dirs[:, 1] < 0)].all() and not hit[2][above & (dirs[:, 1] > 0)].any()
+
+
+def test_missing_or_foreign_library_falls_back(monkeypatch, tmp_path):
+    # a wheel without libembree4 (path None) or with a file that is no Embree 4 library: no
+    # packets, and the bake's tracer is embreex's run
+    import sgbake.visibility.packets as packets
+
+    meshes = plane_with_box(4)
+    for path in (None, str(tmp_path / "libembree4.so.4")):
+        if path is not None:
+            (tmp_path / "libembree4.so.4").write_bytes(b"not a shared library")
+        monkeypatch.setattr(packets, "_LIB", None)
+        monkeypatch.setattr(packets, "_library_path", lambda path=path: path)
+        assert packets.packet_scene(meshes) is None
+        assert RayScene(meshes).tracer.startswith("embreex")
