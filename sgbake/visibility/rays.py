@@ -161,23 +161,3 @@ def run_tasks(count: int, work, threads=None):
     with ThreadPoolExecutor(max_workers=threads) as pool:
         for f in [pool.submit(work, i) for i in range(count)]:
             f.result()
-
-
-def raw_occlusion_throughput(scene: RayScene, origins, directions, threads=None, repeats=3):
-    """Rays per second of bare Embree occlusion queries on prepared float32 arrays (best of
-    ``repeats``), split over ``threads`` the same way: the yardstick of the end-to-end figure."""
-    import time
-
-    o = np.ascontiguousarray(origins, np.float32)
-    d = np.ascontiguousarray(directions, np.float32)
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        n = o.shape[0]
-
-        def work(lo, hi):
-            scene.scene.run(o[lo:hi], d[lo:hi], query="OCCLUDED")
-
-        RayScene._parallel(n, work, threads)
-        best = min(best, time.perf_counter() - t0)
-    return o.shape[0] / best
