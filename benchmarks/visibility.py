@@ -289,10 +289,6 @@ def run(mode: str = "quick") -> dict:
          "limit": 0.8, "passed": tp["ratio"] >= 0.8},
         {"name": "ray stage (generate, cast, scatter hits) >= 80 % of raw Embree",
          "value": tp["ray_stage_ratio"], "limit": 0.8, "passed": tp["ray_stage_ratio"] >= 0.8},
-        # not in the issue: the bake against its own tracer on bare arrays (how much the bake
-        # costs beyond its rays); reported, not a pass/fail figure of the issue
-        {"name": "information: end-to-end / bare 16-ray packets on the same rays (no limit)",
-         "value": tp["ratio_packets"], "limit": 0.0, "passed": True},
         {"name": f"{mesh_name} R=32 vertex bake <= 20 s", "value": tp["bake_s"], "limit": 20.0,
          "passed": tp["bake_s"] <= 20.0},
         {"name": "mean abs error at samples <= 0.03 (defaults)", "value": default["error"], "limit": 0.03,
@@ -327,7 +323,9 @@ def run(mode: str = "quick") -> dict:
         "tables": {"accuracy": "\n".join(table), "accuracy by sharpness (defaults)": "\n".join(bands),
                    "throughput": json.dumps({k: v for k, v in tp.items() if k != "timings"}),
                    "bake stages (s)": json.dumps(tp["timings"])},
-        "notes": [f"throughput mesh: {mesh_name}, {mesh.face_count} triangles; {len(tp['rounds'])} rounds of "
+        "notes": [f"end-to-end / bare 16-ray packets on the same rays (the bake against its own tracer, not a "
+                  f"check of the issue, whose yardstick is embreex's run): {tp['ratio_packets']:.3f}",
+                  f"throughput mesh: {mesh_name}, {mesh.face_count} triangles; {len(tp['rounds'])} rounds of "
                   "(whole bake, raw embreex pass, bare packet pass over the same rays) back to back, figures "
                   f"from the median round; the bake traces with {tp['tracer']}; end-to-end / raw embreex "
                   "(end-to-end / bare packets) per round: "
