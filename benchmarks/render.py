@@ -234,6 +234,18 @@ EXAMPLE_BAKES = (("defaults (auto, R 48)", []),
                  ("texel 128, R 64", ["--visibility", "texel", "--lightmap-size", "128", "--ssdf-resolution", "64"]))
 
 
+def interior_mask(mat):
+    """Pixels whose primary hit's material (``mat`` (H, W), -1 for none) is also that of their 8
+    neighbours: material edges, where two renderers' pixel footprints differ, are left out."""
+    h, w = mat.shape
+    pad = np.pad(mat, 1, constant_values=-1)
+    interior = np.ones((h, w), bool)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            interior &= pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] == mat
+    return interior
+
+
 def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_BAKES,
                   names=("spheres", "studio", "diffuse")):
     """The bundled examples (``sgbake example``, the documented scenes: ``detail`` 1), end to end as a
@@ -285,11 +297,7 @@ def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_B
                     mat = np.full(w * h, -1, np.int64)
                     mat[hits.mask] = hits.material
                     mat = mat.reshape(h, w)
-                    pad = np.pad(mat, 1, constant_values=-1)
-                    interior = np.ones((h, w), bool)
-                    for dy in (-1, 0, 1):
-                        for dx in (-1, 0, 1):
-                            interior &= pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] == mat
+                    interior = interior_mask(mat)
                     classes = {}
                     for k, (kd, f0, rough) in enumerate(params):
                         if max(f0) <= 0:

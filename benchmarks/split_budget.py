@@ -32,18 +32,9 @@ import numpy as np
 RAYS = 512
 
 
-def _interior(mat):
-    h, w = mat.shape
-    pad = np.pad(mat, 1, constant_values=-1)
-    interior = np.ones((h, w), bool)
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            interior &= pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] == mat
-    return interior
-
-
 def decompose(baked, gl_image, references, size):
     """The rows above for a baked layer, its GL image and reference images (paths)."""
+    from benchmarks.render import interior_mask
     from sgbake import sg
     from sgbake.brdf.lut import load_lut
     from sgbake.io.images import read_image
@@ -70,7 +61,7 @@ def decompose(baked, gl_image, references, size):
     if not specular:
         raise SystemExit("the example has no specular material")
     _, f0, rough = params[specular[0]]
-    sel = (_interior(mat.reshape(h, w)) & (mat.reshape(h, w) == specular[0])).reshape(-1)
+    sel = (interior_mask(mat.reshape(h, w)) & (mat.reshape(h, w) == specular[0])).reshape(-1)
     rows = (np.cumsum(hits.mask) - 1)[sel]
     p, n, v = hits.points[rows], hits.shading_normals[rows], hits.wo[rows]
     refs = [np.asarray(read_image(r)[0][..., :3], np.float64).reshape(-1, 3)[sel] for r in references]

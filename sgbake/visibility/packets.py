@@ -106,6 +106,17 @@ def _set_lane(ray, iray, j, ox, oy, oz, dx, dy, dz):
     iray[176 + j] = 0  # flags
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _trace_packet(fn, scene, ray, valid, m, slot, hit, base):
+    """Trace the first ``m`` lanes of ``ray`` and set ``hit[base + slot[j]]`` for the occluded."""
+    for j in range(_LANES):
+        valid[j] = -1 if j < m else 0
+    _call4(fn, valid.ctypes.data, scene, ray.ctypes.data)
+    for j in range(m):
+        if ray[_TFAR + j] < 0.0:
+            hit[base + slot[j]] = True
+
+
 @numba.njit(cache=True, nogil=True)
 def trace_maps(fn, scene, positions, normals, has_normal, dirs, epsilon, skip, hit, base):
     """Binary maps of samples, traced in packets of 16: ``hit[base + s * R^2 + t] = True`` where
@@ -117,8 +128,6 @@ def trace_maps(fn, scene, positions, normals, has_normal, dirs, epsilon, skip, h
     samples). Samples with ``skip[s]`` are left out (their rows untouched)."""
     ray, iray, valid = _packet_buffers()
     slot = np.empty(_LANES, np.int64)
-    ray_addr = ray.ctypes.data
-    valid_addr = valid.ctypes.data
     n_dirs = dirs.shape[0]
     traced = 0
     m = 0
@@ -150,21 +159,11 @@ def trace_maps(fn, scene, positions, normals, has_normal, dirs, epsilon, skip, h
             slot[m] = s * n_dirs + t
             m += 1
             if m == _LANES:
-                for j in range(_LANES):
-                    valid[j] = -1
-                _call4(fn, valid_addr, scene, ray_addr)
-                for j in range(_LANES):
-                    if ray[_TFAR + j] < 0.0:
-                        hit[base + slot[j]] = True
-                traced += _LANES
+                _trace_packet(fn, scene, ray, valid, m, slot, hit, base)
+                traced += m
                 m = 0
     if m > 0:
-        for j in range(_LANES):
-            valid[j] = -1 if j < m else 0
-        _call4(fn, valid_addr, scene, ray_addr)
-        for j in range(m):
-            if ray[_TFAR + j] < 0.0:
-                hit[base + slot[j]] = True
+        _trace_packet(fn, scene, ray, valid, m, slot, hit, base)
         traced += m
     return traced
 
