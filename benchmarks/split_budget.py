@@ -1,7 +1,7 @@
 """Where a glossy example's image error comes from: the specular term of ``sgShade`` rebuilt from
 exact pieces, one approximation at a time (docs/runtime.md, "Where the torus's 7.3 % comes from").
 
-``python -m benchmarks.split_budget [--example studio] [--brdf-lobes 3] [--spp 4096]``: bakes the
+``python -m benchmarks.split_budget [--example studio] [--brdf-lobes 4] [--spp 4096]``: bakes the
 example through the CLI, renders the GL preview and two Monte Carlo references (seeds 5 and 6),
 and on the interior pixels of the specular material prints the relative RMSE against the
 references' mean of:
@@ -95,7 +95,7 @@ def decompose(baked, gl_image, references, size):
         mean_v = visible.mean(1)[:, None]
         terms["triple"] += total * (lum * visible[..., None]).mean(1)
         terms["split"] += total * lum.mean(1) * mean_v
-        terms["chain"] += total * prefiltered(light, la[j], ls[j], "sqrt") * mean_v
+        terms["chain"] += total * prefiltered(light, la[j], ls[j], "quadratic") * mean_v
         terms["none"] += total * lum.mean(1)
         m = (d * visible[..., None]).sum(1)
         length = np.linalg.norm(m, axis=1, keepdims=True)
@@ -109,7 +109,7 @@ def decompose(baked, gl_image, references, size):
                                                                        / np.sum(ref ** 2)) / 2.0),
            "GL image": rel(gl)}
     labels = {"triple": "exact triple product per lobe (the lobes' error)",
-              "split": "eq. (20) split, exact P and V", "chain": "split, the chain's P, exact V",
+              "split": "eq. (20) split, exact P and V", "chain": "split, the chain's P (three-level rule), exact V",
               "none": "exact P, no visibility", "bent": "split, exact P at the visible part's mean axis"}
     for key, label in labels.items():
         out[label] = rel(terms[key] * scale)
@@ -117,9 +117,11 @@ def decompose(baked, gl_image, references, size):
 
 
 def main(argv=None):
+    from sgbake.scene.plan import DEFAULT_BRDF_LOBES
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--example", default="studio")
-    parser.add_argument("--brdf-lobes", type=int, default=3)
+    parser.add_argument("--brdf-lobes", type=int, default=DEFAULT_BRDF_LOBES)
     parser.add_argument("--spp", type=int, default=4096)
     parser.add_argument("--size", default="128x96")
     args = parser.parse_args(argv)

@@ -11,12 +11,20 @@
 // 3 volume; texel: sgSsdfLightmapSize (the asset's sgbake:lightmapSize); volume: sgSsdfVolumeDims,
 // sgSsdfVolumeLower, sgSsdfVolumeUpper (sgbake:volumeDims and the two corners of
 // sgbake:volumeBox). Broad lobes read SGBAKE_SSDF_TAPS taps each (define it lower before the
-// include to trade accuracy for fetches).
+// include to trade accuracy for fetches). The specular lobes look the light up at the mean
+// direction of their visible part (SGBAKE_SHADE_VISIBILITY_PART of shade.glsl; narrow lobes read
+// the SSDF three times); SGBAKE_EXAMPLE_BENT_LOOKUP 0 looks it up at the axis.
 
+#ifndef SGBAKE_EXAMPLE_BENT_LOOKUP
+#define SGBAKE_EXAMPLE_BENT_LOOKUP 1
+#endif
 #if defined(SGBAKE_EXAMPLE_SSDF_VERTEX) || defined(SGBAKE_EXAMPLE_SSDF_TEXEL) || defined(SGBAKE_EXAMPLE_SSDF_VOLUME)
 #define SGBAKE_EXAMPLE_SSDF 1
-float sgExampleVisibility(vec3 axis, float sharpness, vec3 position, vec3 normal);
-#define SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal) sgExampleVisibility(axis, sharpness, position, normal)
+vec4 sgExampleVisiblePart(vec3 axis, float sharpness, vec3 position, vec3 normal);
+#define SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal) sgExampleVisiblePart(axis, sharpness, position, normal).w
+#if SGBAKE_EXAMPLE_BENT_LOOKUP
+#define SGBAKE_SHADE_VISIBILITY_PART(axis, sharpness, position, normal) sgExampleVisiblePart(axis, sharpness, position, normal)
+#endif
 #endif
 
 #include "sgbake/shade.glsl"
@@ -41,25 +49,25 @@ uniform vec3 sgSsdfVolumeLower;
 uniform vec3 sgSsdfVolumeUpper;
 #endif
 
-float sgExampleVisibility(vec3 axis, float sharpness, vec3 position, vec3 normal) {
-    if (sgSsdfEnabled == 0) return 1.0;
+vec4 sgExampleVisiblePart(vec3 axis, float sharpness, vec3 position, vec3 normal) {
+    if (sgSsdfEnabled == 0) return vec4(axis, 1.0);
     SgSsdfLayout tiles = SgSsdfLayout(sgSsdfTiles.x, sgSsdfTiles.y, sgSsdfTiles.z, sgSsdfTiles.w,
                                       sgSsdfDequantize);
 #ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
     if (sgSsdfEnabled == 1)
-        return sgSsdfVertexVisibleFraction(sgSsdfAtlas, tiles, vSsdfIds, vBarycentric, normal, axis, sharpness);
+        return sgSsdfVertexVisiblePart(sgSsdfAtlas, tiles, vSsdfIds, vBarycentric, normal, axis, sharpness);
 #endif
 #ifdef SGBAKE_EXAMPLE_SSDF_TEXEL
     if (sgSsdfEnabled == 2)
-        return sgSsdfTexelVisibleFraction(sgSsdfAtlas, tiles, sgSsdfLightmapSize, vLightmapUv, normal, axis,
-                                          sharpness);
+        return sgSsdfTexelVisiblePart(sgSsdfAtlas, tiles, sgSsdfLightmapSize, vLightmapUv, normal, axis,
+                                      sharpness);
 #endif
 #ifdef SGBAKE_EXAMPLE_SSDF_VOLUME
     if (sgSsdfEnabled == 3)
-        return sgSsdfVolumeVisibleFraction(sgSsdfAtlas, tiles, sgSsdfVolumeDims, sgSsdfVolumeLower,
-                                           sgSsdfVolumeUpper, position, normal, axis, sharpness);
+        return sgSsdfVolumeVisiblePart(sgSsdfAtlas, tiles, sgSsdfVolumeDims, sgSsdfVolumeLower,
+                                       sgSsdfVolumeUpper, position, normal, axis, sharpness);
 #endif
-    return 1.0;
+    return vec4(axis, 1.0);
 }
 #endif
 

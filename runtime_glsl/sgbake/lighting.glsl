@@ -5,6 +5,7 @@
 // use:   #include "sgbake/lighting.glsl"
 //        vec3 p = sgPrefiltered(xi, eta);     // P(xi, eta): SG-weighted mean radiance about xi
 //        vec3 q = sgPrefilteredSqrtBlend(xi, eta);  // the same levels, blended linearly in sqrt(eta)
+//        vec3 r = sgPrefilteredQuadratic(xi, eta);  // three levels, log P quadratic in log eta
 //        vec3 l = sgLightRadiance(w);         // the K-lobe mixture in direction w
 //        vec3 e = sgLightIrradiance(n);       // its irradiance (Tokuyoshi et al. 2024 per lobe)
 //
@@ -112,6 +113,33 @@ vec3 sgPrefilteredSqrtBlend(vec3 xi, float eta) {
     vec3 p0 = textureLod(sgPrefilteredMap, xi, m0).rgb;
     vec3 p1 = textureLod(sgPrefilteredMap, xi, m1).rgb;
     return mix(p0, p1, t);
+}
+
+// P(xi, eta) from three levels: log P interpolated quadratically in the level coordinate (log eta)
+// through the level nearest eta and its two neighbours, clamped to the three values' range. Why:
+// a blend of two levels cannot follow both cases of sgPrefilteredSqrtBlend's comment (P ~ eta for
+// a light smaller than the lobe, P flat for a broader one) and everything between; log P against
+// log eta is a line in either case and bends where the light's size is crossed, which a parabola
+// through three levels follows. One more fetch than the two-level rules. Measured against the sqrt
+// blend (docs/runtime.md, "Error budget" (d), J = 4): the studio example's gold torus (GL, bent
+// lookup) 5.13 -> 4.57 %; the sphere under the analytic sky and the seven shared maps (GGX 0.2
+// and 0.5, Python twin, 64 x 64): lower in 9 of 16, higher in 5 (most: moonless_golf at 0.5,
+// 10.8 -> 12.7 %, a moon smaller than a texel of the 128 x 64 map), the mean the same (4.8 %).
+// Python twin: sgbake.render.shade.prefiltered(blend="quadratic").
+vec3 sgPrefilteredQuadratic(vec3 xi, float eta) {
+    int levels = sgLightingCounts.y;
+    if (levels < 3) return sgPrefiltered(xi, eta);
+    float x = sgPrefilteredLevel(eta);
+    float c = clamp(floor(x + 0.5), 1.0, float(levels - 2));
+    float u = x - c;
+    vec3 a = textureLod(sgPrefilteredMap, xi, c - 1.0).rgb;
+    vec3 b = textureLod(sgPrefilteredMap, xi, c).rgb;
+    vec3 d = textureLod(sgPrefilteredMap, xi, c + 1.0).rgb;
+    vec3 la = log(max(a, vec3(1e-30)));
+    vec3 lb = log(max(b, vec3(1e-30)));
+    vec3 ld = log(max(d, vec3(1e-30)));
+    vec3 q = exp(0.5 * u * (u - 1.0) * la + (1.0 - u) * (1.0 + u) * lb + 0.5 * u * (u + 1.0) * ld);
+    return clamp(q, min(a, min(b, d)), max(a, max(b, d)));
 }
 
 // The light as K lobes (Iwasaki 2013, section 4): sum_k mu_k exp(eta_k (w.xi_k - 1)).

@@ -15,17 +15,28 @@
 //                               al. 2009, 2.133/1.170; up to 0.17 of the SG energy wrong);
 //                               1 (default): Tokuyoshi et al. 2024's fitted SG irradiance
 //                               (<= 0.001 of the SG energy; sgIrradianceTokuyoshi in sg.glsl)
-//   SGBAKE_SHADE_PREFILTERED    how P(xi, eta) blends the two chain levels that bracket eta:
+//   SGBAKE_SHADE_PREFILTERED    how P(xi, eta) blends the chain levels around eta:
 //                               0: linear in log(eta), sgPrefiltered (the asset contract's rule);
-//                               1 (default): linear in sqrt(eta), sgPrefilteredSqrtBlend of
-//                               lighting.glsl (same two fetches; on the shared maps the
-//                               glossy error at roughness 0.2 falls by up to 2.7 points, at 0.5
-//                               it is within 0.2 points; docs/runtime.md "Error budget" (d))
+//                               1: linear in sqrt(eta), sgPrefilteredSqrtBlend of lighting.glsl
+//                               (same two fetches; on the shared maps the glossy error at
+//                               roughness 0.2 falls by up to 2.7 points against 0, at 0.5 it is
+//                               within 0.2 points; docs/runtime.md "Error budget" (d));
+//                               2 (default): log P quadratic in log(eta) through three levels,
+//                               sgPrefilteredQuadratic (one more fetch; measured against 1 in
+//                               lighting.glsl and docs/runtime.md)
 //   SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal)
 //                               visible fraction in [0, 1] of a normalized lobe (the ratio
 //                               (∫ G V) / (∫ G) of eq. (17) and (20)); default 1.0 (unoccluded).
 //                               An engine maps it to its SSDF lookup (visibility.glsl) or a
 //                               value interpolated from the vertices.
+//   SGBAKE_SHADE_VISIBILITY_PART(axis, sharpness, position, normal)
+//                               optional, for the specular lobes: vec4(xyz the unit mean
+//                               direction of the lobe's visible part, w its visible fraction),
+//                               e.g. visibility.glsl's sgSsdf*VisiblePart. When defined, P is
+//                               looked up there instead of at the lobe's axis (bent lookup: the
+//                               light that the visible part sees; the studio example's gold
+//                               torus, J = 4: 5.45 -> 4.57 % image error, docs/runtime.md); the
+//                               diffuse term keeps SGBAKE_SHADE_VISIBILITY.
 //
 // Bindings (all documented in docs/runtime.md):
 //   uniform block SgbakeLighting (std140) and samplerCube sgPrefilteredMap: declared by
@@ -52,7 +63,7 @@
 #define SGBAKE_SHADE_IRRADIANCE 1
 #endif
 #ifndef SGBAKE_SHADE_PREFILTERED
-#define SGBAKE_SHADE_PREFILTERED 1
+#define SGBAKE_SHADE_PREFILTERED 2
 #endif
 #ifndef SGBAKE_SHADE_VISIBILITY
 #define SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal) 1.0
@@ -125,12 +136,22 @@ vec3 sgShadeSpecular(vec3 position, vec3 normal, vec3 viewDir, vec3 f0, float ro
     for (int j = 0; j < SGBAKE_BRDF_MAX_LOBES; ++j) {
         if (j >= lobes) break;
         SG g = sgBrdfLobe(sgBrdfLut, lobes, range, j, normal, viewDir, roughness, f0);
-#if SGBAKE_SHADE_PREFILTERED == 0
-        vec3 incoming = sgIntegral(g) * sgPrefiltered(g.axis, g.sharpness);
+#ifdef SGBAKE_SHADE_VISIBILITY_PART
+        vec4 part = SGBAKE_SHADE_VISIBILITY_PART(g.axis, g.sharpness, position, normal);
+        vec3 lookup = part.xyz;
+        float visible = part.w;
 #else
-        vec3 incoming = sgIntegral(g) * sgPrefilteredSqrtBlend(g.axis, g.sharpness);
+        vec3 lookup = g.axis;
+        float visible = SGBAKE_SHADE_VISIBILITY(g.axis, g.sharpness, position, normal);
 #endif
-        sum += incoming * (SGBAKE_SHADE_VISIBILITY(g.axis, g.sharpness, position, normal));
+#if SGBAKE_SHADE_PREFILTERED == 0
+        vec3 incoming = sgIntegral(g) * sgPrefiltered(lookup, g.sharpness);
+#elif SGBAKE_SHADE_PREFILTERED == 1
+        vec3 incoming = sgIntegral(g) * sgPrefilteredSqrtBlend(lookup, g.sharpness);
+#else
+        vec3 incoming = sgIntegral(g) * sgPrefilteredQuadratic(lookup, g.sharpness);
+#endif
+        sum += incoming * visible;
     }
     return sum;
 }

@@ -10,7 +10,9 @@
 //        (and sgSsdfTexelVisibleFraction, sgSsdfVolumeVisibleFraction): ∫ G V / ∫ G of a
 //        normalized lobe, broad lobes over SGBAKE_SSDF_TAPS taps; sgSsdfVisibleFraction(sharpness,
 //        d) is the one-direction estimate from a distance d (narrow lobes)
-// options: SGBAKE_SSDF_TAPS (32), SGBAKE_SSDF_TAP_SHARPNESS (50.0), defined before the include,
+//        vec4 p = sgSsdfVertexVisiblePart(...same arguments...);  // (and Texel, Volume): xyz the
+//        mean direction of the lobe's visible part, w the visible fraction (bent lookup)
+// options: SGBAKE_SSDF_TAPS (32), SGBAKE_SSDF_TAP_SHARPNESS (50.0), SGBAKE_SSDF_GRADIENT_STEP (0.1), defined before the include,
 //        trade accuracy for fetches (Python: lobe_visible_fraction's taps, tap_sharpness).
 // Profiles: GLSL 330 core, 450 core, ES 300 (texelFetch only; no buffers).
 //
@@ -135,6 +137,11 @@ float sgSsdfVisibleFraction(float sharpness, float d) {
 #ifndef SGBAKE_SSDF_TAP_SHARPNESS
 #define SGBAKE_SSDF_TAP_SHARPNESS 50.0
 #endif
+// Angle (radians) of the two extra SSDF reads that give a narrow lobe's distance gradient in
+// the sgSsdf*VisiblePart functions (forward differences; about half a texel of an Rs 16 map).
+#ifndef SGBAKE_SSDF_GRADIENT_STEP
+#define SGBAKE_SSDF_GRADIENT_STEP 0.1
+#endif
 
 // log(1 + x) and exp(x) - 1 without cancellation (Goldberg / Kahan's correction).
 float sgSsdfLog1p(float x) {
@@ -148,6 +155,15 @@ float sgSsdfExpm1(float x) {
     return um1 == -1.0 ? -1.0 : um1 * x / log(u);
 }
 
+// The Duff et al. 2017 basis (t, b) of a unit axis (sgbake.sphere.orthonormal_basis).
+void sgSsdfBasis(vec3 axis, out vec3 t, out vec3 b) {
+    float s = axis.z >= 0.0 ? 1.0 : -1.0;
+    float a = -1.0 / (s + axis.z);
+    float c = axis.x * axis.y * a;
+    t = vec3(1.0 + s * axis.x * axis.x * a, s * c, -s * axis.x);
+    b = vec3(c, s + axis.y * axis.y * a, -axis.y);
+}
+
 // Tap i of count: polar quantile xi = (i + 0.5) / count of the lobe's density
 // (1 - cos theta = -log1p(xi expm1(-2 eta)) / eta), golden-angle azimuth about the Duff et al.
 // 2017 basis of the axis (sgbake.sphere.orthonormal_basis).
@@ -157,12 +173,39 @@ vec3 sgSsdfLobeTap(vec3 axis, float sharpness, int i, int count) {
     float omc = clamp(-sgSsdfLog1p(xi * sgSsdfExpm1(-2.0 * eta)) / eta, 0.0, 2.0);
     float sinT = sqrt(max(omc * (2.0 - omc), 0.0));
     float phi = SGBAKE_TWO_PI * fract(float(i) * 0.618033988749895);
-    float s = axis.z >= 0.0 ? 1.0 : -1.0;
-    float a = -1.0 / (s + axis.z);
-    float b = axis.x * axis.y * a;
-    vec3 t = vec3(1.0 + s * axis.x * axis.x * a, s * b, -s * axis.x);
-    vec3 bt = vec3(b, s + axis.y * axis.y * a, -axis.y);
+    vec3 t, bt;
+    sgSsdfBasis(axis, t, bt);
     return sinT * (cos(phi) * t + sin(phi) * bt) + (1.0 - omc) * axis;
+}
+
+// The mean direction of a narrow lobe's visible part in the great-circle model: the boundary
+// at distance d from the axis, d's gradient (gt, gb) in the axis's basis (t, b) pointing away
+// from the occluder. In the lobe's tangent plane (a Gaussian of variance 1/eta) the visible
+// half-plane's centroid lies sigma phi(z) / Phi(z) along the gradient, z = d / sigma (the mean
+// of a normal truncated below -d); phi / Phi = sqrt(2 / pi) / erfcx(-z / sqrt 2), with erfcx's
+// Numerical Recipes form (sgErfc's polynomial, without its exp(-x^2)), so no underflow at deep
+// occlusion. The turn is clamped to pi/2 and scaled down by |gradient| below 1 (an SSDF is a
+// distance: |grad d| = 1 except where it saturates). Twin: sgbake.visibility.runtime.bend_axis.
+vec3 sgSsdfBend(vec3 axis, float sharpness, float d, float gt, float gb, vec3 t, vec3 b) {
+    float g = sqrt(gt * gt + gb * gb);
+    if (g < 1e-4) return axis;
+    float sigma = inversesqrt(max(sharpness, 1e-6));
+    float z = clamp(d, -0.5 * SGBAKE_PI, 0.5 * SGBAKE_PI) / sigma;
+    float lambda = 0.0;
+    if (z < 6.0) {
+        float x = -z * 0.70710678118654752;
+        float ax = abs(x);
+        float u = 1.0 / (1.0 + 0.5 * ax);
+        float q = -1.26551223 + u * (1.00002368 + u * (0.37409196 + u * (0.09678418
+                  + u * (-0.18628806 + u * (0.27886807 + u * (-1.13520398 + u * (1.48851587
+                  + u * (-0.82215223 + u * 0.17087277))))))));
+        float erfcx = u * exp(q);                               // erfcx(|x|)
+        if (x < 0.0) erfcx = 2.0 * exp(x * x) - erfcx;          // erfcx(-|x|) = 2 e^{x^2} - erfcx(|x|)
+        lambda = 0.79788456080286536 / erfcx;
+    }
+    float turn = min(sigma * lambda, 0.5 * SGBAKE_PI) * min(g, 1.0);
+    vec3 towards = (gt * t + gb * b) / g;
+    return normalize(cos(turn) * axis + sin(turn) * towards);
 }
 
 // asin(n . w), written as atan (see sgSsdfWithHorizon).
@@ -180,58 +223,126 @@ float sgSsdfTapsCombine(float sharpness, float meanTaps, float meanHorizonTaps, 
     return clamp(horizon + meanTaps - meanHorizonTaps, 0.0, horizon);
 }
 
-// Vertex domain: ∫ G V / ∫ G at a point of a triangle with shading normal `normal` (barycentric
-// SSDF at every tap).
-float sgSsdfVertexVisibleFraction(sampler2D atlas, SgSsdfLayout tiles, ivec3 ids, vec3 barycentrics,
-                                  vec3 normal, vec3 axis, float sharpness) {
-    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS)
-        return sgHalfspaceFraction(sharpness, sgSsdfVertex(atlas, tiles, ids, barycentrics, axis));
+// The visible part of a lobe, for looking the light up where the lobe is not occluded (bent
+// lookup, docs/runtime.md): xyz the unit mean direction of the visible part, w its fraction
+// ∫ G V / ∫ G (the same number as the sgSsdf*VisibleFraction functions, which are these
+// functions' .w). Narrow lobes: sgSsdfBend from the distance and its gradient (two more SSDF reads
+// SGBAKE_SSDF_GRADIENT_STEP away along the axis's basis); broad lobes: the taps' directions
+// weighted by their own visible fractions (no extra reads). A lobe with nothing visible keeps its
+// axis. Twins: sgbake.visibility.runtime.lobe_visible_part and the ssdf_*_visible_part functions.
+vec3 sgSsdfStep(vec3 axis, vec3 tangent) {
+    return cos(SGBAKE_SSDF_GRADIENT_STEP) * axis + sin(SGBAKE_SSDF_GRADIENT_STEP) * tangent;
+}
+
+vec3 sgSsdfMeanAxis(vec3 sum, vec3 axis) {
+    float len = length(sum);
+    return len > 1e-6 ? sum / len : axis;
+}
+
+// Vertex domain: the visible part at a point of a triangle with shading normal `normal`
+// (barycentric SSDF at every read).
+vec4 sgSsdfVertexVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec3 ids, vec3 barycentrics,
+                             vec3 normal, vec3 axis, float sharpness) {
+    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS) {
+        vec3 t, b;
+        sgSsdfBasis(axis, t, b);
+        float h = SGBAKE_SSDF_GRADIENT_STEP;
+        float d = sgSsdfVertex(atlas, tiles, ids, barycentrics, axis);
+        float dt = sgSsdfVertex(atlas, tiles, ids, barycentrics, sgSsdfStep(axis, t));
+        float db = sgSsdfVertex(atlas, tiles, ids, barycentrics, sgSsdfStep(axis, b));
+        return vec4(sgSsdfBend(axis, sharpness, d, (dt - d) / h, (db - d) / h, t, b),
+                    sgHalfspaceFraction(sharpness, d));
+    }
     float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
     float sum = 0.0;
     float sumH = 0.0;
+    vec3 mean = vec3(0.0);
     for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
         vec3 w = sgSsdfLobeTap(axis, sharpness, i, SGBAKE_SSDF_TAPS);
-        sum += sgHalfspaceFraction(sub, sgSsdfVertex(atlas, tiles, ids, barycentrics, w));
+        float f = sgHalfspaceFraction(sub, sgSsdfVertex(atlas, tiles, ids, barycentrics, w));
+        sum += f;
+        mean += f * w;
         sumH += sgHalfspaceFraction(sub, sgSsdfHorizon(normal, w));
     }
     float inv = 1.0 / float(SGBAKE_SSDF_TAPS);
-    return sgSsdfTapsCombine(sharpness, sum * inv, sumH * inv, normal, axis);
+    return vec4(sgSsdfMeanAxis(mean, axis), sgSsdfTapsCombine(sharpness, sum * inv, sumH * inv, normal, axis));
 }
 
-// Texel domain: ∫ G V / ∫ G at lightmap coordinates with shading normal `normal`.
-float sgSsdfTexelVisibleFraction(sampler2D atlas, SgSsdfLayout tiles, ivec2 lightmapSize, vec2 lightmapUv,
-                                 vec3 normal, vec3 axis, float sharpness) {
-    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS)
-        return sgHalfspaceFraction(sharpness, sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, axis));
+// Texel domain: the visible part at lightmap coordinates with shading normal `normal`.
+vec4 sgSsdfTexelVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec2 lightmapSize, vec2 lightmapUv,
+                            vec3 normal, vec3 axis, float sharpness) {
+    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS) {
+        vec3 t, b;
+        sgSsdfBasis(axis, t, b);
+        float h = SGBAKE_SSDF_GRADIENT_STEP;
+        float d = sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, axis);
+        float dt = sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, sgSsdfStep(axis, t));
+        float db = sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, sgSsdfStep(axis, b));
+        return vec4(sgSsdfBend(axis, sharpness, d, (dt - d) / h, (db - d) / h, t, b),
+                    sgHalfspaceFraction(sharpness, d));
+    }
     float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
     float sum = 0.0;
     float sumH = 0.0;
+    vec3 mean = vec3(0.0);
     for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
         vec3 w = sgSsdfLobeTap(axis, sharpness, i, SGBAKE_SSDF_TAPS);
-        sum += sgHalfspaceFraction(sub, sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, w));
+        float f = sgHalfspaceFraction(sub, sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, w));
+        sum += f;
+        mean += f * w;
         sumH += sgHalfspaceFraction(sub, sgSsdfHorizon(normal, w));
     }
     float inv = 1.0 / float(SGBAKE_SSDF_TAPS);
-    return sgSsdfTapsCombine(sharpness, sum * inv, sumH * inv, normal, axis);
+    return vec4(sgSsdfMeanAxis(mean, axis), sgSsdfTapsCombine(sharpness, sum * inv, sumH * inv, normal, axis));
 }
 
-// Volume domain: ∫ G V / ∫ G at a point with normal `normal` (its horizon joins every direction).
-float sgSsdfVolumeVisibleFraction(sampler2D atlas, SgSsdfLayout tiles, ivec3 dims, vec3 boxLower, vec3 boxUpper,
-                                  vec3 position, vec3 normal, vec3 axis, float sharpness) {
-    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS)
-        return sgHalfspaceFraction(sharpness, sgSsdfWithHorizon(
-            sgSsdfVolume(atlas, tiles, dims, boxLower, boxUpper, position, axis), normal, axis));
+// Volume domain: the visible part at a point with normal `normal` (its horizon joins every
+// direction read).
+vec4 sgSsdfVolumeVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec3 dims, vec3 boxLower, vec3 boxUpper,
+                             vec3 position, vec3 normal, vec3 axis, float sharpness) {
+    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS) {
+        vec3 t, b;
+        sgSsdfBasis(axis, t, b);
+        float h = SGBAKE_SSDF_GRADIENT_STEP;
+        vec3 wt = sgSsdfStep(axis, t);
+        vec3 wb = sgSsdfStep(axis, b);
+        float d = sgSsdfWithHorizon(sgSsdfVolume(atlas, tiles, dims, boxLower, boxUpper, position, axis), normal, axis);
+        float dt = sgSsdfWithHorizon(sgSsdfVolume(atlas, tiles, dims, boxLower, boxUpper, position, wt), normal, wt);
+        float db = sgSsdfWithHorizon(sgSsdfVolume(atlas, tiles, dims, boxLower, boxUpper, position, wb), normal, wb);
+        return vec4(sgSsdfBend(axis, sharpness, d, (dt - d) / h, (db - d) / h, t, b),
+                    sgHalfspaceFraction(sharpness, d));
+    }
     float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
     float sum = 0.0;
     float sumH = 0.0;
+    vec3 mean = vec3(0.0);
     for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
         vec3 w = sgSsdfLobeTap(axis, sharpness, i, SGBAKE_SSDF_TAPS);
         float d = sgSsdfWithHorizon(sgSsdfVolume(atlas, tiles, dims, boxLower, boxUpper, position, w), normal, w);
-        sum += sgHalfspaceFraction(sub, d);
+        float f = sgHalfspaceFraction(sub, d);
+        sum += f;
+        mean += f * w;
         sumH += sgHalfspaceFraction(sub, sgSsdfHorizon(normal, w));
     }
     float inv = 1.0 / float(SGBAKE_SSDF_TAPS);
-    return sgSsdfTapsCombine(sharpness, sum * inv, sumH * inv, normal, axis);
+    return vec4(sgSsdfMeanAxis(mean, axis), sgSsdfTapsCombine(sharpness, sum * inv, sumH * inv, normal, axis));
+}
+
+// ∫ G V / ∫ G per domain: the visible parts' fractions (a compiler drops the unused direction,
+// and with it the narrow lobes' two gradient reads).
+float sgSsdfVertexVisibleFraction(sampler2D atlas, SgSsdfLayout tiles, ivec3 ids, vec3 barycentrics,
+                                  vec3 normal, vec3 axis, float sharpness) {
+    return sgSsdfVertexVisiblePart(atlas, tiles, ids, barycentrics, normal, axis, sharpness).w;
+}
+
+float sgSsdfTexelVisibleFraction(sampler2D atlas, SgSsdfLayout tiles, ivec2 lightmapSize, vec2 lightmapUv,
+                                 vec3 normal, vec3 axis, float sharpness) {
+    return sgSsdfTexelVisiblePart(atlas, tiles, lightmapSize, lightmapUv, normal, axis, sharpness).w;
+}
+
+float sgSsdfVolumeVisibleFraction(sampler2D atlas, SgSsdfLayout tiles, ivec3 dims, vec3 boxLower, vec3 boxUpper,
+                                  vec3 position, vec3 normal, vec3 axis, float sharpness) {
+    return sgSsdfVolumeVisiblePart(atlas, tiles, dims, boxLower, boxUpper, position, normal, axis, sharpness).w;
 }
 
 #endif // SGBAKE_VISIBILITY_GLSL

@@ -8,7 +8,7 @@ import click
 
 from sgbake.cli.options import command_options
 from sgbake.errors import UsageError
-from sgbake.scene.plan import DEFAULT_SSDF_RESOLUTION
+from sgbake.scene.plan import DEFAULT_BRDF_LOBES, DEFAULT_SSDF_RESOLUTION
 
 
 def _pair(text: str, name: str):
@@ -37,7 +37,7 @@ def print_plan(stages, echo=click.echo):
 @click.option("--max-error", type=float, default=0.05, show_default=True, help="Relative L2 error target of the lobe fit.")
 @click.option("--base-size", type=int, default=256, show_default=True,
               help="Largest cube-face size of the first prefiltered level (a power of two); the chain uses the smallest that resolves the sharpest level the scene needs.")
-@click.option("--brdf-lobes", type=int, default=3, show_default=True, help="SG lobes per BRDF table texel.")
+@click.option("--brdf-lobes", type=int, default=DEFAULT_BRDF_LOBES, show_default=True, help="SG lobes per BRDF table texel.")
 @click.option("--brdf-resolution", default="32x32", show_default=True, help="BRDF table size, COSxROUGHNESS.")
 @click.option("--visibility", type=click.Choice(["auto", "vertex", "texel", "volume", "none"]), default="auto",
               show_default=True,

@@ -8,15 +8,20 @@ test_shade_parity.py) and so pipelines can shade points without a GPU:
   seed's cosine SG) and ``V_k`` asked for the product lobe ``G_k × cosine SG``;
 * specular (eq. (15), (18)-(21)): lobes from :meth:`sgbake.brdf.lut.Lut.lobes` (the twin of
   ``sgBrdfLobe``), each ``∫G_j P(xi_j, eta_j) V_j``;
-* ``P``: the chain's seamless bilinear levels (:meth:`sgbake.lighting.PrefilteredEnvironment.sample_level`)
-  blended between the two levels that bracket ``eta`` linearly in ``sqrt(eta)`` (the twin of
-  lighting.glsl's ``sgPrefilteredSqrtBlend``, shade.glsl's default) or in ``log eta``
-  (``blend="log"``: the chain reader's ``sample``, the twin of ``sgPrefiltered``), clamped at
-  the ends; with no chain (``lighting.prefiltered is None``) the
+* ``P``: the chain's seamless bilinear levels (:meth:`sgbake.lighting.PrefilteredEnvironment.sample_level`),
+  ``log P`` quadratic in the level coordinate through the nearest level and its neighbours
+  (``blend="quadratic"``, the twin of lighting.glsl's ``sgPrefilteredQuadratic``, shade.glsl's
+  default), or the two levels that bracket ``eta`` blended linearly in ``sqrt(eta)``
+  (``"sqrt"``, ``sgPrefilteredSqrtBlend``) or in ``log eta`` (``"log"``: the chain reader's
+  ``sample``, the twin of ``sgPrefiltered``), clamped at the ends; with no chain
+  (``lighting.prefiltered is None``) the
   specular term is 0, as the GPU's J = 0.
 
 Visibility is a callable ``visibility(axis, sharpness) -> (...)`` (default: 1, unoccluded), the
-twin of the ``SGBAKE_SHADE_VISIBILITY`` hook.
+twin of the ``SGBAKE_SHADE_VISIBILITY`` hook; ``visible_part(axis, sharpness) -> (mean axis
+(..., 3), fraction (...))``, the twin of ``SGBAKE_SHADE_VISIBILITY_PART``, gives the specular
+lobes their bent lookup (``P`` at the mean direction of the lobe's visible part, e.g.
+:func:`sgbake.visibility.runtime.lobe_visible_part`).
 """
 
 from __future__ import annotations
@@ -33,19 +38,23 @@ def prefiltered(lighting, axis, sharpness, blend: str = "log"):
 
     ``blend="log"``: the chain reader's own lookup (linear in ``log eta`` between the bracketing
     levels, the twin of lighting.glsl's ``sgPrefiltered``); ``blend="sqrt"``: the same two levels
-    blended linearly in ``sqrt(eta)``, the twin of ``sgPrefilteredSqrtBlend`` (why, and its
-    measured error, in lighting.glsl and docs/runtime.md "Error budget").
+    blended linearly in ``sqrt(eta)``, the twin of ``sgPrefilteredSqrtBlend``;
+    ``blend="quadratic"``: ``log P`` quadratic through three levels, the twin of
+    ``sgPrefilteredQuadratic`` (why, and the measured errors, in lighting.glsl and
+    docs/runtime.md "Error budget").
     """
-    if blend not in ("log", "sqrt"):
-        raise UsageError(f"blend must be log or sqrt, got {blend!r}")
+    if blend not in ("log", "sqrt", "quadratic"):
+        raise UsageError(f"blend must be log, sqrt or quadratic, got {blend!r}")
     env = lighting.prefiltered
     axis = np.asarray(axis, np.float64)
     shape = axis.shape[:-1]
     eta = np.broadcast_to(np.asarray(sharpness, np.float64), shape).reshape(-1)
     d = axis.reshape(-1, 3)
-    if blend == "log":
-        return env.sample(d, eta).reshape(shape + (3,))
     levels = len(env.levels)
+    if blend == "log" or (blend == "quadratic" and levels < 3):
+        return env.sample(d, eta).reshape(shape + (3,))
+    if blend == "quadratic":
+        return _quadratic(env, d, eta).reshape(shape + (3,))
     level_eta = np.asarray(env.sharpness, np.float64)
     m0 = np.clip(np.floor(env.level_coordinate(eta)).astype(int), 0, levels - 1)
     m1 = np.minimum(m0 + 1, levels - 1)
@@ -60,8 +69,22 @@ def prefiltered(lighting, axis, sharpness, blend: str = "log"):
     return out.reshape(shape + (3,))
 
 
+def _quadratic(env, d, eta):
+    x = np.clip(env.level_coordinate(eta), 0.0, len(env.levels) - 1)
+    c = np.clip(np.floor(x + 0.5), 1, len(env.levels) - 2).astype(int)
+    u = (x - c)[:, None]
+    values = np.zeros((3,) + d.shape)
+    for k in range(3):
+        for m in np.unique(c + k - 1):
+            sel = c + k - 1 == m
+            values[k, sel] = env.sample_level(int(m), d[sel])
+    logs = np.log(np.maximum(values, 1e-30))
+    q = np.exp(0.5 * u * (u - 1.0) * logs[0] + (1.0 - u) * (1.0 + u) * logs[1] + 0.5 * u * (u + 1.0) * logs[2])
+    return np.clip(q, values.min(axis=0), values.max(axis=0))
+
+
 def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance="tokuyoshi",
-             visibility=None, blend="sqrt"):
+             visibility=None, blend="quadratic", visible_part=None):
     """Outgoing radiance of ``sgShade`` at ``N`` points: ``(N, 3)`` float64.
 
     Parameters
@@ -75,9 +98,12 @@ def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance=
     irradiance : {"tokuyoshi", "cosine"}
     visibility : callable, optional
         ``visibility(axis (..., 3), sharpness (...)) -> (...)`` in [0, 1].
-    blend : {"sqrt", "log"}
-        How ``P`` blends chain levels (:func:`prefiltered`): ``SGBAKE_SHADE_PREFILTERED`` 1
-        (default) or 0.
+    blend : {"quadratic", "sqrt", "log"}
+        How ``P`` blends chain levels (:func:`prefiltered`): ``SGBAKE_SHADE_PREFILTERED`` 2
+        (default), 1 or 0.
+    visible_part : callable, optional
+        ``visible_part(axis (..., 3), sharpness (...)) -> (axis (..., 3), fraction (...))`` for
+        the specular lobes (bent lookup); default: ``P`` at the lobe axis times ``visibility``.
     """
     if irradiance not in ("tokuyoshi", "cosine"):
         raise UsageError(f"irradiance must be tokuyoshi or cosine, got {irradiance!r}")
@@ -96,7 +122,11 @@ def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance=
     out = diffuse
     if lut is not None and lighting.prefiltered is not None and np.any(f0 > 0):
         la, ls, lm = lut.lobes(n, v, roughness, f0)  # (J, N, 3), (J, N), (J, N, 3)
-        incoming = sg.integral(ls, lm) * prefiltered(lighting, la, ls, blend)
-        spec = np.sum(incoming * vis(la, ls)[..., None], axis=0)
+        if visible_part is None:
+            lookup, fraction = la, vis(la, ls)
+        else:
+            lookup, fraction = visible_part(la, ls)
+        incoming = sg.integral(ls, lm) * prefiltered(lighting, lookup, ls, blend)
+        spec = np.sum(incoming * np.asarray(fraction)[..., None], axis=0)
         out = out + np.where(np.any(f0 > 0, axis=-1, keepdims=True), spec, 0.0)
     return out * np.asarray(lighting.scale, np.float64)

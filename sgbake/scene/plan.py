@@ -70,6 +70,14 @@ AUTO_TEXEL_VERTICES = 10_000
 #: Finer lightmaps did not help: 128 and 256 texels a side gave 3.27 and 3.85 % on ``diffuse``.
 DEFAULT_SSDF_RESOLUTION = 48
 
+#: ``sgbake bake``'s BRDF lobes per LUT texel (``--brdf-lobes``; ``sgbake brdf`` keeps J = 3).
+#: The studio example's gold torus (GGX roughness 0.3; GL image against two 4096-spp references,
+#: interior pixels; the L2 fit, the bent lookup and the three-level P of docs/runtime.md): J = 3 / 4
+#: gave 6.59 / 4.57 %. J = 4's 32 x 32 table takes about twice J = 3's to fit (12 s against 6 s on
+#: one core here; the example's whole bake 24.8 s either way with two workers) and its LUT texture
+#: is a third wider; the shader reads one more lobe's chain and SSDF.
+DEFAULT_BRDF_LOBES = 4
+
 
 def auto_domain(mesh) -> str:
     """The domain ``--visibility auto`` picks for ``mesh`` (:data:`AUTO_TEXEL_VERTICES`)."""
@@ -148,7 +156,7 @@ class BakeOptions:
     max_error: float = 0.05
     base_size: int = 256  # the largest first-level face; chain_sharpness picks the size it needs
     sanitize: bool = False
-    brdf_lobes: int = 3
+    brdf_lobes: int = DEFAULT_BRDF_LOBES
     brdf_resolution: tuple = (32, 32)
     visibility: str = "auto"
     ssdf_resolution: int = DEFAULT_SSDF_RESOLUTION

@@ -169,6 +169,19 @@ class VisibilityAsset:
             lambda dirs: self.signed_distance(index.reshape(index.shape + (1,) * (dirs.ndim - axis.ndim)), dirs),
             axis, sharpness, normal)
 
+    def visible_part(self, index, axis, sharpness):
+        """The visible part of normalized lobes at samples: ``(mean direction (..., 3),
+        fraction (...))``, the runtime's bent lookup (``sgbake.visibility.runtime.lobe_visible_part``;
+        the fraction is :meth:`visible_fraction`'s)."""
+        from sgbake.visibility.runtime import lobe_visible_part
+
+        index = np.asarray(index, np.int64)
+        axis = np.asarray(axis, np.float64)
+        normal = self.normals[index] if self.domain != "volume" else None
+        return lobe_visible_part(
+            lambda dirs: self.signed_distance(index.reshape(index.shape + (1,) * (dirs.ndim - axis.ndim)), dirs),
+            axis, sharpness, normal)
+
     # -- lightmaps ----------------------------------------------------------------------------
     def signed_distance_uv(self, uv, axis):
         """Texel domain: SSDF at lightmap coordinates ``uv (..., 2)``, bilinear over the four

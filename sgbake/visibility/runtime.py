@@ -20,6 +20,9 @@ from sgbake.sphere import direction_to_octahedral, orthonormal_basis
 TAP_SHARPNESS = 50.0
 #: Directions per broad lobe.
 LOBE_TAPS = 32
+#: Angle (radians) of the two extra reads that give a narrow lobe's SSDF gradient
+#: (:func:`lobe_visible_part`; ``SGBAKE_SSDF_GRADIENT_STEP``): about half a texel of an Rs 16 map.
+GRADIENT_STEP = 0.1
 _INV_GOLDEN = 0.5 * (5.0 ** 0.5 - 1.0)
 
 
@@ -163,33 +166,96 @@ def lobe_visible_fraction(distance, axis, sharpness, normal=None, *, taps: int =
     against the single direction; all sharpness: 0.022 -> 0.010 and 0.014 -> 0.006
     (docs/visibility.md, "Accuracy").
     """
+    return _lobe_visibility(distance, axis, sharpness, normal, taps, tap_sharpness, bend=False)[1]
+
+
+def lobe_visible_part(distance, axis, sharpness, normal=None, *, taps: int = LOBE_TAPS,
+                      tap_sharpness: float = TAP_SHARPNESS, step: float = GRADIENT_STEP):
+    """The visible part of normalized lobes: ``(mean direction (..., 3), fraction (...))``.
+
+    The fraction is :func:`lobe_visible_fraction`'s. The direction is where the runtime looks the
+    light up instead of the axis (bent lookup, docs/runtime.md): the mean direction of the part
+    of the lobe that the SSDF says is visible.
+
+    * sharpness >= ``tap_sharpness``: :func:`bend_axis` from the SSDF at the axis and its forward
+      differences ``step`` radians along the axis's :func:`~sgbake.sphere.orthonormal_basis`
+      (two more reads);
+    * broader lobes: the :func:`lobe_taps` weighted by their own fractions
+      ``T(taps eta, SSDF(w_k))`` (no more reads);
+
+    a lobe with nothing visible keeps its axis. Twin of ``sgSsdf*VisiblePart``; measured effect
+    on the images in docs/runtime.md ("Where the torus's error comes from").
+    """
+    return _lobe_visibility(distance, axis, sharpness, normal, taps, tap_sharpness, bend=True, step=step)
+
+
+def bend_axis(axis, sharpness, d, grad_t, grad_b, t, b):
+    """Mean direction of a narrow lobe's visible part in the great-circle model (twin of
+    ``sgSsdfBend``): ``(..., 3)``.
+
+    The boundary lies at signed distance ``d`` from the axis, ``(grad_t, grad_b)`` is the
+    distance's gradient in the basis ``(t, b)``, pointing away from the occluder. In the lobe's
+    tangent plane (a Gaussian of variance ``1 / eta``), the visible half-plane's centroid lies
+    ``sigma phi(z) / Phi(z)`` along the gradient (the mean of a normal variable truncated below
+    ``-d``), ``z = d / sigma``; ``phi / Phi = sqrt(2 / pi) / erfcx(-z / sqrt 2)``, finite at any
+    depth of occlusion. The turn is at most ``pi / 2`` and scales with ``min(|grad|, 1)`` (an
+    SSDF's gradient is a unit vector except where it saturates). ``z >= 6`` does not turn
+    (``phi / Phi < 7e-9``); no gradient (below 1e-4) keeps the axis.
+    """
+    from scipy.special import erfcx
+
+    axis = np.asarray(axis, np.float64)
+    eta = np.maximum(np.asarray(sharpness, np.float64), 1e-6)
+    g = np.hypot(grad_t, grad_b)
+    sigma = 1.0 / np.sqrt(eta)
+    z = np.clip(np.asarray(d, np.float64), -0.5 * np.pi, 0.5 * np.pi) / sigma
+    lam = np.where(z < 6.0, np.sqrt(2.0 / np.pi) / erfcx(-np.minimum(z, 6.0) / np.sqrt(2.0)), 0.0)
+    turn = np.minimum(sigma * lam, 0.5 * np.pi) * np.minimum(g, 1.0)
+    safe = np.where(g < 1e-4, 1.0, g)
+    towards = (np.asarray(grad_t)[..., None] * t + np.asarray(grad_b)[..., None] * b) / safe[..., None]
+    bent = np.cos(turn)[..., None] * axis + np.sin(turn)[..., None] * towards
+    bent = bent / np.linalg.norm(bent, axis=-1, keepdims=True)
+    return np.where((g < 1e-4)[..., None], axis, bent)
+
+
+def _lobe_visibility(distance, axis, sharpness, normal, taps, tap_sharpness, *, bend, step=GRADIENT_STEP):
     axis = np.asarray(axis, np.float64)
     eta = np.asarray(sharpness, np.float64)
     eta, _ = np.broadcast_arrays(eta, axis[..., 0])
-    single = halfspace_fraction(eta, distance(axis))
+    d0 = distance(axis)
+    single = halfspace_fraction(eta, d0)
     broad = eta < tap_sharpness
+    mean_axis = axis
+    if bend:
+        t, b = orthonormal_basis(axis)
+        dt = distance(np.cos(step) * axis + np.sin(step) * t)
+        db = distance(np.cos(step) * axis + np.sin(step) * b)
+        mean_axis = bend_axis(axis, eta, d0, (dt - d0) / step, (db - d0) / step, t, b)
     if not np.any(broad):
-        return single
+        return mean_axis, single
     dirs = lobe_taps(axis, eta, taps)
     sub = taps * eta[..., None]
-    tapped = halfspace_fraction(sub, distance(dirs)).mean(axis=-1)
+    fractions = halfspace_fraction(sub, distance(dirs))
+    tapped = fractions.mean(axis=-1)
     if normal is not None:
         n = np.asarray(normal, np.float64)
         horizon = halfspace_fraction(eta, _asin_dot(n, axis))
         corrected = horizon + tapped - halfspace_fraction(sub, _asin_dot(n[..., None, :], dirs)).mean(axis=-1)
         # zero normals (uncovered lightmap texels, probes) have no horizon: plain taps there
         tapped = np.where(np.sum(n * n, axis=-1) > 0.25, np.clip(corrected, 0.0, horizon), tapped)
-    return np.where(broad, tapped, single)
+    if bend:
+        total = np.sum(fractions[..., None] * dirs, axis=-2)
+        length = np.linalg.norm(total, axis=-1, keepdims=True)
+        tap_axis = np.where(length > 1e-6, total / np.maximum(length, 1e-300), axis)
+        mean_axis = np.where(broad[..., None], tap_axis, mean_axis)
+    return mean_axis, np.where(broad, tapped, single)
 
 
 def _asin_dot(n, w):
     return np.arcsin(np.clip(np.sum(n * w, axis=-1), -1.0, 1.0))
 
 
-def ssdf_vertex_visible_fraction(atlas, layout, ids, barycentrics, normal, axis, sharpness):
-    """Vertex domain: visible fraction at a point of a triangle with shading normal ``normal``
-    (twin of ``sgSsdfVertexVisibleFraction``): :func:`lobe_visible_fraction` over
-    :func:`ssdf_vertex`."""
+def _vertex_distance(atlas, layout, ids, barycentrics, axis):
     ids = np.asarray(ids, np.int64)
     bary = np.asarray(barycentrics, np.float64)
 
@@ -199,24 +265,20 @@ def ssdf_vertex_visible_fraction(atlas, layout, ids, barycentrics, normal, axis,
         b = bary.reshape(bary.shape[:-1] + (1,) * extra + bary.shape[-1:])
         return ssdf_vertex(atlas, layout, i, b, dirs)
 
-    return lobe_visible_fraction(distance, axis, sharpness, normal)
+    return distance
 
 
-def ssdf_texel_visible_fraction(atlas, layout, lightmap_size, lightmap_uv, normal, axis, sharpness):
-    """Texel domain: visible fraction at lightmap coordinates with shading normal ``normal``
-    (twin of ``sgSsdfTexelVisibleFraction``)."""
+def _texel_distance(atlas, layout, lightmap_size, lightmap_uv, axis):
     uv = np.asarray(lightmap_uv, np.float64)
 
     def distance(dirs):
         extra = dirs.ndim - np.asarray(axis).ndim
         return ssdf_texel(atlas, layout, lightmap_size, uv.reshape(uv.shape[:-1] + (1,) * extra + (2,)), dirs)
 
-    return lobe_visible_fraction(distance, axis, sharpness, normal)
+    return distance
 
 
-def ssdf_volume_visible_fraction(atlas, layout, dims, box_lower, box_upper, position, normal, axis, sharpness):
-    """Volume domain: visible fraction at a point with normal ``normal`` (the point's horizon
-    joins every direction read, :func:`ssdf_with_horizon`); twin of ``sgSsdfVolumeVisibleFraction``."""
+def _volume_distance(atlas, layout, dims, box_lower, box_upper, position, normal, axis):
     p = np.asarray(position, np.float64)
     n = np.asarray(normal, np.float64)
 
@@ -226,4 +288,43 @@ def ssdf_volume_visible_fraction(atlas, layout, dims, box_lower, box_upper, posi
         d = ssdf_volume(atlas, layout, dims, box_lower, box_upper, np.broadcast_to(p.reshape(shape), dirs.shape), dirs)
         return ssdf_with_horizon(d, n.reshape(shape), dirs)
 
-    return lobe_visible_fraction(distance, axis, sharpness, normal)
+    return distance
+
+
+def ssdf_vertex_visible_fraction(atlas, layout, ids, barycentrics, normal, axis, sharpness):
+    """Vertex domain: visible fraction at a point of a triangle with shading normal ``normal``
+    (twin of ``sgSsdfVertexVisibleFraction``): :func:`lobe_visible_fraction` over
+    :func:`ssdf_vertex`."""
+    return lobe_visible_fraction(_vertex_distance(atlas, layout, ids, barycentrics, axis), axis, sharpness, normal)
+
+
+def ssdf_vertex_visible_part(atlas, layout, ids, barycentrics, normal, axis, sharpness):
+    """Vertex domain: :func:`lobe_visible_part` over :func:`ssdf_vertex` (twin of
+    ``sgSsdfVertexVisiblePart``)."""
+    return lobe_visible_part(_vertex_distance(atlas, layout, ids, barycentrics, axis), axis, sharpness, normal)
+
+
+def ssdf_texel_visible_fraction(atlas, layout, lightmap_size, lightmap_uv, normal, axis, sharpness):
+    """Texel domain: visible fraction at lightmap coordinates with shading normal ``normal``
+    (twin of ``sgSsdfTexelVisibleFraction``)."""
+    return lobe_visible_fraction(_texel_distance(atlas, layout, lightmap_size, lightmap_uv, axis), axis, sharpness,
+                                 normal)
+
+
+def ssdf_texel_visible_part(atlas, layout, lightmap_size, lightmap_uv, normal, axis, sharpness):
+    """Texel domain: :func:`lobe_visible_part` (twin of ``sgSsdfTexelVisiblePart``)."""
+    return lobe_visible_part(_texel_distance(atlas, layout, lightmap_size, lightmap_uv, axis), axis, sharpness,
+                             normal)
+
+
+def ssdf_volume_visible_fraction(atlas, layout, dims, box_lower, box_upper, position, normal, axis, sharpness):
+    """Volume domain: visible fraction at a point with normal ``normal`` (the point's horizon
+    joins every direction read, :func:`ssdf_with_horizon`); twin of ``sgSsdfVolumeVisibleFraction``."""
+    return lobe_visible_fraction(_volume_distance(atlas, layout, dims, box_lower, box_upper, position, normal, axis),
+                                 axis, sharpness, normal)
+
+
+def ssdf_volume_visible_part(atlas, layout, dims, box_lower, box_upper, position, normal, axis, sharpness):
+    """Volume domain: :func:`lobe_visible_part` (twin of ``sgSsdfVolumeVisiblePart``)."""
+    return lobe_visible_part(_volume_distance(atlas, layout, dims, box_lower, box_upper, position, normal, axis),
+                             axis, sharpness, normal)

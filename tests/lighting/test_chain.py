@@ -94,6 +94,18 @@ def test_glsl_parity(gl, chain_file):
     # handling: 1 % of the largest value; typical differences are 1e-4
     assert np.abs(got - ref).max() < 1e-2 * scale, np.abs(got - ref).max() / scale
     assert np.median(np.abs(got - ref)) < 1e-3 * scale
+    # the three-level rule (shade.glsl's default) against its twin: the same texel reads, then
+    # float32 log / exp, whose relative error (about 1e-6) is far below the reads' 1 %
+    from sgbake.render.inputs import Lighting
+    from sgbake.render.shade import prefiltered
+
+    got = gl.run("sgPrefilteredQuadratic(dir, eta)", {"dir": dirs, "eta": etas}, output="vec3",
+                 includes=("sgbake/lighting.glsl",), textures=tex,
+                 uniforms={"SgbakeLighting": block}, defines=defines)
+    ref = prefiltered(Lighting(axis, sharp, amp, env), dirs, etas, "quadratic")
+    assert np.all(np.isfinite(got))
+    assert np.abs(got - ref).max() < 1e-2 * scale, np.abs(got - ref).max() / scale
+    assert np.median(np.abs(got - ref)) < 1e-3 * scale
     rad = gl.run("sgLightRadiance(dir)", {"dir": dirs}, output="vec3", includes=("sgbake/lighting.glsl",),
                  textures=tex, uniforms={"SgbakeLighting": block}, defines=defines)
     np.testing.assert_allclose(rad, sg_light_radiance(axis, sharp, amp, dirs), rtol=2e-4, atol=1e-6)

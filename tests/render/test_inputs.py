@@ -72,7 +72,7 @@ def test_twin_prefiltered_lookup_is_a_bounded_mean(log_eta, seed):
                                   rng.choice([-1.0, 1.0], size=(8, 3)) * [1.0, 1.0, rng.uniform(0, 1)]]))
     lo = min(lv.min() for lv in env.levels)
     hi = max(lv.max() for lv in env.levels)
-    for blend in ("log", "sqrt"):
+    for blend in ("log", "sqrt", "quadratic"):  # quadratic: clamped to its three levels' values
         p = prefiltered(light, d.reshape(8, 9, 3), np.full((8, 9), np.exp(log_eta)), blend)
         assert p.shape == (8, 9, 3) and np.all(np.isfinite(p))
         assert p.min() >= lo * (1 - 1e-12) and p.max() <= hi * (1 + 1e-12)

@@ -45,6 +45,40 @@ def test_plane_with_box_accuracy_at_vertices(plane_box):
     assert np.isfinite(err).all()
 
 
+def test_bent_lookup_direction_against_ray_traced_visible_part(plane_box):
+    # The runtime's bent lookup direction (VisibilityAsset.visible_part, the twin of
+    # sgSsdf*VisiblePart) at ground vertices, for lobes aimed at the box and partly blocked by it,
+    # against the mean direction of the visible part of 4096 vMF rays per lobe traced with
+    # Embree. Measured (115 partly visible lobes): median angle to the traced mean 0.039 rad for the
+    # bent direction, 0.32 rad for the axis.
+    from sgbake.visibility.reference import vmf_directions
+
+    meshes, results, scene = plane_box
+    asset = load(results[0].path)
+    rng = np.random.default_rng(5)
+    near = np.flatnonzero(np.linalg.norm(asset.positions[:, [0, 2]], axis=1) < 1.6)
+    idx = rng.choice(near, 300)
+    target = np.array([0.0, 0.5, 0.0]) + rng.uniform(-0.6, 0.6, (300, 3))
+    axis = target - asset.positions[idx]
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    eta = np.exp(rng.uniform(np.log(2.0), np.log(2000.0), 300))
+    dirs = vmf_directions(axis, eta, 4096)
+    normals = asset.normals[idx]
+    above = np.einsum("knj,kj->kn", dirs, normals) > 0
+    origins = np.repeat(asset.positions[idx] + scene.epsilon * normals, 4096, axis=0)
+    visible = above & ~scene.occluded(origins, dirs.reshape(-1, 3)).reshape(300, 4096)
+    frac = visible.mean(axis=1)
+    total = np.sum(dirs * visible[..., None], axis=1)
+    truth = total / np.maximum(np.linalg.norm(total, axis=1, keepdims=True), 1e-300)
+    bent, fraction = asset.visible_part(idx, axis, eta)
+    np.testing.assert_array_equal(fraction, asset.visible_fraction(idx, axis, eta))
+    sel = (frac > 0.1) & (frac < 0.9)
+    angle = lambda a: np.arccos(np.clip(np.sum(a * truth, axis=1), -1.0, 1.0))[sel]  # noqa: E731
+    assert sel.sum() > 50
+    assert np.median(angle(bent)) < 0.3 * np.median(angle(axis))
+    assert np.isfinite(bent).all()
+
+
 def test_sample_positions_and_normals_round_trip(plane_box):
     meshes, results, _ = plane_box
     asset = load(results[0].path)

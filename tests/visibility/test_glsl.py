@@ -14,9 +14,11 @@ import numpy as np
 import pytest
 
 from sgbake.visibility import bake_visibility, load
+from sgbake.sphere import orthonormal_basis
 from sgbake.visibility.runtime import (
-    SsdfLayout, lobe_taps, ssdf_lookup, ssdf_texel, ssdf_texel_visible_fraction, ssdf_vertex,
-    ssdf_vertex_visible_fraction, ssdf_visible_fraction, ssdf_volume, ssdf_volume_visible_fraction,
+    SsdfLayout, bend_axis, lobe_taps, ssdf_lookup, ssdf_texel, ssdf_texel_visible_fraction,
+    ssdf_texel_visible_part, ssdf_vertex, ssdf_vertex_visible_fraction, ssdf_vertex_visible_part,
+    ssdf_visible_fraction, ssdf_volume, ssdf_volume_visible_fraction, ssdf_volume_visible_part,
     ssdf_with_horizon,
 )
 from sgbake.visibility.shapes import plane_with_box
@@ -151,6 +153,84 @@ def test_visible_fraction_parity(gl, baked):
     assert np.abs(got[:, 0] - want_v).max() < 5e-4
     assert np.abs(got[:, 1] - want_t).max() < 5e-4
     assert np.abs(got[:, 2] - want_p).max() < 5e-4
+
+
+def test_visible_part_parity(gl, baked):
+    # The bent lookup's direction and fraction (sgSsdf*VisiblePart) against the Python twins. The
+    # fraction is the VisibleFraction's (same tolerance). The direction: narrow lobes turn along a
+    # forward-difference gradient over 0.1 rad, so the reads' float32 error (2e-5 rad) moves the
+    # gradient by about 4e-4 and the direction by as much; broad lobes average 32 taps weighted by
+    # fractions good to 3.2e-4. Measured: p99 3e-4 rad in every domain, largest 4e-4 (vertex),
+    # 1.8e-3 (texel), 4.3e-3 rad (volume, whose reads switch between the probes' distance and the
+    # horizon where the two are equal). Bounds: p99 1e-3, and at most one texel of a 256 cube face
+    # (0.006 rad), the sharpest level the chain holds, so no lookup lands on another texel.
+    meshes, atlas, attrs, layout, _ = baked
+    rng = np.random.default_rng(9)
+    n = 600
+    axis = _axes(rng, n)
+    normal = _axes(rng, n)
+    faces = meshes[0].faces[rng.integers(0, meshes[0].face_count, n)].astype(np.int32)
+    bary = rng.dirichlet([1, 1, 1], n).astype(np.float32)
+    eta = np.exp(rng.uniform(np.log(1), np.log(2000), n)).astype(np.float32)
+    uv = rng.uniform(-0.1, 1.1, size=(n, 2)).astype(np.float32)
+    pos = rng.uniform(-1.2, 1.2, size=(n, 3)).astype(np.float32)
+    calls = {
+        "vertex": "sgSsdfVertexVisiblePart(atlas, L, ids, bary, normal, axis, eta)",
+        "texel": "sgSsdfTexelVisiblePart(atlas, L, ivec2(7, 7), uv, normal, axis, eta)",
+        "volume": "sgSsdfVolumeVisiblePart(atlas, L, ivec3(7, 7, 1), vec3(-1.0, 0.0, -1.0), vec3(1.0), pos, normal, "
+                  "axis, eta)",
+    }
+    a64 = atlas.astype(np.float64)
+    ax, nn, e = axis.astype(np.float64), normal.astype(np.float64), eta.astype(np.float64)
+    want = {
+        "vertex": ssdf_vertex_visible_part(a64, layout, faces, bary.astype(np.float64), nn, ax, e),
+        "texel": ssdf_texel_visible_part(a64, layout, [7, 7], uv.astype(np.float64), nn, ax, e),
+        "volume": ssdf_volume_visible_part(a64, layout, np.array([7, 7, 1]), np.array([-1.0, 0.0, -1.0]),
+                                           np.ones(3), pos.astype(np.float64), nn, ax, e),
+    }
+    fractions = {
+        "vertex": ssdf_vertex_visible_fraction(a64, layout, faces, bary.astype(np.float64), nn, ax, e),
+        "texel": ssdf_texel_visible_fraction(a64, layout, [7, 7], uv.astype(np.float64), nn, ax, e),
+        "volume": ssdf_volume_visible_fraction(a64, layout, np.array([7, 7, 1]), np.array([-1.0, 0.0, -1.0]),
+                                               np.ones(3), pos.astype(np.float64), nn, ax, e),
+    }
+    turned = 0
+    for domain, call in calls.items():
+        got = gl.run(None, {"axis": axis, "normal": normal, "ids": faces, "bary": bary, "eta": eta, "uv": uv,
+                            "pos": pos}, output="vec4", includes=("sgbake/visibility.glsl",),
+                     textures=_texture(atlas), body=_layout_glsl(layout) + f"result = {call};")
+        bent, fraction = want[domain]
+        np.testing.assert_array_equal(fraction, fractions[domain])  # the same estimator
+        assert np.abs(got[:, 3] - fraction).max() < 5e-4, domain
+        cos = np.clip(np.sum(got[:, :3] * bent, axis=1) / np.linalg.norm(got[:, :3], axis=1), -1.0, 1.0)
+        angle = np.arccos(cos)
+        assert np.percentile(angle, 99) < 1e-3 and angle.max() < 6e-3, domain
+        assert np.all(np.isfinite(got))
+        turned += int(np.sum(np.sum(bent * ax, axis=1) < np.cos(0.02)))
+    assert turned > 100  # the data exercises the turn, not only unoccluded lobes
+
+
+def test_bend_parity_and_range(gl):
+    # sgSsdfBend in float32 against bend_axis over the ranges a runtime meets: sharpness 1e-4..1e5,
+    # distances beyond +-pi/2 (clamped), gradients from 0 to 10 (saturated and steep), deep
+    # occlusion (z down to -500, where phi/Phi would underflow as a plain ratio). Unit, finite,
+    # at most pi/2 from the axis; float32 trigonometry and erfcx's exp keep the two within 1e-4.
+    rng = np.random.default_rng(11)
+    n = 4000
+    axis = _axes(rng, n)
+    eta = np.exp(rng.uniform(np.log(1e-4), np.log(1e5), n)).astype(np.float32)
+    d = rng.uniform(-3.5, 3.5, n).astype(np.float32)
+    g = np.where(rng.random((n, 2)) < 0.1, 0.0, rng.uniform(-10, 10, (n, 2))).astype(np.float32)
+    got = gl.run(None, {"axis": axis, "eta": eta, "d": d, "g": g}, output="vec3", includes=("sgbake/visibility.glsl",),
+                 body="vec3 t, b; sgSsdfBasis(axis, t, b); result = sgSsdfBend(axis, eta, d, g.x, g.y, t, b);")
+    a64 = axis.astype(np.float64)
+    t, b = orthonormal_basis(a64)
+    want = bend_axis(a64, eta.astype(np.float64), d.astype(np.float64), g[:, 0].astype(np.float64),
+                     g[:, 1].astype(np.float64), t, b)
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-5)
+    assert np.all(np.sum(want * a64, axis=1) >= -1e-6)  # at most pi/2 (axes are float32-unit)
+    assert np.abs(got - want).max() < 1e-4
 
 
 def test_runtime_twins_match_the_reader(baked):
