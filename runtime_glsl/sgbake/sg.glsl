@@ -88,14 +88,27 @@ float sgExpm1(float x) {
 // fit with fractional error below 1.2e-7 for every x. In float32 the exponent -x^2 - 1.27 + ...
 // rounds with absolute error ~ x^2 eps and exp adds its own: measured relative error
 // <= 8e-7 + 2 x^2 eps for x <= 4 (2.7e-6 at x = 4), absolute <= 6e-7 (4.5e-7 measured).
+// The fit's exponent without -x^2: erfc(x) = t exp(-x^2 + q), t = 1 / (1 + x/2), x >= 0.
+float sgErfcExponent(float t) {
+    return -1.26551223 + t * (1.00002368 + t * (0.37409196 + t * (0.09678418
+           + t * (-0.18628806 + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587
+           + t * (-0.82215223 + t * 0.17087277))))))));
+}
+
 float sgErfc(float x) {
     float z = abs(x);
     float t = 1.0 / (1.0 + 0.5 * z);
-    float p = -z * z - 1.26551223 + t * (1.00002368 + t * (0.37409196 + t * (0.09678418
-              + t * (-0.18628806 + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587
-              + t * (-0.82215223 + t * 0.17087277))))))));
-    float r = t * exp(p);
+    float r = t * exp(-z * z + sgErfcExponent(t));
     return x >= 0.0 ? r : 2.0 - r;
+}
+
+// erfcx(x) = exp(x^2) erfc(x), the same fit without its exp(-x^2) for x >= 0 (no underflow at
+// any x), and 2 exp(x^2) - erfcx(-x) below 0 (overflows past x = -9.4 in float32: callers clamp).
+float sgErfcx(float x) {
+    float z = abs(x);
+    float t = 1.0 / (1.0 + 0.5 * z);
+    float r = t * exp(sgErfcExponent(t));
+    return x >= 0.0 ? r : 2.0 * exp(z * z) - r;
 }
 
 // erf(x): below |x| = 0.5 its Maclaurin series to x^13 (truncation <= 2e-9 relative), keeping

@@ -182,27 +182,16 @@ vec3 sgSsdfLobeTap(vec3 axis, float sharpness, int i, int count) {
 // at distance d from the axis, d's gradient (gt, gb) in the axis's basis (t, b) pointing away
 // from the occluder. In the lobe's tangent plane (a Gaussian of variance 1/eta) the visible
 // half-plane's centroid lies sigma phi(z) / Phi(z) along the gradient, z = d / sigma (the mean
-// of a normal truncated below -d); phi / Phi = sqrt(2 / pi) / erfcx(-z / sqrt 2), with erfcx's
-// Numerical Recipes form (sgErfc's polynomial, without its exp(-x^2)), so no underflow at deep
-// occlusion. The turn is clamped to pi/2 and scaled down by |gradient| below 1 (an SSDF is a
+// of a normal truncated below -d); phi / Phi = sqrt(2 / pi) / erfcx(-z / sqrt 2) (sgErfcx of
+// sg.glsl), so no underflow at deep occlusion. The turn is clamped to pi/2 and scaled down by |gradient| below 1 (an SSDF is a
 // distance: |grad d| = 1 except where it saturates). Twin: sgbake.visibility.runtime.bend_axis.
 vec3 sgSsdfBend(vec3 axis, float sharpness, float d, float gt, float gb, vec3 t, vec3 b) {
     float g = sqrt(gt * gt + gb * gb);
     if (g < 1e-4) return axis;
     float sigma = inversesqrt(max(sharpness, 1e-6));
     float z = clamp(d, -0.5 * SGBAKE_PI, 0.5 * SGBAKE_PI) / sigma;
-    float lambda = 0.0;
-    if (z < 6.0) {
-        float x = -z * 0.70710678118654752;
-        float ax = abs(x);
-        float u = 1.0 / (1.0 + 0.5 * ax);
-        float q = -1.26551223 + u * (1.00002368 + u * (0.37409196 + u * (0.09678418
-                  + u * (-0.18628806 + u * (0.27886807 + u * (-1.13520398 + u * (1.48851587
-                  + u * (-0.82215223 + u * 0.17087277))))))));
-        float erfcx = u * exp(q);                               // erfcx(|x|)
-        if (x < 0.0) erfcx = 2.0 * exp(x * x) - erfcx;          // erfcx(-|x|) = 2 e^{x^2} - erfcx(|x|)
-        lambda = 0.79788456080286536 / erfcx;
-    }
+    // phi / Phi, zero where it is below 7e-9 (z >= 6; also keeps sgErfcx's argument above -4.3)
+    float lambda = z < 6.0 ? 0.79788456080286536 / sgErfcx(-z * 0.70710678118654752) : 0.0;
     float turn = min(sigma * lambda, 0.5 * SGBAKE_PI) * min(g, 1.0);
     vec3 towards = (gt * t + gb * b) / g;
     return normalize(cos(turn) * axis + sin(turn) * towards);

@@ -20,9 +20,9 @@ Loss: the L2 distance ``∫ (Σ_j G_j(w) - f(w))^2 dw`` over the sphere, by a qu
 half-vector space (below), divided by ``∫ f^2``, plus ``lambda (E - E_t)^2 / E_t^2`` on the
 energy (:data:`ENERGY_WEIGHT`; plain L2 loses GGX's long tail), plus ``beta V^2`` with ``V`` a
 power mean of issue #4's error measure over a dense family of SG test lights and of the pointwise
-error (:class:`WorstCase`, :data:`WORST_WEIGHT`, 0 by default: the L2 fit alone is not a small worst
-case, at roughness 0.5, 80 degrees it left 26 % under sharp lights where beta = 10 leaves 14 %,
-but the images' L2 error is lower without it) and,
+error (:class:`WorstCase`, :data:`WORST_WEIGHT`: the L2 fit alone is not a small worst case, at
+roughness 0.5, 80 degrees it left 26 % under sharp lights where beta = 10 leaves 14 %, and it can
+put a needle-sharp lobe on a slice's peak; a large beta costs the images' L2 error) and,
 from a warm start, a smoothness prior towards the neighbouring texel (:data:`SMOOTHNESS`);
 minimised with nlopt's LD_LBFGS on ``(delta_j, log eta_j, log mu_j)`` with the analytic gradient
 (numba). Then, with the
@@ -81,15 +81,16 @@ SMOOTHNESS = 1e-3
 #: ``beta V^2``, the even power of its power mean, the light sharpness values it tests and the
 #: largest of them relative to the lobe's sharpness (sharper lights resolve finer than the
 #: quadrature; the pointwise part of ``V`` stands for them). p = 8 did as well as 16 or 32 on
-#: single slices against issue #4's measure (docs/brdf.md). The default weight is 0 (the L2 and
-#: energy fit): pictures are judged by an L2 measure, and the term costs it. On the studio
-#: example's gold torus (roughness 0.3, J = 4, 32 x 32 LUT, the lobes alone with exact per-lobe
-#: light and visibility against 4096-spp references) beta = 10 / 1 / 0 gave 4.40 / 4.27 / 4.06 %
-#: relative RMSE, and the GL image 5.46 -> 5.13 % (beta 10 -> 0, bent lookup); what beta = 10
-#: buys is a smaller largest error under single SG lights (at roughness 0.5, 80 degrees 14 %
-#: where the L2 fit leaves 26 %), issue #4's measure, which no in-plane lobe set can bring to its
-#: target anyway (sgbake.brdf.accuracy.in_plane_floor).
-WORST_WEIGHT = 0.0
+#: single slices against issue #4's measure (docs/brdf.md). beta = 1 since fit version 4 (10
+#: before): pictures are judged by an L2 measure and a large beta costs it, while beta = 0 lets
+#: the L2 fit park a lobe of sharpness ~1e6 on the peak of some slices (J = 4, 32 x 32: roughness
+#: 0.45, every view angle), which a small bright light turns into a blown-out highlight. Measured
+#: with the bake's table (J = 4, 32 x 32) in the GL preview: the studio example's gold torus
+#: (roughness 0.3, bent lookup, three-level P, against two 4096-spp references) beta = 0 / 1 / 10:
+#: 4.57 / 4.68 / 4.85 %; a sphere under the analytic sky and the seven shared maps at GGX 0.2 and
+#: 0.5 (64 x 64, against quadrature) mean 8.35 / 3.87 / 4.41 %, worst 44.0 / 13.6 / 13.9 % (beta = 0:
+#: studio_small_03 at 0.5). Largest SG-light errors (issue #4's measure) are the brdf stage's tables.
+WORST_WEIGHT = 1.0
 WORST_POWER = 8
 WORST_LIGHTS = (1.0, 10.0, 100.0, 1e3, 1e4)
 WORST_LIGHT_LIMIT = 4.0

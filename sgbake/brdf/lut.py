@@ -54,8 +54,9 @@ COS_MIN = 0.01
 VARIANTS = ("cosine-weighted", "seed")
 LAYOUT = "lobes-side-by-side"
 CHANNELS = ("delta", "logSharpness", "energyA", "energyB")
-#: Bumped when the fitting changes, so cached LUTs are rebuilt (part of :func:`lut_key`).
-FIT_VERSION = 3
+#: Bumped when the fitting changes, so cached LUTs are rebuilt (part of :func:`lut_key`); 4: the
+#: worst-case term's weight is 1 instead of 10 (:data:`sgbake.brdf.fit.WORST_WEIGHT`).
+FIT_VERSION = 4
 
 
 def _check_lobes(lobes):

@@ -72,10 +72,10 @@ DEFAULT_SSDF_RESOLUTION = 48
 
 #: ``sgbake bake``'s BRDF lobes per LUT texel (``--brdf-lobes``; ``sgbake brdf`` keeps J = 3).
 #: The studio example's gold torus (GGX roughness 0.3; GL image against two 4096-spp references,
-#: interior pixels; the L2 fit, the bent lookup and the three-level P of docs/runtime.md): J = 3 / 4
-#: gave 6.59 / 4.57 %. J = 4's 32 x 32 table takes about twice J = 3's to fit (12 s against 6 s on
-#: one core here; the example's whole bake 24.8 s either way with two workers) and its LUT texture
-#: is a third wider; the shader reads one more lobe's chain and SSDF.
+#: interior pixels; bent lookup and three-level P of docs/runtime.md; fit without the worst-case
+#: term): J = 3 / 4 gave 6.59 / 4.57 % (with the fit's default worst-case weight 1, J = 4: 4.68 %).
+#: The 32 x 32 table builds in 6.6 s (J = 3) and 7.5-11.4 s (J = 4) with two workers here, its
+#: texture is a third wider, and the shader reads one more lobe's chain and SSDF.
 DEFAULT_BRDF_LOBES = 4
 
 

@@ -194,3 +194,27 @@ def test_align_slots_undoes_a_row_permutation():
     data[3, 4] = data[3, 4][[1, 0, 2]]
     _align_slots(data)
     assert np.array_equal(data, want)
+
+
+def test_the_bake_s_table_has_no_needle_lobes():
+    # The table `sgbake bake` builds by default (J = 4, 32 x 32): every lobe within 64 x the
+    # sharpness of the warped NDF lobe, 2 / alpha^2 / (4 cos theta_o). A needle lobe (sharpness
+    # ~1e6 on a slice's peak, 18 000 x: what the plain L2 fit, beta = 0, did at roughness 0.45)
+    # reads the chain's sharpest level with its full energy and blows a small bright light up
+    # into a spot: a sphere of roughness 0.5 under studio_small_03 went to 44 % image error.
+    # Measured with beta = 1: at most 6.9 x up to roughness 0.7, 20.3 x at 0.75 (a broad NDF,
+    # sharpness 6, fitted by lobes of about 100 near grazing views: shape, not needles).
+    from sgbake.scene.plan import BakeOptions, DEFAULT_BRDF_LOBES, ndf_sharpness
+
+    lut = build_lut("ggx", DEFAULT_BRDF_LOBES, BakeOptions().brdf_resolution)
+    cos_o = np.linspace(0.02, 1.0, 40)
+    theta = np.arccos(cos_o)
+    n = np.tile([0.0, 0.0, 1.0], (40, 1))
+    v = np.stack([np.sin(theta), np.zeros(40), cos_o], axis=1)
+    worst = 0.0
+    for rough in np.linspace(0.05, 1.0, 39):
+        _, sharp, amp = lut.lobes(n, v, rough, np.ones((1, 3)))
+        warped = ndf_sharpness(rough) / (4.0 * np.maximum(cos_o, 0.02))
+        worst = max(worst, float((sharp / warped).max()))
+        assert np.all(np.isfinite(sharp)) and np.all(np.isfinite(amp))
+    assert worst < 64.0, worst
