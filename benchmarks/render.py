@@ -199,10 +199,12 @@ def run(mode: str = "quick") -> dict:
         timing[name] = best
     k, j = len(light.sharpness), lut.lobe_count
     # Per pixel: K irradiance lobes + J BRDF lobes. Fetches: per BRDF lobe 4 LUT texels
-    # (brdf.glsl's bilinear texelFetch) + 2 prefiltered levels; with a vertex SSDF every lobe
-    # (K + J) adds 3 vertices x 4 tile texels. The baseline: 2 levels each for diffuse, specular.
-    cost = {"sgShade": {"sg_lobes": k + j, "texture_fetches": j * (4 + 2),
-                        "texture_fetches_with_vertex_ssdf": j * (4 + 2) + (k + j) * 12},
+    # (brdf.glsl's bilinear texelFetch) + 3 prefiltered levels (sgPrefilteredQuadratic); with a
+    # vertex SSDF every lobe (K + J) adds 3 vertices x 4 tile texels per read, and a narrow BRDF
+    # lobe two more reads for the bent lookup (counted for every BRDF lobe: an upper bound; broad
+    # lobes read 32 taps instead of 1, not counted). The baseline: 2 levels each for diffuse, specular.
+    cost = {"sgShade": {"sg_lobes": k + j, "texture_fetches": j * (4 + 3),
+                        "texture_fetches_with_vertex_ssdf": j * (4 + 3) + (k + 3 * j) * 12},
             "split-sum baseline": {"sg_lobes": 0, "texture_fetches": 4}}
     for name, baseline in (("sgShade", None), ("split-sum baseline", "split-sum IBL shader")):
         rows.append({"setting": {"scene": "analytic", "frame": f"{frame}x{frame}", "shader": name, "K": int(k),
@@ -260,6 +262,7 @@ def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_B
     from sgbake.io.images import read_image
     from sgbake.render.reference import Materials, TriangleScene, intersect, material_from_preview_surface
     from sgbake.render.scene_input import load_inputs
+    from sgbake.scene.plan import DEFAULT_BRDF_LOBES
 
     exe = str(Path(sys.executable).with_name("sgbake"))
     w, h = size
@@ -275,6 +278,8 @@ def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_B
                 subprocess.run([exe, "bake", str(d / "scene.usda"), "-o", str(d / f"baked{b}"), "-q", *options],
                                check=True)
                 bake_s = time.perf_counter() - t0
+                lobes = int(options[options.index("--brdf-lobes") + 1]) if "--brdf-lobes" in options \
+                    else DEFAULT_BRDF_LOBES
                 baked = next((d / f"baked{b}").glob("*.sgbake.usda"))
                 renders = [("gl", [])]
                 if b == 0:  # the reference depends on the scene only: rendered once
@@ -314,7 +319,7 @@ def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_B
                     rmse = float(np.sqrt(np.sum((a - r3) ** 2) / np.sum(r3 ** 2)))
                     noise = float(np.sqrt(np.sum((r4 - r3) ** 2) / np.sum(r3 ** 2)) / np.sqrt(2.0))
                     rows.append({"setting": {"scene": f"example {name}", "material": cls, "irradiance": "tokuyoshi",
-                                             "lobes": 3, "visibility": label, "pixels": int(sel.sum())},
+                                             "lobes": lobes, "visibility": label, "pixels": int(sel.sum())},
                                  "baseline": None, "group": f"example {name} {cls}", "time_s": seconds["gl"],
                                  "error": float(np.sqrt(max(0.0, rmse ** 2 - noise ** 2))),
                                  "error_name": "rel. RMSE vs MC reference, noise-corrected",
