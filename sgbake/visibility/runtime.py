@@ -184,7 +184,7 @@ def lobe_visible_part(distance, axis, sharpness, normal=None, *, taps: int = LOB
       ``T(taps eta, SSDF(w_k))`` (no more reads);
 
     a lobe with nothing visible keeps its axis. Twin of ``sgSsdf*VisiblePart``; measured effect
-    on the images in docs/runtime.md ("Where the torus's error comes from").
+    on the images in docs/runtime.md ("Error budget", (f): the studio example's gold torus).
     """
     return _lobe_visibility(distance, axis, sharpness, normal, taps, tap_sharpness, bend=True, step=step)
 
