@@ -223,98 +223,97 @@ vec3 sgSsdfStep(vec3 axis, vec3 tangent) {
     return cos(SGBAKE_SSDF_GRADIENT_STEP) * axis + sin(SGBAKE_SSDF_GRADIENT_STEP) * tangent;
 }
 
-vec3 sgSsdfMeanAxis(vec3 sum, vec3 axis) {
-    float len = length(sum);
-    return len > 1e-6 ? sum / len : axis;
+// A narrow lobe's visible part from its distance d and the two reads dt, db one gradient step
+// along the basis (t, b).
+vec4 sgSsdfNarrowPart(vec3 axis, float sharpness, float d, float dt, float db, vec3 t, vec3 b) {
+    float h = SGBAKE_SSDF_GRADIENT_STEP;
+    return vec4(sgSsdfBend(axis, sharpness, d, (dt - d) / h, (db - d) / h, t, b),
+                sgHalfspaceFraction(sharpness, d));
+}
+
+// A broad lobe's taps, accumulated one at a time: fractions, horizon fractions and the
+// fraction-weighted directions.
+struct SgSsdfTaps {
+    float sum;
+    float sumH;
+    vec3 mean;
+};
+
+void sgSsdfAddTap(inout SgSsdfTaps acc, vec3 w, float d, float sub, vec3 normal) {
+    float f = sgHalfspaceFraction(sub, d);
+    acc.sum += f;
+    acc.mean += f * w;
+    acc.sumH += sgHalfspaceFraction(sub, sgSsdfHorizon(normal, w));
+}
+
+vec4 sgSsdfBroadPart(SgSsdfTaps acc, float sharpness, vec3 normal, vec3 axis) {
+    float inv = 1.0 / float(SGBAKE_SSDF_TAPS);
+    float len = length(acc.mean);
+    return vec4(len > 1e-6 ? acc.mean / len : axis,
+                sgSsdfTapsCombine(sharpness, acc.sum * inv, acc.sumH * inv, normal, axis));
 }
 
 // Vertex domain: the visible part at a point of a triangle with shading normal `normal`
 // (barycentric SSDF at every read).
 vec4 sgSsdfVertexVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec3 ids, vec3 barycentrics,
                              vec3 normal, vec3 axis, float sharpness) {
-    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS) {
-        vec3 t, b;
-        sgSsdfBasis(axis, t, b);
-        float h = SGBAKE_SSDF_GRADIENT_STEP;
-        float d = sgSsdfVertex(atlas, tiles, ids, barycentrics, axis);
-        float dt = sgSsdfVertex(atlas, tiles, ids, barycentrics, sgSsdfStep(axis, t));
-        float db = sgSsdfVertex(atlas, tiles, ids, barycentrics, sgSsdfStep(axis, b));
-        return vec4(sgSsdfBend(axis, sharpness, d, (dt - d) / h, (db - d) / h, t, b),
-                    sgHalfspaceFraction(sharpness, d));
-    }
+    vec3 t, b;
+    sgSsdfBasis(axis, t, b);
+    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS)
+        return sgSsdfNarrowPart(axis, sharpness, sgSsdfVertex(atlas, tiles, ids, barycentrics, axis),
+                                sgSsdfVertex(atlas, tiles, ids, barycentrics, sgSsdfStep(axis, t)),
+                                sgSsdfVertex(atlas, tiles, ids, barycentrics, sgSsdfStep(axis, b)), t, b);
     float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
-    float sum = 0.0;
-    float sumH = 0.0;
-    vec3 mean = vec3(0.0);
+    SgSsdfTaps acc = SgSsdfTaps(0.0, 0.0, vec3(0.0));
     for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
         vec3 w = sgSsdfLobeTap(axis, sharpness, i, SGBAKE_SSDF_TAPS);
-        float f = sgHalfspaceFraction(sub, sgSsdfVertex(atlas, tiles, ids, barycentrics, w));
-        sum += f;
-        mean += f * w;
-        sumH += sgHalfspaceFraction(sub, sgSsdfHorizon(normal, w));
+        sgSsdfAddTap(acc, w, sgSsdfVertex(atlas, tiles, ids, barycentrics, w), sub, normal);
     }
-    float inv = 1.0 / float(SGBAKE_SSDF_TAPS);
-    return vec4(sgSsdfMeanAxis(mean, axis), sgSsdfTapsCombine(sharpness, sum * inv, sumH * inv, normal, axis));
+    return sgSsdfBroadPart(acc, sharpness, normal, axis);
 }
 
 // Texel domain: the visible part at lightmap coordinates with shading normal `normal`.
 vec4 sgSsdfTexelVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec2 lightmapSize, vec2 lightmapUv,
                             vec3 normal, vec3 axis, float sharpness) {
-    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS) {
-        vec3 t, b;
-        sgSsdfBasis(axis, t, b);
-        float h = SGBAKE_SSDF_GRADIENT_STEP;
-        float d = sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, axis);
-        float dt = sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, sgSsdfStep(axis, t));
-        float db = sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, sgSsdfStep(axis, b));
-        return vec4(sgSsdfBend(axis, sharpness, d, (dt - d) / h, (db - d) / h, t, b),
-                    sgHalfspaceFraction(sharpness, d));
-    }
+    vec3 t, b;
+    sgSsdfBasis(axis, t, b);
+    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS)
+        return sgSsdfNarrowPart(axis, sharpness, sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, axis),
+                                sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, sgSsdfStep(axis, t)),
+                                sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, sgSsdfStep(axis, b)), t, b);
     float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
-    float sum = 0.0;
-    float sumH = 0.0;
-    vec3 mean = vec3(0.0);
+    SgSsdfTaps acc = SgSsdfTaps(0.0, 0.0, vec3(0.0));
     for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
         vec3 w = sgSsdfLobeTap(axis, sharpness, i, SGBAKE_SSDF_TAPS);
-        float f = sgHalfspaceFraction(sub, sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, w));
-        sum += f;
-        mean += f * w;
-        sumH += sgHalfspaceFraction(sub, sgSsdfHorizon(normal, w));
+        sgSsdfAddTap(acc, w, sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, w), sub, normal);
     }
-    float inv = 1.0 / float(SGBAKE_SSDF_TAPS);
-    return vec4(sgSsdfMeanAxis(mean, axis), sgSsdfTapsCombine(sharpness, sum * inv, sumH * inv, normal, axis));
+    return sgSsdfBroadPart(acc, sharpness, normal, axis);
 }
 
 // Volume domain: the visible part at a point with normal `normal` (its horizon joins every
 // direction read).
+float sgSsdfVolumeRead(sampler2D atlas, SgSsdfLayout tiles, ivec3 dims, vec3 boxLower, vec3 boxUpper,
+                       vec3 position, vec3 normal, vec3 w) {
+    return sgSsdfWithHorizon(sgSsdfVolume(atlas, tiles, dims, boxLower, boxUpper, position, w), normal, w);
+}
+
 vec4 sgSsdfVolumeVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec3 dims, vec3 boxLower, vec3 boxUpper,
                              vec3 position, vec3 normal, vec3 axis, float sharpness) {
-    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS) {
-        vec3 t, b;
-        sgSsdfBasis(axis, t, b);
-        float h = SGBAKE_SSDF_GRADIENT_STEP;
-        vec3 wt = sgSsdfStep(axis, t);
-        vec3 wb = sgSsdfStep(axis, b);
-        float d = sgSsdfWithHorizon(sgSsdfVolume(atlas, tiles, dims, boxLower, boxUpper, position, axis), normal, axis);
-        float dt = sgSsdfWithHorizon(sgSsdfVolume(atlas, tiles, dims, boxLower, boxUpper, position, wt), normal, wt);
-        float db = sgSsdfWithHorizon(sgSsdfVolume(atlas, tiles, dims, boxLower, boxUpper, position, wb), normal, wb);
-        return vec4(sgSsdfBend(axis, sharpness, d, (dt - d) / h, (db - d) / h, t, b),
-                    sgHalfspaceFraction(sharpness, d));
-    }
+    vec3 t, b;
+    sgSsdfBasis(axis, t, b);
+    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS)
+        return sgSsdfNarrowPart(
+            axis, sharpness, sgSsdfVolumeRead(atlas, tiles, dims, boxLower, boxUpper, position, normal, axis),
+            sgSsdfVolumeRead(atlas, tiles, dims, boxLower, boxUpper, position, normal, sgSsdfStep(axis, t)),
+            sgSsdfVolumeRead(atlas, tiles, dims, boxLower, boxUpper, position, normal, sgSsdfStep(axis, b)), t, b);
     float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
-    float sum = 0.0;
-    float sumH = 0.0;
-    vec3 mean = vec3(0.0);
+    SgSsdfTaps acc = SgSsdfTaps(0.0, 0.0, vec3(0.0));
     for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
         vec3 w = sgSsdfLobeTap(axis, sharpness, i, SGBAKE_SSDF_TAPS);
-        float d = sgSsdfWithHorizon(sgSsdfVolume(atlas, tiles, dims, boxLower, boxUpper, position, w), normal, w);
-        float f = sgHalfspaceFraction(sub, d);
-        sum += f;
-        mean += f * w;
-        sumH += sgHalfspaceFraction(sub, sgSsdfHorizon(normal, w));
+        sgSsdfAddTap(acc, w, sgSsdfVolumeRead(atlas, tiles, dims, boxLower, boxUpper, position, normal, w), sub,
+                     normal);
     }
-    float inv = 1.0 / float(SGBAKE_SSDF_TAPS);
-    return vec4(sgSsdfMeanAxis(mean, axis), sgSsdfTapsCombine(sharpness, sum * inv, sumH * inv, normal, axis));
+    return sgSsdfBroadPart(acc, sharpness, normal, axis);
 }
 
 // ∫ G V / ∫ G per domain: the visible parts' fractions (a compiler drops the unused direction,

@@ -162,12 +162,18 @@ class VisibilityAsset:
         """
         from sgbake.visibility.runtime import lobe_visible_fraction
 
+        return lobe_visible_fraction(*self._lobe_reads(index, axis, sharpness))
+
+    def _lobe_reads(self, index, axis, sharpness):
+        """``(distance(dirs), axis, sharpness, normal)`` for the runtime's estimators at samples."""
         index = np.asarray(index, np.int64)
         axis = np.asarray(axis, np.float64)
         normal = self.normals[index] if self.domain != "volume" else None
-        return lobe_visible_fraction(
-            lambda dirs: self.signed_distance(index.reshape(index.shape + (1,) * (dirs.ndim - axis.ndim)), dirs),
-            axis, sharpness, normal)
+
+        def distance(dirs):
+            return self.signed_distance(index.reshape(index.shape + (1,) * (dirs.ndim - axis.ndim)), dirs)
+
+        return distance, axis, sharpness, normal
 
     def visible_part(self, index, axis, sharpness):
         """The visible part of normalized lobes at samples: ``(mean direction (..., 3),
@@ -175,12 +181,7 @@ class VisibilityAsset:
         the fraction is :meth:`visible_fraction`'s)."""
         from sgbake.visibility.runtime import lobe_visible_part
 
-        index = np.asarray(index, np.int64)
-        axis = np.asarray(axis, np.float64)
-        normal = self.normals[index] if self.domain != "volume" else None
-        return lobe_visible_part(
-            lambda dirs: self.signed_distance(index.reshape(index.shape + (1,) * (dirs.ndim - axis.ndim)), dirs),
-            axis, sharpness, normal)
+        return lobe_visible_part(*self._lobe_reads(index, axis, sharpness))
 
     # -- lightmaps ----------------------------------------------------------------------------
     def signed_distance_uv(self, uv, axis):

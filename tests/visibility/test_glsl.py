@@ -125,34 +125,50 @@ def test_lobe_taps_parity(gl):
     assert np.abs(got - want).max() < 1e-4
 
 
+def _lobe_inputs(meshes, seed, n):
+    """Random lobes and shading points for the three domains (float32, as the GPU reads them)."""
+    rng = np.random.default_rng(seed)
+    return {"axis": _axes(rng, n), "normal": _axes(rng, n),
+            "ids": meshes[0].faces[rng.integers(0, meshes[0].face_count, n)].astype(np.int32),
+            "bary": rng.dirichlet([1, 1, 1], n).astype(np.float32),
+            "eta": np.exp(rng.uniform(np.log(1), np.log(2000), n)).astype(np.float32),
+            "uv": rng.uniform(-0.1, 1.1, size=(n, 2)).astype(np.float32),
+            "pos": rng.uniform(-1.2, 1.2, size=(n, 3)).astype(np.float32)}
+
+
+#: The three domains' GLSL calls on _lobe_inputs (a 7 x 7 lightmap and a 7 x 7 x 1 probe grid over
+#: the same atlas), with the placeholder FN for VisibleFraction or VisiblePart.
+_DOMAIN_CALLS = {
+    "vertex": "sgSsdfVertexFN(atlas, L, ids, bary, normal, axis, eta)",
+    "texel": "sgSsdfTexelFN(atlas, L, ivec2(7, 7), uv, normal, axis, eta)",
+    "volume": "sgSsdfVolumeFN(atlas, L, ivec3(7, 7, 1), vec3(-1.0, 0.0, -1.0), vec3(1.0), pos, normal, axis, eta)",
+}
+
+
+def _domain_twins(atlas, layout, inp, part):
+    """The Python twins of _DOMAIN_CALLS on float64 copies of the inputs."""
+    a64 = atlas.astype(np.float64)
+    x = {k: v.astype(np.float64) if v.dtype.kind == "f" else v for k, v in inp.items()}
+    vertex, texel, volume = ((ssdf_vertex_visible_part, ssdf_texel_visible_part, ssdf_volume_visible_part) if part
+                             else (ssdf_vertex_visible_fraction, ssdf_texel_visible_fraction,
+                                   ssdf_volume_visible_fraction))
+    return {"vertex": vertex(a64, layout, x["ids"], x["bary"], x["normal"], x["axis"], x["eta"]),
+            "texel": texel(a64, layout, [7, 7], x["uv"], x["normal"], x["axis"], x["eta"]),
+            "volume": volume(a64, layout, np.array([7, 7, 1]), np.array([-1.0, 0.0, -1.0]), np.ones(3), x["pos"],
+                             x["normal"], x["axis"], x["eta"])}
+
+
 def test_visible_fraction_parity(gl, baked):
     # broad lobes go through 32 taps, narrow ones through one direction; each tap's fraction has
     # slope at most sqrt(32 eta / 2 pi) = 16 in d (eta < 50): 16 * 2e-5 rad = 3.2e-4
     meshes, atlas, attrs, layout, _ = baked
-    rng = np.random.default_rng(6)
-    n = 600
-    axis = _axes(rng, n)
-    normal = _axes(rng, n)
-    faces = meshes[0].faces[rng.integers(0, meshes[0].face_count, n)].astype(np.int32)
-    bary = rng.dirichlet([1, 1, 1], n).astype(np.float32)
-    eta = np.exp(rng.uniform(np.log(1), np.log(2000), n)).astype(np.float32)
-    uv = rng.uniform(-0.1, 1.1, size=(n, 2)).astype(np.float32)
-    pos = rng.uniform(-1.2, 1.2, size=(n, 3)).astype(np.float32)
-    body = _layout_glsl(layout) + (
-        "result = vec3(sgSsdfVertexVisibleFraction(atlas, L, ids, bary, normal, axis, eta),"
-        " sgSsdfTexelVisibleFraction(atlas, L, ivec2(7, 7), uv, normal, axis, eta),"
-        " sgSsdfVolumeVisibleFraction(atlas, L, ivec3(7, 7, 1), vec3(-1.0, 0.0, -1.0), vec3(1.0), pos, normal, axis, eta));")
-    got = gl.run(None, {"axis": axis, "normal": normal, "ids": faces, "bary": bary, "eta": eta, "uv": uv, "pos": pos},
-                 output="vec3", includes=("sgbake/visibility.glsl",), textures=_texture(atlas), body=body)
-    a64 = atlas.astype(np.float64)
-    ax, nn, e = axis.astype(np.float64), normal.astype(np.float64), eta.astype(np.float64)
-    want_v = ssdf_vertex_visible_fraction(a64, layout, faces, bary.astype(np.float64), nn, ax, e)
-    want_t = ssdf_texel_visible_fraction(a64, layout, [7, 7], uv.astype(np.float64), nn, ax, e)
-    want_p = ssdf_volume_visible_fraction(a64, layout, np.array([7, 7, 1]), np.array([-1.0, 0.0, -1.0]),
-                                          np.ones(3), pos.astype(np.float64), nn, ax, e)
-    assert np.abs(got[:, 0] - want_v).max() < 5e-4
-    assert np.abs(got[:, 1] - want_t).max() < 5e-4
-    assert np.abs(got[:, 2] - want_p).max() < 5e-4
+    inp = _lobe_inputs(meshes, 6, 600)
+    body = _layout_glsl(layout) + "result = vec3({}, {}, {});".format(
+        *(c.replace("FN", "VisibleFraction") for c in _DOMAIN_CALLS.values()))
+    got = gl.run(None, inp, output="vec3", includes=("sgbake/visibility.glsl",), textures=_texture(atlas), body=body)
+    want = _domain_twins(atlas, layout, inp, part=False)
+    for k, domain in enumerate(_DOMAIN_CALLS):
+        assert np.abs(got[:, k] - want[domain]).max() < 5e-4, domain
 
 
 def test_visible_part_parity(gl, baked):
@@ -165,40 +181,14 @@ def test_visible_part_parity(gl, baked):
     # horizon where the two are equal). Bounds: p99 1e-3, and at most one texel of a 256 cube face
     # (0.006 rad), the sharpest level the chain holds, so no lookup lands on another texel.
     meshes, atlas, attrs, layout, _ = baked
-    rng = np.random.default_rng(9)
-    n = 600
-    axis = _axes(rng, n)
-    normal = _axes(rng, n)
-    faces = meshes[0].faces[rng.integers(0, meshes[0].face_count, n)].astype(np.int32)
-    bary = rng.dirichlet([1, 1, 1], n).astype(np.float32)
-    eta = np.exp(rng.uniform(np.log(1), np.log(2000), n)).astype(np.float32)
-    uv = rng.uniform(-0.1, 1.1, size=(n, 2)).astype(np.float32)
-    pos = rng.uniform(-1.2, 1.2, size=(n, 3)).astype(np.float32)
-    calls = {
-        "vertex": "sgSsdfVertexVisiblePart(atlas, L, ids, bary, normal, axis, eta)",
-        "texel": "sgSsdfTexelVisiblePart(atlas, L, ivec2(7, 7), uv, normal, axis, eta)",
-        "volume": "sgSsdfVolumeVisiblePart(atlas, L, ivec3(7, 7, 1), vec3(-1.0, 0.0, -1.0), vec3(1.0), pos, normal, "
-                  "axis, eta)",
-    }
-    a64 = atlas.astype(np.float64)
-    ax, nn, e = axis.astype(np.float64), normal.astype(np.float64), eta.astype(np.float64)
-    want = {
-        "vertex": ssdf_vertex_visible_part(a64, layout, faces, bary.astype(np.float64), nn, ax, e),
-        "texel": ssdf_texel_visible_part(a64, layout, [7, 7], uv.astype(np.float64), nn, ax, e),
-        "volume": ssdf_volume_visible_part(a64, layout, np.array([7, 7, 1]), np.array([-1.0, 0.0, -1.0]),
-                                           np.ones(3), pos.astype(np.float64), nn, ax, e),
-    }
-    fractions = {
-        "vertex": ssdf_vertex_visible_fraction(a64, layout, faces, bary.astype(np.float64), nn, ax, e),
-        "texel": ssdf_texel_visible_fraction(a64, layout, [7, 7], uv.astype(np.float64), nn, ax, e),
-        "volume": ssdf_volume_visible_fraction(a64, layout, np.array([7, 7, 1]), np.array([-1.0, 0.0, -1.0]),
-                                               np.ones(3), pos.astype(np.float64), nn, ax, e),
-    }
+    inp = _lobe_inputs(meshes, 9, 600)
+    want = _domain_twins(atlas, layout, inp, part=True)
+    fractions = _domain_twins(atlas, layout, inp, part=False)
+    ax = inp["axis"].astype(np.float64)
     turned = 0
-    for domain, call in calls.items():
-        got = gl.run(None, {"axis": axis, "normal": normal, "ids": faces, "bary": bary, "eta": eta, "uv": uv,
-                            "pos": pos}, output="vec4", includes=("sgbake/visibility.glsl",),
-                     textures=_texture(atlas), body=_layout_glsl(layout) + f"result = {call};")
+    for domain, call in _DOMAIN_CALLS.items():
+        got = gl.run(None, inp, output="vec4", includes=("sgbake/visibility.glsl",), textures=_texture(atlas),
+                     body=_layout_glsl(layout) + f"result = {call.replace('FN', 'VisiblePart')};")
         bent, fraction = want[domain]
         np.testing.assert_array_equal(fraction, fractions[domain])  # the same estimator
         assert np.abs(got[:, 3] - fraction).max() < 5e-4, domain
