@@ -64,3 +64,47 @@ def test_gl_matches_python_twin(setup, irradiance, kd, f0, roughness):
     # factor 90 of margin for the filter weights on sharper maps.
     assert interior.sum() > 500
     np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4)
+
+
+def test_bent_lookup_hook_matches_python_twin(setup, gl):
+    # SGBAKE_SHADE_VISIBILITY_PART (the bent lookup) against sg_shade(visible_part=...): the same
+    # made-up visible part on both sides (P read 0.3 rad off each lobe's axis, towards +x, and a
+    # fraction that depends on the axis), so the hook's direction and its fraction are both used
+    # where the twin uses them; the diffuse term keeps SGBAKE_SHADE_VISIBILITY (unoccluded).
+    # Tolerance as test_gl_matches_python_twin's (the same float32 paths).
+    from sgbake.glsl.bundle import bundle_source
+    from sgbake.render.gl import MAX_LOBES, GLRenderer, block_lobes
+
+    light, _ = setup
+    hook = ("#define SGBAKE_SHADE_VISIBILITY_PART(axis, sharpness, position, normal) "
+            "vec4(normalize(axis + vec3(0.3, 0.0, 0.0)), 0.25 + 0.5 * clamp(axis.y, 0.0, 1.0))")
+    # the renderer's own defines (it packs the lighting block for its SGBAKE_LIGHTING_MAX_LOBES)
+    defines = {"SGBAKE_SHADE_IRRADIANCE": 1, "SGBAKE_LIGHTING_MAX_LOBES": block_lobes(MAX_LOBES)}
+    fragment = bundle_source(["examples/sgbake_example.frag"], "450", defines=defines, extra_header=[hook]).text
+    renderer = GLRenderer("tokuyoshi", ctx=gl.ctx, fragment_source=fragment)
+
+    def part(axis, sharpness):
+        bent = axis + np.array([0.3, 0.0, 0.0])
+        return bent / np.linalg.norm(bent, axis=-1, keepdims=True), 0.25 + 0.5 * np.clip(axis[..., 1], 0.0, 1.0)
+
+    kd, f0, roughness = (0.05, 0.05, 0.05), (0.9, 0.7, 0.5), 0.3
+    lut = brdf_lut(resolution=(16, 20))
+    v, n, f = uv_sphere(rings=48, segments=96)
+    cam = Camera.look_at((0, 0.4, 3.2), (0, 0, 0), fov_y_degrees=40)
+    size = 48
+    try:
+        img, _ = renderer.render([(v, n, f, 0)], [dict(diffuseColor=kd, specularColor=f0, roughness=roughness,
+                                                       useSpecularWorkflow=1)], light, lut, cam, size, size)
+    finally:
+        renderer.release()
+    o, d = cam.rays(size, size)
+    hits = intersect(scene_of((v, n, f, 0), materials=Materials.single()), o.reshape(-1, 3), d.reshape(-1, 3))
+    sel = np.sum(hits.shading_normals * hits.wo, axis=1) > 0.3
+    interior = hits.mask.copy()
+    interior[hits.mask] = sel
+    want = sg_shade(hits.shading_normals[sel], hits.wo[sel], kd, f0, roughness, light, lut, visible_part=part)
+    plain = sg_shade(hits.shading_normals[sel], hits.wo[sel], kd, f0, roughness, light, lut)
+    got = img.reshape(-1, 4)[interior, :3]
+    assert interior.sum() > 500
+    assert np.abs(want - plain).max() > 0.1 * np.abs(plain).max()  # the hook changes the picture
+    np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4)
