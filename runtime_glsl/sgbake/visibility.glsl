@@ -257,12 +257,13 @@ vec4 sgSsdfBroadPart(SgSsdfTaps acc, float sharpness, vec3 normal, vec3 axis) {
 // (barycentric SSDF at every read).
 vec4 sgSsdfVertexVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec3 ids, vec3 barycentrics,
                              vec3 normal, vec3 axis, float sharpness) {
-    vec3 t, b;
-    sgSsdfBasis(axis, t, b);
-    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS)
+    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS) {
+        vec3 t, b;
+        sgSsdfBasis(axis, t, b);
         return sgSsdfNarrowPart(axis, sharpness, sgSsdfVertex(atlas, tiles, ids, barycentrics, axis),
                                 sgSsdfVertex(atlas, tiles, ids, barycentrics, sgSsdfStep(axis, t)),
                                 sgSsdfVertex(atlas, tiles, ids, barycentrics, sgSsdfStep(axis, b)), t, b);
+    }
     float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
     SgSsdfTaps acc = SgSsdfTaps(0.0, 0.0, vec3(0.0));
     for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
@@ -275,12 +276,13 @@ vec4 sgSsdfVertexVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec3 ids, vec
 // Texel domain: the visible part at lightmap coordinates with shading normal `normal`.
 vec4 sgSsdfTexelVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec2 lightmapSize, vec2 lightmapUv,
                             vec3 normal, vec3 axis, float sharpness) {
-    vec3 t, b;
-    sgSsdfBasis(axis, t, b);
-    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS)
+    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS) {
+        vec3 t, b;
+        sgSsdfBasis(axis, t, b);
         return sgSsdfNarrowPart(axis, sharpness, sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, axis),
                                 sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, sgSsdfStep(axis, t)),
                                 sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, sgSsdfStep(axis, b)), t, b);
+    }
     float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
     SgSsdfTaps acc = SgSsdfTaps(0.0, 0.0, vec3(0.0));
     for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
@@ -299,13 +301,14 @@ float sgSsdfVolumeRead(sampler2D atlas, SgSsdfLayout tiles, ivec3 dims, vec3 box
 
 vec4 sgSsdfVolumeVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec3 dims, vec3 boxLower, vec3 boxUpper,
                              vec3 position, vec3 normal, vec3 axis, float sharpness) {
-    vec3 t, b;
-    sgSsdfBasis(axis, t, b);
-    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS)
+    if (sharpness >= SGBAKE_SSDF_TAP_SHARPNESS) {
+        vec3 t, b;
+        sgSsdfBasis(axis, t, b);
         return sgSsdfNarrowPart(
             axis, sharpness, sgSsdfVolumeRead(atlas, tiles, dims, boxLower, boxUpper, position, normal, axis),
             sgSsdfVolumeRead(atlas, tiles, dims, boxLower, boxUpper, position, normal, sgSsdfStep(axis, t)),
             sgSsdfVolumeRead(atlas, tiles, dims, boxLower, boxUpper, position, normal, sgSsdfStep(axis, b)), t, b);
+    }
     float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
     SgSsdfTaps acc = SgSsdfTaps(0.0, 0.0, vec3(0.0));
     for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {

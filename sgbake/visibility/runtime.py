@@ -226,7 +226,7 @@ def _lobe_visibility(distance, axis, sharpness, normal, taps, tap_sharpness, *, 
     single = halfspace_fraction(eta, d0)
     broad = eta < tap_sharpness
     mean_axis = axis
-    if bend:
+    if bend and not np.all(broad):  # broad lobes take the taps' mean below
         t, b = orthonormal_basis(axis)
         dt = distance(np.cos(step) * axis + np.sin(step) * t)
         db = distance(np.cos(step) * axis + np.sin(step) * b)
