@@ -28,7 +28,56 @@ COMMANDS = {
 }
 
 
+class _OneLineError(click.ClickException):
+    """A click parsing error shown as sgbake shows every error: one line on stderr."""
+
+    def __init__(self, exc: click.ClickException, command: str):
+        super().__init__(exc.format_message())
+        self.exit_code = exc.exit_code
+        self.command = command
+
+    def show(self, file=None):
+        where = f"{self.command}: " if self.command else ""
+        hint = f" (sgbake {self.command} --help)" if self.command else " (sgbake --help)"
+        click.echo(f"sgbake: error: {where}{self.format_message()}{hint}", err=True)
+
+
+def _command_of(exc: click.ClickException, args) -> str:
+    """``bake``, ``glsl bundle``: the command a parsing error belongs to."""
+    ctx = getattr(exc, "ctx", None)
+    if ctx is not None:
+        # the root's context: the error is the group's own (an unknown command)
+        return ctx.command_path.split(" ", 1)[1] if ctx.parent is not None else ""
+    words = [a for a in args if not a.startswith("-")]
+    return words[0] if words else ""
+
+
 class LazyGroup(click.Group):
+    """The ``sgbake`` group: commands imported on first use; click's parsing errors (an unknown
+    option, a bad value) shown on one line and, with ``--json``, as the JSON error object."""
+
+    def parse_args(self, ctx, args):
+        ctx.meta.setdefault("sgbake.argv", list(args))
+        return super().parse_args(ctx, args)
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except _OneLineError:
+            raise
+        except click.ClickException as exc:
+            import json
+
+            from sgbake.cli.options import error_object
+
+            args = ctx.meta.get("sgbake.argv", [])
+            args = args[:args.index("--")] if "--" in args else args
+            command = _command_of(exc, args)
+            if "--json" in args:
+                click.echo(json.dumps(error_object(command or None, "usage", exc.format_message(), None,
+                                                   exc.exit_code)))
+            raise _OneLineError(exc, command) from None
+
     def list_commands(self, ctx):
         return sorted(name for name, target in COMMANDS.items()
                       if importlib.util.find_spec(target.split(":")[0]) is not None)

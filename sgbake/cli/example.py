@@ -6,17 +6,17 @@ from pathlib import Path
 
 import click
 
-from sgbake.cli.options import command_options
+from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option
 from sgbake.errors import UsageError
 
 
 @click.command()
 @click.argument("name", required=False)
-@click.option("-o", "--output", type=click.Path(file_okay=False), help="Folder to write scene.usda and its maps into.")
+@output_option("Folder to write scene.usda and its maps into.", required=False, file_okay=False)
 @click.option("--list", "list_", is_flag=True, help="Print the example names, one per line.")
 @click.option("--detail", type=float, default=1.0, show_default=True,
               help="Scale of tessellation and map size (tests use 0.25).")
-@click.option("--overwrite", is_flag=True, help="Replace an existing scene.usda in DIR.")
+@overwrite_option("Replace an existing scene.usda in DIR.")
 @command_options
 def example(run, name, output, list_, detail, overwrite):
     """Write the procedural example scene NAME (spheres, studio, diffuse) into a folder."""
@@ -35,9 +35,7 @@ def example(run, name, output, list_, detail, overwrite):
         raise UsageError("give an output folder with -o DIR")
     if name not in EXAMPLES:
         raise UsageError(f"unknown example {name!r}; expected one of {', '.join(EXAMPLES)}")
-    target = Path(output) / "scene.usda"
-    if target.exists() and not overwrite:
-        raise UsageError(f"{target} exists; pass --overwrite to replace it")
+    check_overwrite(Path(output) / "scene.usda", overwrite)
     with run.stage("write"):
         scene = build_example(name, output, detail=detail)
     for path in sorted(Path(output).iterdir()):

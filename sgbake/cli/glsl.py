@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import click
 
-from sgbake.cli.options import command_options
-from sgbake.errors import UsageError
+from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option
 
 
 @click.group()
@@ -22,11 +21,10 @@ def glsl():
 @click.argument("entries", nargs=-1)
 @click.option("--profile", type=click.Choice(["330", "450", "es300"]), default="450",
               show_default=True, help="GLSL profile: the #version header (and ES precision).")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="File to write the bundle to.")
+@output_option("File to write the bundle to.", dir_okay=False)
 @click.option("-D", "--define", "defines", multiple=True, metavar="NAME[=VALUE]",
               help="Add '#define NAME VALUE' before the sources (repeatable).")
-@click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
+@overwrite_option("Replace an existing output file.")
 @command_options
 def bundle_cmd(run, entries, profile, output, defines, overwrite):
     """Inline the runtime's includes into one GLSL file.
@@ -34,14 +32,10 @@ def bundle_cmd(run, entries, profile, output, defines, overwrite):
     ENTRIES are paths relative to the include root (default: the aggregator sgbake.glsl) or
     paths of your own files that include runtime files.
     """
-    from pathlib import Path
-
     from sgbake.glsl.bundle import DEFAULT_ENTRY, bundle_source
     from sgbake.io.atomic import write_text
 
-    target = Path(output)
-    if target.exists() and not overwrite:
-        raise UsageError(f"{target} exists; pass --overwrite to replace it")
+    target = check_overwrite(output, overwrite)
     parsed = {}
     for item in defines:
         name, _, value = item.partition("=")

@@ -8,14 +8,14 @@ from pathlib import Path
 import click
 import numpy as np
 
-from sgbake.cli.options import command_options
+from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option, size_option
 from sgbake.errors import UsageError
 
 
 @click.command()
 @click.argument("baked", type=click.Path())
-@click.option("-o", "--output", required=True, type=click.Path(), help="Image to write (.exr linear RGBA, .png tone mapped).")
-@click.option("--size", default="256x256", show_default=True, help="Image size WxH.")
+@output_option("Image to write (.exr linear RGBA, .png tone mapped).", dir_okay=False)
+@size_option("--size", (256, 256), "Image size WxH (N alone: NxN).")
 @click.option("--camera", "camera_path", default=None, help="Camera prim path (default: the scene's first camera, else a framing camera).")
 @click.option("--reference", is_flag=True, help="Monte Carlo reference of eq. (13) on the CPU instead of the GL preview.")
 @click.option("--spp", default=64, show_default=True, type=int, help="Reference: samples per pixel (two shadow rays each).")
@@ -26,20 +26,18 @@ from sgbake.errors import UsageError
 @click.option("--lobes", default=32, show_default=True, type=int, help="GL preview: SG lobes to fit when the layer carries none.")
 @click.option("--exposure", default=0.0, show_default=True, type=float, help="Tone mapping exposure in stops (PNG and metrics on display values).")
 @click.option("--tonemap", "operator", type=click.Choice(["aces", "reinhard", "clamp"]), default="aces", show_default=True)
-@click.option("--overwrite", is_flag=True, help="Replace an existing output.")
+@overwrite_option()
 @command_options
 def render(run, baked, output, size, camera_path, reference, spp, seed, compare_path, error_map_path,
            irradiance, lobes, exposure, operator, overwrite):
     """Render BAKED (the layer sgbake bake writes, or any sgbake scene) to OUTPUT."""
-    from sgbake.render.camera import parse_size
     from sgbake.render.tonemap import write_image
 
-    width, height = parse_size(size)
+    width, height = size
     out = Path(output)
     if out.suffix.lower() not in (".exr", ".png"):
         raise UsageError(f"-o must end in .exr or .png, got {out.name!r}")
-    if out.exists() and not overwrite:
-        raise UsageError(f"{out} exists; pass --overwrite to replace it")
+    check_overwrite(out, overwrite)
     if spp < 1:
         raise UsageError(f"--spp must be at least 1, got {spp}")
     with run.stage("read"):
@@ -67,9 +65,20 @@ def _reference(run, inputs, width, height, spp, seed):
         params = [material_from_preview_surface(m) for m in inputs.materials]
         mats = Materials([p[0] for p in params], [p[1] for p in params], [p[2] for p in params])
         scene = TriangleScene.from_meshes(inputs.meshes, mats)
-        with run.progress(width * height, "reference") as bar:
+        bars = []  # the reporter, made once the estimator knows its point-samples
+
+        def progress(total):
+            bars.append(run.progress(total, "reference", unit="samples"))
+            return bars[-1]
+
+        try:
             image = render_reference(scene, Environment.from_latlong(inputs.environment), inputs.camera,
-                                     width, height, spp=spp, seed=seed, progress=bar.update)
+                                     width, height, spp=spp, seed=seed, progress=progress)
+        finally:
+            for bar in bars:
+                bar.close()
+        if bars:
+            run.record(reference_samples={"done": bars[0].done, "total": bars[0].total})
     return image
 
 

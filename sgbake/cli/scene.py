@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from sgbake.cli.options import command_options
+from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option
 from sgbake.errors import UsageError
 
 
@@ -19,8 +19,8 @@ from sgbake.errors import UsageError
                    "Once for every mesh, or once per mesh in order. Default diffuse:color=0.8.")
 @click.option("--rotate", type=float, default=0.0, show_default=True, help="Dome rotation about +Y, degrees.")
 @click.option("--fov", type=float, default=35.0, show_default=True, help="Camera vertical field of view, degrees.")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="SCENE.usda to write.")
-@click.option("--overwrite", is_flag=True, help="Replace an existing output.")
+@output_option("SCENE.usda to write.", dir_okay=False)
+@overwrite_option()
 @command_options
 def scene(run, env, meshes, materials, rotate, fov, output, overwrite):
     """Compose a scene from loose files: one command from an env map and meshes to SCENE.usda."""
@@ -28,8 +28,7 @@ def scene(run, env, meshes, materials, rotate, fov, output, overwrite):
     from sgbake.io.meshes import load_mesh
     from sgbake.scene.compose import MaterialSpec, MeshPart, parse_material, write_scene
 
-    if Path(output).exists() and not overwrite:
-        raise UsageError(f"{output} exists; pass --overwrite to replace it")
+    check_overwrite(output, overwrite)
     check_range("--fov", fov, 1.0, 170.0)
     specs = [parse_material(m) for m in materials] or [MaterialSpec("diffuse")]
     if len(specs) not in (1, len(meshes)):

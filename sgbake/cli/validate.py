@@ -1,4 +1,11 @@
-"""``sgbake validate BAKED``: exit 0 when valid, 1 when problems were found, 2 for usage errors."""
+"""``sgbake validate BAKED``: exit 0 when valid, 1 when problems were found, 2 for usage errors.
+
+One report, three forms (``--format``): ``text`` (default), ``json`` and ``junit``. ``--format
+json`` and ``--json`` print the same object: the command's JSON summary (``command``, ``outputs``,
+``timings``, ``warnings``) with the report's ``path``, ``valid``, ``problems``, ``checked`` and
+``skipped``. The report goes to stdout, or to ``-o FILE``; with ``--json`` stdout holds the JSON
+object, so a JUnit (or text) report then needs ``-o FILE``.
+"""
 
 from __future__ import annotations
 
@@ -6,28 +13,40 @@ import json
 
 import click
 
-from sgbake.cli.options import command_options
+from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option
+from sgbake.errors import UsageError
 
 
 @click.command()
 @click.argument("baked", type=click.Path())
 @click.option("--format", "fmt", type=click.Choice(["text", "json", "junit"]), default="text", show_default=True,
-              help="Report format on stdout.")
+              help="Report format (json: the --json object).")
+@output_option("Write the report to this file instead of stdout (needed for text or junit with --json).",
+               required=False, dir_okay=False)
+@overwrite_option("Replace an existing report file.")
 @click.option("--no-usd", is_flag=True, help="Skip pxr.UsdValidation (only sgbake's own checks).")
 @click.option("--no-stale", is_flag=True, help="Skip the stale-input check (inputs may be absent).")
 @command_options
-def validate(run, baked, fmt, no_usd, no_stale):
+def validate(run, baked, fmt, output, overwrite, no_usd, no_stale):
     """Check a baked layer: USD validators plus schemas, arrays, values, assets and stale inputs."""
+    from sgbake.io.atomic import write_text
     from sgbake.scene.validate import validate as validate_layer
 
+    if output is not None:
+        check_overwrite(output, overwrite)
+    elif run.json_mode and fmt != "json":
+        raise UsageError(f"--format {fmt} with --json needs -o FILE (stdout holds the JSON object)")
     with run.stage("validate"):
         report = validate_layer(baked, usd=not no_usd, stale=not no_stale)
-    run.record(valid=report.valid, problems=[p.to_json() for p in report.problems], checked=report.checked)
-    if not run.json_mode:
-        if fmt == "json":
-            click.echo(json.dumps(report.to_json(), indent=1))
-        elif fmt == "junit":
-            click.echo(report.to_junit(), nl=False)
-        else:
-            click.echo(report.to_text())
+    run.record(**report.to_json())
+    text = {"junit": report.to_junit, "text": lambda: report.to_text() + "\n"}.get(fmt, lambda: None)()
+    if output is not None:
+        run.output(output)
+        if fmt == "json":  # the --json object, listing the report file among its outputs
+            text = json.dumps(run.summary()) + "\n"
+        write_text(output, text)
+    elif fmt == "json" and not run.json_mode:
+        click.echo(json.dumps(run.summary()))
+    elif text is not None and not run.json_mode:
+        click.echo(text, nl=False)
     return 0 if report.valid else 1

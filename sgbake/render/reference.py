@@ -588,6 +588,9 @@ def shade_points(scene: TriangleScene, env: Environment, points, geometric_norma
         Samples per point; each costs two shadow rays (environment and BRDF sample, MIS).
     seed : int
         Seed of the PCG64 stream (deterministic for a given seed and ``spp``).
+    progress : callable ``progress(n)``, optional
+        Called after each pass of one sample over a block of ``n`` points: the calls add up to
+        ``N * spp`` (point-samples).
 
     Returns
     -------
@@ -633,8 +636,8 @@ def shade_points(scene: TriangleScene, env: Environment, points, geometric_norma
                 blocked = occluded(scene, origins[sl][idx_p], dirs[idx_p, idx_k])
                 keep = ~blocked
                 np.add.at(out[sl], idx_p[keep], contrib[idx_p[keep], idx_k[keep]])
-        if progress is not None:
-            progress(m)
+            if progress is not None:
+                progress(m)
     return out / spp
 
 
@@ -642,6 +645,11 @@ def render_reference(scene: TriangleScene, env: Environment, camera, width: int,
                      spp: int = 64, seed: int = 0, fresnel: bool = True, masking: str = "correlated",
                      heuristic: str = "power", background: bool = False, progress=None):
     """Monte Carlo image of eq. (13) (direct illumination only) seen through ``camera``.
+
+    ``progress`` (optional) is ``progress(total) -> reporter with update(n)``, called once the
+    camera rays are traced with ``total`` = covered pixels x ``spp``, the point-samples the
+    estimator takes; the reporter's updates then add up to ``total`` (pixels that see no surface
+    cost one ray and are not counted).
 
     Returns
     -------
@@ -653,10 +661,11 @@ def render_reference(scene: TriangleScene, env: Environment, camera, width: int,
     origins, dirs = camera.rays(width, height)
     hits = intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
     rgb = np.zeros((width * height, 3))
+    reporter = progress(int(np.count_nonzero(hits.mask)) * spp) if progress is not None else None
     rgb[hits.mask] = shade_points(scene, env, hits.points, hits.geometric_normals,
                                   hits.shading_normals, hits.wo, hits.material, spp=spp, seed=seed,
                                   fresnel=fresnel, masking=masking, heuristic=heuristic,
-                                  progress=progress)
+                                  progress=None if reporter is None else reporter.update)
     if background:
         miss = ~hits.mask
         rgb[miss] = environment_radiance(env, dirs.reshape(-1, 3)[miss])

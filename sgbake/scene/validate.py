@@ -28,7 +28,6 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -64,17 +63,24 @@ class Problem:
 
 @dataclasses.dataclass
 class Report:
+    """What :func:`validate` found: ``problems`` (each with a ``code`` of :data:`CHECKS`),
+    ``checked`` (prims per API) and ``skipped`` (check kinds not run, e.g. ``usd`` with
+    ``--no-usd``)."""
+
     path: str
     problems: list
     checked: dict
+    skipped: tuple = ()
 
     @property
     def valid(self) -> bool:
         return not self.problems
 
     def to_json(self) -> dict:
+        """The report's figures: ``path``, ``valid``, ``problems``, ``checked``, ``skipped``
+        (the ``sgbake validate --json`` object adds the command's keys to these)."""
         return {"path": self.path, "valid": self.valid, "problems": [p.to_json() for p in self.problems],
-                "checked": self.checked}
+                "checked": self.checked, "skipped": list(self.skipped)}
 
     def to_text(self) -> str:
         if self.valid:
@@ -84,17 +90,36 @@ class Report:
         return "\n".join(lines)
 
     def to_junit(self) -> str:
-        """JUnit XML: one test case per check kind, a failure per problem of that kind."""
-        cases = []
+        """JUnit XML: one test case per check kind of :data:`CHECKS`.
+
+        A failing case holds one ``<failure>`` (JUnit readers count failures per case): its
+        ``message`` says how many problems and names the first, its text lists every problem on
+        its own line. A check that did not run is ``<skipped>``. The suite's ``tests``,
+        ``failures``, ``errors`` and ``skipped`` attributes count the cases, so they match what a
+        reader such as ``junitparser`` counts.
+        """
+        import xml.etree.ElementTree as ET
+
+        suite = ET.Element("testsuite", name=f"sgbake validate {self.path}")
+        failures = skipped = 0
         for code in CHECKS:
+            case = ET.SubElement(suite, "testcase", classname="sgbake.validate", name=code, time="0")
             found = [p for p in self.problems if p.code == code]
-            body = "".join(f"<failure message={quoteattr(p.where + ': ' + p.message)} type={quoteattr(code)}/>"
-                           for p in found)
-            cases.append(f'  <testcase classname="sgbake.validate" name={quoteattr(code)}>{body}</testcase>')
-        return ('<?xml version="1.0" encoding="UTF-8"?>\n'
-                f'<testsuite name={quoteattr("sgbake validate " + self.path)} tests="{len(CHECKS)}" '
-                f'failures="{len({p.code for p in self.problems})}" errors="0">\n' + "\n".join(cases) +
-                "\n</testsuite>\n")
+            if code in self.skipped:
+                skipped += 1
+                ET.SubElement(case, "skipped", message=f"{code} check not run")
+            elif found:
+                failures += 1
+                first = f"{found[0].where}: {found[0].message}"
+                message = first if len(found) == 1 else f"{len(found)} problems; first: {first}"
+                failure = ET.SubElement(case, "failure", message=message, type=code)
+                failure.text = "\n".join(str(p) for p in found)
+        suite.set("tests", str(len(CHECKS)))
+        suite.set("failures", str(failures))
+        suite.set("errors", "0")
+        suite.set("skipped", str(skipped))
+        ET.indent(suite, "  ")
+        return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suite, encoding="unicode") + "\n"
 
 
 def _usd_problems(stage):
@@ -369,4 +394,5 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
     problems = [Problem(*key) for key in unique]
     checked = {"lights": counts.get("SgbakeEnvironmentAPI", 0), "materials": counts.get("SgbakeBrdfAPI", 0),
                "meshes": counts.get("SgbakeVisibilityAPI", 0)}
-    return Report(str(path), problems, checked)
+    skipped = tuple(code for code, ran in (("usd", usd), ("stale", stale)) if not ran)
+    return Report(str(path), problems, checked, skipped)
