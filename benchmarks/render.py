@@ -260,9 +260,10 @@ def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_B
     import tempfile
 
     from sgbake.io.images import read_image
-    from sgbake.render.reference import Materials, TriangleScene, intersect, material_from_preview_surface
+    from sgbake.render.reference import Materials, TriangleScene, intersect
+    from sgbake.render.shade import preview_surface_terms as material_from_preview_surface
     from sgbake.render.scene_input import load_inputs
-    from sgbake.scene.plan import DEFAULT_BRDF_LOBES
+    from sgbake.brdf.params import BrdfTableParams
 
     exe = str(Path(sys.executable).with_name("sgbake"))
     w, h = size
@@ -279,7 +280,7 @@ def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_B
                                check=True)
                 bake_s = time.perf_counter() - t0
                 lobes = int(options[options.index("--brdf-lobes") + 1]) if "--brdf-lobes" in options \
-                    else DEFAULT_BRDF_LOBES
+                    else BrdfTableParams.BAKE_LOBES
                 baked = next((d / f"baked{b}").glob("*.sgbake.usda"))
                 renders = [("gl", [])]
                 if b == 0:  # the reference depends on the scene only: rendered once

@@ -1,5 +1,5 @@
 """Where a glossy example's image error comes from: the specular term of ``sgShade`` rebuilt from
-exact pieces, one approximation at a time (docs/runtime.md, "Where the torus's 7.3 % comes from").
+exact pieces, one approximation at a time (docs/runtime.md, "Accuracy"; docs/decisions/064-bent-lookup.md).
 
 ``python -m benchmarks.split_budget [--example studio] [--brdf-lobes 4] [--spp 4096]``: bakes the
 example through the CLI, renders the GL preview and two Monte Carlo references (seeds 5 and 6),
@@ -41,7 +41,8 @@ def decompose(baked, gl_image, references, size):
     from sgbake.io.meshes import Mesh
     from sgbake.lighting import load_prefiltered
     from sgbake.render.inputs import Lighting
-    from sgbake.render.reference import Materials, TriangleScene, intersect, material_from_preview_surface
+    from sgbake.render.reference import Materials, TriangleScene, intersect
+    from sgbake.render.shade import preview_surface_terms as material_from_preview_surface
     from sgbake.render.scene_input import load_inputs
     from sgbake.render.shade import prefiltered
     from sgbake.sphere import direction_to_latlong
@@ -117,11 +118,11 @@ def decompose(baked, gl_image, references, size):
 
 
 def main(argv=None):
-    from sgbake.scene.plan import DEFAULT_BRDF_LOBES
+    from sgbake.brdf.params import BrdfTableParams
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--example", default="studio")
-    parser.add_argument("--brdf-lobes", type=int, default=DEFAULT_BRDF_LOBES)
+    parser.add_argument("--brdf-lobes", type=int, default=BrdfTableParams.BAKE_LOBES)
     parser.add_argument("--spp", type=int, default=4096)
     parser.add_argument("--size", default="128x96")
     args = parser.parse_args(argv)

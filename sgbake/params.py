@@ -64,6 +64,20 @@ def _plain(value):
     return value
 
 
+def check_as(record, flags: dict):
+    """``record.check()``, with the option names of ``flags`` (``{"--lobes": "--brdf-lobes"}``)
+    in the message: a command that sets a record's field under another flag reports that flag."""
+    try:
+        return record.check()
+    except UsageError as exc:
+        message = str(exc)
+        for old, new in flags.items():
+            if message.startswith(old + " ") or f" {old} " in message or message.endswith(f" {old}"):
+                message = message.replace(old, new, 1)
+                break
+        raise UsageError(message) from None
+
+
 @dataclasses.dataclass(frozen=True)
 class StageParams:
     """Base of the stage records: range checks from field metadata, JSON and a stable hash.

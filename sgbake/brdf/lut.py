@@ -52,6 +52,8 @@ from sgbake.errors import AssetError, InputError, UsageError, check_range
 COS_MIN = 0.01
 
 VARIANTS = ("cosine-weighted", "seed")
+#: Lobes per node at most: the runtime's table layout and ``SGBAKE_BRDF_MAX_LOBES`` (brdf.glsl).
+MAX_LOBES = 4
 LAYOUT = "lobes-side-by-side"
 CHANNELS = ("delta", "logSharpness", "energyA", "energyB")
 #: Bumped when the fitting changes, so cached LUTs are rebuilt (part of :func:`lut_key`); 4: the
@@ -60,7 +62,7 @@ FIT_VERSION = 4
 
 
 def _check_lobes(lobes):
-    return int(check_range("lobes", lobes, 1, 4, integer=True))
+    return int(check_range("lobes", lobes, 1, MAX_LOBES, integer=True))
 
 
 def _check_variant(variant):

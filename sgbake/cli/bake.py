@@ -8,7 +8,10 @@ import click
 
 from sgbake.cli.options import command_options
 from sgbake.errors import UsageError
-from sgbake.scene.plan import DEFAULT_BRDF_LOBES, DEFAULT_SSDF_RESOLUTION
+from sgbake.brdf.params import BrdfTableParams
+from sgbake.lighting.params import ChainParams, LightingParams
+from sgbake.scene.plan import AUTO_TEXEL_VERTICES, BakeOptions, VISIBILITY_POLICIES
+from sgbake.visibility.params import SsdfParams
 
 
 def _pair(text: str, name: str):
@@ -33,43 +36,61 @@ def print_plan(stages, echo=click.echo):
 @click.option("-j", "--jobs", type=int, default=None, help="Local worker processes (default: CPUs, at most one per stage).")
 @click.option("--scheduler", metavar="ADDRESS", help="Run stages on this Dask distributed scheduler (tcp://host:8786).")
 @click.option("--cache", "cache_dir", type=click.Path(file_okay=False), help="Stage cache folder (default DIR/.sgbake-cache).")
-@click.option("--lobes", type=int, default=None, help="Fixed number of lighting lobes (default: follow --max-error).")
-@click.option("--max-error", type=float, default=0.05, show_default=True, help="Relative L2 error target of the lobe fit.")
-@click.option("--base-size", type=int, default=256, show_default=True,
-              help="Largest cube-face size of the first prefiltered level (a power of two); the chain uses the smallest that resolves the sharpest level the scene needs.")
-@click.option("--brdf-lobes", type=int, default=DEFAULT_BRDF_LOBES, show_default=True, help="SG lobes per BRDF table texel.")
-@click.option("--brdf-resolution", default="32x32", show_default=True, help="BRDF table size, COSxROUGHNESS.")
-@click.option("--visibility", type=click.Choice(["auto", "vertex", "texel", "volume", "none"]), default="auto",
+@click.option("--lobes", type=int, default=None,
+              help=LightingParams.field_help("lobes") + " (default: follow --max-error).")
+@click.option("--max-error", type=float, default=BakeOptions.max_error, show_default=True,
+              help=LightingParams.field_help("max_error").split("; default")[0] + ".")
+@click.option("--base-size", type=int, default=BakeOptions.base_size, show_default=True,
+              help="Largest cube-face size of the first prefiltered level (a power of two, "
+                   f"{ChainParams.field_help('base_size').split('; ')[-2]}); the chain uses the "
+                   "smallest that resolves the sharpest level the scene needs.")
+@click.option("--brdf-lobes", type=int, default=BakeOptions.brdf_lobes, show_default=True,
+              help=f"SG lobes per BRDF table node, 1..{BrdfTableParams.__dataclass_fields__['lobes'].metadata['high']} "
+                   f"(sgbake brdf's default is {BrdfTableParams.STANDALONE_LOBES}; the bake's gives lower image error).")
+@click.option("--brdf-resolution", default="x".join(map(str, BakeOptions.brdf_resolution)), show_default=True,
+              help="BRDF table nodes, COSxROUGHNESS.")
+@click.option("--visibility", type=click.Choice(list(VISIBILITY_POLICIES)), default=BakeOptions.visibility,
               show_default=True,
-              help="Where SSDF visibility is sampled (auto: a lightmap for meshes of at most 10,000 vertices, else the vertices).")
-@click.option("--ssdf-resolution", type=int, default=DEFAULT_SSDF_RESOLUTION, show_default=True,
-              help="Ray map side per sample (the stored map is at most 16 a side).")
+              help=f"Where SSDF visibility is sampled (auto: a lightmap for meshes of at most {AUTO_TEXEL_VERTICES:,} "
+                   "vertices, else the vertices).")
+@click.option("--ssdf-resolution", type=int, default=BakeOptions.ssdf_resolution, show_default=True,
+              help=f"Ray map side per sample, 4..256 (sgbake ssdf's default is {SsdfParams.STANDALONE_RESOLUTION}; "
+                   f"sun shadows want finer maps); the stored map is at most {SsdfParams.STORED_RESOLUTION} a side.")
 @click.option("--lightmap-size", type=int, default=None,
-              help="Texel domain: lightmap side of every mesh (default: from each mesh's size).")
-@click.option("--force", is_flag=True, help="Ignore the cache and run every stage.")
+              help="Texel domain: lightmap side of every mesh, 4..4096 (default: from each mesh's size).")
+@click.option("--no-cache", is_flag=True, help="Ignore the stage cache and run every stage.")
+@click.option("--force", "force_alias", is_flag=True, hidden=True,
+              help="Deprecated spelling of --no-cache.")
 @command_options
 def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, max_error, base_size,
-         brdf_lobes, brdf_resolution, visibility, ssdf_resolution, lightmap_size, force):
+         brdf_lobes, brdf_resolution, visibility, ssdf_resolution, lightmap_size, no_cache, force_alias):
     """Bake SCENE (a USD file with a DomeLight, meshes, UsdPreviewSurface materials) into DIR."""
     from sgbake.scene.bake import bake_scene
-    from sgbake.scene.plan import BakeOptions
 
     if jobs is not None and jobs < 1:
         raise UsageError(f"-j must be at least 1, got {jobs}")
     if jobs is not None and scheduler:
         raise UsageError("give -j or --scheduler, not both")
+    if force_alias:
+        run.warn("--force is deprecated: it means --no-cache (ignore the stage cache)")
     options = BakeOptions(lobes=lobes, max_error=max_error, base_size=base_size, brdf_lobes=brdf_lobes,
                           brdf_resolution=_pair(brdf_resolution, "--brdf-resolution"), visibility=visibility,
-                          ssdf_resolution=ssdf_resolution, lightmap_size=lightmap_size, force=force)
+                          ssdf_resolution=ssdf_resolution, lightmap_size=lightmap_size,
+                          no_cache=no_cache or force_alias).check()
 
     def progress(total):
-        return run.progress(total, "stages")
+        return run.progress(total, "bake", unit="stages")
+
+    def show_plan(plan):  # before the work (stderr; stdout keeps --json's one object)
+        if run.verbosity >= 0:
+            print_plan(plan.to_json(), echo=lambda m: click.echo(m, err=True))
 
     if jobs is None:
         jobs = max(1, min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1, 4))
     with run.stage("bake" if not dry_run else "plan"):
         report = bake_scene(scene_path, output, options, jobs=jobs, scheduler=scheduler,
-                            cache_dir=cache_dir, dry_run=dry_run, progress=progress)
+                            cache_dir=cache_dir, dry_run=dry_run, progress=progress,
+                            on_plan=None if dry_run else show_plan)
     summary = report.summary()
     for path in report.outputs:
         run.output(path)
@@ -80,6 +101,5 @@ def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, ma
         if dry_run:
             print_plan(summary["stages"])
         elif run.verbosity >= 0:
-            print_plan(summary["stages"], echo=lambda m: click.echo(m, err=True))
             run.info(f"wrote {report.layer} ({len(summary['ran'])} stage(s) ran, {summary['cached']} cached, "
                      f"{summary['skipped']} skipped)")

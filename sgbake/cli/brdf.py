@@ -9,6 +9,7 @@ from pathlib import Path
 
 import click
 
+from sgbake.brdf.params import MODEL_NAMES, BrdfTableParams
 from sgbake.cli.options import command_options
 from sgbake.errors import UsageError
 
@@ -26,16 +27,18 @@ def _resolution(text: str):
 
 
 @click.command()
-@click.option("--model", default="ggx", show_default=True,
-              type=click.Choice(["ggx", "blinn-phong", "ward", "lambert", "merl"]),
-              help="BRDF model to fit.")
+@click.option("--model", default=BrdfTableParams.default("model"), show_default=True,
+              type=click.Choice(list(MODEL_NAMES)), help="BRDF model to fit.")
 @click.option("--merl", "merl_path", type=click.Path(), default=None,
               help="A measured BRDF in the MERL binary format (with --model merl).")
-@click.option("--lobes", default=3, show_default=True, type=int, help="Lobes per texel, 1..4.")
-@click.option("--resolution", default="64x64", show_default=True,
-              help="LUT nodes, cos(theta_o) x roughness.")
-@click.option("--variant", default="cosine-weighted", show_default=True,
-              type=click.Choice(["cosine-weighted", "seed"]),
+@click.option("--lobes", default=BrdfTableParams.STANDALONE_LOBES, show_default=True, type=int,
+              help=f"Lobes per table node, 1..4 (sgbake bake builds J = {BrdfTableParams.BAKE_LOBES}, "
+                   "which gives lower image error).")
+@click.option("--resolution", default="x".join(map(str, BrdfTableParams.STANDALONE_RESOLUTION)), show_default=True,
+              help=f"Table nodes, cos(theta_o) x roughness, 2..1024 each (sgbake bake builds "
+                   f"{'x'.join(map(str, BrdfTableParams.BAKE_RESOLUTION))}).")
+@click.option("--variant", default=BrdfTableParams.default("variant"), show_default=True,
+              type=click.Choice(list(BrdfTableParams.__dataclass_fields__["variant"].metadata["choices"])),
               help="Fit the cosine-weighted slice, or the seed's rho_s times the cosine SG.")
 @click.option("-o", "--output", required=True, type=click.Path(), help="EXR file to write.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
@@ -43,10 +46,8 @@ def _resolution(text: str):
 def brdf(run, model, merl_path, lobes, resolution, variant, output, overwrite):
     """Fit J spherical Gaussians per (cos theta_o, roughness) texel and write the LUT."""
     from sgbake.brdf import build_lut, write_lut
-    from sgbake.errors import check_range
-
-    check_range("lobes", lobes, 1, 4, integer=True)
-    res = _resolution(resolution)
+    params = BrdfTableParams(model=model, lobes=lobes, resolution=_resolution(resolution), variant=variant).check()
+    res = params.resolution
     out = Path(output)
     if out.exists() and not overwrite:
         raise UsageError(f"{out} exists; pass --overwrite to replace it")
@@ -65,7 +66,8 @@ def brdf(run, model, merl_path, lobes, resolution, variant, output, overwrite):
         raise UsageError("--merl is only used with --model merl")
     with run.stage("fit"):
         with run.progress(res[1] if brdf_fn is None else 1, "fitting rows") as bar:
-            lut = build_lut(model, lobes, res, variant, progress=bar, brdf=brdf_fn, brdf_alpha=alpha)
+            lut = build_lut(params.model, params.lobes, params.resolution, params.variant, progress=bar,
+                            brdf=brdf_fn, brdf_alpha=alpha)
     with run.stage("write"):
         write_lut(lut, out)
     run.output(out)

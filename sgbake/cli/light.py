@@ -8,18 +8,21 @@ import click
 
 from sgbake.cli.options import command_options
 from sgbake.errors import UsageError
+from sgbake.lighting.params import ChainParams, LightingParams
 
 
 @click.command()
 @click.argument("env", type=click.Path())
 @click.option("-o", "--output", required=True, type=click.Path(), help="Output directory.")
-@click.option("--lobes", type=int, default=None, help="Number of SG lobes K (default 32).")
+@click.option("--lobes", type=int, default=None,
+              help=f"Number of SG lobes K, 1..256 (default {LightingParams.STANDALONE_LOBES}; sgbake bake "
+                   f"follows --max-error {LightingParams.BAKE_MAX_ERROR:g} instead).")
 @click.option("--max-error", type=float, default=None,
-              help="Instead of --lobes: the smallest K with relative L2 radiance error <= this.")
-@click.option("--levels", type=int, default=8, show_default=True,
-              help="Prefiltered levels (0: no chain).")
-@click.option("--base-size", type=int, default=256, show_default=True,
-              help="Cube face size of level 0 (power of two); level m has base >> m.")
+              help="Instead of --lobes: the smallest K with relative L2 radiance error <= this, 1e-4..1.")
+@click.option("--levels", type=int, default=ChainParams.STANDALONE_LEVELS, show_default=True,
+              help="Prefiltered levels, 0..14 (0: no chain).")
+@click.option("--base-size", type=int, default=ChainParams.default("base_size"), show_default=True,
+              help="Cube face size of level 0 (power of two, 8..8192); level m has base >> m.")
 @click.option("--sharpness-range", nargs=2, type=float, default=None,
               help="LOW HIGH: log-spaced level sharpness (default: (base/4)^2 / 4^m).")
 @click.option("--sharpness", "sharpness_list", type=str, default=None,
@@ -33,8 +36,6 @@ def light(run, env, output, lobes, max_error, levels, base_size, sharpness_range
     """Fit K spherical Gaussians to ENV and bake its prefiltered radiance chain."""
     from sgbake.lighting import bake_environment
 
-    if lobes is not None and max_error is not None:
-        raise UsageError("give at most one of --lobes and --max-error")
     sharpness = None
     if sharpness_list:
         try:
@@ -45,11 +46,11 @@ def light(run, env, output, lobes, max_error, levels, base_size, sharpness_range
     def progress(name):
         run.debug(f"[light] {name}")
 
+    lighting = LightingParams(lobes=lobes, max_error=max_error, rotate=rotate, sanitize=sanitize).check()
+    chain = ChainParams.from_spacing(levels=levels, base_size=base_size, sharpness_range=sharpness_range,
+                                     sharpness=sharpness, rotate=rotate, sanitize=sanitize)
     with run.stage("total_bake"):
-        result = bake_environment(env, output, lobes=lobes, max_error=max_error,
-                                  sharpness=sharpness, sharpness_range=sharpness_range,
-                                  levels=levels, base_size=base_size, rotate=rotate,
-                                  sanitize=sanitize, write_usd=not no_usd, progress=progress)
+        result = bake_environment(env, output, lighting, chain, write_usd=not no_usd, progress=progress)
     for name, sec in result.timings.items():
         run.timings[name] = sec
     if result.prefiltered_path is not None:

@@ -17,6 +17,7 @@ import click
 
 from sgbake.cli.options import command_options
 from sgbake.errors import UsageError
+from sgbake.visibility.params import SsdfParams
 
 
 def _load_inputs(paths):
@@ -55,10 +56,11 @@ def _load_inputs(paths):
               help="Output folder.")
 @click.option("--domain", type=click.Choice(["vertex", "texel", "volume"]), default="vertex",
               show_default=True, help="Where to sample visibility.")
-@click.option("--resolution", "-r", type=int, default=32, show_default=True,
-              help="Ray map resolution R (R x R octahedral directions per sample).")
+@click.option("--resolution", "-r", type=int, default=SsdfParams.STANDALONE_RESOLUTION, show_default=True,
+              help="Ray map resolution R, 4..256 (R x R octahedral directions per sample; sgbake bake "
+                   f"uses {SsdfParams.BAKE_RESOLUTION}, for sun shadows).")
 @click.option("--stored-resolution", type=int, default=None,
-              help="Stored tile resolution Rs <= R [default: min(16, R)].")
+              help=f"Stored tile resolution Rs <= R [default: min({SsdfParams.STORED_RESOLUTION}, R)].")
 @click.option("--quantization", type=click.Choice(["8", "16"]), default="8", show_default=True,
               help="Bits per stored distance.")
 @click.option("--target", "targets", multiple=True,
@@ -76,6 +78,8 @@ def ssdf(run, meshes, out_dir, domain, resolution, stored_resolution, quantizati
     """Bake SSDF visibility for MESHES (every mesh occludes every other)."""
     from sgbake.visibility import bake_visibility
 
+    params = SsdfParams(domain=domain, resolution=resolution, stored_resolution=stored_resolution,
+                        quantization=int(quantization), lightmap_size=lightmap_size).check()
     out = Path(out_dir)
     with run.stage("load"):
         loaded, origins = _load_inputs(meshes)
@@ -105,12 +109,12 @@ def ssdf(run, meshes, out_dir, domain, resolution, stored_resolution, quantizati
 
     rays = sum(loaded[t].vertex_count for t in target_ids) * resolution * resolution // 2
     with run.stage("bake"), run.progress(rays, "rays") as bar:
-        results = bake_visibility(loaded, target_ids, domain=domain, resolution=resolution,
-                                  stored_resolution=stored_resolution, quantization=int(quantization),
+        results = bake_visibility(loaded, target_ids, domain=params.domain, resolution=params.resolution,
+                                  stored_resolution=params.stored_resolution, quantization=params.quantization,
                                   out_dir=out, volume_box=None if volume_box is None else
                                   [volume_box[:3], volume_box[3:]],
                                   volume_dims=volume_dims, threads=threads, progress=bar,
-                                  lightmap_size=lightmap_size)
+                                  lightmap_size=params.lightmap_size)
     for r in results:
         if r.path is not None:
             run.output(r.path)

@@ -14,13 +14,13 @@ import time
 import numpy as np
 
 from sgbake import FORMAT_VERSION
-from sgbake.errors import UsageError, check_range
+from sgbake.errors import UsageError
 from sgbake.lighting.chain import LAYOUT, write_prefiltered
 from sgbake.lighting.environment import load_environment
 from sgbake.lighting.fit import fit_mixture
 from sgbake.lighting.metrics import fit_errors
-from sgbake.lighting.prefilter import (default_level_sharpness, level_sharpness_from_range,
-                                       prefilter)
+from sgbake.lighting.params import ChainParams, LightingParams
+from sgbake.lighting.prefilter import prefilter
 
 PREFILTERED_NAME = "prefiltered.exr"
 USD_NAME = "light.usda"
@@ -39,24 +39,6 @@ class EnvironmentResult:
     errors: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
     counts: dict = field(default_factory=dict)
-
-
-def _level_sharpness(sharpness, sharpness_range, levels, base_size):
-    if sharpness is not None and sharpness_range is not None:
-        raise UsageError("give at most one of sharpness and sharpness_range")
-    if sharpness is not None:
-        eta = sorted((float(check_range("sharpness", e, 1e-3, 1e7)) for e in sharpness), reverse=True)
-        if len(set(eta)) != len(eta):
-            raise UsageError("level sharpness values must be distinct")
-        return np.array(eta)
-    if levels == 0:
-        return np.zeros(0)
-    if sharpness_range is not None:
-        lo, hi = (float(check_range("sharpness range", v, 1e-3, 1e7)) for v in sharpness_range)
-        if not lo < hi:
-            raise UsageError(f"sharpness range must have low < high, got {lo:g}, {hi:g}")
-        return level_sharpness_from_range(lo, hi, levels)
-    return default_level_sharpness(base_size, levels)
 
 
 def write_light_usd(path, env_path, axis, sharpness, amplitude, *, prefiltered_path=None,
@@ -99,9 +81,8 @@ def write_light_usd(path, env_path, axis, sharpness, amplitude, *, prefiltered_p
     return path
 
 
-def bake_environment(env_path, out_dir, *, lobes=None, max_error=None, sharpness=None,
-                     sharpness_range=None, levels=8, base_size=256, rotate=0.0, sanitize=False,
-                     write_usd=True, progress=None) -> EnvironmentResult:
+def bake_environment(env_path, out_dir, lighting: LightingParams | None = None, chain: ChainParams | None = None,
+                     *, write_usd=True, progress=None) -> EnvironmentResult:
     """Fit, prefilter and write the lighting of one environment map.
 
     Parameters
@@ -109,12 +90,12 @@ def bake_environment(env_path, out_dir, *, lobes=None, max_error=None, sharpness
     env_path : path
         Lat-long or cube map (:func:`~sgbake.lighting.environment.load_environment`).
     out_dir : path
-        Receives ``prefiltered.exr`` (unless ``levels == 0`` and no ``sharpness``) and
-        ``light.usda`` (``write_usd``).
-    lobes, max_error
-        The lobe count, or the radiance error target that picks it (default 32 lobes).
-    sharpness, sharpness_range, levels, base_size
-        Level sharpness as a list, or log-spaced over a range, or the default; face size of level 0.
+        Receives ``prefiltered.exr`` (when ``chain`` has levels) and ``light.usda`` (``write_usd``).
+    lighting : LightingParams, optional
+        The lobe fit (default: :data:`LightingParams.STANDALONE_LOBES` lobes).
+    chain : ChainParams, optional
+        The chain's levels and base size (default: no chain). Its ``rotate`` and ``sanitize``
+        must equal ``lighting``'s: one map is read once for both.
     progress : callable, optional
         ``progress(stage_name)`` at the start of each stage.
 
@@ -122,11 +103,10 @@ def bake_environment(env_path, out_dir, *, lobes=None, max_error=None, sharpness
     -------
     EnvironmentResult
     """
-    if lobes is None and max_error is None:
-        lobes = 32
-    levels = int(check_range("levels", levels, 0, 14, integer=True))
-    base_size = int(check_range("base_size", base_size, 1, 8192, integer=True))
-    level_eta = _level_sharpness(sharpness, sharpness_range, levels, base_size)
+    lighting = (lighting or LightingParams()).check()
+    chain = (chain or ChainParams(rotate=lighting.rotate, sanitize=lighting.sanitize)).check()
+    if (chain.rotate, chain.sanitize) != (lighting.rotate, lighting.sanitize):
+        raise UsageError("the chain and the lobes must read the map with the same rotate and sanitize")
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise UsageError(f"output {out_dir} exists and is not a directory")
@@ -138,10 +118,11 @@ def bake_environment(env_path, out_dir, *, lobes=None, max_error=None, sharpness
         return time.perf_counter()
 
     t = stage("load")
-    latlong, report = load_environment(env_path, rotate=rotate, sanitize=sanitize)
+    latlong, report = load_environment(env_path, rotate=lighting.rotate, sanitize=lighting.sanitize)
     timings["load"] = time.perf_counter() - t
 
     t = stage("fit")
+    lobes, max_error = lighting.resolved()
     fit = fit_mixture(latlong, lobes=lobes, max_error=max_error)
     timings["fit"] = time.perf_counter() - t
 
@@ -149,33 +130,33 @@ def bake_environment(env_path, out_dir, *, lobes=None, max_error=None, sharpness
     errors = fit_errors(latlong, fit)
     timings["errors"] = time.perf_counter() - t
 
-    chain = None
-    if level_eta.size:
+    levels = None
+    if chain.sharpness:
         t = stage("prefilter")
-        chain = prefilter(latlong, level_eta, base_size)
+        levels = prefilter(latlong, list(chain.sharpness), chain.base_size)
         timings["prefilter"] = time.perf_counter() - t
 
     t = stage("write")
     out_dir.mkdir(parents=True, exist_ok=True)
     pre_path = None
-    if chain is not None:
-        pre_path = write_prefiltered(out_dir / PREFILTERED_NAME, chain, source=str(env_path),
-                                     parameters={"rotate": float(rotate), "sanitize": bool(sanitize),
-                                                 "base_size": base_size, "methods": chain.methods,
+    if levels is not None:
+        pre_path = write_prefiltered(out_dir / PREFILTERED_NAME, levels, source=str(env_path),
+                                     parameters={"rotate": float(chain.rotate), "sanitize": bool(chain.sanitize),
+                                                 "base_size": chain.base_size, "methods": levels.methods,
                                                  "source_size": list(report.size)})
     usd_path = None
     if write_usd:
         usd_path = write_light_usd(out_dir / USD_NAME, env_path, fit.axis, fit.sharpness,
                                    fit.amplitude, prefiltered_path=pre_path,
-                                   level_sharpness=[] if chain is None else chain.sharpness,
+                                   level_sharpness=[] if levels is None else levels.sharpness,
                                    fit_error=errors["radiance"])
     timings["write"] = time.perf_counter() - t
-    counts = {"lobes": fit.lobes, "levels": 0 if chain is None else len(chain.levels),
-              "level_sizes": [] if chain is None else chain.sizes,
+    counts = {"lobes": fit.lobes, "levels": 0 if levels is None else len(levels.levels),
+              "level_sizes": [] if levels is None else levels.sizes,
               "sanitized": report.sanitized, "source_size": list(report.source_size),
               "layout": report.layout}
     return EnvironmentResult(fit.axis, fit.sharpness, fit.amplitude, pre_path,
-                             [] if chain is None else [float(e) for e in chain.sharpness],
+                             [] if levels is None else [float(e) for e in levels.sharpness],
                              usd_path, errors, timings, counts)
 
 

@@ -1,6 +1,6 @@
 """Prefiltered radiance: a cube-map chain whose level m holds ``P(xi, eta_m)``.
 
-``P(xi, eta) = ∫ L(w) G(w; xi, eta, 1) dw / ∫ G(w; xi, eta, 1) dw`` (DESIGN.md, "Conventions";
+``P(xi, eta) = ∫ L(w) G(w; xi, eta, 1) dw / ∫ G(w; xi, eta, 1) dw`` (docs/conventions.md, "Units";
 Iwasaki 2013, eq. (21) divided by the lobe's integral, eq. (7)), the SG-weighted mean radiance.
 
 The chain is a mip chain: level m is a cube map of ``S_m = base >> m`` texels a side, so one
@@ -58,6 +58,36 @@ def level_sharpness_from_range(lo: float, hi: float, levels: int):
     if levels == 1:
         return np.array([float(hi)])
     return np.geomspace(float(hi), float(lo), int(levels))
+
+
+def sharpness_for_face_size(size):
+    """The sharpest lobe a cube face of ``size`` texels resolves, ``(size / 4)^2`` (two texels
+    per lobe width: the rule of :func:`default_level_sharpness`)."""
+    return (np.asarray(size, np.float64) / 4.0) ** 2
+
+
+#: Chain levels of a scene bake are rungs of this ladder (powers of 4, 0.25 .. 4^10): a small
+#: roughness change keeps the same levels, so it re-runs nothing, and neighbouring levels are a
+#: factor 4 apart, the spacing of :func:`default_level_sharpness`.
+LADDER = tuple(4.0 ** k for k in range(-1, 11))
+
+
+def ladder_levels(lo: float, hi: float, max_base_size: int):
+    """Levels (rungs of :data:`LADDER`, sharpest first) covering ``[lo, hi]``, and the base size.
+
+    The range is widened outwards to rungs and clipped to ``[LADDER[0], (max_base_size/4)^2]``
+    (sharper lobes than the finest face resolves read the same texels). The base size is the
+    smallest face that resolves the sharpest level, ``4 sqrt(eta_0)``, so rough scenes get small
+    chains.
+    """
+    rungs = np.asarray(LADDER)
+    cap = rungs[rungs <= sharpness_for_face_size(max_base_size) * (1 + 1e-12)].max()
+    lo = min(max(lo, rungs[0]), cap)
+    hi = min(max(hi, lo), cap)
+    first = rungs[rungs <= lo * (1 + 1e-12)].max()
+    last = rungs[rungs >= hi * (1 - 1e-12)].min()
+    levels = [float(r) for r in rungs[::-1] if first <= r <= last]
+    return levels, int(round(4.0 * np.sqrt(levels[0])))
 
 
 @dataclass

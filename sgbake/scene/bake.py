@@ -23,7 +23,7 @@ import shutil
 import time
 from pathlib import Path
 
-from sgbake.errors import InputError
+from sgbake.errors import EnvironmentError_, InputError
 from sgbake.io.atomic import atomic_path
 from sgbake.scene.cache import Cache, combine_keys, stage_key
 from sgbake.scene.lock import bake_lock
@@ -102,10 +102,10 @@ def _distribute_samples(stage, meshes) -> bool:
     with more than ``CHUNK_SAMPLES`` vertices; texel atlases run as one task per mesh."""
     from sgbake.visibility import CHUNK_SAMPLES
 
-    domain = stage.params.get("domain")
+    domain = stage.params.domain
     if domain == "volume":
         return True
-    return domain == "vertex" and len(meshes[stage.params["index"]].positions) > CHUNK_SAMPLES
+    return domain == "vertex" and len(meshes[stage.index].positions) > CHUNK_SAMPLES
 
 
 def _run_stages(plan, cache: Cache, executor, progress):
@@ -114,45 +114,62 @@ def _run_stages(plan, cache: Cache, executor, progress):
     futures = {}
     submitted = set()
     chunked = []
+    # A cluster's workers are checked (the same sgbake, the shared storage) before any submission.
+    executor.prepare(cache.root, [p for p in (getattr(plan.scene.dome, "texture", None),) if p])
     for stage in plan.stages:
         if stage.action != "bake" or stage.key in submitted:
             continue  # stages sharing a key (a volume shared by every mesh) run once
         submitted.add(stage.key)
         if stage.kind == "lighting":
-            f = executor.submit(tasks.run_lighting, stage.key, stage.params, str(cache.root))
+            f = executor.submit(tasks.run_lighting, stage.key, stage.params, stage.source, str(cache.root))
         elif stage.kind == "prefiltered":
-            f = executor.submit(tasks.run_prefiltered, stage.key, stage.params, str(cache.root))
+            f = executor.submit(tasks.run_prefiltered, stage.key, stage.params, stage.source, str(cache.root))
         elif stage.kind == "brdf":
             f = executor.submit(tasks.run_brdf, stage.key, stage.params, str(cache.root))
         elif stage.kind == "visibility":
             if _distribute_samples(stage, meshes):
                 chunked.append(stage)  # run below, its sample chunks spread over the executor
                 continue
-            f = executor.submit(tasks.run_visibility, stage.key, stage.params, meshes, str(cache.root))
+            f = executor.submit(tasks.run_visibility, stage.key, stage.params, stage.index, meshes,
+                                str(cache.root))
         else:
             continue
         futures[f] = stage.name
     results = {}
+    running = None  # the stage being awaited, for the error message of a cluster failure
     try:
         for stage in chunked:
-            results[stage.name] = tasks.run_visibility(stage.key, stage.params, meshes, str(cache.root),
+            running = stage.name
+            results[stage.name] = tasks.run_visibility(stage.key, stage.params, stage.index, meshes, str(cache.root),
                                                        tasks.chunk_mapper(executor))
             if progress is not None:
-                progress.update(1)
+                progress.update(1, item=stage.name)
+        running = None
         for f in executor.as_completed(list(futures)):
-            results[futures[f]] = f.result()
+            running = futures[f]
+            results[running] = f.result()
+            key = results[running].get("key")
+            if key and cache.lookup(key) is None:  # a worker wrote it where this machine cannot see
+                raise EnvironmentError_(f"stage {running} finished but its cache entry {key[:16]} is not in "
+                                        f"{cache.root} on this machine: a cluster bake needs the cache folder on "
+                                        f"storage every worker mounts at the same path (docs/cluster.md)")
             if progress is not None:
-                progress.update(1)
-    except BaseException:
-        for f in futures:
-            f.cancel()
+                progress.update(1, item=running)
+    except BaseException as exc:
+        pending = sorted(futures[f] for f in futures if not f.done())
+        if running is None and pending:
+            running = pending[0]
+        executor.cancel(list(futures))
+        failure = executor.explain(exc, running, pending, len(results))
+        if failure is not None:
+            raise failure from None
         raise
     return results, sorted(results)
 
 
 def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs: int = 1,
                scheduler: str | None = None, client=None, cache_dir=None, dry_run: bool = False,
-               progress=None, occlusion=None) -> BakeReport:
+               progress=None, occlusion=None, on_plan=None) -> BakeReport:
     """Bake ``scene_path`` into ``out_dir``.
 
     Parameters
@@ -166,7 +183,8 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
         Where stages run (:func:`sgbake.scene.tasks.make_executor`).
     dry_run : bool
         Plan only: nothing is written, no stage runs.
-    progress : callable ``progress(total) -> reporter with update(n)``, optional
+    progress : callable ``progress(total) -> reporter with update(n, item=None)``, optional
+        ``total`` stages to run; ``item`` names the stage that just finished.
     occlusion : callable, optional
         Passed to :func:`sgbake.scene.plan.make_plan`.
 
@@ -200,11 +218,14 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
         t1 = time.perf_counter()
         plan = make_plan(scene, options, cache=cache, occlusion=occlusion)
         timings["plan"] = time.perf_counter() - t1
+        if on_plan is not None:  # before any stage runs: the CLI prints the plan here
+            on_plan(plan)
 
         # Record "no SSDF" decisions so the next plan of the same geometry casts no rays.
         for stage in plan.stages:
             if stage.kind == "visibility" and stage.action == "skip" and stage.key and cache.lookup(stage.key) is None:
-                tasks.run_visibility(stage.key, dict(stage.params, reason=stage.reason), [], str(cache.root))
+                tasks.run_visibility(stage.key, stage.params, stage.index, [], str(cache.root),
+                                     reason=stage.reason)
 
         t2 = time.perf_counter()
         to_run = [s for s in plan.stages if s.action == "bake"]
@@ -224,7 +245,7 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
         overs, outputs = _overs(plan, cache, assets, layer)
         keys = {s.name: s.key for s in plan.stages if s.key}
         data = {"scene": os.path.relpath(scene_path, out_dir), "stages": json.dumps(keys, sort_keys=True),
-                "options": json.dumps(dataclasses.asdict(options), sort_keys=True)}
+                "options": json.dumps(options.to_json(), sort_keys=True)}
         from sgbake.usd.layer import write_baked_layer
 
         write_baked_layer(layer, scene_path, overs, data, stage_metadata=_stage_metadata(scene_path))

@@ -19,8 +19,11 @@ bytes wherever it runs; ``tests/scene/test_tasks.py`` checks a Dask bake against
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import multiprocessing
 import shutil
+import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -43,36 +46,37 @@ def _place(src, folder: Path) -> str:
     return src.name
 
 
-def run_lighting(key: str, params: dict, cache_root: str) -> dict:
-    """Fit the SG lobes of the environment (no chain: that is :func:`run_prefiltered`)."""
-    from sgbake.lighting import bake_environment
+def run_lighting(key: str, params, env_path: str, cache_root: str) -> dict:
+    """Fit the SG lobes of the environment (no chain: that is :func:`run_prefiltered`).
+
+    ``params`` is a :class:`sgbake.lighting.params.LightingParams`.
+    """
+    from sgbake.lighting import fit_mixture, load_environment
+    from sgbake.lighting.metrics import fit_errors
 
     cache = Cache(cache_root)
     hit = cache.lookup(key)
     if hit is not None:
         return hit
     with cache.writing(key) as tmp:
-        result = bake_environment(params["env_path"], tmp / "work", lobes=params["lobes"],
-                                  max_error=params["max_error"], sharpness=None, levels=0,
-                                  rotate=params["rotate"], sanitize=params["sanitize"], write_usd=False)
-        shutil.rmtree(tmp / "work", ignore_errors=True)
-        errors = getattr(result, "errors", {}) or {}
+        latlong, _ = load_environment(env_path, rotate=params.rotate, sanitize=params.sanitize)
+        lobes, max_error = params.resolved()
+        fit = fit_mixture(latlong, lobes=lobes, max_error=max_error)
         # "radiance": the relative L2 radiance error of the fit (sgbake.lighting.metrics.fit_errors).
-        fit_error = errors.get("radiance", -1.0) if isinstance(errors, dict) else -1.0
+        fit_error = fit_errors(latlong, fit).get("radiance", -1.0)
         Cache.commit(tmp, {"kind": "lighting", "key": key, "files": [],
-                           "axis": np.asarray(result.axis, np.float64).tolist(),
-                           "sharpness": np.asarray(result.sharpness, np.float64).tolist(),
-                           "amplitude": np.asarray(result.amplitude, np.float64).tolist(),
+                           "axis": np.asarray(fit.axis, np.float64).tolist(),
+                           "sharpness": np.asarray(fit.sharpness, np.float64).tolist(),
+                           "amplitude": np.asarray(fit.amplitude, np.float64).tolist(),
                            "fit_error": float(fit_error) if fit_error is not None else -1.0})
     return cache.lookup(key)
 
 
-def run_prefiltered(key: str, params: dict, cache_root: str) -> dict:
+def run_prefiltered(key: str, params, env_path: str, cache_root: str) -> dict:
     """Compute and write the prefiltered chain at the planned level sharpness.
 
-    Uses the lighting package's public steps (``load_environment``, ``prefilter``,
-    ``write_prefiltered``) with the parameters ``bake_environment`` records, so the file is the one
-    ``bake_environment`` would write, without repeating the lobe fit.
+    ``params`` is a :class:`sgbake.lighting.params.ChainParams`; the file is the one
+    ``sgbake light`` writes for the same levels.
     """
     from sgbake.lighting import load_environment, prefilter, write_prefiltered
 
@@ -81,21 +85,22 @@ def run_prefiltered(key: str, params: dict, cache_root: str) -> dict:
     if hit is not None:
         return hit
     with cache.writing(key) as tmp:
-        latlong, report = load_environment(params["env_path"], rotate=params["rotate"], sanitize=params["sanitize"])
-        chain = prefilter(latlong, list(params["sharpness"]), int(params["base_size"]))
+        latlong, report = load_environment(env_path, rotate=params.rotate, sanitize=params.sanitize)
+        chain = prefilter(latlong, list(params.sharpness), int(params.base_size))
         name = "prefiltered.exr"
-        write_prefiltered(tmp / name, chain, source=str(params["env_path"]),
-                          parameters={"rotate": float(params["rotate"]), "sanitize": bool(params["sanitize"]),
-                                      "base_size": int(params["base_size"]), "methods": chain.methods,
+        write_prefiltered(tmp / name, chain, source=str(env_path),
+                          parameters={"rotate": float(params.rotate), "sanitize": bool(params.sanitize),
+                                      "base_size": int(params.base_size), "methods": chain.methods,
                                       "source_size": list(report.size)})
         Cache.commit(tmp, {"kind": "prefiltered", "key": key, "files": [name], "file": name,
                            "level_sharpness": [float(e) for e in chain.sharpness], "layout": "cube",
-                           "base_size": int(params["base_size"])})
+                           "base_size": int(params.base_size)})
     return cache.lookup(key)
 
 
-def run_brdf(key: str, params: dict, cache_root: str) -> dict:
-    """Fit and write the BRDF lobe table of one model."""
+def run_brdf(key: str, params, cache_root: str) -> dict:
+    """Fit and write the BRDF lobe table of one model (``params``: a
+    :class:`sgbake.brdf.params.BrdfTableParams`)."""
     from sgbake.brdf import build_lut, write_lut
 
     cache = Cache(cache_root)
@@ -105,63 +110,86 @@ def run_brdf(key: str, params: dict, cache_root: str) -> dict:
     with cache.writing(key) as tmp:
         # workers=1: the stage is already one task of a pool, and a Dask worker is a daemonic
         # process, which may not start a pool of its own.
-        lut = build_lut(model=params["model"], lobes=params["lobes"], resolution=tuple(params["resolution"]),
-                        workers=1)
-        name = f"brdf-{params['model']}.exr"
+        lut = build_lut(model=params.model, lobes=params.lobes, resolution=tuple(params.resolution),
+                        variant=params.variant, workers=1)
+        name = f"brdf-{params.model}.exr"
         write_lut(lut, tmp / name)
-        Cache.commit(tmp, {"kind": "brdf", "key": key, "files": [name], "file": name, "model": params["model"],
-                           "lobes": int(params["lobes"])})
+        Cache.commit(tmp, {"kind": "brdf", "key": key, "files": [name], "file": name, "model": params.model,
+                           "lobes": int(params.lobes)})
     return cache.lookup(key)
 
 
-def run_visibility(key: str, params: dict, meshes: list, cache_root: str, map_chunks=None) -> dict:
-    """Bake the SSDF of mesh ``params['index']`` with every mesh occluding (or record ``none``).
+def run_visibility(key: str, params, index: int, meshes: list, cache_root: str, map_chunks=None,
+                   reason: str = "unoccluded") -> dict:
+    """Bake the SSDF of mesh ``index`` with every mesh occluding (or record domain ``none``,
+    with ``reason``).
 
-    With ``map_chunks`` (see :func:`chunk_mapper`) the samples are split into chunks that run as
-    separate tasks: the bake calls this on the driver for large meshes and probe grids.
+    ``params`` is a :class:`sgbake.visibility.params.SsdfParams`. With ``map_chunks`` (see
+    :func:`chunk_mapper`) the samples are split into chunks that run as separate tasks: the bake
+    calls this on the driver for large meshes and probe grids.
     """
     cache = Cache(cache_root)
     hit = cache.lookup(key)
     if hit is not None:
         return hit
     with cache.writing(key) as tmp:
-        if params["domain"] == "none":
-            out = {"kind": "visibility", "key": key, "files": [], "domain": "none",
-                   "reason": params.get("reason", "unoccluded")}
+        if params.domain == "none":
+            out = {"kind": "visibility", "key": key, "files": [], "domain": "none", "reason": reason}
         else:
-            from sgbake.io.images import read_attributes
-            from sgbake.visibility import bake_visibility
-
-            work = tmp / "work"
-            work.mkdir()
-            (result,) = bake_visibility(meshes, [params["index"]], domain=params["domain"],
-                                        resolution=params["resolution"], out_dir=work,
-                                        lightmap_size=params.get("lightmap_size"), map_chunks=map_chunks)
-            if result.domain == "none" or result.path is None:
-                out = {"kind": "visibility", "key": key, "files": [], "domain": "none",
-                       "reason": "unoccluded: no ray from the mesh hits any geometry"}
-            else:
-                main = _place(result.path, tmp)
-                files = [main]
-                sidecar = None
-                if result.samples_path is not None:
-                    sidecar = _place(result.samples_path, tmp)
-                    files.append(sidecar)
-                header = read_attributes(tmp / main)
-                out = {"kind": "visibility", "key": key, "files": files, "file": main, "samples_file": sidecar,
-                       "domain": result.domain,
-                       "samples": int(header.get("sgbake:sampleCount", 0)),
-                       "resolution": int(header.get("sgbake:storedResolution", 0)),
-                       "reason": f"{result.domain} SSDF", "counts": result.counts}
-            shutil.rmtree(work, ignore_errors=True)
+            out = _bake_ssdf_into(tmp, key, params, index, meshes, map_chunks)
         Cache.commit(tmp, out)
     return cache.lookup(key)
 
 
+def _bake_ssdf_into(tmp: Path, key: str, params, index: int, meshes: list, map_chunks) -> dict:
+    """Bake one SSDF stage's files into the cache's temporary folder; its ``result.json``."""
+    from sgbake.io.images import read_attributes
+    from sgbake.visibility import bake_visibility
+
+    work = tmp / "work"
+    work.mkdir()
+    try:
+        (result,) = bake_visibility(meshes, [index], domain=params.domain, resolution=params.resolution,
+                                    stored_resolution=params.stored_resolution,
+                                    quantization=params.quantization, out_dir=work,
+                                    lightmap_size=params.lightmap_size, map_chunks=map_chunks)
+        if result.domain == "none" or result.path is None:
+            return {"kind": "visibility", "key": key, "files": [], "domain": "none",
+                    "reason": "unoccluded: no ray from the mesh hits any geometry"}
+        main = _place(result.path, tmp)
+        files = [main]
+        sidecar = None
+        if result.samples_path is not None:
+            sidecar = _place(result.samples_path, tmp)
+            files.append(sidecar)
+        header = read_attributes(tmp / main)
+        return {"kind": "visibility", "key": key, "files": files, "file": main, "samples_file": sidecar,
+                "domain": result.domain, "samples": int(header.get("sgbake:sampleCount", 0)),
+                "resolution": int(header.get("sgbake:storedResolution", 0)),
+                "reason": f"{result.domain} SSDF", "counts": result.counts}
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def chunk_mapper(executor):
-    """``map_chunks(fn, argument_tuples)`` for ``bake_visibility`` on any executor of this module."""
+    """``map_chunks(fn, argument_tuples)`` for ``bake_visibility`` on any executor of this module.
+
+    SSDF chunks (:func:`sgbake.visibility.ssdf_chunk`) run as
+    :func:`sgbake.scene.cluster.ssdf_chunk_shared_scene`: the same ``trace.bake_ssdf`` call, with
+    the ray scene built once per worker process instead of once per chunk (on a 1.3 M-triangle
+    mesh the two BVH builds take about 5 s on one core, more than tracing a chunk). Results come
+    back in chunk order whichever worker ran which chunk, so the merged asset is the same bytes
+    for any number of workers (tests/scene/test_cluster.py, benchmarks/cluster.py).
+    """
+    from sgbake.scene import cluster
+    from sgbake.visibility import ssdf_chunk
+
     def map_chunks(fn, args):
-        return executor.gather(executor.map(fn, *zip(*args)))
+        args = [tuple(a) for a in args]
+        if fn is ssdf_chunk and args and all(a[0] is args[0][0] for a in args):
+            key = cluster.scene_key(args[0][0])
+            fn, args = cluster.ssdf_chunk_shared_scene, [(key, *a) for a in args]
+        return executor.map_chunks(fn, args)
     return map_chunks
 
 
@@ -180,6 +208,9 @@ class LocalExecutor:
         self._pool = (concurrent.futures.ProcessPoolExecutor(self.jobs, mp_context=multiprocessing.get_context("spawn"))
                       if self.jobs > 1 else None)
 
+    def prepare(self, cache_root, inputs):
+        """Nothing to check: every stage runs on this machine, under this sgbake."""
+
     def submit(self, fn, *args):
         if self._pool is not None:
             return self._pool.submit(fn, *args)
@@ -195,63 +226,145 @@ class LocalExecutor:
     def map(self, fn, *iterables):
         return [self.submit(fn, *args) for args in zip(*iterables)]
 
+    def map_chunks(self, fn, args):
+        """``[fn(*a) for a in args]`` over the pool (or inline), in order."""
+        return self.gather(self.map(fn, *zip(*args)))
+
     def gather(self, futures):
         return [f.result() for f in futures]
 
     def as_completed(self, futures):
         return concurrent.futures.as_completed(futures)
 
+    def cancel(self, futures):
+        for f in futures:
+            f.cancel()
+
+    def explain(self, exc, stage, pending, finished):
+        """Local failures need no translation: the stage's own error is the message."""
+        return None
+
     def close(self):
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
+        from sgbake.scene.cluster import forget_scenes
+
+        forget_scenes()
 
     def describe(self) -> str:
         return f"local, {self.jobs} process(es)" if self._pool else "local, inline"
 
 
 class DaskExecutor:
-    """Stages on a Dask distributed cluster through the same interface."""
+    """Stages on a Dask distributed cluster through the same interface.
+
+    Every task runs under :func:`sgbake.scene.cluster.guarded` (the same sgbake as this process,
+    the shared cache folder), and :meth:`prepare` checks every worker before the first stage is
+    submitted. Completion is watched on this executor's own client, never a default client
+    (``--scheduler`` makes none; ``distributed.as_completed`` would look for one): every
+    :data:`~sgbake.scene.cluster.POLL_S` it looks at the futures and at the connection. A
+    scheduler that goes away cancels every future at once (``distributed.Client`` does so when
+    the connection drops; a host that vanishes without closing it is noticed within
+    ``distributed.comm.timeouts.tcp``, 30 s by default), and the bake stops with one line naming
+    the stages that were running.
+    """
 
     def __init__(self, scheduler=None, client=None):
         try:
             import distributed
         except ImportError:
             raise EnvironmentError_("--scheduler needs Dask distributed: pip install 'sgbake[dist]'") from None
+        from sgbake.scene import cluster
+
         self._distributed = distributed
+        self._cluster = cluster
         self._own = client is None
+        self._expect = None
         if client is None:
+            timeout = cluster.CONNECT_TIMEOUT_S
             try:
-                client = distributed.Client(scheduler, timeout="10s", set_as_default=False)
+                client = distributed.Client(scheduler, timeout=f"{timeout:g}s", set_as_default=False)
             except (OSError, TimeoutError) as exc:
-                raise UsageError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from None
+                raise EnvironmentError_(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s: "
+                                        f"{' '.join(str(exc).split())}") from None
+            except (ValueError, TypeError) as exc:
+                raise UsageError(f"--scheduler {scheduler!r} is not a Dask scheduler address "
+                                 f"(tcp://HOST:PORT): {exc}") from None
         self.client = client
-        self.address = scheduler
+        self.address = scheduler or client.scheduler.address
+
+    def prepare(self, cache_root, inputs):
+        """Check every worker (:func:`sgbake.scene.cluster.preflight`); tasks check again."""
+        self._expect = self._cluster.preflight(self.client, cache_root, inputs)
 
     def submit(self, fn, *args):
-        # pure=False: a stage has side effects (files in the cache) and must run when asked.
-        return self.client.submit(fn, *args, pure=False)
+        # pure=False: a stage has side effects (files in the cache) and must run when asked; the
+        # key keeps the stage function's name for the dashboard.
+        return self.client.submit(self._cluster.guarded, self._expect, fn, *args, pure=False,
+                                  key=f"{getattr(fn, '__name__', 'task')}-{uuid.uuid4().hex}")
 
     def map(self, fn, *iterables):
         return [self.submit(fn, *args) for args in zip(*iterables)]
 
+    def map_chunks(self, fn, args):
+        """``[fn(*a) for a in args]`` on the cluster, in order. An argument shared by every chunk
+        (the same object: the scene's meshes) is scattered to every worker once instead of being
+        sent with each chunk (63 MB per chunk for a 1.3 M-triangle mesh)."""
+        shared = {}
+        if len(args) > 1:
+            for j, value in enumerate(args[0]):
+                if not isinstance(value, (bool, int, float, str, bytes, type(None))) and all(a[j] is value for a in args):
+                    (shared[j],) = self.client.scatter([value], broadcast=True, hash=False)
+        futures = [self.submit(fn, *(shared.get(j, v) for j, v in enumerate(a))) for a in args]
+        try:
+            return self.gather(futures)
+        except BaseException:
+            self.cancel(futures)
+            raise
+        finally:
+            for f in shared.values():
+                f.release()
+
     def gather(self, futures):
-        return self.client.gather(list(futures))
+        futures = list(futures)
+        for _ in self.as_completed(futures):
+            pass
+        return self.client.gather(futures)
 
     def as_completed(self, futures):
-        return self._distributed.as_completed(list(futures))
+        """Yield each future as it finishes (in submission order among those finished together)."""
+        pending = list(futures)
+        while pending:
+            states = [(f, f.done()) for f in pending]
+            pending = [f for f, done in states if not done]
+            finished = [f for f, done in states if done]
+            yield from finished
+            if not finished:
+                if self.client.status in ("closing", "closed"):
+                    raise self._cluster.SchedulerLost(f"lost the Dask scheduler at {self.address}")
+                time.sleep(self._cluster.POLL_S)
+
+    def cancel(self, futures):
+        if self.client.status == "running":
+            with contextlib.suppress(Exception):  # best effort: the bake is failing already
+                self.client.cancel(list(futures), force=True)
+
+    def explain(self, exc, stage, pending, finished):
+        """A one-line :class:`EnvironmentError_` for a failure of the cluster (not of a stage's
+        own work) while ``stage`` was awaited, or None (the caller re-raises ``exc``)."""
+        return self._cluster.explain(exc, self.address, stage, pending, finished,
+                                     connected=self.client.status == "running")
 
     def close(self):
+        if self.client.status == "running":
+            with contextlib.suppress(Exception):
+                self.client.run(self._cluster.forget_scenes, on_error="return")
         if self._own:
-            self.client.close()
+            with contextlib.suppress(Exception):  # a client whose scheduler is gone closes with noise
+                self.client.close(timeout=self._cluster.CONNECT_TIMEOUT_S)
 
     def describe(self) -> str:
-        address = self.address
-        if not address:
-            try:
-                address = self.client.scheduler_info().get("address")
-            except Exception:  # noqa: BLE001  (a description must not fail a finished bake)
-                address = "?"
-        return f"dask, {address}"
+        return f"dask, {self.address}"
 
 
 def make_executor(jobs: int = 1, scheduler: str | None = None, client=None):

@@ -204,9 +204,10 @@ def test_the_bake_s_table_has_no_needle_lobes():
     # into a spot: a sphere of roughness 0.5 under studio_small_03 went to 44 % image error.
     # Measured with beta = 1: at most 6.9 x up to roughness 0.7, 20.3 x at 0.75 (a broad NDF,
     # sharpness 6, fitted by lobes of about 100 near grazing views: shape, not needles).
-    from sgbake.scene.plan import BakeOptions, DEFAULT_BRDF_LOBES, ndf_sharpness
+    from sgbake.brdf.params import BrdfTableParams
+    from sgbake.brdf.sharpness import ndf_sharpness
 
-    lut = build_lut("ggx", DEFAULT_BRDF_LOBES, BakeOptions().brdf_resolution)
+    lut = build_lut("ggx", BrdfTableParams.BAKE_LOBES, BrdfTableParams.BAKE_RESOLUTION)
     cos_o = np.linspace(0.02, 1.0, 40)
     theta = np.arccos(cos_o)
     n = np.tile([0.0, 0.0, 1.0], (40, 1))

@@ -119,7 +119,10 @@ def test_bake_and_usd(tmp_path, sun_map):
     from pxr import Usd
 
     write_exr(tmp_path / "env.exr", sun_map)
-    res = bake_environment(tmp_path / "env.exr", tmp_path / "out", lobes=4, levels=3, base_size=16)
+    from sgbake.lighting.params import ChainParams, LightingParams
+
+    res = bake_environment(tmp_path / "env.exr", tmp_path / "out", LightingParams(lobes=4),
+                           ChainParams.from_spacing(levels=3, base_size=16))
     assert res.prefiltered_path.exists() and res.usd_path.exists()
     stage = Usd.Stage.Open(str(res.usd_path))
     prim = stage.GetPrimAtPath("/Environment/DomeLight")

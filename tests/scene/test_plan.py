@@ -7,8 +7,11 @@ import pytest
 
 from sgbake.scene import read_scene
 from sgbake.scene.examples import build_example
-from sgbake.scene.plan import (COSINE_SHARPNESS, LOBE_SPREAD, NDOTV_MIN, BakeOptions, chain_sharpness,
-                               level_sharpness_for_size, make_plan, ndf_sharpness)
+from sgbake.brdf.sharpness import LOBE_SPREAD, NDOTV_MIN, ndf_sharpness
+from sgbake.lighting.params import chain_for_roughness as chain_sharpness
+from sgbake.lighting.prefilter import sharpness_for_face_size as level_sharpness_for_size
+from sgbake.scene.plan import BakeOptions, make_plan
+from sgbake.sg import COSINE_LOBE_SHARPNESS as COSINE_SHARPNESS
 
 
 @pytest.fixture(scope="module")
@@ -122,22 +125,22 @@ def test_auto_domain_samples_low_poly_meshes_in_lightmaps_and_dense_ones_at_vert
     # says which rule decided, and the choice is part of the stage key.
     from sgbake.scene.plan import AUTO_TEXEL_VERTICES, auto_domain
     from sgbake.scene.read import Scene
-    from sgbake.visibility.shapes import displaced_sphere
+    from sgbake.scene.procedural import displaced_sphere
 
     scene = examples["studio"]
     plan = make_plan(scene, BakeOptions(base_size=32))
     for item in scene.meshes:
         stage = plan.by_name(f"visibility:{item.path}")
         assert item.mesh.vertex_count <= AUTO_TEXEL_VERTICES
-        assert stage.params["domain"] == "texel" and "auto:" in stage.reason
+        assert stage.params.domain == "texel" and "auto:" in stage.reason
     dense = displaced_sphere(5, amplitude=0.1, frequency=3, name="dense")
     assert dense.vertex_count > AUTO_TEXEL_VERTICES and auto_domain(dense) == "vertex"
     first = scene.meshes[0]
     big = first._replace(path="/World/Geometry/Dense", mesh=dense)
     crowded = Scene(scene.path, scene.dome, list(scene.meshes) + [big], scene.materials, scene.camera)
     stage = make_plan(crowded, BakeOptions(base_size=32)).by_name("visibility:/World/Geometry/Dense")
-    assert stage.params["domain"] == "vertex"
+    assert stage.params.domain == "vertex"
     vertex = make_plan(scene, BakeOptions(base_size=32, visibility="vertex"))
     torus = f"visibility:{scene.meshes[0].path}"
-    assert vertex.by_name(torus).params["domain"] == "vertex"
+    assert vertex.by_name(torus).params.domain == "vertex"
     assert vertex.by_name(torus).key != plan.by_name(torus).key

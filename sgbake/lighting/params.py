@@ -1,0 +1,127 @@
+"""Parameter records of the lighting stages: the lobe fit and the prefiltered chain.
+
+Defaults that differ between ``sgbake light`` and ``sgbake bake`` on purpose:
+
+* lobe count: ``sgbake light`` fits :data:`LightingParams.STANDALONE_LOBES` lobes unless told
+  otherwise; ``sgbake bake`` lets the error target :data:`LightingParams.BAKE_MAX_ERROR` pick
+  the count, so a soft sky gets fewer lobes than a sun.
+* chain levels: ``sgbake light`` bakes :data:`ChainParams.STANDALONE_LEVELS` levels of the
+  default spacing from ``--base-size``; ``sgbake bake`` takes only the levels the scene's
+  roughness values need (:func:`chain_for_roughness`), with ``--base-size`` as the largest face.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from sgbake.errors import UsageError
+from sgbake.lighting.fit import MAX_LOBES
+from sgbake.params import StageParams, option
+
+
+@dataclasses.dataclass(frozen=True)
+class LightingParams(StageParams):
+    """The SG lobe fit of one environment map (:func:`sgbake.lighting.fit.fit_mixture`)."""
+
+    #: Lobes of ``sgbake light`` when neither ``--lobes`` nor ``--max-error`` is given.
+    STANDALONE_LOBES = 32
+    #: ``sgbake bake``'s relative L2 radiance error target when ``--lobes`` is not given.
+    BAKE_MAX_ERROR = 0.05
+
+    lobes: int | None = option(None, "--lobes", 1, MAX_LOBES, integer=True, optional=True,
+                               help="fixed number of SG lobes K")
+    max_error: float | None = option(None, "--max-error", 1e-4, 1.0, optional=True,
+                                     help="instead of --lobes: the smallest K whose relative L2 radiance error is at most this")
+    rotate: float = option(0.0, "--rotate", -1e6, 1e6, help="degrees about +Y")
+    sanitize: bool = False
+
+    def check(self):
+        super().check()
+        if self.lobes is not None and self.max_error is not None:
+            raise UsageError("give at most one of --lobes and --max-error")
+        return self
+
+    def resolved(self):
+        """``(lobes, max_error)`` as :func:`~sgbake.lighting.fit.fit_mixture` takes them (one is
+        None); :data:`STANDALONE_LOBES` when neither is set."""
+        if self.lobes is None and self.max_error is None:
+            return self.STANDALONE_LOBES, None
+        return self.lobes, self.max_error
+
+    def key_params(self) -> dict:
+        return {"lobes": self.lobes, "max_error": None if self.lobes else self.max_error,
+                "rotate": round(float(self.rotate), 9), "sanitize": bool(self.sanitize)}
+
+
+@dataclasses.dataclass(frozen=True)
+class ChainParams(StageParams):
+    """The prefiltered chain (:func:`sgbake.lighting.prefilter.prefilter`): level sharpness
+    (sharpest first, level m is ``base_size >> m`` texels a side), map rotation and sanitising."""
+
+    #: ``sgbake light``'s level count (``--levels``) at the default spacing.
+    STANDALONE_LEVELS = 8
+
+    sharpness: tuple = option((), "--sharpness", 1e-3, 1e7, help="level sharpness, sharpest first")
+    base_size: int = option(256, "--base-size", 8, 8192, integer=True,
+                            help="cube face size of level 0 (a power of two)")
+    rotate: float = option(0.0, "--rotate", -1e6, 1e6, help="degrees about +Y")
+    sanitize: bool = False
+
+    def check(self):
+        super().check()
+        if self.base_size & (self.base_size - 1):
+            raise UsageError(f"--base-size must be a power of two, got {self.base_size}")
+        if list(self.sharpness) != sorted(self.sharpness, reverse=True) or len(set(self.sharpness)) != len(self.sharpness):
+            raise UsageError("level sharpness values must be distinct and sharpest first")
+        return self
+
+    @classmethod
+    def from_spacing(cls, *, levels: int = STANDALONE_LEVELS, base_size: int = 256, sharpness_range=None,
+                     sharpness=None, rotate: float = 0.0, sanitize: bool = False):
+        """The record of ``sgbake light``'s options: explicit ``sharpness`` values, or ``levels``
+        log-spaced over ``sharpness_range``, or ``levels`` of the default spacing
+        ``(base/4)^2 / 4^m`` (:func:`sgbake.lighting.prefilter.default_level_sharpness`)."""
+        from sgbake.errors import check_range
+        from sgbake.lighting.prefilter import default_level_sharpness, level_sharpness_from_range
+
+        levels = int(check_range("--levels", levels, 0, 14, integer=True))
+        base_size = int(check_range("--base-size", base_size, 8, 8192, integer=True))
+        if sharpness is not None and sharpness_range is not None:
+            raise UsageError("give at most one of --sharpness and --sharpness-range")
+        if sharpness is not None:
+            for e in sharpness:
+                check_range("--sharpness", e, 1e-3, 1e7)
+            eta = sorted((float(e) for e in sharpness), reverse=True)
+            if len(set(eta)) != len(eta):
+                raise UsageError("--sharpness values must be distinct")
+        elif levels == 0:
+            eta = []
+        elif sharpness_range is not None:
+            lo, hi = (float(check_range("--sharpness-range", v, 1e-3, 1e7)) for v in sharpness_range)
+            if not lo < hi:
+                raise UsageError(f"--sharpness-range must have LOW < HIGH, got {lo:g}, {hi:g}")
+            eta = level_sharpness_from_range(lo, hi, levels)
+        else:
+            eta = default_level_sharpness(base_size, levels)
+        return cls(sharpness=tuple(float(e) for e in eta), base_size=base_size, rotate=float(rotate),
+                   sanitize=bool(sanitize)).check()
+
+    def key_params(self) -> dict:
+        return {"sharpness": [float(e) for e in self.sharpness], "base_size": int(self.base_size),
+                "rotate": round(float(self.rotate), 9), "sanitize": bool(self.sanitize)}
+
+
+def chain_for_roughness(roughness_values, max_base_size: int = 256):
+    """Level sharpness and base size of the chain that the given roughness values need.
+
+    The range comes from :func:`sgbake.brdf.sharpness.lookup_sharpness_range` and is laid on the
+    ladder of :func:`sgbake.lighting.prefilter.ladder_levels`. Returns ``([], 0)`` when nothing is
+    specular.
+    """
+    from sgbake.brdf.sharpness import lookup_sharpness_range
+    from sgbake.lighting.prefilter import ladder_levels
+
+    span = lookup_sharpness_range(roughness_values)
+    if span is None:
+        return [], 0
+    return ladder_levels(span[0], span[1], max_base_size)
