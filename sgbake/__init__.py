@@ -15,7 +15,7 @@ import warnings  # noqa: E402
 # without Embree (numba.threading_layer() is "omp" either way): the warning says nothing to users.
 warnings.filterwarnings("ignore", message="The TBB threading layer requires TBB version", module=r"numba\.")
 
-#: Version of the asset contract (DESIGN.md, "Conventions"). Every EXR header and every baked USD
+#: Version of the asset contract (docs/asset-contract.md). Every EXR header and every baked USD
 #: layer records it; a change of any property name or layout bumps it.
 FORMAT_VERSION = 1
 

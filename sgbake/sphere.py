@@ -1,6 +1,6 @@
 """Parameterizations of the sphere as inverse pairs, with exact texel solid angles.
 
-Conventions (DESIGN.md, "Conventions"): right-handed world, +Y up.
+Conventions (docs/conventions.md): right-handed world, +Y up.
 
 * **Lat-long** (the OpenEXR convention shared by USD's DomeLight and OpenImageIO):
   ``u = 0.5`` is +Z, ``u = 0.25`` is +X, the top row (``v = 0``) is +Y. With

@@ -7,7 +7,7 @@ nothing with the fit. The LUT's answer is ``Σ_j ∫ G_j L``: for an SG light th
 product (:func:`sgbake.sg.inner_product`, Iwasaki 2013, eq. (8)-(9)), for an environment map the
 same quadrature as the exact side (the map is a bilinear function on the sphere, so both converge).
 
-Error measures (issue #4):
+Error measures (docs/brdf.md, "Accuracy"):
 
 * SG light of sharpness ``eta_L``: ``|approx - exact| / exact_r``, where ``exact_r`` is the exact
   response to the same light centred on the mirror direction, maximised over light directions
@@ -160,7 +160,7 @@ def envmap_errors(luts, model, pixels, cos_o, roughness, orientations=4, f0=None
     exact and every LUT's integrand share one set of quadrature nodes (and map lookups).
 
     ``horizon=True`` multiplies the lobes by the local horizon ``[n.w > 0]`` first, as the
-    runtime's visibility does (DESIGN.md: visibility includes the local horizon); without it an SG
+    runtime's visibility does (docs/conventions.md: visibility includes the local horizon); without it an SG
     lobe also gathers light from below the surface, which the BRDF never does.
     """
     from sgbake.sphere import fibonacci_directions, orthonormal_basis
@@ -281,7 +281,7 @@ def _concave_gap(u, f):
 
 
 def in_plane_floor(model, cos_o, roughness, f0=None, n_points: int = 1001, n_circles: int = 91):
-    """A lower bound on the issue #4 error measure for sharp lights, for *any* lobe set whose axes
+    """A lower bound on the SG-light error measure for sharp lights, for *any* lobe set whose axes
     lie in the plane of incidence (any J, any sharpness, any positive amplitudes).
 
     On a great circle through ``±y`` (perpendicular to the plane of incidence),

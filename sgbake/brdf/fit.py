@@ -19,10 +19,10 @@ Two variants (Iwasaki 2013, eq. (18)-(20)):
 Loss: the L2 distance ``∫ (Σ_j G_j(w) - f(w))^2 dw`` over the sphere, by a quadrature in
 half-vector space (below), divided by ``∫ f^2``, plus ``lambda (E - E_t)^2 / E_t^2`` on the
 energy (:data:`ENERGY_WEIGHT`; plain L2 loses GGX's long tail), plus ``beta V^2`` with ``V`` a
-power mean of issue #4's error measure over a dense family of SG test lights and of the pointwise
-error (:class:`WorstCase`, :data:`WORST_WEIGHT`: the L2 fit alone is not a small worst case, at
-roughness 0.5, 80 degrees it left 26 % under sharp lights where beta = 10 leaves 14 %, and it can
-put a needle-sharp lobe on a slice's peak; a large beta costs the images' L2 error) and,
+power mean of the SG-light error measure (:mod:`sgbake.brdf.accuracy`) over a dense family of SG test lights and of the pointwise
+error (:class:`WorstCase`, :data:`WORST_WEIGHT`: the L2 fit alone is not a small worst case and
+can put a needle-sharp lobe on a slice's peak; a large beta costs the images' L2 error;
+docs/decisions/060-brdf-fit-loss-weights.md) and,
 from a warm start, a smoothness prior towards the neighbouring texel (:data:`SMOOTHNESS`);
 minimised with nlopt's LD_LBFGS on ``(delta_j, log eta_j, log mu_j)`` with the analytic gradient
 (numba). Then, with the
@@ -65,31 +65,24 @@ DELTA_BOUND = 0.5 * math.pi
 LOG_SHARPNESS_BOUNDS = (math.log(1e-3), math.log(1e8))
 LOG_AMPLITUDE_BOUNDS = (-60.0, 40.0)
 
-#: Weight lambda of the energy term of the loss (see :func:`_loss_grad`). Without it the L2 fit
-#: misses the long GGX tail: 24 % of the slice's energy with one lobe, 3 to 30 % with three
-#: (worst at grazing), which shows directly as error under broad lighting. With the worst-case
-#: term (weight 10) lambda = 4 let the energy drop by 15 % (J = 2, cos 0.4, roughness 0.3);
-#: lambda = 16 keeps it within 1.5 % there and within 3 % at the other slices measured.
+#: Weight lambda of the energy term of the loss (see :func:`_loss_grad`): without it the L2 fit
+#: misses GGX's long tail (up to 30 % of a slice's energy with three lobes); with it the lobes'
+#: energy stays within 3 % of the slice's at the slices measured (docs/decisions/060-brdf-fit-loss-weights.md).
 ENERGY_WEIGHT = 16.0
 
-#: kappa of the smoothness prior towards the warm start (see :func:`fit_shapes`). Chosen by
-#: measurement on 16 x 16 LUTs: without it, at roughness >= 0.6 lobes changed slots between
-#: neighbouring texels and interpolated responses were off by up to 150 %; 1e-4 was too weak.
+#: kappa of the smoothness prior towards the warm start (see :func:`fit_shapes`): it keeps lobes in
+#: the same slots between neighbouring texels, so bilinear lookups blend matching lobes
+#: (docs/decisions/060-brdf-fit-loss-weights.md).
 SMOOTHNESS = 1e-3
 
 #: The worst-case term of the loss (:class:`WorstCase`, :func:`_loss_grad_worst`): weight beta of
 #: ``beta V^2``, the even power of its power mean, the light sharpness values it tests and the
 #: largest of them relative to the lobe's sharpness (sharper lights resolve finer than the
-#: quadrature; the pointwise part of ``V`` stands for them). p = 8 did as well as 16 or 32 on
-#: single slices against issue #4's measure (docs/brdf.md). beta = 1 since fit version 4 (10
-#: before): pictures are judged by an L2 measure and a large beta costs it, while beta = 0 lets
-#: the L2 fit park a lobe of sharpness ~1e6 on the peak of some slices (J = 4, 32 x 32: roughness
-#: 0.45, every view angle), which a small bright light turns into a blown-out highlight. Measured
-#: with the bake's table (J = 4, 32 x 32) in the GL preview: the studio example's gold torus
-#: (roughness 0.3, bent lookup, three-level P, against two 4096-spp references) beta = 0 / 1 / 10:
-#: 4.57 / 4.68 / 4.85 %; a sphere under the analytic sky and the seven shared maps at GGX 0.2 and
-#: 0.5 (64 x 64, against quadrature) mean 8.35 / 3.87 / 4.41 %, worst 44.0 / 13.6 / 13.9 % (beta = 0:
-#: studio_small_03 at 0.5). Largest SG-light errors (issue #4's measure) are the brdf stage's tables.
+#: quadrature; the pointwise part of ``V`` stands for them). beta = 1 (fit version 4): images are
+#: judged by an L2 measure, which a large beta costs, while beta = 0 lets the L2 fit park a needle
+#: lobe (sharpness ~1e6) on a slice's peak; the bake's J = 4 table has a mean image error of 3.9 %
+#: over the benchmark's sphere scenes (docs/decisions/060-brdf-fit-loss-weights.md). The largest
+#: SG-light errors are the brdf stage's tables in benchmarks/RESULTS.md.
 WORST_WEIGHT = 1.0
 WORST_POWER = 8
 WORST_LIGHTS = (1.0, 10.0, 100.0, 1e3, 1e4)
@@ -385,7 +378,7 @@ def _loss_grad_worst(params, theta_o, wi, weight, target, scale, energy_weight, 
 
 
 class WorstCase:
-    """Test lights of the worst-case term of the loss: issue #4's error measure, densely.
+    """Test lights of the worst-case term of the loss: the SG-light error measure, densely.
 
     For an SG light ``L`` of sharpness ``eta_L`` at ``d`` the error is
     ``|Σ_j ∫ G_j L - ∫ f L| / ∫ f L_r`` with ``L_r`` the same light at the mirror direction. The

@@ -1,6 +1,6 @@
 """Compiled inner loops of the lighting stage (numba, float64), parallel over samples.
 
-Every SG is evaluated as ``exp(-0.5 eta |w - xi|^2)`` (DESIGN.md, "Known numerical traps": no
+Every SG is evaluated as ``exp(-0.5 eta |w - xi|^2)`` (docs/method.md, "Stable forms": no
 overflow, no cancellation near the axis). Terms with exponent below ``-_CUT`` are skipped: they are
 below ``exp(-40) = 4e-18`` of the lobe's peak, far under float32 storage precision.
 """

@@ -17,7 +17,7 @@ own primary hits), so every approximation can be measured alone and without Mont
   ``∫G_j · P(ξ_j, η_j)`` (chain error: level spacing, log-η interpolation, cube resolution).
 
 Quadrature error (``sub`` against ``sub = 8`` on 64 x 128 maps, studio_small_03 and venice_sunset,
-20 x 20 view rays; /tmp/render_quadcheck.py of the budget run): ``sub = 4``: diffuse 3e-5, GGX 0.2
+20 x 20 view rays; :func:`cells` at both ``sub`` values): ``sub = 4``: diffuse 3e-5, GGX 0.2
 1.0e-3, GGX 0.5 1.2e-4 relative RMSE; ``sub = 2``: 1.2e-4, 5.4e-3, 6.0e-4.
 """
 

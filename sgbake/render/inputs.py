@@ -4,7 +4,7 @@
 GL path can be checked against the reference on procedural scenes without a USD round trip:
 
 * SG lighting lobes — :func:`sgbake.lighting.fit.fit_mixture` (the lighting stage's fit);
-* the prefiltered chain ``P(xi, eta_m)`` (DESIGN.md, "Conventions"; Iwasaki 2013, eq. (21)) — the
+* the prefiltered chain ``P(xi, eta_m)`` (docs/conventions.md, "Units"; Iwasaki 2013, eq. (21)) — the
   lighting stage's own cube mip chain, :func:`sgbake.lighting.prefilter`, held as the
   :class:`sgbake.lighting.PrefilteredEnvironment` that :func:`sgbake.lighting.load_prefiltered`
   returns for a baked ``prefiltered.exr`` (so a test scene and a baked scene reach the GPU and the

@@ -47,8 +47,8 @@ def _studio(out: Path, detail: float):
                  MaterialSpec("diffuse", color=(0.6, 0.6, 0.6), name="Floor")]
     parts = [MeshPart("Torus", proc.torus(1.0, 0.4, _n(32, detail), _n(16, detail)), material=0,
                       translate=(0.0, 0.4, 0.0)),
-             # vertex-domain visibility interpolates across the floor's cells: 32 cells a side
-             # (16 before) took the floor's error against the reference 2.9 -> 1.9 %
+             # vertex-domain visibility interpolates across the floor's cells: 32 a side keep the
+             # floor within 1.9 % of the reference (16 a side: 2.9 %)
              MeshPart("Floor", proc.plane(6.0, _n(32, detail)), material=1)]
     return write_scene(out / "scene.usda", env=out / "studio.exr", parts=parts, materials=materials,
                        dome_rotation=30.0, camera=((0.0, 2.6, 5.4), (0.0, 0.3, 0.0)))
@@ -64,7 +64,8 @@ def _diffuse(out: Path, detail: float):
     parts = [MeshPart("Sphere", proc.uv_sphere(0.6, _n(16, detail), _n(32, detail)), material=0,
                       translate=(-0.8, 0.6, 0.0)),
              MeshPart("Box", proc.box((0.9, 0.9, 0.9)), material=1, translate=(0.8, 0.45, -0.2)),
-             # 32 cells a side (16 before): diffuse error against the reference 11.3 -> 8.7 %
+             # 32 cells a side, so vertex-domain shadows have vertices to land on (16: 11.3 %
+             # diffuse error against the reference, 32: 8.7 %, both with the vertex domain)
              MeshPart("Ground", proc.plane(6.0, _n(32, detail)), material=2)]
     return write_scene(out / "scene.usda", env=out / "sky.exr", parts=parts, materials=materials,
                        camera=((0.4, 1.9, 4.4), (0.0, 0.45, 0.0)))

@@ -17,7 +17,7 @@ from pathlib import Path
 from sgbake.errors import EnvironmentError_
 from sgbake.usd._spec import SCHEMAS
 
-#: The API schema names, in the order DESIGN.md lists them.
+#: The API schema names, in the order of docs/asset-contract.md.
 SCHEMA_NAMES = tuple(SCHEMAS)
 
 _lock = threading.Lock()

@@ -6,7 +6,7 @@ Entry points:
 * :func:`is_occluded_anywhere` — the cheap test that decides domain ``none``;
 * :func:`load` — read an asset back (``.positions``, ``.normals``, ``.visible_fraction``).
 
-The pipeline (DESIGN.md, "SSDF and the visibility integral"): samples -> rays through Embree over
+The pipeline (docs/visibility.md; the SSDF of Wang et al. 2009): samples -> rays through Embree over
 every mesh given (the whole scene occludes) -> binary maps on the equal-area octahedral map of
 resolution R -> exact signed angular distances at resolution Rs (``sgbake.visibility.ssdf``) ->
 quantized tiles with gutters in an EXR atlas (``sgbake.visibility.asset``). Conventions: a

@@ -155,9 +155,9 @@ class VisibilityAsset:
 
         The runtime's estimator, ``sgbake.visibility.runtime.lobe_visible_fraction``:
         ``halfspace_fraction(sharpness, SSDF(axis))`` for lobes of sharpness >= 50, the mean of
-        ``halfspace_fraction`` over 32 taps of the lobe for broader ones (DESIGN.md, "SSDF and the
-        visibility integral"). Measured against ray-traced ``∫ G V`` for sharpness 2..2000 at the
-        defaults (R = 32, Rs = 16, 8 bits) on the scenes of benchmarks/visibility.py: mean
+        ``halfspace_fraction`` over 32 taps of the lobe for broader ones (docs/method.md,
+        "Visibility"; docs/decisions/069-broad-lobe-taps.md). Measured against ray-traced ``∫ G V``
+        for sharpness 2..2000 at the defaults (R = 32, Rs = 16, 8 bits) on the scenes of benchmarks/visibility.py: mean
         absolute error 0.006-0.010 at samples (table in docs/visibility.md).
         """
         from sgbake.visibility.runtime import lobe_visible_fraction

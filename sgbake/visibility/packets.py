@@ -8,10 +8,8 @@ on the ``libembree4`` inside ``embreex.libs``, and calls ``rtcOccluded16`` from 
 (GIL released), so that ray generation, tracing and the hit scatter run in one compiled loop per
 chunk with no float32 ray arrays in between.
 
-Measured on the bunny at R = 32, one thread, the same 262 k rays (vertices 8000-8511): 4.5 M rays/s
-through ``embreex``'s ``run``, 5.6 M rays/s through ``rtcOccluded1`` from numba, 7.7 M rays/s through
-``rtcOccluded16`` (rows of the map, as here; packets of 4 x 4 texels were slower, 7.5 against
-8.8 M rays/s in another run); the hits were identical in all three.
+On the bunny at R = 32, one thread, packets over rows of the map trace about 1.7x the rays per
+second of ``embreex``'s ``run``, with identical hits (docs/decisions/070-packet-tracer.md).
 
 One difference between the kernels needs care: for a ray whose origin lies exactly on a triangle
 (a box's side-face vertex standing exactly on the floor: its origin ``p + eps n`` stays in the
@@ -19,8 +17,7 @@ floor's plane), Embree's one-ray kernel reports the touch at t = 0 as a hit and 
 does not, in every direction (tests/visibility/test_packets.py). Where the origin is only near
 the surface (the same box moved by a float32 rounding, 1.2e-8 above the floor) both kernels agree,
 and both are right: rays down hit the floor, rays up do not. Starting every packet ray a little
-behind its origin would turn the exact touch into a hit, but the near one too (measured on the
-``diffuse`` example: the preview's vertex-domain error 0.19 -> 0.35), so
+behind its origin would turn the exact touch into a hit, but the near one too, so
 :func:`sgbake.visibility.trace.trace_hits` instead finds the samples whose origin touches
 something (two short one-ray probes each) and traces those through ``embreex``: the maps equal
 ``embreex``'s on every scene checked (all 18.4 M rays of a bunny bake, the test scenes, the

@@ -161,10 +161,9 @@ def lobe_visible_fraction(distance, axis, sharpness, normal=None, *, taps: int =
       (``H(w) = asin(n . w)``), clamped to ``[0, T(eta, H(axis))]``; so a lobe that only the horizon
       cuts gets the closed form, and the taps carry only what geometry occludes.
 
-    Measured on benchmarks/visibility.py's scenes at R = 32, Rs = 16, 8 bits, sharpness 2..20
-    (400 lobes): mean error at vertices 0.043 -> 0.012 (bumpy), 0.028 -> 0.007 (plane-box)
-    against the single direction; all sharpness: 0.022 -> 0.010 and 0.014 -> 0.006
-    (docs/visibility.md, "Accuracy").
+    Mean absolute error against ray-traced ``∫ G V`` on benchmarks/visibility.py's scenes at
+    R = 32, Rs = 16, 8 bits, sharpness 2..2000: 0.010 (bumpy) and 0.006 (plane-box) at samples
+    (docs/visibility.md, "Accuracy"; docs/decisions/069-broad-lobe-taps.md).
     """
     return _lobe_visibility(distance, axis, sharpness, normal, taps, tap_sharpness, bend=False)[1]
 
@@ -174,7 +173,7 @@ def lobe_visible_part(distance, axis, sharpness, normal=None, *, taps: int = LOB
     """The visible part of normalized lobes: ``(mean direction (..., 3), fraction (...))``.
 
     The fraction is :func:`lobe_visible_fraction`'s. The direction is where the runtime looks the
-    light up instead of the axis (bent lookup, docs/runtime.md): the mean direction of the part
+    light up instead of the axis (bent lookup, docs/method.md): the mean direction of the part
     of the lobe that the SSDF says is visible.
 
     * sharpness >= ``tap_sharpness``: :func:`bend_axis` from the SSDF at the axis and its forward
@@ -184,7 +183,7 @@ def lobe_visible_part(distance, axis, sharpness, normal=None, *, taps: int = LOB
       ``T(taps eta, SSDF(w_k))`` (no more reads);
 
     a lobe with nothing visible keeps its axis. Twin of ``sgSsdf*VisiblePart``; measured effect
-    on the images in docs/runtime.md ("Error budget", (f): the studio example's gold torus).
+    on the images: docs/decisions/064-bent-lookup.md.
     """
     return _lobe_visibility(distance, axis, sharpness, normal, taps, tap_sharpness, bend=True, step=step)
 

@@ -26,16 +26,9 @@ touch another class (8-neighbourhood with the octahedral fold); a test checks it
 minimum over *all* texels (``tests/visibility/test_ssdf.py``). The candidates are found from the
 hit texels' neighbourhoods and from a thin band above the horizon (a texel further above it than
 its farthest neighbour cannot touch it), not by testing every texel's neighbours, and the angles
-come from a polynomial arcsine (:func:`asin_coefficients`, 3.6e-12 rad): with the same output
-to float32, about 0.75 -> 0.4 s on the bunny's 35,947 maps at R = 32, Rs = 16, one thread (with
-``np.arcsin`` in place of the polynomial the new search alone took 0.6 s). (A nearest-first walk over a
-precomputed sorted texel list gives the same values but measured 1.8x slower on cap-shaped maps:
-visible queries far from any occluder walk half the sphere; so did bucketing the candidates by
-stored texel and visiting cells nearest-first, 1.6x slower: its per-sample bucketing costs more
-than the scan it saves; and a search widening from the query's polar angle (exact by the
-triangle inequality through the pole), 2.7x slower: branchy, and the bands are wide; stopping
-below-horizon scans at the first candidate that settles them, or skipping visible queries
-further than the horizon from a cap around the hit candidates, saved nothing measurable.)
+come from a polynomial arcsine (:func:`asin_coefficients`, within 3.6e-12 rad), so the output
+equals an ``np.arcsin`` search to float32 (the alternatives measured, and why this one:
+docs/decisions/071-ssdf-exact-search.md).
 
 Without a normal (probes in a volume) there is no horizon: ``H = +inf``.
 """
@@ -219,7 +212,7 @@ def _ssdf_kernel(hit, normals, has_normal, dirs_soa, nbr, band, qdirs, qcell, ha
     others (nearest class-0 candidate), and take exact minimum angles. The minimum runs over
     float32 squared chords: their rounding (about 1e-7 relative) moves an angle by less than 1e-6
     rad, far below the 8/16-bit quantization step. Grouping the queries first lets the chord scan
-    vectorise (65 -> 33 us per sample on bunny res2 when it came in, same output bit for bit).
+    vectorise (docs/decisions/071-ssdf-exact-search.md).
     """
     n_samples = hit.shape[0]
     n_texels = dirs_soa.shape[1]

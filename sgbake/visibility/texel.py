@@ -3,7 +3,7 @@
 UV set: the mesh's own (``Mesh.uvs``) when it is *suitable*: inside [0, 1]^2 and with less than
 1 % of the covered lightmap texels covered twice (overlapping charts would share samples). Else
 xatlas unwraps the mesh; it is superlinear and single-threaded (16 k triangles of the bunny's
-res2 model: 5.2 s here; DESIGN.md quotes 50 s for 82 k), so meshes above :data:`XATLAS_CHUNK` triangles are cut into spatial chunks of at
+res2 model: 5.2 s here), so meshes above :data:`XATLAS_CHUNK` triangles are cut into spatial chunks of at
 most that many triangles (median splits of the triangle centroids), which xatlas charts one by
 one and packs into one atlas; the result's ``uv_source`` says ``xatlas`` or ``xatlas-chunked-K``.
 

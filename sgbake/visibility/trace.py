@@ -138,17 +138,14 @@ def trace_hits(scene, positions, normals, resolution: int, *, epsilon=None, thre
     The samples are cut into chunks of about :data:`sgbake.visibility.rays.CHUNK` rays, and each
     worker thread makes its chunk's rays (numba, GIL released), traces them (Embree, GIL
     released) and writes its hits (disjoint rows of ``hit``): nothing per ray runs on one thread
-    while the others wait. (Making every ray first and scattering the hits after, as before, left
-    one core idle for about a fifth of the bake on the bunny.) The rays, and so the maps, are the
-    same as :func:`make_rays` gives. Measured on the bunny at R = 32 (benchmarks/visibility.py, same
-    run as raw Embree): end-to-end 0.565 -> 0.672 of raw Embree, the ray stage 0.81 -> 0.98 of it,
-    the bake 5.4 -> 3.8 s.
+    while the others wait. The rays, and so the maps, are the same as :func:`make_rays` gives
+    (docs/decisions/070-packet-tracer.md).
 
     With ``scene.packets`` (:mod:`sgbake.visibility.packets`) a chunk is one compiled call that
     makes, traces (``rtcOccluded16``) and scatters its rays, except the samples that
     :func:`touching` flags, which go through ``embreex`` as before: the maps are the same as the
-    one-ray path's (tests/visibility/test_packets.py); the ray stage went 0.98 -> 1.61 of raw
-    ``embreex`` (benchmark at 19cb025).
+    one-ray path's (tests/visibility/test_packets.py), and the ray stage runs at about 1.6x raw
+    ``embreex`` (``python -m benchmarks --full --stage visibility``).
     """
     from sgbake.visibility.rays import CHUNK, run_tasks
 
