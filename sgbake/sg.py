@@ -7,7 +7,7 @@ with one more dimension than its sharpness carries colour channels in its last a
 
 Every function here is the Python twin of a GLSL function of the same name in camelCase
 (``inner_product`` ↔ ``sgInnerProduct``, in ``runtime_glsl/sgbake/sg.glsl``), and uses the
-numerically stable forms of DESIGN.md:
+numerically stable forms of docs/method.md ("Stable forms"):
 
 * ``exp(eta*(cos - 1))`` is evaluated as ``exp(-0.5 * eta * |w - xi|^2)``, which neither overflows
   nor cancels near the axis (Tokuyoshi 2025, "A numerically stable implementation of the vMF
@@ -104,7 +104,7 @@ def evaluate(directions, axis, sharpness, amplitude):
 
 
 def product(axis1, sharpness1, amplitude1, axis2, sharpness2, amplitude2):
-    """Product of two SGs, itself an SG (Iwasaki 2013, eq. (2)-(5), read with ERRATA.md).
+    """Product of two SGs, itself an SG (Iwasaki 2013, eq. (2)-(5), eq. (5) corrected).
 
     Returns
     -------
@@ -133,7 +133,7 @@ def product(axis1, sharpness1, amplitude1, axis2, sharpness2, amplitude2):
 
 
 def integral(sharpness, amplitude):
-    """Integral of an SG over the sphere (Iwasaki 2013, eq. (7), with the amplitude of ERRATA.md).
+    """Integral of an SG over the sphere (Iwasaki 2013, eq. (7), with the amplitude).
 
     ``mu 2 pi (1 - exp(-2 eta)) / eta = 4 pi mu expm1_over_x(-2 eta)``: exact for every
     eta >= 0 (4 pi mu at eta = 0). The shortcut ``2 pi mu / eta`` is not used: it exceeds 4 pi mu
@@ -179,7 +179,7 @@ def convolution_sg(sharpness1, amplitude1, sharpness2, amplitude2):
 
     ``inner_product(xi1, eta1, mu1, xi2, eta2, mu2) ≈ G(xi1; xi2, eta, mu)`` with
     ``eta = eta1 eta2 / (eta1 + eta2)`` and ``mu = 2 pi mu1 mu2 / (eta1 + eta2)`` (Iwasaki et al.
-    2012, bi-scale editing; read as in ERRATA.md).
+    2012, bi-scale editing; read as in docs/method.md).
 
     Returns
     -------
@@ -238,7 +238,7 @@ def irradiance_hill(axis, sharpness, amplitude, normal):
     ``x = sqrt(1 - scale)``, ``x0 = 0.36 (n.xi)``, ``x1 = x / (4 * 0.36)``, then a smooth blend
     near the horizon, times BakingLab's approximate integral ``2 pi mu / eta``. Measured largest
     error 0.037 of the SG's energy for eta >= 1 (at eta = 1.3, light at the normal;
-    REFERENCES.md quotes 0.020), 0.016 for eta >= 8. Below eta ≈ 0.7 the
+    the published figure is 0.020), 0.016 for eta >= 8. Below eta ≈ 0.7 the
     published fit turns negative; it is clamped at 0 here, and it should not be used there (0.34
     at eta = 0.5; ``irradiance_tokuyoshi`` is valid everywhere).
     """
@@ -327,7 +327,7 @@ def irradiance_tokuyoshi(axis, sharpness, amplitude, normal):
 def halfspace_fraction(sharpness, signed_distance):
     """Visible fraction ``T(eta, d)`` of a normalized SG cut by a great circle at distance ``d``.
 
-    The SSDF lookup (DESIGN.md): the boundary near the lobe is taken as a great circle at signed
+    The SSDF lookup (Wang et al. 2009; docs/method.md, "Visibility"): the boundary near the lobe is taken as a great circle at signed
     angular distance ``d`` (radians, positive when the axis is visible), i.e. the visible region is
     the hemisphere whose pole makes the angle ``pi/2 - d`` with the axis. ``d`` is clamped to
     ``[-pi/2, pi/2]``.

@@ -19,33 +19,26 @@ for the API):
    except the blocks holding most of the within-block variance (a sun, lamps, window edges),
    which keep every texel of the full map. Two deterministic starts, each followed by 40
    L-BFGS evaluations on all lobes, the one with the lower loss going on: the fixed-layout NNLS
-   fit (wins on studios and overcast skies: at 1024x512, K = 32 it took studio_small_03's
-   irradiance error from 0.69 to 0.011), and :func:`hybrid_init`, which places lobes greedily
+   fit (wins on studios and overcast skies), and :func:`hybrid_init`, which places lobes greedily
    on the compact sources (each lobe on the largest residual radiance, with the sharpness and
    amplitude that remove the most residual energy, while one removes at least 2 % of it) and
-   the fixed layout on the rest. Measured at 1024x512, K = 32 against the purely greedy start
-   it replaced (radiance / irradiance error): moonless_golf 0.975 / 1.5 % -> 0.116 / 0.7 % (the
-   greedy start's lobes all went to the moon and lost to the layout, which has none there),
-   rooitou_park 0.120 / 1.5 % -> 0.068 / 0.2 %, venice_sunset 0.093 / 4.2 % -> 0.039 / 0.4 %,
-   empty_warehouse_01 0.912 / 3.1 % -> 0.923 / 0.85 %;
+   the fixed layout on the rest (docs/decisions/066-lighting-fit-loss-and-start.md);
 2. a finer adaptive set (128 x 64 blocks, more texels kept, and the 8 neighbours of the blocks
    holding a sun or a lamp kept too, so a sharp lobe's tail is on full-resolution texels);
    L-BFGS again. The loss of an adaptive set differs from the full-resolution loss by the
    variance that the averaged blocks hide (which no fit can change) and by the lobes' variation
    inside a block; an averaged block only bounds a lobe to at least its own width (a sharper one
-   would sit between the samples, and its energy on the samples was measured 2.5 times its
-   energy on the map);
+   would sit between the samples and carry a different energy on them than on the map);
 3. the amplitudes re-solved (:func:`resolve_amplitudes`, non-negative least squares per channel,
    axes and sharpness fixed) on radiance plus ``w`` times the irradiance at 32 x 16 normals, for
    ``w`` in :data:`RESOLVE_WEIGHTS`; the smallest ``w`` whose irradiance error on the samples is
    under 1 % is kept (else the lowest irradiance error within 2 x the best radiance error + 0.05).
    The radiance loss is dominated by a sun's few texels, irradiance is a low-pass quantity that
    the optimiser trades away; irradiance is linear in the amplitudes, so this costs a few
-   ``K x K`` solves. Measured at 1024x512, K = 32 (full table in docs/lighting.md):
-   irradiance error 13.2 -> 1.5 % on moonless_golf, 6.4 -> 3.2 % on empty_warehouse_01,
-   6.1 -> 4.2 % on venice_sunset, 5.1 -> 1.5 % on rooitou_park. In this term a lobe narrower
-   than its samples (a sun of one texel on a small map) weighs with its exact energy, as the
-   runtime integrates it, not with its texel sum.
+   ``K x K`` solves (it lowers the irradiance error on every shared map, to 0.24-1.02 % at
+   1024x512, K = 32: docs/lighting.md, docs/decisions/067-lighting-amplitude-resolve.md). In this
+   term a lobe narrower than its samples (a sun of one texel on a small map) weighs with its
+   exact energy, as the runtime integrates it, not with its texel sum.
 
 The error reported (:mod:`sgbake.lighting.metrics`) is always measured on the full map.
 """
@@ -143,11 +136,8 @@ def _resolvable_sharpness(height: int) -> float:
     """Largest sharpness a map of ``height`` rows resolves: ``2 pi / h^2``, the lobe whose energy
     ``2 pi mu / eta`` is its peak times an equatorial texel's solid angle ``h^2`` (width
     ``h / sqrt(2 pi)``, 0.4 texel). A sharper lobe can match a one-texel sun at the texel's centre
-    while carrying a fraction of its energy. Measured against the quarter-texel bound (``16 / h^2``)
-    it replaced, K = 32: a one-texel sun on a 64 x 32 sky, irradiance 50.8 -> 0.76 % (radiance
-    0.008 -> 0.244: the lobe no longer fits the texel centre alone); rooitou_park 128x64 irradiance
-    1.5 -> 0.76 %, moonless_golf 256x128 1.1 -> 0.58 %; at 1024x512 every map within 0.007 in
-    radiance and 0.3 points in irradiance."""
+    while carrying a fraction of its energy (a one-texel sun on a 64 x 32 sky: 0.76 % irradiance
+    error with this bound; docs/decisions/067-lighting-amplitude-resolve.md)."""
     return 2.0 * np.pi * _texel_sharpness(height)
 
 
@@ -200,9 +190,8 @@ def adaptive_samples(latlong, block_width: int = 128, budget: int = 8192,
     if n_split and dilate:
         # the blocks holding 99 % of the hidden variance (a sun, a lamp: at most 16) take their
         # 8 neighbours with them, so that a sharp lobe on the edge of such a block has its tail
-        # on full-resolution texels too (measured on rooitou_park: a sun lobe on a block edge put
-        # 27 % more energy on the map than on the samples, and the fit's irradiance error was
-        # 0.26 on the map against 0.06 on the samples)
+        # on full-resolution texels too (else such a lobe's energy on the samples is not its
+        # energy on the map)
         n_core = int(np.searchsorted(cum, 0.99 * total) + 1)
         # only compact sources: where 99 % of the hidden variance is spread over more than 16
         # blocks (an overcast sky, a city), no lobe is sharp enough to need it
@@ -312,26 +301,18 @@ def _unpack(x, k):
 
 
 #: Sharpness of the blur in the low-frequency term of the loss (a lobe about as wide as the
-#: clamped cosine's best single-SG fit, 2.133, Wang et al. 2009), and its weight. Measured at
-#: 1024x512, K = 32, irradiance error on venice_sunset / rooitou_park / potsdamer_platz: weight 3:
-#: 6.7 / 12.2 / 0.9 %; weight 10: 6.1 / 4.7 / 0.7 % (radiance error 0.066 / 0.133 / 0.241);
-#: weight 30 made venice's radiance error 1.33 (worse than no light at all).
+#: clamped cosine's best single-SG fit, 2.133, Wang et al. 2009), and its weight: without the term
+#: a sun decides the fit and irradiance errors reach 14-25 % on sun maps
+#: (docs/decisions/066-lighting-fit-loss-and-start.md).
 BLUR_SHARPNESS = 2.0
 BLUR_WEIGHT = 10.0
 _BLUR_AXES = 128
 #: A second, narrower blur term ``(sharpness, axes, weight)``: it keeps the energy right at the
 #: scale that shadows see (a lobe about 10 degrees wide). Without it a sun's lobe, broader than
-#: its disk, overshoots in a ring around it and L2 drives every neighbouring lobe towards zero: on
-#: the `diffuse` example's sky (256x128, K = 32) the mixture held 4.5 x the map's energy 3-6
-#: degrees from the sun and 27 / 40 / 65 % of it at 6-10 / 10-20 / 20-40 degrees, so everything in
-#: a shadow lost that sky (the example as `sgbake bake` fits it, 256 lobes: ground points in
-#: shadow, exact visibility, 5.6 % RMS irradiance error; with this term 1.3 %, and the GL
-#: preview's umbra 0.936 -> 0.996 of the reference's). Measured at 1024x512, K = 32 on the seven shared maps against weight 0:
-#: Γ_L error at sharpness 32 falls on every map, at 100 on all but potsdamer_platz (9.5 -> 9.9 %)
-#: (studio_small_03 8.9 / 9.9 -> 2.9 / 3.4 %,
-#: venice_sunset 12.9 / 18.7 -> 8.5 / 13.8 %, empty_warehouse_01 19.9 / 33.6 -> 13.1 / 22.8 %),
-#: irradiance within 0.3 points, radiance error up by <= 0.024 (venice 0.040 -> 0.064; rooitou
-#: 0.068 -> 0.061), fit time up by about 0.45 s. Weight 3 kept half of the gain.
+#: its disk, overshoots in a ring around it and L2 drives every neighbouring lobe towards zero, so
+#: everything in a shadow loses the sky (the `diffuse` example's shadowed ground: 1.3 % RMS
+#: irradiance error with the term; radiance error up by at most 0.024 on the shared maps;
+#: docs/decisions/066-lighting-fit-loss-and-start.md).
 LOCAL_BLUR = (32.0, 384, 10.0)
 _BLUR_CELLS = 64
 #: Entries of the narrow blur below this fraction of its peak are dropped (a sparse matrix).
@@ -547,10 +528,8 @@ def resolve_amplitudes(samples: SampleSet, axis, eta, mu, weights):
     # A lobe narrower than the coarsest samples around it (a sun, a lamp) has a texel sum that is
     # not its energy: at a texel centre it is sampled at its peak, beside one it is missed. The
     # runtime integrates the lobe exactly, so its irradiance here takes the lobe's exact energy
-    # (Iwasaki 2013, eq. (7)). Measured at K = 32 with this change alone (runtime irradiance error
-    # against the map's): rooitou_park 128x64 16.7 -> 0.97 %, moonless_golf 256x128 9.7 -> 1.8 %;
-    # at 1024x512 every map within 1e-4 of the texel-sum version (the sums of resolved lobes are
-    # their energies). "Narrower" is sharper than one texel (see _resolvable_sharpness).
+    # (Iwasaki 2013, eq. (7); docs/decisions/067-lighting-amplitude-resolve.md). "Narrower" is
+    # sharper than one texel (see _resolvable_sharpness).
     broad = samples.max_sharpness / (2.0 * np.pi) if samples.resolves is None else float(np.min(samples.resolves))
     on_samples = np.sum(om[:, None] * g, axis=0)
     sharp = (eta > broad) & (on_samples > 0)
@@ -581,15 +560,12 @@ def resolve_amplitudes(samples: SampleSet, axis, eta, mu, weights):
 #: Weights of the irradiance term tried by the final amplitude re-solve, the irradiance error
 #: (relative, on the samples) it aims under, and how much radiance error (relative to the best
 #: weight's) a lower irradiance error may cost when no weight reaches the aim; see
-#: :func:`_pick_amplitudes`. Slack 2 against 1.25, measured at 1024x512, K = 32: rooitou_park
-#: irradiance 4.4 -> 1.5 % (radiance 0.075 -> 0.120), venice_sunset 4.2 -> 4.2 % (radiance
-#: 0.068 -> 0.094), the other maps reach the aim and are unchanged.
+#: :func:`_pick_amplitudes` (the values: docs/decisions/067-lighting-amplitude-resolve.md).
 RESOLVE_WEIGHTS = (0.0, 1.0, 3.0, 10.0, 30.0, 100.0)
 RESOLVE_IRRADIANCE = 0.01
 RESOLVE_RADIANCE_SLACK = 2.0
 #: ... plus this much radiance error (relative L2): with a tiny best radiance error the slack
-#: alone allows no trade at all (measured on rooitou_park at 128x64, K = 32: radiance 0.010 with
-#: irradiance 28 % was kept, weight 0).
+#: alone allows no trade at all.
 RESOLVE_RADIANCE_MARGIN = 0.05
 
 
@@ -752,10 +728,8 @@ def _fit_to_error(latlong, target, seed, **kw) -> FitResult:
             break
         k = min(2 * k, MAX_LOBES)
     if err > target:
-        # The best we can do; the caller reports the error it reached. (Stopping where doubling K
-        # stops lowering the radiance error, which a sun's disk floors, was tried and dropped: the
-        # `spheres` example went from 256 to 32 lobes and its glossy spheres' error against the
-        # reference from 2.3 to 4.8 %, as broad lobes split visibility coarsely; 64 lobes: 2.6 %.)
+        # The best we can do; the caller reports the error it reached (an unreachable target runs
+        # K up to MAX_LOBES: docs/decisions/068-lighting-max-error-search.md).
         return res
     lo, hi = k // 2, k  # fit_k(lo) misses (or lo == 0), fit_k(hi) meets
     while hi - lo > 1:

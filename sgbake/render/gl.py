@@ -228,9 +228,8 @@ def draw_corners(vis, vertices, normals, faces):
 
 
 #: The example shaders' visibility option of each domain. The preview compiles one program per set
-#: of domains a frame uses (always with the vertex domain, its default): on llvmpipe the program
-#: with all three took 0.81 s for the benchmark's 512x512 frame against 0.39 s with the vertex
-#: domain alone, even with every mesh unoccluded (sgSsdfEnabled = 0).
+#: of domains a frame uses (always with the vertex domain, its default): every domain compiled in
+#: doubles llvmpipe's frame time even for unoccluded meshes (docs/decisions/074-preview-program-per-domain-set.md).
 SSDF_DEFINES = {"vertex": "SGBAKE_EXAMPLE_SSDF_VERTEX", "texel": "SGBAKE_EXAMPLE_SSDF_TEXEL",
                 "volume": "SGBAKE_EXAMPLE_SSDF_VOLUME"}
 

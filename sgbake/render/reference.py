@@ -482,7 +482,7 @@ def _sample_kernel(ns, ng, wo, mat, kd, f0, rough, fresnel, separable,
             nl = n0 * l0 + n1 * l1 + n2 * l2
             gl = ng[p, 0] * l0 + ng[p, 1] * l1 + ng[p, 2] * l2
             # Below the shading or the geometric horizon: no contribution (the visibility
-            # convention of DESIGN.md counts dot(n, w) <= 0 as occluded).
+            # convention of docs/conventions.md counts dot(n, w) <= 0 as occluded).
             if nl <= 0.0 or gl <= 0.0:
                 continue
             # pdfs of both strategies for this direction

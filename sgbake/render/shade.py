@@ -40,8 +40,8 @@ def prefiltered(lighting, axis, sharpness, blend: str = "log"):
     levels, the twin of lighting.glsl's ``sgPrefiltered``); ``blend="sqrt"``: the same two levels
     blended linearly in ``sqrt(eta)``, the twin of ``sgPrefilteredSqrtBlend``;
     ``blend="quadratic"``: ``log P`` quadratic through three levels, the twin of
-    ``sgPrefilteredQuadratic`` (why, and the measured errors, in lighting.glsl and
-    docs/runtime.md "Error budget").
+    ``sgPrefilteredQuadratic`` (why, and the measured errors:
+    docs/decisions/065-three-level-prefiltered-blend.md).
     """
     if blend not in ("log", "sqrt", "quadratic"):
         raise UsageError(f"blend must be log, sqrt or quadratic, got {blend!r}")

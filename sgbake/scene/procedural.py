@@ -1,7 +1,7 @@
 """Procedural parts of the example scenes: lat-long skies and studios, and simple meshes.
 
 Written by sgbake's own code so the examples work on a fresh machine with no downloaded data.
-All maps follow the lat-long convention of DESIGN.md (``u = 0.5`` is +Z, top row +Y; see
+All maps follow the lat-long convention of docs/conventions.md (``u = 0.5`` is +Z, top row +Y; see
 :mod:`sgbake.sphere`), radiance in linear RGB, computed in float64 and stored as float32 EXR.
 """
 

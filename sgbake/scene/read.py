@@ -187,7 +187,7 @@ def _rotation_y(to_world: np.ndarray, where: str) -> float:
     """Rotation about +Y (degrees) of a transform; :class:`InputError` for other rotations.
 
     sgbake bakes dome lighting for a dome that only turns about the up axis: a tilted dome would
-    need the lobes rotated in 3D, which the lighting stage does not take (DESIGN.md, conventions).
+    need the lobes rotated in 3D, which the lighting stage does not take (docs/conventions.md, "Frames and directions").
     """
     lin = to_world[:3, :3]
     scale = np.linalg.norm(lin, axis=0)
