@@ -226,11 +226,12 @@ class Lut:
 
         Notes
         -----
-        Accuracy (GGX, J = 3, 64 x 64, against quadrature of the exact BRDF, docs/brdf.md):
-        under single-SG lights (sharpness 1 to 1e4) within 1.4 % at normal incidence for
-        roughness 0.1-0.5, 1.4-4.2 % at 30 degrees, 5-8 % at 60 degrees and 14-22 % at 80 degrees
-        (isotropic lobes cannot follow the anisotropy of the reflected lobe), 8-11 % at roughness
-        0.75 and 19-42 % at roughness 1 (a positive SG sum is convex where the slice is concave).
+        Accuracy (GGX, J = 3, 64 x 64, against quadrature of the exact BRDF; tables from
+        ``python -m benchmarks --full --stage brdf``, docs/brdf.md): under single-SG lights
+        (sharpness 1 to 1e4) within 1.2 % at normal incidence for roughness 0.1-0.5, up to 9 %
+        at 60 degrees for roughness 0.1-0.25 and 41 % at roughness 0.5, 21-64 % at 80 degrees
+        (isotropic lobes cannot follow the anisotropy of the reflected lobe), 7-15 % at roughness
+        0.75 and 19-41 % at roughness 1 (a positive SG sum is convex where the slice is concave).
         The lobes are not clipped at the horizon: multiply by visibility (which includes the
         local horizon) or they gather light from below the surface.
 
@@ -322,8 +323,8 @@ def _align_slots(data):
     """Permute each node's lobes (in place) to sit in the slots of its neighbours' lobes.
 
     Every row is fitted as its own warm-started chain, so two rows can hold the same lobes in
-    different slots; bilinear interpolation between them would then blend unrelated lobes (at
-    64 x 64 this made the error at roughness 0.25, 60 degrees 15 % against 9 % at the nodes).
+    different slots; bilinear interpolation between them would then blend unrelated lobes (the
+    error between nodes rose well above the error at the nodes around them).
     Rows are aligned from the smoothest (lowest roughness) up, each node against the node below
     it and its already aligned neighbour towards normal incidence: the permutation (of all J!)
     with the least ``Σ_j (Δdelta_j^2 + Δlog eta_j^2)`` to both, the cost of
