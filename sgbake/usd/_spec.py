@@ -101,6 +101,41 @@ VISIBILITY = dict(_COMMON, **{
         "string", True, "", None,
         "Why the domain is what it is (for example 'unoccluded: nothing blocks any direction above "
         "the horizon'), written by the planner for people reading the asset."),
+    "sgbake:visibility:space": (
+        "token", True, "world", ["world", "local"],
+        "Frame of the SSDF's directions: world (the whole static scene occludes, directions in the "
+        "world frame at bake time) or local (a dynamic rigid prim's self-occlusion, baked from its own "
+        "geometry in its local frame: rotate world directions into the prim's frame before the lookup)."),
+})
+
+OCCLUDER = dict(_COMMON, **{
+    "sgbake:occluder:spheres": (
+        "float4[]", False, [], None,
+        "Spheres standing in for the prim's geometry as a dynamic occluder: centre xyz and radius w, "
+        "in the prim's local space (the space of its points), in stage units. The runtime moves them "
+        "with the prim's transform (or their joint's, sgbake:occluder:joints) every frame."),
+    "sgbake:occluder:count": (
+        "int", True, 0, None,
+        "Number of spheres in sgbake:occluder:spheres."),
+    "sgbake:occluder:method": (
+        "token", True, "", None,
+        "Fitting method that produced the spheres (docs/occluder-fitting.md)."),
+    "sgbake:occluder:fitError": (
+        "float", True, -1.0, None,
+        "Mean visibility error of the spheres against rays of the true geometry, "
+        "|integral of G V_spheres - integral of G V_mesh| / integral of G over lobes of sharpness "
+        "1..1000 aimed at the prim from points around it (docs/occluder-fitting.md); -1 when unknown."),
+    "sgbake:occluder:fitErrorP95": (
+        "float", True, -1.0, None,
+        "95th percentile of the same visibility error; -1 when unknown."),
+    "sgbake:occluder:joints": (
+        "int[]", False, [], None,
+        "For a skinned mesh: the index (into the skeleton's joint order) of the joint each sphere "
+        "follows; empty when every sphere moves with the prim itself."),
+    "sgbake:occluder:source": (
+        "asset", False, "", None,
+        "The mesh file the spheres were fitted to, relative to the layer; empty when fitted to the "
+        "prim's own points."),
 })
 
 #: schema name -> (prim type it applies to, property table, one-line doc)
@@ -111,4 +146,51 @@ SCHEMAS = {
                       "The SG lobe table a Material's specular term is shaded with."),
     "SgbakeVisibilityAPI": ("Mesh", VISIBILITY,
                             "The SSDF visibility baked for a Mesh."),
+    "SgbakeOccluderAPI": ("Xformable", OCCLUDER,
+                          "Sphere set standing in for a prim that moves, as a dynamic occluder."),
 }
+
+# Property names, for code that reads or writes them: a name is spelt once, in the tables above,
+# and these constants are checked against them (tests/usd/test_schemas.py), so a typo is an
+# import-time NameError, not a silently missing attribute.
+VERSION = "sgbake:formatVersion"
+INPUT_HASH = "sgbake:inputHash"
+LOBES_AXIS = "sgbake:lobes:axis"
+LOBES_SHARPNESS = "sgbake:lobes:sharpness"
+LOBES_AMPLITUDE = "sgbake:lobes:amplitude"
+LOBES_FIT_ERROR = "sgbake:lobes:fitError"
+PREFILTERED_FILE = "sgbake:prefiltered:file"
+PREFILTERED_SHARPNESS = "sgbake:prefiltered:sharpness"
+PREFILTERED_LAYOUT = "sgbake:prefiltered:layout"
+PREFILTERED_BASE_SIZE = "sgbake:prefiltered:baseSize"
+BRDF_MODEL = "sgbake:brdf:model"
+BRDF_FILE = "sgbake:brdf:file"
+BRDF_LOBES = "sgbake:brdf:lobes"
+VISIBILITY_DOMAIN = "sgbake:visibility:domain"
+VISIBILITY_FILE = "sgbake:visibility:file"
+VISIBILITY_SAMPLES_FILE = "sgbake:visibility:samplesFile"
+VISIBILITY_RESOLUTION = "sgbake:visibility:resolution"
+VISIBILITY_SAMPLES = "sgbake:visibility:samples"
+VISIBILITY_UV_SET = "sgbake:visibility:uvSet"
+VISIBILITY_REASON = "sgbake:visibility:reason"
+VISIBILITY_SPACE = "sgbake:visibility:space"
+OCCLUDER_SPHERES = "sgbake:occluder:spheres"
+OCCLUDER_COUNT = "sgbake:occluder:count"
+OCCLUDER_METHOD = "sgbake:occluder:method"
+OCCLUDER_FIT_ERROR = "sgbake:occluder:fitError"
+OCCLUDER_FIT_ERROR_P95 = "sgbake:occluder:fitErrorP95"
+OCCLUDER_JOINTS = "sgbake:occluder:joints"
+OCCLUDER_SOURCE = "sgbake:occluder:source"
+#: Input attribute a user authors (not part of a schema): a prim with ``sgbake:dynamic = true``
+#: moves or deforms, and so do its descendants; the bake gives it occluder spheres.
+DYNAMIC = "sgbake:dynamic"
+#: Names a user authors on the input scene (no schema carries them).
+USER_INPUTS = (DYNAMIC,)
+
+
+def fallback(name: str):
+    """The fallback of the property ``name`` (the value a reader assumes when it is not authored)."""
+    for _, props, _ in SCHEMAS.values():
+        if name in props:
+            return props[name][2]
+    raise KeyError(name)

@@ -15,7 +15,7 @@ from sgbake.usd._spec import SCHEMAS
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# The property names DESIGN.md fixes (renaming needs a format-version bump): checked literally so
+# The property names the asset contract fixes (renaming needs a format-version bump): checked literally so
 # that a rename in _spec.py cannot pass unnoticed.
 REQUIRED = {
     "SgbakeEnvironmentAPI": {"sgbake:lobes:axis": "vector3f[]", "sgbake:lobes:sharpness": "float[]",
@@ -23,6 +23,7 @@ REQUIRED = {
                              "sgbake:prefiltered:sharpness": "float[]"},
     "SgbakeBrdfAPI": {"sgbake:brdf:model": "token", "sgbake:brdf:file": "asset"},
     "SgbakeVisibilityAPI": {"sgbake:visibility:domain": "token", "sgbake:visibility:file": "asset"},
+    "SgbakeOccluderAPI": {"sgbake:occluder:spheres": "float4[]"},
 }
 
 
@@ -96,6 +97,12 @@ def test_apply_only_where_documented():
     assert dome.CanApplyAPI("SgbakeEnvironmentAPI")
     assert not mesh.CanApplyAPI("SgbakeEnvironmentAPI")
     assert mesh.CanApplyAPI("SgbakeVisibilityAPI")
+    # Occluder spheres go on any transformable prim (a moving mesh, or the Xform of a sphere set)
+    # and on nothing else.
+    xform = stage.DefinePrim("/Xform", "Xform")
+    scope = stage.DefinePrim("/Scope", "Scope")
+    assert mesh.CanApplyAPI("SgbakeOccluderAPI") and xform.CanApplyAPI("SgbakeOccluderAPI")
+    assert not scope.CanApplyAPI("SgbakeOccluderAPI") and not dome.GetTypeName() == "Scope"
     dome.ApplyAPI("SgbakeEnvironmentAPI")
     # The fallback comes from the registered definition, not from authored data.
     assert dome.GetAttribute("sgbake:prefiltered:layout").Get() == "cube"
