@@ -6,20 +6,13 @@ import os
 
 import click
 
-from sgbake.cli.options import command_options
+from sgbake.cli.options import (command_options, deprecated_alias, output_option, size_option,
+                                threads_option)
 from sgbake.errors import UsageError
 from sgbake.brdf.params import BrdfTableParams
 from sgbake.lighting.params import ChainParams, LightingParams
 from sgbake.scene.plan import AUTO_TEXEL_VERTICES, BakeOptions, VISIBILITY_POLICIES
 from sgbake.visibility.params import SsdfParams
-
-
-def _pair(text: str, name: str):
-    try:
-        a, b = (int(p) for p in str(text).lower().split("x"))
-    except ValueError:
-        raise UsageError(f"{name} must look like 32x32, got {text!r}") from None
-    return a, b
 
 
 def print_plan(stages, echo=click.echo):
@@ -31,9 +24,10 @@ def print_plan(stages, echo=click.echo):
 
 @click.command()
 @click.argument("scene_path", metavar="SCENE", type=click.Path())
-@click.option("-o", "--output", required=True, type=click.Path(file_okay=False), help="Output folder.")
+@output_option("Output folder.", file_okay=False)
 @click.option("--dry-run", is_flag=True, help="Print the plan (each stage baked, cached or skipped, and why); write nothing.")
-@click.option("-j", "--jobs", type=int, default=None, help="Local worker processes (default: CPUs, at most one per stage).")
+@threads_option("Local worker processes (default: the CPUs, at most 4 and one per stage).", dest="jobs")
+@deprecated_alias("--jobs", "--threads", "jobs", takes_value=True, type=click.IntRange(min=1))
 @click.option("--scheduler", metavar="ADDRESS", help="Run stages on this Dask distributed scheduler (tcp://host:8786).")
 @click.option("--cache", "cache_dir", type=click.Path(file_okay=False), help="Stage cache folder (default DIR/.sgbake-cache).")
 @click.option("--lobes", type=int, default=None,
@@ -47,23 +41,21 @@ def print_plan(stages, echo=click.echo):
 @click.option("--brdf-lobes", type=int, default=BakeOptions.brdf_lobes, show_default=True,
               help=f"SG lobes per BRDF table node, 1..{BrdfTableParams.__dataclass_fields__['lobes'].metadata['high']} "
                    f"(sgbake brdf's default is {BrdfTableParams.STANDALONE_LOBES}; the bake's gives lower image error).")
-@click.option("--brdf-resolution", default="x".join(map(str, BakeOptions.brdf_resolution)), show_default=True,
-              help="BRDF table nodes, COSxROUGHNESS.")
+@size_option("--brdf-resolution", BakeOptions.brdf_resolution, "BRDF table nodes, COSxROUGHNESS.")
 @click.option("--visibility", type=click.Choice(list(VISIBILITY_POLICIES)), default=BakeOptions.visibility,
               show_default=True,
               help=f"Where SSDF visibility is sampled (auto: a lightmap for meshes of at most {AUTO_TEXEL_VERTICES:,} "
                    "vertices, else the vertices).")
-@click.option("--ssdf-resolution", type=int, default=BakeOptions.ssdf_resolution, show_default=True,
-              help=f"Ray map side per sample, 4..256 (sgbake ssdf's default is {SsdfParams.STANDALONE_RESOLUTION}; "
+@size_option("--ssdf-resolution", BakeOptions.ssdf_resolution, square=True,
+             help=f"Ray map side per sample, 4..256 (sgbake ssdf's default is {SsdfParams.STANDALONE_RESOLUTION}; "
                    f"sun shadows want finer maps); the stored map is at most {SsdfParams.STORED_RESOLUTION} a side.")
 @click.option("--lightmap-size", type=int, default=None,
               help="Texel domain: lightmap side of every mesh, 4..4096 (default: from each mesh's size).")
 @click.option("--no-cache", is_flag=True, help="Ignore the stage cache and run every stage.")
-@click.option("--force", "force_alias", is_flag=True, hidden=True,
-              help="Deprecated spelling of --no-cache.")
+@deprecated_alias("--force", "--no-cache", "no_cache")
 @command_options
 def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, max_error, base_size,
-         brdf_lobes, brdf_resolution, visibility, ssdf_resolution, lightmap_size, no_cache, force_alias):
+         brdf_lobes, brdf_resolution, visibility, ssdf_resolution, lightmap_size, no_cache):
     """Bake SCENE (a USD file with a DomeLight, meshes, UsdPreviewSurface materials) into DIR."""
     from sgbake.scene.bake import bake_scene
 
@@ -71,12 +63,10 @@ def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, ma
         raise UsageError(f"-j must be at least 1, got {jobs}")
     if jobs is not None and scheduler:
         raise UsageError("give -j or --scheduler, not both")
-    if force_alias:
-        run.warn("--force is deprecated: it means --no-cache (ignore the stage cache)")
     options = BakeOptions(lobes=lobes, max_error=max_error, base_size=base_size, brdf_lobes=brdf_lobes,
-                          brdf_resolution=_pair(brdf_resolution, "--brdf-resolution"), visibility=visibility,
+                          brdf_resolution=brdf_resolution, visibility=visibility,
                           ssdf_resolution=ssdf_resolution, lightmap_size=lightmap_size,
-                          no_cache=no_cache or force_alias).check()
+                          no_cache=no_cache).check()
 
     def progress(total):
         return run.progress(total, "bake", unit="stages")

@@ -10,20 +10,8 @@ from pathlib import Path
 import click
 
 from sgbake.brdf.params import MODEL_NAMES, BrdfTableParams
-from sgbake.cli.options import command_options
+from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option, size_option
 from sgbake.errors import UsageError
-
-
-def _resolution(text: str):
-    try:
-        parts = [int(p) for p in text.lower().replace("x", " ").replace(",", " ").split()]
-    except ValueError:
-        raise UsageError(f"--resolution must look like 64x64, got {text!r}") from None
-    if len(parts) == 1:
-        parts = parts * 2
-    if len(parts) != 2:
-        raise UsageError(f"--resolution must look like 64x64, got {text!r}")
-    return tuple(parts)
 
 
 @click.command()
@@ -34,23 +22,21 @@ def _resolution(text: str):
 @click.option("--lobes", default=BrdfTableParams.STANDALONE_LOBES, show_default=True, type=int,
               help=f"Lobes per table node, 1..4 (sgbake bake builds J = {BrdfTableParams.BAKE_LOBES}, "
                    "which gives lower image error).")
-@click.option("--resolution", default="x".join(map(str, BrdfTableParams.STANDALONE_RESOLUTION)), show_default=True,
-              help=f"Table nodes, cos(theta_o) x roughness, 2..1024 each (sgbake bake builds "
+@size_option("--resolution", BrdfTableParams.STANDALONE_RESOLUTION,
+             help=f"Table nodes, cos(theta_o) x roughness, 2..1024 each (sgbake bake builds "
                    f"{'x'.join(map(str, BrdfTableParams.BAKE_RESOLUTION))}).")
 @click.option("--variant", default=BrdfTableParams.default("variant"), show_default=True,
               type=click.Choice(list(BrdfTableParams.__dataclass_fields__["variant"].metadata["choices"])),
               help="Fit the cosine-weighted slice, or the seed's rho_s times the cosine SG.")
-@click.option("-o", "--output", required=True, type=click.Path(), help="EXR file to write.")
-@click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
+@output_option("EXR file to write.", dir_okay=False)
+@overwrite_option("Replace an existing output file.")
 @command_options
 def brdf(run, model, merl_path, lobes, resolution, variant, output, overwrite):
     """Fit J spherical Gaussians per (cos theta_o, roughness) texel and write the LUT."""
     from sgbake.brdf import build_lut, write_lut
-    params = BrdfTableParams(model=model, lobes=lobes, resolution=_resolution(resolution), variant=variant).check()
+    params = BrdfTableParams(model=model, lobes=lobes, resolution=resolution, variant=variant).check()
     res = params.resolution
-    out = Path(output)
-    if out.exists() and not overwrite:
-        raise UsageError(f"{out} exists; pass --overwrite to replace it")
+    out = check_overwrite(output, overwrite)
     if out.suffix.lower() != ".exr":
         raise UsageError(f"output must be an .exr file, got {out.name!r}")
     brdf_fn, alpha = None, None

@@ -6,14 +6,14 @@ from pathlib import Path
 
 import click
 
-from sgbake.cli.options import command_options
+from sgbake.cli.options import command_options, output_option
 from sgbake.errors import UsageError
 from sgbake.lighting.params import ChainParams, LightingParams
 
 
 @click.command()
 @click.argument("env", type=click.Path())
-@click.option("-o", "--output", required=True, type=click.Path(), help="Output directory.")
+@output_option("Output directory.", file_okay=False)
 @click.option("--lobes", type=int, default=None,
               help=f"Number of SG lobes K, 1..256 (default {LightingParams.STANDALONE_LOBES}; sgbake bake "
                    f"follows --max-error {LightingParams.BAKE_MAX_ERROR:g} instead).")

@@ -99,6 +99,9 @@ class Size(click.ParamType):
         if square:
             self.name = "N"
 
+    def get_metavar(self, param, ctx=None):
+        return self.name  # "WxH" as written (click would print it upper-case)
+
     def convert(self, value, param, ctx):
         try:
             # click names the option ("Invalid value for '--size': ..."), so the message does not
@@ -228,17 +231,21 @@ class Run:
             click.echo(message, err=True)
 
     def warn(self, message: str, source: str = "sgbake", *, show: bool = True):
-        """A warning: ``sgbake: warning: ...`` on stderr (unless quiet) and in the JSON summary."""
+        """A warning: ``sgbake: warning: [source: ]message`` on stderr (unless quiet) and
+        ``{"source", "message"}`` in the JSON summary's ``warnings``."""
         self.warnings.append({"source": source, "message": message})
         if show and self.verbosity >= 0:
-            click.echo(f"sgbake: warning: {message}", err=True)
+            prefix = "" if source == "sgbake" else f"{source}: "
+            click.echo(f"sgbake: warning: {prefix}{message}", err=True)
 
     def usd_diagnostics(self, diagnostics):
-        """Report what :func:`sgbake.usd.diagnostics.capture` held: each one with ``-v``, a count
-        otherwise; every one in the JSON summary's ``warnings``."""
-        shown = [d for d in diagnostics if d.kind != "status" or self.verbosity >= 2]
+        """Report what :func:`sgbake.usd.diagnostics.capture` held, each distinct message once
+        (a command may open a stage more than once): each with ``-v``, a count otherwise; every
+        one in the JSON summary's ``warnings``. Status messages only with ``-vv``."""
+        kept = [d for d in diagnostics if d.kind != "status" or self.verbosity >= 2]
+        shown = list({(d.kind, d.message): d for d in kept}.values())
         for d in shown:
-            self.warn(f"usd: {d.message}", source="usd", show=self.verbosity >= 1)
+            self.warn(d.message, source="usd", show=self.verbosity >= 1)
         if shown and self.verbosity == 0:
             click.echo(f"sgbake: warning: USD reported {len(shown)} warning(s); -v shows them", err=True)
 
@@ -269,6 +276,11 @@ class Run:
         return _jsonable(out)
 
 
+@contextlib.contextmanager
+def _no_capture(into):
+    yield into
+
+
 def command_options(func):
     """Add ``--json``, ``-v``, ``-q``, ``--progress`` to a click command; run it inside a
     :class:`Run`.
@@ -288,7 +300,10 @@ def command_options(func):
     @click.pass_context
     @functools.wraps(func)
     def wrapper(ctx, *args, json_mode=False, verbose=0, quiet=False, progress_mode="auto", **kwargs):
-        from sgbake.usd.diagnostics import capture
+        try:
+            from sgbake.usd.diagnostics import capture
+        except Exception:  # noqa: BLE001  USD or the schemas are broken: run without the capture
+            capture = _no_capture  # (a command that needs USD then fails with its own error)
 
         parent = ctx.find_root().obj or {}
         verbosity = -1 if (quiet or parent.get("quiet")) else verbose + parent.get("verbose", 0)

@@ -6,7 +6,7 @@
 * ``bar``: a tqdm bar with the label, the item being worked on (a bake's stage name), the count,
   elapsed time and ETA;
 * ``lines``: one plain line at most every :data:`LINE_INTERVAL` seconds and one at the end,
-  ``sgbake: bake: 2/4 (50%) lighting, elapsed 3.1 s, eta 3.1 s`` (a log file or a CI console);
+  ``sgbake: bake: 2/4 stages (50%), last lighting, elapsed 3.1 s, eta 3.1 s`` (a log file or a CI console);
 * ``json``: the same events as JSON objects, one a line, on stderr (stdout keeps the one summary
   object): ``{"progress": "bake", "done": 2, "total": 4, "item": "lighting", "elapsed": 3.1,
   "eta": 3.1}``;
@@ -122,7 +122,7 @@ class Progress:
         unit = f" {self.unit}" if self.unit else ""
         text = f"sgbake: {self.label}: {self.done}/{self.total}{unit} ({pct:.0f}%)"
         if self.item:
-            text += f" {self.item}"
+            text += f", last {self.item}"
         text += f", elapsed {_seconds(self.elapsed())}"
         if eta is not None and self.done < self.total:
             text += f", eta {_seconds(eta)}"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import click
 
-from sgbake.cli.options import command_options
+from sgbake.cli.options import command_options, output_option, overwrite_option, size_option, threads_option
 from sgbake.errors import UsageError
 from sgbake.visibility.params import SsdfParams
 
@@ -52,12 +52,11 @@ def _load_inputs(paths):
 
 @click.command()
 @click.argument("meshes", nargs=-1, required=True, type=click.Path())
-@click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False),
-              help="Output folder.")
+@output_option("Output folder.", file_okay=False, dest="out_dir")
 @click.option("--domain", type=click.Choice(["vertex", "texel", "volume"]), default="vertex",
               show_default=True, help="Where to sample visibility.")
-@click.option("--resolution", "-r", type=int, default=SsdfParams.STANDALONE_RESOLUTION, show_default=True,
-              help="Ray map resolution R, 4..256 (R x R octahedral directions per sample; sgbake bake "
+@size_option("--resolution", SsdfParams.STANDALONE_RESOLUTION, square=True, short="-r",
+             help="Ray map resolution R, 4..256 (R x R octahedral directions per sample; sgbake bake "
                    f"uses {SsdfParams.BAKE_RESOLUTION}, for sun shadows).")
 @click.option("--stored-resolution", type=int, default=None,
               help=f"Stored tile resolution Rs <= R [default: min({SsdfParams.STORED_RESOLUTION}, R)].")
@@ -70,8 +69,8 @@ def _load_inputs(paths):
 @click.option("--dims", "volume_dims", nargs=3, type=int, default=None,
               help="Volume domain: probes per axis [default: about 512 probes].")
 @click.option("--lightmap-size", type=int, default=None, help="Texel domain: lightmap side in texels.")
-@click.option("--threads", type=int, default=None, help="Ray-casting threads [default: every CPU].")
-@click.option("--overwrite", is_flag=True, help="Replace existing outputs.")
+@threads_option("Ray-casting threads [default: every CPU].")
+@overwrite_option("Replace existing outputs.")
 @command_options
 def ssdf(run, meshes, out_dir, domain, resolution, stored_resolution, quantization, targets,
          volume_box, volume_dims, lightmap_size, threads, overwrite):

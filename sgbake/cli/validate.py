@@ -3,8 +3,9 @@
 One report, three forms (``--format``): ``text`` (default), ``json`` and ``junit``. ``--format
 json`` and ``--json`` print the same object: the command's JSON summary (``command``, ``outputs``,
 ``timings``, ``warnings``) with the report's ``path``, ``valid``, ``problems``, ``checked`` and
-``skipped``. The report goes to stdout, or to ``-o FILE``; with ``--json`` stdout holds the JSON
-object, so a JUnit (or text) report then needs ``-o FILE``.
+``skipped``. The report goes to stdout, or to ``-o FILE``. With ``--json`` stdout holds the JSON
+object alone: the text report is not printed, and a JUnit report needs ``-o FILE`` (asking for
+JUnit on stdout together with ``--json`` is a usage error rather than a report silently dropped).
 """
 
 from __future__ import annotations
@@ -34,8 +35,8 @@ def validate(run, baked, fmt, output, overwrite, no_usd, no_stale):
 
     if output is not None:
         check_overwrite(output, overwrite)
-    elif run.json_mode and fmt != "json":
-        raise UsageError(f"--format {fmt} with --json needs -o FILE (stdout holds the JSON object)")
+    elif run.json_mode and fmt == "junit":
+        raise UsageError("--format junit with --json needs -o FILE (stdout holds the JSON object)")
     with run.stage("validate"):
         report = validate_layer(baked, usd=not no_usd, stale=not no_stale)
     run.record(**report.to_json())
