@@ -207,8 +207,12 @@ def convolution_sg(sharpness1, amplitude1, sharpness2, amplitude2):
 #: The L2-optimal single SG for ``max(0, n.w)``: sharpness 2.133, amplitude 1.170
 #: (Wang et al. 2009, "All-frequency rendering of dynamic, spatially-varying reflectance",
 #: section 4). Measured relative L2 error over the sphere: 17.7 % (tests/sg/test_irradiance.py).
-COSINE_LOBE_SHARPNESS = 2.133
-COSINE_LOBE_AMPLITUDE = 1.170
+#: The one definition in Python (GLSL: ``SGBAKE_COSINE_SHARPNESS`` / ``_AMPLITUDE`` of sg.glsl).
+COSINE_SHARPNESS = 2.133
+COSINE_AMPLITUDE = 1.170
+#: The same constants under their earlier names.
+COSINE_LOBE_SHARPNESS = COSINE_SHARPNESS
+COSINE_LOBE_AMPLITUDE = COSINE_AMPLITUDE
 
 
 def cosine_lobe():
@@ -216,7 +220,7 @@ def cosine_lobe():
 
     Its axis is the surface normal. Relative L2 error against ``max(0, n.w)``: 17.7 %.
     """
-    return COSINE_LOBE_SHARPNESS, COSINE_LOBE_AMPLITUDE
+    return COSINE_SHARPNESS, COSINE_AMPLITUDE
 
 
 def irradiance_inner_product(axis, sharpness, amplitude, normal):

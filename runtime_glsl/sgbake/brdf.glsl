@@ -33,15 +33,6 @@
 #define SGBAKE_BRDF_MAX_LOBES 4
 #endif
 
-// A unit tangent of n (Duff et al. 2017, "Building an orthonormal basis, revisited"), the same as
-// sgbake.sphere.orthonormal_basis(n)[0]; used only where the plane of incidence is undefined.
-vec3 sgBrdfFallbackTangent(vec3 n) {
-    float s = n.z >= 0.0 ? 1.0 : -1.0;
-    float a = -1.0 / (s + n.z);
-    float b = n.x * n.y * a;
-    return vec3(1.0 + s * n.x * n.x * a, s * b, -s * n.x);
-}
-
 // The four stored parameters of lobe j, bilinear in (cos theta_o, roughness) between texel centres,
 // clamped at the table's edges (Lut.interpolate).
 vec4 sgBrdfLutParams(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, float cosO, float roughness) {
@@ -80,7 +71,10 @@ SG sgBrdfLobe(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, vec3 n, 
     float len = length(t);
     // Below 1e-6 the projected view is float32 rounding noise: take a fixed tangent (delta is 0
     // at normal incidence, so the lobes do not depend on it).
-    t = len > 1e-6 ? t / len : sgBrdfFallbackTangent(n);
+    // (sgOrthonormalBasis of sphere.glsl, the same tangent as sgbake.sphere.orthonormal_basis(n)[0]).
+    vec3 fallback, unused;
+    sgOrthonormalBasis(n, fallback, unused);
+    t = len > 1e-6 ? t / len : fallback;
     vec4 p = sgBrdfLutParams(lut, lobeCount, roughnessRange, j, cosO, roughness);
     float cd = cos(p.x);
     float sd = sin(p.x);

@@ -28,8 +28,8 @@
 // Profiles: GLSL 330 core, 450 core, ES 300 (a uniform block and texture fetches only).
 //
 // Interpolation: bilinear inside a level with seamless cube filtering, linear in log(eta)
-// between the two levels that bracket eta (DESIGN.md, "Conventions"), the end level outside the
-// chain's range. Both level fetches use integer LODs, so the blend is exact and not limited by
+// between the two levels that bracket eta (the asset contract's rule for P between levels,
+// docs/asset-contract.md), the end level outside the chain's range. Both level fetches use integer LODs, so the blend is exact and not limited by
 // the driver's LOD precision.
 
 #ifndef SGBAKE_LIGHTING_GLSL
@@ -96,9 +96,10 @@ vec3 sgPrefiltered(vec3 xi, float eta) {
 // sharpness (a mip chain halves the face size per level); across that gap P grows like eta for a
 // light smaller than the lobe and stays flat for a light broader than it, so neither blend in
 // log(eta) (exact for the flat case, 25 % high at the log-midpoint for the small one) nor in eta
-// fits both; sqrt(eta) lies between. Measured on three shared maps (docs/runtime.md, "Error
-// budget"): the chain's error in the GGX 0.2 image 4.1/3.3/6.9 % -> 3.0/2.0/4.0 %, at 0.5
-// 8.6/1.3/3.6 % -> 8.7/1.9/3.9 %. Python twin: sgbake.render.shade.prefiltered(blend="sqrt").
+// fits both; sqrt(eta) lies between. Measured on three environment maps (specular image error
+// against texel quadrature, docs/decisions/030-runtime-variants.md): GGX 0.2 6.4/3.6/6.0 % ->
+// 5.8/2.4/3.3 % against the log-eta rule, GGX 0.5 within 0.4 points of it.
+// Python twin: sgbake.render.shade.prefiltered(blend="sqrt").
 vec3 sgPrefilteredSqrtBlend(vec3 xi, float eta) {
     float m0 = floor(sgPrefilteredLevel(eta));
     float last = float(max(sgLightingCounts.y - 1, 0));
@@ -121,10 +122,10 @@ vec3 sgPrefilteredSqrtBlend(vec3 xi, float eta) {
 // a light smaller than the lobe, P flat for a broader one) and everything between; log P against
 // log eta is a line in either case and bends where the light's size is crossed, which a parabola
 // through three levels follows. One more fetch than the two-level rules. Measured against the sqrt
-// blend (docs/runtime.md, "Error budget" (d), J = 4): the studio example's gold torus (GL, bent
-// lookup) 5.13 -> 4.57 %; the sphere under the analytic sky and the seven shared maps (GGX 0.2
-// and 0.5, Python twin, 64 x 64): lower in 9 of 16, higher in 5 (most: moonless_golf at 0.5,
-// 10.8 -> 12.7 %, a moon smaller than a texel of the 128 x 64 map), the mean the same (4.8 %).
+// blend (J = 4; docs/decisions/030-runtime-variants.md): the studio example's gold torus (GL,
+// bent lookup) 5.13 -> 4.57 %; a sphere under the analytic sky and seven environment maps (GGX
+// 0.2 and 0.5, Python twin, 64 x 64): lower in 9 of 16, higher in 5 (most: a moon smaller than
+// a texel of the 128 x 64 map, 10.8 -> 12.7 %), the mean the same (4.8 %).
 // Python twin: sgbake.render.shade.prefiltered(blend="quadratic").
 vec3 sgPrefilteredQuadratic(vec3 xi, float eta) {
     int levels = sgLightingCounts.y;

@@ -42,16 +42,15 @@
 #ifndef SGBAKE_SG_GLSL
 #define SGBAKE_SG_GLSL
 
-// Constants shared with sphere.glsl (either may come first).
-#ifndef SGBAKE_PI
-#define SGBAKE_PI 3.14159265358979
-#endif
-#ifndef SGBAKE_TWO_PI
-#define SGBAKE_TWO_PI 6.28318530717959
-#endif
-#ifndef SGBAKE_FOUR_PI
-#define SGBAKE_FOUR_PI 12.5663706143592
-#endif
+// SGBAKE_PI, SGBAKE_TWO_PI, SGBAKE_FOUR_PI and sgOrthonormalBasis live in sphere.glsl.
+#include "sgbake/sphere.glsl"
+
+// The L2-optimal single SG for the clamped cosine max(0, n.w): sharpness 2.133, amplitude 1.170
+// (Wang et al. 2009, "All-frequency rendering of dynamic, spatially-varying reflectance", sec. 4;
+// relative L2 error 17.7 %, tests/sg/test_irradiance.py). Twins: sgbake.sg.COSINE_SHARPNESS,
+// sgbake.sg.COSINE_AMPLITUDE.
+#define SGBAKE_COSINE_SHARPNESS 2.133
+#define SGBAKE_COSINE_AMPLITUDE 1.170
 
 // One SG with an RGB amplitude (linear, the units of the environment map's radiance).
 struct SG {
@@ -76,12 +75,20 @@ float sgExpm1OverX(float x) {
     return (exp(x) - 1.0) / x;
 }
 
-// exp(x) - 1 without the cancellation near 0 (x * sgExpm1OverX(x) there).
+// exp(x) - 1 without the cancellation near 0 (x * sgExpm1OverX(x) there); x < 88.
 float sgExpm1(float x) {
     if (abs(x) < 0.5) {
         return x * sgExpm1OverX(x);
     }
     return exp(x) - 1.0;
+}
+
+// log(1 + x) without the cancellation near 0, x > -1: Goldberg 1991 ("What every computer
+// scientist should know about floating-point arithmetic", Theorem 4): with u = 1 + x rounded,
+// log(u) x / (u - 1) is within a few eps of log1p(x), since (u - 1) is exact.
+float sgLog1p(float x) {
+    float u = 1.0 + x;
+    return u == 1.0 ? x : log(u) * x / (u - 1.0);
 }
 
 // erfc(x), Press et al., "Numerical Recipes in C", 2nd ed. (1992), sec. 6.2, erfcc: a Chebyshev
@@ -171,7 +178,8 @@ float sgProductExponent(vec3 axis1, float sharpness1, vec3 axis2, float sharpnes
            / max(r + sharpness1 + sharpness2, 1e-30);
 }
 
-// Product of two SGs, itself an SG (Iwasaki 2013, eq. (2)-(5), read with ERRATA.md):
+// Product of two SGs, itself an SG (Iwasaki 2013, eq. (2)-(5); the amplitude's exponent is
+// r - eta1 - eta2, as expanding the two exponents gives, not the printed form):
 // xi = (eta1 xi1 + eta2 xi2) / r, eta = r, mu = mu1 mu2 exp(r - eta1 - eta2). Antipodal lobes
 // of equal sharpness give r = 0: a constant, returned as sharpness 0 with axis1 as its axis.
 SG sgProduct(vec3 axis1, float sharpness1, vec3 amplitude1,
@@ -190,8 +198,9 @@ SG sgProduct(SG a, SG b) {
     return sgProduct(a.axis, a.sharpness, a.amplitude, b.axis, b.sharpness, b.amplitude);
 }
 
-// Integral over the sphere (Iwasaki 2013, eq. (7) with the amplitude of ERRATA.md):
-// 4 pi mu expm1_over_x(-2 eta), exact for every eta >= 0 (2 pi mu / eta is not, below 0.5).
+// Integral over the sphere (Iwasaki 2013, eq. (7), times the amplitude mu, which the printed
+// equation leaves out): 4 pi mu expm1_over_x(-2 eta) = 2 pi mu (1 - e^{-2 eta}) / eta, exact
+// for every eta >= 0 (the common 2 pi mu / eta is not, below 0.5).
 float sgIntegral(float sharpness, float amplitude) {
     return SGBAKE_FOUR_PI * sgExpm1OverX(-2.0 * sharpness) * amplitude;
 }
@@ -243,23 +252,24 @@ SG sgConvolutionSG(SG a, SG b) {
 // clamped cosine and irradiance
 // ------------------------------------------------------------------------------------------------
 
-// The L2-optimal single SG for max(0, n.w): sharpness 2.133, amplitude 1.170 (Wang et al. 2009,
-// "All-frequency rendering of dynamic, spatially-varying reflectance", sec. 4); relative L2
-// error 17.7 % (tests/sg/test_irradiance.py). Returns vec2(sharpness, amplitude).
+// The single-SG clamped cosine (SGBAKE_COSINE_SHARPNESS, _AMPLITUDE above). Returns
+// vec2(sharpness, amplitude); the second form is the SG about the normal.
 vec2 sgCosineLobe() {
-    return vec2(2.133, 1.170);
+    return vec2(SGBAKE_COSINE_SHARPNESS, SGBAKE_COSINE_AMPLITUDE);
 }
 SG sgCosineLobe(vec3 normal) {
-    return SG(normal, 2.133, vec3(1.170));
+    return SG(normal, SGBAKE_COSINE_SHARPNESS, vec3(SGBAKE_COSINE_AMPLITUDE));
 }
 
 // Irradiance as the inner product with the cosine SG (Iwasaki 2013, eq. (16)). Up to 0.17 of
 // the SG's energy wrong; leaks light from below the horizon (sgbake.sg.irradiance_inner_product).
 float sgIrradianceInnerProduct(vec3 axis, float sharpness, float amplitude, vec3 normal) {
-    return sgInnerProduct(axis, sharpness, amplitude, normal, 2.133, 1.170);
+    return sgInnerProduct(axis, sharpness, amplitude, normal, SGBAKE_COSINE_SHARPNESS,
+                          SGBAKE_COSINE_AMPLITUDE);
 }
 vec3 sgIrradianceInnerProduct(vec3 axis, float sharpness, vec3 amplitude, vec3 normal) {
-    return sgInnerProductFactor(axis, sharpness, normal, 2.133) * 1.170 * amplitude;
+    return sgInnerProductFactor(axis, sharpness, normal, SGBAKE_COSINE_SHARPNESS)
+           * SGBAKE_COSINE_AMPLITUDE * amplitude;
 }
 vec3 sgIrradianceInnerProduct(SG g, vec3 normal) {
     return sgIrradianceInnerProduct(g.axis, g.sharpness, g.amplitude, normal);

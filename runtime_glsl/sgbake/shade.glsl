@@ -7,23 +7,22 @@
 //                                                    roughness, ior, useSpecularWorkflow);
 //        vec3 L = sgShade(position, normal, viewDir, m);     // linear radiance, texture units
 //
-// options (#define before the include):
+// options (#define before the include; each variant family takes at most one name, the default
+// when none is given; docs/decisions/030-runtime-variants.md has the measurements):
 //   SGBAKE_LIGHTING_MAX_LOBES   size of the lobe arrays of the lighting block (lighting.glsl's, 64)
 //   SGBAKE_LIGHTING_MAX_LEVELS  prefiltered levels at most (lighting.glsl's, 16)
 //   SGBAKE_BRDF_MAX_LOBES       J at most (brdf.glsl's option, default 4)
-//   SGBAKE_SHADE_IRRADIANCE     0: the seed's single cosine SG (Iwasaki 2013, eq. (16)-(17), Wang et
-//                               al. 2009, 2.133/1.170; up to 0.17 of the SG energy wrong);
-//                               1 (default): Tokuyoshi et al. 2024's fitted SG irradiance
-//                               (<= 0.001 of the SG energy; sgIrradianceTokuyoshi in sg.glsl)
-//   SGBAKE_SHADE_PREFILTERED    how P(xi, eta) blends the chain levels around eta:
-//                               0: linear in log(eta), sgPrefiltered (the asset contract's rule);
-//                               1: linear in sqrt(eta), sgPrefilteredSqrtBlend of lighting.glsl
-//                               (same two fetches; on the shared maps the glossy error at
-//                               roughness 0.2 falls by up to 2.7 points against 0, at 0.5 it is
-//                               within 0.2 points; docs/runtime.md "Error budget" (d));
-//                               2 (default): log P quadratic in log(eta) through three levels,
-//                               sgPrefilteredQuadratic (one more fetch; measured against 1 in
-//                               lighting.glsl and docs/runtime.md)
+//   irradiance of a lighting lobe, sgIrradiance():
+//     SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI (default)  Tokuyoshi et al. 2024's fit, sgIrradianceTokuyoshi
+//                                 (<= 0.0013 of the lobe's energy off)
+//     SGBAKE_SHADE_IRRADIANCE_COSINE_SG  Iwasaki 2013, eq. (16): the inner product with the single
+//                                 cosine SG of Wang et al. 2009 (up to 0.17 of the energy off);
+//                                 kept to reproduce the paper's images
+//   blend of the prefiltered chain's levels around eta, sgPrefilteredBlend():
+//     SGBAKE_SHADE_BLEND_QUADRATIC (default)  log P quadratic in log eta through three levels,
+//                                 sgPrefilteredQuadratic (3 fetches)
+//     SGBAKE_SHADE_BLEND_SQRT     the two bracketing levels blended linearly in sqrt(eta),
+//                                 sgPrefilteredSqrtBlend (2 fetches)
 //   SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal)
 //                               visible fraction in [0, 1] of a normalized lobe (the ratio
 //                               (∫ G V) / (∫ G) of eq. (17) and (20)); default 1.0 (unoccluded).
@@ -34,9 +33,16 @@
 //                               direction of the lobe's visible part, w its visible fraction),
 //                               e.g. visibility.glsl's sgSsdf*VisiblePart. When defined, P is
 //                               looked up there instead of at the lobe's axis (bent lookup: the
-//                               light that the visible part sees; the studio example's gold
-//                               torus, J = 4: 5.45 -> 4.57 % image error, docs/runtime.md); the
-//                               diffuse term keeps SGBAKE_SHADE_VISIBILITY.
+//                               light that the visible part sees); the diffuse term keeps
+//                               SGBAKE_SHADE_VISIBILITY.
+//   SGBAKE_SHADE_OCCLUDERS      defined: dynamic sphere occluders (sgbake/occluders.glsl, its
+//                               SgbakeOccluders block) also hide part of every lobe: the diffuse
+//                               product lobes and the specular lobes are weighted by
+//                               sgOccluderVisibility times the static visibility above (the
+//                               product of the two fractions: independent occluders, eq. (20)'s
+//                               ratio for each); the bent direction stays the static one's.
+// The numbered spellings of earlier releases (SGBAKE_SHADE_IRRADIANCE 0/1,
+// SGBAKE_SHADE_PREFILTERED 0/1/2) stop the compile with #error naming the replacement.
 //
 // Bindings (all documented in docs/runtime.md):
 //   uniform block SgbakeLighting (std140) and samplerCube sgPrefilteredMap: declared by
@@ -50,21 +56,33 @@
 //                                  "lobes-side-by-side" of sgbake/brdf.glsl (texelFetch only)
 //   uniform vec4   sgBrdfLutInfo   x: J lobes (0: no specular; also when the scene has no
 //                                  prefiltered chain), y, z: the LUT's roughness range
-// Profiles: GLSL 330 core, 450 core, ES 300 (texture fetches and a uniform block only).
+//   with SGBAKE_SHADE_OCCLUDERS: uniform block SgbakeOccluders (std140, sgbake/occluders.glsl)
+// Profiles: GLSL 330 core, 450 core, ES 300 (texture fetches and uniform blocks only).
 
 #ifndef SGBAKE_SHADE_GLSL
 #define SGBAKE_SHADE_GLSL
 
+// Earlier releases' numbered switches: refused with the name that replaces them.
+#ifdef SGBAKE_SHADE_IRRADIANCE
+#error SGBAKE_SHADE_IRRADIANCE was replaced: define SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI (was 1, default) or SGBAKE_SHADE_IRRADIANCE_COSINE_SG (was 0)
+#endif
+#ifdef SGBAKE_SHADE_PREFILTERED
+#error SGBAKE_SHADE_PREFILTERED was replaced: define SGBAKE_SHADE_BLEND_QUADRATIC (was 2, default) or SGBAKE_SHADE_BLEND_SQRT (was 1); the log blend (was 0) was removed from sgShade, sgPrefiltered of lighting.glsl remains
+#endif
+#if defined(SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI) && defined(SGBAKE_SHADE_IRRADIANCE_COSINE_SG)
+#error define at most one SGBAKE_SHADE_IRRADIANCE_* variant
+#endif
+#if defined(SGBAKE_SHADE_BLEND_QUADRATIC) && defined(SGBAKE_SHADE_BLEND_SQRT)
+#error define at most one SGBAKE_SHADE_BLEND_* variant
+#endif
+
 #include "sgbake/sg.glsl"
 #include "sgbake/brdf.glsl"
 #include "sgbake/lighting.glsl"
+#ifdef SGBAKE_SHADE_OCCLUDERS
+#error SGBAKE_SHADE_OCCLUDERS needs sgbake/occluders.glsl, not in this tree yet
+#endif
 
-#ifndef SGBAKE_SHADE_IRRADIANCE
-#define SGBAKE_SHADE_IRRADIANCE 1
-#endif
-#ifndef SGBAKE_SHADE_PREFILTERED
-#define SGBAKE_SHADE_PREFILTERED 2
-#endif
 #ifndef SGBAKE_SHADE_VISIBILITY
 #define SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal) 1.0
 #endif
@@ -97,11 +115,60 @@ SgMaterial sgMaterialFromPreviewSurface(vec3 diffuseColor, vec3 specularColor, f
     return m;
 }
 
+// ------------------------------------------------------------------------------------------------
+// the variant families, one dispatch function each (callers see no #if)
+// ------------------------------------------------------------------------------------------------
+
+// Irradiance ∫ G_k max(0, n.w) dw of lighting lobe k (SGBAKE_SHADE_IRRADIANCE_*).
+vec3 sgIrradiance(vec3 axis, float sharpness, vec3 amplitude, vec3 normal) {
+#ifdef SGBAKE_SHADE_IRRADIANCE_COSINE_SG
+    return sgIrradianceInnerProduct(axis, sharpness, amplitude, normal);
+#else
+    return sgIrradianceTokuyoshi(axis, sharpness, amplitude, normal);
+#endif
+}
+
+// P(xi, eta) from the prefiltered chain (SGBAKE_SHADE_BLEND_*).
+vec3 sgPrefilteredBlend(vec3 axis, float sharpness) {
+#ifdef SGBAKE_SHADE_BLEND_SQRT
+    return sgPrefilteredSqrtBlend(axis, sharpness);
+#else
+    return sgPrefilteredQuadratic(axis, sharpness);
+#endif
+}
+
+// Visible fraction of a normalized lobe: the static hook times the dynamic occluders' fraction.
+float sgShadeVisibility(vec3 axis, float sharpness, vec3 position, vec3 normal) {
+    float v = SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal);
+#ifdef SGBAKE_SHADE_OCCLUDERS
+    v *= sgOccluderVisibility(position, normal, axis, sharpness);
+#endif
+    return v;
+}
+
+// A lobe's visible part: vec4(unit direction to look the light up at, visible fraction).
+// Without SGBAKE_SHADE_VISIBILITY_PART: the lobe's axis and sgShadeVisibility.
+vec4 sgShadeVisiblePart(vec3 axis, float sharpness, vec3 position, vec3 normal) {
+#ifdef SGBAKE_SHADE_VISIBILITY_PART
+    vec4 part = SGBAKE_SHADE_VISIBILITY_PART(axis, sharpness, position, normal);
+#ifdef SGBAKE_SHADE_OCCLUDERS
+    part.w *= sgOccluderVisibility(position, normal, axis, sharpness);
+#endif
+    return part;
+#else
+    return vec4(axis, sgShadeVisibility(axis, sharpness, position, normal));
+#endif
+}
+
+// ------------------------------------------------------------------------------------------------
+// the two terms
+// ------------------------------------------------------------------------------------------------
+
 // Diffuse term, Iwasaki 2013, eq. (14), (16)-(17): kd/pi sum_k E_k(n) V_k, with E_k the
-// irradiance of lighting lobe k (cosine-SG product or Tokuyoshi 2024, SGBAKE_SHADE_IRRADIANCE).
-// V_k is the visible fraction of the product lobe G_k x cosine SG (eq. (17): the visibility
-// integral is taken against the product, whose axis leans toward the normal), so a light lobe low
-// on the horizon is weighted by the part of it that actually reaches the surface.
+// irradiance of lighting lobe k (sgIrradiance). V_k is the visible fraction of the product lobe
+// G_k x cosine SG (eq. (17): the visibility integral is taken against the product, whose axis
+// leans toward the normal), so a light lobe low on the horizon is weighted by the part of it
+// that actually reaches the surface.
 vec3 sgShadeDiffuse(vec3 position, vec3 normal, vec3 kd) {
     vec3 sum = vec3(0.0);
     int count = sgLightingCounts.x;
@@ -109,17 +176,12 @@ vec3 sgShadeDiffuse(vec3 position, vec3 normal, vec3 kd) {
         if (k >= count) break;
         vec3 axis = sgLobeAxisSharpness[k].xyz;
         float eta = sgLobeAxisSharpness[k].w;
-        vec3 mu = sgLobeAmplitude[k].rgb;
-#if SGBAKE_SHADE_IRRADIANCE == 0
-        vec3 e = sgIrradianceInnerProduct(axis, eta, mu, normal);
-#else
-        vec3 e = sgIrradianceTokuyoshi(axis, eta, mu, normal);
-#endif
-        // Product axis and sharpness (Iwasaki 2013, eq. (2)-(4)) with the cosine SG (2.133).
-        vec3 pv = eta * axis + 2.133 * normal;
+        vec3 e = sgIrradiance(axis, eta, sgLobeAmplitude[k].rgb, normal);
+        // Product axis and sharpness (Iwasaki 2013, eq. (2)-(4)) with the cosine SG.
+        vec3 pv = eta * axis + SGBAKE_COSINE_SHARPNESS * normal;
         float pr = length(pv);
         vec3 paxis = pr > 1e-6 ? pv / pr : normal;
-        sum += e * (SGBAKE_SHADE_VISIBILITY(paxis, max(pr, 1e-4), position, normal));
+        sum += e * sgShadeVisibility(paxis, max(pr, 1e-4), position, normal);
     }
     return kd * (1.0 / SGBAKE_PI) * sum;
 }
@@ -127,8 +189,9 @@ vec3 sgShadeDiffuse(vec3 position, vec3 normal, vec3 kd) {
 // Specular term, Iwasaki 2013, eq. (15), (18)-(20): the cosine-weighted BRDF slice as J lobes
 // G_j from the baked LUT (sgbake/brdf.glsl, amplitudes normalized so that ∫ G_j = f0 E_A + E_B),
 // and the triple product split as ∫ L G_j V = (∫ L G_j) (∫ G_j V)/(∫ G_j)
-// = ∫G_j P(xi_j, eta_j) V_j (eq. (20) with the erratum: the product lobe's own sharpness in the
-// denominator; the prefiltered mean radiance P by eq. (21), sgPrefiltered of lighting.glsl).
+// = ∫G_j P(xi_j, eta_j) V_j (eq. (20); its denominator is the integral of the product lobe G_j
+// itself, with G_j's own sharpness in both places; P is the prefiltered mean radiance of
+// eq. (21), sgPrefilteredBlend).
 vec3 sgShadeSpecular(vec3 position, vec3 normal, vec3 viewDir, vec3 f0, float roughness) {
     vec3 sum = vec3(0.0);
     int lobes = int(sgBrdfLutInfo.x);
@@ -136,22 +199,8 @@ vec3 sgShadeSpecular(vec3 position, vec3 normal, vec3 viewDir, vec3 f0, float ro
     for (int j = 0; j < SGBAKE_BRDF_MAX_LOBES; ++j) {
         if (j >= lobes) break;
         SG g = sgBrdfLobe(sgBrdfLut, lobes, range, j, normal, viewDir, roughness, f0);
-#ifdef SGBAKE_SHADE_VISIBILITY_PART
-        vec4 part = SGBAKE_SHADE_VISIBILITY_PART(g.axis, g.sharpness, position, normal);
-        vec3 lookup = part.xyz;
-        float visible = part.w;
-#else
-        vec3 lookup = g.axis;
-        float visible = SGBAKE_SHADE_VISIBILITY(g.axis, g.sharpness, position, normal);
-#endif
-#if SGBAKE_SHADE_PREFILTERED == 0
-        vec3 incoming = sgIntegral(g) * sgPrefiltered(lookup, g.sharpness);
-#elif SGBAKE_SHADE_PREFILTERED == 1
-        vec3 incoming = sgIntegral(g) * sgPrefilteredSqrtBlend(lookup, g.sharpness);
-#else
-        vec3 incoming = sgIntegral(g) * sgPrefilteredQuadratic(lookup, g.sharpness);
-#endif
-        sum += incoming * visible;
+        vec4 part = sgShadeVisiblePart(g.axis, g.sharpness, position, normal);
+        sum += sgIntegral(g) * sgPrefilteredBlend(part.xyz, g.sharpness) * part.w;
     }
     return sum;
 }

@@ -5,7 +5,7 @@
 //        vec3 w = sgLatlongToDirection(uv);      vec2 uv = sgDirectionToLatlong(w);
 // options: none. Profiles: GLSL 330 core, 450 core, ES 300.
 //
-// Conventions (DESIGN.md, "Conventions"): right-handed, +Y up.
+// Conventions (docs/architecture.md, "Units and conventions"): right-handed, +Y up.
 //   Lat-long (OpenEXR / USD DomeLight / OpenImageIO): u = 0.5 is +Z, u = 0.25 is +X, v = 0 (the
 //   top row) is +Y; a = 2 pi (0.5 - u), theta = pi v, w = (sin theta sin a, cos theta,
 //   sin theta cos a). Sample a lat-long texture uploaded top row first at vec2(u, v).
@@ -22,12 +22,22 @@
 #ifndef SGBAKE_SPHERE_GLSL
 #define SGBAKE_SPHERE_GLSL
 
-#ifndef SGBAKE_PI
 #define SGBAKE_PI 3.14159265358979
-#endif
-#ifndef SGBAKE_TWO_PI
 #define SGBAKE_TWO_PI 6.28318530717959
-#endif
+#define SGBAKE_FOUR_PI 12.5663706143592
+
+// An orthonormal basis (t, b) of the plane normal to the unit vector n, with (t, b, n)
+// right-handed: Duff et al. 2017, "Building an orthonormal basis, revisited" (no square root, no
+// normalization; |s + n.z| >= 1, so the one division is safe; the basis jumps across n.z = 0,
+// where s flips, which callers that only need some basis do not see). Twin of
+// sgbake.sphere.orthonormal_basis.
+void sgOrthonormalBasis(vec3 n, out vec3 t, out vec3 b) {
+    float s = n.z >= 0.0 ? 1.0 : -1.0;
+    float a = -1.0 / (s + n.z);
+    float c = n.x * n.y * a;
+    t = vec3(1.0 + s * n.x * n.x * a, s * c, -s * n.x);
+    b = vec3(c, s + n.y * n.y * a, -n.y);
+}
 
 // Direction of lat-long coordinates uv in [0, 1]^2 (twin of latlong_to_direction).
 vec3 sgLatlongToDirection(vec2 uv) {

@@ -143,25 +143,10 @@ float sgSsdfVisibleFraction(float sharpness, float d) {
 #define SGBAKE_SSDF_GRADIENT_STEP 0.1
 #endif
 
-// log(1 + x) and exp(x) - 1 without cancellation (Goldberg / Kahan's correction).
-float sgSsdfLog1p(float x) {
-    float u = 1.0 + x;
-    return u == 1.0 ? x : log(u) * x / (u - 1.0);
-}
-float sgSsdfExpm1(float x) {
-    float u = exp(x);
-    if (u == 1.0) return x;
-    float um1 = u - 1.0;
-    return um1 == -1.0 ? -1.0 : um1 * x / log(u);
-}
-
-// The Duff et al. 2017 basis (t, b) of a unit axis (sgbake.sphere.orthonormal_basis).
+// The basis (t, b) of a lobe's axis that the taps and the gradient reads use:
+// sgOrthonormalBasis of sphere.glsl (the name the visibility tests call).
 void sgSsdfBasis(vec3 axis, out vec3 t, out vec3 b) {
-    float s = axis.z >= 0.0 ? 1.0 : -1.0;
-    float a = -1.0 / (s + axis.z);
-    float c = axis.x * axis.y * a;
-    t = vec3(1.0 + s * axis.x * axis.x * a, s * c, -s * axis.x);
-    b = vec3(c, s + axis.y * axis.y * a, -axis.y);
+    sgOrthonormalBasis(axis, t, b);
 }
 
 // Tap i of count: polar quantile xi = (i + 0.5) / count of the lobe's density
@@ -170,7 +155,7 @@ void sgSsdfBasis(vec3 axis, out vec3 t, out vec3 b) {
 vec3 sgSsdfLobeTap(vec3 axis, float sharpness, int i, int count) {
     float eta = max(sharpness, 1e-6);
     float xi = (float(i) + 0.5) / float(count);
-    float omc = clamp(-sgSsdfLog1p(xi * sgSsdfExpm1(-2.0 * eta)) / eta, 0.0, 2.0);
+    float omc = clamp(-sgLog1p(xi * sgExpm1(-2.0 * eta)) / eta, 0.0, 2.0);
     float sinT = sqrt(max(omc * (2.0 - omc), 0.0));
     float phi = SGBAKE_TWO_PI * fract(float(i) * 0.618033988749895);
     vec3 t, bt;

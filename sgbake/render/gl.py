@@ -234,26 +234,37 @@ SSDF_DEFINES = {"vertex": "SGBAKE_EXAMPLE_SSDF_VERTEX", "texel": "SGBAKE_EXAMPLE
                 "volume": "SGBAKE_EXAMPLE_SSDF_VOLUME"}
 
 
+#: shade.glsl's named variants: the Python twin's names (``sg_shade(irradiance=, blend=)``) and
+#: the define that selects each (docs/decisions/030-runtime-variants.md).
+IRRADIANCE_DEFINES = {"tokuyoshi": "SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI", "cosine": "SGBAKE_SHADE_IRRADIANCE_COSINE_SG"}
+BLEND_DEFINES = {"quadratic": "SGBAKE_SHADE_BLEND_QUADRATIC", "sqrt": "SGBAKE_SHADE_BLEND_SQRT"}
+
+
 class GLRenderer:
     """A reusable context + program (compiling costs more than a small frame).
 
     Parameters
     ----------
     irradiance : {"tokuyoshi", "cosine"}
-        ``SGBAKE_SHADE_IRRADIANCE``: Tokuyoshi et al. 2024's fit (default) or the seed's cosine SG.
+        ``SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI`` (Tokuyoshi et al. 2024's fit, default) or
+        ``SGBAKE_SHADE_IRRADIANCE_COSINE_SG`` (the seed's cosine SG).
+    blend : {"quadratic", "sqrt"}
+        ``SGBAKE_SHADE_BLEND_QUADRATIC`` (default) or ``SGBAKE_SHADE_BLEND_SQRT``.
     max_lobes : int
         ``SGBAKE_LIGHTING_MAX_LOBES``, the most lighting lobes a frame can carry (see
         :func:`block_lobes`).
     """
 
     def __init__(self, irradiance: str = "tokuyoshi", ctx=None, defines=None, fragment_source=None,
-                 max_lobes: int = MAX_LOBES):
+                 max_lobes: int = MAX_LOBES, blend: str = "quadratic"):
         from sgbake.glsl.bundle import bundle
         from sgbake.glsl.context import create_context
 
-        if irradiance not in ("tokuyoshi", "cosine"):
-            raise UsageError(f"irradiance must be tokuyoshi or cosine, got {irradiance!r}")
-        defs = {"SGBAKE_SHADE_IRRADIANCE": 1 if irradiance == "tokuyoshi" else 0,
+        if irradiance not in IRRADIANCE_DEFINES:
+            raise UsageError(f"irradiance must be one of {', '.join(IRRADIANCE_DEFINES)}, got {irradiance!r}")
+        if blend not in BLEND_DEFINES:
+            raise UsageError(f"blend must be one of {', '.join(BLEND_DEFINES)}, got {blend!r}")
+        defs = {IRRADIANCE_DEFINES[irradiance]: 1, BLEND_DEFINES[blend]: 1,
                 "SGBAKE_LIGHTING_MAX_LOBES": block_lobes(max_lobes)}
         defs.update(defines or {})
         # The block is packed for the size the program was compiled with.

@@ -4,16 +4,20 @@ The same math, term by term, so a GL render can be checked pixel by pixel (tests
 test_shade_parity.py) and so pipelines can shade points without a GPU:
 
 * diffuse (Iwasaki 2013, eq. (14), (16)-(17)): ``kd/pi Σ_k E_k(n) V_k`` with ``E_k`` from
-  :func:`sgbake.sg.irradiance_tokuyoshi` (or :func:`sgbake.sg.irradiance_inner_product`, the
-  seed's cosine SG) and ``V_k`` asked for the product lobe ``G_k × cosine SG``;
+  :func:`sgbake.sg.irradiance_tokuyoshi` (``irradiance="tokuyoshi"``, shade.glsl's
+  ``SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI``, the default) or :func:`sgbake.sg.irradiance_inner_product`
+  (``"cosine"``, ``SGBAKE_SHADE_IRRADIANCE_COSINE_SG``, the seed's cosine SG) and ``V_k`` asked
+  for the product lobe ``G_k × cosine SG``;
 * specular (eq. (15), (18)-(21)): lobes from :meth:`sgbake.brdf.lut.Lut.lobes` (the twin of
   ``sgBrdfLobe``), each ``∫G_j P(xi_j, eta_j) V_j``;
 * ``P``: the chain's seamless bilinear levels (:meth:`sgbake.lighting.PrefilteredEnvironment.sample_level`),
   ``log P`` quadratic in the level coordinate through the nearest level and its neighbours
   (``blend="quadratic"``, the twin of lighting.glsl's ``sgPrefilteredQuadratic``, shade.glsl's
-  default), or the two levels that bracket ``eta`` blended linearly in ``sqrt(eta)``
-  (``"sqrt"``, ``sgPrefilteredSqrtBlend``) or in ``log eta`` (``"log"``: the chain reader's
-  ``sample``, the twin of ``sgPrefiltered``), clamped at the ends; with no chain
+  ``SGBAKE_SHADE_BLEND_QUADRATIC``, the default), or the two levels that bracket ``eta`` blended
+  linearly in ``sqrt(eta)`` (``"sqrt"``, ``sgPrefilteredSqrtBlend``, ``SGBAKE_SHADE_BLEND_SQRT``),
+  clamped at the ends (:func:`prefiltered` also has ``"log"``, the chain reader's ``sample``, the
+  twin of ``sgPrefiltered``; sgShade no longer offers it: docs/decisions/030-runtime-variants.md);
+  with no chain
   (``lighting.prefiltered is None``) the
   specular term is 0, as the GPU's J = 0.
 
@@ -96,17 +100,20 @@ def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance=
     lighting : sgbake.render.inputs.Lighting
     lut : sgbake.brdf.lut.Lut or None
     irradiance : {"tokuyoshi", "cosine"}
+        ``SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI`` (default) or ``_COSINE_SG``.
     visibility : callable, optional
         ``visibility(axis (..., 3), sharpness (...)) -> (...)`` in [0, 1].
-    blend : {"quadratic", "sqrt", "log"}
-        How ``P`` blends chain levels (:func:`prefiltered`): ``SGBAKE_SHADE_PREFILTERED`` 2
-        (default), 1 or 0.
+    blend : {"quadratic", "sqrt"}
+        How ``P`` blends chain levels (:func:`prefiltered`): ``SGBAKE_SHADE_BLEND_QUADRATIC``
+        (default) or ``SGBAKE_SHADE_BLEND_SQRT``.
     visible_part : callable, optional
         ``visible_part(axis (..., 3), sharpness (...)) -> (axis (..., 3), fraction (...))`` for
         the specular lobes (bent lookup); default: ``P`` at the lobe axis times ``visibility``.
     """
     if irradiance not in ("tokuyoshi", "cosine"):
         raise UsageError(f"irradiance must be tokuyoshi or cosine, got {irradiance!r}")
+    if blend not in ("quadratic", "sqrt"):
+        raise UsageError(f"blend must be quadratic or sqrt, got {blend!r}")
     n = np.asarray(normal, np.float64)
     v = np.asarray(view, np.float64)
     kd = np.broadcast_to(np.asarray(kd, np.float64), n.shape)
@@ -115,7 +122,7 @@ def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance=
     axis, eta, mu = (np.asarray(x, np.float64) for x in (lighting.axis, lighting.sharpness, lighting.amplitude))
     irr = sg.irradiance_tokuyoshi if irradiance == "tokuyoshi" else sg.irradiance_inner_product
     e = irr(axis[None], eta[None], mu[None], n[:, None, :])  # (N, K, 3)
-    pv = eta[None, :, None] * axis[None] + 2.133 * n[:, None, :]
+    pv = eta[None, :, None] * axis[None] + sg.COSINE_SHARPNESS * n[:, None, :]
     pr = np.linalg.norm(pv, axis=-1)
     paxis = np.where(pr[..., None] > 1e-6, pv / np.maximum(pr, 1e-300)[..., None], n[:, None, :])
     diffuse = kd / np.pi * np.sum(e * vis(paxis, np.maximum(pr, 1e-4))[..., None], axis=1)

@@ -88,7 +88,11 @@ void main() {
     acc += vec3(sgIrradianceTokuyoshi(n, 1.0, 1.0, n) + sgIrradianceHill(n, 1.0, 1.0, n)
                 + sgIrradianceInnerProduct(n, 1.0, 1.0, n));
     float f = sgHalfspaceFraction(4.0, 0.1) + sgNormalizedAmplitude(2.0) + sgExpm1(-0.1)
-              + sgExpm1OverX(-0.1) + sgErf(0.2) + sgErfc(0.2);
+              + sgExpm1OverX(-0.1) + sgErf(0.2) + sgErfc(0.2) + sgLog1p(0.1)
+              + SGBAKE_COSINE_SHARPNESS + SGBAKE_COSINE_AMPLITUDE + SGBAKE_FOUR_PI;
+    vec3 t, bt;
+    sgOrthonormalBasis(n, t, bt);
+    acc += t + bt;
     vec2 uv = sgDirectionToOctahedral(sgOctahedralToDirection(vec2(0.3)))
               + sgDirectionToLatlong(sgLatlongToDirection(vec2(0.3)));
     sgbakeStubColor = vec4(acc + cs.amplitude + cn.amplitude, f + c.x + cl.x + uv.x);

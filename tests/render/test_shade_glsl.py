@@ -11,17 +11,46 @@ from click.testing import CliRunner
 from sgbake.glsl.bundle import PROFILES, bundle
 
 
+#: Every variant shade.glsl keeps (docs/decisions/030-runtime-variants.md): no define (the
+#: defaults), each name of each family, and the two families' non-default names together.
+VARIANTS = [{}, {"SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI": 1}, {"SGBAKE_SHADE_IRRADIANCE_COSINE_SG": 1},
+            {"SGBAKE_SHADE_BLEND_QUADRATIC": 1}, {"SGBAKE_SHADE_BLEND_SQRT": 1},
+            {"SGBAKE_SHADE_IRRADIANCE_COSINE_SG": 1, "SGBAKE_SHADE_BLEND_SQRT": 1}]
+
+
+def _glslang(glslang, tmp_path, src, stage):
+    path = tmp_path / f"shader.{stage}"
+    path.write_text(src)
+    return subprocess.run([glslang, str(path)], capture_output=True, text=True)
+
+
 @pytest.mark.parametrize("profile", PROFILES)
 @pytest.mark.parametrize("entry, stage", [("examples/sgbake_example.frag", "frag"),
                                           ("examples/sgbake_example.vert", "vert")])
-@pytest.mark.parametrize("defines", [{"SGBAKE_SHADE_IRRADIANCE": 0}, {"SGBAKE_SHADE_IRRADIANCE": 1},
-                                     {"SGBAKE_EXAMPLE_SSDF_VERTEX": 1}])
+@pytest.mark.parametrize("defines", VARIANTS + [{"SGBAKE_EXAMPLE_SSDF_VERTEX": 1},
+                                                {"SGBAKE_EXAMPLE_SSDF_VERTEX": 1, "SGBAKE_EXAMPLE_SSDF_TEXEL": 1,
+                                                 "SGBAKE_EXAMPLE_SSDF_VOLUME": 1, "SGBAKE_SHADE_BLEND_SQRT": 1}])
 def test_compiles(glslang, tmp_path, profile, entry, stage, defines):
-    src = bundle(entry, profile, defines=defines)
-    path = tmp_path / f"shader.{stage}"
-    path.write_text(src)
-    res = subprocess.run([glslang, str(path)], capture_output=True, text=True)
+    res = _glslang(glslang, tmp_path, bundle(entry, profile, defines=defines), stage)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+@pytest.mark.parametrize("defines, replacement", [
+    ({"SGBAKE_SHADE_IRRADIANCE": 1}, "SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI"),
+    ({"SGBAKE_SHADE_IRRADIANCE": 0}, "SGBAKE_SHADE_IRRADIANCE_COSINE_SG"),
+    ({"SGBAKE_SHADE_PREFILTERED": 2}, "SGBAKE_SHADE_BLEND_QUADRATIC"),
+    ({"SGBAKE_SHADE_PREFILTERED": 1}, "SGBAKE_SHADE_BLEND_SQRT"),
+    ({"SGBAKE_SHADE_BLEND_QUADRATIC": 1, "SGBAKE_SHADE_BLEND_SQRT": 1}, "at most one SGBAKE_SHADE_BLEND_"),
+    ({"SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI": 1, "SGBAKE_SHADE_IRRADIANCE_COSINE_SG": 1},
+     "at most one SGBAKE_SHADE_IRRADIANCE_"),
+])
+def test_old_spellings_and_conflicts_stop_the_compile(glslang, tmp_path, defines, replacement):
+    # The numbered switches of earlier releases are refused with #error naming what replaces
+    # them (not silently ignored: an engine that still sets SGBAKE_SHADE_PREFILTERED 1 would
+    # otherwise get the default blend without noticing); so are two names of one family.
+    res = _glslang(glslang, tmp_path, bundle("examples/sgbake_example.frag", "450", defines=defines), "frag")
+    assert res.returncode != 0
+    assert replacement in res.stdout + res.stderr, res.stdout
 
 
 def test_tonemap_and_metrics_basics():

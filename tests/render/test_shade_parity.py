@@ -26,24 +26,31 @@ def setup(gl):
     # The lighting stage's cube mip chain (face 64 at eta 256 down to 1 texel); the scale is not
     # 1 so that sgLightScale is exercised on both sides.
     light = Lighting(axis, eta, mu, prefiltered_from_latlong(px, base_size=64, levels=7), np.array([1.5, 1.0, 0.5]))
-    out = {k: GLRenderer(k, ctx=gl.ctx) for k in ("tokuyoshi", "cosine")}
+    out = {(k, b): GLRenderer(k, ctx=gl.ctx, blend=b) for k in ("tokuyoshi", "cosine") for b in ("quadratic", "sqrt")}
     yield light, out
     for r in out.values():
         r.release()
 
 
-@pytest.mark.parametrize("irradiance, kd, f0, roughness", [
-    ("tokuyoshi", (0.8, 0.6, 0.4), (0, 0, 0), 0.5),
-    ("cosine", (0.05, 0.05, 0.05), (0.9, 0.7, 0.5), 0.3),   # both irradiance forms, and specular
+# Every variant shade.glsl keeps (SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI / _COSINE_SG,
+# SGBAKE_SHADE_BLEND_QUADRATIC / _SQRT) against sg_shade(irradiance=..., blend=...), each with a
+# diffuse and a specular term so both families' choices show in the picture.
+@pytest.mark.parametrize("irradiance, blend, kd, f0, roughness", [
+    ("tokuyoshi", "quadratic", (0.8, 0.6, 0.4), (0, 0, 0), 0.5),
+    ("tokuyoshi", "quadratic", (0.3, 0.25, 0.2), (0.9, 0.7, 0.5), 0.3),
+    ("cosine", "quadratic", (0.3, 0.25, 0.2), (0.9, 0.7, 0.5), 0.3),
+    ("tokuyoshi", "sqrt", (0.05, 0.05, 0.05), (0.9, 0.7, 0.5), 0.3),
+    ("cosine", "sqrt", (0.3, 0.25, 0.2), (0.9, 0.7, 0.5), 0.6),
 ])
-def test_gl_matches_python_twin(setup, irradiance, kd, f0, roughness):
+def test_gl_matches_python_twin(setup, irradiance, blend, kd, f0, roughness):
     light, renderers = setup
     lut = brdf_lut(resolution=(16, 20)) if max(f0) > 0 else None
     v, n, f = uv_sphere(rings=48, segments=96)
     cam = Camera.look_at((0, 0.4, 3.2), (0, 0, 0), fov_y_degrees=40)
     size = 48
-    img, _ = renderers[irradiance].render([(v, n, f, 0)], [dict(diffuseColor=kd, specularColor=f0, roughness=roughness,
-                                                                useSpecularWorkflow=1)], light, lut, cam, size, size)
+    img, _ = renderers[irradiance, blend].render([(v, n, f, 0)], [dict(diffuseColor=kd, specularColor=f0,
+                                                                       roughness=roughness, useSpecularWorkflow=1)],
+                                                 light, lut, cam, size, size)
     o, d = cam.rays(size, size)
     hits = intersect(scene_of((v, n, f, 0), materials=Materials.single()), o.reshape(-1, 3), d.reshape(-1, 3))
     # Pixels well inside the silhouette: the rasterizer interpolates vertex normals across the
@@ -53,7 +60,7 @@ def test_gl_matches_python_twin(setup, irradiance, kd, f0, roughness):
     py = np.zeros((size * size, 3))
     sel = np.sum(hits.shading_normals * hits.wo, axis=1) > 0.3
     py[interior] = sg_shade(hits.shading_normals[sel], hits.wo[sel], kd, f0, roughness, light, lut,
-                            irradiance=irradiance)
+                            irradiance=irradiance, blend=blend)
     got = img.reshape(-1, 4)[interior, :3]
     want = py[interior]
     # float32 against float64, the sampler's fixed-point filter weights (llvmpipe's 8-bit
@@ -64,6 +71,13 @@ def test_gl_matches_python_twin(setup, irradiance, kd, f0, roughness):
     # factor 90 of margin for the filter weights on sharper maps.
     assert interior.sum() > 500
     np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4)
+    # The define is not ignored: the other variant of a family the picture depends on is farther
+    # from the GL image than the tolerance (by the margin below) somewhere.
+    other = {"irradiance": {"tokuyoshi": "cosine", "cosine": "tokuyoshi"}[irradiance], "blend": blend}
+    if max(f0) > 0:
+        other = {"irradiance": irradiance, "blend": {"quadratic": "sqrt", "sqrt": "quadratic"}[blend]}
+    alt = sg_shade(hits.shading_normals[sel], hits.wo[sel], kd, f0, roughness, light, lut, **other)
+    assert np.max(np.abs(alt - got) / (1e-3 * np.abs(want) + 1e-4)) > 5.0
 
 
 def test_bent_lookup_hook_matches_python_twin(setup, gl):
@@ -79,7 +93,7 @@ def test_bent_lookup_hook_matches_python_twin(setup, gl):
     hook = ("#define SGBAKE_SHADE_VISIBILITY_PART(axis, sharpness, position, normal) "
             "vec4(normalize(axis + vec3(0.3, 0.0, 0.0)), 0.25 + 0.5 * clamp(axis.y, 0.0, 1.0))")
     # the renderer's own defines (it packs the lighting block for its SGBAKE_LIGHTING_MAX_LOBES)
-    defines = {"SGBAKE_SHADE_IRRADIANCE": 1, "SGBAKE_LIGHTING_MAX_LOBES": block_lobes(MAX_LOBES)}
+    defines = {"SGBAKE_LIGHTING_MAX_LOBES": block_lobes(MAX_LOBES)}
     fragment = bundle_source(["examples/sgbake_example.frag"], "450", defines=defines, extra_header=[hook]).text
     renderer = GLRenderer("tokuyoshi", ctx=gl.ctx, fragment_source=fragment)
 
