@@ -25,6 +25,7 @@ COMMANDS = {
     "bake": "sgbake.cli.bake:bake",
     "validate": "sgbake.cli.validate:validate",
     "render": "sgbake.cli.render:render",
+    "spheres": "sgbake.cli.spheres:spheres",
 }
 
 

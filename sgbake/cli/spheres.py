@@ -1,0 +1,80 @@
+"""``sgbake spheres``: fit sphere sets to meshes as dynamic occluders and write them to USD.
+
+Example::
+
+    sgbake spheres bunny.ply dragon.ply -o occluders.usda --count 64 --json
+
+Writes one ``.usda`` layer with an ``Xform`` per mesh under ``/Occluders`` carrying
+``SgbakeOccluderAPI`` (:mod:`sgbake.occluders.usd`). Every mesh is loaded and fitted before the
+layer is written, so a bad mesh leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from sgbake.cli.options import command_options
+from sgbake.errors import UsageError
+from sgbake.occluders.params import METHODS, SphereFitParams
+
+_P = SphereFitParams
+
+
+@click.command()
+@click.argument("meshes", nargs=-1, required=True, type=click.Path())
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Output layer (.usda).")
+@click.option("--count", type=int, default=_P.default("count"), help=_P.field_help("count"))
+@click.option("--method", type=click.Choice(METHODS), default=_P.default("method"),
+              help=_P.field_help("method"))
+@click.option("--seed", type=int, default=_P.default("seed"), help=_P.field_help("seed"))
+@click.option("--iterations", type=int, default=_P.default("iterations"),
+              help=_P.field_help("iterations"))
+@click.option("--overwrite", is_flag=True, help="Replace an existing output.")
+@command_options
+def spheres(run, meshes, output, count, method, seed, iterations, overwrite):
+    """Fit COUNT spheres to each of MESHES and write them as occluders to OUTPUT."""
+    from sgbake.io.meshes import clean_mesh, load_mesh
+    from sgbake.occluders.fit import fit_spheres
+    from sgbake.occluders.usd import OccluderEntry, write_occluder_layer
+
+    params = SphereFitParams(count=count, method=method, seed=seed, iterations=iterations).check()
+    out = Path(output)
+    if out.suffix.lower() != ".usda":
+        raise UsageError(f"-o must name a .usda layer, got {output!r}")
+    if out.exists() and not overwrite:
+        raise UsageError(f"{out} exists; pass --overwrite to replace it")
+
+    bar = None
+    if run.verbosity >= 0 and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=3 * len(meshes), desc="spheres", unit="step", file=sys.stderr, leave=False)
+    entries, summaries = [], []
+    try:
+        for path in meshes:
+            with run.stage("load"):
+                mesh, _ = clean_mesh(load_mesh(path))
+            if bar is not None:
+                bar.set_postfix_str(Path(path).name)
+            with run.stage("fit"):
+                fit = fit_spheres(mesh, params,
+                                  progress=(lambda step: bar.update(1)) if bar is not None else None)
+            entries.append(OccluderEntry(Path(path).stem, str(path), fit))
+            rep = fit.report
+            summaries.append({"mesh": str(path), "spheres": int(fit.spheres.shape[0]),
+                              "method": fit.method, **{k: v for k, v in rep.items()
+                                                       if k not in ("method", "count")}})
+            run.info(f"{path}: {fit.spheres.shape[0]} spheres ({fit.method}), visibility error "
+                     f"mean {rep['visibility_error_mean']:.4f}, p95 {rep['visibility_error_p95']:.4f}, "
+                     f"fit {rep['fit_seconds']:.1f} s")
+    finally:
+        if bar is not None:
+            bar.close()
+    with run.stage("usd"):
+        write_occluder_layer(out, entries, {"command": "spheres", "params": params.to_json()})
+    run.output(out)
+    run.record(params=params.to_json(), meshes=summaries)
