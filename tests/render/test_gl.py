@@ -293,3 +293,95 @@ def test_stale_texel_asset_is_refused(tmp_path):
     ok = MeshSsdf.from_asset(asset, fv)
     pos, nrm, uv, ids = ok.geometry(fv, fn, ff)
     assert pos.shape == (3 * len(ok.uv_faces), 3) and uv.shape == (len(pos), 2) and np.all((uv >= 0) & (uv <= 1))
+
+
+def _synthetic_tiles(count, resolution=8, gutter=1, seed=0):
+    """SSDF tiles ``(count, R + 2 g, R + 2 g)`` float32 whose distances vary with direction and
+    from tile to tile (a horizon tilted per sample, in radians): made-up data, read the same way
+    by the GLSL runtime and its Python twin, so a parity test needs no bake."""
+    from sgbake.sphere import octahedral_to_direction
+
+    rng = np.random.default_rng(seed)
+    size = resolution + 2 * gutter
+    c = (np.arange(size) - gutter + 0.5) / resolution  # gutter texels land outside [0, 1]: any value
+    u, v = np.meshgrid(np.clip(c, 0.0, 1.0), np.clip(c, 0.0, 1.0))
+    w = octahedral_to_direction(u, v)
+    tilt = rng.normal(size=(count, 3)) * 0.5 + [0.0, 1.0, 0.0]
+    tilt /= np.linalg.norm(tilt, axis=1, keepdims=True)
+    d = np.arcsin(np.clip(np.einsum("yxc,sc->syx", w, tilt), -1, 1)) - rng.uniform(0.0, 0.4, (count, 1, 1))
+    return d.astype(np.float32)
+
+
+@pytest.mark.parametrize("domain", ["texel", "volume"])
+def test_texel_and_volume_domains_match_python_twin(gl, lighting, domain):
+    # The example shader's texel-domain (lightmap) and volume-domain (probe grid) paths, as the
+    # preview draws them (sgbake.render.gl: the lightmap's own triangles with sgLightmapUv; the
+    # grid read at the fragment's world position), against sg_shade with the Python twins of the
+    # same lookups (ssdf_texel_visible_part / ssdf_volume_visible_part; bent lookup on, the
+    # example's default), per pixel. A floor whose lightmap coordinates are affine in position,
+    # so a ray hit's coordinates are known exactly; made-up SSDF tiles (no bake). Diffuse and
+    # glossy terms both, so the product lobes (diffuse) and the BRDF lobes' bent reads are used.
+    from functools import partial
+
+    from render_helpers import grid_quad
+
+    from sgbake.render.gl import GLRenderer, MeshSsdf
+    from sgbake.render.shade import sg_shade
+    from sgbake.visibility import runtime as vr
+    from sgbake.visibility.asset import pack_atlas
+
+    _, light = lighting
+    v, n, f = grid_quad(size=4.0, cells=8)
+    if domain == "texel":
+        size = (6, 5)
+        uvs = ((v[:, [0, 2]] + 2.0) / 4.0).astype(np.float32)
+        atlas, per_row = pack_atlas(_synthetic_tiles(size[0] * size[1]))
+        vis = MeshSsdf("texel", atlas, 10, 1, 8, per_row, uv_vertex=np.arange(len(v)), uv_faces=f, uvs=uvs,
+                       lightmap_size=size)
+    else:
+        dims, box_ = np.array([3, 2, 4]), np.array([[-2.0, -0.5, -2.0], [2.0, 1.5, 2.0]])
+        atlas, per_row = pack_atlas(_synthetic_tiles(int(np.prod(dims)), seed=1))
+        vis = MeshSsdf("volume", atlas, 10, 1, 8, per_row, dims=dims, box=box_)
+    layout = vr.SsdfLayout(10, 1, 8, per_row, (1.0, 0.0))
+    cam = Camera.look_at((0.3, 2.2, 2.6), (0, 0, 0), fov_y_degrees=45)
+    kd, f0, roughness = (0.5, 0.45, 0.4), (0.6, 0.6, 0.6), 0.3
+    lut = brdf_lut(resolution=LUT_RESOLUTION)
+    r = GLRenderer("tokuyoshi", ctx=gl.ctx)
+    try:
+        img, _ = r.render([(v, n, f, 0)], [dict(diffuseColor=kd, specularColor=f0, roughness=roughness,
+                                                useSpecularWorkflow=1)], light, lut, cam, 40, 40, visibility=[vis])
+    finally:
+        r.release()
+    from sgbake.render.reference import intersect
+
+    o, d = cam.rays(40, 40)
+    hits = intersect(scene_of((v, n, f, 0), materials=Materials.single()), o.reshape(-1, 3), d.reshape(-1, 3))
+    p, nn = hits.points, hits.shading_normals
+    # Away from the lightmap's texel-centre clamp at the floor's rim and from the quad's edge.
+    sel = np.all(np.abs(p[:, [0, 2]]) < 1.6, axis=1)
+    p, nn, wo = p[sel], nn[sel], hits.wo[sel]
+    if domain == "texel":
+        uv = (p[:, [0, 2]] + 2.0) / 4.0
+        part = partial(vr.ssdf_texel_visible_part, atlas, layout, size)
+        args = lambda lead: (uv.reshape(lead + (2,)), nn.reshape(lead + (3,)))  # noqa: E731
+    else:
+        part = partial(vr.ssdf_volume_visible_part, atlas, layout, dims, box_[0], box_[1])
+        args = lambda lead: (p.reshape(lead + (3,)), nn.reshape(lead + (3,)))  # noqa: E731
+
+    def visibility(axis, sharpness):  # diffuse: axis (N, K, 3)
+        return part(*args((len(p), 1)), axis, sharpness)[1]
+
+    def visible_part(axis, sharpness):  # specular: axis (J, N, 3)
+        return part(*args((1, len(p))), axis, sharpness)
+
+    want = sg_shade(nn, wo, kd, f0, roughness, light, lut, visibility=visibility, visible_part=visible_part)
+    plain = sg_shade(nn, wo, kd, f0, roughness, light, lut)
+    mask = hits.mask.copy()
+    mask[hits.mask] = sel
+    got = img.reshape(-1, 4)[mask, :3]
+    assert len(got) > 400
+    assert np.abs(want - plain).max() > 0.1 * np.abs(plain).max()  # the SSDF changes the picture
+    # float32 against float64 (the same paths as test_shade_parity.py's): measured worst pixel
+    # 2.3e-6 (texel) and 8.4e-7 (volume) of its value; the bound keeps a factor ~100.
+    err = np.abs(got - want) / (np.abs(want) + 1e-2 * np.abs(want).max())
+    assert err.max() < 2e-4, err.max()
