@@ -9,8 +9,8 @@ length of the union of those arcs (intervals sorted and merged); only the radial
 the circles tangent to each cap (square-root behaviour, so the panels are also graded towards
 them) and the circles through the points where two cap boundaries cross (kinks).
 
-Measured accuracy (tests/occluders/test_reference.py): 1e-12 against the closed form of a cap
-centred on the axis, 1e-10 against ``sgbake.testing.reference_halfspace_fraction`` for a touching
+Measured accuracy (tests/occluders/test_reference.py): 1e-11 (relative) against the closed form of a cap
+centred on the axis, 1e-9 against ``sgbake.testing.reference_halfspace_fraction`` for a touching
 sphere (a hemisphere), and within the Monte Carlo error (4 sigma, about 1e-3) of an independent
 direction-by-direction test on random clusters.
 """
@@ -122,15 +122,17 @@ def reference_blocked_fraction(point, axis, sharpness, spheres, normal=None):
     cos_b = np.clip(u @ z, -1.0, 1.0)
     beta = np.arctan2(np.linalg.norm(np.cross(u, z), axis=1), cos_b)
     phi_c = np.arctan2(u @ ty, u @ tx)
-    tangents = 1.0 - np.cos(np.concatenate([np.abs(beta - alpha), np.minimum(beta + alpha, 2 * np.pi - beta - alpha)]))
+    tangents = 2.0 * np.sin(0.5 * np.concatenate([np.abs(beta - alpha),
+                                                   np.minimum(beta + alpha, 2 * np.pi - beta - alpha)])) ** 2
     edges = _panels(float(sharpness), tangents, _crossing_t(u, alpha, z))
     lo_e, hi_e = edges[:-1, None], edges[1:, None]
     t = (0.5 * (hi_e - lo_e) * _NODES + 0.5 * (hi_e + lo_e)).ravel()
     wt = (0.5 * (hi_e - lo_e) * _WEIGHTS).ravel()
-    cos_t = 1.0 - t
     sin_t = np.sqrt(np.maximum(t * (2.0 - t), 0.0))
-    # The circle at theta meets cap k where cos(b) cos(t) + sin(b) sin(t) cos(phi - phi_k) >= cos(a).
-    a = cos_b[None, :] * cos_t[:, None] - np.cos(alpha)[None, :]
+    # The circle at theta meets cap k where cos(b) cos(t) + sin(b) sin(t) cos(phi - phi_k) >= cos(a);
+    # cos(b) cos(t) - cos(a), written with the versines, keeps its digits for tiny angles.
+    vers_a, vers_b = 2.0 * np.sin(0.5 * alpha) ** 2, 2.0 * np.sin(0.5 * beta) ** 2
+    a = (vers_a - vers_b)[None, :] - t[:, None] * (1.0 - vers_b)[None, :]
     b = np.sin(beta)[None, :] * sin_t[:, None]
     half = np.where(a >= b, np.pi, np.where(a <= -b, 0.0,
                     np.arccos(np.clip(-a / np.where(b > 0, b, 1.0), -1.0, 1.0))))
