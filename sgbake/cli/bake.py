@@ -51,11 +51,16 @@ def print_plan(stages, echo=click.echo):
                    f"sun shadows want finer maps); the stored map is at most {SsdfParams.STORED_RESOLUTION} a side.")
 @click.option("--lightmap-size", type=int, default=None,
               help="Texel domain: lightmap side of every mesh, 4..4096 (default: from each mesh's size).")
+@click.option("--dynamic", "dynamic", multiple=True, metavar="PRIM",
+              help="A prim that moves, with its descendants (repeatable; besides prims marked "
+                   "sgbake:dynamic = true): its meshes get occluder spheres and a local-frame SSDF.")
+@click.option("--occluder-spheres", type=int, default=BakeOptions.occluder_spheres, show_default=True,
+              help="Spheres fitted to each dynamic mesh, 1..4096.")
 @click.option("--no-cache", is_flag=True, help="Ignore the stage cache and run every stage.")
 @deprecated_alias("--force", "--no-cache", "no_cache")
 @command_options
 def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, max_error, base_size,
-         brdf_lobes, brdf_resolution, visibility, ssdf_resolution, lightmap_size, no_cache):
+         brdf_lobes, brdf_resolution, visibility, ssdf_resolution, lightmap_size, dynamic, occluder_spheres, no_cache):
     """Bake SCENE (a USD file with a DomeLight, meshes, UsdPreviewSurface materials) into DIR."""
     from sgbake.scene.bake import bake_scene
 
@@ -66,6 +71,7 @@ def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, ma
     options = BakeOptions(lobes=lobes, max_error=max_error, base_size=base_size, brdf_lobes=brdf_lobes,
                           brdf_resolution=brdf_resolution, visibility=visibility,
                           ssdf_resolution=ssdf_resolution, lightmap_size=lightmap_size,
+                          dynamic=tuple(dynamic), occluder_spheres=occluder_spheres,
                           no_cache=no_cache).check()
 
     def progress(total):

@@ -17,12 +17,15 @@ from sgbake.errors import UsageError
 @click.option("--material", "materials", multiple=True,
               help="MODEL:key=value,... e.g. ggx:roughness=0.3,f0=0.04 or diffuse:color=0.8,0.2,0.1. "
                    "Once for every mesh, or once per mesh in order. Default diffuse:color=0.8.")
+@click.option("--dynamic", "dynamic_meshes", multiple=True, type=click.Path(),
+              help="A mesh file that moves (repeatable): added like --mesh, after them, and marked "
+                   "sgbake:dynamic so the bake gives it occluder spheres.")
 @click.option("--rotate", type=float, default=0.0, show_default=True, help="Dome rotation about +Y, degrees.")
 @click.option("--fov", type=float, default=35.0, show_default=True, help="Camera vertical field of view, degrees.")
 @output_option("SCENE.usda to write.", dir_okay=False)
 @overwrite_option()
 @command_options
-def scene(run, env, meshes, materials, rotate, fov, output, overwrite):
+def scene(run, env, meshes, materials, dynamic_meshes, rotate, fov, output, overwrite):
     """Compose a scene from loose files: one command from an env map and meshes to SCENE.usda."""
     from sgbake.errors import check_range
     from sgbake.io.meshes import load_mesh
@@ -31,19 +34,21 @@ def scene(run, env, meshes, materials, rotate, fov, output, overwrite):
     check_overwrite(output, overwrite)
     check_range("--fov", fov, 1.0, 170.0)
     specs = [parse_material(m) for m in materials] or [MaterialSpec("diffuse")]
-    if len(specs) not in (1, len(meshes)):
-        raise UsageError(f"give --material once or once per --mesh ({len(meshes)}), got {len(specs)}")
+    files = [(p, False) for p in meshes] + [(p, True) for p in dynamic_meshes]
+    if len(specs) not in (1, len(files)):
+        raise UsageError(f"give --material once or once per mesh (--mesh, then --dynamic: {len(files)}), "
+                         f"got {len(specs)}")
     with run.stage("load"):
         parts = []
-        for i, path in enumerate(meshes):
+        for i, (path, dynamic) in enumerate(files):
             mesh = load_mesh(path)
-            parts.append(MeshPart(Path(path).stem, mesh, material=i if len(specs) > 1 else 0))
+            parts.append(MeshPart(Path(path).stem, mesh, material=i if len(specs) > 1 else 0, dynamic=dynamic))
     for i, spec in enumerate(specs):
         spec.name = spec.name or (parts[i].name + "_material" if len(specs) > 1 else "Material")
     with run.stage("write"):
         out = write_scene(output, env=env, parts=parts, materials=specs, dome_rotation=rotate,
                           fov_y_degrees=fov)
     run.output(out)
-    run.record(meshes=len(parts), materials=len(specs),
+    run.record(meshes=len(parts), dynamic=sum(p.dynamic for p in parts), materials=len(specs),
                triangles=int(sum(p.mesh.face_count for p in parts)))
     run.info(f"wrote {out}")

@@ -46,6 +46,18 @@ def dome_input_hash(plan) -> str:
     return combine_keys(plan.by_name("lighting").key, plan.by_name("prefiltered").key)
 
 
+def mesh_input_hash(plan, prim_path: str):
+    """A mesh's ``sgbake:inputHash``: its visibility stage's key, combined with its occluder
+    stage's key when the mesh is dynamic (one hash per prim covers both); None when neither has
+    a key."""
+    key = plan.by_name(f"visibility:{prim_path}").key
+    try:
+        occluders = plan.by_name(f"occluders:{prim_path}").key
+    except KeyError:
+        return key
+    return combine_keys(key, occluders)
+
+
 def diffuse_material_key() -> str:
     """The ``sgbake:inputHash`` of a diffuse material: it depends on nothing but the versions."""
     return stage_key("brdf", {}, {"model": "diffuse"})
@@ -96,7 +108,7 @@ def _publish(cache: Cache, stage, result, assets: Path) -> dict:
     return published
 
 
-def _distribute_samples(stage, meshes) -> bool:
+def _distribute_samples(stage, mesh) -> bool:
     """Split this visibility stage's samples into chunks across the executor? Probe grids always
     (their size is known only inside the stage; small grids stay one chunk), vertex bakes of meshes
     with more than ``CHUNK_SAMPLES`` vertices; texel atlases run as one task per mesh."""
@@ -105,12 +117,13 @@ def _distribute_samples(stage, meshes) -> bool:
     domain = stage.params.domain
     if domain == "volume":
         return True
-    return domain == "vertex" and len(meshes[stage.index].positions) > CHUNK_SAMPLES
+    return domain == "vertex" and len(mesh.positions) > CHUNK_SAMPLES
 
 
 def _run_stages(plan, cache: Cache, executor, progress):
     """Submit every stage to bake; return ``{stage name: result}`` and the names that ran."""
-    meshes = [m.mesh for m in plan.scene.meshes]
+    from sgbake.scene.plan import local_mesh, stage_meshes
+
     futures = {}
     submitted = set()
     chunked = []
@@ -127,11 +140,15 @@ def _run_stages(plan, cache: Cache, executor, progress):
         elif stage.kind == "brdf":
             f = executor.submit(tasks.run_brdf, stage.key, stage.params, str(cache.root))
         elif stage.kind == "visibility":
-            if _distribute_samples(stage, meshes):
+            meshes, target = stage_meshes(plan.scene, stage)
+            if _distribute_samples(stage, meshes[target]):
                 chunked.append(stage)  # run below, its sample chunks spread over the executor
                 continue
-            f = executor.submit(tasks.run_visibility, stage.key, stage.params, stage.index, meshes,
+            f = executor.submit(tasks.run_visibility, stage.key, stage.params, target, meshes,
                                 str(cache.root))
+        elif stage.kind == "occluders":
+            f = executor.submit(tasks.run_occluders, stage.key, stage.params,
+                                local_mesh(plan.scene.meshes[stage.index]), str(cache.root))
         else:
             continue
         futures[f] = stage.name
@@ -140,7 +157,8 @@ def _run_stages(plan, cache: Cache, executor, progress):
     try:
         for stage in chunked:
             running = stage.name
-            results[stage.name] = tasks.run_visibility(stage.key, stage.params, stage.index, meshes, str(cache.root),
+            meshes, target = stage_meshes(plan.scene, stage)
+            results[stage.name] = tasks.run_visibility(stage.key, stage.params, target, meshes, str(cache.root),
                                                        tasks.chunk_mapper(executor))
             if progress is not None:
                 progress.update(1, item=stage.name)
@@ -224,8 +242,7 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
         # Record "no SSDF" decisions so the next plan of the same geometry casts no rays.
         for stage in plan.stages:
             if stage.kind == "visibility" and stage.action == "skip" and stage.key and cache.lookup(stage.key) is None:
-                tasks.run_visibility(stage.key, stage.params, stage.index, [], str(cache.root),
-                                     reason=stage.reason)
+                tasks.run_visibility(stage.key, stage.params, 0, [], str(cache.root), reason=stage.reason)
 
         t2 = time.perf_counter()
         to_run = [s for s in plan.stages if s.action == "bake"]
@@ -313,8 +330,30 @@ def _overs(plan, cache: Cache, assets: Path, layer: Path):
                                "sgbake:visibility:reason": result.get("reason", "")})
                 if result.get("samples_file"):
                     values["sgbake:visibility:samplesFile"] = relative_asset(files[result["samples_file"]], layer)
+        if stage.space == "local":
+            values["sgbake:visibility:space"] = "local"
         overs[item.path] = ("SgbakeVisibilityAPI", values)
+        occluders = _occluder_values(plan, cache, item.path)
+        if occluders is not None:
+            values.pop("sgbake:inputHash", None)  # one hash per prim, of both stages
+            occluders["sgbake:inputHash"] = mesh_input_hash(plan, item.path)
+            overs[item.path] = [("SgbakeVisibilityAPI", values), ("SgbakeOccluderAPI", occluders)]
     return overs, [Path(p) for p in outputs]
+
+
+def _occluder_values(plan, cache: Cache, prim_path: str):
+    """The SgbakeOccluderAPI properties of a dynamic mesh (None when the mesh is static)."""
+    try:
+        stage = plan.by_name(f"occluders:{prim_path}")
+    except KeyError:
+        return None
+    result = cache.lookup(stage.key)
+    if result is None:
+        raise InputError(f"occluder stage {stage.key[:12]} has no cache entry after the bake", cache.root)
+    spheres = result["spheres"]
+    return {"sgbake:occluder:spheres": spheres,
+            "sgbake:occluder:count": len(spheres), "sgbake:occluder:method": result["method"],
+            "sgbake:occluder:fitError": result["fit_error"], "sgbake:occluder:fitErrorP95": result["fit_error_p95"]}
 
 
 def _clear_temporaries(out_dir: Path):

@@ -29,7 +29,7 @@ from sgbake.io.atomic import write_text
 #: (with sgbake's own version, which every key includes too). lighting 2: the sharpness-32 blur
 #: term and the start guard of the lobe fit; visibility 2: probe rays start along their own
 #: direction (both changed output without a bump when they came in).
-STAGE_VERSIONS = {"lighting": 2, "prefiltered": 1, "brdf": 1, "visibility": 2}
+STAGE_VERSIONS = {"lighting": 2, "prefiltered": 1, "brdf": 1, "visibility": 2, "occluders": 1}
 
 #: Bytes read at a time when hashing files.
 _BLOCK = 1 << 20
@@ -91,7 +91,8 @@ def _canonical(value):
 _CODE = {"lighting": ("lighting", "io/images.py", "sg.py", "sphere.py"),
          "prefiltered": ("lighting", "io/images.py", "sg.py", "sphere.py"),
          "brdf": ("brdf", "io/images.py", "sg.py"),
-         "visibility": ("visibility", "io/images.py", "io/meshes.py", "sphere.py")}
+         "visibility": ("visibility", "io/images.py", "io/meshes.py", "sphere.py"),
+         "occluders": ("occluders", "visibility/rays.py", "io/meshes.py")}
 
 
 def code_version(kind: str) -> str:

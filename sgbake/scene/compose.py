@@ -128,12 +128,14 @@ def parse_material(spec: str) -> MaterialSpec:
 
 @dataclasses.dataclass
 class MeshPart:
-    """A mesh to place in the scene: geometry in its local frame plus a translation."""
+    """A mesh to place in the scene: geometry in its local frame plus a translation; ``dynamic``
+    marks it ``sgbake:dynamic = true`` (it moves: the bake gives it occluder spheres)."""
 
     name: str
     mesh: object  # sgbake.io.meshes.Mesh
     material: int = 0
     translate: tuple = (0.0, 0.0, 0.0)
+    dynamic: bool = False
 
 
 def _prim_name(name: str, used: set) -> str:
@@ -247,6 +249,10 @@ def write_scene(path, *, env, parts, materials, camera=None, dome_rotation: floa
             prim.AddTranslateOp().Set(Gf.Vec3d(*map(float, part.translate)))
         binding = UsdShade.MaterialBindingAPI.Apply(prim.GetPrim())
         binding.Bind(mat_prims[part.material])
+        if part.dynamic:
+            from sgbake.usd._spec import DYNAMIC
+
+            prim.GetPrim().CreateAttribute(DYNAMIC, Sdf.ValueTypeNames.Bool, custom=True).Set(True)
 
     if camera is None:
         eye, target, near, far = auto_camera(parts, fov_y_degrees)

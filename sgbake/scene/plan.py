@@ -11,7 +11,13 @@ Rules:
   is specular. A table spans every roughness in [0, 1] at every view angle, so a material's
   roughness is not among its inputs: changing a roughness never re-fits a table.
 * **visibility**: one stage per mesh; a mesh that nothing occludes (no ray from any sample point
-  above its horizon hits the scene) gets domain ``none`` and no file.
+  above its horizon hits the scene) gets domain ``none`` and no file. Static meshes are occluded
+  by the static meshes only; a dynamic mesh gets its self-occlusion, baked in its local frame
+  from its own geometry (``sgbake:visibility:space = local``), which turns with it.
+* **occluders**: a dynamic mesh (``sgbake:dynamic = true`` on it or an ancestor, or
+  ``--dynamic PRIM``) gets a sphere set in its local frame, which the runtime moves with it and
+  tests every receiver's lobes against (:mod:`sgbake.occluders`); a scene where nothing moves
+  gets none.
 
 Each stage carries the typed parameter record its task takes (:mod:`sgbake.params`), and a key
 (:func:`sgbake.scene.cache.stage_key`) over exactly the inputs it reads and the record's
@@ -25,6 +31,7 @@ import dataclasses
 from sgbake.brdf.params import BrdfTableParams
 from sgbake.errors import UsageError
 from sgbake.lighting.params import ChainParams, LightingParams, chain_for_roughness
+from sgbake.occluders.params import SphereFitParams
 from sgbake.params import StageParams, check_as
 from sgbake.scene.cache import hash_file, hash_mesh, stage_key
 from sgbake.visibility.params import SsdfParams
@@ -63,6 +70,8 @@ class BakeOptions(StageParams):
     ssdf_resolution: int = SsdfParams.BAKE_RESOLUTION
     lightmap_size: int | None = None  # texel domain; None: sgbake.visibility.texel's default
     no_cache: bool = False  # ignore the cache and run every stage
+    dynamic: tuple = ()  # prim paths that move (with their descendants), besides sgbake:dynamic
+    occluder_spheres: int = SphereFitParams.default("count")
 
     def lighting(self, rotate: float = 0.0) -> LightingParams:
         """The lobe fit's record (a fixed ``--lobes`` replaces the error target)."""
@@ -84,7 +93,12 @@ class BakeOptions(StageParams):
         return SsdfParams(domain=domain, resolution=int(self.ssdf_resolution),
                           lightmap_size=self.lightmap_size if domain == "texel" else None)
 
+    def occluders(self) -> SphereFitParams:
+        """The sphere fit's record of a dynamic mesh."""
+        return SphereFitParams(count=int(self.occluder_spheres))
+
     def check(self):
+        check_as(self.occluders(), {"--count": "--occluder-spheres"})
         if self.visibility not in VISIBILITY_POLICIES:
             raise UsageError(f"--visibility must be one of {', '.join(VISIBILITY_POLICIES)}, "
                              f"got {self.visibility!r}")
@@ -101,6 +115,12 @@ class BakeOptions(StageParams):
     def to_json(self) -> dict:
         out = super().to_json()
         out["brdf_resolution"] = [int(r) for r in self.brdf_resolution]
+        # Only a bake with something dynamic records the occluder options, so a static scene's
+        # layer reads as it did before occluders existed.
+        if not self.dynamic:
+            out.pop("dynamic")
+        if self.occluder_spheres == SphereFitParams.default("count"):
+            out.pop("occluder_spheres")
         return out
 
 
@@ -127,7 +147,12 @@ class Stage:
     source : str or None
         The input file a lighting or chain stage reads (the DomeLight's map).
     index : int or None
-        The mesh a visibility stage samples (its index in the scene's meshes).
+        The mesh a visibility or occluder stage works on (its index in the scene's meshes).
+    occluders : tuple of int or None
+        Visibility stages: the scene's meshes that occlude (with ``space == "local"``, the
+        target alone, in its local frame).
+    space : str
+        Visibility stages: ``world`` or ``local`` (:data:`sgbake.usd._spec.VISIBILITY_SPACE`).
     """
 
     name: str
@@ -139,6 +164,8 @@ class Stage:
     targets: list = dataclasses.field(default_factory=list)
     source: str | None = None
     index: int | None = None
+    occluders: tuple | None = None
+    space: str = "world"
 
     def to_json(self) -> dict:
         return {"name": self.name, "kind": self.kind, "action": self.action, "reason": self.reason,
@@ -195,7 +222,9 @@ def make_plan(scene, options: BakeOptions, *, cache=None, occlusion=None) -> Pla
     unbound = [m.path for m in scene.meshes if m.material is None]
     stages += _lighting_stages(scene, options, specular)
     stages += _brdf_stages(scene, options, specular)
-    stages += _visibility_stages(scene, options)
+    dynamic = dynamic_meshes(scene, options.dynamic)
+    stages += _visibility_stages(scene, options, dynamic)
+    stages += _occluder_stages(scene, options, dynamic)
     plan = Plan(stages, scene, options)
     _mark_cached(plan, cache, occlusion, no_cache=options.no_cache)
     if unbound:
@@ -246,16 +275,59 @@ def _brdf_stages(scene, options: BakeOptions, specular: dict) -> list:
     return stages
 
 
-def _visibility_stages(scene, options: BakeOptions) -> list:
-    """One SSDF stage per mesh; with ``--visibility volume`` every mesh shares one probe grid
-    (the same key, so it runs once)."""
-    geometry = [hash_mesh(m.mesh) for m in scene.meshes]
-    scene_geometry = stage_key("visibility", {"meshes": geometry}, {})  # occluders of every mesh
+def dynamic_meshes(scene, extra_paths=()) -> set:
+    """Indices of the scene's meshes that move: marked ``sgbake:dynamic`` in the scene, or at or
+    under one of ``extra_paths`` (``--dynamic PRIM``; a path that matches no mesh is an error)."""
+    extra = [str(p).rstrip("/") for p in extra_paths]
+    for path in extra:
+        if not any(m.path == path or m.path.startswith(path + "/") for m in scene.meshes):
+            raise UsageError(f"--dynamic {path}: no mesh at or under that prim path")
+    return {i for i, m in enumerate(scene.meshes)
+            if getattr(m, "dynamic", False) or any(m.path == p or m.path.startswith(p + "/") for p in extra)}
+
+
+def local_mesh(item):
+    """The mesh of a :class:`~sgbake.scene.read.SceneMesh` in its prim's local frame (points
+    through the inverse local-to-world matrix, normals through its transpose, renormalised)."""
+    import numpy as np
+
+    from sgbake.io.meshes import Mesh
+
+    mesh = item.mesh
+    if item.to_world is None:
+        return mesh
+    inverse = np.linalg.inv(np.asarray(item.to_world, np.float64))
+    positions = mesh.positions @ inverse[:3, :3].T + inverse[:3, 3]
+    normals = mesh.normals @ np.asarray(item.to_world, np.float64)[:3, :3]
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = normals / np.where(length > 0.0, length, 1.0)
+    return Mesh(positions, mesh.faces, normals, mesh.uvs, mesh.name, mesh.source, mesh.normals_from_source)
+
+
+def _visibility_stages(scene, options: BakeOptions, dynamic: set) -> list:
+    """One SSDF stage per mesh; with ``--visibility volume`` every static mesh shares one probe
+    grid (the same key, so it runs once). Static meshes are occluded by the static meshes; a
+    dynamic mesh by itself, in its local frame."""
+    static = tuple(i for i in range(len(scene.meshes)) if i not in dynamic)
+    geometry = {i: hash_mesh(scene.meshes[i].mesh) for i in static}
+    scene_geometry = stage_key("visibility", {"meshes": [geometry[i] for i in static]}, {})
     stages = []
     for index, item in enumerate(scene.meshes):
+        name = f"visibility:{item.path}"
         if options.visibility == "none":
-            stages.append(Stage(f"visibility:{item.path}", "visibility", "skip",
-                                "visibility disabled (--visibility none)", None, None, [item.path], index=index))
+            stages.append(Stage(name, "visibility", "skip", "visibility disabled (--visibility none)", None,
+                                None, [item.path], index=index))
+            continue
+        if index in dynamic:
+            domain = "vertex" if options.visibility == "volume" else (
+                auto_domain(item.mesh) if options.visibility == "auto" else options.visibility)
+            params = options.ssdf(domain)
+            key = stage_key("visibility", {"target": hash_mesh(local_mesh(item)), "space": "local"},
+                            dict(params.key_params(), index=0))
+            stages.append(Stage(name, "visibility", "bake",
+                                f"dynamic: self-occlusion, {domain} SSDF in the prim's local frame, "
+                                f"{params.resolution}^2 per sample", key, params, [item.path],
+                                index=index, occluders=(index,), space="local"))
             continue
         if options.visibility == "volume":
             params, index_key = options.ssdf("volume"), 0
@@ -264,12 +336,31 @@ def _visibility_stages(scene, options: BakeOptions) -> list:
             domain = auto_domain(item.mesh) if options.visibility == "auto" else options.visibility
             params, index_key = options.ssdf(domain), index
             inputs = {"target": geometry[index], "scene": scene_geometry}
+        if dynamic:
+            index_key = static.index(index) if options.visibility != "volume" else 0
         key = stage_key("visibility", inputs, dict(params.key_params(), index=index_key))
         why = (f" (auto: {item.mesh.vertex_count} vertices, texel at most {AUTO_TEXEL_VERTICES})"
                if options.visibility == "auto" else "")
-        stages.append(Stage(f"visibility:{item.path}", "visibility", "bake",
+        stages.append(Stage(name, "visibility", "bake",
                             f"{params.domain} SSDF, {params.resolution}^2 per sample{why}", key,
-                            params, [item.path], index=index))
+                            params, [item.path], index=index, occluders=static))
+    return stages
+
+
+def _occluder_stages(scene, options: BakeOptions, dynamic: set) -> list:
+    """A sphere set per dynamic mesh, fitted in its local frame; one skip line when nothing moves."""
+    if not dynamic:
+        return [Stage("occluders", "occluders", "skip",
+                      "nothing moves: no prim is dynamic (sgbake:dynamic = true, or --dynamic PRIM)",
+                      None, None, [])]
+    params = options.occluders()
+    stages = []
+    for index in sorted(dynamic):
+        item = scene.meshes[index]
+        key = stage_key("occluders", {"mesh": hash_mesh(local_mesh(item))}, params.key_params())
+        stages.append(Stage(f"occluders:{item.path}", "occluders", "bake",
+                            f"dynamic: {params.count} spheres ({params.method}) in the prim's local frame",
+                            key, params, [item.path], index=index))
     return stages
 
 
@@ -286,14 +377,23 @@ def _mark_cached(plan: Plan, cache, occlusion, no_cache: bool):
                 stage.action = "skip"
                 stage.params = dataclasses.replace(stage.params, domain="none")
                 stage.reason = f"{hit.get('reason', 'unoccluded')} (decided by a previous bake)"
-    meshes = [m.mesh for m in plan.scene.meshes]
     for stage in plan.stages:
         if stage.kind == "visibility" and stage.action == "bake" and stage.params.domain != "volume":
             if occlusion is None:  # imported only when needed: Embree and numba cost a second
                 from sgbake.visibility import is_occluded_anywhere as occlusion
-            if not occlusion(meshes, stage.index):
+            meshes, target = stage_meshes(plan.scene, stage)
+            if not occlusion(meshes, target):
                 # The bake records the decision in the cache (no files), so the next plan of the
                 # same geometry casts no rays.
                 stage.action = "skip"
                 stage.params = dataclasses.replace(stage.params, domain="none")
                 stage.reason = UNOCCLUDED
+
+
+def stage_meshes(scene, stage):
+    """``(meshes, target)``: the meshes a visibility stage traces (its occluders, in the frame of
+    its ``space``) and the index of the sampled mesh among them."""
+    if stage.space == "local":
+        return [local_mesh(scene.meshes[stage.index])], 0
+    chosen = stage.occluders if stage.occluders is not None else tuple(range(len(scene.meshes)))
+    return [scene.meshes[i].mesh for i in chosen], (0 if stage.params.domain == "volume" else chosen.index(stage.index))

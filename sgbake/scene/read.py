@@ -101,11 +101,29 @@ class Material:
 
 class SceneMesh(NamedTuple):
     """One mesh of the scene: its prim path, the :class:`sgbake.io.meshes.Mesh` in world space,
-    and the bound material's prim path (None when unbound)."""
+    the bound material's prim path (None when unbound), whether the prim is marked dynamic
+    (``sgbake:dynamic = true`` on it or an ancestor: it moves, so it gets occluder spheres and
+    a local-space SSDF) and its local-to-world matrix (4, 4), column-vector form."""
 
     path: str
     mesh: object
     material: str | None
+    dynamic: bool = False
+    to_world: np.ndarray | None = None
+
+
+def is_marked_dynamic(prim) -> bool:
+    """True when ``prim`` or one of its ancestors authors ``sgbake:dynamic = true``."""
+    from sgbake.usd._spec import DYNAMIC
+
+    while prim and prim.GetPath().pathString != "/":
+        attr = prim.GetAttribute(DYNAMIC)
+        if attr and attr.HasAuthoredValue():
+            return bool(attr.Get())
+        prim = prim.GetParent()
+    return False
+
+
 
 
 @dataclasses.dataclass
@@ -334,7 +352,7 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None) -> Scene
         if bound and mat_path not in materials:
             materials[mat_path] = _material(bound.GetPrim())
         mesh = mesh_from_usd(prim) if meshes else None
-        scene_meshes.append(SceneMesh(str(prim.GetPath()), mesh, mat_path))
+        scene_meshes.append(SceneMesh(str(prim.GetPath()), mesh, mat_path, is_marked_dynamic(prim), _matrix(prim)))
     return Scene(path=path, dome=dome, meshes=scene_meshes, materials=materials,
                  camera=_camera(stage, camera), up_axis=str(UsdGeom.GetStageUpAxis(stage)),
                  meters_per_unit=float(UsdGeom.GetStageMetersPerUnit(stage)))

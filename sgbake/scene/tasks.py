@@ -171,6 +171,26 @@ def _bake_ssdf_into(tmp: Path, key: str, params, index: int, meshes: list, map_c
         shutil.rmtree(work, ignore_errors=True)
 
 
+def run_occluders(key: str, params, mesh, cache_root: str) -> dict:
+    """Fit the occluder spheres of one dynamic mesh, given in its local frame (``params``: a
+    :class:`sgbake.occluders.params.SphereFitParams`); the spheres and the fit's visibility
+    error go into ``result.json`` (they are USD attributes, no file)."""
+    from sgbake.occluders.fit import fit_spheres
+
+    cache = Cache(cache_root)
+    hit = cache.lookup(key)
+    if hit is not None:
+        return hit
+    with cache.writing(key) as tmp:
+        fitted = fit_spheres(mesh, params, evaluate=True)
+        report = fitted.report
+        Cache.commit(tmp, {"kind": "occluders", "key": key, "files": [], "method": fitted.method,
+                           "spheres": np.asarray(fitted.spheres, np.float64).tolist(),
+                           "fit_error": float(report.get("visibility_error_mean", -1.0)),
+                           "fit_error_p95": float(report.get("visibility_error_p95", -1.0))})
+    return cache.lookup(key)
+
+
 def chunk_mapper(executor):
     """``map_chunks(fn, argument_tuples)`` for ``bake_visibility`` on any executor of this module.
 

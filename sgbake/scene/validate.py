@@ -315,7 +315,7 @@ def _check_mesh(prim, problems):
 
 def _stale(layer_path, data, stage, problems):
     """Recompute every stage key from the current inputs; report prims whose hash differs."""
-    from sgbake.scene.bake import diffuse_material_key, dome_input_hash
+    from sgbake.scene.bake import diffuse_material_key, dome_input_hash, mesh_input_hash
     from sgbake.scene.plan import BakeOptions, brdf_model_of, make_plan
     from sgbake.scene.read import read_scene
 
@@ -333,9 +333,9 @@ def _stale(layer_path, data, stage, problems):
         model = brdf_model_of(material)
         expected[path] = diffuse_material_key() if model == "diffuse" else plan.by_name(f"brdf:{model}").key
     for item in scene.meshes:
-        stage_ = plan.by_name(f"visibility:{item.path}")
-        if stage_.key:
-            expected[item.path] = stage_.key
+        key = mesh_input_hash(plan, item.path)
+        if key:
+            expected[item.path] = key
     for prim_path, key in expected.items():
         prim = stage.GetPrimAtPath(prim_path)
         have = _get(prim, "sgbake:inputHash") if prim else None

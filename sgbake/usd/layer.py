@@ -27,7 +27,8 @@ def _value_types():
     return {"int": Sdf.ValueTypeNames.Int, "float": Sdf.ValueTypeNames.Float,
             "string": Sdf.ValueTypeNames.String, "token": Sdf.ValueTypeNames.Token,
             "asset": Sdf.ValueTypeNames.Asset, "float[]": Sdf.ValueTypeNames.FloatArray,
-            "vector3f[]": Sdf.ValueTypeNames.Vector3fArray, "color3f[]": Sdf.ValueTypeNames.Color3fArray}
+            "vector3f[]": Sdf.ValueTypeNames.Vector3fArray, "color3f[]": Sdf.ValueTypeNames.Color3fArray,
+            "float4[]": Sdf.ValueTypeNames.Float4Array, "int[]": Sdf.ValueTypeNames.IntArray}
 
 
 def _convert(type_name: str, value):
@@ -40,6 +41,10 @@ def _convert(type_name: str, value):
     if type_name in ("vector3f[]", "color3f[]"):
         arr = np.asarray(value, np.float32).reshape(-1, 3)
         return Vt.Vec3fArray.FromNumpy(arr)
+    if type_name == "float4[]":
+        return Vt.Vec4fArray.FromNumpy(np.asarray(value, np.float32).reshape(-1, 4))
+    if type_name == "int[]":
+        return Vt.IntArray.FromNumpy(np.asarray(value, np.int32).reshape(-1))
     if type_name == "int":
         return int(value)
     if type_name == "float":
@@ -63,8 +68,9 @@ def write_baked_layer(path, input_scene, overs: dict, layer_data: dict, *, stage
     input_scene : Path
         The scene it sublayers (referenced by a relative path).
     overs : dict
-        ``prim path -> (schema name, {property: value})``; properties not given keep the fallback
-        but ``sgbake:formatVersion`` is always authored.
+        ``prim path -> (schema name, {property: value})``, or a list of such pairs for a prim that
+        carries several schemas; properties not given keep the fallback but
+        ``sgbake:formatVersion`` is always authored.
     layer_data : dict
         Stored as ``customLayerData["sgbake"]`` (options, stage keys, versions).
     stage_metadata : dict, optional
@@ -81,15 +87,19 @@ def write_baked_layer(path, input_scene, overs: dict, layer_data: dict, *, stage
         if value is not None:
             layer.pseudoRoot.SetInfo(key, value)
     layer.comment = "Written by sgbake bake: SG lighting, BRDF lobe tables and SSDF visibility as overs on the input scene."
-    for prim_path, (schema, values) in sorted(overs.items()):
+    for prim_path, entry in sorted(overs.items()):
+        pairs = entry if isinstance(entry, list) else [entry]
         spec = Sdf.CreatePrimInLayer(layer, Sdf.Path(prim_path))
         spec.specifier = Sdf.SpecifierOver
-        spec.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=[schema]))
-        props = SCHEMAS[schema][1]
-        values = dict(values)
-        values.setdefault("sgbake:formatVersion", FORMAT_VERSION)
-        for name, value in values.items():
-            type_name, uniform = props[name][0], props[name][1]
+        spec.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=[schema for schema, _ in pairs]))
+        authored = {}
+        for schema, values in pairs:
+            props = SCHEMAS[schema][1]
+            for name, value in values.items():
+                authored[name] = (props[name], value)
+        authored.setdefault("sgbake:formatVersion", (SCHEMAS[pairs[0][0]][1]["sgbake:formatVersion"], FORMAT_VERSION))
+        for name, (prop, value) in authored.items():
+            type_name, uniform = prop[0], prop[1]
             variability = Sdf.VariabilityUniform if uniform else Sdf.VariabilityVarying
             attr = Sdf.AttributeSpec(spec, name, types[type_name], variability)
             attr.default = _convert(type_name, value)

@@ -1,0 +1,112 @@
+"""Dynamic prims in a bake: the plan gives them occluder spheres and a local-frame SSDF, keeps them
+out of the static meshes' SSDF, and the layer carries the spheres (read back with pxr)."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from sgbake.errors import UsageError
+from sgbake.scene.plan import dynamic_meshes, make_plan
+
+from .conftest import tiny_options
+
+ORBITER = "/World/Geometry/Sphere2"
+
+
+def _mark_dynamic(scene_path, prim_path, lift=(0.0, 0.0, 0.0)):
+    """Author ``sgbake:dynamic = true`` (and an optional extra translation) with plain pxr."""
+    from pxr import Gf, Sdf, Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(scene_path))
+    prim = stage.GetPrimAtPath(prim_path)
+    prim.CreateAttribute("sgbake:dynamic", Sdf.ValueTypeNames.Bool, custom=True).Set(True)
+    if any(lift):
+        xform = UsdGeom.Xformable(prim)
+        op = xform.GetOrderedXformOps()[0]
+        op.Set(op.Get() + Gf.Vec3d(*lift))
+    stage.GetRootLayer().Save()
+
+
+@pytest.fixture()
+def dynamic_scene(example_scenes, tmp_path):
+    folder = tmp_path / "spheres"
+    shutil.copytree(example_scenes["spheres"].parent, folder)
+    scene = folder / "scene.usda"
+    _mark_dynamic(scene, ORBITER, lift=(0.0, 1.0, 0.0))
+    return scene
+
+
+def test_static_scene_plans_no_occluders(example_scenes):
+    from sgbake.scene.read import read_scene
+
+    plan = make_plan(read_scene(example_scenes["spheres"]), tiny_options(), occlusion=lambda m, i: True)
+    stage = plan.by_name("occluders")
+    assert stage.action == "skip" and "nothing moves" in stage.reason
+    assert all(s.space == "world" for s in plan.stages if s.kind == "visibility")
+
+
+def test_dynamic_prims_get_spheres_and_a_local_ssdf(dynamic_scene):
+    from sgbake.scene.read import read_scene
+
+    scene = read_scene(dynamic_scene)
+    index = [m.path for m in scene.meshes].index(ORBITER)
+    assert dynamic_meshes(scene) == {index}
+    plan = make_plan(scene, tiny_options(), occlusion=lambda m, i: True)
+    occ = plan.by_name(f"occluders:{ORBITER}")
+    assert occ.action == "bake" and occ.params.count == 64
+    vis = plan.by_name(f"visibility:{ORBITER}")
+    assert vis.space == "local" and vis.occluders == (index,)
+    # Static receivers are occluded by static meshes only: the moving sphere is not among them.
+    for stage in plan.stages:
+        if stage.kind == "visibility" and stage.targets[0] != ORBITER:
+            assert index not in stage.occluders
+    # --dynamic names prims besides the attribute; an unknown path is a usage error.
+    both = dynamic_meshes(scene, ("/World/Geometry/Sphere0",))
+    assert both == {index, [m.path for m in scene.meshes].index("/World/Geometry/Sphere0")}
+    with pytest.raises(UsageError, match="--dynamic /World/Nothing"):
+        dynamic_meshes(scene, ("/World/Nothing",))
+
+
+def test_local_mesh_undoes_the_prim_transform(dynamic_scene):
+    from sgbake.scene.plan import local_mesh
+    from sgbake.scene.read import read_scene
+
+    scene = read_scene(dynamic_scene)
+    item = next(m for m in scene.meshes if m.path == ORBITER)
+    local = local_mesh(item)
+    # The example's spheres are uv spheres of radius 0.5 about their prim's origin.
+    np.testing.assert_allclose(np.linalg.norm(local.positions, axis=1), 0.5, atol=1e-5)
+    back = local.positions @ item.to_world[:3, :3].T + item.to_world[:3, 3]
+    np.testing.assert_allclose(back, item.mesh.positions, atol=1e-5)
+
+
+def test_bake_writes_occluder_spheres_that_enclose_the_mesh(dynamic_scene, tmp_path, needs_lighting):
+    from pxr import Usd
+
+    from sgbake.scene.bake import bake_scene
+    from sgbake.scene.validate import validate
+
+    options = tiny_options(occluder_spheres=8)
+    report = bake_scene(dynamic_scene, tmp_path / "out", options, jobs=1)
+    stage = Usd.Stage.Open(str(report.layer))
+    prim = stage.GetPrimAtPath(ORBITER)
+    assert "SgbakeOccluderAPI" in prim.GetAppliedSchemas()
+    spheres = np.asarray(prim.GetAttribute("sgbake:occluder:spheres").Get(), np.float64)
+    assert spheres.shape == (8, 4) and np.all(np.isfinite(spheres)) and np.all(spheres[:, 3] > 0)
+    assert prim.GetAttribute("sgbake:occluder:count").Get() == 8
+    # In the prim's local frame: the spheres stand in for a radius-0.5 ball about the origin.
+    reach = np.linalg.norm(spheres[:, :3], axis=1) + spheres[:, 3]
+    assert 0.35 < reach.max() < 0.65
+    assert 0.0 <= prim.GetAttribute("sgbake:occluder:fitError").Get() < 0.2
+    assert prim.GetAttribute("sgbake:visibility:space").Get() == "local"
+    # A static mesh keeps the world frame (not authored: the fallback).
+    ground = stage.GetPrimAtPath("/World/Geometry/Ground")
+    assert ground.GetAttribute("sgbake:visibility:space").Get() == "world"
+    result = validate(report.layer)
+    assert result.valid, [str(p) for p in result.problems]
+    # A second bake of the same scene reuses the fit.
+    again = bake_scene(dynamic_scene, tmp_path / "out", options, jobs=1)
+    assert f"occluders:{ORBITER}" not in again.ran
