@@ -139,8 +139,9 @@ class InsideTest:
         return out
 
 
-def surface_samples(mesh, n: int, rng):
-    """``n`` points uniformly distributed by area on the mesh's triangles: ``(n, 3)`` float64."""
+def surface_samples(mesh, n: int, rng, *, return_faces: bool = False):
+    """``n`` points uniformly distributed by area on the mesh's triangles: ``(n, 3)`` float64
+    (and, with ``return_faces``, the triangle of each, ``(n,)`` int64)."""
     p = np.asarray(mesh.positions, np.float64)
     f = np.asarray(mesh.faces, np.int64)
     a, b, c = p[f[:, 0]], p[f[:, 1]], p[f[:, 2]]
@@ -152,7 +153,8 @@ def surface_samples(mesh, n: int, rng):
     u, v = rng.random(n), rng.random(n)
     flip = u + v > 1.0
     u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
-    return a[tri] + u[:, None] * (b[tri] - a[tri]) + v[:, None] * (c[tri] - a[tri])
+    pts = a[tri] + u[:, None] * (b[tri] - a[tri]) + v[:, None] * (c[tri] - a[tri])
+    return (pts, tri) if return_faces else pts
 
 
 def box_samples(lower, upper, n: int, rng):
@@ -225,4 +227,71 @@ def union_signed_distance(points, spheres):
             if v < best:
                 best = v
         out[i] = best
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _point_triangle_distance2(px, py, pz, a, b, c):
+    """Squared distance from p to triangle abc (Ericson 2004, "Real-Time Collision Detection",
+    sec. 5.1.5, closest point by Voronoi regions)."""
+    abx, aby, abz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    acx, acy, acz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    apx, apy, apz = px - a[0], py - a[1], pz - a[2]
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        qx, qy, qz = a[0], a[1], a[2]
+    else:
+        bpx, bpy, bpz = px - b[0], py - b[1], pz - b[2]
+        d3 = abx * bpx + aby * bpy + abz * bpz
+        d4 = acx * bpx + acy * bpy + acz * bpz
+        cpx, cpy, cpz = px - c[0], py - c[1], pz - c[2]
+        d5 = abx * cpx + aby * cpy + abz * cpz
+        d6 = acx * cpx + acy * cpy + acz * cpz
+        vc = d1 * d4 - d3 * d2
+        vb = d5 * d2 - d1 * d6
+        va = d3 * d6 - d5 * d4
+        if d3 >= 0.0 and d4 <= d3:
+            qx, qy, qz = b[0], b[1], b[2]
+        elif d6 >= 0.0 and d5 <= d6:
+            qx, qy, qz = c[0], c[1], c[2]
+        elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+            v = d1 / (d1 - d3)
+            qx, qy, qz = a[0] + v * abx, a[1] + v * aby, a[2] + v * abz
+        elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+            w = d2 / (d2 - d6)
+            qx, qy, qz = a[0] + w * acx, a[1] + w * acy, a[2] + w * acz
+        elif va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+            w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+            qx, qy, qz = b[0] + w * (c[0] - b[0]), b[1] + w * (c[1] - b[1]), b[2] + w * (c[2] - b[2])
+        else:
+            denom = va + vb + vc
+            if denom <= 0.0:  # degenerate triangle: its first vertex
+                qx, qy, qz = a[0], a[1], a[2]
+            else:
+                v = vb / denom
+                w = vc / denom
+                qx = a[0] + abx * v + acx * w
+                qy = a[1] + aby * v + acy * w
+                qz = a[2] + abz * v + acz * w
+    ex, ey, ez = px - qx, py - qy, pz - qz
+    return ex * ex + ey * ey + ez * ez
+
+
+@numba.njit(cache=True, parallel=True)
+def distance_to_triangles(points, candidates, positions, faces):
+    """Distance from each point to the nearest of its ``candidates (N, k)`` triangles (exact
+    point-triangle distances): ``(N,)``."""
+    n = points.shape[0]
+    out = np.empty(n)
+    for i in numba.prange(n):
+        best = np.inf
+        for j in range(candidates.shape[1]):
+            f = candidates[i, j]
+            d2 = _point_triangle_distance2(points[i, 0], points[i, 1], points[i, 2],
+                                           positions[faces[f, 0]], positions[faces[f, 1]],
+                                           positions[faces[f, 2]])
+            if d2 < best:
+                best = d2
+        out[i] = np.sqrt(best)
     return out

@@ -12,10 +12,13 @@ mesh's bounding-sphere radius ``R``, :func:`sgbake.occluders._fit_geometry.bound
     icosphere with 200k cells they are within 0.005 of the analytic values.
 ``hausdorff_mesh_to_spheres``, ``hausdorff_spheres_to_mesh``
     the two one-sided Hausdorff distances between the mesh surface and the surface of the union
-    of the spheres (``max_a min_b |a - b|``), over ``R``. Mesh surface points outside the union
-    use the union's exact distance ``min_k |p - c_k| - r_k``; the others, and the union's
-    exposed surface against the mesh, the nearest of dense area-uniform samples of the other
-    surface, which over-estimates by at most the sample spacing ``hausdorff_resolution``.
+    of the spheres (``max_a min_b |a - b|``), over ``R``, the maximum over samples of the first
+    surface. Mesh side: area-uniform random samples; those outside the union use its exact
+    distance ``min_k |p - c_k| - r_k``, those inside the nearest of Fibonacci samples of the
+    union's exposed surface (spacing ``hausdorff_resolution``, the bound on that part's
+    over-estimate). Sphere side: the exposed Fibonacci samples, each at the exact distance to the
+    nearest of the triangles of its 16 nearest mesh samples. Measured on the unit ball against
+    closed forms: within 0.002 + ``hausdorff_resolution`` (tests/occluders/test_metrics.py).
 ``visibility_error_mean``, ``visibility_error_p95``
     the error of the spheres as occluders of SG lobes: at ``points`` probes at distance
     ``R (1 + U(0.05, 0.60))`` from the bounding-sphere centre (uniform directions), lobes of
@@ -35,7 +38,7 @@ from __future__ import annotations
 import numpy as np
 
 from sgbake.occluders._fit_geometry import (InsideTest, bounding_sphere, box_samples,
-                                            points_in_spheres, rays_hit_spheres, surface_samples,
+                                            distance_to_triangles, points_in_spheres, rays_hit_spheres, surface_samples,
                                             union_signed_distance)
 from sgbake.sphere import fibonacci_directions, orthonormal_basis
 
@@ -43,6 +46,8 @@ from sgbake.sphere import fibonacci_directions, orthonormal_basis
 SHARPNESS = (1.0, 10.0, 100.0, 1000.0)
 #: Probe distances from the bounding sphere's surface, as fractions of its radius.
 PROBE_GAP = (0.05, 0.60)
+#: Triangles (those of the nearest surface samples) tried per point for the union -> mesh distance.
+NEAREST_TRIANGLES = 16
 #: Lobe axes are jittered over the cap of this fraction of the angle the bounding sphere subtends.
 AXIS_JITTER = 0.5
 
@@ -138,17 +143,16 @@ def evaluate_spheres(mesh, spheres, *, seed: int = 1, points: int = 256, directi
     mesh_volume = cell * float(in_mesh.sum())
     denom = mesh_volume if mesh_volume > 0 else np.nan
 
-    surf = surface_samples(mesh, surface_samples_count, rng)
-    p_mesh = np.asarray(mesh.positions)
-    f = np.asarray(mesh.faces)
-    area = 0.5 * float(np.linalg.norm(np.cross(p_mesh[f[:, 1]] - p_mesh[f[:, 0]],
-                                               p_mesh[f[:, 2]] - p_mesh[f[:, 0]]), axis=1).sum())
-    spacing = float(np.sqrt(area / surface_samples_count))
+    surf, surf_tri = surface_samples(mesh, surface_samples_count, rng, return_faces=True)
     exposed = _exposed_sphere_samples(spheres, surface_samples_count)
     sd = union_signed_distance(surf, spheres)
     d_inside, _ = cKDTree(exposed).query(surf[sd < 0.0])
     to_spheres = max(float(sd.max(initial=0.0)), float(d_inside.max(initial=0.0)))
-    d_back, _ = cKDTree(surf).query(exposed)
+    # union surface -> mesh: exact distances to the triangles of the nearest surface samples
+    _, near = cKDTree(surf).query(exposed, k=NEAREST_TRIANGLES)
+    d_back = distance_to_triangles(exposed, np.ascontiguousarray(surf_tri[near.reshape(len(exposed), -1)]),
+                                   np.ascontiguousarray(mesh.positions, np.float64),
+                                   np.ascontiguousarray(mesh.faces, np.int64))
     to_mesh = float(d_back.max(initial=0.0))
     r_spheres = spheres[:, 3]
     exposed_spacing = float(np.sqrt(4.0 * np.pi * (r_spheres * r_spheres).sum() / max(len(exposed), 1)))
@@ -168,5 +172,5 @@ def evaluate_spheres(mesh, spheres, *, seed: int = 1, points: int = 256, directi
         "volume_uncovered": cell * float((in_mesh & ~in_spheres).sum()) / denom,
         "hausdorff_mesh_to_spheres": to_spheres / radius,
         "hausdorff_spheres_to_mesh": to_mesh / radius,
-        "hausdorff_resolution": max(spacing, exposed_spacing) / radius,
+        "hausdorff_resolution": exposed_spacing / radius,
     }
