@@ -115,6 +115,8 @@ class BakeOptions(StageParams):
     def to_json(self) -> dict:
         out = super().to_json()
         out["brdf_resolution"] = [int(r) for r in self.brdf_resolution]
+        # --no-cache decides how the bake runs, not what it writes: the layer does not record it.
+        out.pop("no_cache")
         # Only a bake with something dynamic records the occluder options, so a static scene's
         # layer reads as it did before occluders existed.
         if not self.dynamic:
