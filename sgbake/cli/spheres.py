@@ -33,15 +33,18 @@ _P = SphereFitParams
 @click.option("--seed", type=int, default=_P.default("seed"), help=_P.field_help("seed"))
 @click.option("--iterations", type=int, default=_P.default("iterations"),
               help=_P.field_help("iterations"))
+@click.option("--samples", type=int, default=_P.default("samples"), help=_P.field_help("samples"))
+@click.option("--fit-rays", "rays", type=int, default=_P.default("rays"), help=_P.field_help("rays"))
 @click.option("--overwrite", is_flag=True, help="Replace an existing output.")
 @command_options
-def spheres(run, meshes, output, count, method, seed, iterations, overwrite):
+def spheres(run, meshes, output, count, method, seed, iterations, samples, rays, overwrite):
     """Fit COUNT spheres to each of MESHES and write them as occluders to OUTPUT."""
     from sgbake.io.meshes import clean_mesh, load_mesh
-    from sgbake.occluders.fit import fit_spheres
+    from sgbake.occluders.fit import check_solid, fit_spheres
     from sgbake.occluders.usd import OccluderEntry, write_occluder_layer
 
-    params = SphereFitParams(count=count, method=method, seed=seed, iterations=iterations).check()
+    params = SphereFitParams(count=count, method=method, seed=seed, iterations=iterations,
+                             samples=samples, rays=rays).check()
     out = Path(output)
     if out.suffix.lower() != ".usda":
         raise UsageError(f"-o must name a .usda layer, got {output!r}")
@@ -53,11 +56,15 @@ def spheres(run, meshes, output, count, method, seed, iterations, overwrite):
         from tqdm import tqdm
 
         bar = tqdm(total=3 * len(meshes), desc="spheres", unit="step", file=sys.stderr, leave=False)
+    with run.stage("load"):  # every file is checked before the first (slow) fit
+        loaded = []
+        for path in meshes:
+            mesh, _ = clean_mesh(load_mesh(path))
+            check_solid(mesh)
+            loaded.append(mesh)
     entries, summaries = [], []
     try:
-        for path in meshes:
-            with run.stage("load"):
-                mesh, _ = clean_mesh(load_mesh(path))
+        for path, mesh in zip(meshes, loaded):
             if bar is not None:
                 bar.set_postfix_str(Path(path).name)
             with run.stage("fit"):
