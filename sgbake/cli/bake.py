@@ -90,9 +90,11 @@ def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, ma
     summary = report.summary()
     for path in report.outputs:
         run.output(path)
+    run.timings.update({f"bake:{k}": v for k, v in report.timings.items() if k != "total"})
     run.record(dry_run=dry_run, plan=summary["stages"], ran=summary["ran"], baked=summary["baked"],
                cached=summary["cached"], skipped=summary["skipped"], executor=summary["executor"],
-               layer=summary["layer"], stage_timings=report.timings)
+               layer=summary["layer"], stage_timings=summary["stage_timings"],
+               cache_hits=summary["cache_hits"])
     if not run.json_mode:
         if dry_run:
             print_plan(summary["stages"])

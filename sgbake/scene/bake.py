@@ -71,6 +71,8 @@ class BakeReport:
     ran: list
     timings: dict
     executor: str = ""
+    #: seconds each stage that ran took where it ran (a worker's clock: queueing not counted)
+    stage_timings: dict = dataclasses.field(default_factory=dict)
 
     def summary(self) -> dict:
         stages = self.plan.to_json()
@@ -78,7 +80,9 @@ class BakeReport:
                 "ran": self.ran, "executor": self.executor,
                 "baked": sum(s["action"] == "bake" for s in stages),
                 "cached": sum(s["action"] == "cached" for s in stages),
-                "skipped": sum(s["action"] == "skip" for s in stages)}
+                "skipped": sum(s["action"] == "skip" for s in stages),
+                "stage_timings": dict(self.stage_timings),
+                "cache_hits": [s["name"] for s in stages if s["action"] == "cached"]}
 
 
 def _asset_folder(stage) -> str:
@@ -120,8 +124,23 @@ def _distribute_samples(stage, mesh) -> bool:
     return domain == "vertex" and len(mesh.positions) > CHUNK_SAMPLES
 
 
-def _run_stages(plan, cache: Cache, executor, progress):
-    """Submit every stage to bake; return ``{stage name: result}`` and the names that ran."""
+class _Timed:
+    """A stage function that also returns the seconds it took, measured where it ran (a pool or
+    cluster worker); picklable, and named as the function (Dask's task keys use the name)."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.__name__ = getattr(fn, "__name__", "task")
+
+    def __call__(self, *args):
+        t0 = time.perf_counter()
+        return self.fn(*args), time.perf_counter() - t0
+
+
+def _run_stages(plan, cache: Cache, executor, progress, seconds=None):
+    """Submit every stage to bake; return ``{stage name: result}`` and the names that ran.
+    ``seconds`` (a dict) receives each stage's run time."""
+    seconds = {} if seconds is None else seconds
     from sgbake.scene.plan import local_mesh, stage_meshes
 
     futures = {}
@@ -134,20 +153,20 @@ def _run_stages(plan, cache: Cache, executor, progress):
             continue  # stages sharing a key (a volume shared by every mesh) run once
         submitted.add(stage.key)
         if stage.kind == "lighting":
-            f = executor.submit(tasks.run_lighting, stage.key, stage.params, stage.source, str(cache.root))
+            f = executor.submit(_Timed(tasks.run_lighting), stage.key, stage.params, stage.source, str(cache.root))
         elif stage.kind == "prefiltered":
-            f = executor.submit(tasks.run_prefiltered, stage.key, stage.params, stage.source, str(cache.root))
+            f = executor.submit(_Timed(tasks.run_prefiltered), stage.key, stage.params, stage.source, str(cache.root))
         elif stage.kind == "brdf":
-            f = executor.submit(tasks.run_brdf, stage.key, stage.params, str(cache.root))
+            f = executor.submit(_Timed(tasks.run_brdf), stage.key, stage.params, str(cache.root))
         elif stage.kind == "visibility":
             meshes, target = stage_meshes(plan.scene, stage)
             if _distribute_samples(stage, meshes[target]):
                 chunked.append(stage)  # run below, its sample chunks spread over the executor
                 continue
-            f = executor.submit(tasks.run_visibility, stage.key, stage.params, target, meshes,
+            f = executor.submit(_Timed(tasks.run_visibility), stage.key, stage.params, target, meshes,
                                 str(cache.root))
         elif stage.kind == "occluders":
-            f = executor.submit(tasks.run_occluders, stage.key, stage.params,
+            f = executor.submit(_Timed(tasks.run_occluders), stage.key, stage.params,
                                 local_mesh(plan.scene.meshes[stage.index]), str(cache.root))
         else:
             continue
@@ -158,14 +177,15 @@ def _run_stages(plan, cache: Cache, executor, progress):
         for stage in chunked:
             running = stage.name
             meshes, target = stage_meshes(plan.scene, stage)
-            results[stage.name] = tasks.run_visibility(stage.key, stage.params, target, meshes, str(cache.root),
-                                                       tasks.chunk_mapper(executor))
+            results[stage.name], seconds[stage.name] = _Timed(tasks.run_visibility)(
+                stage.key, stage.params, target, meshes, str(cache.root),
+                tasks.chunk_mapper(executor))
             if progress is not None:
                 progress.update(1, item=stage.name)
         running = None
         for f in executor.as_completed(list(futures)):
             running = futures[f]
-            results[running] = f.result()
+            results[running], seconds[running] = f.result()
             key = results[running].get("key")
             if key and cache.lookup(key) is None:  # a worker wrote it where this machine cannot see
                 raise EnvironmentError_(f"stage {running} finished but its cache entry {key[:16]} is not in "
@@ -248,11 +268,12 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
         to_run = [s for s in plan.stages if s.action == "bake"]
         executor = None
         ran = []
+        stage_seconds = {}
         if to_run:
             executor = tasks.make_executor(min(jobs, len(to_run)), scheduler, client)
             reporter = progress(len(to_run)) if progress else None
             try:
-                _, ran = _run_stages(plan, cache, executor, reporter)
+                _, ran = _run_stages(plan, cache, executor, reporter, stage_seconds)
             finally:
                 executor.close()
         timings["stages"] = time.perf_counter() - t2
@@ -271,7 +292,7 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
         timings["publish"] = time.perf_counter() - t3
     timings["total"] = time.perf_counter() - t0
     return BakeReport(plan, layer, outputs, ran, timings,
-                      executor.describe() if executor is not None else "none needed")
+                      executor.describe() if executor is not None else "none needed", stage_seconds)
 
 
 def _overs(plan, cache: Cache, assets: Path, layer: Path):
