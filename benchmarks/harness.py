@@ -87,6 +87,7 @@ STAGES = {
                    "full": 1800},
     "render": {"title": "End-to-end image error of the runtime", "quick": 40, "full": 1200},
     "scaling": {"title": "Scaling with input size", "quick": 30, "full": 1800},
+    "occluders": {"title": "Sphere-set fitting for dynamic occluders", "quick": 60, "full": 3600},
 }
 QUICK_BUDGET_S = 160.0  # leaves ~20 s for the plots and the report under load
 
