@@ -123,10 +123,18 @@ class InsideTest:
 
         points = np.asarray(points, np.float64)
         dirs = fibonacci_directions(ENCLOSURE_DIRECTIONS)
-        hits = np.zeros(points.shape[0], np.int64)
-        for d in dirs:
-            hits += self.scene.occluded(points, np.broadcast_to(d, points.shape))
-        return hits >= ENCLOSED_FRACTION * ENCLOSURE_DIRECTIONS - 1e-9
+        allowed = ENCLOSURE_DIRECTIONS - int(np.ceil(ENCLOSED_FRACTION * ENCLOSURE_DIRECTIONS - 1e-9))
+        misses = np.zeros(points.shape[0], np.int64)
+        active = np.arange(points.shape[0])
+        # a point drops out once more rays escaped than enclosure allows (most points outside
+        # escape on the first few rays, so this costs a few rays per point, not 32)
+        for d in dirs[np.argsort(np.mod(np.arange(ENCLOSURE_DIRECTIONS) * 13, ENCLOSURE_DIRECTIONS))]:
+            if active.size == 0:
+                break
+            hit = self.scene.occluded(points[active], np.broadcast_to(d, (active.size, 3)))
+            misses[active] += ~hit
+            active = active[misses[active] <= allowed]
+        return misses <= allowed
 
     def solid(self, points):
         """Whether each point belongs to the solid the mesh bounds: inside by parity, or
