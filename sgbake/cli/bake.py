@@ -28,7 +28,9 @@ def print_plan(stages, echo=click.echo):
 @click.option("--dry-run", is_flag=True, help="Print the plan (each stage baked, cached or skipped, and why); write nothing.")
 @threads_option("Local worker processes (default: the CPUs, at most 4 and one per stage).", dest="jobs")
 @deprecated_alias("--jobs", "--threads", "jobs", takes_value=True, type=click.IntRange(min=1))
-@click.option("--scheduler", metavar="ADDRESS", help="Run stages on this Dask distributed scheduler (tcp://host:8786).")
+@click.option("--scheduler", metavar="ADDRESS",
+              help="Run stages on this Dask distributed scheduler (tcp://host:8786); every worker needs the same "
+                   "sgbake and the scene's files and the cache (--cache) at the same paths (docs/cluster.md).")
 @click.option("--cache", "cache_dir", type=click.Path(file_okay=False), help="Stage cache folder (default DIR/.sgbake-cache).")
 @click.option("--lobes", type=int, default=None,
               help=LightingParams.field_help("lobes") + " (default: follow --max-error).")
