@@ -28,9 +28,10 @@ mesh's bounding-sphere radius ``R``, :func:`sgbake.occluders._fit_geometry.bound
     true mesh and ``V_spheres`` the exact ray-sphere test, on the same ``directions`` stratified
     lobe-distributed directions per lobe (:func:`sgbake.visibility.reference.vmf_directions`), so
     the two estimates share their sampling and their difference's noise is small: measured on the
-    bunny with 64 fitted spheres, 1024 directions against 16384, the per-lobe error differs by
-    0.0011 on average and 0.0047 at the 95th percentile, the mean error by under 0.0005
-    (tests/occluders/test_metrics.py holds these).
+    bunny with 64 fitted spheres (256 probes, 1024 lobes), 1024 directions against 16384, the
+    per-lobe error moves by 0.0013 on average, 0.0039 at the 95th percentile and 0.0076 at most;
+    the reported mean by 0.0003 and the 95th percentile by 0.002. The test on the torus holds the
+    same comparison to 0.002 / 0.008 (tests/occluders/test_metrics.py).
 """
 
 from __future__ import annotations

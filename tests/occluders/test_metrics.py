@@ -157,3 +157,21 @@ def test_sphere_kernels_against_numpy(seed, m, scale):
     assert np.all(np.isfinite(sd))
     np.testing.assert_allclose(sd, dist.min(axis=1), rtol=1e-12, atol=1e-12 * scale)
     np.testing.assert_array_equal(points_in_spheres(o, spheres), dist.min(axis=1) <= 0.0)
+
+
+def test_paired_sample_noise_is_small():
+    """1024 directions per lobe (the report's default) against 16384 on fitted spheres."""
+    from sgbake.occluders.fit import fit_spheres
+    from sgbake.occluders.params import SphereFitParams
+    from sgbake.scene.procedural import torus
+
+    mesh = torus()
+    spheres = fit_spheres(mesh, SphereFitParams(count=12, method="coverage", samples=8000),
+                          evaluate=False).spheres
+    origins, axes, sharp = probe_lobes(np.zeros(3), 1.4, 128, np.random.default_rng(7))
+    scene = RayScene([mesh])
+    coarse, _, _ = visibility_errors(scene, spheres, origins, axes, sharp, 1024)
+    fine, _, _ = visibility_errors(scene, spheres, origins, axes, sharp, 16384)
+    assert fine.mean() > 0.01  # not trivially zero
+    assert abs(coarse.mean() - fine.mean()) < 0.002
+    assert np.percentile(np.abs(coarse - fine), 95) < 0.008
