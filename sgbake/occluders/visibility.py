@@ -51,10 +51,12 @@ CAP_NODES = 6
 CULL_EXPONENT = math.log(1e4)
 
 _S_NODES, _S_WEIGHTS = np.polynomial.legendre.leggauss(CAP_NODES)
-#: Nodes ``s`` in [0, pi] and weights of ``∫ f(u) du / (u1 - u2)`` after the substitution above:
-#: ``du = (u1 - u2) sin(s) / 2 ds``.
-CAP_S = 0.5 * np.pi * (_S_NODES + 1.0)
-CAP_W = 0.25 * np.pi * _S_WEIGHTS * np.sin(CAP_S)
+_S = 0.5 * np.pi * (_S_NODES + 1.0)
+#: ``(1 - cos s_j) / 2`` of the Gauss-Legendre nodes ``s_j`` in [0, pi] (where the band's
+#: ``u = u2 + (u1 - u2) (1 - cos s) / 2`` is taken) and the weights of ``∫ f du / (u1 - u2)``
+#: there, ``du = (u1 - u2) sin(s) / 2 ds``.
+CAP_S = 0.5 * (1.0 - np.cos(_S))
+CAP_W = 0.25 * np.pi * _S_WEIGHTS * np.sin(_S)
 
 _TWO_PI = 2.0 * math.pi
 _FULL = np.uint64(0xFFFFFFFFFFFFFFFF)
@@ -63,8 +65,11 @@ _FULL = np.uint64(0xFFFFFFFFFFFFFFFF)
 @numba.njit(cache=True, inline="always")
 def _arc_half(t, va, vb, sb):
     """Half-angle of the arc of the circle ``1 - cos(theta) = t`` inside a cap: ``va = 1 - cos a``,
-    ``vb = 1 - cos b``, ``sb = sin b``. ``cos b cos theta - cos a = va - vb - t + vb t`` keeps the
-    digits that cancel for small angles (sharp lobes, small caps)."""
+    ``vb = 1 - cos b``, ``sb = sin b``. The circle meets the cap where ``A + B cos(phi) >= 0``,
+    ``A = cos b cos theta - cos a = va - vb - t + vb t`` (the versines keep the digits that cancel
+    for small angles) and ``B = sin b sin theta``: half-angle ``acos(-A / B) =
+    atan2(sqrt((B - A)(B + A)), -A)``, scaled by ``max(|A|, B)`` against underflow (and written
+    with atan2 because float32 acos, llvmpipe's at least, errs by 1.6e-4)."""
     sin_t = math.sqrt(max(t * (2.0 - t), 0.0))
     a = va - vb - t + vb * t
     b = sb * sin_t
@@ -72,21 +77,37 @@ def _arc_half(t, va, vb, sb):
         return math.pi
     if a <= -b:
         return 0.0
-    return math.acos(min(max(-a / b, -1.0), 1.0))
+    scale = max(abs(a), b)
+    a /= scale
+    b /= scale
+    return math.atan2(math.sqrt(max((b - a) * (b + a), 0.0)), -a)
+
+
+@numba.njit(cache=True, inline="always")
+def _gap_versine(va, sa, vb, sb):
+    """``(1 - cos(b - a), b > a)`` from the versines and sines of ``a`` and ``b`` (no angles: the
+    float32 twin's asin/atan would cost 3e-6 rad, a visible error for lobes of sharpness 1e4 on a
+    cap's edge). ``cos(b - a) = cos a cos b + sin a sin b``; near 1, ``sin^2 / (1 + cos)`` with
+    ``sin(b - a) = sin b cos a - cos b sin a``."""
+    ca, cb = 1.0 - va, 1.0 - vb
+    cg = ca * cb + sa * sb
+    sg = sb * ca - cb * sa
+    t = 1.0 - cg if cg < 0.5 else sg * sg / (1.0 + cg)
+    return max(t, 0.0), (sg > 0.0 or cg < 0.0)
 
 
 @numba.njit(cache=True)
-def _cap_blocked(va, alpha, vb, sb, beta, eta, cap_s, cap_w):
-    """Blocked fraction of a normalized lobe by one cap (see the module docstring)."""
+def _cap_blocked(va, sa, vb, sb, eta, cap_s, cap_w):
+    """Blocked fraction of a normalized lobe by one cap (see the module docstring): half-angle
+    ``a`` (``va = 1 - cos a``, ``sa = sin a``), centre at ``b`` from the axis (``vb``, ``sb``)."""
     norm = -math.expm1(-2.0 * eta)
+    t1, outside = _gap_versine(va, sa, vb, sb)  # the circle through the cap's nearest point
+    # 1 - cos(b + a): the farthest point's circle (cos(2 pi - b - a) = cos(b + a) past the antipode)
+    t2 = min(va + vb - va * vb + sa * sb, 2.0)
     full = 0.0
-    if alpha > beta:  # circles about the axis inside the cap
-        full += -math.expm1(-eta * 2.0 * math.sin(0.5 * (alpha - beta)) ** 2) / norm
-    th1 = abs(beta - alpha)
-    th2 = min(beta + alpha, _TWO_PI - beta - alpha)
-    t1 = 2.0 * math.sin(0.5 * th1) ** 2
-    t2 = 2.0 * math.sin(0.5 * th2) ** 2
-    if beta + alpha > math.pi:  # circles about the antipode inside the cap
+    if not outside:  # circles about the axis inside the cap
+        full += -math.expm1(-eta * t1) / norm
+    if sb * (1.0 - va) + (1.0 - vb) * sa < 0.0:  # b + a > pi: circles about the antipode inside
         full += (math.exp(-eta * t2) - math.exp(-2.0 * eta)) / norm
     gap = t2 - t1
     if gap <= 0.0:
@@ -94,7 +115,7 @@ def _cap_blocked(va, alpha, vb, sb, beta, eta, cap_s, cap_w):
     q = -math.expm1(-eta * gap)
     part = 0.0
     for j in range(cap_s.size):
-        t = t1 - math.log1p(-q * 0.5 * (1.0 - math.cos(cap_s[j]))) / eta
+        t = t1 - math.log1p(-q * cap_s[j]) / eta
         t = min(max(t, t1), t2)
         part += cap_w[j] * _arc_half(t, va, vb, sb)
     band = math.exp(-eta * t1) * q / norm * part / math.pi
@@ -148,7 +169,7 @@ def _visibility_kernel(points, axes, eta, spheres, normals, use_normals, ring_t,
     block = 256
     for c in numba.prange((n + block - 1) // block):
         # scratch per block of rows: each kept cap's geometry and ring masks
-        geo = np.empty((m, 6))  # 1 - cos a, a, 1 - cos b, sin b, b, phi
+        geo = np.empty((m, 4))  # 1 - cos a, sin a, 1 - cos b, sin b
         masks = np.empty((m, rings), np.uint64)
         once = np.empty(rings, np.uint64)
         twice = np.empty(rings, np.uint64)
@@ -181,20 +202,17 @@ def _visibility_row(x, z, e, spheres, normal, use_normals, ring_t, sectors, cap_
         dist = math.sqrt(d2)
         sa = min(r / dist, 1.0)
         va = sa * sa / (1.0 + math.sqrt(max(1.0 - sa * sa, 0.0)))
-        alpha = math.asin(sa)
         u0, u1, u2 = v0 / dist, v1 / dist, v2 / dist
         vb = 0.5 * ((u0 - z[0]) ** 2 + (u1 - z[1]) ** 2 + (u2 - z[2]) ** 2)
         c0, c1, c2 = u1 * z[2] - u2 * z[1], u2 * z[0] - u0 * z[2], u0 * z[1] - u1 * z[0]
         sb = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-        beta = math.atan2(sb, 1.0 - vb)
-        gap = beta - alpha
-        if gap > 0.0 and e * 2.0 * math.sin(0.5 * gap) ** 2 > cull:
+        t1, outside = _gap_versine(va, sa, vb, sb)
+        if outside and e * t1 > cull:
             continue  # where the lobe has no energy
         phi = math.atan2(u0 * ty[0] + u1 * ty[1] + u2 * ty[2], u0 * tx[0] + u1 * tx[1] + u2 * tx[2])
         if phi < 0.0:
             phi += _TWO_PI
-        geo[kept, 0], geo[kept, 1], geo[kept, 2] = va, alpha, vb
-        geo[kept, 3], geo[kept, 4], geo[kept, 5] = sb, beta, phi
+        geo[kept, 0], geo[kept, 1], geo[kept, 2], geo[kept, 3] = va, sa, vb, sb
         for j in range(rings):
             mask = _arc_mask(phi, _arc_half(ring_t[j], va, vb, sb), sectors)
             masks[kept, j] = mask
@@ -204,7 +222,7 @@ def _visibility_row(x, z, e, spheres, normal, use_normals, ring_t, sectors, cap_
     if kept == 0:
         return 1.0
     if kept == 1:  # one cap: the grid terms cancel exactly
-        return 1.0 - _cap_blocked(geo[0, 0], geo[0, 1], geo[0, 2], geo[0, 3], geo[0, 4], e, cap_s, cap_w)
+        return 1.0 - _cap_blocked(geo[0, 0], geo[0, 1], geo[0, 2], geo[0, 3], e, cap_s, cap_w)
     total = float(rings * sectors)
     union = 0.0
     for j in range(rings):
@@ -219,7 +237,7 @@ def _visibility_row(x, z, e, spheres, normal, use_normals, ring_t, sectors, cap_
         for j in range(rings):
             bits += float(_popcount(masks[q, j]))
             alone += float(_popcount(masks[q, j] & ~twice[j]))
-        exact = _cap_blocked(geo[q, 0], geo[q, 1], geo[q, 2], geo[q, 3], geo[q, 4], e, cap_s, cap_w)
+        exact = _cap_blocked(geo[q, 0], geo[q, 1], geo[q, 2], geo[q, 3], e, cap_s, cap_w)
         share = alone / bits if bits > 0.0 else 1.0
         correction += share * (exact - bits / total)
         largest = max(largest, exact)
@@ -269,7 +287,7 @@ def _cap_kernel(beta, alpha, eta, cap_s, cap_w):
         a, b = alpha[i], beta[i]
         va = 2.0 * math.sin(0.5 * a) ** 2
         vb = 2.0 * math.sin(0.5 * b) ** 2
-        out[i] = _cap_blocked(va, a, vb, math.sin(b), b, eta[i], cap_s, cap_w)
+        out[i] = _cap_blocked(va, math.sin(a), vb, math.sin(b), eta[i], cap_s, cap_w)
     return out
 
 
@@ -308,7 +326,7 @@ def lobe_visibility(points, axes, sharpness, spheres, normals=None) -> np.ndarra
 
     Error bounds (measured against :mod:`sgbake.occluders.reference`, sharpness 0.5..1e4): one
     sphere <= 4e-4; unions (a 6-sphere limb, random clusters of 2..64 spheres) <= 0.014; never NaN
-    or Inf. Cost per lobe and kept sphere: ``2 RINGS + CAP_NODES`` = 38 ``acos`` (docs/occluders.md).
+    or Inf. Cost per lobe and kept sphere: ``2 RINGS + CAP_NODES + 1`` = 39 ``atan2`` (docs/occluders.md).
     """
     points = _rows(points, "points")
     axes = _rows(axes, "axes")
