@@ -182,9 +182,12 @@ def _triangle_scaling(mesh, sizes=(10000, 30000, 100000)):
     for target in sizes:
         ms = pymeshlab.MeshSet()
         ms.add_mesh(pymeshlab.Mesh(np.asarray(mesh.positions), np.asarray(mesh.faces, np.int32)))
-        while ms.current_mesh().face_number() < target:
-            ms.meshing_surface_subdivision_midpoint(iterations=1)
-        ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(target), preservetopology=True)
+        for _ in range(3):  # 69 k -> 278 k in one step
+            if ms.current_mesh().face_number() >= target:
+                break
+            # threshold 0: split every edge (the default splits only edges over 1 % of the box)
+            ms.meshing_surface_subdivision_midpoint(iterations=1, threshold=pymeshlab.PercentageValue(0.0))
+        ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(target))
         m = ms.current_mesh()
         resampled, _ = clean_mesh(Mesh(np.array(m.vertex_matrix(), np.float64),
                                        np.array(m.face_matrix(), np.int64),
@@ -216,6 +219,18 @@ def run(mode: str = "quick") -> dict:
         # the acceptance count first, so that a budget cut leaves the targets measured
         counts = (64,) + tuple(n for n in COUNTS_FULL if n != 64)
         plan = [(mesh, m, n) for n in counts for mesh in MESHES for m in methods]
+    scaling, checks = [], []
+    if mode == "full":  # first: the time target must be measured whatever the budget leaves
+        tris, times, cpus = _triangle_scaling(_load("bunny"))
+        scaling.append({"name": "fit_spheres optimized, 64 spheres (bunny resampled)",
+                        "parameter": "triangles", "sizes": tris, "time_s": times,
+                        "peak_mb": [None] * len(tris)})
+        notes.append("fit time against triangles (64 spheres): " + ", ".join(
+            f"{t} tris {w:.1f} s wall / {c:.1f} s cpu" for t, w, c in zip(tris, times, cpus)))
+        big = [w for t, w in zip(tris, times) if t >= 90000]
+        if big:
+            checks.append({"name": "64 spheres on ~100k triangles <= 30 s (wall, shared machine)",
+                           "value": big[0], "limit": 30.0, "passed": big[0] <= 30.0})
     rows, cache = [], {}
     for mesh_name, method, count in plan:
         if budget.spent(0.75):
@@ -226,9 +241,11 @@ def run(mode: str = "quick") -> dict:
         try:
             rows.append(fit_row(mesh_name, cache[mesh_name], method, count,
                                 points=128 if mode == "quick" else 256))
+            if os.environ.get("SGBAKE_OCCLUDERS_ROWS"):  # rows as they finish, for a long run
+                with open(os.environ["SGBAKE_OCCLUDERS_ROWS"], "a") as fh:
+                    fh.write(json.dumps(rows[-1]) + "\n")
         except Exception as exc:  # a baseline that fails is a row of the report, not a crash
             notes.append(f"{method} on {mesh_name} at {count}: {type(exc).__name__}: {exc}")
-    checks = []
     for r in rows:
         s = r["setting"]
         if s["method"] == "optimized" and s["spheres"] == 64:
@@ -237,7 +254,6 @@ def run(mode: str = "quick") -> dict:
             checks.append({"name": f"{s['mesh']} 64 spheres: p95 <= {TARGET_P95}",
                            "value": r["metrics"]["p95"], "limit": TARGET_P95,
                            "passed": r["metrics"]["p95"] <= TARGET_P95})
-    scaling = []
     spheres_rows = sorted((r for r in rows if r["setting"]["method"] == "optimized"
                            and r["setting"]["mesh"] == "bunny"), key=lambda r: r["setting"]["spheres"])
     if len(spheres_rows) > 1:
@@ -245,17 +261,6 @@ def run(mode: str = "quick") -> dict:
                         "sizes": [r["setting"]["spheres"] for r in spheres_rows],
                         "time_s": [r["time_s"] for r in spheres_rows],
                         "peak_mb": [None] * len(spheres_rows)})
-    if mode == "full" and not budget.spent(0.9):
-        tris, times, cpus = _triangle_scaling(cache.get("bunny") or _load("bunny"))
-        scaling.append({"name": "fit_spheres optimized, 64 spheres (bunny resampled)",
-                        "parameter": "triangles", "sizes": tris, "time_s": times,
-                        "peak_mb": [None] * len(tris)})
-        notes.append("fit time against triangles (64 spheres): " + ", ".join(
-            f"{t} tris {w:.1f} s wall / {c:.1f} s cpu" for t, w, c in zip(tris, times, cpus)))
-        big = [w for t, w in zip(tris, times) if t >= 90000]
-        if big:
-            checks.append({"name": "64 spheres on ~100k triangles <= 30 s (wall, shared machine)",
-                           "value": big[0], "limit": 30.0, "passed": big[0] <= 30.0})
     plot = _plot(rows, Path(__file__).resolve().parent / "plots") if rows else None
     if plot:
         notes.append(f"plot: benchmarks/plots/{plot.name} (error against sphere count)")
