@@ -13,9 +13,10 @@
 // GLSL 4.00 / ES 3.10, so the popcount is written out).
 //
 // Method (docs/occluders.md, "Visibility against spheres"): a sphere seen from x blocks the cap
-// of half-angle asin(r / |c - x|) about c - x (Iwasaki et al. 2012). In the lobe's frame
-// (t = 1 - cos theta about the axis, azimuth about sgOrthonormalBasis(axis)) each cap meets
-// the circle t in one arc of known half-angle. One cap: circles wholly inside in closed form, the
+// of half-angle asin(r / |c - x|) about c - x (Iwasaki et al. 2012a, "Real-time rendering of
+// dynamic scenes under all-frequency lighting using integral spherical Gaussian"). In the lobe's
+// frame (t = 1 - cos theta about the axis, azimuth about sgOrthonormalBasis(axis)) each cap
+// meets the circle t in one arc of known half-angle. One cap: circles wholly inside in closed form, the
 // band its boundary crosses by 6 Gauss-Legendre nodes in s, u = exp(-eta t) = u2 + (u1 - u2)
 // (1 - cos s) / 2. A union: 16 circles at equal shares of the lobe's energy, 64 sectors each
 // (a uvec2 bit mask), caps OR-ed, so overlaps count once; each cap's own error on that grid is

@@ -2,9 +2,10 @@
 ``runtime_glsl/sgbake/occluders.glsl``).
 
 Seen from a point ``x``, a sphere (centre ``c``, radius ``r``) blocks the cap of directions within
-``alpha = asin(r / |c - x|)`` of ``(c - x) / |c - x|`` (Iwasaki et al. 2012, "Interactive bi-scale
-editing of highly glossy materials", sec. 5, and Iwasaki 2013 on dynamic scenes, take the same
-caps and approximate each by a rectangle of pre-integrated SGs). Here the blocked fraction of a
+``alpha = asin(r / |c - x|)`` of ``(c - x) / |c - x|`` (Iwasaki et al. 2012a, "Real-time rendering
+of dynamic scenes under all-frequency lighting using integral spherical Gaussian", and Iwasaki
+2013 on dynamic scenes, take the same caps and integrate each over a rectangle of pre-integrated
+SGs; docs/decisions/010-occluder-visibility.md says why this module does not). Here the blocked fraction of a
 normalized lobe ``G(w) = exp(eta (w.xi - 1)) / ∫ G`` is computed in the lobe's own frame (pole at
 ``xi``, ``t = 1 - cos(theta)``, azimuth ``phi`` about :func:`sgbake.sphere.orthonormal_basis`):
 
