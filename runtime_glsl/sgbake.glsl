@@ -10,6 +10,7 @@
 #include "sgbake/brdf.glsl"
 #include "sgbake/lighting.glsl"
 #include "sgbake/visibility.glsl"
+#include "sgbake/occluders.glsl"
 #include "sgbake/shade.glsl"
 
 #endif // SGBAKE_GLSL

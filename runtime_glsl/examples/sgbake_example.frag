@@ -14,6 +14,9 @@
 // include to trade accuracy for fetches). The specular lobes look the light up at the mean
 // direction of their visible part (SGBAKE_SHADE_VISIBILITY_PART of shade.glsl; narrow lobes read
 // the SSDF three times); SGBAKE_EXAMPLE_BENT_LOOKUP 0 looks it up at the axis.
+// Dynamic occluders: define SGBAKE_SHADE_OCCLUDERS (and SGBAKE_OCCLUDERS_MAX, default 64) and
+// bind the SgbakeOccluders block of sgbake/occluders.glsl (world-space spheres, refilled when
+// they move); their visible fraction multiplies the SSDF's in every lobe (shade.glsl).
 
 #ifndef SGBAKE_EXAMPLE_BENT_LOOKUP
 #define SGBAKE_EXAMPLE_BENT_LOOKUP 1

@@ -35,12 +35,16 @@
 //                               looked up there instead of at the lobe's axis (bent lookup: the
 //                               light that the visible part sees); the diffuse term keeps
 //                               SGBAKE_SHADE_VISIBILITY.
-//   SGBAKE_SHADE_OCCLUDERS      defined: dynamic sphere occluders (sgbake/occluders.glsl, its
-//                               SgbakeOccluders block) also hide part of every lobe: the diffuse
-//                               product lobes and the specular lobes are weighted by
-//                               sgOccluderVisibility times the static visibility above (the
-//                               product of the two fractions: independent occluders, eq. (20)'s
-//                               ratio for each); the bent direction stays the static one's.
+//   SGBAKE_SHADE_OCCLUDERS      defined: dynamic sphere occluders (sgbake/occluders.glsl and its
+//                               SgbakeOccluders block, SGBAKE_OCCLUDERS_MAX spheres) also hide
+//                               part of every lobe: the diffuse product lobes and the specular
+//                               lobes are weighted by sgOccluderVisibility times the static
+//                               visibility above (eq. (20)'s ratio for each, multiplied: exact
+//                               where either hides nothing, or where the parts they hide
+//                               overlap as independent events would, b1 b2 of the lobe; a
+//                               sphere in front of static geometry that already hides the
+//                               same directions darkens twice, one beside it lightens by
+//                               b1 b2); the bent direction stays the static one's.
 // The numbered spellings of earlier releases (SGBAKE_SHADE_IRRADIANCE 0/1,
 // SGBAKE_SHADE_PREFILTERED 0/1/2) stop the compile with #error naming the replacement.
 //
@@ -79,8 +83,10 @@
 #include "sgbake/sg.glsl"
 #include "sgbake/brdf.glsl"
 #include "sgbake/lighting.glsl"
+// The bundler inlines a file once, at its first include: a shader that wants occluders.glsl
+// whether or not SGBAKE_SHADE_OCCLUDERS is defined includes it before this file (sgbake.glsl does).
 #ifdef SGBAKE_SHADE_OCCLUDERS
-#error SGBAKE_SHADE_OCCLUDERS needs sgbake/occluders.glsl, not in this tree yet
+#include "sgbake/occluders.glsl"
 #endif
 
 #ifndef SGBAKE_SHADE_VISIBILITY

@@ -19,6 +19,11 @@ visible fractions), or its lightmap coordinates (texel domain: the mesh is drawn
 lightmap triangles, whose vertices xatlas may have split along chart seams); the volume domain
 reads the probe grid at the fragment's position. A mesh without an asset (nothing occludes it) is
 shaded unoccluded, which is then exact.
+
+Dynamic occluders: ``render(..., spheres=(M, 4))`` draws with the program compiled with
+``SGBAKE_SHADE_OCCLUDERS`` (``sgbake/occluders.glsl``; the spheres in the ``SgbakeOccluders``
+block, :func:`occluder_block`), whose unblocked fraction multiplies every lobe's SSDF visibility;
+without ``spheres`` the static program (occluders compiled out) draws the frame.
 """
 
 from __future__ import annotations
@@ -120,6 +125,33 @@ def _prefiltered_texture(ctx, env):
     else:
         tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
     return tex
+
+
+#: occluders.glsl's default for ``SGBAKE_OCCLUDERS_MAX``, and the most spheres a 16 KiB uniform
+#: block (the GL 3.3 / ES 3.0 minimum) holds: 16 bytes a sphere after the 16-byte count.
+MAX_OCCLUDERS = 64
+OCCLUDER_LIMIT = (16384 - 16) // 16
+
+
+def occluder_block(spheres, max_occluders: int = MAX_OCCLUDERS) -> bytes:
+    """The ``SgbakeOccluders`` block (std140: ``ivec4 sgOccluderCount``, x = M, then
+    ``vec4 sgOccluderSpheres[max_occluders]``, centre xyz and radius w, world space) for ``spheres``
+    ``(M, 4)``; :class:`UsageError` for M > ``max_occluders``, a bad shape, a non-finite value or a
+    negative radius."""
+    s = np.asarray(spheres, np.float64)
+    if s.size == 0:
+        s = np.zeros((0, 4))
+    elif s.ndim != 2 or s.shape[1] != 4:
+        raise UsageError(f"spheres must have shape (M, 4), got {s.shape}")
+    if len(s) > max_occluders:
+        raise UsageError(f"{len(s)} occluder spheres exceed SGBAKE_OCCLUDERS_MAX = {max_occluders}")
+    if not np.all(np.isfinite(s)) or np.any(s[:, 3] < 0.0):
+        raise UsageError("occluder spheres must be finite with radii >= 0")
+    block = np.zeros((1 + max_occluders, 4), np.float32)
+    block[1:1 + len(s)] = s
+    count = np.zeros(4, np.int32)
+    count[0] = len(s)
+    return count.tobytes() + block[1:].tobytes()
 
 
 #: ``sgSsdfEnabled`` of the example fragment shader for each asset domain (0: unoccluded).
@@ -256,7 +288,7 @@ class GLRenderer:
     """
 
     def __init__(self, irradiance: str = "tokuyoshi", ctx=None, defines=None, fragment_source=None,
-                 max_lobes: int = MAX_LOBES, blend: str = "quadratic"):
+                 max_lobes: int = MAX_LOBES, blend: str = "quadratic", max_occluders: int = MAX_OCCLUDERS):
         from sgbake.glsl.bundle import bundle
         from sgbake.glsl.context import create_context
 
@@ -269,6 +301,10 @@ class GLRenderer:
         defs.update(defines or {})
         # The block is packed for the size the program was compiled with.
         self.max_lobes = int(defs["SGBAKE_LIGHTING_MAX_LOBES"])
+        max_occluders = int(max_occluders)
+        if not 1 <= max_occluders <= OCCLUDER_LIMIT:
+            raise UsageError(f"max_occluders must be in [1, {OCCLUDER_LIMIT}], got {max_occluders}")
+        self.max_occluders = max_occluders
         self.ctx = ctx or create_context(450)
         self._own_ctx = ctx is None
         self._defines = defs
@@ -278,16 +314,20 @@ class GLRenderer:
         self._programs = {}
         self.program = self._program(())
 
-    def _program(self, domains):
-        """The program for frames whose meshes use SSDF ``domains`` (compiled once per set)."""
+    def _program(self, domains, occluders: bool = False):
+        """The program for frames whose meshes use SSDF ``domains`` (compiled once per set), with
+        the dynamic occluders compiled in or out (``SGBAKE_SHADE_OCCLUDERS``)."""
         from sgbake.glsl.bundle import bundle
 
-        key = tuple(sorted(set(domains) | {"vertex"}))
+        key = tuple(sorted(set(domains) | {"vertex"})) + (("occluders",) if occluders else ())
         if key not in self._programs:
-            options = {SSDF_DEFINES[d]: 1 for d in key}
+            options = {SSDF_DEFINES[d]: 1 for d in key if d in SSDF_DEFINES}
+            shade = dict(options)
+            if occluders:
+                shade.update(SGBAKE_SHADE_OCCLUDERS=1, SGBAKE_OCCLUDERS_MAX=self.max_occluders)
             vertex = bundle("examples/sgbake_example.vert", "450", defines=options)
             fragment = self._fragment_source or bundle("examples/sgbake_example.frag", "450",
-                                                       defines={**self._defines, **options})
+                                                       defines={**self._defines, **shade})
             # A shared context (the test harness's) must be made current before any GL call.
             with self.ctx:
                 self._programs[key] = self.ctx.program(vertex_shader=vertex, fragment_shader=fragment)
@@ -303,7 +343,7 @@ class GLRenderer:
 
     # ----------------------------------------------------------------------------------------
     def render(self, meshes, materials, lighting, brdf_lut, camera, width: int, height: int,
-               timing_frames: int = 0, visibility=None):
+               timing_frames: int = 0, visibility=None, spheres=None):
         """Render ``meshes`` with ``sgShade``.
 
         Parameters
@@ -319,6 +359,11 @@ class GLRenderer:
         camera : sgbake.render.camera.Camera
         visibility : list of (MeshSsdf or None), optional
             One per mesh (default: all unoccluded).
+        spheres : ndarray of shape (M, 4), optional
+            Dynamic occluders, world-space centre xyz and radius w (e.g. a fitted sphere set,
+            :mod:`sgbake.occluders`), uploaded to the ``SgbakeOccluders`` block of
+            ``sgbake/occluders.glsl``; M <= ``max_occluders``. Given (even empty), the frame is drawn
+            by the program with ``SGBAKE_SHADE_OCCLUDERS``; None: the static program.
 
         Returns
         -------
@@ -330,13 +375,14 @@ class GLRenderer:
         visibility = visibility or [None] * len(meshes)
         # compiled (when new) outside the context block below: _program enters it itself, and a
         # nested exit would release the context mid-frame
-        prog = self._program({v.domain for v in visibility if v is not None})
+        block = None if spheres is None else occluder_block(spheres, self.max_occluders)
+        prog = self._program({v.domain for v in visibility if v is not None}, occluders=block is not None)
         with self.ctx:
             return self._render(prog, meshes, materials, lighting, brdf_lut, camera, width, height,
-                                timing_frames, visibility)
+                                timing_frames, visibility, block)
 
     def _render(self, prog, meshes, materials, lighting, brdf_lut, camera, width, height, timing_frames,
-                visibility):
+                visibility, occluders=None):
         import moderngl
 
         ctx = self.ctx
@@ -350,6 +396,11 @@ class GLRenderer:
             resources.append(ubo)
             prog["SgbakeLighting"].binding = 0
             ubo.bind_to_uniform_block(0)
+            if occluders is not None and "SgbakeOccluders" in prog:
+                occ = ctx.buffer(occluders)
+                resources.append(occ)
+                prog["SgbakeOccluders"].binding = 1
+                occ.bind_to_uniform_block(1)
             # Bilinear taps across face edges come from the neighbouring face (lighting.glsl's
             # interpolation, and its Python twin PrefilteredEnvironment.sample, assume it).
             ctx.enable_direct(_GL_TEXTURE_CUBE_MAP_SEAMLESS)

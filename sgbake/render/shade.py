@@ -87,8 +87,23 @@ def _quadratic(env, d, eta):
     return np.clip(q, values.min(axis=0), values.max(axis=0))
 
 
+def _occluder_fraction(position, normal, spheres, axis, sharpness, points_first: bool):
+    """:func:`sgbake.occluders.visibility.lobe_visibility` of lobes ``axis (N, K, 3)``
+    (``points_first``: the diffuse product lobes) or ``(J, N, 3)`` (the specular lobes) at the
+    ``N`` shading points with their normals: ``(N, K)`` or ``(J, N)``."""
+    from sgbake.occluders.visibility import lobe_visibility
+
+    axis = np.asarray(axis, np.float64)
+    lead = axis.shape[:-1]
+    shape = (len(position), 1, 3) if points_first else (1, len(position), 3)
+    p = np.broadcast_to(position.reshape(shape), lead + (3,)).reshape(-1, 3)
+    nrm = np.broadcast_to(normal.reshape(shape), lead + (3,)).reshape(-1, 3)
+    eta = np.broadcast_to(np.asarray(sharpness, np.float64), lead).reshape(-1)
+    return lobe_visibility(p, axis.reshape(-1, 3), eta, spheres, nrm).reshape(lead)
+
+
 def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance="tokuyoshi",
-             visibility=None, blend="quadratic", visible_part=None):
+             visibility=None, blend="quadratic", visible_part=None, position=None, occluders=None):
     """Outgoing radiance of ``sgShade`` at ``N`` points: ``(N, 3)`` float64.
 
     Parameters
@@ -109,6 +124,14 @@ def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance=
     visible_part : callable, optional
         ``visible_part(axis (..., 3), sharpness (...)) -> (axis (..., 3), fraction (...))`` for
         the specular lobes (bent lookup); default: ``P`` at the lobe axis times ``visibility``.
+    position : ndarray of shape (N, 3), optional
+        World-space shading points; needed with ``occluders``.
+    occluders : ndarray of shape (M, 4), optional
+        Dynamic sphere occluders (world-space centre xyz, radius w), the twin of
+        ``SGBAKE_SHADE_OCCLUDERS`` and the ``SgbakeOccluders`` block: every lobe's visible
+        fraction (the diffuse product lobes' and the specular lobes') is multiplied by
+        :func:`sgbake.occluders.visibility.lobe_visibility` at the shading point, with the normal
+        (its horizon cull); a bent lookup keeps the direction ``visible_part`` gives.
     """
     if irradiance not in ("tokuyoshi", "cosine"):
         raise UsageError(f"irradiance must be tokuyoshi or cosine, got {irradiance!r}")
@@ -119,13 +142,26 @@ def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance=
     kd = np.broadcast_to(np.asarray(kd, np.float64), n.shape)
     f0 = np.broadcast_to(np.asarray(f0, np.float64), n.shape)
     vis = visibility or (lambda axis, sharpness: np.ones(np.shape(sharpness)))
+    occ = None  # the spheres' unblocked fraction, lobes (N, K) or (J, N)
+    if occluders is not None:
+        if position is None:
+            raise UsageError("sg_shade: occluders need the shading points (position=)")
+        p = np.asarray(position, np.float64).reshape(n.shape)
+        spheres = np.asarray(occluders, np.float64)
+
+        def occ(axis, sharpness, points_first):
+            return _occluder_fraction(p, n, spheres, axis, sharpness, points_first)
     axis, eta, mu = (np.asarray(x, np.float64) for x in (lighting.axis, lighting.sharpness, lighting.amplitude))
     irr = sg.irradiance_tokuyoshi if irradiance == "tokuyoshi" else sg.irradiance_inner_product
     e = irr(axis[None], eta[None], mu[None], n[:, None, :])  # (N, K, 3)
     pv = eta[None, :, None] * axis[None] + sg.COSINE_SHARPNESS * n[:, None, :]
     pr = np.linalg.norm(pv, axis=-1)
     paxis = np.where(pr[..., None] > 1e-6, pv / np.maximum(pr, 1e-300)[..., None], n[:, None, :])
-    diffuse = kd / np.pi * np.sum(e * vis(paxis, np.maximum(pr, 1e-4))[..., None], axis=1)
+    peta = np.maximum(pr, 1e-4)
+    v_k = np.asarray(vis(paxis, peta), np.float64)
+    if occ is not None:
+        v_k = v_k * occ(paxis, peta, True)
+    diffuse = kd / np.pi * np.sum(e * v_k[..., None], axis=1)
     out = diffuse
     if lut is not None and lighting.prefiltered is not None and np.any(f0 > 0):
         la, ls, lm = lut.lobes(n, v, roughness, f0)  # (J, N, 3), (J, N), (J, N, 3)
@@ -133,6 +169,8 @@ def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance=
             lookup, fraction = la, vis(la, ls)
         else:
             lookup, fraction = visible_part(la, ls)
+        if occ is not None:
+            fraction = np.asarray(fraction, np.float64) * occ(la, ls, False)
         incoming = sg.integral(ls, lm) * prefiltered(lighting, lookup, ls, blend)
         spec = np.sum(incoming * np.asarray(fraction)[..., None], axis=0)
         out = out + np.where(np.any(f0 > 0, axis=-1, keepdims=True), spec, 0.0)

@@ -9,6 +9,8 @@ same file and reader a baked scene gives the preview.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -312,8 +314,8 @@ def _synthetic_tiles(count, resolution=8, gutter=1, seed=0):
     return d.astype(np.float32)
 
 
-@pytest.mark.parametrize("domain", ["texel", "volume"])
-def test_texel_and_volume_domains_match_python_twin(gl, lighting, domain):
+@pytest.mark.parametrize("domain, spheres", [("texel", None), ("volume", None), ("volume", "spheres")])
+def test_texel_and_volume_domains_match_python_twin(gl, lighting, domain, spheres):
     # The example shader's texel-domain (lightmap) and volume-domain (probe grid) paths, as the
     # preview draws them (sgbake.render.gl: the lightmap's own triangles with sgLightmapUv; the
     # grid read at the fragment's world position), against sg_shade with the Python twins of the
@@ -321,6 +323,8 @@ def test_texel_and_volume_domains_match_python_twin(gl, lighting, domain):
     # example's default), per pixel. A floor whose lightmap coordinates are affine in position,
     # so a ray hit's coordinates are known exactly; made-up SSDF tiles (no bake). Diffuse and
     # glossy terms both, so the product lobes (diffuse) and the BRDF lobes' bent reads are used.
+    # With spheres: the dynamic occluders' fraction multiplies the SSDF's (SGBAKE_SHADE_OCCLUDERS),
+    # the bent direction stays the SSDF's (sg_shade(position=, occluders=)).
     from functools import partial
 
     from render_helpers import grid_quad
@@ -346,10 +350,12 @@ def test_texel_and_volume_domains_match_python_twin(gl, lighting, domain):
     cam = Camera.look_at((0.3, 2.2, 2.6), (0, 0, 0), fov_y_degrees=45)
     kd, f0, roughness = (0.5, 0.45, 0.4), (0.6, 0.6, 0.6), 0.3
     lut = brdf_lut(resolution=LUT_RESOLUTION)
+    occluders = None if spheres is None else np.array([[0.3, 0.5, 0.2, 0.35], [-0.8, 0.9, -0.4, 0.5]])
     r = GLRenderer("tokuyoshi", ctx=gl.ctx)
     try:
         img, _ = r.render([(v, n, f, 0)], [dict(diffuseColor=kd, specularColor=f0, roughness=roughness,
-                                                useSpecularWorkflow=1)], light, lut, cam, 40, 40, visibility=[vis])
+                                                useSpecularWorkflow=1)], light, lut, cam, 40, 40, visibility=[vis],
+                          spheres=occluders)
     finally:
         r.release()
     from sgbake.render.reference import intersect
@@ -374,7 +380,8 @@ def test_texel_and_volume_domains_match_python_twin(gl, lighting, domain):
     def visible_part(axis, sharpness):  # specular: axis (J, N, 3)
         return part(*args((1, len(p))), axis, sharpness)
 
-    want = sg_shade(nn, wo, kd, f0, roughness, light, lut, visibility=visibility, visible_part=visible_part)
+    want = sg_shade(nn, wo, kd, f0, roughness, light, lut, visibility=visibility, visible_part=visible_part,
+                    position=p, occluders=occluders)
     plain = sg_shade(nn, wo, kd, f0, roughness, light, lut)
     mask = hits.mask.copy()
     mask[hits.mask] = sel
@@ -382,6 +389,30 @@ def test_texel_and_volume_domains_match_python_twin(gl, lighting, domain):
     assert len(got) > 400
     assert np.abs(want - plain).max() > 0.1 * np.abs(plain).max()  # the SSDF changes the picture
     # float32 against float64 (the same paths as test_shade_parity.py's): measured worst pixel
-    # 2.3e-6 (texel) and 8.4e-7 (volume) of its value; the bound keeps a factor ~100.
+    # 2.3e-6 (texel) and 8.4e-7 (volume) of its value; the bound keeps a factor ~100. With the
+    # spheres, the occluder parity bound of test_shade_parity.py.
+    from test_shade_parity import OCCLUDER_PARITY
+
     err = np.abs(got - want) / (np.abs(want) + 1e-2 * np.abs(want).max())
-    assert err.max() < 2e-4, err.max()
+    assert err.max() < (2e-4 if spheres is None else OCCLUDER_PARITY), err.max()
+
+
+def test_occluder_block_layout_and_errors():
+    # The SgbakeOccluders block (std140): ivec4 count (x = M), then vec4 spheres[MAX], unused
+    # slots zero; bad input is a UsageError naming the problem, never a partial upload.
+    from sgbake.errors import UsageError
+    from sgbake.render.gl import occluder_block
+
+    spheres = np.array([[1.0, 2.0, 3.0, 0.5], [-1.0, 0.0, 0.25, 2.0]])
+    block = occluder_block(spheres, 4)
+    assert len(block) == 16 + 16 * 4
+    assert np.frombuffer(block[:16], np.int32).tolist() == [2, 0, 0, 0]
+    body = np.frombuffer(block[16:], np.float32).reshape(4, 4)
+    np.testing.assert_array_equal(body[:2], spheres)
+    assert not body[2:].any()
+    assert np.frombuffer(occluder_block(np.zeros((0, 4)), 4)[:16], np.int32)[0] == 0
+    for bad, message in ((np.zeros((5, 4)), "exceed SGBAKE_OCCLUDERS_MAX = 4"), (np.zeros((2, 3)), "(M, 4)"),
+                         (np.array([[0.0, 0.0, 0.0, -1.0]]), "radii >= 0"),
+                         (np.array([[np.nan, 0.0, 0.0, 1.0]]), "finite")):
+        with pytest.raises(UsageError, match=re.escape(message)):
+            occluder_block(bad, 4)

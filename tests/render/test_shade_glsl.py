@@ -15,7 +15,9 @@ from sgbake.glsl.bundle import PROFILES, bundle
 #: defaults), each name of each family, and the two families' non-default names together.
 VARIANTS = [{}, {"SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI": 1}, {"SGBAKE_SHADE_IRRADIANCE_COSINE_SG": 1},
             {"SGBAKE_SHADE_BLEND_QUADRATIC": 1}, {"SGBAKE_SHADE_BLEND_SQRT": 1},
-            {"SGBAKE_SHADE_IRRADIANCE_COSINE_SG": 1, "SGBAKE_SHADE_BLEND_SQRT": 1}]
+            {"SGBAKE_SHADE_IRRADIANCE_COSINE_SG": 1, "SGBAKE_SHADE_BLEND_SQRT": 1},
+            {"SGBAKE_SHADE_OCCLUDERS": 1}, {"SGBAKE_SHADE_OCCLUDERS": 1, "SGBAKE_OCCLUDERS_MAX": 16,
+                                            "SGBAKE_SHADE_BLEND_SQRT": 1}]
 
 
 def _glslang(glslang, tmp_path, src, stage):
@@ -29,7 +31,8 @@ def _glslang(glslang, tmp_path, src, stage):
                                           ("examples/sgbake_example.vert", "vert")])
 @pytest.mark.parametrize("defines", VARIANTS + [{"SGBAKE_EXAMPLE_SSDF_VERTEX": 1},
                                                 {"SGBAKE_EXAMPLE_SSDF_VERTEX": 1, "SGBAKE_EXAMPLE_SSDF_TEXEL": 1,
-                                                 "SGBAKE_EXAMPLE_SSDF_VOLUME": 1, "SGBAKE_SHADE_BLEND_SQRT": 1}])
+                                                 "SGBAKE_EXAMPLE_SSDF_VOLUME": 1, "SGBAKE_SHADE_BLEND_SQRT": 1,
+                                                 "SGBAKE_SHADE_OCCLUDERS": 1}])
 def test_compiles(glslang, tmp_path, profile, entry, stage, defines):
     res = _glslang(glslang, tmp_path, bundle(entry, profile, defines=defines), stage)
     assert res.returncode == 0, res.stdout + res.stderr
@@ -76,8 +79,10 @@ def test_cli_errors(tmp_path):
     assert res.exit_code == 1 and "missing.usda" in res.output
     res = runner.invoke(cli, ["render", "a.usda", "-o", str(tmp_path / "x.jpg")])
     assert res.exit_code == 2 and ".exr or .png" in res.output
-    res = runner.invoke(cli, ["render", "a.usda", "-o", str(tmp_path / "x.png"), "--size", "12"])
-    assert res.exit_code == 2 and "--size" in res.output
+    # (a bare "12" is a 12 x 12 frame since the shared WxH option type)
+    for size in ("abc", "12x0"):
+        res = runner.invoke(cli, ["render", "a.usda", "-o", str(tmp_path / "x.png"), "--size", size])
+        assert res.exit_code == 2 and "--size" in res.output
 
 
 def test_cli_reference_and_compare(tmp_path):

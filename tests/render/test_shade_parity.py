@@ -122,3 +122,54 @@ def test_bent_lookup_hook_matches_python_twin(setup, gl):
     assert interior.sum() > 500
     assert np.abs(want - plain).max() > 0.1 * np.abs(plain).max()  # the hook changes the picture
     np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4)
+
+
+#: Dynamic occluders for the parity tests, around the unit sphere: one between the camera's side
+#: of it and the sharpest light lobe (towards (-0.5, 0.2, 0.84)), one above, two overlapping, one
+#: touching it from below (below the horizon of most visible points: culled there).
+SPHERES = np.array([[-0.8, 0.35, 1.35, 0.45], [0.0, 1.6, 0.3, 0.5], [1.2, 0.4, 0.8, 0.35],
+                    [1.35, 0.7, 0.9, 0.3], [0.0, -1.4, 0.0, 0.4]])
+
+
+def test_occluders_match_python_twin(setup, gl):
+    # SGBAKE_SHADE_OCCLUDERS (sgOccluderVisibility of occluders.glsl times the static hook, for
+    # the diffuse product lobes and each BRDF lobe) against sg_shade(position=, occluders=) with
+    # sgbake.occluders.visibility.lobe_visibility, per pixel; the empty block must give the
+    # static picture.
+    from sgbake.render.gl import GLRenderer
+
+    light, _ = setup
+    kd, f0, roughness = (0.4, 0.35, 0.3), (0.9, 0.7, 0.5), 0.3
+    lut = brdf_lut(resolution=(16, 20))
+    v, n, f = uv_sphere(rings=48, segments=96)
+    cam = Camera.look_at((0, 0.4, 3.2), (0, 0, 0), fov_y_degrees=40)
+    size = 48
+    mat = [dict(diffuseColor=kd, specularColor=f0, roughness=roughness, useSpecularWorkflow=1)]
+    r = GLRenderer("tokuyoshi", ctx=gl.ctx)
+    try:
+        img, _ = r.render([(v, n, f, 0)], mat, light, lut, cam, size, size, spheres=SPHERES)
+        empty, _ = r.render([(v, n, f, 0)], mat, light, lut, cam, size, size, spheres=np.zeros((0, 4)))
+        static, _ = r.render([(v, n, f, 0)], mat, light, lut, cam, size, size)
+    finally:
+        r.release()
+    o, d = cam.rays(size, size)
+    hits = intersect(scene_of((v, n, f, 0), materials=Materials.single()), o.reshape(-1, 3), d.reshape(-1, 3))
+    sel = np.sum(hits.shading_normals * hits.wo, axis=1) > 0.3
+    interior = hits.mask.copy()
+    interior[hits.mask] = sel
+    args = (hits.shading_normals[sel], hits.wo[sel], kd, f0, roughness, light, lut)
+    want = sg_shade(*args, position=hits.points[sel], occluders=SPHERES)
+    plain = sg_shade(*args)
+    got = img.reshape(-1, 4)[interior, :3]
+    assert interior.sum() > 500
+    assert np.abs(want - plain).sum() > 0.1 * np.abs(plain).sum()  # the spheres darken the picture
+    np.testing.assert_allclose(empty, static, rtol=1e-6, atol=1e-7)
+    err = np.abs(got - want) / (np.abs(want) + 1e-2 * np.abs(want).max())
+    assert err.max() < OCCLUDER_PARITY, err.max()
+
+
+#: Occluder parity bound, relative to a pixel's value plus 1 % of the image's maximum: measured
+#: 8.0e-6 here (the spheres darken the image by 28 %) and 1.5e-6 with the volume SSDF
+#: (test_gl.py); a union's float32 arc ends can move a sector of occluders.glsl's grid (1/1024 of
+#: a lobe's energy), so the bound allows two such flips on a lobe that carries the whole pixel.
+OCCLUDER_PARITY = 2e-3
