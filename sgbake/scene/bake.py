@@ -194,11 +194,13 @@ def _run_stages(plan, cache: Cache, executor, progress, seconds=None):
             if progress is not None:
                 progress.update(1, item=running)
     except BaseException as exc:
-        pending = sorted(futures[f] for f in futures if not f.done())
+        pending = sorted(name for name in futures.values() if name not in results)
         if running is None and pending:
             running = pending[0]
         executor.cancel(list(futures))
-        failure = executor.explain(exc, running, pending, len(results))
+        # Complete cache entries, whoever collected them: what a rerun reuses.
+        finished = sum(cache.lookup(key) is not None for key in submitted)
+        failure = executor.explain(exc, running, pending, finished)
         if failure is not None:
             raise failure from None
         raise

@@ -66,7 +66,9 @@ def explain(exc, address, stage, pending, finished: int, connected: bool = True)
 
     rerun = (f"; {finished} finished stage(s) are cached and a rerun reuses them" if finished
              else "; a rerun starts again")
-    if isinstance(exc, SchedulerLost) or (isinstance(exc, CancelledError) and not connected):
+    # Without the scheduler, futures are cancelled and fetching a finished result from its worker
+    # fails (CommClosedError is an OSError): both mean the connection, not the stage, failed.
+    if isinstance(exc, SchedulerLost) or (isinstance(exc, (CancelledError, OSError)) and not connected):
         waiting = ", ".join(pending[:4]) + (f" and {len(pending) - 4} more" if len(pending) > 4 else "")
         return EnvironmentError_(f"lost the Dask scheduler at {address} while waiting for {waiting or stage}; "
                                  f"nothing was published{rerun}")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import contextlib
+import logging
 import multiprocessing
 import shutil
 import time
@@ -312,6 +313,17 @@ class DaskExecutor:
                                  f"(tcp://HOST:PORT): {exc}") from None
         self.client = client
         self.address = scheduler or client.scheduler.address
+        # A command's errors are one line: the client's own log (reconnect attempts, connection
+        # tracebacks when the scheduler goes away) is kept quiet while this executor owns it.
+        self._quieted = {}
+        if self._own:
+            # distributed's logging config gives "distributed" and several of its children
+            # (distributed.client, ...) their own stderr handlers: raise each handler to CRITICAL.
+            names = ["distributed", *(n for n in logging.root.manager.loggerDict if n.startswith("distributed."))]
+            for name in names:
+                for handler in logging.getLogger(name).handlers:
+                    self._quieted.setdefault(handler, handler.level)
+                    handler.setLevel(logging.CRITICAL)
 
     def prepare(self, cache_root, inputs):
         """Check every worker (:func:`sgbake.scene.cluster.preflight`); tasks check again."""
@@ -382,6 +394,8 @@ class DaskExecutor:
         if self._own:
             with contextlib.suppress(Exception):  # a client whose scheduler is gone closes with noise
                 self.client.close(timeout=self._cluster.CONNECT_TIMEOUT_S)
+            for handler, level in self._quieted.items():
+                handler.setLevel(level)
 
     def describe(self) -> str:
         return f"dask, {self.address}"
