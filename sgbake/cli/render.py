@@ -59,12 +59,10 @@ def render(run, baked, output, size, camera_path, reference, spp, seed, compare_
 
 
 def _reference(run, inputs, width, height, spp, seed):
-    from sgbake.render.reference import Environment, Materials, TriangleScene, material_from_preview_surface, render_reference
+    from sgbake.render.reference import Environment, Materials, TriangleScene, render_reference
 
     with run.stage("reference"):
-        params = [material_from_preview_surface(m) for m in inputs.materials]
-        mats = Materials([p[0] for p in params], [p[1] for p in params], [p[2] for p in params])
-        scene = TriangleScene.from_meshes(inputs.meshes, mats)
+        scene = TriangleScene.from_meshes(inputs.meshes, Materials.from_preview_surfaces(inputs.materials))
         bars = []  # the reporter, made once the estimator knows its point-samples
 
         def progress(total):
@@ -107,9 +105,7 @@ def _preview(run, inputs, width, height, irradiance, lobes):
             run.record(prefiltered_levels=len(chain.sharpness))
         light = Lighting(axis, sharp, amp, chain, scale)
     with run.stage("brdf"):
-        from sgbake.render.reference import material_from_preview_surface
-
-        specular = any(np.max(material_from_preview_surface(m)[1]) > 0 for m in inputs.materials)
+        specular = inputs.specular
         if specular and light.prefiltered is None:
             run.info("the layer carries no sgbake:prefiltered:file; shading without the specular term")
             specular = False

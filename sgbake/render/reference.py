@@ -91,28 +91,15 @@ class Materials:
         return Materials(np.asarray(kd, np.float64)[None] * np.ones((1, 3)),
                          np.asarray(f0, np.float64)[None] * np.ones((1, 3)), [roughness])
 
+    @staticmethod
+    def from_preview_surfaces(surfaces) -> "Materials":
+        """One material per dict of UsdPreviewSurface inputs, by the one rule
+        :func:`sgbake.render.shade.preview_surface_terms` (the GL preview's, shade.glsl's
+        ``sgMaterialFromPreviewSurface``)."""
+        from sgbake.render.shade import preview_surface_terms
 
-def material_from_preview_surface(params: dict):
-    """``(kd, f0, roughness)`` of UsdPreviewSurface inputs.
-
-    Specular workflow (``useSpecularWorkflow = 1``): ``kd = diffuseColor``, ``f0 = specularColor``.
-    Metallic workflow (the default): ``f0 = mix(((1 - ior)/(1 + ior))^2, diffuseColor, metallic)``
-    (the dielectric Fresnel at normal incidence, 0.04 for the default ior 1.5) and
-    ``kd = diffuseColor (1 - metallic)`` (UsdPreviewSurface specification, inputs ``metallic``,
-    ``ior``, ``specularColor``). Missing inputs take the specification's fallbacks.
-    """
-    diffuse = np.asarray(params.get("diffuseColor", (0.18, 0.18, 0.18)), np.float64) * np.ones(3)
-    roughness = float(params.get("roughness", 0.5))
-    if int(params.get("useSpecularWorkflow", 0)):
-        f0 = np.asarray(params.get("specularColor", (0.0, 0.0, 0.0)), np.float64) * np.ones(3)
-        kd = diffuse
-    else:
-        metallic = float(np.clip(params.get("metallic", 0.0), 0.0, 1.0))
-        ior = float(params.get("ior", 1.5))
-        dielectric = ((1.0 - ior) / (1.0 + ior)) ** 2
-        f0 = dielectric * (1.0 - metallic) + diffuse * metallic
-        kd = diffuse * (1.0 - metallic)
-    return kd, f0, float(np.clip(roughness, 0.0, 1.0))
+        terms = [preview_surface_terms(s) for s in surfaces]
+        return Materials([t[0] for t in terms], [t[1] for t in terms], [t[2] for t in terms])
 
 
 @dataclass

@@ -1,6 +1,7 @@
 """A USD scene (or the baked layer over it) as the arrays both renderers take.
 
-File handling is here, at the edge: ``sgbake.scene.read.read_scene`` gives meshes (world space),
+File handling is here, at the edge. The layer is opened once (:func:`sgbake.usd.layer.read_baked`,
+the one reader of baked layers); on that stage ``sgbake.scene.read.read_scene`` gives meshes (world space),
 UsdPreviewSurface materials, the DomeLight and the camera; the dome texture is loaded by the
 lighting stage's reader with the dome's rotation about +Y applied, and scaled by the usdLux
 ``intensity * 2^exposure * color``, so the GL preview and the reference see the same light.
@@ -17,54 +18,79 @@ from dataclasses import dataclass
 import numpy as np
 
 from sgbake.errors import InputError
+from sgbake.usd import _spec as spec
 
 
 @dataclass
 class RenderInputs:
-    meshes: list            # [(vertices, normals, faces, material index)]
-    materials: list         # [UsdPreviewSurface dict]
-    environment: np.ndarray  # (H, 2H, 3) float64, world frame, scaled
-    camera: object          # sgbake.render.camera.Camera
-    lobes: tuple | None     # (axis, sharpness, amplitude) authored on the dome, world frame, texture units
+    """What both renderers take from a (baked) scene.
+
+    Attributes
+    ----------
+    meshes : list of (vertices (V, 3), normals (V, 3), faces (F, 3), material index)
+        World space, float64 / int64.
+    materials : list of dict
+        Every UsdPreviewSurface input sgbake reads, per bound material in prim-path order, then
+        the fallback material of unbound meshes (:meth:`sgbake.scene.read.Material.preview_surface_inputs`;
+        :func:`sgbake.render.shade.preview_surface_terms` turns one into ``(kd, f0, roughness)``).
+    environment : ndarray of shape (H, 2H, 3)
+        float64, world frame, scaled by ``radiance_scale``.
+    camera : sgbake.render.camera.Camera
+    lobes : tuple or None
+        ``(axis, sharpness, amplitude)`` authored on the dome (world frame, texture units).
+    aspect : float
+    brdf_file : str or None
+        ``sgbake:brdf:file`` of the first specular material with a table.
+    visibility_files : list
+        Per mesh, ``sgbake:visibility:file`` (None: domain none, or not baked).
+    prefiltered_file : str or None
+        The dome's ``sgbake:prefiltered:file`` (None: not baked).
+    radiance_scale : ndarray of shape (3,)
+        usdLux ``intensity * 2^exposure * color``.
+    specular : bool
+        Whether any bound material is specular (:attr:`sgbake.scene.read.Material.is_specular`).
+    """
+
+    meshes: list
+    materials: list
+    environment: np.ndarray
+    camera: object
+    lobes: tuple | None
     aspect: float = 1.0
-    brdf_file: str | None = None   # sgbake:brdf:file of the first specular material
-    visibility_files: list = None  # per mesh: sgbake:visibility:file (None: domain none, or not baked)
-    prefiltered_file: str | None = None  # sgbake:prefiltered:file of the dome (None: not baked)
-    radiance_scale: np.ndarray = None    # (3,) usdLux intensity * 2^exposure * color
+    brdf_file: str | None = None
+    visibility_files: list = None
+    prefiltered_file: str | None = None
+    radiance_scale: np.ndarray = None
+    specular: bool = False
 
 
-def _material_dict(m) -> dict:
-    return {"diffuseColor": tuple(np.asarray(m.diffuse_color, float)),
-            "specularColor": tuple(np.asarray(m.specular_color, float)),
-            "metallic": float(m.metallic), "roughness": float(m.roughness), "ior": float(m.ior),
-            "useSpecularWorkflow": int(bool(m.use_specular_workflow))}
-
-
-def _authored_lobes(scene):
+def _authored_lobes(dome):
     """``sgbake:lobes:*`` of the DomeLight when the layer carries them, else None."""
-    try:
-        from pxr import Usd
-    except ImportError:  # pragma: no cover - usd-core is a dependency
+    if dome is None:
         return None
-    stage = Usd.Stage.Open(str(scene.path))
-    prim = stage.GetPrimAtPath(scene.dome.path)
-    values = []
-    for name in ("sgbake:lobes:axis", "sgbake:lobes:sharpness", "sgbake:lobes:amplitude"):
-        attr = prim.GetAttribute(name)
-        value = attr.Get() if attr else None
-        if value is None or len(value) == 0:
-            return None
-        values.append(np.asarray(value, np.float64))
-    return tuple(values)
+    values = [dome.get(name) for name in (spec.LOBES_AXIS, spec.LOBES_SHARPNESS, spec.LOBES_AMPLITUDE)]
+    if any(v is None or len(v) == 0 for v in values):
+        return None
+    return tuple(np.asarray(v, np.float64) for v in values)
 
 
 def load_inputs(path, camera_path=None, env_width: int = 256) -> RenderInputs:
-    """Read ``path`` and prepare meshes, materials, light and camera."""
+    """Read ``path`` (opened once) and prepare meshes, materials, light and camera.
+
+    Raises
+    ------
+    InputError
+        The scene has no textured DomeLight or no mesh (and :func:`sgbake.scene.read.read_scene`'s).
+    UsageError
+        ``camera_path`` is not a camera prim of the stage.
+    """
     from sgbake.lighting.environment import load_environment, resample_latlong
     from sgbake.render.camera import Camera, frame_bounds
-    from sgbake.scene.read import read_scene
+    from sgbake.scene.read import Material, read_scene
+    from sgbake.usd.layer import read_baked
 
-    scene = read_scene(path)
+    baked = read_baked(path)
+    scene = read_scene(path, camera=camera_path, stage=baked.stage)
     if scene.dome is None or scene.dome.texture is None:
         raise InputError("the scene has no DomeLight with a texture to light it", path)
     if not scene.meshes:
@@ -76,87 +102,110 @@ def load_inputs(path, camera_path=None, env_width: int = 256) -> RenderInputs:
     env = env * scene.dome.radiance_scale
     names = sorted({m.material for m in scene.meshes if m.material})
     index = {name: k for k, name in enumerate(names)}
-    materials = [_material_dict(scene.materials[name]) for name in names]
-    default = len(materials)
-    materials.append({"diffuseColor": (0.18, 0.18, 0.18)})  # UsdPreviewSurface fallback
+    records = [scene.materials[name] for name in names] + [Material(path="")]  # unbound: fallbacks
     meshes = []
     for item in scene.meshes:
         mesh = item.mesh
         meshes.append((np.asarray(mesh.positions, float), np.asarray(mesh.normals, float),
-                       np.asarray(mesh.faces, np.int64), index.get(item.material, default)))
-    if camera_path is not None or scene.camera is not None:
-        if camera_path is not None:
-            cam, aspect = _named_camera(path, camera_path)
-        else:
-            info = scene.camera
-            cam = Camera.from_matrix(info.to_world, info.fov_y, info.near, info.far)
-            aspect = info.aspect
+                       np.asarray(mesh.faces, np.int64), index.get(item.material, len(names))))
+    if scene.camera is not None:
+        info = scene.camera
+        cam, aspect = Camera.from_matrix(info.to_world, info.fov_y, info.near, info.far), info.aspect
     else:
         lo = np.min([m[0].min(0) for m in meshes], axis=0)
         hi = np.max([m[0].max(0) for m in meshes], axis=0)
         cam, aspect = frame_bounds(lo, hi), 1.0
-    brdf_file, vis_files = _baked_files(scene)
-    lobes = _authored_lobes(scene)
-    return RenderInputs(meshes, materials, env, cam, lobes, aspect, brdf_file, vis_files,
-                        _prefiltered_file(scene), np.broadcast_to(scene.dome.radiance_scale, 3).astype(np.float64))
+    dome = baked.environment.get(scene.dome.path)
+    return RenderInputs(
+        meshes, [m.preview_surface_inputs() for m in records], env, cam, _authored_lobes(dome), aspect,
+        _brdf_file(baked, names), _visibility_files(baked, scene),
+        None if dome is None else dome.get(spec.PREFILTERED_FILE),
+        np.broadcast_to(scene.dome.radiance_scale, 3).astype(np.float64),
+        any(m.is_specular for m in records))
 
 
-def _prefiltered_file(scene):
-    """The resolved ``sgbake:prefiltered:file`` of the DomeLight, or None (empty: not baked)."""
-    from pxr import Usd
-
-    stage = Usd.Stage.Open(str(scene.path))
-    prim = stage.GetPrimAtPath(scene.dome.path)
-    return _resolved(prim, "sgbake:prefiltered:file") if prim else None
-
-
-def _resolved(prim, name):
-    attr = prim.GetAttribute(name)
-    value = attr.Get() if attr else None
-    if value is None:
-        return None
-    path = getattr(value, "resolvedPath", "") or ""
-    return path or None
+def _brdf_file(baked, names):
+    """The BRDF LUT of the first (by prim path) material baked with a specular model."""
+    for name in names:
+        prim = baked.materials.get(name)
+        if prim is not None and prim.value(spec.BRDF_MODEL) != "diffuse" and prim.get(spec.BRDF_FILE):
+            return prim.get(spec.BRDF_FILE)
+    return None
 
 
-def _baked_files(scene):
-    """The BRDF LUT of the first specular material and each mesh's SSDF file (vertex, texel or
-    volume domain; None where the domain is none or the mesh was not baked)."""
-    from pxr import Usd
-
-    stage = Usd.Stage.Open(str(scene.path))
-    brdf = None
-    for name in sorted({m.material for m in scene.meshes if m.material}):
-        prim = stage.GetPrimAtPath(name)
-        model = prim.GetAttribute("sgbake:brdf:model")
-        if prim and model and model.Get() not in (None, "diffuse"):
-            brdf = brdf or _resolved(prim, "sgbake:brdf:file")
-    vis = []
+def _visibility_files(baked, scene):
+    """Each mesh's SSDF file (vertex, texel or volume domain; None where the domain is none or
+    the mesh was not baked)."""
+    out = []
     for item in scene.meshes:
-        prim = stage.GetPrimAtPath(item.path)
-        domain = prim.GetAttribute("sgbake:visibility:domain") if prim else None
-        vis.append(_resolved(prim, "sgbake:visibility:file")
-                   if domain and domain.Get() in ("vertex", "texel", "volume") else None)
-    return brdf, vis
+        prim = baked.meshes.get(item.path)
+        baked_domain = prim is not None and prim.value(spec.VISIBILITY_DOMAIN) in ("vertex", "texel", "volume")
+        out.append(prim.get(spec.VISIBILITY_FILE) if baked_domain else None)
+    return out
 
 
-def _named_camera(path, prim_path):
-    """The UsdGeom.Camera at ``prim_path`` (vertical FOV from the vertical aperture and focal
-    length, as USD's GfCamera defines them)."""
-    import math
+def _say(info, message):
+    if info is not None:
+        info(message)
 
-    from pxr import Usd, UsdGeom
 
-    from sgbake.errors import UsageError
-    from sgbake.render.camera import Camera
+def preview_lighting(inputs: RenderInputs, lobes: int = 32, info=None):
+    """The GL preview's :class:`sgbake.render.inputs.Lighting`: the layer's lobes (or ``lobes``
+    fitted in memory when it carries none, :func:`sgbake.lighting.fit.fit_mixture`) and its
+    prefiltered chain (None when not baked: no specular term).
 
-    stage = Usd.Stage.Open(str(path))
-    prim = stage.GetPrimAtPath(prim_path) if prim_path.startswith("/") else None
-    if prim is None or not prim.IsValid() or not prim.IsA(UsdGeom.Camera):
-        raise UsageError(f"--camera {prim_path!r} is not a Camera prim of {path}")
-    cam = UsdGeom.Camera(prim).GetCamera(Usd.TimeCode.Default())
-    fov = 2.0 * math.atan(0.5 * cam.verticalAperture / cam.focalLength)
-    m = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default()), float).T
-    clip = cam.clippingRange
-    return (Camera.from_matrix(m, fov, float(clip.min), float(clip.max)),
-            float(cam.horizontalAperture / cam.verticalAperture))
+    Baked lighting is in texture units (asset contract, "Radiance units"); the usdLux scale goes
+    to ``sgLightScale`` once, for the lobes and the chain alike. ``info(message)`` hears what was
+    made up for a layer that lacks something.
+    """
+    from sgbake.render.inputs import Lighting
+
+    scale = np.asarray(inputs.radiance_scale if inputs.radiance_scale is not None else np.ones(3), np.float64)
+    if inputs.lobes is not None:
+        axis, sharp, amp = inputs.lobes
+    else:
+        from sgbake.lighting.fit import fit_mixture
+
+        _say(info, "the layer carries no sgbake:lobes; fitting them in memory")
+        fit = fit_mixture(inputs.environment / np.where(scale > 0, scale, 1.0), lobes=lobes)
+        axis, sharp, amp = fit.axis, fit.sharpness, fit.amplitude
+    chain = None
+    if inputs.prefiltered_file:
+        from sgbake.lighting import load_prefiltered
+
+        chain = load_prefiltered(inputs.prefiltered_file)
+    return Lighting(axis, sharp, amp, chain, scale)
+
+
+def preview_lut(inputs: RenderInputs, lighting, info=None):
+    """The BRDF lobe table the preview shades the specular term with: the layer's, or a 16 x 20
+    GGX table built in memory (:func:`sgbake.render.inputs.brdf_lut`) when the layer has none;
+    None when no material is specular or there is no chain to shade it with."""
+    if not inputs.specular:
+        return None
+    if lighting.prefiltered is None:
+        _say(info, "the layer carries no sgbake:prefiltered:file; shading without the specular term")
+        return None
+    if inputs.brdf_file:
+        from sgbake.brdf.lut import load_lut
+
+        return load_lut(inputs.brdf_file)
+    from sgbake.render.inputs import brdf_lut
+
+    _say(info, "the layer carries no BRDF LUT; fitting a 16x20 GGX table in memory")
+    return brdf_lut(resolution=(16, 20))
+
+
+def preview_visibility(inputs: RenderInputs) -> list:
+    """Per mesh, its :class:`sgbake.render.gl.MeshSsdf` (None: unoccluded); a probe volume is one
+    file that every mesh names, read once."""
+    from sgbake.render.gl import MeshSsdf
+    from sgbake.visibility import load
+
+    assets = {}
+    out = []
+    for f, mesh in zip(inputs.visibility_files or [None] * len(inputs.meshes), inputs.meshes):
+        if f is not None and f not in assets:
+            assets[f] = load(f)
+        out.append(None if f is None else MeshSsdf.from_asset(assets[f], mesh[0]))
+    return out

@@ -175,3 +175,49 @@ def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance=
         spec = np.sum(incoming * np.asarray(fraction)[..., None], axis=0)
         out = out + np.where(np.any(f0 > 0, axis=-1, keepdims=True), spec, 0.0)
     return out * np.asarray(lighting.scale, np.float64)
+
+
+#: The UsdPreviewSurface inputs sgbake reads, with the specification's fallbacks (UsdPreviewSurface
+#: specification, "Inputs": the value a renderer uses where the input is not authored). The one
+#: statement of these fallbacks: :class:`sgbake.scene.read.Material` and :func:`preview_surface_terms`
+#: take them from here.
+PREVIEW_SURFACE_FALLBACKS = {
+    "diffuseColor": (0.18, 0.18, 0.18), "specularColor": (0.0, 0.0, 0.0), "metallic": 0.0,
+    "roughness": 0.5, "ior": 1.5, "useSpecularWorkflow": 0, "opacity": 1.0, "clearcoat": 0.0,
+    "clearcoatRoughness": 0.01,
+}
+
+
+def preview_surface_terms(inputs):
+    """``(kd (3,), f0 (3,), roughness)`` of UsdPreviewSurface inputs, float64: the twin of
+    shade.glsl's ``sgMaterialFromPreviewSurface``.
+
+    Parameters
+    ----------
+    inputs : mapping of str to value
+        UsdPreviewSurface input names (``diffuseColor``, ``specularColor``, ``metallic``,
+        ``roughness``, ``ior``, ``useSpecularWorkflow``); a missing one takes its fallback from
+        :data:`PREVIEW_SURFACE_FALLBACKS`.
+
+    Notes
+    -----
+    Specular workflow (``useSpecularWorkflow`` non-zero): ``kd = diffuseColor``,
+    ``f0 = specularColor``. Metallic workflow (the default): with ``k = clamp(metallic, 0, 1)``,
+    ``f0 = mix(((1 - ior)/(1 + ior))^2, diffuseColor, k)`` (the dielectric Fresnel reflectance at
+    normal incidence, 0.04 at the fallback ior 1.5, blended toward the metal's colour) and
+    ``kd = diffuseColor (1 - k)`` (UsdPreviewSurface specification, inputs ``metallic``, ``ior``,
+    ``specularColor``). ``roughness`` is clamped to [0, 1]. Exact in float64; the GLSL twin
+    agrees to float32 rounding (tests/render/test_material.py).
+    """
+    value = {**PREVIEW_SURFACE_FALLBACKS, **dict(inputs)}
+    diffuse = np.broadcast_to(np.asarray(value["diffuseColor"], np.float64), 3).copy()
+    if int(value["useSpecularWorkflow"]):
+        kd = diffuse
+        f0 = np.broadcast_to(np.asarray(value["specularColor"], np.float64), 3).copy()
+    else:
+        k = float(np.clip(value["metallic"], 0.0, 1.0))
+        ior = float(value["ior"])
+        dielectric = ((1.0 - ior) / (1.0 + ior)) ** 2
+        f0 = dielectric * (1.0 - k) + diffuse * k
+        kd = diffuse * (1.0 - k)
+    return kd, f0, float(np.clip(value["roughness"], 0.0, 1.0))

@@ -19,7 +19,9 @@ from typing import NamedTuple
 import numpy as np
 
 import sgbake.usd  # noqa: F401  (registers the schemas before the first stage opens)
-from sgbake.errors import InputError
+from sgbake.errors import InputError, UsageError
+from sgbake.render.shade import PREVIEW_SURFACE_FALLBACKS, preview_surface_terms
+from sgbake.usd.layer import open_stage
 
 
 @dataclasses.dataclass
@@ -59,9 +61,30 @@ class Dome:
         return np.asarray(self.color, np.float64) * self.intensity * 2.0 ** self.exposure
 
 
+#: Material field -> UsdPreviewSurface input name (the fallbacks are
+#: :data:`sgbake.render.shade.PREVIEW_SURFACE_FALLBACKS`).
+PREVIEW_SURFACE_INPUTS = {
+    "diffuse_color": "diffuseColor", "specular_color": "specularColor", "metallic": "metallic",
+    "roughness": "roughness", "ior": "ior", "opacity": "opacity", "clearcoat": "clearcoat",
+    "clearcoat_roughness": "clearcoatRoughness", "use_specular_workflow": "useSpecularWorkflow",
+}
+
+
+def _fallback(field: str):
+    value = PREVIEW_SURFACE_FALLBACKS[PREVIEW_SURFACE_INPUTS[field]]
+    if isinstance(value, tuple):
+        return dataclasses.field(default_factory=lambda: np.array(value, np.float64))
+    return dataclasses.field(default=bool(value) if field == "use_specular_workflow" else float(value))
+
+
 @dataclasses.dataclass
 class Material:
-    """UsdPreviewSurface parameters of one Material (fallbacks of the UsdPreviewSurface spec).
+    """UsdPreviewSurface parameters of one Material; an input not authored has the specification's
+    fallback (:data:`sgbake.render.shade.PREVIEW_SURFACE_FALLBACKS`).
+
+    The shading terms come from one rule, :func:`sgbake.render.shade.preview_surface_terms` (the
+    twin of shade.glsl's ``sgMaterialFromPreviewSurface``): the planner, the GL preview and the
+    Monte Carlo reference all ask this object.
 
     Attributes
     ----------
@@ -73,29 +96,43 @@ class Material:
     """
 
     path: str
-    diffuse_color: np.ndarray = dataclasses.field(default_factory=lambda: np.full(3, 0.18))
-    specular_color: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
-    metallic: float = 0.0
-    roughness: float = 0.5
-    ior: float = 1.5
-    opacity: float = 1.0
-    clearcoat: float = 0.0
-    clearcoat_roughness: float = 0.01
-    use_specular_workflow: bool = False
+    diffuse_color: np.ndarray = _fallback("diffuse_color")
+    specular_color: np.ndarray = _fallback("specular_color")
+    metallic: float = _fallback("metallic")
+    roughness: float = _fallback("roughness")
+    ior: float = _fallback("ior")
+    opacity: float = _fallback("opacity")
+    clearcoat: float = _fallback("clearcoat")
+    clearcoat_roughness: float = _fallback("clearcoat_roughness")
+    use_specular_workflow: bool = _fallback("use_specular_workflow")
+
+    def preview_surface_inputs(self) -> dict:
+        """Every UsdPreviewSurface input sgbake reads, by its USD name, as plain Python (tuples
+        for colours, ``useSpecularWorkflow`` as 0/1): what the GL preview binds as uniforms."""
+        out = {}
+        for field, name in PREVIEW_SURFACE_INPUTS.items():
+            value = getattr(self, field)
+            if isinstance(PREVIEW_SURFACE_FALLBACKS[name], tuple):
+                out[name] = tuple(float(v) for v in np.broadcast_to(np.asarray(value, np.float64), 3))
+            elif field == "use_specular_workflow":
+                out[name] = int(bool(value))
+            else:
+                out[name] = float(value)
+        return out
+
+    def terms(self):
+        """``(kd (3,), f0 (3,), roughness)`` float64 (:func:`sgbake.render.shade.preview_surface_terms`)."""
+        return preview_surface_terms(self.preview_surface_inputs())
 
     @property
     def f0(self) -> np.ndarray:
-        """Normal-incidence reflectance (3,): ``specularColor`` (specular workflow) or the metallic
-        mix of the dielectric ``((ior - 1)/(ior + 1))^2`` and ``diffuseColor`` (UsdPreviewSurface
-        spec, "metallic")."""
-        if self.use_specular_workflow:
-            return np.asarray(self.specular_color, np.float64)
-        dielectric = ((self.ior - 1.0) / (self.ior + 1.0)) ** 2
-        return (1.0 - self.metallic) * dielectric + self.metallic * np.asarray(self.diffuse_color, np.float64)
+        """Normal-incidence reflectance (3,) float64 (see :meth:`terms`)."""
+        return self.terms()[1]
 
     @property
     def is_specular(self) -> bool:
-        """True when the material reflects anything specularly (non-zero F0 or a clearcoat)."""
+        """True when the material reflects anything specularly (non-zero F0 or a clearcoat): the
+        planner bakes a BRDF table for it and the preview shades its specular term."""
         return bool(np.max(self.f0) > 0.0 or self.clearcoat > 0.0)
 
 
@@ -122,8 +159,6 @@ def is_marked_dynamic(prim) -> bool:
             return bool(attr.Get())
         prim = prim.GetParent()
     return False
-
-
 
 
 @dataclasses.dataclass
@@ -175,23 +210,6 @@ class Scene:
     camera: CameraInfo | None
     up_axis: str = "Y"
     meters_per_unit: float = 1.0
-
-
-def open_stage(path):
-    """Open a USD stage; :class:`InputError` naming the file when it is missing or unreadable."""
-    from pxr import Tf, Usd
-
-    path = Path(path)
-    if not path.exists():
-        raise InputError("file not found", path)
-    try:
-        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
-    except Tf.ErrorException as exc:
-        message = " ".join(str(exc).split())
-        raise InputError(f"cannot open USD stage: {message[-200:]}", path) from None
-    if stage is None:
-        raise InputError("cannot open USD stage", path)
-    return stage
 
 
 def _matrix(prim) -> np.ndarray:
@@ -259,16 +277,14 @@ def _authoring_layer(attr):
     return stack[0].layer if stack else None
 
 
-def _input(shader, name, default):
+def _input(shader, name):
+    """The value of a UsdPreviewSurface input, following connections to an upstream value (e.g. a
+    NodeGraph interface input); None when unauthored."""
     inp = shader.GetInput(name)
     if not inp:
-        return default
-    # Follow a connection to an upstream value (e.g. a NodeGraph interface input).
+        return None
     source = inp.GetValueProducingAttributes()
-    value = source[0].Get() if source else None
-    if value is None:
-        return default
-    return value
+    return source[0].Get() if source else None
 
 
 def _material(prim) -> Material:
@@ -279,15 +295,17 @@ def _material(prim) -> Material:
     surface = mat.ComputeSurfaceSource()[0]
     if not surface or surface.GetIdAttr().Get() != "UsdPreviewSurface":
         return out  # not a preview surface: read with the spec's fallbacks
-    out.diffuse_color = np.array(_input(surface, "diffuseColor", (0.18, 0.18, 0.18)), np.float64)
-    out.specular_color = np.array(_input(surface, "specularColor", (0.0, 0.0, 0.0)), np.float64)
-    out.metallic = float(_input(surface, "metallic", 0.0))
-    out.roughness = float(_input(surface, "roughness", 0.5))
-    out.ior = float(_input(surface, "ior", 1.5))
-    out.opacity = float(_input(surface, "opacity", 1.0))
-    out.clearcoat = float(_input(surface, "clearcoat", 0.0))
-    out.clearcoat_roughness = float(_input(surface, "clearcoatRoughness", 0.01))
-    out.use_specular_workflow = bool(_input(surface, "useSpecularWorkflow", 0))
+    for field, name in PREVIEW_SURFACE_INPUTS.items():
+        value = _input(surface, name)
+        if value is None:
+            continue
+        if isinstance(PREVIEW_SURFACE_FALLBACKS[name], tuple):
+            value = np.array(value, np.float64)
+        elif field == "use_specular_workflow":
+            value = bool(value)
+        else:
+            value = float(value)
+        setattr(out, field, value)
     return out
 
 
@@ -295,9 +313,10 @@ def _camera(stage, explicit=None):
     from pxr import Usd, UsdGeom
 
     if explicit:
-        prim = stage.GetPrimAtPath(str(explicit))
+        prim = stage.GetPrimAtPath(str(explicit)) if str(explicit).startswith("/") else None
         if not prim or not prim.IsA(UsdGeom.Camera):
-            raise InputError(f"{explicit} is not a UsdGeom.Camera", stage.GetRootLayer().identifier)
+            raise UsageError(f"camera {explicit!r} is not a UsdGeom.Camera prim of "
+                             f"{stage.GetRootLayer().realPath or stage.GetRootLayer().identifier}")
     else:
         cams = [p for p in stage.Traverse() if p.IsA(UsdGeom.Camera)]
         if not cams:
@@ -311,7 +330,7 @@ def _camera(stage, explicit=None):
                       near=float(clip.min), far=float(clip.max))
 
 
-def read_scene(path, *, meshes: bool = True, camera: str | None = None) -> Scene:
+def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=None) -> Scene:
     """Read a USD scene.
 
     Parameters
@@ -322,6 +341,9 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None) -> Scene
         Load mesh geometry (``False`` skips it, for callers that need only the light and materials).
     camera : str, optional
         Prim path of the camera to use; by default the first camera found.
+    stage : pxr.Usd.Stage, optional
+        The stage of ``path`` when the caller has it open already (the render path opens a baked
+        layer once, :func:`sgbake.usd.layer.read_baked`).
 
     Returns
     -------
@@ -332,13 +354,15 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None) -> Scene
     InputError
         Missing or unreadable file, more than one DomeLight, a missing dome texture, a tilted dome,
         a mesh with bad geometry (see :func:`sgbake.io.meshes.mesh_from_usd`).
+    UsageError
+        ``camera`` is not a camera prim of the stage.
     """
     from pxr import UsdGeom, UsdShade
 
     from sgbake.io.meshes import mesh_from_usd
 
     path = Path(path).resolve()
-    stage = open_stage(path)
+    stage = open_stage(path) if stage is None else stage
     dome = _dome(stage, path)
     scene_meshes = []
     materials = {}

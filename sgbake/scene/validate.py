@@ -34,6 +34,7 @@ import numpy as np
 import sgbake.usd  # noqa: F401  (schemas)
 from sgbake import FORMAT_VERSION
 from sgbake.errors import SgbakeError
+from sgbake.usd import _spec as spec
 from sgbake.usd._spec import SCHEMAS
 
 CHECKS = ("usd", "layer", "schema", "format-version", "token", "array-length", "non-finite", "unit-axis",
@@ -137,11 +138,6 @@ def _usd_problems(stage):
     return out
 
 
-def _get(prim, name):
-    attr = prim.GetAttribute(name)
-    return attr.Get() if attr and attr.HasAuthoredValue() else None
-
-
 def _array(value, width=None):
     if value is None:
         return np.zeros((0,) if width is None else (0, width))
@@ -149,16 +145,17 @@ def _array(value, width=None):
     return arr.reshape(-1, width) if width else arr.reshape(-1)
 
 
-def _asset(prim, name, problems, where):
-    """Resolved path of an asset attribute (None when empty); reports a missing file."""
-    attr = prim.GetAttribute(name)
-    value = attr.Get() if attr else None
-    if value is None or not value.path:
+def _asset(prim, name, problems):
+    """Resolved path of an asset property of a :class:`sgbake.usd.layer.BakedPrim` (None when
+    empty); reports a file that does not resolve or does not exist."""
+    written = prim.assets.get(name, "")
+    if not written:
         return None
-    if not value.resolvedPath or not Path(value.resolvedPath).is_file():
-        problems.append(Problem("asset-missing", where, f"{name} {value.path!r} does not exist"))
+    resolved = prim.get(name)
+    if not resolved or not Path(resolved).is_file():
+        problems.append(Problem("asset-missing", prim.path, f"{name} {written!r} does not exist"))
         return None
-    return Path(value.resolvedPath)
+    return Path(resolved)
 
 
 def _read_asset(path, problems, where, *, pixels=True, content=None):
@@ -186,26 +183,26 @@ def _read_asset(path, problems, where, *, pixels=True, content=None):
 
 
 def _common(prim, schema, problems, counts):
-    where = str(prim.GetPath())
-    if not prim.HasAPI(schema):
+    where = prim.path
+    if schema not in prim.schemas:
         problems.append(Problem("schema", where, f"{schema} is not applied"))
-    version = _get(prim, "sgbake:formatVersion")
+    version = prim.get(spec.VERSION)
     if version != FORMAT_VERSION:
         problems.append(Problem("format-version", where, f"sgbake:formatVersion is {version!r}, "
                                                          f"expected {FORMAT_VERSION}"))
     for name, (type_name, _, _, allowed, _) in SCHEMAS[schema][1].items():
         if allowed:
-            value = _get(prim, name)
+            value = prim.get(name)
             if value is not None and value not in allowed:
                 problems.append(Problem("token", where, f"{name} is {value!r}, expected one of {', '.join(allowed)}"))
     counts[schema] = counts.get(schema, 0) + 1
 
 
 def _check_dome(prim, problems):
-    where = str(prim.GetPath())
-    axis = _array(_get(prim, "sgbake:lobes:axis"), 3)
-    sharp = _array(_get(prim, "sgbake:lobes:sharpness"))
-    amp = _array(_get(prim, "sgbake:lobes:amplitude"), 3)
+    where = prim.path
+    axis = _array(prim.get(spec.LOBES_AXIS), 3)
+    sharp = _array(prim.get(spec.LOBES_SHARPNESS))
+    amp = _array(prim.get(spec.LOBES_AMPLITUDE), 3)
     if not (len(axis) == len(sharp) == len(amp)) or len(axis) == 0:
         problems.append(Problem("array-length", where, f"lobe arrays have lengths axis {len(axis)}, sharpness "
                                                        f"{len(sharp)}, amplitude {len(amp)} (equal and > 0 expected)"))
@@ -223,17 +220,15 @@ def _check_dome(prim, problems):
     if np.any(amp[np.isfinite(amp)] < 0):
         problems.append(Problem("amplitude", where, "sgbake:lobes:amplitude has negative values"))
 
-    levels = _array(_get(prim, "sgbake:prefiltered:sharpness"))
+    levels = _array(prim.get(spec.PREFILTERED_SHARPNESS))
     if not np.all(np.isfinite(levels)):
         problems.append(Problem("non-finite", where, "sgbake:prefiltered:sharpness has NaN or infinite values"))
     elif levels.size and (np.any(levels <= 0) or np.any(np.diff(levels) >= 0)):
         problems.append(Problem("sharpness", where, "sgbake:prefiltered:sharpness must be positive and decreasing "
                                                     "(level 0 sharpest)"))
-    attr = prim.GetAttribute("sgbake:prefiltered:file")
-    authored = bool(attr and attr.Get() and attr.Get().path)
-    if levels.size and not authored:
+    if levels.size and not prim.assets.get(spec.PREFILTERED_FILE):
         problems.append(Problem("asset-missing", where, "prefiltered levels are listed but sgbake:prefiltered:file is empty"))
-    path = _asset(prim, "sgbake:prefiltered:file", problems, where)
+    path = _asset(prim, spec.PREFILTERED_FILE, problems)
     if path is None:
         return
     header, _ = _read_asset(path, problems, where, content="prefiltered-radiance")
@@ -243,7 +238,7 @@ def _check_dome(prim, problems):
     if stored is None or len(stored) != levels.size or not np.allclose(np.asarray(stored, np.float64), levels, rtol=1e-5):
         problems.append(Problem("asset-header", str(path), f"level sharpness in the header ({stored}) does not "
                                                            f"match sgbake:prefiltered:sharpness ({levels.tolist()})"))
-    base = _get(prim, "sgbake:prefiltered:baseSize")
+    base = prim.get(spec.PREFILTERED_BASE_SIZE)
     sizes = header.get("sgbake:levelSizes")
     stored_base = sizes[0] if isinstance(sizes, list) and sizes else None
     if base is not None and stored_base is not None and int(stored_base) != int(base):
@@ -251,14 +246,13 @@ def _check_dome(prim, problems):
 
 
 def _check_material(prim, problems):
-    where = str(prim.GetPath())
-    model = _get(prim, "sgbake:brdf:model") or "diffuse"
-    path = _asset(prim, "sgbake:brdf:file", problems, where)
-    lobes = _get(prim, "sgbake:brdf:lobes")
+    where = prim.path
+    model = prim.get(spec.BRDF_MODEL) or "diffuse"
+    path = _asset(prim, spec.BRDF_FILE, problems)
+    lobes = prim.get(spec.BRDF_LOBES)
     if model == "diffuse":
         return
-    attr = prim.GetAttribute("sgbake:brdf:file")
-    if path is None and not (attr and attr.Get() and attr.Get().path):
+    if path is None and not prim.assets.get(spec.BRDF_FILE):
         problems.append(Problem("asset-missing", where, f"model {model} needs sgbake:brdf:file, which is empty"))
         return
     if path is None:
@@ -275,13 +269,10 @@ def _check_material(prim, problems):
 
 
 def _check_mesh(prim, problems):
-    from pxr import UsdGeom
-
-    where = str(prim.GetPath())
-    domain = _get(prim, "sgbake:visibility:domain") or "none"
-    path = _asset(prim, "sgbake:visibility:file", problems, where)
-    attr = prim.GetAttribute("sgbake:visibility:file")
-    authored = bool(attr and attr.Get() and attr.Get().path)
+    where = prim.path
+    domain = prim.get(spec.VISIBILITY_DOMAIN) or "none"
+    path = _asset(prim, spec.VISIBILITY_FILE, problems)
+    authored = bool(prim.assets.get(spec.VISIBILITY_FILE))
     if domain == "none":
         if authored:
             problems.append(Problem("domain", where, "domain none, but sgbake:visibility:file is set"))
@@ -289,14 +280,12 @@ def _check_mesh(prim, problems):
     if not authored:
         problems.append(Problem("domain", where, f"domain {domain} needs sgbake:visibility:file, which is empty"))
         return
-    _asset(prim, "sgbake:visibility:samplesFile", problems, where)
-    samples = _get(prim, "sgbake:visibility:samples")
-    resolution = _get(prim, "sgbake:visibility:resolution")
-    if domain == "vertex":
-        points = UsdGeom.Mesh(prim).GetPointsAttr().Get()
-        n = 0 if points is None else len(points)
-        if samples != n:
-            problems.append(Problem("domain", where, f"vertex domain with {samples} samples, but the mesh has {n} points"))
+    _asset(prim, spec.VISIBILITY_SAMPLES_FILE, problems)
+    samples = prim.get(spec.VISIBILITY_SAMPLES)
+    resolution = prim.get(spec.VISIBILITY_RESOLUTION)
+    if domain == "vertex" and samples != prim.points:
+        problems.append(Problem("domain", where, f"vertex domain with {samples} samples, but the mesh has "
+                                                 f"{prim.points} points"))
     if path is None:
         return
     header, _ = _read_asset(path, problems, where)
@@ -313,7 +302,7 @@ def _check_mesh(prim, problems):
                                                            f"wide, USD says {resolution}"))
 
 
-def _stale(layer_path, data, stage, problems):
+def _stale(baked, problems):
     """Recompute every stage key from the current inputs; report prims whose hash differs."""
     from sgbake.scene.bake import diffuse_material_key, dome_input_hash, mesh_input_hash
     from sgbake.scene.plan import BakeOptions, brdf_model_of, make_plan
@@ -321,12 +310,12 @@ def _stale(layer_path, data, stage, problems):
 
     try:
         fields = {f.name for f in dataclasses.fields(BakeOptions)}
-        stored = json.loads(data.get("options", "{}"))
+        stored = json.loads(baked.data.get("options", "{}"))
         options = BakeOptions(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in stored.items() if k in fields})
-        scene = read_scene(layer_path)
+        scene = read_scene(baked.path, stage=baked.stage)
         plan = make_plan(scene, options, cache=None, occlusion=lambda meshes, index: True)
     except SgbakeError as exc:
-        problems.append(Problem("stale", str(layer_path), f"cannot recompute the input hashes: {exc}"))
+        problems.append(Problem("stale", str(baked.path), f"cannot recompute the input hashes: {exc}"))
         return
     expected = {scene.dome.path: dome_input_hash(plan)}
     for path, material in scene.materials.items():
@@ -336,19 +325,21 @@ def _stale(layer_path, data, stage, problems):
         key = mesh_input_hash(plan, item.path)
         if key:
             expected[item.path] = key
+    prims = {**baked.environment, **baked.materials, **baked.meshes}
     for prim_path, key in expected.items():
-        prim = stage.GetPrimAtPath(prim_path)
-        have = _get(prim, "sgbake:inputHash") if prim else None
+        prim = prims.get(prim_path)
+        have = prim.get(spec.INPUT_HASH) if prim else None
         if have != key:
             problems.append(Problem("stale", prim_path, f"baked from other inputs (hash {str(have)[:12]}, inputs "
                                                         f"now hash to {key[:12]}): rebake"))
 
 
 def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
-    """Validate a baked layer; returns a :class:`Report` (``.valid``, ``.problems``)."""
-    from pxr import Tf, Usd, UsdGeom, UsdLux, UsdShade
+    """Validate a baked layer; returns a :class:`Report` (``.valid``, ``.problems``).
 
-    from sgbake.usd.layer import read_layer_data
+    The layer is read once, by :func:`sgbake.usd.layer.read_baked` (the renderers' reader too).
+    """
+    from sgbake.usd.layer import read_baked
 
     path = Path(path)
     problems: list = []
@@ -356,39 +347,31 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
     if not path.is_file():
         return Report(str(path), [Problem("layer", str(path), "file not found")], counts)
     try:
-        stage = Usd.Stage.Open(str(path))
-    except Tf.ErrorException as exc:
-        return Report(str(path), [Problem("layer", str(path), f"cannot open: {' '.join(str(exc).split())[-200:]}")], counts)
-    if stage is None:
-        return Report(str(path), [Problem("layer", str(path), "cannot open as a USD stage")], counts)
-    data = read_layer_data(path)
+        baked = read_baked(path)
+    except SgbakeError as exc:
+        return Report(str(path), [Problem("layer", str(path), exc.message)], counts)
+    data = baked.data
     if not data:
         problems.append(Problem("layer", str(path), "no customLayerData['sgbake']: not a baked layer"))
     elif data.get("formatVersion") != FORMAT_VERSION:
         problems.append(Problem("layer", str(path), f"layer format version {data.get('formatVersion')!r}, "
                                                     f"expected {FORMAT_VERSION}"))
     if usd:
-        problems += _usd_problems(stage)
+        problems += _usd_problems(baked.stage)
 
-    domes = [p for p in stage.Traverse() if p.IsA(UsdLux.DomeLight)]
-    if len(domes) != 1:
-        problems.append(Problem("schema", str(path), f"expected one DomeLight, found {len(domes)}"))
-    for prim in domes:
+    if len(baked.environment) != 1:
+        problems.append(Problem("schema", str(path), f"expected one DomeLight, found {len(baked.environment)}"))
+    for prim in baked.environment.values():
         _common(prim, "SgbakeEnvironmentAPI", problems, counts)
         _check_dome(prim, problems)
-    materials = {}
-    for prim in stage.Traverse():
-        if prim.IsA(UsdGeom.Mesh):
-            _common(prim, "SgbakeVisibilityAPI", problems, counts)
-            _check_mesh(prim, problems)
-            bound = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
-            if bound:
-                materials[str(bound.GetPath())] = bound.GetPrim()
-    for prim in materials.values():
+    for prim in baked.meshes.values():
+        _common(prim, "SgbakeVisibilityAPI", problems, counts)
+        _check_mesh(prim, problems)
+    for prim in baked.materials.values():
         _common(prim, "SgbakeBrdfAPI", problems, counts)
         _check_material(prim, problems)
     if stale and data:
-        _stale(path, data, stage, problems)
+        _stale(baked, problems)
     # A file shared by several prims (one BRDF table) is reported once.
     unique = list(dict.fromkeys((p.code, p.where, p.message) for p in problems))
     problems = [Problem(*key) for key in unique]

@@ -8,6 +8,7 @@ explicitly, so a reader without the schema plug-in finds the same values.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -15,8 +16,9 @@ import numpy as np
 
 import sgbake.usd  # noqa: F401  (schemas)
 from sgbake import FORMAT_VERSION, __version__
+from sgbake.errors import InputError
 from sgbake.io.atomic import write_text
-from sgbake.usd._spec import SCHEMAS
+from sgbake.usd._spec import SCHEMAS, VERSION, fallback
 
 _TYPES = None
 
@@ -97,7 +99,7 @@ def write_baked_layer(path, input_scene, overs: dict, layer_data: dict, *, stage
             props = SCHEMAS[schema][1]
             for name, value in values.items():
                 authored[name] = (props[name], value)
-        authored.setdefault("sgbake:formatVersion", (SCHEMAS[pairs[0][0]][1]["sgbake:formatVersion"], FORMAT_VERSION))
+        authored.setdefault(VERSION, (SCHEMAS[pairs[0][0]][1][VERSION], FORMAT_VERSION))
         for name, (prop, value) in authored.items():
             type_name, uniform = prop[0], prop[1]
             variability = Sdf.VariabilityUniform if uniform else Sdf.VariabilityVarying
@@ -105,6 +107,23 @@ def write_baked_layer(path, input_scene, overs: dict, layer_data: dict, *, stage
             attr.default = _convert(type_name, value)
     write_text(path, layer.ExportToString())
     return Path(path)
+
+
+def open_stage(path):
+    """Open a USD stage; :class:`InputError` naming the file when it is missing or unreadable."""
+    from pxr import Tf, Usd
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError("file not found", path)
+    try:
+        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+    except Tf.ErrorException as exc:
+        message = " ".join(str(exc).split())
+        raise InputError(f"cannot open USD stage: {message[-200:]}", path) from None
+    if stage is None:
+        raise InputError("cannot open USD stage", path)
+    return stage
 
 
 def read_layer_data(path) -> dict:
@@ -134,37 +153,126 @@ def read_properties(prim) -> dict:
 
     Works with or without the schema plug-in (the values are authored on the prim).
     """
+    return _read_prim(prim)[0]
+
+
+def _read_prim(prim):
+    """``(values, assets)``: :func:`read_properties`'s values, and each authored asset property's
+    path as written in the layer (``""`` when empty)."""
     from pxr import Sdf
 
-    out = {}
+    values, assets = {}, {}
     for attr in prim.GetAttributes():
         name = attr.GetName()
         if not name.startswith("sgbake:") or not attr.HasAuthoredValue():
             continue
         value = attr.Get()
         if isinstance(value, Sdf.AssetPath):
+            assets[name] = value.path or ""
             value = value.resolvedPath or None
         elif hasattr(value, "__len__") and not isinstance(value, str):
             value = np.asarray(value, np.float64)
-        out[name] = value
-    return out
+        values[name] = value
+    return values, assets
 
 
-def read_baked(path) -> dict:
-    """The sgbake data of a baked layer: ``{"environment": {prim: props}, "materials": {...},
-    "meshes": {...}}``, each ``props`` from :func:`read_properties` (for renderers and tools)."""
-    from pxr import Usd
+@dataclasses.dataclass
+class BakedPrim:
+    """The sgbake data of one prim of a baked layer.
 
-    stage = Usd.Stage.Open(str(path))
-    out = {"environment": {}, "materials": {}, "meshes": {}}
+    Attributes
+    ----------
+    path : str
+        Prim path.
+    type_name : str
+        ``DomeLight``, ``Material`` or ``Mesh``.
+    schemas : tuple of str
+        The API schemas applied to the prim (``SgbakeEnvironmentAPI``, ...).
+    values : dict
+        Every authored ``sgbake:*`` property (:func:`read_properties`): ``prim[name]`` and
+        :meth:`get` read it, :meth:`value` falls back to the schema's fallback.
+    assets : dict
+        Each authored asset property's path as the layer writes it (``""`` when empty), so a
+        reader can name a file that does not resolve.
+    points : int
+        A Mesh's point count (0 for other prims).
+    """
+
+    path: str
+    type_name: str
+    schemas: tuple = ()
+    values: dict = dataclasses.field(default_factory=dict)
+    assets: dict = dataclasses.field(default_factory=dict)
+    points: int = 0
+
+    def __getitem__(self, name):
+        return self.values[name]
+
+    def get(self, name, default=None):
+        """The authored value of ``name`` (``default`` when unauthored)."""
+        return self.values.get(name, default)
+
+    def value(self, name):
+        """The authored value of ``name``, else the schema's fallback (:mod:`sgbake.usd._spec`)."""
+        return self.values[name] if name in self.values else fallback(name)
+
+
+@dataclasses.dataclass
+class BakedLayer:
+    """A baked layer read once: the open stage, its ``customLayerData["sgbake"]`` and the sgbake
+    data of every DomeLight, every Mesh and every Material bound to a mesh.
+
+    Attributes
+    ----------
+    path : Path
+    stage : pxr.Usd.Stage
+        The composed stage (the input scene under the overs), for readers of the scene itself
+        (:func:`sgbake.scene.read.read_scene` takes it as ``stage=``).
+    data : dict
+        :func:`read_layer_data` of the layer (empty when it is not a baked layer).
+    environment, materials, meshes : dict of str to BakedPrim
+        By prim path.
+    """
+
+    path: Path
+    stage: object
+    data: dict
+    environment: dict
+    materials: dict
+    meshes: dict
+
+
+def read_baked(path) -> BakedLayer:
+    """Open a baked layer (or any scene) once and read its sgbake data: the one reader of baked
+    layers for renderers, ``sgbake validate`` and tools.
+
+    Raises
+    ------
+    InputError
+        The file is missing or is not a USD stage (:func:`open_stage`).
+    """
+    from pxr import UsdGeom, UsdLux, UsdShade
+
+    path = Path(path)
+    stage = open_stage(path)
+    out = BakedLayer(path, stage, read_layer_data(path), {}, {}, {})
+    bound = {}
     for prim in stage.Traverse():
-        props = read_properties(prim)
-        if not props:
-            continue
-        if prim.GetTypeName() == "DomeLight":
-            out["environment"][str(prim.GetPath())] = props
-        elif prim.GetTypeName() == "Material":
-            out["materials"][str(prim.GetPath())] = props
-        elif prim.GetTypeName() == "Mesh":
-            out["meshes"][str(prim.GetPath())] = props
+        if prim.IsA(UsdLux.DomeLight):
+            out.environment[str(prim.GetPath())] = _baked_prim(prim, "DomeLight")
+        elif prim.IsA(UsdGeom.Mesh):
+            item = _baked_prim(prim, "Mesh")
+            points = UsdGeom.Mesh(prim).GetPointsAttr().Get()
+            item.points = 0 if points is None else len(points)
+            out.meshes[item.path] = item
+            material = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
+            if material:
+                bound.setdefault(str(material.GetPath()), material.GetPrim())
+    for name, prim in bound.items():
+        out.materials[name] = _baked_prim(prim, "Material")
     return out
+
+
+def _baked_prim(prim, type_name: str) -> BakedPrim:
+    values, assets = _read_prim(prim)
+    return BakedPrim(str(prim.GetPath()), type_name, tuple(prim.GetAppliedSchemas()), values, assets)

@@ -155,7 +155,7 @@ def test_layer_values_equal_the_stage_results(baked):
 
     layer, folder, _ = baked["spheres"]
     data = read_baked(layer)
-    (dome,) = data["environment"].values()
+    (dome,) = data.environment.values()
     from sgbake.usd.layer import read_layer_data
 
     keys = _json.loads(read_layer_data(layer)["stages"])
@@ -170,9 +170,9 @@ def test_layer_values_equal_the_stage_results(baked):
 
     header = read_attributes(dome["sgbake:prefiltered:file"])
     np.testing.assert_allclose(header["sgbake:levelSharpness"], result["level_sharpness"], rtol=1e-12)
-    models = {m["sgbake:brdf:model"] for m in data["materials"].values()}
+    models = {m["sgbake:brdf:model"] for m in data.materials.values()}
     assert models == {"ggx", "diffuse"}
-    domains = {p: m["sgbake:visibility:domain"] for p, m in data["meshes"].items()}
+    domains = {p: m["sgbake:visibility:domain"] for p, m in data.meshes.items()}
     assert domains["/World/Geometry/Ground"] == "vertex"  # the spheres shadow the ground
 
 
