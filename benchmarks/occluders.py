@@ -37,6 +37,10 @@ import numpy as np
 MESHES = {"bunny": "bun_zipper.ply", "dragon": "dragon_vrip_res3.ply", "teapot": "teapot.obj"}
 COUNTS_FULL = (16, 32, 64, 128, 256)
 TARGET_MEAN, TARGET_P95 = 0.03, 0.10
+#: The report's volume and surface samples here (half the defaults of ``evaluate_spheres``, to
+#: fit 60 rows in the budget; the visibility error uses the defaults, 256 probes x 4 lobes x 1024
+#: directions).
+VOLUME_SAMPLES = SURFACE_SAMPLES = 100000
 
 
 def _data_dir():
@@ -104,7 +108,8 @@ def fit_row(mesh_name, mesh, method, count, *, points=256):
     else:
         spheres = morphit_spheres(mesh, count)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    rep = evaluate_spheres(mesh, spheres, points=points)
+    rep = evaluate_spheres(mesh, spheres, points=points, volume_samples=VOLUME_SAMPLES,
+                           surface_samples_count=SURFACE_SAMPLES)
     return {
         "setting": {"mesh": mesh_name, "method": method, "spheres": count},
         "time_s": wall,
@@ -216,9 +221,12 @@ def run(mode: str = "quick") -> dict:
     if mode == "quick":
         plan = [("bunny", m, 64) for m in methods if m != "morphit-rs"]
     else:
-        # the acceptance count first, so that a budget cut leaves the targets measured
-        counts = (64,) + tuple(n for n in COUNTS_FULL if n != 64)
-        plan = [(mesh, m, n) for n in counts for mesh in MESHES for m in methods]
+        # the acceptance count first, then sgbake's curve, then the baselines' curves, so that a
+        # budget cut leaves the targets and sgbake's curve measured
+        others = tuple(n for n in COUNTS_FULL if n != 64)
+        plan = ([(mesh, m, 64) for mesh in MESHES for m in methods]
+                + [(mesh, "optimized", n) for n in others for mesh in MESHES]
+                + [(mesh, m, n) for m in methods[1:] for n in others for mesh in MESHES])
     scaling, checks = [], []
     if mode == "full":  # first: the time target must be measured whatever the budget leaves
         tris, times, cpus = _triangle_scaling(_load("bunny"))
