@@ -17,11 +17,12 @@ fit alone, without the report). Methods:
   et al. 2025), preset ``MorphIt-B``.
 
 Meshes: the Stanford bunny, the dragon (vrip res3) and the Utah teapot from
-``../shared/data/meshes`` (the stage reports ``skipped`` rows when absent). Quick mode: bunny at
-64 spheres, three methods, under a minute. Full mode: bunny, dragon and teapot at 16, 32, 64,
+``../shared/data/meshes`` (the stage returns no rows and says so when absent). Quick mode: the
+16 k-triangle bunny at 64 spheres, optimized / k-means / coverage, about a minute under load. Full mode: bunny, dragon and teapot at 16, 32, 64,
 128 and 256 spheres, every method; the fit time against triangles (the bunny decimated to 10 k
 and 30 k and subdivided then decimated to 100 k triangles, 64 spheres) and against spheres.
-Writes ``plots/occluders_error.png``: error against sphere count per mesh and method.
+Writes ``plots/occluders_error.png`` (full; quick: ``occluders_error_quick.png``): error against
+sphere count per mesh and method.
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ from pathlib import Path
 import numpy as np
 
 MESHES = {"bunny": "bun_zipper.ply", "dragon": "dragon_vrip_res3.ply", "teapot": "teapot.obj"}
+#: Quick mode's mesh: the bunny's 16 k-triangle model (Stanford's own decimation).
+QUICK_MESH = ("bunny res2", "bun_zipper_res2.ply")
 COUNTS_FULL = (16, 32, 64, 128, 256)
 TARGET_MEAN, TARGET_P95 = 0.03, 0.10
 #: The report's volume and surface samples here (half the defaults of ``evaluate_spheres``, to
@@ -52,7 +55,7 @@ def _data_dir():
 def _load(name):
     from sgbake.io.meshes import clean_mesh, load_mesh
 
-    mesh, _ = clean_mesh(load_mesh(_data_dir() / MESHES[name]))
+    mesh, _ = clean_mesh(load_mesh(_data_dir() / dict(MESHES, **dict([QUICK_MESH]))[name]))
     return mesh
 
 
@@ -140,7 +143,7 @@ def _table(rows):
     return head + "\n".join(body)
 
 
-def _plot(rows, out_dir: Path):
+def _plot(rows, out_dir: Path, name: str = "occluders_error.png"):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -169,7 +172,7 @@ def _plot(rows, out_dir: Path):
         axes[0, j].legend(fontsize=7)
     fig.tight_layout()
     out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / "occluders_error.png"
+    path = out_dir / name
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -219,7 +222,7 @@ def run(mode: str = "quick") -> dict:
     if not _have_morphit():
         notes.append("morphit-rs is not installed: its rows are missing (pip install morphit-rs)")
     if mode == "quick":
-        plan = [("bunny", m, 64) for m in methods if m != "morphit-rs"]
+        plan = [(QUICK_MESH[0], m, 64) for m in ("optimized", "k-means", "coverage")]
     else:
         # the acceptance count first, then sgbake's curve, then the baselines' curves, so that a
         # budget cut leaves the targets and sgbake's curve measured
@@ -269,7 +272,8 @@ def run(mode: str = "quick") -> dict:
                         "sizes": [r["setting"]["spheres"] for r in spheres_rows],
                         "time_s": [r["time_s"] for r in spheres_rows],
                         "peak_mb": [None] * len(spheres_rows)})
-    plot = _plot(rows, Path(__file__).resolve().parent / "plots") if rows else None
+    plot = _plot(rows, Path(__file__).resolve().parent / "plots",
+                 "occluders_error.png" if mode == "full" else "occluders_error_quick.png") if rows else None
     if plot:
         notes.append(f"plot: benchmarks/plots/{plot.name} (error against sphere count)")
     return {"stage": "occluders", "title": title, "rows": rows, "tables": {"fits": _table(rows)},
