@@ -77,7 +77,7 @@ def run(mode: str = "quick") -> dict:
     from benchmarks.harness import Budget, partial
     from sgbake.lighting import metrics
     from sgbake.lighting.environment import load_environment, resample_latlong
-    from sgbake.lighting.fit import adaptive_samples, fit_mixture
+    from sgbake.lighting.fit import adaptive_samples, fit_mixture, fixed_layout_fit
     from sgbake.lighting.prefilter import prefilter
 
     full = mode == "full"
@@ -127,7 +127,7 @@ def run(mode: str = "quick") -> dict:
         timed = full and k == 32 and width == 1024
         fit, t = _median(lambda: fit_mixture(img, lobes=k), 3 if timed else 1)
         e = metrics.fit_errors(img, fit, reference=ref)
-        base, tb = _best(lambda: metrics.fixed_layout_fit(samples, k), 1)
+        base, tb = _best(lambda: fixed_layout_fit(samples, k), 1)
         eb = metrics.fit_errors(img, base, reference=ref)
         extra = {"irradiance": e["irradiance"], "irradiance_runtime": e["irradiance_runtime"],
                  **{f"gamma_{s}": v for s, v in e["gamma"].items()}}

@@ -126,7 +126,7 @@ class Spec:
 
 
 def spec_kernel():
-    from sgbake import kernels
+    from benchmarks import sg_kernels as kernels
     from sgbake.sphere import fibonacci_directions, normalize
 
     rng = np.random.default_rng(0)

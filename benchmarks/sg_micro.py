@@ -5,7 +5,7 @@ evaluations. Three implementations of the same sum ``sum_k mu_k exp(-0.5 eta_k |
 
 * ``numpy``: ``sgbake.sg.evaluate`` broadcast over ``(n, K)`` and summed over lobes, in chunks of
   directions so that the ``(n, K, 3)`` temporary stays under ``CHUNK_BYTES``;
-* ``numba 1 thread`` and ``numba 2 threads``: ``sgbake.kernels.evaluate_mixture``.
+* ``numba 1 thread`` and ``numba 2 threads``: ``benchmarks.sg_kernels.evaluate_mixture``.
 
 Each is timed as the median of several repeats after one warm-up call (which also compiles, or
 loads numba's cache). The error column is the largest difference from the numpy result relative to
@@ -22,7 +22,8 @@ import time
 
 import numpy as np
 
-from sgbake import kernels, sg
+from benchmarks import sg_kernels as kernels
+from sgbake import sg
 from sgbake.sphere import fibonacci_directions, normalize
 
 #: Bound on the numpy temporary (n x K x 3 float64 plus the exponent array), in bytes.

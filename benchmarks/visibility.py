@@ -41,7 +41,7 @@ def _bunny(full: bool = True):
     path = root / "meshes" / name
     if path.exists():
         return load_mesh(path), "bunny" if full else "bunny res2"
-    from sgbake.visibility.shapes import displaced_sphere
+    from sgbake.scene.procedural import displaced_sphere
 
     return displaced_sphere(6 if full else 5), "bumpy sphere (bunny absent)"
 
@@ -70,7 +70,7 @@ def throughput(mesh, resolution=32, threads=None, rounds=ROUNDS):
     from sgbake.visibility import _clean_all, _vertex_normals_for, bake_visibility
     from sgbake.visibility.packets import trace_arrays
     from sgbake.visibility.rays import RayScene
-    from sgbake.visibility.shapes import plane_with_box
+    from sgbake.scene.procedural import plane_with_box
     from sgbake.visibility.trace import BATCH, make_rays
 
     cleaned, _, maps = _clean_all([mesh])
@@ -149,7 +149,7 @@ def throughput(mesh, resolution=32, threads=None, rounds=ROUNDS):
 def _accuracy_scene(name="bumpy"):
     """``bumpy``: a bumpy sphere (dense vertices, 0.1 apart) above a plane, the sphere sampled;
     ``plane-box``: a 4 x 4 plane (vertices 0.33 apart) with a unit box on it, the plane sampled."""
-    from sgbake.visibility.shapes import displaced_sphere, grid_plane, plane_with_box
+    from sgbake.scene.procedural import displaced_sphere, grid_plane, plane_with_box
 
     if name == "plane-box":
         return plane_with_box(12)
@@ -249,7 +249,7 @@ def accuracy(configs, n_lobes=400, seed=0, scene_name="bumpy"):
 def scaling(resolutions=(32,), subdivisions=(4, 5, 6, 7)):
     """Bake time and size against triangle count and R (displaced spheres: self-occluding)."""
     from sgbake.visibility import bake_visibility
-    from sgbake.visibility.shapes import displaced_sphere
+    from sgbake.scene.procedural import displaced_sphere
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -75,7 +75,7 @@ def _check_embree():
         return False, "embreex: test ray missed", ""
     # the bake's own tracer: 16-ray packets through embreex's libembree4, else embreex's run
     from sgbake.visibility.rays import RayScene
-    from sgbake.visibility.shapes import grid_plane
+    from sgbake.scene.procedural import grid_plane
 
     tracer = RayScene([grid_plane(1.0, 1)]).tracer
     return True, f"embreex: a test ray hit its triangle; bake tracer: {tracer}", ""

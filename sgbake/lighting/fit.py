@@ -12,8 +12,7 @@ Parameterisation (one 7-vector per lobe): a free 3-vector ``v`` with ``xi = v / 
 ``eta = exp(s)`` and ``mu_c = exp(a_c)``, so sharpness and amplitudes stay positive without
 constraints; ``s`` is bounded to the sharpness the sample set can resolve.
 
-Coarse to fine, deterministic (no random numbers anywhere; ``seed`` only breaks ties and is kept
-for the API):
+Coarse to fine, deterministic (no random numbers anywhere):
 
 1. a coarse adaptive sample set (:func:`adaptive_samples`): the map averaged to 64 x 32 blocks,
    except the blocks holding most of the within-block variance (a sun, lamps, window edges),
@@ -48,6 +47,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import functools
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -55,6 +55,7 @@ from sgbake import sphere
 from sgbake.errors import UsageError, check_range
 from sgbake.lighting import _kernels
 from sgbake.lighting.environment import resample_latlong
+from sgbake.lighting.metrics import radiance_error
 
 #: Largest lobe count accepted (the runtime's uniform block holds at most this many).
 MAX_LOBES = 256
@@ -360,7 +361,56 @@ def _cell_sum(values, cell, n):
 START_GUARD = 4.0
 
 
-def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur_weight: float | None = None):
+class Optimised(NamedTuple):
+    """What :func:`optimise` returns: the best lobes found, the radiance term of the loss and the
+    whole loss (radiance plus blur terms) at them, and the loss evaluations it took."""
+
+    axis: np.ndarray
+    sharpness: np.ndarray
+    amplitude: np.ndarray
+    radiance_loss: float
+    total_loss: float
+    evaluations: int
+
+
+def _blur_terms(samples: SampleSet):
+    """``(terms, cell)``: ``(matrix, weight, norm)`` per blur scale of the loss (the broad blur at
+    :data:`BLUR_WEIGHT`, then :data:`LOCAL_BLUR`), every scale sharing the cells ``cell``."""
+    terms = []
+    cell = None
+    scales = [(BLUR_SHARPNESS, _BLUR_AXES, BLUR_WEIGHT)]
+    if BLUR_WEIGHT > 0 and LOCAL_BLUR[2] > 0:
+        scales.append(LOCAL_BLUR)
+    for sharp, n_axes, weight in scales:
+        if weight <= 0:
+            continue
+        mat, cell = _blur_operator(samples, sharp, int(n_axes))
+        bl = mat @ _cell_sum(samples.omega[:, None] * samples.radiance, cell, mat.shape[1])
+        norm_b = float(np.sum(bl * bl))
+        if norm_b > 0:
+            terms.append((mat, float(weight), norm_b))
+    return terms, cell
+
+
+def _start_and_bounds(samples: SampleSet, axis, eta, mu):
+    """``(x0, lower, upper)`` of the packed parameters: a lobe sharper than its samples resolve
+    starts at the bound with its energy (~ mu / eta) kept; amplitudes up to 1e3 x the brightest
+    sample."""
+    k = eta.shape[0]
+    bound = np.maximum(samples.sharpness_bound(axis), 0.06)
+    clipped = np.minimum(eta, bound)
+    mu = mu * (clipped / eta)[:, None]
+    eta = clipped
+    x0 = _pack(axis, eta, mu)
+    lo = np.tile(np.array([-2.0, -2.0, -2.0, np.log(0.05), -60.0, -60.0, -60.0]), k)
+    hi_amp = np.log(max(float(samples.radiance.max()), 1e-30) * 1e3)
+    hi = np.tile(np.array([2.0, 2.0, 2.0, 0.0, hi_amp, hi_amp, hi_amp]), k).reshape(k, 7)
+    hi[:, 3] = np.log(bound)
+    hi = hi.ravel()
+    return np.clip(x0, lo + 1e-9, hi - 1e-9), lo, hi
+
+
+def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150) -> Optimised:
     """L-BFGS (nlopt LD_LBFGS) on all lobe parameters over ``samples``; returns the best found.
 
     The loss is ``|r|^2 / |L|^2 + Σ_b w_b |B_b r|^2 / |B_b L|^2`` with ``r = f - L`` solid-angle
@@ -376,21 +426,8 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
     k = eta.shape[0]
     norm_e = samples.energy
     if norm_e <= 0:
-        return axis, eta, mu, 0.0, 0
-    blur_weight = BLUR_WEIGHT if blur_weight is None else float(blur_weight)
-    terms = []  # (matrix, weight, norm) per blur scale; every scale shares the cells
-    cell = None
-    scales = [(BLUR_SHARPNESS, _BLUR_AXES, blur_weight)]
-    if blur_weight > 0 and LOCAL_BLUR[2] > 0:
-        scales.append(LOCAL_BLUR)
-    for sharp, n_axes, weight in scales:
-        if weight <= 0:
-            continue
-        mat, cell = _blur_operator(samples, sharp, int(n_axes))
-        bl = mat @ _cell_sum(samples.omega[:, None] * samples.radiance, cell, mat.shape[1])
-        norm_b = float(np.sum(bl * bl))
-        if norm_b > 0:
-            terms.append((mat, float(weight), norm_b))
+        return Optimised(axis, eta, mu, 0.0, 0.0, 0)
+    terms, cell = _blur_terms(samples)
     ncell = _BLUR_CELLS * (_BLUR_CELLS // 2)
     best = {"loss": np.inf, "x": None, "n": 0, "radiance": np.inf}
     gstore = np.empty((samples.dirs.shape[0], k))   # the lobes' values, shared by value and gradient
@@ -426,18 +463,7 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
             grad[:] = g.ravel()
         return float(loss)
 
-    # a lobe sharper than its samples resolve starts at the bound with its energy (~ mu / eta) kept
-    bound = np.maximum(samples.sharpness_bound(axis), 0.06)
-    clipped = np.minimum(eta, bound)
-    mu = mu * (clipped / eta)[:, None]
-    eta = clipped
-    x0 = _pack(axis, eta, mu)
-    lo = np.tile(np.array([-2.0, -2.0, -2.0, np.log(0.05), -60.0, -60.0, -60.0]), k)
-    hi_amp = np.log(max(float(samples.radiance.max()), 1e-30) * 1e3)
-    hi = np.tile(np.array([2.0, 2.0, 2.0, 0.0, hi_amp, hi_amp, hi_amp]), k).reshape(k, 7)
-    hi[:, 3] = np.log(bound)
-    hi = hi.ravel()
-    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+    x0, lo, hi = _start_and_bounds(samples, axis, eta, mu)
     opt = nlopt.opt(nlopt.LD_LBFGS, x0.size)
     opt.set_lower_bounds(lo)
     opt.set_upper_bounds(hi)
@@ -460,8 +486,7 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, blur
         # to the layout start: radiance error 0.99 at 512x256).
         rad, x, total = best["start"]
     ax, et, am, _, _ = _unpack(x, k)
-    optimise.last_total = float(total)
-    return ax, et, am, float(rad), int(best["n"])
+    return Optimised(ax, et, am, float(rad), float(total), int(best["n"]))
 
 
 #: Normals of the irradiance term of the amplitude re-solve: centres of a 32 x 16 lat-long grid
@@ -594,10 +619,39 @@ def _pick_amplitudes(samples: SampleSet, axis, eta, mu):
     return axis, eta, np.maximum(m, floor), lr, le, w
 
 
+def fixed_layout_fit(samples, lobes: int, sharpness_grid=None):
+    """Amplitude-only non-negative least squares on a fixed spherical-Fibonacci layout.
+
+    One shared sharpness for all lobes, the best (lowest loss on ``samples``) of
+    ``sharpness_grid`` (default: 12 values log-spaced around the layout's spacing
+    ``eta ≈ K / (4 pi) * 4``); amplitudes per channel by ``scipy.optimize.nnls`` on the
+    solid-angle-weighted system. Returns a :class:`FitResult`. The baseline of the error tables
+    (:mod:`sgbake.lighting.metrics`) and the start of :func:`layout_init`.
+    """
+    from scipy.optimize import nnls
+
+    axis = sphere.fibonacci_directions(int(lobes))
+    if sharpness_grid is None:
+        centre = max(lobes / np.pi, 0.25)
+        sharpness_grid = centre * np.geomspace(0.125, 8.0, 12)
+    sw = np.sqrt(samples.omega)
+    b = samples.radiance * sw[:, None]
+    best = None
+    for eta in sharpness_grid:
+        a = np.exp(eta * (samples.dirs @ axis.T - 1.0)) * sw[:, None]
+        amp = np.zeros((lobes, 3))
+        loss = 0.0
+        for c in range(3):
+            amp[:, c], rn = nnls(a, b[:, c], maxiter=50 * lobes)
+            loss += rn * rn
+        if best is None or loss < best[0]:
+            best = (loss, eta, amp)
+    loss, eta, amp = best
+    return FitResult(axis, np.full(lobes, float(eta)), amp, float(loss / samples.energy), [])
+
+
 def layout_init(samples: SampleSet, lobes: int):
     """The fixed-layout NNLS fit (spherical-Fibonacci axes, best shared sharpness) as a start."""
-    from sgbake.lighting.metrics import fixed_layout_fit
-
     base = fixed_layout_fit(samples, lobes, np.geomspace(0.25, 4.0, 5) * max(lobes / np.pi, 0.25))
     floor = max(1e-3 * float(np.mean(samples.radiance)), 1e-12)
     return base.axis.copy(), base.sharpness.copy(), np.maximum(base.amplitude, floor)
@@ -618,8 +672,6 @@ def hybrid_init(samples: SampleSet, lobes: int):
     samples' energy (a sun, a moon, a lamp), and the fixed-layout NNLS fit of the remaining lobes
     takes the residual (the sky, the walls); without such a source this is :func:`layout_init`.
     """
-    from sgbake.lighting.metrics import fixed_layout_fit
-
     a, e, mu = greedy_init(samples, lobes, min_gain=HYBRID_GAIN)
     m = e.shape[0]
     if m == 0:
@@ -635,7 +687,7 @@ def hybrid_init(samples: SampleSet, lobes: int):
             np.concatenate([mu, np.maximum(base.amplitude, floor)]))
 
 
-def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = None, seed: int = 0,
+def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = None,
                 *, coarse_width: int = 64, block_width: int = 128, evaluations=(150, 60)) -> FitResult:
     """Fit K SG lobes to a lat-long map ``(H, 2H, 3)`` (see the module doc for the method).
 
@@ -648,8 +700,6 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
     max_error : float, optional
         Instead of ``lobes``: the smallest K (searched by doubling, then bisection) whose relative
         L2 radiance error on the full map is at most this.
-    seed : int
-        Kept for the API; the fit uses no random numbers, so the same input gives the same output.
 
     Returns
     -------
@@ -662,7 +712,7 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
     if latlong.ndim != 3 or latlong.shape[2] != 3 or latlong.shape[1] != 2 * latlong.shape[0]:
         raise UsageError(f"expected a lat-long map of shape (H, 2H, 3), got {latlong.shape}")
     if max_error is not None:
-        return _fit_to_error(latlong, check_range("max_error", max_error, 1e-6, 10.0), seed,
+        return _fit_to_error(latlong, check_range("max_error", max_error, 1e-6, 10.0),
                              coarse_width=coarse_width, block_width=block_width,
                              evaluations=evaluations)
     lobes = int(check_range("lobes", lobes, 1, MAX_LOBES, integer=True))
@@ -670,7 +720,9 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
         return _fit_k(latlong, lobes, coarse_width, block_width, evaluations)
 
 
-def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, resolve=True) -> FitResult:
+def _fit_k(latlong, lobes, coarse_width, block_width, evaluations) -> FitResult:
+    """K lobes: two starts on the coarse set, L-BFGS coarse then fine, the amplitude re-solve
+    (steps 1-3 of the module doc)."""
     stages = []
     t0 = time.perf_counter()
     coarse = adaptive_samples(latlong, coarse_width, budget=2048)
@@ -680,14 +732,14 @@ def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, resolve=True)
     best = None
     n_trial = 0
     for start in (hybrid_init, layout_init):
-        a0, e0, m0 = start(coarse, lobes)
-        cand = optimise(coarse, a0, e0, m0, trial)
-        n_trial += cand[4]
-        if best is None or optimise.last_total < best[0]:
-            best = (optimise.last_total, cand)
-    axis, eta, mu, loss, n = best[1]
+        cand = optimise(coarse, *start(coarse, lobes), trial)
+        n_trial += cand.evaluations
+        if best is None or cand.total_loss < best.total_loss:
+            best = cand
+    axis, eta, mu, loss, n = best.axis, best.sharpness, best.amplitude, best.radiance_loss, best.evaluations
     if evaluations[0] > trial:
-        axis, eta, mu, loss, n = optimise(coarse, axis, eta, mu, evaluations[0] - trial)
+        res = optimise(coarse, axis, eta, mu, evaluations[0] - trial)
+        axis, eta, mu, loss, n = res.axis, res.sharpness, res.amplitude, res.radiance_loss, res.evaluations
     n += n_trial
     stages.append({"name": "coarse", "samples": int(coarse.dirs.shape[0]), "evaluations": n,
                    "loss": loss, "seconds": time.perf_counter() - t0})
@@ -695,29 +747,26 @@ def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, resolve=True)
     if len(evaluations) > 1 and evaluations[1] > 0:
         t1 = time.perf_counter()
         fine = adaptive_samples(latlong, block_width, dilate=True)
-        axis, eta, mu, loss, n = optimise(fine, axis, eta, mu, evaluations[1])
-        stages.append({"name": "adaptive", "samples": int(fine.dirs.shape[0]), "evaluations": n,
+        res = optimise(fine, axis, eta, mu, evaluations[1])
+        axis, eta, mu, loss = res.axis, res.sharpness, res.amplitude, res.radiance_loss
+        stages.append({"name": "adaptive", "samples": int(fine.dirs.shape[0]), "evaluations": res.evaluations,
                        "loss": loss, "seconds": time.perf_counter() - t1})
-    if resolve:
-        t2 = time.perf_counter()
-        fine = fine if fine is not None else adaptive_samples(latlong, block_width, dilate=True)
-        axis, eta, mu, lr, le, w = _pick_amplitudes(fine, axis, eta, mu)
-        loss = lr
-        stages.append({"name": "amplitudes", "samples": int(fine.dirs.shape[0]),
-                       "evaluations": len(RESOLVE_WEIGHTS), "loss": lr, "irradiance_loss": le,
-                       "weight": w, "seconds": time.perf_counter() - t2})
+    t2 = time.perf_counter()
+    fine = fine if fine is not None else adaptive_samples(latlong, block_width, dilate=True)
+    axis, eta, mu, lr, le, w = _pick_amplitudes(fine, axis, eta, mu)
+    stages.append({"name": "amplitudes", "samples": int(fine.dirs.shape[0]),
+                   "evaluations": len(RESOLVE_WEIGHTS), "loss": lr, "irradiance_loss": le,
+                   "weight": w, "seconds": time.perf_counter() - t2})
     order = np.lexsort((axis[:, 2], axis[:, 1], axis[:, 0], -eta))  # a stable, readable order
-    return FitResult(axis[order], eta[order], mu[order], loss, stages)
+    return FitResult(axis[order], eta[order], mu[order], lr, stages)
 
 
-def _fit_to_error(latlong, target, seed, **kw) -> FitResult:
-    from sgbake.lighting.metrics import radiance_error
-
+def _fit_to_error(latlong, target, **kw) -> FitResult:
     cache = {}
 
     def fit_k(k):
         if k not in cache:
-            res = fit_mixture(latlong, lobes=k, seed=seed, **kw)
+            res = fit_mixture(latlong, lobes=k, **kw)
             cache[k] = (res, radiance_error(latlong, res))
         return cache[k]
 

@@ -23,7 +23,7 @@ Every figure is relative: ``sqrt(sum w |fit - ref|^2) / sqrt(sum w |ref|^2)`` ov
 
 Baselines, solved on the same sample set as the free fit and scored with the same code:
 
-* :func:`fixed_layout_fit`: K lobes on a spherical-Fibonacci layout with one shared sharpness and
+* :func:`sgbake.lighting.fit.fixed_layout_fit`: K lobes on a spherical-Fibonacci layout with one shared sharpness and
   non-negative least-squares amplitudes (BakingLab, Probulator); the shared sharpness is the best
   of a grid, which makes the baseline as strong as that family gets;
 * :func:`sh_irradiance`: the map projected on spherical harmonics of bands ``0..order`` and
@@ -210,38 +210,6 @@ def reference_figures(latlong, gamma_sharpness=GAMMA_SHARPNESS) -> dict:
 # --------------------------------------------------------------------------------------------
 # baselines
 # --------------------------------------------------------------------------------------------
-
-def fixed_layout_fit(samples, lobes: int, sharpness_grid=None):
-    """Amplitude-only non-negative least squares on a fixed spherical-Fibonacci layout.
-
-    One shared sharpness for all lobes, the best (lowest loss on ``samples``) of
-    ``sharpness_grid`` (default: 12 values log-spaced around the layout's spacing
-    ``eta ≈ K / (4 pi) * 4``); amplitudes per channel by ``scipy.optimize.nnls`` on the
-    solid-angle-weighted system. Returns a :class:`~sgbake.lighting.fit.FitResult`.
-    """
-    from scipy.optimize import nnls
-
-    from sgbake.lighting.fit import FitResult
-
-    axis = sphere.fibonacci_directions(int(lobes))
-    if sharpness_grid is None:
-        centre = max(lobes / np.pi, 0.25)
-        sharpness_grid = centre * np.geomspace(0.125, 8.0, 12)
-    sw = np.sqrt(samples.omega)
-    b = samples.radiance * sw[:, None]
-    best = None
-    for eta in sharpness_grid:
-        a = np.exp(eta * (samples.dirs @ axis.T - 1.0)) * sw[:, None]
-        amp = np.zeros((lobes, 3))
-        loss = 0.0
-        for c in range(3):
-            amp[:, c], rn = nnls(a, b[:, c], maxiter=50 * lobes)
-            loss += rn * rn
-        if best is None or loss < best[0]:
-            best = (loss, eta, amp)
-    loss, eta, amp = best
-    return FitResult(axis, np.full(lobes, float(eta)), amp, float(loss / samples.energy), [])
-
 
 #: Ramamoorthi & Hanrahan 2001, eq. (8): the clamped cosine's zonal factors, bands 0..4.
 _COSINE_BANDS = np.array([np.pi, 2.0 * np.pi / 3.0, np.pi / 4.0, 0.0, -np.pi / 24.0])

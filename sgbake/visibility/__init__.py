@@ -2,7 +2,10 @@
 
 Entry points:
 
-* :func:`bake_visibility` — the library call the scene baker and ``sgbake ssdf`` make;
+* :func:`bake_visibility` — the library call the scene baker and ``sgbake ssdf`` make: a thin
+  dispatcher over :func:`bake_vertex`, :func:`bake_texel` and :func:`bake_volume`, which share
+  one core (:class:`OccluderScene`: the cleaned meshes and the Embree scene; :class:`BakeSettings`;
+  the trace, quantize, write and spot-check steps);
 * :func:`is_occluded_anywhere` — the cheap test that decides domain ``none``;
 * :func:`load` — read an asset back (``.positions``, ``.normals``, ``.visible_fraction``).
 
@@ -211,12 +214,226 @@ def _chunked_ssdf(map_chunks, cleaned, positions, normals, resolution, stored, m
     return ssdf, stats
 
 
+@dataclasses.dataclass(frozen=True)
+class BakeSettings:
+    """The checked settings every domain's bake shares (see :func:`bake_visibility` for each).
+
+    Build with :meth:`checked` (or :meth:`from_params` from a
+    :class:`sgbake.visibility.params.SsdfParams`), which raises :class:`UsageError` on a bad value.
+    """
+
+    resolution: int = DEFAULT_RESOLUTION
+    stored: int = DEFAULT_STORED_RESOLUTION
+    quantization: int = DEFAULT_QUANTIZATION
+    max_distance: float = DEFAULT_MAX_DISTANCE
+    threads: int | None = None
+    progress: object = None
+    map_chunks: object = None
+    chunk_samples: int = CHUNK_SAMPLES
+    skip_unoccluded: bool = True
+
+    @classmethod
+    def checked(cls, resolution=DEFAULT_RESOLUTION, stored_resolution=None, quantization=DEFAULT_QUANTIZATION,
+                max_distance=DEFAULT_MAX_DISTANCE, **rest) -> "BakeSettings":
+        resolution = int(check_range("resolution", resolution, 4, 256, integer=True))
+        stored = min(16, resolution) if stored_resolution is None else stored_resolution
+        stored = int(check_range("stored resolution", stored, 2, resolution, integer=True))
+        if quantization not in (8, 16):
+            raise UsageError(f"quantization must be 8 or 16 bits, got {quantization!r}")
+        max_distance = check_range("max distance", max_distance, 1e-3, np.pi)
+        if rest.get("chunk_samples") is None:
+            rest["chunk_samples"] = CHUNK_SAMPLES
+        return cls(resolution, stored, int(quantization), max_distance, **rest)
+
+    @classmethod
+    def from_params(cls, params, **rest) -> "BakeSettings":
+        """From a :class:`sgbake.visibility.params.SsdfParams` (R, Rs, quantisation) plus the
+        run's ``threads``, ``progress``, ``map_chunks``, ``chunk_samples``, ``max_distance``."""
+        return cls.checked(params.resolution, params.stored_resolution, params.quantization, **rest)
+
+
+@dataclasses.dataclass
+class OccluderScene:
+    """The common core of every domain's bake: the scene's meshes as given, cleaned for tracing
+    (with their clean-up reports and vertex maps), the Embree scene over all of them, and each
+    mesh's file-safe asset name."""
+
+    meshes: list
+    cleaned: list
+    reports: list
+    maps: list
+    rays: object
+    names: list
+    prepare_s: float = 0.0
+
+    @classmethod
+    def build(cls, meshes) -> "OccluderScene":
+        from sgbake.visibility.rays import RayScene
+
+        if not meshes:
+            raise UsageError("no meshes given")
+        t0 = time.perf_counter()
+        cleaned, reports, maps = _clean_all(meshes)
+        rays = RayScene(cleaned)
+        return cls(list(meshes), cleaned, reports, maps, rays, unique_names(meshes), time.perf_counter() - t0)
+
+    def start(self, target: int, domain: str):
+        """A fresh result for ``target`` and its timings dict."""
+        result = VisibilityResult(target=target, name=self.names[target], domain=domain,
+                                  report=dict(self.reports[target]))
+        result.report["tracer"] = self.rays.tracer
+        return result, {"prepare_s": self.prepare_s}
+
+
+def _none(result, why: str, timings):
+    result.domain = "none"
+    result.report["why"] = f"no ray from the mesh hits any geometry ({why})"
+    result.timings = timings
+    return result
+
+
+def _pretest_unoccluded(scene: OccluderScene, target: int, settings: BakeSettings, timings) -> bool:
+    """The low-resolution occlusion test (:func:`is_occluded_anywhere`) when unoccluded targets
+    are skipped; True when nothing occludes the target."""
+    t = time.perf_counter()
+    unoccluded = settings.skip_unoccluded and not is_occluded_anywhere(scene.cleaned, target, scene=scene.rays,
+                                                                         threads=settings.threads)
+    timings["occlusion_test_s"] = time.perf_counter() - t
+    return unoccluded
+
+
+def _trace(scene: OccluderScene, positions, normals, settings: BakeSettings, result, timings):
+    """The SSDF of every sample, in chunks through ``settings.map_chunks`` when given."""
+    from sgbake.visibility.trace import bake_ssdf
+
+    size = int(settings.chunk_samples)
+    if settings.map_chunks is not None and len(positions) > size:
+        ssdf, stats = _chunked_ssdf(settings.map_chunks, scene.cleaned, positions, normals, settings.resolution,
+                                    settings.stored, settings.max_distance, size)
+        result.report["chunks"] = -(-len(positions) // size)
+    else:
+        ssdf, stats = bake_ssdf(scene.rays, positions, normals, settings.resolution, settings.stored,
+                                max_distance=settings.max_distance, threads=settings.threads,
+                                progress=settings.progress)
+    timings["trace_s"] = stats["trace_s"]
+    timings["ssdf_s"] = stats["ssdf_s"]
+    return ssdf, stats
+
+
+def _store(scene: OccluderScene, result, domain, ssdf, positions, normals, extras, stats,
+           settings: BakeSettings, out_dir, timings):
+    """Quantize, write the asset (EXR tiles + npz samples), count and spot-check: the end of every
+    domain's bake."""
+    from sgbake.visibility.asset import layout_text, write_asset
+
+    t = result.target
+    bits, stored, max_distance = settings.quantization, settings.stored, settings.max_distance
+    t3 = time.perf_counter()
+    tiles = quantized_tiles(ssdf, bits, max_distance, stored, GUTTER, half=bits <= 11)
+    scale, bias = dequantize_constants(bits, max_distance)
+    attrs = {
+        "sgbake:domain": domain, "sgbake:resolution": int(settings.resolution),
+        "sgbake:storedResolution": int(stored), "sgbake:tileSize": int(stored + 2 * GUTTER),
+        "sgbake:gutter": GUTTER, "sgbake:quantization": int(bits),
+        "sgbake:maxDistance": float(max_distance), "sgbake:sampleCount": int(len(positions)),
+        "sgbake:dequantize": [scale, bias], "sgbake:mapping": "equal-area octahedral (Clarberg 2008), +Z centre",
+        "sgbake:layout": layout_text(domain), "sgbake:epsilon": float(scene.rays.epsilon),
+        "sgbake:mesh": str(scene.meshes[t].source or scene.meshes[t].name),
+    }
+    if domain == "volume":
+        attrs["sgbake:volumeBox"] = np.asarray(extras["box"]).tolist()
+        attrs["sgbake:volumeDims"] = np.asarray(extras["dims"]).tolist()
+    if domain == "texel":
+        attrs["sgbake:lightmapSize"] = np.asarray(extras["lightmap_size"]).tolist()
+    samples = {"positions": np.asarray(positions, np.float32),
+               "normals": np.zeros((len(positions), 3), np.float32) if normals is None
+               else np.asarray(normals, np.float32)}
+    samples.update(extras)
+    path, npz, size = write_asset(Path(out_dir) / f"{result.name}.ssdf.exr", tiles, attrs, samples, bits=bits)
+    timings["write_s"] = time.perf_counter() - t3
+    result.path, result.samples_path = path, npz
+    result.timings = timings
+    result.counts = {"samples": int(len(positions)), "rays": stats["rays"],
+                     "occluded_rays": stats["occluded_rays"],
+                     "occluded_samples": stats["occluded_samples"], "bytes": int(size),
+                     "gpu_bytes": int(tiles.size * bits // 8)}
+    t4 = time.perf_counter()
+    result.errors = spot_check(scene.rays, tiles, positions, normals, stored, bits, max_distance,
+                               covered=extras.get("covered"), threads=settings.threads)
+    timings["spot_check_s"] = time.perf_counter() - t4
+    return result
+
+
+def bake_vertex(scene: OccluderScene, target: int, settings: BakeSettings, out_dir=".") -> VisibilityResult:
+    """SSDF per point of mesh ``target`` (its file's normals, or the cleaned mesh's where the file
+    has none); domain ``none`` when nothing occludes it (low-resolution pass, then the full one)."""
+    result, timings = scene.start(target, "vertex")
+    if _pretest_unoccluded(scene, target, settings, timings):
+        return _none(result, "low-resolution pass", timings)
+    t2 = time.perf_counter()
+    mesh = scene.meshes[target]
+    positions = np.asarray(mesh.positions, np.float64)
+    normals = _vertex_normals_for(mesh, scene.cleaned[target], scene.maps[target])
+    timings["samples_s"] = time.perf_counter() - t2
+    ssdf, stats = _trace(scene, positions, normals, settings, result, timings)
+    if settings.skip_unoccluded and stats["occluded_rays"] == 0:
+        return _none(result, "full pass", timings)
+    return _store(scene, result, "vertex", ssdf, positions, normals, {}, stats, settings, out_dir, timings)
+
+
+def bake_texel(scene: OccluderScene, target: int, settings: BakeSettings, out_dir=".",
+               lightmap_size: int | None = None) -> VisibilityResult:
+    """SSDF per covered lightmap texel of mesh ``target`` (:mod:`sgbake.visibility.texel`; side
+    ``lightmap_size``, default from the mesh's area), dilated over the uncovered texels; domain
+    ``none`` when nothing occludes it."""
+    from sgbake.visibility.texel import expand_lightmap, texel_samples
+
+    result, timings = scene.start(target, "texel")
+    if _pretest_unoccluded(scene, target, settings, timings):
+        return _none(result, "low-resolution pass", timings)
+    t2 = time.perf_counter()
+    positions, normals, extras = texel_samples(scene.meshes[target], scene.cleaned[target], scene.maps[target],
+                                               lightmap_size)
+    result.report["uv_source"] = str(extras["uv_source"])
+    result.report["lightmap_size"] = int(extras["lightmap_size"][0])
+    timings["samples_s"] = time.perf_counter() - t2
+    ssdf, stats = _trace(scene, positions, normals, settings, result, timings)
+    if settings.skip_unoccluded and stats["occluded_rays"] == 0:
+        return _none(result, "full pass", timings)
+    ssdf, positions, normals, covered = expand_lightmap(ssdf, positions, normals, extras)
+    extras["covered"] = covered
+    _store(scene, result, "texel", ssdf, positions, normals, extras, stats, settings, out_dir, timings)
+    result.counts["covered_texels"] = int(covered.sum())
+    return result
+
+
+def bake_volume(scene: OccluderScene, settings: BakeSettings, out_dir=".", volume_box=None, volume_dims=None,
+                target: int = 0) -> VisibilityResult:
+    """SSDF per probe of one grid over the scene (:func:`sgbake.visibility.samples.volume_samples`:
+    ``volume_box`` (2, 3) and ``volume_dims`` (3,), default the scene's bounds), reported for
+    mesh ``target``; never domain ``none`` (probes are not on any mesh)."""
+    from sgbake.visibility.samples import volume_samples
+
+    result, timings = scene.start(target, "volume")
+    t2 = time.perf_counter()
+    positions, normals, extras = volume_samples(scene.rays, volume_box, volume_dims, threads=settings.threads)
+    timings["samples_s"] = time.perf_counter() - t2
+    ssdf, stats = _trace(scene, positions, normals, settings, result, timings)
+    _store(scene, result, "volume", ssdf, positions, normals, extras, stats, settings, out_dir, timings)
+    flags = extras["flags"]
+    result.counts["probes_moved"] = int((flags == 1).sum())
+    result.counts["probes_inside"] = int((flags == 2).sum())
+    return result
+
+
 def bake_visibility(meshes, targets=None, domain: str = "vertex", resolution: int = DEFAULT_RESOLUTION,
                     stored_resolution: int | None = None, quantization: int = DEFAULT_QUANTIZATION,
                     out_dir=".", volume_box=None, volume_dims=None, threads=None, progress=None,
                     max_distance: float = DEFAULT_MAX_DISTANCE, lightmap_size: int | None = None,
                     skip_unoccluded: bool = True, map_chunks=None, chunk_samples: int | None = None):
-    """Bake SSDF visibility for each target mesh, the whole scene occluding.
+    """Bake SSDF visibility for each target mesh, the whole scene occluding: checks the settings,
+    builds the common core once (:class:`OccluderScene`) and runs :func:`bake_vertex`,
+    :func:`bake_texel` or :func:`bake_volume` per target.
 
     Parameters
     ----------
@@ -259,132 +476,35 @@ def bake_visibility(meshes, targets=None, domain: str = "vertex", resolution: in
     -------
     list of VisibilityResult
     """
-    from sgbake.visibility.asset import layout_text, write_asset
-    from sgbake.visibility.rays import RayScene
-    from sgbake.visibility.trace import bake_ssdf
-
     if domain not in DOMAINS:
         raise UsageError(f"domain must be one of {', '.join(DOMAINS)}, got {domain!r}")
-    resolution = int(check_range("resolution", resolution, 4, 256, integer=True))
-    stored = min(16, resolution) if stored_resolution is None else stored_resolution
-    stored = int(check_range("stored resolution", stored, 2, resolution, integer=True))
-    if quantization not in (8, 16):
-        raise UsageError(f"quantization must be 8 or 16 bits, got {quantization!r}")
-    max_distance = check_range("max distance", max_distance, 1e-3, np.pi)
+    settings = BakeSettings.checked(resolution, stored_resolution, quantization, max_distance, threads=threads,
+                                    progress=progress, map_chunks=map_chunks, chunk_samples=chunk_samples,
+                                    skip_unoccluded=skip_unoccluded)
     if not meshes:
         raise UsageError("no meshes given")
     targets = list(range(len(meshes))) if targets is None else list(targets)
     for t in targets:
         if not 0 <= int(t) < len(meshes):
             raise UsageError(f"target {t} out of range for {len(meshes)} meshes")
-    out_dir = Path(out_dir)
-
     t0 = time.perf_counter()
-    cleaned, reports, maps = _clean_all(meshes)
-    scene = RayScene(cleaned)
-    t_prepare = time.perf_counter() - t0
-
+    scene = OccluderScene.build(meshes)
+    targets = targets[:1] if domain == "volume" else targets
     results = []
-    jobs = targets[:1] if domain == "volume" else targets
-    names = unique_names(meshes)
-    for t in jobs:
-        timings = {"prepare_s": t_prepare}
-        name = names[t]
-        result = VisibilityResult(target=t, name=name, domain=domain, report=dict(reports[t]))
-        result.report["tracer"] = scene.tracer
-        t1 = time.perf_counter()
-        if domain != "volume" and skip_unoccluded and not is_occluded_anywhere(cleaned, t, scene=scene,
-                                                                               threads=threads):
-            result.domain = "none"
-            result.timings = {**timings, "occlusion_test_s": time.perf_counter() - t1}
-            result.report["why"] = "no ray from the mesh hits any geometry (low-resolution pass)"
-            results.append(result)
-            continue
-        timings["occlusion_test_s"] = time.perf_counter() - t1
-
-        t2 = time.perf_counter()
-        extras = {}
-        if domain == "vertex":
-            positions = np.asarray(meshes[t].positions, np.float64)
-            normals = _vertex_normals_for(meshes[t], cleaned[t], maps[t])
-        elif domain == "volume":
-            from sgbake.visibility.samples import volume_samples
-
-            positions, normals, extras = volume_samples(scene, volume_box, volume_dims, threads=threads)
-        else:
-            from sgbake.visibility.texel import texel_samples
-
-            positions, normals, extras = texel_samples(meshes[t], cleaned[t], maps[t], lightmap_size)
-            result.report["uv_source"] = str(extras["uv_source"])
-            result.report["lightmap_size"] = int(extras["lightmap_size"][0])
-        timings["samples_s"] = time.perf_counter() - t2
-
-        chunk_samples = CHUNK_SAMPLES if chunk_samples is None else int(chunk_samples)
-        if map_chunks is not None and len(positions) > chunk_samples:
-            ssdf, stats = _chunked_ssdf(map_chunks, cleaned, positions, normals, resolution, stored,
-                                        max_distance, int(chunk_samples))
-            result.report["chunks"] = -(-len(positions) // int(chunk_samples))
-        else:
-            ssdf, stats = bake_ssdf(scene, positions, normals, resolution, stored, max_distance=max_distance,
-                                    threads=threads, progress=progress)
-        timings["trace_s"] = stats["trace_s"]
-        timings["ssdf_s"] = stats["ssdf_s"]
-        if skip_unoccluded and domain != "volume" and stats["occluded_rays"] == 0:
-            result.domain = "none"
-            result.report["why"] = "no ray from the mesh hits any geometry (full pass)"
-            result.timings = timings
-            results.append(result)
-            continue
-        if domain == "texel":
-            from sgbake.visibility.texel import expand_lightmap
-
-            ssdf, positions, normals, covered = expand_lightmap(ssdf, positions, normals, extras)
-            extras["covered"] = covered
-
-        t3 = time.perf_counter()
-        tiles = quantized_tiles(ssdf, quantization, max_distance, stored, GUTTER, half=quantization <= 11)
-        scale, bias = dequantize_constants(quantization, max_distance)
-        attrs = {
-            "sgbake:domain": domain, "sgbake:resolution": int(resolution),
-            "sgbake:storedResolution": int(stored), "sgbake:tileSize": int(stored + 2 * GUTTER),
-            "sgbake:gutter": GUTTER, "sgbake:quantization": int(quantization),
-            "sgbake:maxDistance": float(max_distance), "sgbake:sampleCount": int(len(positions)),
-            "sgbake:dequantize": [scale, bias], "sgbake:mapping": "equal-area octahedral (Clarberg 2008), +Z centre",
-            "sgbake:layout": layout_text(domain), "sgbake:epsilon": float(scene.epsilon),
-            "sgbake:mesh": str(meshes[t].source or meshes[t].name),
-        }
+    for t in targets:
         if domain == "volume":
-            attrs["sgbake:volumeBox"] = np.asarray(extras["box"]).tolist()
-            attrs["sgbake:volumeDims"] = np.asarray(extras["dims"]).tolist()
-        if domain == "texel":
-            attrs["sgbake:lightmapSize"] = np.asarray(extras["lightmap_size"]).tolist()
-        samples = {"positions": np.asarray(positions, np.float32),
-                   "normals": np.zeros((len(positions), 3), np.float32) if normals is None
-                   else np.asarray(normals, np.float32)}
-        samples.update(extras)
-        path, npz, size = write_asset(out_dir / f"{name}.ssdf.exr", tiles, attrs, samples, bits=quantization)
-        timings["write_s"] = time.perf_counter() - t3
-        timings["total_s"] = time.perf_counter() - t0 if len(jobs) == 1 else sum(
-            v for k, v in timings.items() if k != "total_s")
-        result.path, result.samples_path = path, npz
-        result.timings = timings
-        result.counts = {"samples": int(len(positions)), "rays": stats["rays"],
-                         "occluded_rays": stats["occluded_rays"],
-                         "occluded_samples": stats["occluded_samples"], "bytes": int(size),
-                         "gpu_bytes": int(tiles.size * quantization // 8)}
-        t4 = time.perf_counter()
-        result.errors = spot_check(scene, tiles, positions, normals, stored, quantization, max_distance,
-                                   covered=extras.get("covered"), threads=threads)
-        timings["spot_check_s"] = time.perf_counter() - t4
-        if domain == "texel":
-            result.counts["covered_texels"] = int(extras["covered"].sum())
-        if domain == "volume":
-            flags = extras["flags"]
-            result.counts["probes_moved"] = int((flags == 1).sum())
-            result.counts["probes_inside"] = int((flags == 2).sum())
+            result = bake_volume(scene, settings, out_dir, volume_box, volume_dims, target=t)
+        elif domain == "texel":
+            result = bake_texel(scene, t, settings, out_dir, lightmap_size)
+        else:
+            result = bake_vertex(scene, t, settings, out_dir)
+        if result.path is not None:
+            # one target: the whole call; several: the sum of the target's own stages
+            result.timings["total_s"] = time.perf_counter() - t0 if len(targets) == 1 else sum(
+                v for k, v in result.timings.items() if k != "total_s")
         results.append(result)
     return results
 
 
-__all__ = ["load", "bake_visibility", "is_occluded_anywhere", "unique_names", "VisibilityResult", "DOMAINS",
-           "ssdf_chunk", "CHUNK_SAMPLES"]
+__all__ = ["load", "bake_visibility", "bake_vertex", "bake_texel", "bake_volume", "BakeSettings", "OccluderScene",
+           "is_occluded_anywhere", "unique_names", "VisibilityResult", "DOMAINS", "ssdf_chunk", "CHUNK_SAMPLES"]

@@ -7,7 +7,7 @@ import pytest
 
 from sgbake.errors import InputError
 from sgbake.io.meshes import Mesh, clean_mesh, load_mesh, mesh_from_usd, vertex_normals, write_mesh
-from sgbake.visibility.shapes import box, grid_plane, icosphere
+from sgbake.scene.procedural import box_between, grid_plane, icosphere
 
 
 def _ply_text(path, vertices, faces):
@@ -35,7 +35,7 @@ def test_write_then_load_round_trip(tmp_path, suffix):
 
 def test_clean_merges_and_drops_degenerate_faces():
     # a box with flat-face vertices: 8 corners appear 3 times each, edge midpoints twice
-    mesh = box(divisions=1)
+    mesh = box_between(divisions=1)
     faces = np.concatenate([mesh.faces, [[0, 0, 1], [2, 2, 2]]])  # two degenerate faces
     dirty = Mesh(mesh.positions, faces, mesh.normals, None, name="b", source="b")
     clean, report = clean_mesh(dirty)

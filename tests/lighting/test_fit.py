@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 from sgbake import sg, sphere, testing
 from sgbake.errors import UsageError
 from sgbake.lighting import _kernels, metrics
-from sgbake.lighting.fit import fit_mixture, uniform_samples
+from sgbake.lighting.fit import fit_mixture, fixed_layout_fit, uniform_samples
 
 from .conftest import sg_map
 
@@ -53,7 +53,7 @@ def test_recovers_known_lobes_and_is_deterministic():
     axes = [sphere.normalize([0.2, 0.9, 0.3]), sphere.normalize([-0.7, 0.1, 0.7]), [0.0, -1.0, 0.0]]
     img = sg_map(64, axes, [40.0, 8.0, 1.5], [[5.0, 4.0, 3.0], [0.5, 1.0, 2.0], [0.3, 0.3, 0.2]])
     a = fit_mixture(img, lobes=3)
-    b = fit_mixture(img, lobes=3, seed=7)
+    b = fit_mixture(img, lobes=3)
     np.testing.assert_array_equal(a.amplitude, b.amplitude)   # no randomness anywhere
     err = metrics.radiance_error(img, a)
     # the map is exactly a 3-lobe mixture, sampled on 64 x 32 texels: the fit finds it to well
@@ -67,7 +67,7 @@ def test_more_lobes_do_not_fit_worse(sun_map):
     errs = [metrics.radiance_error(img, fit_mixture(img, lobes=k)) for k in (2, 8)]
     assert errs[1] <= errs[0] * 1.001
     # and the free fit beats the fixed-layout baseline at equal K on a sun map
-    base = metrics.fixed_layout_fit(uniform_samples(img, 128), 8)
+    base = fixed_layout_fit(uniform_samples(img, 128), 8)
     assert errs[1] < 0.5 * metrics.radiance_error(img, base)
 
 
@@ -202,7 +202,7 @@ def test_a_moon_and_a_sky_both_get_lobes(shared_data):
     img = resample_latlong(load_environment(path)[0], 512)
     fit = fit_mixture(img, lobes=32)
     errs = metrics.fit_errors(img, fit, gamma_sharpness=())
-    base = metrics.radiance_error(img, metrics.fixed_layout_fit(adaptive_samples(img, 128, dilate=True), 32))
+    base = metrics.radiance_error(img, fixed_layout_fit(adaptive_samples(img, 128, dilate=True), 32))
     # measured at 512 x 256: radiance 0.139 against the baseline's 0.999, irradiance 0.94 %
     assert errs["radiance"] < 0.5 * base, (errs["radiance"], base)
     assert errs["irradiance"] < 0.03, errs["irradiance"]

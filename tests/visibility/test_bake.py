@@ -11,7 +11,7 @@ from sgbake.sg import halfspace_fraction
 from sgbake.visibility import bake_visibility, is_occluded_anywhere, load
 from sgbake.visibility.rays import RayScene
 from sgbake.visibility.reference import reference_visible_fraction
-from sgbake.visibility.shapes import box, grid_plane, icosphere, plane_with_box
+from sgbake.scene.procedural import box_between, grid_plane, icosphere, plane_with_box
 
 
 def _lobes(rng, normals, k):
@@ -93,7 +93,7 @@ def test_sample_positions_and_normals_round_trip(plane_box):
 def test_open_plane_is_the_analytic_hemisphere(tmp_path):
     # a plane under a box: far from the box, visibility is the horizon alone and the SSDF
     # must give halfspace_fraction(eta, asin(n . axis)) (up to 8-bit quantization: 0.35 deg)
-    meshes = [grid_plane(40.0, 20, name="wide"), box((-0.1, 0, -0.1), (0.1, 0.2, 0.1), name="tiny")]
+    meshes = [grid_plane(40.0, 20, name="wide"), box_between((-0.1, 0, -0.1), (0.1, 0.2, 0.1), name="tiny")]
     res = bake_visibility(meshes, [0], "vertex", 32, out_dir=tmp_path)
     asset = load(res[0].path)
     far = np.flatnonzero(np.linalg.norm(asset.positions[:, [0, 2]], axis=1) > 15)
@@ -158,7 +158,7 @@ def test_ssdf_interpolates_better_than_binary_between_vertices(plane_box):
 
 
 def test_volume_probes_inside_a_sealed_box_are_moved_or_flagged(tmp_path):
-    sealed = box((-1, -1, -1), (1, 1, 1), divisions=2, name="sealed")
+    sealed = box_between((-1, -1, -1), (1, 1, 1), divisions=2, name="sealed")
     floor = grid_plane(6.0, 6, y=-1.5, name="floor")
     res = bake_visibility([sealed, floor], [0], "volume", 16, out_dir=tmp_path,
                           volume_box=[[-2, -1.4, -2], [2, 2, 2]], volume_dims=[5, 5, 5])

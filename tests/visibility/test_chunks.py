@@ -6,7 +6,7 @@ import multiprocessing
 import numpy as np
 
 from sgbake.visibility import bake_visibility, load
-from sgbake.visibility.shapes import plane_with_box
+from sgbake.scene.procedural import plane_with_box
 
 
 def _pool_map(pool):

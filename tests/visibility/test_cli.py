@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from sgbake.cli import cli
 from sgbake.io.meshes import write_mesh
 from sgbake.visibility import load
-from sgbake.visibility.shapes import icosphere, plane_with_box
+from sgbake.scene.procedural import icosphere, plane_with_box
 
 
 def _run(args):

@@ -21,7 +21,7 @@ from sgbake.visibility.runtime import (
     ssdf_visible_fraction, ssdf_volume, ssdf_volume_visible_fraction, ssdf_volume_visible_part,
     ssdf_with_horizon,
 )
-from sgbake.visibility.shapes import plane_with_box
+from sgbake.scene.procedural import plane_with_box
 
 pytestmark = pytest.mark.gl
 

@@ -8,7 +8,7 @@ import pytest
 from sgbake.visibility import bake_visibility, load
 from sgbake.visibility.packets import packet_scene, trace_maps
 from sgbake.visibility.rays import RayScene
-from sgbake.visibility.shapes import displaced_sphere, grid_plane, plane_with_box
+from sgbake.scene.procedural import displaced_sphere, grid_plane, plane_with_box
 from sgbake.visibility.ssdf import map_directions
 from sgbake.visibility.trace import make_rays, touching, trace_hits
 

@@ -7,7 +7,7 @@ import numpy as np
 from sgbake.testing import reference_halfspace_fraction
 from sgbake.visibility.rays import RayScene
 from sgbake.visibility.reference import reference_visible_fraction, vmf_directions
-from sgbake.visibility.shapes import box, grid_plane
+from sgbake.scene.procedural import box_between, grid_plane
 
 
 def test_vmf_directions_are_unit_and_centred():
@@ -27,7 +27,7 @@ def test_lone_plane_matches_the_exact_hemisphere_integral():
     # hemispherical integral T(eta, asin(n . axis)) by quadrature (sgbake.testing). Measured
     # largest error over these lobes: 0.0015 with 4096 rays, 0.0048 with 1024 (the spot check of
     # every bake), from integrating across the boundary.
-    meshes = [grid_plane(100.0, 2, name="ground"), box((40, 0, 40), (41, 1, 41), name="far")]
+    meshes = [grid_plane(100.0, 2, name="ground"), box_between((40, 0, 40), (41, 1, 41), name="far")]
     scene = RayScene(meshes)
     rng = np.random.default_rng(0)
     k = 40

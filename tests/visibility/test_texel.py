@@ -10,7 +10,7 @@ import pytest
 from sgbake.visibility import bake_visibility, load
 from sgbake.visibility.rays import RayScene
 from sgbake.visibility.reference import reference_visible_fraction
-from sgbake.visibility.shapes import box, displaced_sphere, plane_with_box
+from sgbake.scene.procedural import box_between, displaced_sphere, plane_with_box
 from sgbake.visibility.texel import _chunks, rasterize, uvs_suitable
 
 
@@ -81,12 +81,12 @@ def test_xatlas_when_the_mesh_has_no_uvs(tmp_path):
 
 
 def test_overlapping_uvs_are_not_suitable():
-    m = box(divisions=1)
+    m = box_between(divisions=1)
     # every face mapped onto the same square: overlapping charts
     uv = np.tile(np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float), (6, 1))
     assert not uvs_suitable(uv, m.faces, 16)
     # the plane's grid UVs are fine
-    from sgbake.visibility.shapes import grid_plane
+    from sgbake.scene.procedural import grid_plane
 
     g = grid_plane(1.0, 4)
     assert uvs_suitable(g.uvs, g.faces, 16)

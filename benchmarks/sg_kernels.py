@@ -1,7 +1,8 @@
-"""Compiled (numba) SG kernels for the hot loops of the baker.
+"""The compiled (numba) SG mixture kernel that ``sg_micro`` and ``scaling`` measure against numpy.
 
-``sgbake.sg`` is the reference algebra: numpy, broadcasting, every identity in its stable form.
-Broadcasting a mixture of K lobes over N directions materialises an ``(N, K, 3)`` temporary, so
+Kept with the benchmarks, not in the package: no baking stage calls it (the lighting fit has its
+own fused kernels, :mod:`sgbake.lighting._kernels`). ``sgbake.sg`` is the reference algebra:
+numpy, broadcasting, every identity in its stable form. Broadcasting a mixture of K lobes over N directions materialises an ``(N, K, 3)`` temporary, so
 for large mixtures the loops here fuse the evaluation and the sum over lobes, with no temporary
 and one pass over memory. They use the same stable form as ``sgbake.sg.evaluate``.
 
@@ -103,7 +104,7 @@ def evaluate_mixture(directions, axis, sharpness, amplitude, *, threads: int | N
     -----
     The same value as ``sgbake.sg.evaluate(directions[:, None], axis, sharpness,
     amplitude).sum(axis=1)``, in the same stable half-chord form, summed in lobe order: it agrees
-    with it to a few ulp of the sum (``tests/sg/test_kernels.py``: relative 1e-13 of the largest
+    with it to a few ulp of the sum (``tests/benchmarks/test_sg_kernels.py``: relative 1e-13 of the largest
     term). Nothing is materialised but the output.
     """
     directions = _as_array("directions", directions, 2, 3)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from sgbake import kernels, sg
+from benchmarks import sg_kernels as kernels
+from sgbake import sg
 from sgbake.errors import UsageError
 from sgbake.sphere import fibonacci_directions, normalize
 
