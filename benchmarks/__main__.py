@@ -2,6 +2,9 @@
 
 import sys
 
-from benchmarks.harness import main
+from benchmarks.harness import STAGES, main
+
+STAGES.setdefault("cluster", {"title": "Scale-out: vertex SSDF chunks on a real Dask cluster", "quick": 60,
+                              "full": 900})
 
 sys.exit(main())
