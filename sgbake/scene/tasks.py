@@ -9,8 +9,10 @@ as_completed / close``:
   (``-j N``), or inline in this process for ``jobs = 1`` (no start-up cost, and a bake killed with
   SIGKILL leaves no orphaned workers);
 * :class:`DaskExecutor` — an existing Dask distributed scheduler (``--scheduler ADDRESS``), or a
-  ``distributed.Client`` given directly (tests use a ``LocalCluster``). Workers must see the cache
-  folder at the same path (a shared file system), since stages write their files there.
+  ``distributed.Client`` given directly (tests use a ``LocalCluster``). Workers must run the same
+  sgbake and see the environment map and the cache folder at the same paths (a shared file
+  system), since stages read and write files there; :mod:`sgbake.scene.cluster` checks both
+  before the first stage (docs/cluster.md, docs/decisions/040-cluster-storage.md).
 
 Stage functions are deterministic (fixed seeds, fixed chunking), so the same stage gives the same
 bytes wherever it runs; ``tests/scene/test_tasks.py`` checks a Dask bake against a local one.
