@@ -120,7 +120,7 @@ def stage_times(example: str, folder, detail: float = 1.0) -> dict:
 
 def run(mode: str = "quick") -> dict:
     from sgbake.scene.cluster import LoopbackCluster
-    from sgbake.visibility.shapes import displaced_sphere
+    from sgbake.scene.procedural import displaced_sphere
 
     full = mode == "full"
     subdivisions, resolution, chunk = (8, 8, None) if full else (5, 8, 1024)

@@ -141,7 +141,7 @@ def test_chunked_stages_are_byte_identical_local_and_on_the_cluster(cluster, tmp
     order whichever worker ran them)."""
     from sgbake.scene.tasks import DaskExecutor, LocalExecutor, chunk_mapper
     from sgbake.visibility import bake_visibility
-    from sgbake.visibility.shapes import displaced_sphere, grid_plane
+    from sgbake.scene.procedural import displaced_sphere, grid_plane
 
     meshes = [displaced_sphere(3), grid_plane(4.0, 8, y=-1.2, name="ground")]
     outs = {}
