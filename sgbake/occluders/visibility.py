@@ -162,7 +162,7 @@ def _basis(z0, z1, z2):
 
 
 @numba.njit(cache=True, parallel=True)
-def _visibility_kernel(points, axes, eta, spheres, normals, use_normals, ring_t, rings, sectors,
+def _visibility_kernel(points, axes, eta, spheres, normals, use_normals, rings, sectors,
                        cap_s, cap_w, cull):
     n = points.shape[0]
     m = spheres.shape[0]
@@ -174,9 +174,13 @@ def _visibility_kernel(points, axes, eta, spheres, normals, use_normals, ring_t,
         masks = np.empty((m, rings), np.uint64)
         once = np.empty(rings, np.uint64)
         twice = np.empty(rings, np.uint64)
+        ring_t = np.empty(rings)
         for i in range(c * block, min(n, (c + 1) * block)):
+            em = math.expm1(-2.0 * eta[i])
+            for j in range(rings):  # centres of equal energy shares: t_j = -log1p(x_j expm1(-2 eta)) / eta
+                ring_t[j] = min(max(-math.log1p((j + 0.5) / rings * em) / eta[i], 0.0), 2.0)
             out[i] = _visibility_row(points[i], axes[i], eta[i], spheres, normals[i if use_normals else 0],
-                                     use_normals, ring_t[i], sectors, cap_s, cap_w, cull, geo, masks,
+                                     use_normals, ring_t, sectors, cap_s, cap_w, cull, geo, masks,
                                      once, twice)
     return out
 
@@ -245,15 +249,6 @@ def _visibility_row(x, z, e, spheres, normal, use_normals, ring_t, sectors, cap_
         summed += exact
     blocked = min(max(union + correction, largest), min(summed, 1.0))
     return 1.0 - blocked
-
-
-def ring_radii(sharpness, rings: int = RINGS) -> np.ndarray:
-    """``t = 1 - cos(theta)`` of the grid's circles, (N, rings): the centres of ``rings`` equal
-    shares of a normalized lobe's energy, ``t_j = -log1p(x_j expm1(-2 eta)) / eta``,
-    ``x_j = (j + 0.5) / rings``."""
-    e = np.asarray(sharpness, np.float64).reshape(-1, 1)
-    x = (np.arange(rings) + 0.5) / rings
-    return np.clip(-np.log1p(x[None, :] * np.expm1(-2.0 * e)) / e, 0.0, 2.0)
 
 
 def cap_blocked_fraction(axis_angle, half_angle, sharpness) -> np.ndarray:
@@ -354,9 +349,8 @@ def lobe_visibility(points, axes, sharpness, spheres, normals=None) -> np.ndarra
         normals_arr, use = _rows(normals, "normals"), True
         if len(normals_arr) != len(points):
             raise UsageError(f"normals must have as many rows as points ({len(points)}), got {len(normals_arr)}")
-    ring_t = ring_radii(eta, RINGS)
     return _visibility_kernel(points, axes, eta, np.ascontiguousarray(spheres), normals_arr, use,
-                              ring_t, RINGS, SECTORS, CAP_S, CAP_W, CULL_EXPONENT)
+                              RINGS, SECTORS, CAP_S, CAP_W, CULL_EXPONENT)
 
 
 def _rows(a, name):

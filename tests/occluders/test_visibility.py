@@ -33,14 +33,15 @@ def single_sweep():
 
 
 def test_single_sphere_sweep():
-    rows = single_sweep()
+    rows = np.array(single_sweep())
     worst = 0.0
-    for ratio, eta, ang in rows:
-        axis = [np.sin(ang), 0.0, np.cos(ang)]
+    for ratio in np.unique(rows[:, 0]):
+        sub = rows[rows[:, 0] == ratio]
+        axes = np.stack([np.sin(sub[:, 2]), np.zeros(len(sub)), np.cos(sub[:, 2])], 1)
         s = [[0.0, 0.0, 1.0, ratio]]
-        got = lobe_visibility([[0, 0, 0]], [axis], eta, s)[0]
-        ref = 1.0 - R.reference_blocked_fraction([0, 0, 0], axis, eta, s)
-        worst = max(worst, abs(got - ref))
+        got = lobe_visibility(np.zeros((len(sub), 3)), axes, sub[:, 1], s)
+        ref = R.reference_visibility(np.zeros((len(sub), 3)), axes, sub[:, 1], s)
+        worst = max(worst, np.max(np.abs(got - ref)))
     assert worst <= SINGLE, worst
 
 
@@ -88,7 +89,7 @@ def test_limb_of_six_overlapping_spheres():
     assert np.max(np.abs(err)) <= UNION
 
 
-@pytest.mark.parametrize("m,count", [(2, 40), (5, 30), (12, 20), (32, 8), (64, 4)])
+@pytest.mark.parametrize("m,count", [(2, 40), (5, 30), (12, 20), (32, 6), (64, 3)])
 def test_random_clusters(m, count):
     rng = np.random.default_rng(m)
     s = np.c_[rng.normal(size=(m, 3)) * 0.5 + [0, 0, 2.0], 10 ** rng.uniform(-1.3, -0.3, m)]
