@@ -15,9 +15,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from sgbake.glsl.bundle import PROFILES, bundle_source
 from sgbake.occluders.visibility import cap_blocked_fraction, lobe_visibility
-
-pytestmark = pytest.mark.gl
 
 MAX = 64
 CAP = 2e-5
@@ -46,6 +45,7 @@ def run_both(gl, points, axes, eta, spheres, normals):
     return got.astype(np.float64), ref
 
 
+@pytest.mark.gl
 def test_one_sphere(gl):
     rows = []
     for ratio in [1e-6, 1e-3, 0.05, 0.3, 0.9, 1.0]:
@@ -65,6 +65,7 @@ def test_one_sphere(gl):
     assert worst <= CAP, worst
 
 
+@pytest.mark.gl
 def test_cap_blocked_fraction(gl):
     rng = np.random.default_rng(3)
     n = 4000
@@ -81,6 +82,7 @@ def limb(n=6):
     return np.c_[c, 0.35 * (1 - 0.05 * np.abs(k - (n - 1) / 2))]
 
 
+@pytest.mark.gl
 @pytest.mark.parametrize("m", [2, 6, 16, 64])
 def test_unions(gl, m):
     rng = np.random.default_rng(m)
@@ -96,6 +98,7 @@ def test_unions(gl, m):
     assert np.mean(err) <= 1e-5
 
 
+@pytest.mark.gl
 @settings(max_examples=15, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2 ** 32 - 1), log_dist=st.floats(-6, 18), log_ratio=st.floats(-6, 6),
@@ -113,3 +116,24 @@ def test_float32_stress(gl, seed, log_dist, log_ratio, log_eta, m):
                         "axis": f32(axes / np.linalg.norm(axes, axis=1, keepdims=True)), "sharpness": f32(eta)},
                  includes=INCLUDES, uniforms={"SgbakeOccluders": block(f32(s))})
     assert np.all(np.isfinite(got)) and np.all((got >= 0.0) & (got <= 1.0))
+
+
+@pytest.mark.glslang
+@pytest.mark.parametrize("profile", PROFILES)
+@pytest.mark.parametrize("count", [64, 256])
+def test_functions_are_callable(glslang, tmp_path, profile, count):
+    # Both entry points called, at the default block size and at SGBAKE_OCCLUDERS_MAX = 256.
+    import subprocess
+
+    main = """
+out vec4 sgbakeStubColor;
+void main() {
+    float v = sgOccluderVisibility(vec3(0.0), vec3(0.0, 1.0, 0.0), vec3(0.0, 0.0, 1.0), 8.0);
+    sgbakeStubColor = vec4(v + sgOccluderCapBlockedFraction(0.3, 0.2, 8.0));
+}
+"""
+    src = bundle_source(list(INCLUDES), profile, defines={"SGBAKE_OCCLUDERS_MAX": count})
+    path = tmp_path / f"occluders-{profile}-{count}.frag"
+    path.write_text(src.text + main)
+    proc = subprocess.run([glslang, "-S", "frag", str(path)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
