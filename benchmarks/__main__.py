@@ -4,6 +4,7 @@ import sys
 
 from benchmarks.harness import STAGES, main
 
+STAGES.setdefault("dynamic_occluders", {"title": "Dynamic rigid occluders: V_ssdf x V_spheres against ray tracing", "quick": 60, "full": 900})
 STAGES.setdefault("cluster", {"title": "Scale-out: vertex SSDF chunks on a real Dask cluster", "quick": 60,
                               "full": 900})
 
