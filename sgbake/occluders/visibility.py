@@ -5,9 +5,10 @@ Seen from a point ``x``, a sphere (centre ``c``, radius ``r``) blocks the cap of
 ``alpha = asin(r / |c - x|)`` of ``(c - x) / |c - x|`` (Iwasaki et al. 2012a, "Real-time rendering
 of dynamic scenes under all-frequency lighting using integral spherical Gaussian", and Iwasaki
 2013 on dynamic scenes, take the same caps and integrate each over a rectangle of pre-integrated
-SGs; docs/decisions/010-occluder-visibility.md says why this module does not). Here the blocked fraction of a
-normalized lobe ``G(w) = exp(eta (w.xi - 1)) / ∫ G`` is computed in the lobe's own frame (pole at
-``xi``, ``t = 1 - cos(theta)``, azimuth ``phi`` about :func:`sgbake.sphere.orthonormal_basis`):
+SGs; docs/decisions/010-occluder-visibility.md says why this module does not). Here the blocked
+fraction of a normalized lobe ``G(w) = exp(eta (w.xi - 1)) / ∫ G`` is computed in the lobe's own
+frame (pole at ``xi``, ``t = 1 - cos(theta)``, azimuth ``phi`` about
+:func:`sgbake.sphere.orthonormal_basis`):
 
 * **one cap** (:func:`cap_blocked_fraction`): the circle ``t`` meets the cap in one arc of
   half-angle ``acos(-(cos b cos theta - cos a) / (sin b sin theta))`` (``b`` the angle from the axis
