@@ -587,12 +587,11 @@ def run(mode: str = "quick") -> dict:
     ]
     result = {
         "stage": "dynamic_occluders", "title": "Dynamic rigid occluders: V_ssdf x V_spheres against ray tracing",
-        "mode": mode, "rows": rows, "tables": _tables(summary, timing, binary_n, counts), "notes": notes,
+        "rows": rows, "tables": _tables(summary, timing, binary_n, counts), "notes": notes,
         "checks": [{"name": f"static receivers, shadowed lobes: V_ssdf x spheres ({2 * c}) closer than V_ssdf only",
                     "value": st_rt["shadowed_mean"], "limit": st_ss["shadowed_mean"],
                     "passed": bool(st_rt["shadowed_mean"] < st_ss["shadowed_mean"])}],
-        "pareto": True, "timing": {str(2 * k): v for k, v in timing.items()},
-        "binary_rays": {str(2 * k): v for k, v in binary_n.items()},
+        "pareto": True,
     }
     partial(result)
     return result
