@@ -47,7 +47,7 @@ Timings: ``lobe_visibility`` per lobe at 16 and 64 spheres (the static receivers
 poses, with normals, median of ``TIMING_REPEATS``), and the binary rays per lobe.
 
 Quick mode fits the spheres with the ``coverage`` method (about 1-4 s per fit) and uses fewer
-receivers (96 static, 64 dynamic per pose, 2 axes per sharpness) and 512 reference directions;
+receivers (80 static, 48 dynamic per pose, 2 axes per sharpness) and 512 reference directions;
 full mode the default ``optimized`` fit, 240 static and 160 dynamic receivers, 3 axes and 2048
 directions.
 """
@@ -91,7 +91,7 @@ POSES = (
 )
 
 MODES = {
-    "quick": {"static": 96, "dynamic": 64, "axes": 2, "directions": 512, "fit": "coverage"},
+    "quick": {"static": 80, "dynamic": 48, "axes": 2, "directions": 512, "fit": "coverage"},
     "full": {"static": 240, "dynamic": 160, "axes": 3, "directions": 2048, "fit": "optimized"},
 }
 
