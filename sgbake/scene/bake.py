@@ -27,7 +27,7 @@ from sgbake.errors import EnvironmentError_, InputError
 from sgbake.io.atomic import atomic_path
 from sgbake.scene.cache import Cache, combine_keys, stage_key
 from sgbake.scene.lock import bake_lock
-from sgbake.scene.plan import BakeOptions, brdf_model_of, make_plan
+from sgbake.scene.plan import SCENE_VOLUME, BakeOptions, brdf_model_of, make_plan
 from sgbake.scene.read import read_scene
 from sgbake.scene import tasks
 
@@ -47,15 +47,19 @@ def dome_input_hash(plan) -> str:
 
 
 def mesh_input_hash(plan, prim_path: str):
-    """A mesh's ``sgbake:inputHash``: its visibility stage's key, combined with its occluder
-    stage's key when the mesh is dynamic (one hash per prim covers both); None when neither has
-    a key."""
+    """A mesh's ``sgbake:inputHash``: its visibility stage's key, combined, when the mesh is
+    dynamic, with its occluder stage's and the static scene volume's keys (one hash per prim
+    covers all three)."""
     key = plan.by_name(f"visibility:{prim_path}").key
     try:
         occluders = plan.by_name(f"occluders:{prim_path}").key
     except KeyError:
         return key
-    return combine_keys(key, occluders)
+    try:
+        volume = plan.by_name(SCENE_VOLUME).key
+    except KeyError:
+        volume = None
+    return combine_keys(key, occluders, volume)
 
 
 def diffuse_material_key() -> str:
@@ -88,7 +92,9 @@ class BakeReport:
 def _asset_folder(stage) -> str:
     """``<label>-<key16>``: one folder per stage result, so files keep the names their headers
     use for each other and a changed input never overwrites an asset a previous layer names."""
-    if stage.kind == "visibility":
+    if stage.name == SCENE_VOLUME:
+        label = "ssdf-scene-volume"
+    elif stage.kind == "visibility":
         label = "ssdf-" + stage.targets[0].strip("/").replace("/", "_")
     else:
         label = stage.name.replace(":", "-")
@@ -355,6 +361,7 @@ def _overs(plan, cache: Cache, assets: Path, layer: Path):
                     values["sgbake:visibility:samplesFile"] = relative_asset(files[result["samples_file"]], layer)
         if stage.space == "local":
             values["sgbake:visibility:space"] = "local"
+            values.update(_scene_volume_values(plan, cache, assets, layer, outputs))
         overs[item.path] = ("SgbakeVisibilityAPI", values)
         occluders = _occluder_values(plan, cache, item.path)
         if occluders is not None:
@@ -362,6 +369,26 @@ def _overs(plan, cache: Cache, assets: Path, layer: Path):
             occluders["sgbake:inputHash"] = mesh_input_hash(plan, item.path)
             overs[item.path] = [("SgbakeVisibilityAPI", values), ("SgbakeOccluderAPI", occluders)]
     return overs, [Path(p) for p in outputs]
+
+
+def _scene_volume_values(plan, cache: Cache, assets: Path, layer: Path, outputs: list) -> dict:
+    """A dynamic mesh's ``sceneFile`` / ``sceneSamplesFile``: the static scene's probe volume
+    (published once; the copy skips files already in place)."""
+    from sgbake.usd.layer import relative_asset
+
+    try:
+        stage = plan.by_name(SCENE_VOLUME)
+    except KeyError:
+        return {}
+    result = cache.lookup(stage.key) if stage.key else None
+    if result is None or result.get("domain", "none") == "none":
+        return {}
+    files = _publish(cache, stage, result, assets)
+    outputs += [p for p in files.values() if p not in outputs]
+    out = {"sgbake:visibility:sceneFile": relative_asset(files[result["file"]], layer)}
+    if result.get("samples_file"):
+        out["sgbake:visibility:sceneSamplesFile"] = relative_asset(files[result["samples_file"]], layer)
+    return out
 
 
 def _occluder_values(plan, cache: Cache, prim_path: str):

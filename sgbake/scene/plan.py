@@ -226,6 +226,7 @@ def make_plan(scene, options: BakeOptions, *, cache=None, occlusion=None) -> Pla
     stages += _brdf_stages(scene, options, specular)
     dynamic = dynamic_meshes(scene, options.dynamic)
     stages += _visibility_stages(scene, options, dynamic)
+    stages += _scene_volume_stages(scene, options, dynamic)
     stages += _occluder_stages(scene, options, dynamic)
     plan = Plan(stages, scene, options)
     _mark_cached(plan, cache, occlusion, no_cache=options.no_cache)
@@ -347,6 +348,29 @@ def _visibility_stages(scene, options: BakeOptions, dynamic: set) -> list:
                             f"{params.domain} SSDF, {params.resolution}^2 per sample{why}", key,
                             params, [item.path], index=index, occluders=static))
     return stages
+
+
+#: The stage of the static scene's probe volume that dynamic prims read (decision 091).
+SCENE_VOLUME = "visibility:scene-volume"
+
+
+def _scene_volume_stages(scene, options: BakeOptions, dynamic: set) -> list:
+    """A probe-volume SSDF of the static meshes when something moves: a moving prim reads its
+    occlusion by the static scene there (the grid is the one ``--visibility volume`` bakes, so the
+    two share a key)."""
+    if not dynamic or options.visibility == "none":
+        return []
+    static = tuple(i for i in range(len(scene.meshes)) if i not in dynamic)
+    targets = [scene.meshes[i].path for i in sorted(dynamic)]
+    if not static:
+        return [Stage(SCENE_VOLUME, "visibility", "skip", "no static mesh: nothing static occludes the moving prims",
+                      None, None, targets)]
+    params = options.ssdf("volume")
+    scene_geometry = stage_key("visibility", {"meshes": [hash_mesh(scene.meshes[i].mesh) for i in static]}, {})
+    key = stage_key("visibility", {"scene": scene_geometry}, dict(params.key_params(), index=0))
+    return [Stage(SCENE_VOLUME, "visibility", "bake",
+                  f"dynamic prims read the static scene's occlusion from a probe volume, "
+                  f"{params.resolution}^2 per probe", key, params, targets, index=static[0], occluders=static)]
 
 
 def _occluder_stages(scene, options: BakeOptions, dynamic: set) -> list:

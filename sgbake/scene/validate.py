@@ -302,6 +302,30 @@ def _check_mesh(prim, problems):
                                                            f"wide, USD says {resolution}"))
 
 
+def _check_occluders(prim, problems):
+    """A dynamic mesh's sphere set: an (M, 4) array of finite centres and positive radii, M equal
+    to sgbake:occluder:count, one joint per sphere when joints are given."""
+    where = prim.path
+    raw = prim.get(spec.OCCLUDER_SPHERES)
+    try:
+        spheres = np.asarray([] if raw is None else raw, np.float64).reshape(-1, 4)
+    except (TypeError, ValueError):
+        problems.append(Problem("occluders", where, "sgbake:occluder:spheres is not a list of (x, y, z, r)"))
+        return
+    if spheres.shape[0] == 0:
+        problems.append(Problem("occluders", where, "SgbakeOccluderAPI with no spheres"))
+        return
+    if not np.all(np.isfinite(spheres)) or np.any(spheres[:, 3] <= 0.0):
+        problems.append(Problem("occluders", where, "sphere centres must be finite and radii positive"))
+    count = prim.get(spec.OCCLUDER_COUNT)
+    if count != spheres.shape[0]:
+        problems.append(Problem("occluders", where, f"sgbake:occluder:count is {count}, the prim has "
+                                                    f"{spheres.shape[0]} spheres"))
+    joints = prim.get(spec.OCCLUDER_JOINTS)
+    if joints is not None and len(joints) not in (0, spheres.shape[0]):
+        problems.append(Problem("occluders", where, f"{len(joints)} joints for {spheres.shape[0]} spheres"))
+
+
 def _stale(baked, problems):
     """Recompute every stage key from the current inputs; report prims whose hash differs."""
     from sgbake.scene.bake import diffuse_material_key, dome_input_hash, mesh_input_hash
@@ -367,6 +391,9 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
     for prim in baked.meshes.values():
         _common(prim, "SgbakeVisibilityAPI", problems, counts)
         _check_mesh(prim, problems)
+        if "SgbakeOccluderAPI" in prim.schemas:
+            counts["SgbakeOccluderAPI"] = counts.get("SgbakeOccluderAPI", 0) + 1
+            _check_occluders(prim, problems)
     for prim in baked.materials.values():
         _common(prim, "SgbakeBrdfAPI", problems, counts)
         _check_material(prim, problems)
@@ -377,5 +404,7 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
     problems = [Problem(*key) for key in unique]
     checked = {"lights": counts.get("SgbakeEnvironmentAPI", 0), "materials": counts.get("SgbakeBrdfAPI", 0),
                "meshes": counts.get("SgbakeVisibilityAPI", 0)}
+    if counts.get("SgbakeOccluderAPI"):
+        checked["occluders"] = counts["SgbakeOccluderAPI"]
     skipped = tuple(code for code, ran in (("usd", usd), ("stale", stale)) if not ran)
     return Report(str(path), problems, checked, skipped)

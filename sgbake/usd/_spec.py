@@ -101,6 +101,14 @@ VISIBILITY = dict(_COMMON, **{
         "string", True, "", None,
         "Why the domain is what it is (for example 'unoccluded: nothing blocks any direction above "
         "the horizon'), written by the planner for people reading the asset."),
+    "sgbake:visibility:sceneFile": (
+        "asset", False, "", None,
+        "A dynamic prim only: the static scene's probe-volume SSDF (world frame), from which its points "
+        "read the occlusion by static geometry, with the horizon's share divided out (its own file holds "
+        "the self-occlusion). Empty for static prims."),
+    "sgbake:visibility:sceneSamplesFile": (
+        "asset", False, "", None,
+        "The samples file (probe positions) of sgbake:visibility:sceneFile; empty for static prims."),
     "sgbake:visibility:space": (
         "token", True, "world", ["world", "local"],
         "Frame of the SSDF's directions: world (the whole static scene occludes, directions in the "
@@ -174,6 +182,8 @@ VISIBILITY_SAMPLES = "sgbake:visibility:samples"
 VISIBILITY_UV_SET = "sgbake:visibility:uvSet"
 VISIBILITY_REASON = "sgbake:visibility:reason"
 VISIBILITY_SPACE = "sgbake:visibility:space"
+VISIBILITY_SCENE_FILE = "sgbake:visibility:sceneFile"
+VISIBILITY_SCENE_SAMPLES_FILE = "sgbake:visibility:sceneSamplesFile"
 OCCLUDER_SPHERES = "sgbake:occluder:spheres"
 OCCLUDER_COUNT = "sgbake:occluder:count"
 OCCLUDER_METHOD = "sgbake:occluder:method"

@@ -102,11 +102,33 @@ def test_bake_writes_occluder_spheres_that_enclose_the_mesh(dynamic_scene, tmp_p
     assert 0.35 < reach.max() < 0.65
     assert 0.0 <= prim.GetAttribute("sgbake:occluder:fitError").Get() < 0.2
     assert prim.GetAttribute("sgbake:visibility:space").Get() == "local"
+    # ... and the static scene's probe volume, where it reads what the static meshes hide.
+    scene_file = prim.GetAttribute("sgbake:visibility:sceneFile").Get().resolvedPath
+    assert scene_file and "ssdf-scene-volume" in scene_file
     # A static mesh keeps the world frame (not authored: the fallback).
     ground = stage.GetPrimAtPath("/World/Geometry/Ground")
     assert ground.GetAttribute("sgbake:visibility:space").Get() == "world"
     result = validate(report.layer)
     assert result.valid, [str(p) for p in result.problems]
+    assert result.checked.get("occluders") == 1
     # A second bake of the same scene reuses the fit.
     again = bake_scene(dynamic_scene, tmp_path / "out", options, jobs=1)
     assert f"occluders:{ORBITER}" not in again.ran
+
+
+def test_validate_reports_damaged_spheres(dynamic_scene, tmp_path, needs_lighting):
+    from pxr import Sdf
+
+    from sgbake.scene.bake import bake_scene
+    from sgbake.scene.validate import validate
+
+    report = bake_scene(dynamic_scene, tmp_path / "out", tiny_options(occluder_spheres=4), jobs=1)
+    layer = Sdf.Layer.FindOrOpen(str(report.layer))
+    attr = layer.GetAttributeAtPath(f"{ORBITER}.sgbake:occluder:spheres")
+    values = [tuple(v) for v in attr.default]
+    values[1] = (values[1][0], values[1][1], values[1][2], -0.1)
+    attr.default = values[:3]
+    layer.Save()
+    problems = [p for p in validate(report.layer, stale=False).problems if p.code == "occluders"]
+    messages = " | ".join(p.message for p in problems)
+    assert "radii positive" in messages and "count is 4, the prim has 3 spheres" in messages
