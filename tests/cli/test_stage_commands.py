@@ -94,15 +94,15 @@ def test_light_sharpness_range_and_list(sky, tmp_path):
 def test_light_rotate_turns_the_lobes_about_y(sky, tmp_path):
     # one lobe: the fit follows the map's dominant direction, so turning the map by 90 degrees
     # about +Y turns the lobe axis with it (up to the resampling of the rotated map)
-    a = _lobe_axis(sky, tmp_path / "a", [])
-    b = _lobe_axis(sky, tmp_path / "b", ["--rotate", "90"])
+    a = _lobe_axis(sky, tmp_path / "a")
+    b = _lobe_axis(sky, tmp_path / "b", "--rotate", "90")
     c, s = 0.0, 1.0  # cos, sin of 90 degrees; R_y maps (x, y, z) to (c x + s z, y, -s x + c z)
     rotated = np.array([c * a[0] + s * a[2], a[1], -s * a[0] + c * a[2]])
     assert abs(a[1]) < 0.99  # the axis is not +Y itself, so the check means something
     assert np.degrees(np.arccos(np.clip(b @ rotated, -1, 1))) < 5.0
 
 
-def _lobe_axis(env, out, extra):
+def _lobe_axis(env, out, *extra):
     from pxr import Usd, UsdLux
 
     _light(env, out, "--lobes", "1", "--levels", "0", *extra)

@@ -1,0 +1,114 @@
+"""``sgbake render``: the reference's progress reaches 100 %, seeds and spp do what they say, the GL
+preview's options change the image, ``--compare`` measures against a real reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from .conftest import sgbake
+
+
+def _image(path):
+    from sgbake.io.images import read_image
+
+    return read_image(path)[0]
+
+
+@pytest.fixture(scope="module")
+def reference(baked, tmp_path_factory):
+    """A 24x16 Monte Carlo reference of the baked spheres (2 spp), with its progress lines."""
+    out = tmp_path_factory.mktemp("ref") / "ref.exr"
+    r = sgbake("render", baked, "-o", out, "--reference", "--spp", "2", "--seed", "1", "--size", "24x16",
+               "--progress", "lines", "--json")
+    assert r.exit_code == 0, r
+    return out, r
+
+
+def test_reference_progress_counts_samples_and_reaches_100_percent(reference):
+    out, r = reference
+    image = _image(out)
+    covered = int(np.count_nonzero(image[..., 3] > 0))
+    assert 0 < covered < 24 * 16  # the ground and spheres do not fill the frame: pixels != samples
+    samples = r.json["reference_samples"]
+    assert samples == {"done": covered * 2, "total": covered * 2}
+    lines = [x for x in r.stderr.splitlines() if x.startswith("sgbake: reference: ")]
+    assert lines and lines[-1].startswith(f"sgbake: reference: {covered * 2}/{covered * 2} samples (100%)")
+    from sgbake.io.images import read_attributes
+
+    assert read_attributes(out)["sgbake:spp"] == 2 and r.json["size"] == [24, 16]
+
+
+def test_reference_seed_and_spp(baked, reference, tmp_path):
+    out, _ = reference
+    same = tmp_path / "same.exr"
+    other = tmp_path / "other.exr"
+    more = tmp_path / "more.exr"
+    for path, seed, spp in ((same, "1", "2"), (other, "2", "2"), (more, "1", "4")):
+        r = sgbake("render", baked, "-o", path, "--reference", "--spp", spp, "--seed", seed, "--size", "24x16",
+                   "-q")
+        assert r.exit_code == 0 and r.stderr == ""  # -q: no progress at all
+    assert np.array_equal(_image(same), _image(out))  # deterministic for a seed
+    assert not np.array_equal(_image(other), _image(out))
+    a, b, c = _image(out)[..., :3], _image(other)[..., :3], _image(more)[..., :3]
+    # two 2-spp estimates differ by noise; the 4-spp one is closer to their mean than they are
+    # to each other (its variance is half of one 2-spp estimate's)
+    spread = np.mean((a - b) ** 2)
+    assert spread > 0 and np.mean((c - 0.5 * (a + b)) ** 2) < spread
+
+
+def test_preview_compare_error_map_irradiance(baked, reference, tmp_path, gl):
+    ref, _ = reference
+    out = tmp_path / "gl.exr"
+    r = sgbake("render", baked, "-o", out, "--size", "24x16", "--compare", ref, "--json", "-q")
+    assert r.exit_code == 0, r
+    metrics = r.json["metrics"]
+    assert 0 < metrics["relative_rmse"] < 1.0 and 0 < metrics["ssim"] <= 1
+    assert (tmp_path / "gl-error.png").is_file() and str(tmp_path / "gl-error.png") in r.json["outputs"]
+    heat = tmp_path / "heat.png"
+    cos = tmp_path / "cos.exr"
+    r = sgbake("render", baked, "-o", cos, "--size", "24x16", "--irradiance", "cosine", "--compare", ref,
+               "--error-map", heat, "--json", "-q")
+    assert r.exit_code == 0 and heat.is_file() and not (tmp_path / "cos-error.png").exists()
+    assert not np.allclose(_image(cos), _image(out))  # a different diffuse irradiance form
+    wrong = sgbake("render", baked, "-o", tmp_path / "w.exr", "--size", "16x16", "--compare", ref)
+    assert wrong.exit_code == 2 and "is 24x16, the render is 16x16" in wrong.stderr
+
+
+def test_preview_exposure_tonemap_overwrite(baked, tmp_path, gl):
+    from PIL import Image
+
+    def png(name, *extra):
+        path = tmp_path / name
+        r = sgbake("render", baked, "-o", path, "--size", "24x16", "-q", *extra)
+        assert r.exit_code == 0, r
+        return np.asarray(Image.open(path), np.float64)[..., :3]
+
+    base = png("base.png")
+    bright = png("bright.png", "--exposure", "1")
+    clamp = png("clamp.png", "--tonemap", "clamp")
+    reinhard = png("reinhard.png", "--tonemap", "reinhard")
+    assert bright.mean() > base.mean() + 1  # one stop brighter, 8-bit values
+    assert not np.array_equal(clamp, base) and not np.array_equal(reinhard, base)
+    refused = sgbake("render", baked, "-o", tmp_path / "base.png", "--size", "24x16")
+    assert refused.exit_code == 2 and "--overwrite" in refused.stderr
+    again = sgbake("render", baked, "--output", tmp_path / "base.png", "--size", "12x8", "--overwrite", "-q")
+    assert again.exit_code == 0 and Image.open(tmp_path / "base.png").size == (12, 8)
+
+
+def test_preview_camera_and_lobes_of_an_unbaked_scene(spheres, tmp_path, gl):
+    from sgbake.io.images import read_image
+
+    default = tmp_path / "default.exr"
+    named = tmp_path / "named.exr"
+    r = sgbake("render", spheres, "-o", default, "--size", "16x12", "--lobes", "2")
+    assert r.exit_code == 0, r
+    assert "fitting them in memory" in r.stderr  # the input scene carries no lobes
+    r = sgbake("render", spheres, "-o", named, "--size", "16x12", "--lobes", "2", "--camera", "/World/Camera", "-q")
+    assert r.exit_code == 0, r
+    assert np.array_equal(read_image(default)[0], read_image(named)[0])  # the scene's first camera
+    four = tmp_path / "four.exr"
+    assert sgbake("render", spheres, "-o", four, "--size", "16x12", "--lobes", "4", "-q").exit_code == 0
+    assert not np.allclose(read_image(four)[0], read_image(default)[0])
+    bad = sgbake("render", spheres, "-o", tmp_path / "bad.exr", "--size", "16x12", "--camera", "/World/Nope")
+    assert bad.exit_code in (1, 2) and "/World/Nope" in bad.stderr
