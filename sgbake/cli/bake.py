@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 import click
@@ -76,8 +77,11 @@ def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, ma
                           dynamic=tuple(dynamic), occluder_spheres=occluder_spheres,
                           no_cache=no_cache).check()
 
+    bars = []  # the stage reporter bake_scene asks for once it knows how many stages run
+
     def progress(total):
-        return run.progress(total, "bake", unit="stages")
+        bars.append(run.progress(total, "bake", unit="stages"))
+        return bars[-1]
 
     def show_plan(plan):  # before the work (stderr; stdout keeps --json's one object)
         if run.verbosity >= 0:
@@ -85,10 +89,13 @@ def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, ma
 
     if jobs is None:
         jobs = max(1, min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1, 4))
-    with run.stage("bake" if not dry_run else "plan"):
+    with run.stage("bake" if not dry_run else "plan"), contextlib.ExitStack() as closing:
+        closing.callback(lambda: [bar.close() for bar in bars])
         report = bake_scene(scene_path, output, options, jobs=jobs, scheduler=scheduler,
                             cache_dir=cache_dir, dry_run=dry_run, progress=progress,
                             on_plan=None if dry_run else show_plan)
+        for bar in bars:
+            bar.finish()  # stages sharing a key run once: the count, not the plan, is the total
     summary = report.summary()
     for path in report.outputs:
         run.output(path)

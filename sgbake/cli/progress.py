@@ -14,6 +14,8 @@
 
 A reporter counts up to ``total`` with ``update(n, item=None)``; the ETA assumes the remaining units
 take as long as the finished ones did on average (tqdm's estimate, smoothed by tqdm on a bar).
+Used as a context manager, a reporter that exits without an error calls :meth:`Progress.finish`:
+the last line then reads 100 % even where ``total`` was an estimate.
 """
 
 from __future__ import annotations
@@ -68,6 +70,7 @@ class Progress:
         self.interval = interval
         self._start = time.perf_counter()
         self._last_line = None
+        self._last_state = None
         self._closed = False
         self._bar = None
         if mode == "bar":
@@ -81,7 +84,7 @@ class Progress:
     # -- counting ---------------------------------------------------------------------------
     def update(self, n: int = 1, item: str | None = None):
         """``n`` more units are done; ``item`` names what just finished or runs now."""
-        self.done = min(self.done + int(n), self.total) if self.total else self.done + int(n)
+        self.done += int(n)
         if item is not None:
             self.item = str(item)
         if self._bar is not None:
@@ -91,7 +94,7 @@ class Progress:
             return
         if self.mode in ("lines", "json"):
             now = time.perf_counter()
-            finished = self.total and self.done >= self.total
+            finished = bool(self.total) and self.done >= self.total
             if self._last_line is None or finished or now - self._last_line >= self.interval:
                 self._emit(now)
 
@@ -120,7 +123,7 @@ class Progress:
         pct = 100.0 * self.done / self.total if self.total else 100.0
         eta = self.eta()
         unit = f" {self.unit}" if self.unit else ""
-        text = f"sgbake: {self.label}: {self.done}/{self.total}{unit} ({pct:.0f}%)"
+        text = f"sgbake: {self.label}: {self.done}/{self.total}{unit} ({min(pct, 100.0):.0f}%)"
         if self.item:
             text += f", last {self.item}"
         text += f", elapsed {_seconds(self.elapsed())}"
@@ -130,11 +133,22 @@ class Progress:
 
     def _emit(self, now: float):
         self._last_line = now
+        self._last_state = (self.done, self.total)
         text = json.dumps(self.event()) if self.mode == "json" else self.line()
         self.stream.write(text + "\n")
         self.stream.flush()
 
     # -- lifetime ---------------------------------------------------------------------------
+    def finish(self):
+        """The work is complete: the total becomes the count (a total given in advance may be an
+        estimate, e.g. an SSDF's rays before the horizon test) and the last state is shown."""
+        self.total = self.done
+        if self._bar is not None:
+            self._bar.total = self.done
+            self._bar.refresh()
+        elif self.mode in ("lines", "json") and self._last_state != (self.done, self.total):
+            self._emit(time.perf_counter())
+
     def close(self):
         if self._closed:
             return
@@ -145,5 +159,7 @@ class Progress:
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, exc_type, *exc):
+        if exc_type is None and not self._closed:
+            self.finish()
         self.close()
