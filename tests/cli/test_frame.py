@@ -189,3 +189,15 @@ def test_usd_warnings_in_the_json_summary(tmp_path):
     assert any(w["message"].startswith("Could not load sublayer @") for w in warnings)
     assert all("<0x" not in w["message"] for w in warnings)  # the stage's address is dropped
     assert r.stderr == ""  # -q: not even the count
+
+
+def test_group_level_quiet_and_verbose(tmp_path):
+    # `sgbake -q CMD` and `sgbake -v CMD` mean what the command's own -q / -v mean
+    layer = tmp_path / "scene.usda"
+    layer.write_text(BROKEN_SUBLAYER)
+    quiet = sgbake("-q", "validate", layer, "--no-stale")
+    assert quiet.exit_code == 1 and quiet.stderr == ""
+    loud = sgbake("-v", "validate", layer, "--no-stale")
+    assert "[validate] validate ..." in loud.stderr and "sgbake: warning: usd: Could not load sublayer" in loud.stderr
+    both = sgbake("--verbose", "--quiet", "validate", layer, "--no-stale")
+    assert both.stderr == ""  # quiet wins
