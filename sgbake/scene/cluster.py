@@ -43,8 +43,9 @@ from sgbake.errors import EnvironmentError_
 CONNECT_TIMEOUT_S = 10.0
 #: How often the completion loop looks at its futures and at the scheduler connection (s).
 POLL_S = 0.1
-#: Name of the token file the driver writes into the cache folder for the storage check.
-TOKEN_NAME = ".sgbake-cluster-token"
+#: Prefix of the token file each cluster bake writes into the cache folder for the storage check
+#: (one file per bake, ``<prefix><token>``: bakes sharing a cache do not overwrite each other's).
+TOKEN_PREFIX = ".cluster-token-"
 
 
 class SchedulerLost(EnvironmentError_):
@@ -139,7 +140,7 @@ def _worker_address() -> str:
 def worker_report(cache_root: str | None, token: str | None, inputs) -> dict:
     """Run on a worker (``client.run``): its identity and what it sees of the shared storage."""
     out = {"identity": identity(), "host": socket.gethostname(), "problems": []}
-    if cache_root is not None:
+    if cache_root is not None and token is not None:
         out["problems"] += _storage_problems(cache_root, token)
     for path in inputs or ():
         if not os.path.isfile(path):
@@ -147,14 +148,14 @@ def worker_report(cache_root: str | None, token: str | None, inputs) -> dict:
     return out
 
 
-def _storage_problems(cache_root: str, token: str | None) -> list:
-    path = Path(cache_root) / TOKEN_NAME
+def _storage_problems(cache_root: str, token: str) -> list:
+    path = Path(cache_root) / f"{TOKEN_PREFIX}{token}"
     try:
         seen = path.read_text()
     except OSError:
         return [f"cannot read {path} (the cache folder is not shared at the same path)"]
-    if token is not None and seen != token:
-        return [f"{path} holds another bake's token (the cache path names another folder here)"]
+    if seen != token:
+        return [f"{path} holds other bytes than the driver wrote (the cache path names another folder here)"]
     probe = Path(cache_root) / f".probe-{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(4)}"
     try:
         probe.write_text("")
@@ -170,14 +171,21 @@ def storage_message(worker: str, problems) -> str:
 
 
 def write_token(cache_root) -> str:
-    """Write a fresh token into the cache folder (atomically); returns it."""
+    """Write a fresh token file into the cache folder (atomically); returns the token."""
     from sgbake.io.atomic import write_text
 
     root = Path(cache_root)
     root.mkdir(parents=True, exist_ok=True)
     token = secrets.token_hex(16)
-    write_text(root / TOKEN_NAME, token)
+    write_text(root / f"{TOKEN_PREFIX}{token}", token)
     return token
+
+
+def remove_token(expect: dict | None):
+    """Remove the token file of :func:`preflight`'s ``expect`` (at the end of the bake)."""
+    if expect and expect.get("token") and expect.get("cache_root"):
+        with contextlib.suppress(OSError):
+            (Path(expect["cache_root"]) / f"{TOKEN_PREFIX}{expect['token']}").unlink()
 
 
 def preflight(client, cache_root, inputs, timeout_s: float = CONNECT_TIMEOUT_S) -> dict:

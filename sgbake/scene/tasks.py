@@ -390,6 +390,7 @@ class DaskExecutor:
                                      connected=self.client.status == "running")
 
     def close(self):
+        self._cluster.remove_token(self._expect)
         if self.client.status == "running":
             with contextlib.suppress(Exception):
                 self.client.run(self._cluster.forget_scenes, on_error="return")

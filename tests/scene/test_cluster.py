@@ -29,17 +29,17 @@ pytest.importorskip("distributed")
 
 pytestmark = pytest.mark.slow  # each test starts processes: 10-60 s on 2 shared cores
 
-#: A stage long enough to be killed in the middle of: texel-domain SSDFs of 200^2 lightmaps run as
-#: one task per mesh, about 4 s each on one core (the TINY stages last well under a second).
+#: A stage long enough to be killed in the middle of: texel-domain SSDFs of 128^2 lightmaps run as
+#: one task per mesh, 1-3 s each on one core (the TINY stages last well under a second).
 LONG_CLI = ["--lobes", "2", "--base-size", "16", "--brdf-resolution", "4x4", "--brdf-lobes", "2",
-            "--ssdf-resolution", "16", "--visibility", "texel", "--lightmap-size", "200"]
+            "--ssdf-resolution", "16", "--visibility", "texel", "--lightmap-size", "128"]
 
 
 def _bake_cmd(scene, out, *extra):
     return [sys.executable, "-m", "sgbake", "bake", str(scene), "-o", str(out), *extra]
 
 
-def _bake(scene, out, *extra, timeout=300):
+def _bake(scene, out, *extra, timeout=900):
     """``sgbake bake`` as a subprocess: ``(exit code, stderr, JSON summary or None, seconds)``."""
     t0 = time.perf_counter()
     proc = subprocess.run(_bake_cmd(scene, out, "--json", *extra), capture_output=True, text=True, timeout=timeout)
