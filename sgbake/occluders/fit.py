@@ -24,9 +24,11 @@ origin, radius 1) and deterministic for a given seed:
    labelled by whether Embree finds the mesh along them: the silhouette the spheres must
    reproduce. L-BFGS-B (scipy) in :data:`TAU_SCHEDULE` stages of a decreasing softness ``tau``.
 
-Measured (``python -m benchmarks --stage occluders``, docs/occluder-fitting.md): 64 spheres on
-bunny / dragon / teapot give visibility error mean 0.0xx / 0.0xx / 0.0xx, 95th percentile
-0.0xx / 0.0xx / 0.0xx.
+Measured (``python -m benchmarks --full --stage occluders``; docs/occluder-fitting.md has the
+table): at 64 spheres the visibility error (:mod:`sgbake.occluders.metrics`) has mean / 95th
+percentile 0.0068 / 0.026 on the bunny, 0.018 / 0.068 on the dragon, 0.0068 / 0.029 on the
+teapot; 64 spheres on the bunny resampled to 100 k triangles take about 8 CPU seconds (28 s wall
+on the loaded 2-core machine).
 """
 
 from __future__ import annotations
