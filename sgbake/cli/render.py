@@ -82,51 +82,16 @@ def _reference(run, inputs, width, height, spp, seed):
 
 def _preview(run, inputs, width, height, irradiance, lobes):
     from sgbake.render.gl import GLRenderer
-    from sgbake.render.inputs import Lighting, brdf_lut
+    from sgbake.render.scene_input import preview_lighting, preview_lut, preview_visibility
 
     with run.stage("lighting"):
-        # Baked lighting is in texture units (asset contract, "Radiance units"); the usdLux scale
-        # goes to sgLightScale once, for the lobes and the chain alike.
-        scale = np.asarray(inputs.radiance_scale if inputs.radiance_scale is not None else np.ones(3), np.float64)
-        if inputs.lobes is not None:
-            axis, sharp, amp = inputs.lobes
-        else:
-            from sgbake.lighting.fit import fit_mixture
-
-            run.info("the layer carries no sgbake:lobes; fitting them in memory")
-            texture_units = inputs.environment / np.where(scale > 0, scale, 1.0)
-            fit = fit_mixture(texture_units, lobes=lobes)
-            axis, sharp, amp = fit.axis, fit.sharpness, fit.amplitude
-        chain = None
-        if inputs.prefiltered_file:
-            from sgbake.lighting import load_prefiltered
-
-            chain = load_prefiltered(inputs.prefiltered_file)
-            run.record(prefiltered_levels=len(chain.sharpness))
-        light = Lighting(axis, sharp, amp, chain, scale)
+        light = preview_lighting(inputs, lobes, info=run.info)
+        if light.prefiltered is not None:
+            run.record(prefiltered_levels=len(light.prefiltered.sharpness))
     with run.stage("brdf"):
-        specular = inputs.specular
-        if specular and light.prefiltered is None:
-            run.info("the layer carries no sgbake:prefiltered:file; shading without the specular term")
-            specular = False
-        lut = None
-        if specular and inputs.brdf_file:
-            from sgbake.brdf.lut import load_lut
-
-            lut = load_lut(inputs.brdf_file)
-        elif specular:
-            run.info("the layer carries no BRDF LUT; fitting a 16x20 GGX table in memory")
-            lut = brdf_lut(resolution=(16, 20))
+        lut = preview_lut(inputs, light, info=run.info)
     with run.stage("visibility"):
-        from sgbake.render.gl import MeshSsdf
-        from sgbake.visibility import load
-
-        assets = {}  # a probe volume is one file that every mesh names
-        vis = []
-        for f, mesh in zip(inputs.visibility_files or [None] * len(inputs.meshes), inputs.meshes):
-            if f is not None and f not in assets:
-                assets[f] = load(f)
-            vis.append(None if f is None else MeshSsdf.from_asset(assets[f], mesh[0]))
+        vis = preview_visibility(inputs)
         run.record(visibility=[f is not None for f in vis],
                    visibility_domains=[None if f is None else f.domain for f in vis])
     with run.stage("gl"):
