@@ -5,28 +5,29 @@ Example::
     sgbake spheres bunny.ply dragon.ply -o occluders.usda --count 64 --json
 
 Writes one ``.usda`` layer with an ``Xform`` per mesh under ``/Occluders`` carrying
-``SgbakeOccluderAPI`` (:mod:`sgbake.occluders.usd`). Every mesh is loaded and fitted before the
-layer is written, so a bad mesh leaves nothing behind.
+``SgbakeOccluderAPI`` (:mod:`sgbake.occluders.usd`). Every mesh is loaded and checked before the
+first fit and the layer is written atomically, so a bad mesh leaves nothing behind.
 """
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import click
 
-from sgbake.cli.options import command_options
+from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option
 from sgbake.errors import UsageError
 from sgbake.occluders.params import METHODS, SphereFitParams
 
 _P = SphereFitParams
 
+#: Progress units per mesh: ``fit_spheres``'s steps (samples, coverage, optimize, report).
+_STEPS = 4
+
 
 @click.command()
 @click.argument("meshes", nargs=-1, required=True, type=click.Path())
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Output layer (.usda).")
+@output_option("Output layer (.usda).", dir_okay=False)
 @click.option("--count", type=int, default=_P.default("count"), help=_P.field_help("count"))
 @click.option("--method", type=click.Choice(METHODS), default=_P.default("method"),
               help=_P.field_help("method"))
@@ -35,7 +36,7 @@ _P = SphereFitParams
               help=_P.field_help("iterations"))
 @click.option("--samples", type=int, default=_P.default("samples"), help=_P.field_help("samples"))
 @click.option("--fit-rays", "rays", type=int, default=_P.default("rays"), help=_P.field_help("rays"))
-@click.option("--overwrite", is_flag=True, help="Replace an existing output.")
+@overwrite_option()
 @command_options
 def spheres(run, meshes, output, count, method, seed, iterations, samples, rays, overwrite):
     """Fit COUNT spheres to each of MESHES and write them as occluders to OUTPUT."""
@@ -48,14 +49,8 @@ def spheres(run, meshes, output, count, method, seed, iterations, samples, rays,
     out = Path(output)
     if out.suffix.lower() != ".usda":
         raise UsageError(f"-o must name a .usda layer, got {output!r}")
-    if out.exists() and not overwrite:
-        raise UsageError(f"{out} exists; pass --overwrite to replace it")
+    check_overwrite(out, overwrite)
 
-    bar = None
-    if run.verbosity >= 0 and sys.stderr.isatty():
-        from tqdm import tqdm
-
-        bar = tqdm(total=3 * len(meshes), desc="spheres", unit="step", file=sys.stderr, leave=False)
     with run.stage("load"):  # every file is checked before the first (slow) fit
         loaded = []
         for path in meshes:
@@ -63,13 +58,10 @@ def spheres(run, meshes, output, count, method, seed, iterations, samples, rays,
             check_solid(mesh)
             loaded.append(mesh)
     entries, summaries = [], []
-    try:
+    with run.stage("fit"), run.progress(_STEPS * len(loaded), "spheres", unit="step") as bar:
         for path, mesh in zip(meshes, loaded):
-            if bar is not None:
-                bar.set_postfix_str(Path(path).name)
-            with run.stage("fit"):
-                fit = fit_spheres(mesh, params,
-                                  progress=(lambda step: bar.update(1)) if bar is not None else None)
+            name = Path(path).name
+            fit = fit_spheres(mesh, params, progress=lambda step: bar.update(1, item=f"{name} {step}"))
             entries.append(OccluderEntry(Path(path).stem, str(path), fit))
             rep = fit.report
             summaries.append({"mesh": str(path), "spheres": int(fit.spheres.shape[0]),
@@ -78,9 +70,6 @@ def spheres(run, meshes, output, count, method, seed, iterations, samples, rays,
             run.info(f"{path}: {fit.spheres.shape[0]} spheres ({fit.method}), visibility error "
                      f"mean {rep['visibility_error_mean']:.4f}, p95 {rep['visibility_error_p95']:.4f}, "
                      f"fit {rep['fit_seconds']:.1f} s")
-    finally:
-        if bar is not None:
-            bar.close()
     with run.stage("usd"):
         write_occluder_layer(out, entries, {"command": "spheres", "params": params.to_json()})
     run.output(out)

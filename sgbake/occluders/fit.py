@@ -157,7 +157,8 @@ def fit_spheres(mesh, params: SphereFitParams | None = None, *, evaluate: bool =
         Also measure the report of :func:`sgbake.occluders.metrics.evaluate_spheres` (a few
         seconds) into ``SphereSet.report``.
     progress : callable, optional
-        ``progress(step_name)`` after each step, for a progress bar.
+        ``progress(step_name)`` after each step (``samples``, ``coverage``, ``optimize`` and,
+        when evaluating, ``report``), for a progress bar.
 
     Raises
     ------
@@ -224,8 +225,8 @@ def fit_spheres(mesh, params: SphereFitParams | None = None, *, evaluate: bool =
         spheres = _optimize(spheres, np.ascontiguousarray(origins), np.ascontiguousarray(directions),
                             labels, weights, params.iterations, report)
         report["seconds_optimize"] = time.perf_counter() - t_opt
-        if progress:
-            progress("optimize")
+    if progress:
+        progress("optimize")
 
     out = np.empty_like(spheres)
     out[:, :3] = centre + radius * spheres[:, :3]
@@ -237,6 +238,8 @@ def fit_spheres(mesh, params: SphereFitParams | None = None, *, evaluate: bool =
         t1 = time.perf_counter()
         report.update(evaluate_spheres(mesh, out))
         report["evaluate_seconds"] = time.perf_counter() - t1
+        if progress:
+            progress("report")
     if not np.isfinite(out).all():  # pragma: no cover - the optimiser's bounds keep it finite
         raise InputError("sphere fit produced non-finite values", mesh.source)
     return SphereSet(out, params.method, report)

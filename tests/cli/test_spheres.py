@@ -6,37 +6,32 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-
-from sgbake.cli import cli
 from sgbake.io.meshes import write_mesh
 from sgbake.scene.procedural import plane, torus
+
+from .conftest import sgbake
 
 FAST = ["--samples", "4000", "--fit-rays", "2000", "--iterations", "15"]
 
 
-def run_cli(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
-
-
 @pytest.fixture(scope="module")
-def meshes(tmp_path_factory):
+def mesh_files(tmp_path_factory):
     d = tmp_path_factory.mktemp("meshes")
     write_mesh(torus(rings=24, sides=12), d / "ring.ply")
     write_mesh(torus(major=0.8, minor=0.3, rings=24, sides=12), d / "small ring.obj")
     return d
 
 
-def test_layer_read_back(meshes, tmp_path):
+def test_layer_read_back(mesh_files, tmp_path):
     from pxr import Sdf, Usd
 
     out = tmp_path / "out" / "occluders.usda"
-    r = run_cli("spheres", meshes / "ring.ply", meshes / "small ring.obj", "-o", out, "--count", 8,
+    r = sgbake("spheres", mesh_files / "ring.ply", mesh_files / "small ring.obj", "-o", out, "--count", 8,
                 "--json", "-q", *FAST)
-    assert r.exit_code == 0, r.output
+    assert r.exit_code == 0, r
     summary = json.loads(r.stdout)
     assert summary["outputs"] == [str(out)]
-    assert [m["mesh"] for m in summary["meshes"]] == [str(meshes / "ring.ply"), str(meshes / "small ring.obj")]
+    assert [m["mesh"] for m in summary["meshes"]] == [str(mesh_files / "ring.ply"), str(mesh_files / "small ring.obj")]
     for m in summary["meshes"]:
         for key in ("volume_outside", "volume_uncovered", "hausdorff_mesh_to_spheres",
                     "hausdorff_spheres_to_mesh", "visibility_error_mean", "visibility_error_p95",
@@ -61,7 +56,7 @@ def test_layer_read_back(meshes, tmp_path):
         assert (out.parent / source.path).resolve() == Path(rep["mesh"]).resolve()
     assert r.stderr == ""
     # an existing output is kept unless --overwrite
-    r = run_cli("spheres", meshes / "ring.ply", "-o", out, "--count", 4, *FAST)
+    r = sgbake("spheres", mesh_files / "ring.ply", "-o", out, "--count", 4, *FAST)
     assert r.exit_code == 2 and "--overwrite" in r.stderr
 
 
@@ -76,9 +71,9 @@ def _write_ply(path, vertices, faces=()):
 
 
 @pytest.mark.parametrize("case", ["plane", "points", "nan", "count0", "count_huge", "missing"])
-def test_bad_input_is_one_line_and_writes_nothing(meshes, tmp_path, case):
+def test_bad_input_is_one_line_and_writes_nothing(mesh_files, tmp_path, case):
     out = tmp_path / "o.usda"
-    good = meshes / "ring.ply"
+    good = mesh_files / "ring.ply"
     count = 4
     if case == "plane":
         bad = tmp_path / "plane.ply"
@@ -93,8 +88,8 @@ def test_bad_input_is_one_line_and_writes_nothing(meshes, tmp_path, case):
     else:
         bad = good
         count = 0 if case == "count0" else 1000000
-    r = run_cli("spheres", bad, good, "-o", out, "--count", count, *FAST)
-    assert r.exit_code == (2 if case.startswith("count") else 1), r.output
+    r = sgbake("spheres", bad, good, "-o", out, "--count", count, *FAST)
+    assert r.exit_code == (2 if case.startswith("count") else 1), r
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("sgbake: error: ")
     if not case.startswith("count"):
