@@ -9,8 +9,9 @@ bakes the vertex SSDF of a displaced sphere through ``bake_visibility`` with the
 mapper on a :class:`sgbake.scene.tasks.DaskExecutor`, as ``sgbake bake --scheduler`` does for a
 mesh of more than ``CHUNK_SAMPLES`` vertices:
 
-* full: ``displaced_sphere(8)``, 1 310 720 triangles, 655 362 vertices, R = 8 (40 chunks of
-  16 384 samples); quick: ``displaced_sphere(5)``, 20 480 triangles, chunks of 1024 samples;
+* full: ``displaced_sphere(8)``, 1 310 720 triangles, 655 362 vertices, R = 16 (41 chunks of
+  16 384 samples; ``SGBAKE_BENCH_CLUSTER_R`` sets R); quick: ``displaced_sphere(5)``,
+  20 480 triangles, R = 8, chunks of 1024 samples;
 * rows: the chunk phase (every chunk traced on the workers, BVH builds included: one per worker)
   and the whole stage (the driver's cleaning, occlusion test, sampling, quantizing, writing and
   spot check on top) for 1 and 2 workers, runs alternating, the median of
@@ -123,7 +124,8 @@ def run(mode: str = "quick") -> dict:
     from sgbake.scene.procedural import displaced_sphere
 
     full = mode == "full"
-    subdivisions, resolution, chunk = (8, 8, None) if full else (5, 8, 1024)
+    subdivisions, resolution, chunk = (8, 16, None) if full else (5, 8, 1024)
+    resolution = int(os.environ.get("SGBAKE_BENCH_CLUSTER_R", resolution))
     repeats = int(os.environ.get("SGBAKE_BENCH_CLUSTER_REPEATS", 3 if full else 1))
     t0 = time.perf_counter()
     mesh = displaced_sphere(subdivisions)
