@@ -255,7 +255,8 @@ def read_baked(path) -> BakedLayer:
 
     path = Path(path)
     stage = open_stage(path)
-    out = BakedLayer(path, stage, read_layer_data(path), {}, {}, {})
+    data = _plain(stage.GetRootLayer().customLayerData.get("sgbake", {}))  # read_layer_data, unopened again
+    out = BakedLayer(path, stage, data, {}, {}, {})
     bound = {}
     for prim in stage.Traverse():
         if prim.IsA(UsdLux.DomeLight):
