@@ -77,7 +77,7 @@ def explain(exc, address, stage, pending, finished: int, connected: bool = True)
         return None
     if isinstance(exc, KilledWorker):
         return EnvironmentError_(f"stage {stage} failed: every Dask worker that ran it died "
-                                 f"({exc.allowed_failures + 1} tries, the last on {getattr(exc.last_worker, 'address', exc.last_worker)}); "
+                                 f"({exc.allowed_failures + 1} attempt(s), the last on {getattr(exc.last_worker, 'address', exc.last_worker)}); "
                                  f"nothing was published{rerun}")
     if isinstance(exc, CancelledError):
         return EnvironmentError_(f"stage {stage} was cancelled on the Dask cluster at {address}: "

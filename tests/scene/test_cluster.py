@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -261,14 +262,17 @@ def test_worker_killed_mid_stage(long_reference, tmp_path):
         assert proc.returncode == 1, err
         line = _error_line(err)
         stage = next(names[k] for k in visibility if k[:16] in killed)
-        assert line.startswith(f"sgbake: error: stage {stage} failed: every Dask worker that ran it died"), line
+        # The stage named is the first awaited of those the dead worker held: the one it was
+        # running, or one queued behind it there (Dask counts both as run on that worker).
+        match = re.match(r"sgbake: error: stage (\S+) failed: every Dask worker that ran it died \(1 attempt", line)
+        assert match and match.group(1) in names.values(), line
         assert not (out / "scene.sgbake.usda").exists()
         # The rerun (the nanny has restarted the killed worker) reuses every finished stage.
         c.wait_for_workers(2)
         finished = sum((cache / k / "result.json").is_file() for k in keys.values())
         code, err, summary, _ = _bake(scene, out, "--scheduler", c.address, "--cache", str(cache), *LONG_CLI)
         assert code == 0, err
-        assert summary["cached"] >= finished >= 1 and stage in summary["ran"]
+        assert summary["cached"] >= finished >= 1 and {stage, match.group(1)} <= set(summary["ran"])
         assert_same_assets(reference, out)
 
         # 2. Dask's default retries: the killed stage runs again elsewhere and the bake completes.
