@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from sgbake.cli.options import command_options, output_option
+from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option
 from sgbake.errors import UsageError
 from sgbake.lighting.params import ChainParams, LightingParams
 
@@ -30,9 +30,10 @@ from sgbake.lighting.params import ChainParams, LightingParams
 @click.option("--rotate", type=float, default=0.0, show_default=True, help="Degrees about +Y.")
 @click.option("--sanitize", is_flag=True, help="Replace NaN/Inf/negative pixels by 0 and count them.")
 @click.option("--no-usd", is_flag=True, help="Do not write light.usda.")
+@overwrite_option("Replace an existing prefiltered.exr or light.usda in the output directory.")
 @command_options
 def light(run, env, output, lobes, max_error, levels, base_size, sharpness_range, sharpness_list,
-          rotate, sanitize, no_usd):
+          rotate, sanitize, no_usd, overwrite):
     """Fit K spherical Gaussians to ENV and bake its prefiltered radiance chain."""
     from sgbake.lighting import bake_environment
 
@@ -49,6 +50,11 @@ def light(run, env, output, lobes, max_error, levels, base_size, sharpness_range
     lighting = LightingParams(lobes=lobes, max_error=max_error, rotate=rotate, sanitize=sanitize).check()
     chain = ChainParams.from_spacing(levels=levels, base_size=base_size, sharpness_range=sharpness_range,
                                      sharpness=sharpness, rotate=rotate, sanitize=sanitize)
+    from sgbake.lighting.bake import PREFILTERED_NAME, USD_NAME
+
+    for name, written in ((PREFILTERED_NAME, bool(chain.sharpness)), (USD_NAME, not no_usd)):
+        if written:
+            check_overwrite(Path(output) / name, overwrite)
     with run.stage("total_bake"):
         result = bake_environment(env, output, lighting, chain, write_usd=not no_usd, progress=progress)
     for name, sec in result.timings.items():

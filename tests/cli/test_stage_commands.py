@@ -182,3 +182,16 @@ def test_ssdf_volume_box_and_dims(meshes, tmp_path):
     assert np.all(probes.min(axis=0) >= np.array([-1, 0.1, -1]) - 1e-6)
     assert np.all(probes.max(axis=0) <= np.array([1, 1, 1]) + 1e-6)
     assert len(np.unique(probes[:, 1].round(6))) == 3  # three layers along y
+
+
+def test_light_refuses_to_replace_without_overwrite(sky, tmp_path):
+    first = _light(sky, tmp_path / "a", "--lobes", "1", "--levels", "2", "--base-size", "16")
+    assert len(first["outputs"]) == 2
+    before = (tmp_path / "a" / "light.usda").read_text()
+    refused = sgbake("light", sky, "-o", tmp_path / "a", "--lobes", "2", "--levels", "2", "--base-size", "16")
+    assert refused.exit_code == 2 and "prefiltered.exr exists; pass --overwrite" in refused.stderr
+    assert (tmp_path / "a" / "light.usda").read_text() == before
+    # --no-usd and no chain write neither file: nothing to refuse
+    assert _light(sky, tmp_path / "a", "--lobes", "1", "--levels", "0", "--no-usd")["outputs"] == []
+    again = _light(sky, tmp_path / "a", "--lobes", "2", "--levels", "2", "--base-size", "16", "--overwrite")
+    assert again["lobes"] == 2 and (tmp_path / "a" / "light.usda").read_text() != before
