@@ -29,6 +29,10 @@ COMMANDS = {
 }
 
 
+#: ``sgbake glsl`` with no subcommand prints the group's help (click 8.2+ raises this for it).
+_NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())
+
+
 class _OneLineError(click.ClickException):
     """A click parsing error shown as sgbake shows every error: one line on stderr."""
 
@@ -64,8 +68,8 @@ class LazyGroup(click.Group):
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
-        except _OneLineError:
-            raise
+        except (_OneLineError, _NO_ARGS_IS_HELP):
+            raise  # already one line, or a group called bare: its help is the answer
         except click.ClickException as exc:
             import json
 

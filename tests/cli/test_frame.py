@@ -201,3 +201,8 @@ def test_group_level_quiet_and_verbose(tmp_path):
     assert "[validate] validate ..." in loud.stderr and "sgbake: warning: usd: Could not load sublayer" in loud.stderr
     both = sgbake("--verbose", "--quiet", "validate", layer, "--no-stale")
     assert both.stderr == ""  # quiet wins
+
+
+def test_a_bare_group_prints_its_help():
+    r = sgbake("glsl")
+    assert r.exit_code == 2 and r.stderr.startswith("Usage: sgbake glsl") and "bundle" in r.stderr
