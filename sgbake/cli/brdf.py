@@ -5,8 +5,6 @@ Example: ``sgbake brdf --model ggx --lobes 3 -o ggx_lut.exr --json``.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
 from sgbake.brdf.params import MODEL_NAMES, BrdfTableParams
