@@ -17,6 +17,11 @@
 // Dynamic occluders: define SGBAKE_SHADE_OCCLUDERS (and SGBAKE_OCCLUDERS_MAX, default 64) and
 // bind the SgbakeOccluders block of sgbake/occluders.glsl (world-space spheres, refilled when
 // they move); their visible fraction multiplies the SSDF's in every lobe (shade.glsl).
+// A moving prim (sgbake:visibility:space local): sgSsdfFrame rotates world directions into the
+// prim's frame for its own SSDF (identity for static prims), and with SGBAKE_EXAMPLE_SSDF_VOLUME
+// sgSceneEnabled = 1 reads the static scene's probe volume (sgbake:visibility:sceneFile:
+// sgSceneAtlas, sgSceneTiles, sgSceneVolumeDims/Lower/Upper), whose share sgSsdfSceneShare
+// multiplies the lobe's visible fraction.
 
 #ifndef SGBAKE_EXAMPLE_BENT_LOOKUP
 #define SGBAKE_EXAMPLE_BENT_LOOKUP 1
@@ -38,6 +43,7 @@ uniform sampler2D sgSsdfAtlas;
 uniform ivec4 sgSsdfTiles;
 uniform vec2 sgSsdfDequantize;
 uniform int sgSsdfEnabled;
+uniform mat3 sgSsdfFrame;
 #ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
 flat in ivec3 vSsdfIds;
 in vec3 vBarycentric;
@@ -50,9 +56,33 @@ in vec2 vLightmapUv;
 uniform ivec3 sgSsdfVolumeDims;
 uniform vec3 sgSsdfVolumeLower;
 uniform vec3 sgSsdfVolumeUpper;
+uniform int sgSceneEnabled;
+uniform sampler2D sgSceneAtlas;
+uniform ivec4 sgSceneTiles;
+uniform ivec3 sgSceneVolumeDims;
+uniform vec3 sgSceneVolumeLower;
+uniform vec3 sgSceneVolumeUpper;
 #endif
 
+vec4 sgExampleOwnPart(vec3 axis, float sharpness, vec3 position, vec3 normal);
+
 vec4 sgExampleVisiblePart(vec3 axis, float sharpness, vec3 position, vec3 normal) {
+    // The prim's own SSDF in its frame (world for static prims), the bent direction back in world.
+    vec4 part = sgExampleOwnPart(sgSsdfFrame * axis, sharpness, position, sgSsdfFrame * normal);
+    part.xyz = transpose(sgSsdfFrame) * part.xyz;
+#ifdef SGBAKE_EXAMPLE_SSDF_VOLUME
+    if (sgSceneEnabled != 0) {
+        SgSsdfLayout scene = SgSsdfLayout(sgSceneTiles.x, sgSceneTiles.y, sgSceneTiles.z, sgSceneTiles.w,
+                                          vec2(1.0, 0.0));
+        float seen = sgSsdfVolumeVisibleFraction(sgSceneAtlas, scene, sgSceneVolumeDims, sgSceneVolumeLower,
+                                                 sgSceneVolumeUpper, position, normal, axis, sharpness);
+        part.w *= sgSsdfSceneShare(seen, normal, axis, sharpness);
+    }
+#endif
+    return part;
+}
+
+vec4 sgExampleOwnPart(vec3 axis, float sharpness, vec3 position, vec3 normal) {
     if (sgSsdfEnabled == 0) return vec4(axis, 1.0);
     SgSsdfLayout tiles = SgSsdfLayout(sgSsdfTiles.x, sgSsdfTiles.y, sgSsdfTiles.z, sgSsdfTiles.w,
                                       sgSsdfDequantize);

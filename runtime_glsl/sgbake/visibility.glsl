@@ -321,4 +321,15 @@ float sgSsdfVolumeVisibleFraction(sampler2D atlas, SgSsdfLayout tiles, ivec3 dim
     return sgSsdfVolumeVisiblePart(atlas, tiles, dims, boxLower, boxUpper, position, normal, axis, sharpness).w;
 }
 
+// A moving receiver's share of its lobe that the static scene leaves visible (decision 091 of
+// docs/decisions): the static scene's probe volume read with the receiver's horizon, divided by
+// the horizon's own fraction T(sharpness, asin(n . axis)), because the receiver's own local-frame
+// SSDF, which this multiplies, holds the horizon already. 1 where the horizon alone leaves under
+// 1e-6 of the lobe (there the self term is ~0). Twin: sgbake.visibility.runtime.scene_share.
+// Measured on moving rigid receivers against rays of the posed scene: 0.021 mean, 0.083 p95.
+float sgSsdfSceneShare(float sceneFraction, vec3 normal, vec3 axis, float sharpness) {
+    float horizon = sgHalfspaceFraction(sharpness, asin(clamp(dot(normal, axis), -1.0, 1.0)));
+    return horizon > 1e-6 ? clamp(sceneFraction / horizon, 0.0, 1.0) : 1.0;
+}
+
 #endif // SGBAKE_VISIBILITY_GLSL

@@ -95,12 +95,15 @@ def _preview(run, inputs, width, height, irradiance, lobes):
         run.record(visibility=[f is not None for f in vis],
                    visibility_domains=[None if f is None else f.domain for f in vis])
     with run.stage("gl"):
-        gl = GLRenderer(irradiance, max_lobes=len(light.sharpness))
+        most = max((len(s) for s in inputs.spheres), default=0) if inputs.spheres is not None else 0
+        gl = GLRenderer(irradiance, max_lobes=len(light.sharpness), max_occluders=max(64, most))
         try:
             image, _ = gl.render(inputs.meshes, inputs.materials, light, lut, inputs.camera, width, height,
-                                 visibility=vis)
+                                 visibility=vis, spheres=inputs.spheres)
         finally:
             gl.release()
+    if inputs.spheres is not None:
+        run.record(occluder_spheres=[len(s) for s in inputs.spheres])
     return image
 
 

@@ -155,7 +155,9 @@ def occluder_block(spheres, max_occluders: int = MAX_OCCLUDERS) -> bytes:
 
 
 #: ``sgSsdfEnabled`` of the example fragment shader for each asset domain (0: unoccluded).
-DOMAIN_CODES = {"vertex": 1, "texel": 2, "volume": 3}
+#: ``sgSsdfEnabled`` of each domain; ``none``: a moving prim nothing of its own occludes, drawn
+#: for its static-scene share (``MeshSsdf.scene``) alone.
+DOMAIN_CODES = {"none": 0, "vertex": 1, "texel": 2, "volume": 3}
 
 
 @dataclass
@@ -164,7 +166,7 @@ class MeshSsdf:
 
     Attributes
     ----------
-    domain : {"vertex", "texel", "volume"}
+    domain : {"vertex", "texel", "volume", "none"}
     atlas : ndarray of shape (rows T, per_row T), float32
         Signed distances in radians (already dequantized), tiles with gutters.
     tile_size, gutter, stored_resolution, per_row : int
@@ -177,6 +179,12 @@ class MeshSsdf:
         Texel domain: lightmap width and height.
     dims, box : ndarray or None
         Volume domain: probes per axis ``(3,)`` and the grid's corners ``(2, 3)``.
+    frame : ndarray of shape (3, 3) or None
+        A moving prim's own SSDF (``sgbake:visibility:space`` local): the rotation taking world
+        directions into the prim's frame (``sgSsdfFrame``); None: world.
+    scene : MeshSsdf or None
+        A moving prim: the static scene's probe volume (``sgbake:visibility:sceneFile``), whose
+        share (``sgSsdfSceneShare``) multiplies every lobe's visible fraction.
     """
 
     domain: str
@@ -192,6 +200,8 @@ class MeshSsdf:
     lightmap_size: tuple | None = None
     dims: np.ndarray | None = None
     box: np.ndarray | None = None
+    frame: np.ndarray | None = None
+    scene: "MeshSsdf | None" = None
 
     @property
     def code(self) -> int:
@@ -359,11 +369,13 @@ class GLRenderer:
         camera : sgbake.render.camera.Camera
         visibility : list of (MeshSsdf or None), optional
             One per mesh (default: all unoccluded).
-        spheres : ndarray of shape (M, 4), optional
+        spheres : ndarray of shape (M, 4), or a list of them (one per mesh), optional
             Dynamic occluders, world-space centre xyz and radius w (e.g. a fitted sphere set,
             :mod:`sgbake.occluders`), uploaded to the ``SgbakeOccluders`` block of
-            ``sgbake/occluders.glsl``; M <= ``max_occluders``. Given (even empty), the frame is drawn
-            by the program with ``SGBAKE_SHADE_OCCLUDERS``; None: the static program.
+            ``sgbake/occluders.glsl``; M <= ``max_occluders``. A list gives each mesh its own
+            spheres (a moving prim is not occluded by its own spheres: its own SSDF holds its
+            self-occlusion). Given (even empty), the frame is drawn by the program with
+            ``SGBAKE_SHADE_OCCLUDERS``; None: the static program.
 
         Returns
         -------
@@ -375,8 +387,18 @@ class GLRenderer:
         visibility = visibility or [None] * len(meshes)
         # compiled (when new) outside the context block below: _program enters it itself, and a
         # nested exit would release the context mid-frame
-        block = None if spheres is None else occluder_block(spheres, self.max_occluders)
-        prog = self._program({v.domain for v in visibility if v is not None}, occluders=block is not None)
+        if spheres is None:
+            block = None
+        elif isinstance(spheres, (list, tuple)):
+            if len(spheres) != len(meshes):
+                raise UsageError(f"{len(spheres)} sphere lists for {len(meshes)} meshes")
+            block = [occluder_block(np.zeros((0, 4)) if s is None else s, self.max_occluders) for s in spheres]
+        else:
+            block = [occluder_block(spheres, self.max_occluders)] * len(meshes)
+        domains = {v.domain for v in visibility if v is not None}
+        if any(v is not None and v.scene is not None for v in visibility):
+            domains.add("volume")
+        prog = self._program(domains, occluders=block is not None)
         with self.ctx:
             return self._render(prog, meshes, materials, lighting, brdf_lut, camera, width, height,
                                 timing_frames, visibility, block)
@@ -396,8 +418,9 @@ class GLRenderer:
             resources.append(ubo)
             prog["SgbakeLighting"].binding = 0
             ubo.bind_to_uniform_block(0)
+            occ = None
             if occluders is not None and "SgbakeOccluders" in prog:
-                occ = ctx.buffer(occluders)
+                occ = ctx.buffer(reserve=len(occluders[0]))
                 resources.append(occ)
                 prog["SgbakeOccluders"].binding = 1
                 occ.bind_to_uniform_block(1)
@@ -445,7 +468,13 @@ class GLRenderer:
                            (bbo, "3f", "sgBarycentric"), (ubo_uv, "2f", "sgLightmapUv")]
                 vao = ctx.vertex_array(prog, [c for c in content if all(n in prog for n in c[2:])])
                 resources += [vbo, ibo, bbo, ubo_uv, vao]
-                vaos.append((vao, int(mat), atlas, vis))
+                scene_atlas = None
+                if vis is not None and vis.scene is not None:
+                    a = np.ascontiguousarray(vis.scene.atlas, np.float32)
+                    scene_atlas = ctx.texture((a.shape[1], a.shape[0]), 1, a.tobytes(), dtype="f4")
+                    scene_atlas.filter = (moderngl.NEAREST, moderngl.NEAREST)
+                    resources.append(scene_atlas)
+                vaos.append((vao, int(mat), atlas, vis, scene_atlas))
             view_proj = camera.projection_matrix(width, height) @ camera.view_matrix()
             prog["sgViewProjection"].write(view_proj.T.astype("f4").tobytes())  # column-major
             prog["sgEyePosition"].value = tuple(float(x) for x in camera.eye)
@@ -456,7 +485,9 @@ class GLRenderer:
                 ctx.enable(moderngl.DEPTH_TEST)
                 ctx.disable(moderngl.CULL_FACE)
                 fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-                for vao, mat, atlas, vis in vaos:
+                for index, (vao, mat, atlas, vis, scene_atlas) in enumerate(vaos):
+                    if occ is not None:
+                        occ.write(occluders[index])
                     p = materials[mat]
                     _set(prog, "sgDiffuseColor", tuple(np.broadcast_to(np.asarray(p.get("diffuseColor", (0.18,) * 3), float), 3)))
                     _set(prog, "sgSpecularColor", tuple(np.broadcast_to(np.asarray(p.get("specularColor", (0.0,) * 3), float), 3)))
@@ -474,6 +505,18 @@ class GLRenderer:
                     (atlas or dummy).use(2)
                     _set(prog, "sgSsdfAtlas", 2)
                     _set(prog, "sgSsdfEnabled", 0 if vis is None else vis.code)
+                    frame = np.eye(3) if vis is None or vis.frame is None else np.asarray(vis.frame, np.float64)
+                    if "sgSsdfFrame" in prog:
+                        prog["sgSsdfFrame"].write(frame.T.astype("f4").tobytes())  # column-major
+                    scene = None if vis is None else vis.scene
+                    (scene_atlas or dummy).use(3)
+                    _set(prog, "sgSceneAtlas", 3)
+                    _set(prog, "sgSceneEnabled", 0 if scene is None else 1)
+                    if scene is not None:
+                        _set(prog, "sgSceneTiles", (scene.tile_size, scene.gutter, scene.stored_resolution, scene.per_row))
+                        _set(prog, "sgSceneVolumeDims", tuple(int(v) for v in scene.dims))
+                        _set(prog, "sgSceneVolumeLower", tuple(float(v) for v in scene.box[0]))
+                        _set(prog, "sgSceneVolumeUpper", tuple(float(v) for v in scene.box[1]))
                     if vis is not None:
                         _set(prog, "sgSsdfTiles", (vis.tile_size, vis.gutter, vis.stored_resolution, vis.per_row))
                         _set(prog, "sgSsdfDequantize", (1.0, 0.0))

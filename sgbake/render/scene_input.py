@@ -13,6 +13,7 @@ scale once, through ``sgLightScale`` (``RenderInputs.radiance_scale``).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +50,15 @@ class RenderInputs:
         usdLux ``intensity * 2^exposure * color``.
     specular : bool
         Whether any bound material is specular (:attr:`sgbake.scene.read.Material.is_specular`).
+    to_local : list
+        Per mesh, the world-to-local matrix (4, 4) of a moving prim whose own SSDF is in its local
+        frame (``sgbake:visibility:space`` local); None for the others.
+    scene_files : list
+        Per mesh, a moving prim's ``sgbake:visibility:sceneFile`` (the static scene's probe volume);
+        None for the others.
+    spheres : list or None
+        Per mesh, the world-space occluder spheres (M, 4) of every OTHER moving prim, posed at the
+        stage's default time (:func:`sgbake.occluders.pose.pose_spheres`); None when nothing moves.
     """
 
     meshes: list
@@ -62,6 +72,9 @@ class RenderInputs:
     prefiltered_file: str | None = None
     radiance_scale: np.ndarray = None
     specular: bool = False
+    to_local: list = None
+    scene_files: list = None
+    spheres: list = None
 
 
 def _authored_lobes(dome):
@@ -121,7 +134,27 @@ def load_inputs(path, camera_path=None, env_width: int = 256) -> RenderInputs:
         _brdf_file(baked, names), _visibility_files(baked, scene),
         None if dome is None else dome.get(spec.PREFILTERED_FILE),
         np.broadcast_to(scene.dome.radiance_scale, 3).astype(np.float64),
-        any(m.is_specular for m in records))
+        any(m.is_specular for m in records), *_moving_prims(baked, scene))
+
+
+def _moving_prims(baked, scene):
+    """``(to_local, scene_files, spheres)`` of :class:`RenderInputs` from the layer's moving prims
+    (``SgbakeOccluderAPI``, ``sgbake:visibility:space`` local)."""
+    from sgbake.occluders.pose import pose_spheres
+
+    to_local, scene_files, posed = [], [], []
+    for item in scene.meshes:
+        prim = baked.meshes.get(item.path)
+        local = prim is not None and prim.value(spec.VISIBILITY_SPACE) == "local"
+        to_local.append(np.linalg.inv(item.to_world) if local and item.to_world is not None else None)
+        scene_files.append(prim.get(spec.VISIBILITY_SCENE_FILE) or None if local else None)
+        spheres = None if prim is None else prim.get(spec.OCCLUDER_SPHERES)
+        has = spheres is not None and len(spheres) > 0 and item.to_world is not None
+        posed.append(pose_spheres(np.asarray(spheres, np.float64), item.to_world) if has else np.zeros((0, 4)))
+    if not any(len(s) for s in posed):
+        return to_local, scene_files, None
+    others = [np.concatenate([s for j, s in enumerate(posed) if j != i] or [np.zeros((0, 4))]) for i in range(len(posed))]
+    return to_local, scene_files, others
 
 
 def _brdf_file(baked, names):
@@ -198,14 +231,36 @@ def preview_lut(inputs: RenderInputs, lighting, info=None):
 
 def preview_visibility(inputs: RenderInputs) -> list:
     """Per mesh, its :class:`sgbake.render.gl.MeshSsdf` (None: unoccluded); a probe volume is one
-    file that every mesh names, read once."""
+    file that every mesh names, read once. A moving prim's own SSDF is matched to its vertices in
+    its local frame and read through the rotation into that frame; its static-scene probe volume
+    rides along (``MeshSsdf.scene``)."""
     from sgbake.render.gl import MeshSsdf
     from sgbake.visibility import load
 
     assets = {}
-    out = []
-    for f, mesh in zip(inputs.visibility_files or [None] * len(inputs.meshes), inputs.meshes):
-        if f is not None and f not in assets:
+
+    def asset(f):
+        if f not in assets:
             assets[f] = load(f)
-        out.append(None if f is None else MeshSsdf.from_asset(assets[f], mesh[0]))
+        return assets[f]
+
+    count = len(inputs.meshes)
+    out = []
+    for f, mesh, to_local, scene_file in zip(inputs.visibility_files or [None] * count, inputs.meshes,
+                                             inputs.to_local or [None] * count, inputs.scene_files or [None] * count):
+        scene = None if scene_file is None else MeshSsdf.from_asset(asset(scene_file), mesh[0])
+        frame = None
+        vertices = mesh[0]
+        if to_local is not None:
+            vertices = mesh[0] @ to_local[:3, :3].T + to_local[:3, 3]
+            u, _, vt = np.linalg.svd(to_local[:3, :3])
+            frame = u @ vt  # the rotation of the world-to-local map (polar decomposition)
+        if f is None and scene is None:
+            out.append(None)
+            continue
+        if f is None:  # nothing of its own occludes it: the scene's share only
+            vis = MeshSsdf("none", np.zeros((1, 1), np.float32), 1, 0, 1, 1, frame=frame, scene=scene)
+        else:
+            vis = dataclasses.replace(MeshSsdf.from_asset(asset(f), vertices), frame=frame, scene=scene)
+        out.append(vis)
     return out

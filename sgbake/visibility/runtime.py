@@ -327,3 +327,17 @@ def ssdf_volume_visible_part(atlas, layout, dims, box_lower, box_upper, position
     """Volume domain: :func:`lobe_visible_part` (twin of ``sgSsdfVolumeVisiblePart``)."""
     return lobe_visible_part(_volume_distance(atlas, layout, dims, box_lower, box_upper, position, normal, axis),
                              axis, sharpness, normal)
+
+
+def scene_share(scene_fraction, normal, axis, sharpness):
+    """A moving receiver's share of its lobe that the static scene leaves visible: the static
+    scene's probe-volume fraction (read with the horizon) divided by the horizon's own fraction
+    ``T(eta, asin(n . axis))``, clamped to [0, 1]; 1 where the horizon leaves under 1e-6 of the
+    lobe. It multiplies the receiver's local-frame SSDF, which holds the horizon already
+    (docs/decisions/091-dynamic-receivers.md: 0.021 mean, 0.083 p95 error on moving rigid
+    receivers). Twin of ``sgSsdfSceneShare``."""
+    n = np.asarray(normal, np.float64)
+    a = np.asarray(axis, np.float64)
+    horizon = halfspace_fraction(sharpness, np.arcsin(np.clip(np.sum(n * a, axis=-1), -1.0, 1.0)))
+    share = np.clip(np.asarray(scene_fraction, np.float64) / np.maximum(horizon, 1e-6), 0.0, 1.0)
+    return np.where(horizon > 1e-6, share, 1.0)

@@ -416,3 +416,85 @@ def test_occluder_block_layout_and_errors():
                          (np.array([[np.nan, 0.0, 0.0, 1.0]]), "finite")):
         with pytest.raises(UsageError, match=re.escape(message)):
             occluder_block(bad, 4)
+
+
+def test_moving_receiver_matches_python_twin(gl, lighting):
+    # A moving prim as the preview draws it (sgbake:visibility:space local): its own texel SSDF is
+    # read with the directions rotated into its frame (sgSsdfFrame; the bent direction rotated
+    # back), the static scene's probe volume multiplies each lobe by sgSsdfSceneShare, and the
+    # spheres given for this mesh (a list, one per mesh) multiply as for any receiver. Against
+    # sg_shade with the same Python twins: ssdf_texel_visible_part at R-rotated axes and normals,
+    # ssdf_volume_visible_part's fraction through scene_share, lobe_visibility. Made-up tiles.
+    from render_helpers import grid_quad
+
+    from sgbake.render.gl import GLRenderer, MeshSsdf
+    from sgbake.render.shade import sg_shade
+    from sgbake.visibility import runtime as vr
+    from sgbake.visibility.asset import pack_atlas
+
+    _, light = lighting
+    v, n, f = grid_quad(size=4.0, cells=8)
+    size = (6, 5)
+    uvs = ((v[:, [0, 2]] + 2.0) / 4.0).astype(np.float32)
+    own_atlas, own_row = pack_atlas(_synthetic_tiles(size[0] * size[1], seed=3))
+    dims, box_ = np.array([3, 2, 4]), np.array([[-2.0, -0.5, -2.0], [2.0, 1.5, 2.0]])
+    scene_atlas, scene_row = pack_atlas(_synthetic_tiles(int(np.prod(dims)), seed=4))
+    angle = 0.7  # the prim turned about an oblique axis: world -> frame is R
+    k = np.array([0.3, 1.0, -0.2]) / np.linalg.norm([0.3, 1.0, -0.2])
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    rot = np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
+    scene = MeshSsdf("volume", scene_atlas, 10, 1, 8, scene_row, dims=dims, box=box_)
+    vis = MeshSsdf("texel", own_atlas, 10, 1, 8, own_row, uv_vertex=np.arange(len(v)), uv_faces=f, uvs=uvs,
+                   lightmap_size=size, frame=rot, scene=scene)
+    own = vr.SsdfLayout(10, 1, 8, own_row, (1.0, 0.0))
+    world = vr.SsdfLayout(10, 1, 8, scene_row, (1.0, 0.0))
+    cam = Camera.look_at((0.3, 2.2, 2.6), (0, 0, 0), fov_y_degrees=45)
+    kd, f0, roughness = (0.5, 0.45, 0.4), (0.6, 0.6, 0.6), 0.3
+    lut = brdf_lut(resolution=LUT_RESOLUTION)
+    others = np.array([[0.3, 0.5, 0.2, 0.35], [-0.8, 0.9, -0.4, 0.5]])
+    r = GLRenderer("tokuyoshi", ctx=gl.ctx)
+    try:
+        img, _ = r.render([(v, n, f, 0)], [dict(diffuseColor=kd, specularColor=f0, roughness=roughness,
+                                                useSpecularWorkflow=1)], light, lut, cam, 40, 40, visibility=[vis],
+                          spheres=[others])
+    finally:
+        r.release()
+    from sgbake.render.reference import intersect
+
+    o, d = cam.rays(40, 40)
+    hits = intersect(scene_of((v, n, f, 0), materials=Materials.single()), o.reshape(-1, 3), d.reshape(-1, 3))
+    p, nn = hits.points, hits.shading_normals
+    sel = np.all(np.abs(p[:, [0, 2]]) < 1.6, axis=1)
+    p, nn, wo = p[sel], nn[sel], hits.wo[sel]
+    uv = (p[:, [0, 2]] + 2.0) / 4.0
+
+    def part(lead, axis, sharpness):
+        frame_axis = axis @ rot.T
+        frame_normal = (nn @ rot.T).reshape(lead + (3,))
+        bent, fraction = vr.ssdf_texel_visible_part(own_atlas, own, size, uv.reshape(lead + (2,)), frame_normal,
+                                                     frame_axis, sharpness)
+        _, seen = vr.ssdf_volume_visible_part(scene_atlas, world, dims, box_[0], box_[1], p.reshape(lead + (3,)),
+                                              nn.reshape(lead + (3,)), axis, sharpness)
+        return bent @ rot, fraction * vr.scene_share(seen, nn.reshape(lead + (3,)), axis, sharpness)
+
+    want = sg_shade(nn, wo, kd, f0, roughness, light, lut,
+                    visibility=lambda axis, sharpness: part((len(p), 1), axis, sharpness)[1],
+                    visible_part=lambda axis, sharpness: part((1, len(p)), axis, sharpness),
+                    position=p, occluders=others)
+    def unrotated_fraction(axis, sharpness):  # the own SSDF read in the world frame, no scene share
+        lead = (len(p), 1) if np.shape(sharpness)[0] == len(p) else (1, len(p))
+        return vr.ssdf_texel_visible_part(own_atlas, own, size, uv.reshape(lead + (2,)), nn.reshape(lead + (3,)),
+                                          axis, sharpness)[1]
+
+    unrotated = sg_shade(nn, wo, kd, f0, roughness, light, lut, position=p, occluders=others,
+                         visibility=unrotated_fraction)
+    mask = hits.mask.copy()
+    mask[hits.mask] = sel
+    got = img.reshape(-1, 4)[mask, :3]
+    assert len(got) > 400
+    # The frame and the scene's share both change the picture: a preview that ignored either fails.
+    assert np.abs(want - unrotated).max() > 0.05 * np.abs(want).max()
+    from test_shade_parity import OCCLUDER_PARITY
+
+    err = np.abs(got - want) / (np.abs(want) + 1e-2 * np.abs(want).max())
+    assert err.max() < OCCLUDER_PARITY, err.max()

@@ -132,3 +132,61 @@ def test_validate_reports_damaged_spheres(dynamic_scene, tmp_path, needs_lightin
     problems = [p for p in validate(report.layer, stale=False).problems if p.code == "occluders"]
     messages = " | ".join(p.message for p in problems)
     assert "radii positive" in messages and "count is 4, the prim has 3 spheres" in messages
+
+
+@pytest.mark.gl
+def test_preview_draws_the_moving_prims_shadow(example_scenes, tmp_path, needs_lighting, gl):
+    # The baked layer's occluder spheres reach the GL preview (sgbake render's path). The yardstick
+    # is the same pose baked static: there the moving sphere's shadow is in the other meshes' SSDF
+    # (traced through Embree). With the sphere dynamic, its shadow comes from its 16 spheres at
+    # run time; without them (spheres ignored) it is missing. On the pixels of that shadow, the
+    # preview with the spheres must be far closer to the static bake than the one without.
+    from sgbake.render.gl import GLRenderer
+    from sgbake.render.scene_input import load_inputs, preview_lighting, preview_lut, preview_visibility
+    from sgbake.scene.bake import bake_scene
+
+    images = {}
+    for kind in ("static", "dynamic"):
+        folder = tmp_path / kind
+        shutil.copytree(example_scenes["spheres"].parent, folder)
+        _mark_dynamic(folder / "scene.usda", ORBITER, lift=(0.0, 1.0, 0.0))
+        if kind == "static":  # the same pose, not marked
+            from pxr import Usd
+
+            stage = Usd.Stage.Open(str(folder / "scene.usda"))
+            stage.GetPrimAtPath(ORBITER).RemoveProperty("sgbake:dynamic")
+            stage.GetRootLayer().Save()
+        report = bake_scene(folder / "scene.usda", folder / "out",
+                            tiny_options(lobes=8, ssdf_resolution=16, occluder_spheres=16, visibility="texel",
+                                         lightmap_size=48), jobs=1)
+        inputs = load_inputs(report.layer)
+        light = preview_lighting(inputs, 8)
+        lut = preview_lut(inputs, light)
+        vis = preview_visibility(inputs)
+        renderer = GLRenderer("tokuyoshi", max_lobes=len(light.sharpness), ctx=gl.ctx)
+        try:
+            images[kind], _ = renderer.render(inputs.meshes, inputs.materials, light, lut, inputs.camera, 96, 72,
+                                              visibility=vis, spheres=inputs.spheres)
+            if kind == "dynamic":
+                index = next(i for i, f in enumerate(inputs.to_local) if f is not None)
+                assert len(inputs.spheres[index]) == 0  # not occluded by its own spheres
+                assert all(len(s) == 16 for i, s in enumerate(inputs.spheres) if i != index)
+                assert vis[index].frame is not None and vis[index].scene is not None
+                images["ignored"], _ = renderer.render(inputs.meshes, inputs.materials, light, lut, inputs.camera,
+                                                       96, 72, visibility=vis)
+        finally:
+            renderer.release()
+    lum = {k: v[..., :3].mean(axis=-1) for k, v in images.items()}
+    # The moving sphere's shadow: where the static bake is more than 3 % darker than the frame
+    # without the spheres (the moving sphere's own pixels are left out: it is a receiver of
+    # another kind there).
+    own = np.abs(lum["static"] - lum["dynamic"]) > 0.5 * lum["static"]
+    shadow = (lum["static"] < 0.97 * lum["ignored"]) & (images["static"][..., 3] > 0) & ~own
+    assert shadow.sum() > 30
+    err_with = np.abs(lum["dynamic"] - lum["static"])[shadow].mean()
+    err_without = np.abs(lum["ignored"] - lum["static"])[shadow].mean()
+    # Measured 0.021 against 0.048 (128 shadow pixels). The yardstick is itself an SSDF bake
+    # (R 16, a 48-texel lightmap over the 8 m floor: 17 cm texels blur the static shadow), so
+    # part of the remaining difference is the yardstick's; spheres that are ignored or left at
+    # their local coordinates give a ratio of 1 or more.
+    assert err_with < 0.5 * err_without, (err_with, err_without, int(shadow.sum()))
