@@ -15,7 +15,8 @@ from pathlib import Path
 
 import click
 
-from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option
+from sgbake.cli.options import (check_overwrite, command_options, output_option, overwrite_option,
+                                threads_option)
 from sgbake.errors import UsageError
 from sgbake.occluders.params import METHODS, SphereFitParams
 
@@ -36,16 +37,18 @@ _STEPS = 4
               help=_P.field_help("iterations"))
 @click.option("--samples", type=int, default=_P.default("samples"), help=_P.field_help("samples"))
 @click.option("--fit-rays", "rays", type=int, default=_P.default("rays"), help=_P.field_help("rays"))
+@threads_option("Threads of the optimiser (default 1; the spheres do not depend on it).")
 @overwrite_option()
 @command_options
-def spheres(run, meshes, output, count, method, seed, iterations, samples, rays, overwrite):
+def spheres(run, meshes, output, count, method, seed, iterations, samples, rays, threads, overwrite):
     """Fit COUNT spheres to each of MESHES and write them as occluders to OUTPUT."""
     from sgbake.io.meshes import clean_mesh, load_mesh
     from sgbake.occluders.fit import check_solid, fit_spheres
     from sgbake.occluders.usd import OccluderEntry, write_occluder_layer
 
     params = SphereFitParams(count=count, method=method, seed=seed, iterations=iterations,
-                             samples=samples, rays=rays).check()
+                             samples=samples, rays=rays,
+                             threads=threads or _P.default("threads")).check()
     out = Path(output)
     if out.suffix.lower() != ".usda":
         raise UsageError(f"-o must name a .usda layer, got {output!r}")

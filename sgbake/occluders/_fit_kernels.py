@@ -8,8 +8,8 @@ distance from the centre to the ray (or point); the union covers it with
 the weighted count of samples the hard spheres get wrong. ``log(1 - s) = -softplus(u)`` keeps the
 product exact when a sphere covers a sample fully, and ``d o_j / d u_jk = (1 - o_j) s_jk``.
 
-Pass one runs over samples, pass two over spheres, each summing in a fixed order, so the loss and
-gradient are the same bytes on any number of threads (the fit is deterministic).
+The samples are summed in :data:`BLOCKS` fixed blocks added in order, so the loss and gradient
+are the same bytes on any number of threads (the fit is deterministic).
 """
 
 from __future__ import annotations
@@ -33,60 +33,79 @@ def _distance(c0, c1, c2, ox, oy, oz, dx, dy, dz):
     return np.sqrt(ex * ex + ey * ey + ez * ez), ex, ey, ez
 
 
+#: The samples are cut into this many blocks, whatever the thread count: each block sums its own
+#: loss and gradient, and the blocks are added in order, so the result is the same bytes on any
+#: number of threads.
+BLOCKS = 64
+
+
 @numba.njit(cache=True, parallel=True)
 def soft_union_loss(spheres, origins, directions, labels, weights, tau):
-    """Loss and gradient ``(loss, grad (M, 4))`` of the soft union (module docstring)."""
+    """Loss and gradient ``(loss, grad (M, 4))`` of the soft union (module docstring).
+
+    One pass over (sample, sphere) pairs: per sample, the spheres within the cutoff are kept with
+    their geometry, ``q_j`` follows, and the sample's gradient goes to its block's buffer.
+    """
     n = origins.shape[0]
     m = spheres.shape[0]
-    per_sample = np.zeros(n)
-    coef = np.zeros(n)
-    for j in numba.prange(n):
-        log_q = 0.0
-        for k in range(m):
-            dist, _, _, _ = _distance(spheres[k, 0], spheres[k, 1], spheres[k, 2], origins[j, 0],
-                                      origins[j, 1], origins[j, 2], directions[j, 0],
-                                      directions[j, 1], directions[j, 2])
-            u = (spheres[k, 3] - dist) / tau
-            if u < CUTOFF:
+    blocks = min(BLOCKS, max(1, n))
+    step = (n + blocks - 1) // blocks
+    block_loss = np.zeros(blocks)
+    block_grad = np.zeros((blocks, m, 4))
+    for b in numba.prange(blocks):
+        near = np.empty(m, np.int64)
+        near_s = np.empty(m)
+        near_e = np.empty((m, 4))
+        lo = b * step
+        hi = min(n, lo + step)
+        for j in range(lo, hi):
+            count = 0
+            log_q = 0.0
+            for k in range(m):
+                dist, ex, ey, ez = _distance(spheres[k, 0], spheres[k, 1], spheres[k, 2],
+                                             origins[j, 0], origins[j, 1], origins[j, 2],
+                                             directions[j, 0], directions[j, 1], directions[j, 2])
+                u = (spheres[k, 3] - dist) / tau
+                if u < CUTOFF:
+                    continue
+                # -softplus(u), stable on both sides; s = sigmoid(u) from the same exponential
+                if u > 0.0:
+                    e = np.exp(-u)
+                    log_q -= u + np.log1p(e)
+                    sk = 1.0 / (1.0 + e)
+                else:
+                    e = np.exp(u)
+                    log_q -= np.log1p(e)
+                    sk = e / (1.0 + e)
+                near[count] = k
+                near_s[count] = sk
+                near_e[count, 0] = ex
+                near_e[count, 1] = ey
+                near_e[count, 2] = ez
+                near_e[count, 3] = dist
+                count += 1
+            q = np.exp(log_q)
+            r = (1.0 - q) - labels[j]
+            block_loss[b] += weights[j] * r * r
+            coef = 2.0 * weights[j] * r * q
+            if coef == 0.0:
                 continue
-            # -softplus(u), stable on both sides
-            if u > 0.0:
-                log_q -= u + np.log1p(np.exp(-u))
-            else:
-                log_q -= np.log1p(np.exp(u))
-        q = np.exp(log_q)
-        o = 1.0 - q
-        r = o - labels[j]
-        per_sample[j] = weights[j] * r * r
-        coef[j] = 2.0 * weights[j] * r * q
+            for c in range(count):
+                k = near[c]
+                dl_du = coef * near_s[c] / tau
+                block_grad[b, k, 3] += dl_du
+                dist = near_e[c, 3]
+                if dist > 0.0:
+                    # d dist / d c = (c - p*) / dist (the closest point moves along the ray: no term)
+                    block_grad[b, k, 0] -= dl_du * near_e[c, 0] / dist
+                    block_grad[b, k, 1] -= dl_du * near_e[c, 1] / dist
+                    block_grad[b, k, 2] -= dl_du * near_e[c, 2] / dist
+    loss = 0.0
     grad = np.zeros((m, 4))
-    for k in numba.prange(m):
-        g0 = 0.0
-        g1 = 0.0
-        g2 = 0.0
-        g3 = 0.0
-        for j in range(n):
-            if coef[j] == 0.0:
-                continue
-            dist, ex, ey, ez = _distance(spheres[k, 0], spheres[k, 1], spheres[k, 2], origins[j, 0],
-                                         origins[j, 1], origins[j, 2], directions[j, 0],
-                                         directions[j, 1], directions[j, 2])
-            u = (spheres[k, 3] - dist) / tau
-            if u < CUTOFF:
-                continue
-            s = 1.0 / (1.0 + np.exp(-u))
-            dl_du = coef[j] * s / tau
-            g3 += dl_du
-            if dist > 0.0:
-                # d dist / d c = (c - p*) / dist (the closest point moves along the ray: no term)
-                g0 -= dl_du * ex / dist
-                g1 -= dl_du * ey / dist
-                g2 -= dl_du * ez / dist
-        grad[k, 0] = g0
-        grad[k, 1] = g1
-        grad[k, 2] = g2
-        grad[k, 3] = g3
-    return per_sample.sum(), grad
+    for b in range(blocks):
+        loss += block_loss[b]
+        grad += block_grad[b]
+    return loss, grad
 
 
 @numba.njit(cache=True)

@@ -222,8 +222,16 @@ def fit_spheres(mesh, params: SphereFitParams | None = None, *, evaluate: bool =
                                   np.full(ro.shape[0], RAY_WEIGHT / max(ro.shape[0], 1))])
         report["rays"] = int(ro.shape[0])
         t_opt = time.perf_counter()
-        spheres = _optimize(spheres, np.ascontiguousarray(origins), np.ascontiguousarray(directions),
-                            labels, weights, params.iterations, report)
+        import numba
+
+        previous = numba.get_num_threads()
+        numba.set_num_threads(max(1, min(params.threads, numba.config.NUMBA_NUM_THREADS)))
+        try:
+            spheres = _optimize(spheres, np.ascontiguousarray(origins),
+                                np.ascontiguousarray(directions), labels, weights,
+                                params.iterations, report)
+        finally:
+            numba.set_num_threads(previous)
         report["seconds_optimize"] = time.perf_counter() - t_opt
     if progress:
         progress("optimize")

@@ -11,7 +11,7 @@ from sgbake.scene.procedural import plane, torus
 
 from .conftest import sgbake
 
-FAST = ["--samples", "4000", "--fit-rays", "2000", "--iterations", "15"]
+FAST = ["--samples", "4000", "--fit-rays", "2000", "--iterations", "15", "--threads", "2"]
 
 
 @pytest.fixture(scope="module")

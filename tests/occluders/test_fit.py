@@ -53,6 +53,10 @@ def test_fit_is_deterministic():
     assert a.spheres.tobytes() == b.spheres.tobytes()
     c = fit_spheres(mesh, p.replace(seed=1), evaluate=False)
     assert c.spheres.tobytes() != a.spheres.tobytes()
+    # the optimiser sums in fixed blocks: the thread count changes nothing
+    t = fit_spheres(mesh, p.replace(threads=2), evaluate=False)
+    assert t.spheres.tobytes() == a.spheres.tobytes()
+    assert p.replace(threads=2).digest() == p.digest()
 
 
 def test_fit_in_the_mesh_coordinates():
