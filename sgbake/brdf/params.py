@@ -14,6 +14,7 @@ import dataclasses
 
 from sgbake.brdf.lut import MAX_LOBES, VARIANTS
 from sgbake.brdf.models import MODELS
+from sgbake.errors import UsageError
 from sgbake.params import StageParams, option
 
 #: Models ``--model`` accepts: the analytic ones and ``merl`` (a measured file, ``sgbake brdf``).
@@ -33,10 +34,18 @@ class BrdfTableParams(StageParams):
 
     model: str = option("ggx", "--model", choices=MODEL_NAMES, help="BRDF model to fit")
     lobes: int = option(STANDALONE_LOBES, "--lobes", 1, MAX_LOBES, integer=True, help="SG lobes per table node")
-    resolution: tuple = option(STANDALONE_RESOLUTION, "--resolution", 2, 1024, integer=True,
-                               help="table nodes, COSxROUGHNESS")
+    resolution: tuple = option(STANDALONE_RESOLUTION, "--resolution", 1, 1024, integer=True,
+                               help="table nodes, COSxROUGHNESS (at least 2 view angles; a measured "
+                                    "BRDF has one roughness row)")
     variant: str = option(VARIANTS[0], "--variant", choices=VARIANTS,
                           help="fit the cosine-weighted slice, or the seed's rho_s times the cosine SG")
+
+    def check(self):
+        super().check()
+        if len(self.resolution) != 2 or self.resolution[0] < 2:
+            raise UsageError(f"--resolution must be COSxROUGHNESS with at least 2 view angles, "
+                             f"got {'x'.join(map(str, self.resolution))}")
+        return self
 
     @classmethod
     def for_bake(cls, model: str = "ggx", lobes: int = BAKE_LOBES, resolution=BAKE_RESOLUTION):

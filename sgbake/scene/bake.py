@@ -267,6 +267,10 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
         if on_plan is not None:  # before any stage runs: the CLI prints the plan here
             on_plan(plan)
 
+        if options.no_cache:  # --no-cache: every stage to bake runs again and writes its entry anew
+            for stage in plan.stages:
+                if stage.action == "bake" and stage.key:
+                    cache.discard(stage.key)
         # Record "no SSDF" decisions so the next plan of the same geometry casts no rays.
         for stage in plan.stages:
             if stage.kind == "visibility" and stage.action == "skip" and stage.key and cache.lookup(stage.key) is None:

@@ -182,6 +182,19 @@ class Cache:
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
 
+    def discard(self, key: str):
+        """Remove the entry ``key`` (``--no-cache``: the stage runs again and writes it anew). The
+        folder is renamed away first, so a reader sees the whole entry or none."""
+        target = self.entry(key)
+        if not target.exists():
+            return
+        doomed = self.root / f".tmp-discard-{key[:16]}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        try:
+            os.rename(target, doomed)
+        except OSError:
+            return
+        shutil.rmtree(doomed, ignore_errors=True)
+
     @staticmethod
     def commit(folder: Path, result: dict):
         """Write ``result.json`` into an entry folder being written (last, atomically)."""
