@@ -107,17 +107,6 @@ class Camera:
         return p
 
 
-def parse_size(text: str):
-    """``"WxH"`` → ``(W, H)``; :class:`UsageError` for anything else."""
-    try:
-        w, h = (int(part) for part in str(text).lower().split("x"))
-    except ValueError:
-        raise UsageError(f"--size must look like 256x256, got {text!r}") from None
-    if not (1 <= w <= 16384 and 1 <= h <= 16384):
-        raise UsageError(f"--size must be between 1x1 and 16384x16384, got {text!r}")
-    return w, h
-
-
 def frame_bounds(lo, hi, fov_y_degrees: float = 35.0, direction=(0.35, 0.45, 1.0)) -> Camera:
     """A camera that looks at the box ``[lo, hi]`` from ``direction``, framing it fully."""
     lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
