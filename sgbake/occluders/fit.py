@@ -27,8 +27,8 @@ origin, radius 1) and deterministic for a given seed:
 Measured (``python -m benchmarks --full --stage occluders``; docs/occluder-fitting.md has the
 table): at 64 spheres the visibility error (:mod:`sgbake.occluders.metrics`) has mean / 95th
 percentile 0.0068 / 0.026 on the bunny, 0.018 / 0.068 on the dragon, 0.0068 / 0.029 on the
-teapot; 64 spheres on the bunny resampled to 100 k triangles take about 8 CPU seconds (28 s wall
-on the loaded 2-core machine).
+teapot; 64 spheres on the bunny resampled to 100 k triangles take 5.5-6.2 CPU seconds (median
+18.7 s wall on the team's 2-core machine at a load average of about 10).
 """
 
 from __future__ import annotations
