@@ -18,8 +18,6 @@ KNOWN = {
     "sgbake/io/meshes.py:clean_mesh": 84,
     "sgbake/occluders/fit.py:fit_spheres": 98,
     "sgbake/render/gl.py:GLRenderer._render": 115,
-    "sgbake/scene/bake.py:bake_scene": 88,
-    "sgbake/scene/compose.py:write_scene": 98,
 }
 
 

@@ -267,15 +267,7 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
         if on_plan is not None:  # before any stage runs: the CLI prints the plan here
             on_plan(plan)
 
-        if options.no_cache:  # --no-cache: every stage to bake runs again and writes its entry anew
-            for stage in plan.stages:
-                if stage.action == "bake" and stage.key:
-                    cache.discard(stage.key)
-        # Record "no SSDF" decisions so the next plan of the same geometry casts no rays.
-        for stage in plan.stages:
-            if stage.kind == "visibility" and stage.action == "skip" and stage.key and cache.lookup(stage.key) is None:
-                tasks.run_visibility(stage.key, stage.params, 0, [], str(cache.root), reason=stage.reason)
-
+        _prepare_cache(plan, cache, options)
         t2 = time.perf_counter()
         to_run = [s for s in plan.stages if s.action == "bake"]
         executor = None
@@ -289,22 +281,40 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
             finally:
                 executor.close()
         timings["stages"] = time.perf_counter() - t2
-
         t3 = time.perf_counter()
-        assets = out_dir / ASSETS
-        overs, outputs = _overs(plan, cache, assets, layer)
-        keys = {s.name: s.key for s in plan.stages if s.key}
-        data = {"scene": os.path.relpath(scene_path, out_dir), "stages": json.dumps(keys, sort_keys=True),
-                "options": json.dumps(options.to_json(), sort_keys=True)}
-        from sgbake.usd.layer import write_baked_layer
-
-        write_baked_layer(layer, scene_path, overs, data, stage_metadata=_stage_metadata(scene_path))
-        outputs.append(layer)
-        _collect_garbage(out_dir, assets)
+        outputs = _publish_layer(plan, cache, scene_path, out_dir, layer)
         timings["publish"] = time.perf_counter() - t3
     timings["total"] = time.perf_counter() - t0
     return BakeReport(plan, layer, outputs, ran, timings,
                       executor.describe() if executor is not None else "none needed", stage_seconds)
+
+
+def _prepare_cache(plan, cache: Cache, options):
+    """Before the stages run: discard the entries ``--no-cache`` recomputes, and record "no SSDF"
+    decisions so the next plan of the same geometry casts no rays."""
+    if options.no_cache:
+        for stage in plan.stages:
+            if stage.action == "bake" and stage.key:
+                cache.discard(stage.key)
+    for stage in plan.stages:
+        if stage.kind == "visibility" and stage.action == "skip" and stage.key and cache.lookup(stage.key) is None:
+            tasks.run_visibility(stage.key, stage.params, 0, [], str(cache.root), reason=stage.reason)
+
+
+def _publish_layer(plan, cache: Cache, scene_path: Path, out_dir: Path, layer: Path) -> list:
+    """Publish every stage's files, write the layer (the one rename that switches bakes), then
+    remove assets no layer names; returns the written paths."""
+    from sgbake.usd.layer import write_baked_layer
+
+    assets = out_dir / ASSETS
+    overs, outputs = _overs(plan, cache, assets, layer)
+    keys = {s.name: s.key for s in plan.stages if s.key}
+    data = {"scene": os.path.relpath(scene_path, out_dir), "stages": json.dumps(keys, sort_keys=True),
+            "options": json.dumps(plan.options.to_json(), sort_keys=True)}
+    write_baked_layer(layer, scene_path, overs, data, stage_metadata=_stage_metadata(scene_path))
+    outputs.append(layer)
+    _collect_garbage(out_dir, assets)
+    return outputs
 
 
 def _overs(plan, cache: Cache, assets: Path, layer: Path):

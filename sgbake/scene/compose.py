@@ -181,7 +181,7 @@ def write_scene(path, *, env, parts, materials, camera=None, dome_rotation: floa
     dome_rotation : float
         Rotation of the dome about +Y, degrees.
     """
-    from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdShade, Vt
+    from pxr import Sdf, Usd, UsdGeom, UsdLux
 
     path = Path(path)
     if path.suffix != ".usda":
@@ -210,6 +210,28 @@ def write_scene(path, *, env, parts, materials, camera=None, dome_rotation: floa
     if dome_rotation:
         UsdGeom.Xformable(dome).AddRotateYOp().Set(float(dome_rotation))
 
+    mat_prims = _define_materials(stage, materials)
+    used_names: set = set()
+    for part in parts:
+        _define_mesh(stage, part, _prim_name(part.name, used_names), mat_prims[part.material])
+
+    if camera is None:
+        eye, target, near, far = auto_camera(parts, fov_y_degrees)
+    else:
+        eye, target = (np.asarray(c, np.float64) for c in camera)
+        dist = float(np.linalg.norm(eye - target))
+        near, far = 0.01 * dist, 100.0 * dist
+    _define_camera(stage, "/World/Camera", eye, target, fov_y_degrees, aspect, near, far)
+
+    text = stage.GetRootLayer().ExportToString()
+    write_text(path, text)
+    return path
+
+
+def _define_materials(stage, materials) -> list:
+    """One UsdPreviewSurface Material per spec under ``/World/Materials``; returns them in order."""
+    from pxr import Gf, Sdf, UsdShade
+
     used_names: set = set()
     mat_prims = []
     for i, spec in enumerate(materials):
@@ -226,45 +248,36 @@ def write_scene(path, *, env, parts, materials, camera=None, dome_rotation: floa
                 shader.CreateInput(key, Sdf.ValueTypeNames.Float).Set(float(value))
         mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
         mat_prims.append(mat)
+    return mat_prims
 
-    used_names = set()
-    for part in parts:
-        m = part.mesh
-        name = _prim_name(part.name, used_names)
-        prim = UsdGeom.Mesh.Define(stage, f"/World/Geometry/{name}")
-        pts = np.asarray(m.positions, np.float32)
-        prim.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts))
-        prim.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(m.faces.shape[0], 3, np.int32)))
-        prim.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(m.faces, np.int32).reshape(-1)))
-        prim.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-        prim.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*map(float, pts.min(axis=0))),
-                                             Gf.Vec3f(*map(float, pts.max(axis=0)))]))
-        pv = UsdGeom.PrimvarsAPI(prim)
-        normals = pv.CreatePrimvar("normals", Sdf.ValueTypeNames.Normal3fArray, UsdGeom.Tokens.vertex)
-        normals.Set(Vt.Vec3fArray.FromNumpy(np.asarray(m.normals, np.float32)))
-        if m.uvs is not None:
-            st = pv.CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex)
-            st.Set(Vt.Vec2fArray.FromNumpy(np.asarray(m.uvs, np.float32)))
-        if any(part.translate):
-            prim.AddTranslateOp().Set(Gf.Vec3d(*map(float, part.translate)))
-        binding = UsdShade.MaterialBindingAPI.Apply(prim.GetPrim())
-        binding.Bind(mat_prims[part.material])
-        if part.dynamic:
-            from sgbake.usd._spec import DYNAMIC
 
-            prim.GetPrim().CreateAttribute(DYNAMIC, Sdf.ValueTypeNames.Bool, custom=True).Set(True)
+def _define_mesh(stage, part, name: str, material):
+    """``/World/Geometry/<name>``: the part's triangles, vertex normals, ``st`` when it has UVs,
+    its translation, the bound material, and ``sgbake:dynamic`` when it moves."""
+    from pxr import Gf, Sdf, UsdGeom, UsdShade, Vt
 
-    if camera is None:
-        eye, target, near, far = auto_camera(parts, fov_y_degrees)
-    else:
-        eye, target = (np.asarray(c, np.float64) for c in camera)
-        dist = float(np.linalg.norm(eye - target))
-        near, far = 0.01 * dist, 100.0 * dist
-    _define_camera(stage, "/World/Camera", eye, target, fov_y_degrees, aspect, near, far)
+    m = part.mesh
+    prim = UsdGeom.Mesh.Define(stage, f"/World/Geometry/{name}")
+    pts = np.asarray(m.positions, np.float32)
+    prim.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts))
+    prim.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(m.faces.shape[0], 3, np.int32)))
+    prim.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(m.faces, np.int32).reshape(-1)))
+    prim.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    prim.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*map(float, pts.min(axis=0))),
+                                         Gf.Vec3f(*map(float, pts.max(axis=0)))]))
+    pv = UsdGeom.PrimvarsAPI(prim)
+    normals = pv.CreatePrimvar("normals", Sdf.ValueTypeNames.Normal3fArray, UsdGeom.Tokens.vertex)
+    normals.Set(Vt.Vec3fArray.FromNumpy(np.asarray(m.normals, np.float32)))
+    if m.uvs is not None:
+        st = pv.CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex)
+        st.Set(Vt.Vec2fArray.FromNumpy(np.asarray(m.uvs, np.float32)))
+    if any(part.translate):
+        prim.AddTranslateOp().Set(Gf.Vec3d(*map(float, part.translate)))
+    UsdShade.MaterialBindingAPI.Apply(prim.GetPrim()).Bind(material)
+    if part.dynamic:
+        from sgbake.usd._spec import DYNAMIC
 
-    text = stage.GetRootLayer().ExportToString()
-    write_text(path, text)
-    return path
+        prim.GetPrim().CreateAttribute(DYNAMIC, Sdf.ValueTypeNames.Bool, custom=True).Set(True)
 
 
 def _define_camera(stage, prim_path, eye, target, fov_y_degrees, aspect, near, far):
