@@ -2,7 +2,8 @@
 
 :func:`write_occluder_layer` writes a layer of its own (the ``sgbake spheres`` command) and is
 what the bake reuses. Each prim is an ``Xform`` named after its mesh and carries, authored
-explicitly so that a reader without the schema plug-in finds the same values:
+explicitly so that a reader without the schema plug-in finds the same values (``uniform`` or not
+as the schema declares, plus ``sgbake:formatVersion``):
 
 =================================  ==========  ====================================================
 ``sgbake:occluder:spheres``        float4[]    centre xyz and radius per sphere, in the mesh file's
@@ -28,6 +29,8 @@ from sgbake.io.atomic import write_text
 
 SCHEMA = "SgbakeOccluderAPI"
 ROOT = "/Occluders"
+#: The asset contract's version property, authored on every occluder prim (docs/asset-contract.md).
+VERSION = "sgbake:formatVersion"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,6 +55,15 @@ def _prim_names(names):
         seen.add(cand)
         out.append(cand)
     return out
+
+
+def _variability(name: str, Sdf):
+    """``uniform`` or varying as the schema's property table (``sgbake.usd._spec``) declares."""
+    from sgbake.usd._spec import SCHEMAS
+
+    props = SCHEMAS.get(SCHEMA, (None, {}, None))[1]
+    uniform = props[name][1] if name in props else True
+    return Sdf.VariabilityUniform if uniform else Sdf.VariabilityVarying
 
 
 def write_occluder_layer(path, entries, layer_data: dict | None = None) -> Path:
@@ -91,9 +103,12 @@ def write_occluder_layer(path, entries, layer_data: dict | None = None) -> Path:
             ("source", Sdf.ValueTypeNames.Asset, Sdf.AssetPath(relative_asset(entry.source, path))),
         ]
         for name, type_name, value in values:
-            attr = prim.CreateAttribute(f"sgbake:occluder:{name}", type_name, custom=False,
-                                        variability=Sdf.VariabilityUniform)
+            full = f"sgbake:occluder:{name}"
+            attr = prim.CreateAttribute(full, type_name, custom=False,
+                                        variability=_variability(full, Sdf))
             attr.Set(value)
+        prim.CreateAttribute(VERSION, Sdf.ValueTypeNames.Int, custom=False,
+                             variability=Sdf.VariabilityUniform).Set(int(FORMAT_VERSION))
     layer = stage.GetRootLayer()
     layer.customLayerData = {"sgbake": dict(layer_data or {}, formatVersion=FORMAT_VERSION,
                                             version=__version__)}
