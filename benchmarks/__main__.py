@@ -4,6 +4,9 @@ import sys
 
 from benchmarks.harness import STAGES, main
 
+# Stages registered here rather than in harness.STAGES (whose owner edits it): title and timeouts.
+STAGES.setdefault("occluders_runtime", {"title": "Dynamic occluders in sgShade: frame time", "quick": 90,
+                                        "full": 2400})
 STAGES.setdefault("dynamic_occluders", {"title": "Dynamic rigid occluders: V_ssdf x V_spheres against ray tracing", "quick": 60, "full": 900})
 STAGES.setdefault("cluster", {"title": "Scale-out: vertex SSDF chunks on a real Dask cluster", "quick": 60,
                               "full": 900})

@@ -98,7 +98,7 @@ uniform vec4 sgBrdfLutInfo;
 
 // Material from UsdPreviewSurface inputs (specification of UsdPreviewSurface: metallic workflow
 // f0 = mix(((1 - ior)/(1 + ior))^2, diffuseColor, metallic), kd = diffuseColor (1 - metallic);
-// specular workflow f0 = specularColor). Twin: sgbake.render.reference.material_from_preview_surface.
+// specular workflow f0 = specularColor). Twin: sgbake.render.shade.preview_surface_terms.
 struct SgMaterial {
     vec3 kd;          // diffuse albedo; the diffuse BRDF is kd / pi
     vec3 f0;          // Fresnel reflectance at normal incidence (Schlick)
@@ -143,13 +143,22 @@ vec3 sgPrefilteredBlend(vec3 axis, float sharpness) {
 #endif
 }
 
+// The dynamic occluders' unblocked fraction of a normalized lobe (1 without SGBAKE_SHADE_OCCLUDERS).
+// An empty block skips the call (sgOccluderVisibility sets up its ring grid before its sphere
+// loop): a uniform branch, which GPUs skip; llvmpipe runs both sides masked, so there the
+// occluder program with no sphere costs the same with or without it (2.5x the static frame,
+// benchmarks/occluders_runtime.py).
+float sgShadeOccluders(vec3 axis, float sharpness, vec3 position, vec3 normal) {
+#ifdef SGBAKE_SHADE_OCCLUDERS
+    if (sgOccluderCount.x > 0) return sgOccluderVisibility(position, normal, axis, sharpness);
+#endif
+    return 1.0;
+}
+
 // Visible fraction of a normalized lobe: the static hook times the dynamic occluders' fraction.
 float sgShadeVisibility(vec3 axis, float sharpness, vec3 position, vec3 normal) {
-    float v = SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal);
-#ifdef SGBAKE_SHADE_OCCLUDERS
-    v *= sgOccluderVisibility(position, normal, axis, sharpness);
-#endif
-    return v;
+    return SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal)
+           * sgShadeOccluders(axis, sharpness, position, normal);
 }
 
 // A lobe's visible part: vec4(unit direction to look the light up at, visible fraction).
@@ -157,9 +166,7 @@ float sgShadeVisibility(vec3 axis, float sharpness, vec3 position, vec3 normal) 
 vec4 sgShadeVisiblePart(vec3 axis, float sharpness, vec3 position, vec3 normal) {
 #ifdef SGBAKE_SHADE_VISIBILITY_PART
     vec4 part = SGBAKE_SHADE_VISIBILITY_PART(axis, sharpness, position, normal);
-#ifdef SGBAKE_SHADE_OCCLUDERS
-    part.w *= sgOccluderVisibility(position, normal, axis, sharpness);
-#endif
+    part.w *= sgShadeOccluders(axis, sharpness, position, normal);
     return part;
 #else
     return vec4(axis, sgShadeVisibility(axis, sharpness, position, normal));
