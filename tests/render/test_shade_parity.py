@@ -173,3 +173,47 @@ def test_occluders_match_python_twin(setup, gl):
 #: (test_gl.py); a union's float32 arc ends can move a sector of occluders.glsl's grid (1/1024 of
 #: a lobe's energy), so the bound allows two such flips on a lobe that carries the whole pixel.
 OCCLUDER_PARITY = 2e-3
+
+
+def test_occluded_diffuse_against_ray_traced_spheres():
+    # The diffuse term with occluders (each product lobe G_k x cosine SG asks the spheres,
+    # eq. (17)) against the irradiance with the spheres ray-traced: sum over 40,000 Fibonacci
+    # directions of L(w) max(0, n.w) [the ray from the point misses every sphere]. The lights are
+    # the setup's three lobes (sharpness 0.5, 30, 200); no SSDF (nothing else occludes), so the
+    # error is the SG irradiance fits' and lobe_visibility's product-lobe approximation. Measured
+    # here 1.40 % relative RMSE (50 % without the spheres). With other lights (same spheres, 24 x
+    # 24 views; test_gl's sky + sun / a sharpness-200 sun alone / sky + that sun): 1.5 / 0.7 /
+    # 1.5 %, against 13 / 57 / 24 % when the spheres are asked once per point for the cosine lobe
+    # about the normal instead of once per product lobe (docs/decisions/031).
+    from sgbake.render.inputs import Lighting
+    from sgbake.sphere import fibonacci_directions
+
+    axis = np.array([[0.0, 1.0, 0.0], [0.6, 0.3, -0.74], [-0.5, 0.2, 0.84]])
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    eta = np.array([0.5, 30.0, 200.0])
+    mu = np.array([[0.3, 0.35, 0.4], [5.0, 4.0, 3.0], [20.0, 30.0, 40.0]])
+    light = Lighting(axis, eta, mu, None)
+    v, n, f = uv_sphere(rings=48, segments=96)
+    cam = Camera.look_at((0, 0.4, 3.2), (0, 0, 0), fov_y_degrees=40)
+    o, d = cam.rays(24, 24)
+    hits = intersect(scene_of((v, n, f, 0), materials=Materials.single()), o.reshape(-1, 3), d.reshape(-1, 3))
+    p, nrm = hits.points, hits.shading_normals
+    w = fibonacci_directions(40000)
+    radiance = sum(m * np.exp(e * (w @ a - 1.0))[:, None] for a, e, m in zip(axis, eta, mu))  # (D, 3)
+    truth = np.zeros((len(p), 3))
+    for i, (x, nn) in enumerate(zip(p, nrm)):
+        hit = np.zeros(len(w), bool)
+        for c in SPHERES:
+            oc = c[:3] - x
+            b = w @ oc
+            hit |= (b > 0) & (b * b - (oc @ oc - c[3] ** 2) > 0)
+        truth[i] = (radiance * (np.maximum(w @ nn, 0.0) * ~hit)[:, None]).sum(0) * (4 * np.pi / len(w))
+    truth *= 0.5 / np.pi  # kd / pi
+    got = sg_shade(nrm, hits.wo, 0.5, 0.0, 0.5, light, position=p, occluders=SPHERES)
+    free = sg_shade(nrm, hits.wo, 0.5, 0.0, 0.5, light)
+
+    def rel(a):
+        return float(np.sqrt(np.sum((a - truth) ** 2) / np.sum(truth ** 2)))
+
+    assert len(p) > 300 and rel(free) > 0.2
+    assert rel(got) < 0.03, rel(got)
