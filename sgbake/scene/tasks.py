@@ -360,10 +360,14 @@ class DaskExecutor:
                 f.release()
 
     def gather(self, futures):
+        """The results in the order of ``futures``, each fetched as soon as it is done, so that the
+        transfers overlap the remaining work (a vertex SSDF chunk at R = 16 returns 16.8 MB)."""
         futures = list(futures)
-        for _ in self.as_completed(futures):
-            pass
-        return self.client.gather(futures)
+        position = {id(f): i for i, f in enumerate(futures)}
+        results = [None] * len(futures)
+        for f in self.as_completed(futures):
+            results[position[id(f)]] = f.result()
+        return results
 
     def as_completed(self, futures):
         """Yield each future as it finishes (in submission order among those finished together)."""
