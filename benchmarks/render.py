@@ -1,7 +1,7 @@
 """The runtime judged against the reference: relative RMSE per scene and material, and frame time.
 
-For each scene (an environment and an unoccluded sphere: the GL preview does not yet apply SSDF
-visibility, see docs/runtime.md) and each material (diffuse; glossy GGX at roughness 0.2 and 0.5),
+For each scene (an environment and an unoccluded sphere; the examples' rows below bring the SSDF
+visibility in) and each material (diffuse; glossy GGX at roughness 0.2 and 0.5),
 the GL render of ``shade.glsl`` is compared with the reference integral of eq. (13): ``error`` is
 against its noise-free texel quadrature on the reference's own primary hits
 (``sgbake.render.budget``; exact for the unoccluded sphere), ``metrics`` against the Monte Carlo
@@ -62,8 +62,9 @@ void main() {
     float nv = max(dot(n, v), 1e-4);
     SgMaterial m = sgMaterialFromPreviewSurface(sgDiffuseColor, sgSpecularColor, sgMetallic,
                                                 sgRoughness, sgIor, sgUseSpecularWorkflow != 0);
-    // Irradiance: prefiltered radiance at the cosine lobe's sharpness (2.133), times its integral.
-    vec3 diffuse = m.kd / SGBAKE_PI * sgIntegral(2.133, vec3(1.170)) * sgPrefiltered(n, 2.133);
+    // Irradiance: prefiltered radiance at the cosine lobe's sharpness, times its integral.
+    vec3 diffuse = m.kd / SGBAKE_PI * sgIntegral(SGBAKE_COSINE_SHARPNESS, vec3(SGBAKE_COSINE_AMPLITUDE))
+                 * sgPrefiltered(n, SGBAKE_COSINE_SHARPNESS);
     float a = max(m.roughness, 0.05); a = a * a;
     vec3 r = reflect(-v, n);
     vec2 ab = envBrdfApprox(m.roughness, nv);

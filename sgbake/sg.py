@@ -210,9 +210,6 @@ def convolution_sg(sharpness1, amplitude1, sharpness2, amplitude2):
 #: The one definition in Python (GLSL: ``SGBAKE_COSINE_SHARPNESS`` / ``_AMPLITUDE`` of sg.glsl).
 COSINE_SHARPNESS = 2.133
 COSINE_AMPLITUDE = 1.170
-#: The same constants under their earlier names.
-COSINE_LOBE_SHARPNESS = COSINE_SHARPNESS
-COSINE_LOBE_AMPLITUDE = COSINE_AMPLITUDE
 
 
 def cosine_lobe():

@@ -54,10 +54,7 @@ import numpy as np
 from scipy.optimize import nnls
 
 from sgbake.brdf import models
-
-#: The single-SG clamped cosine of the seed variant (Wang et al. 2009, section 4).
-COSINE_SHARPNESS = 2.133
-COSINE_AMPLITUDE = 1.170
+from sgbake.sg import COSINE_AMPLITUDE, COSINE_SHARPNESS  # the seed variant's single-SG clamped cosine
 
 #: Bounds of the fitted parameters: a lobe axis stays within 90 degrees of the mirror direction,
 #: sharpness in [1e-3, 1e8] (wider than any model needs; the bounds only stop runaway steps).

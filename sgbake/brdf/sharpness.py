@@ -4,14 +4,14 @@ chain must cover for a scene's specular materials.
 The runtime reads the chain at the sharpness of each specular lobe of the BRDF table, that is of
 the product of the warped NDF lobe (sharpness ``eta_w = eta_ndf / (4 n.v)``; Wang et al. 2009,
 "All-frequency rendering of dynamic, spatially-varying reflectance", sec. 4) and the cosine lobe
-(:data:`sgbake.sg.COSINE_LOBE_SHARPNESS`): its sharpness lies in ``[eta_w - 2.133, eta_w + 2.133]``.
+(:data:`sgbake.sg.COSINE_SHARPNESS`): its sharpness lies in ``[eta_w - 2.133, eta_w + 2.133]``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from sgbake.sg import COSINE_LOBE_SHARPNESS as COSINE_SHARPNESS
+from sgbake.sg import COSINE_SHARPNESS
 
 #: Roughness below which the NDF lobe's sharpness stops growing here: UsdPreviewSurface allows
 #: roughness 0, where the lobe is a delta; 0.01 (alpha = 1e-4) gives a finite sharpness of 2e8.

@@ -39,6 +39,7 @@ import math
 import numba
 import numpy as np
 
+from sgbake._jit import duff_basis
 from sgbake.errors import UsageError
 
 #: Circles of the union's grid, at the centres of equal shares of the lobe's energy.
@@ -153,15 +154,6 @@ def _arc_mask(phi, h, sectors):
     return ((base << np.uint64(shift)) | (base >> np.uint64(sectors - shift))) & full
 
 
-@numba.njit(cache=True)
-def _basis(z0, z1, z2):
-    """Duff et al. 2017 (``sgbake.sphere.orthonormal_basis``), scalar."""
-    sign = 1.0 if z2 >= 0.0 else -1.0
-    a = -1.0 / (sign + z2)
-    b = z0 * z1 * a
-    return (1.0 + sign * z0 * z0 * a, sign * b, -sign * z0), (b, sign + z1 * z1 * a, -z1)
-
-
 @numba.njit(cache=True, parallel=True)
 def _visibility_kernel(points, axes, eta, spheres, normals, use_normals, rings, sectors,
                        cap_s, cap_w, cull):
@@ -190,7 +182,7 @@ def _visibility_kernel(points, axes, eta, spheres, normals, use_normals, rings, 
 def _visibility_row(x, z, e, spheres, normal, use_normals, ring_t, sectors, cap_s, cap_w, cull,
                     geo, masks, once, twice):
     rings = ring_t.size
-    tx, ty = _basis(z[0], z[1], z[2])
+    tx, ty = duff_basis(z[0], z[1], z[2])
     has_n = use_normals and (normal[0] ** 2 + normal[1] ** 2 + normal[2] ** 2) > 0.25
     once[:] = 0
     twice[:] = 0

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from sgbake._jit import duff_basis
 from sgbake.errors import InputError, UsageError, check_range
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance weights (ITU-R BT.709-6, item 3.3)
@@ -364,15 +365,6 @@ def _ggx_terms(nl, nv, nh, vh, alpha, separable):
 
 
 @numba.njit(cache=True)
-def _frame(n0, n1, n2):
-    # Duff et al. 2017, "Building an orthonormal basis, revisited".
-    sign = 1.0 if n2 >= 0.0 else -1.0
-    a = -1.0 / (sign + n2)
-    b = n0 * n1 * a
-    return (1.0 + sign * n0 * n0 * a, sign * b, -sign * n0), (b, sign + n1 * n1 * a, -n1)
-
-
-@numba.njit(cache=True)
 def _sample_kernel(ns, ng, wo, mat, kd, f0, rough, fresnel, separable,
                    rad, to_world, row_cdf, col_cdf, texel_pdf, cos_edges, uni, power,
                    out_dirs, out_contrib):
@@ -395,7 +387,7 @@ def _sample_kernel(ns, ng, wo, mat, kd, f0, rough, fresnel, separable,
             lum_s = max(lum_s, 0.05 * (lum_s > 0.0))  # grazing Fresnel brightens any specular
         total = lum_d + lum_s
         ps = lum_s / total if total > 0.0 else 0.0
-        t, b = _frame(n0, n1, n2)
+        t, b = duff_basis(n0, n1, n2)
         for k in range(2):
             for c in range(3):
                 out_dirs[p, k, c] = 0.0

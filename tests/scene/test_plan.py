@@ -11,7 +11,7 @@ from sgbake.brdf.sharpness import LOBE_SPREAD, NDOTV_MIN, ndf_sharpness
 from sgbake.lighting.params import chain_for_roughness as chain_sharpness
 from sgbake.lighting.prefilter import sharpness_for_face_size as level_sharpness_for_size
 from sgbake.scene.plan import BakeOptions, make_plan
-from sgbake.sg import COSINE_LOBE_SHARPNESS as COSINE_SHARPNESS
+from sgbake.sg import COSINE_SHARPNESS
 
 
 @pytest.fixture(scope="module")
