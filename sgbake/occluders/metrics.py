@@ -8,8 +8,9 @@ mesh's bounding-sphere radius ``R``, :func:`sgbake.occluders._fit_geometry.bound
 ``volume_uncovered``
     volume of the mesh outside every sphere, over the mesh's volume. Both on a jittered grid of
     ``volume_samples`` cells over the box holding mesh and spheres, inside the mesh by ray parity
-    (:class:`~sgbake.occluders._fit_geometry.InsideTest`); on a unit ball meshed as a 5120-face
-    icosphere with 200k cells they are within 0.005 of the analytic values.
+    (:class:`~sgbake.occluders._fit_geometry.InsideTest`); for two balls of radius 0.6 in a
+    5120-face unit icosphere, with 200k cells, within 0.004 (outside) and 0.01 (uncovered) of the
+    lens formula.
 ``hausdorff_mesh_to_spheres``, ``hausdorff_spheres_to_mesh``
     the two one-sided Hausdorff distances between the mesh surface and the surface of the union
     of the spheres (``max_a min_b |a - b|``), over ``R``, the maximum over samples of the first
