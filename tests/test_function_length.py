@@ -17,7 +17,6 @@ KNOWN = {
     "sgbake/io/meshes.py:mesh_from_usd": 88,
     "sgbake/io/meshes.py:clean_mesh": 84,
     "sgbake/occluders/fit.py:fit_spheres": 98,
-    "sgbake/render/gl.py:GLRenderer._render": 115,
 }
 
 

@@ -255,6 +255,90 @@ class MeshSsdf:
         return draw_corners(self, vertices, normals, faces)
 
 
+def _texture_r32f(ctx, array):
+    """A one-channel float texture of a 2D array, nearest filtering (SSDF atlases are fetched by texel)."""
+    import moderngl
+
+    a = np.ascontiguousarray(array, np.float32)
+    tex = ctx.texture((a.shape[1], a.shape[0]), 1, a.tobytes(), dtype="f4")
+    tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    return tex
+
+
+def _lut_texture(ctx, lut):
+    """The BRDF lobe table as an RGBA32F texture (texelFetch only: nearest)."""
+    import moderngl
+
+    tex = lut.texture()
+    out = ctx.texture((tex.shape[1], tex.shape[0]), 4, tex.tobytes(), dtype="f4")
+    out.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    return out
+
+
+def _upload_mesh(ctx, prog, mesh, vis, resources):
+    """One mesh's buffers, vertex array and SSDF atlases (its own and its static-scene volume's);
+    returns ``(vao, material index, atlas, vis, scene atlas)`` and appends what it made to
+    ``resources`` (released by the caller)."""
+    vertices, normals, faces, mat = mesh
+    pos, nrm, uv, ids = draw_corners(vis, np.asarray(vertices, np.float64), np.asarray(normals, np.float64),
+                                     np.asarray(faces, np.int64))
+    atlas = None if vis is None else _texture_r32f(ctx, vis.atlas)
+    scene_atlas = None if vis is None or vis.scene is None else _texture_r32f(ctx, vis.scene.atlas)
+    resources += [t for t in (atlas, scene_atlas) if t is not None]
+    triangles = len(ids)
+    if uv is None:
+        uv = np.zeros((3 * triangles, 2), np.float32)
+    # De-indexed: every corner its own vertex, carrying its triangle's sample ids.
+    bary = np.tile(np.eye(3, dtype=np.float32), (triangles, 1))
+    vbo = ctx.buffer(np.concatenate([pos, nrm], axis=1).astype("f4").tobytes())
+    ibo = ctx.buffer(np.repeat(ids, 3, axis=0).astype("i4").tobytes())
+    bbo = ctx.buffer(bary.tobytes())
+    ubo_uv = ctx.buffer(np.ascontiguousarray(uv, np.float32).tobytes())
+    content = [(vbo, "3f 3f", "sgPosition", "sgNormal"), (ibo, "3i", "sgSsdfIds"),
+               (bbo, "3f", "sgBarycentric"), (ubo_uv, "2f", "sgLightmapUv")]
+    vao = ctx.vertex_array(prog, [c for c in content if all(n in prog for n in c[2:])])
+    resources += [vbo, ibo, bbo, ubo_uv, vao]
+    return vao, int(mat), atlas, vis, scene_atlas
+
+
+def _material_uniforms(prog, p):
+    """The example shader's UsdPreviewSurface inputs of one draw (fallbacks where not given)."""
+    _set(prog, "sgDiffuseColor", tuple(np.broadcast_to(np.asarray(p.get("diffuseColor", (0.18,) * 3), float), 3)))
+    _set(prog, "sgSpecularColor", tuple(np.broadcast_to(np.asarray(p.get("specularColor", (0.0,) * 3), float), 3)))
+    _set(prog, "sgMetallic", float(p.get("metallic", 0.0)))
+    _set(prog, "sgRoughness", float(p.get("roughness", 0.5)))
+    _set(prog, "sgIor", float(p.get("ior", 1.5)))
+    _set(prog, "sgUseSpecularWorkflow", int(p.get("useSpecularWorkflow", 0)))
+
+
+def _visibility_uniforms(prog, vis):
+    """The example shader's SSDF uniforms of one draw (atlas on unit 2, the scene's on unit 3):
+    the domain, tiles and domain geometry, the frame of a moving prim's own SSDF, its scene volume."""
+    _set(prog, "sgSsdfAtlas", 2)
+    _set(prog, "sgSsdfEnabled", 0 if vis is None else vis.code)
+    frame = np.eye(3) if vis is None or vis.frame is None else np.asarray(vis.frame, np.float64)
+    if "sgSsdfFrame" in prog:
+        prog["sgSsdfFrame"].write(frame.T.astype("f4").tobytes())  # column-major
+    scene = None if vis is None else vis.scene
+    _set(prog, "sgSceneAtlas", 3)
+    _set(prog, "sgSceneEnabled", 0 if scene is None else 1)
+    if scene is not None:
+        _set(prog, "sgSceneTiles", (scene.tile_size, scene.gutter, scene.stored_resolution, scene.per_row))
+        _set(prog, "sgSceneVolumeDims", tuple(int(v) for v in scene.dims))
+        _set(prog, "sgSceneVolumeLower", tuple(float(v) for v in scene.box[0]))
+        _set(prog, "sgSceneVolumeUpper", tuple(float(v) for v in scene.box[1]))
+    if vis is None:
+        return
+    _set(prog, "sgSsdfTiles", (vis.tile_size, vis.gutter, vis.stored_resolution, vis.per_row))
+    _set(prog, "sgSsdfDequantize", (1.0, 0.0))
+    if vis.domain == "texel":
+        _set(prog, "sgSsdfLightmapSize", tuple(int(v) for v in vis.lightmap_size))
+    if vis.domain == "volume":
+        _set(prog, "sgSsdfVolumeDims", tuple(int(v) for v in vis.dims))
+        _set(prog, "sgSsdfVolumeLower", tuple(float(v) for v in vis.box[0]))
+        _set(prog, "sgSsdfVolumeUpper", tuple(float(v) for v in vis.box[1]))
+
+
 def draw_corners(vis, vertices, normals, faces):
     """De-indexed corners of a mesh with SSDF ``vis`` (a :class:`MeshSsdf` or None):
     ``(positions, normals, uv or None, sample ids (T, 3) int32)``. The texel domain draws the
@@ -437,44 +521,9 @@ class GLRenderer:
             _set(prog, "sgPrefilteredMap", 0)
             dummy = ctx.texture((1, 1), 4, np.zeros(4, np.float32).tobytes(), dtype="f4")
             resources.append(dummy)
-            lut_tex = None
-            if brdf_lut is not None:
-                tex = brdf_lut.texture()
-                lut_tex = ctx.texture((tex.shape[1], tex.shape[0]), 4, tex.tobytes(), dtype="f4")
-                lut_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-                resources.append(lut_tex)
-            vaos = []
-            for (vertices, normals, faces, mat), vis in zip(meshes, visibility):
-                faces = np.asarray(faces, np.int64)
-                vertices = np.asarray(vertices, np.float64)
-                normals = np.asarray(normals, np.float64)
-                atlas = None
-                pos, nrm, uv, ids = draw_corners(vis, vertices, normals, faces)
-                if vis is not None:
-                    a = np.ascontiguousarray(vis.atlas, np.float32)
-                    atlas = ctx.texture((a.shape[1], a.shape[0]), 1, a.tobytes(), dtype="f4")
-                    atlas.filter = (moderngl.NEAREST, moderngl.NEAREST)
-                    resources.append(atlas)
-                triangles = len(ids)
-                if uv is None:
-                    uv = np.zeros((3 * triangles, 2), np.float32)
-                # De-indexed: every corner its own vertex, carrying its triangle's sample ids.
-                bary = np.tile(np.eye(3, dtype=np.float32), (triangles, 1))
-                vbo = ctx.buffer(np.concatenate([pos, nrm], axis=1).astype("f4").tobytes())
-                ibo = ctx.buffer(np.repeat(ids, 3, axis=0).astype("i4").tobytes())
-                bbo = ctx.buffer(bary.tobytes())
-                ubo_uv = ctx.buffer(np.ascontiguousarray(uv, np.float32).tobytes())
-                content = [(vbo, "3f 3f", "sgPosition", "sgNormal"), (ibo, "3i", "sgSsdfIds"),
-                           (bbo, "3f", "sgBarycentric"), (ubo_uv, "2f", "sgLightmapUv")]
-                vao = ctx.vertex_array(prog, [c for c in content if all(n in prog for n in c[2:])])
-                resources += [vbo, ibo, bbo, ubo_uv, vao]
-                scene_atlas = None
-                if vis is not None and vis.scene is not None:
-                    a = np.ascontiguousarray(vis.scene.atlas, np.float32)
-                    scene_atlas = ctx.texture((a.shape[1], a.shape[0]), 1, a.tobytes(), dtype="f4")
-                    scene_atlas.filter = (moderngl.NEAREST, moderngl.NEAREST)
-                    resources.append(scene_atlas)
-                vaos.append((vao, int(mat), atlas, vis, scene_atlas))
+            lut_tex = None if brdf_lut is None else _lut_texture(ctx, brdf_lut)
+            resources += [lut_tex] if lut_tex is not None else []
+            vaos = [_upload_mesh(ctx, prog, mesh, vis, resources) for mesh, vis in zip(meshes, visibility)]
             view_proj = camera.projection_matrix(width, height) @ camera.view_matrix()
             prog["sgViewProjection"].write(view_proj.T.astype("f4").tobytes())  # column-major
             prog["sgEyePosition"].value = tuple(float(x) for x in camera.eye)
@@ -488,13 +537,7 @@ class GLRenderer:
                 for index, (vao, mat, atlas, vis, scene_atlas) in enumerate(vaos):
                     if occ is not None:
                         occ.write(occluders[index])
-                    p = materials[mat]
-                    _set(prog, "sgDiffuseColor", tuple(np.broadcast_to(np.asarray(p.get("diffuseColor", (0.18,) * 3), float), 3)))
-                    _set(prog, "sgSpecularColor", tuple(np.broadcast_to(np.asarray(p.get("specularColor", (0.0,) * 3), float), 3)))
-                    _set(prog, "sgMetallic", float(p.get("metallic", 0.0)))
-                    _set(prog, "sgRoughness", float(p.get("roughness", 0.5)))
-                    _set(prog, "sgIor", float(p.get("ior", 1.5)))
-                    _set(prog, "sgUseSpecularWorkflow", int(p.get("useSpecularWorkflow", 0)))
+                    _material_uniforms(prog, materials[mat])
                     (lut_tex or dummy).use(1)
                     if lut_tex is None or lighting.prefiltered is None:
                         _set(prog, "sgBrdfLutInfo", (0.0, 0.0, 1.0, 0.0))
@@ -503,29 +546,8 @@ class GLRenderer:
                         _set(prog, "sgBrdfLutInfo", (float(brdf_lut.lobe_count), float(r0), float(r1), 0.0))
                     _set(prog, "sgBrdfLut", 1)
                     (atlas or dummy).use(2)
-                    _set(prog, "sgSsdfAtlas", 2)
-                    _set(prog, "sgSsdfEnabled", 0 if vis is None else vis.code)
-                    frame = np.eye(3) if vis is None or vis.frame is None else np.asarray(vis.frame, np.float64)
-                    if "sgSsdfFrame" in prog:
-                        prog["sgSsdfFrame"].write(frame.T.astype("f4").tobytes())  # column-major
-                    scene = None if vis is None else vis.scene
                     (scene_atlas or dummy).use(3)
-                    _set(prog, "sgSceneAtlas", 3)
-                    _set(prog, "sgSceneEnabled", 0 if scene is None else 1)
-                    if scene is not None:
-                        _set(prog, "sgSceneTiles", (scene.tile_size, scene.gutter, scene.stored_resolution, scene.per_row))
-                        _set(prog, "sgSceneVolumeDims", tuple(int(v) for v in scene.dims))
-                        _set(prog, "sgSceneVolumeLower", tuple(float(v) for v in scene.box[0]))
-                        _set(prog, "sgSceneVolumeUpper", tuple(float(v) for v in scene.box[1]))
-                    if vis is not None:
-                        _set(prog, "sgSsdfTiles", (vis.tile_size, vis.gutter, vis.stored_resolution, vis.per_row))
-                        _set(prog, "sgSsdfDequantize", (1.0, 0.0))
-                        if vis.domain == "texel":
-                            _set(prog, "sgSsdfLightmapSize", tuple(int(v) for v in vis.lightmap_size))
-                        if vis.domain == "volume":
-                            _set(prog, "sgSsdfVolumeDims", tuple(int(v) for v in vis.dims))
-                            _set(prog, "sgSsdfVolumeLower", tuple(float(v) for v in vis.box[0]))
-                            _set(prog, "sgSsdfVolumeUpper", tuple(float(v) for v in vis.box[1]))
+                    _visibility_uniforms(prog, vis)
                     vao.render(moderngl.TRIANGLES)
 
             draw()
