@@ -10,5 +10,7 @@ STAGES.setdefault("occluders_runtime", {"title": "Dynamic occluders in sgShade: 
 STAGES.setdefault("dynamic_occluders", {"title": "Dynamic rigid occluders: V_ssdf x V_spheres against ray tracing", "quick": 60, "full": 900})
 STAGES.setdefault("cluster", {"title": "Scale-out: vertex SSDF chunks on a real Dask cluster", "quick": 60,
                               "full": 900})
+STAGES.setdefault("cluster_faults", {"title": "Faults on a real Dask cluster: a worker killed at a random moment",
+                                     "quick": 240, "full": 1500})
 
 sys.exit(main())
