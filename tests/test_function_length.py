@@ -1,6 +1,6 @@
 """No function of the package runs over about 80 lines, outside numba kernels (one loop nest the
-compiler sees whole) and the functions listed below, whose owners are splitting them; a new long
-function fails here unless its docstring says why (a paragraph starting ``Long:``)."""
+compiler sees whole): a long function fails here unless its docstring says why (a paragraph
+starting ``Long:``)."""
 
 from __future__ import annotations
 
@@ -10,14 +10,8 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "sgbake"
 LIMIT = 80
 
-#: Over the limit when this test was written (their length then), to be split by their owners.
-KNOWN = {
-    "sgbake/brdf/lut.py:build_lut": 101,
-    "sgbake/glsl/harness.py:Harness.run": 98,
-    "sgbake/io/meshes.py:mesh_from_usd": 88,
-    "sgbake/io/meshes.py:clean_mesh": 84,
-    "sgbake/occluders/fit.py:fit_spheres": 98,
-}
+#: Functions over the limit without a ``Long:`` reason (none: the last ones were split).
+KNOWN = {}
 
 
 def _long_functions():

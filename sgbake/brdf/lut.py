@@ -347,6 +347,40 @@ def _align_slots(data):
             data[k, i] = data[k, i][perms[int(np.argmin(cost))]]
 
 
+def _tick(progress):
+    """One roughness row done: ``progress.update(1)`` or ``progress(1)``."""
+    if progress is None:
+        return
+    if hasattr(progress, "update"):
+        progress.update(1)
+    else:
+        progress(1)
+
+
+def _normal_incidence_column(model, lobes, variant, rough, cos_fit, brdf, brdf_alpha):
+    """Step 1 of :func:`build_lut`: the normal-incidence column, roughest first. Yields
+    ``(k, row task)`` as each row's start is known, so that the rows (step 2) can run while the
+    column goes on."""
+    warm = None
+    prev_alpha = None
+    for k in range(len(rough) - 1, -1, -1):
+        alpha = float(models.alpha_from_roughness(rough[k])) if brdf_alpha is None else float(brdf_alpha)
+        if warm is not None:
+            warm = warm.copy()
+            scale = 2.0 * math.log(prev_alpha / alpha)
+            warm[1::3] += scale
+            warm[2::3] += scale
+        res = _fit.fit_slice(model, 1.0, float(rough[k]), lobes, variant, warm=warm, brdf=brdf, alpha=alpha)
+        if warm is not None:
+            # a warm start that lost to a fresh one (lobes merging) is retried fresh, its lobes
+            # put in the slots of the lobes they are closest to
+            fresh = _fit.fit_slice(model, 1.0, float(rough[k]), lobes, variant, brdf=brdf, alpha=alpha)
+            if fresh.loss < res.loss * 0.98:
+                res = _reorder(fresh, _fit.match_order(fresh.shape_params, res.shape_params))
+        warm, prev_alpha = res.shape_params, alpha
+        yield k, (model, lobes, variant, rough[k], cos_fit, res.shape_params, brdf)
+
+
 def build_lut(model: str = "ggx", lobes: int = 3, resolution=(64, 64), variant: str = "cosine-weighted",
               progress=None, workers: int | None = None, brdf=None, brdf_alpha=None) -> Lut:
     """Fit the lobe LUT of a BRDF model.
@@ -396,51 +430,21 @@ def build_lut(model: str = "ggx", lobes: int = 3, resolution=(64, 64), variant: 
         workers = 2 if (n_rough >= 16 and brdf is None and (os.cpu_count() or 1) >= 2) else 1
     data = np.zeros((n_rough, n_cos, lobes, 4))
     err = np.zeros((n_rough, n_cos))
-
-    def _tick():
-        if progress is None:
-            return
-        if hasattr(progress, "update"):
-            progress.update(1)
-        else:
-            progress(1)
-
-    def _column():
-        """1) the normal-incidence column, roughest first: yields ``(k, row task)`` as each row's
-        start is known, so that the rows (2) can run while the column goes on."""
-        warm = None
-        prev_alpha = None
-        for k in range(n_rough - 1, -1, -1):
-            alpha = float(models.alpha_from_roughness(rough[k])) if brdf_alpha is None else float(brdf_alpha)
-            if warm is not None:
-                warm = warm.copy()
-                scale = 2.0 * math.log(prev_alpha / alpha)
-                warm[1::3] += scale
-                warm[2::3] += scale
-            res = _fit.fit_slice(model, 1.0, float(rough[k]), lobes, variant, warm=warm, brdf=brdf, alpha=alpha)
-            if warm is not None:
-                # a warm start that lost to a fresh one (lobes merging) is retried fresh, its lobes
-                # put in the slots of the lobes they are closest to
-                fresh = _fit.fit_slice(model, 1.0, float(rough[k]), lobes, variant, brdf=brdf, alpha=alpha)
-                if fresh.loss < res.loss * 0.98:
-                    res = _reorder(fresh, _fit.match_order(fresh.shape_params, res.shape_params))
-            warm, prev_alpha = res.shape_params, alpha
-            yield k, (model, lobes, variant, rough[k], cos_fit, res.shape_params, brdf)
-
+    column = _normal_incidence_column(model, lobes, variant, rough, cos_fit, brdf, brdf_alpha)
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
         import multiprocessing
 
         ctx = multiprocessing.get_context("fork") if hasattr(os, "fork") else None
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = {k: pool.submit(_fit_row, task) for k, task in _column()}
+            futures = {k: pool.submit(_fit_row, task) for k, task in column}
             for k in range(n_rough - 1, -1, -1):
                 data[k], err[k] = futures[k].result()
-                _tick()
+                _tick(progress)
     else:
-        for k, task in _column():
+        for k, task in column:
             data[k], err[k] = _fit_row(task)
-            _tick()
+            _tick(progress)
     if n_rough > 1 and lobes > 1:
         _align_slots(data)
     lut = Lut(data=data.astype(np.float32), model=model, variant=variant,

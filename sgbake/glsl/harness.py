@@ -120,6 +120,9 @@ class Harness:
             Inconsistent inputs, an unknown output type or texture kind, an undeclared uniform.
         ShaderCompileError
             The driver's compile log, each line mapped to the runtime file and line.
+
+        Long: half of it is this parameter documentation (the harness is the test suite's one
+        door to the GPU); the code is one chunked dispatch loop with its resource cleanup.
         """
         if output not in _OUTPUTS:
             raise UsageError(f"output must be one of {', '.join(_OUTPUTS)}, got {output!r}")

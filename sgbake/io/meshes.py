@@ -310,6 +310,34 @@ def _primvar_per_vertex(values, interpolation, n_points, corners, faces_tri, wha
     return None
 
 
+def _corner_primvars(prim, mesh, time, n_points, corners, faces, source):
+    """Per-corner ``(st or None, normals or None)`` of a USD mesh (the first of ``st``, ``uv``,
+    ``st0`` with a value; ``primvars:normals``, else ``normals``), each ``(F, 3, k)``."""
+    from pxr import UsdGeom
+
+    pv_api = UsdGeom.PrimvarsAPI(prim)
+    corner_uv = None
+    for uv_name in ("st", "uv", "st0"):
+        pv = pv_api.GetPrimvar(uv_name)
+        if pv and pv.HasValue():
+            vals = pv.ComputeFlattened(time)
+            if vals is not None and len(vals):
+                corner_uv = _primvar_per_vertex(vals, pv.GetInterpolation(), n_points, corners,
+                                                faces, "st", source)
+            break
+    normal_values, normal_interp = None, None
+    pvn = pv_api.GetPrimvar("normals")
+    if pvn and pvn.HasValue():
+        normal_values, normal_interp = pvn.ComputeFlattened(time), pvn.GetInterpolation()
+    elif mesh.GetNormalsAttr().HasValue():
+        normal_values, normal_interp = mesh.GetNormalsAttr().Get(time), mesh.GetNormalsInterpolation()
+    corner_n = None
+    if normal_values is not None and len(normal_values):
+        corner_n = _primvar_per_vertex(normal_values, normal_interp, n_points, corners, faces,
+                                       "normals", source)
+    return corner_uv, corner_n
+
+
 def mesh_from_usd(prim, time=None) -> Mesh:
     """One ``UsdGeom.Mesh`` prim as a :class:`Mesh` in world space.
 
@@ -353,27 +381,7 @@ def mesh_from_usd(prim, time=None) -> Mesh:
         faces = faces[:, ::-1].copy()
         corners = corners[:, ::-1].copy()
 
-    pv_api = UsdGeom.PrimvarsAPI(prim)
-    corner_uv = None
-    for uv_name in ("st", "uv", "st0"):
-        pv = pv_api.GetPrimvar(uv_name)
-        if pv and pv.HasValue():
-            vals = pv.ComputeFlattened(time)
-            if vals is not None and len(vals):
-                corner_uv = _primvar_per_vertex(vals, pv.GetInterpolation(), len(points), corners,
-                                                faces, "st", source)
-            break
-
-    normal_values, normal_interp = None, None
-    pvn = pv_api.GetPrimvar("normals")
-    if pvn and pvn.HasValue():
-        normal_values, normal_interp = pvn.ComputeFlattened(time), pvn.GetInterpolation()
-    elif mesh.GetNormalsAttr().HasValue():
-        normal_values, normal_interp = mesh.GetNormalsAttr().Get(time), mesh.GetNormalsInterpolation()
-    corner_n = None
-    if normal_values is not None and len(normal_values):
-        corner_n = _primvar_per_vertex(normal_values, normal_interp, len(points), corners, faces,
-                                       "normals", source)
+    corner_uv, corner_n = _corner_primvars(prim, mesh, time, len(points), corners, faces, source)
 
     vmap = np.arange(len(points))
     uvs = None
@@ -404,6 +412,19 @@ def mesh_from_usd(prim, time=None) -> Mesh:
 # cleaning
 # --------------------------------------------------------------------------------------------
 
+def _merge_map(p, uvs, pitch: float):
+    """``(remap, keep_vertex)``: the merged index of every vertex and the first original vertex of
+    each merged one, in the original order (stable ids for users). Positions snap to a grid of
+    ``pitch`` (0: only bit-identical positions merge); vertices with different UVs never merge."""
+    key_pos = np.round((p - p.min(axis=0)) / pitch) if pitch > 0 else p
+    key = key_pos if uvs is None else np.concatenate([key_pos, uvs], axis=1)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return rank[inverse.reshape(-1)], first[order]
+
+
 def clean_mesh(mesh: Mesh, *, merge_tolerance: float = 0.0, area_tolerance: float = 1e-14,
                return_map: bool = False):
     """Merge coincident vertices, drop degenerate faces and unreferenced vertices, fix normals.
@@ -433,20 +454,8 @@ def clean_mesh(mesh: Mesh, *, merge_tolerance: float = 0.0, area_tolerance: floa
     """
     validate_mesh(mesh.positions, mesh.faces, mesh.source, mesh.uvs)
     p = np.asarray(mesh.positions, np.float64)
-    lo, hi = p.min(axis=0), p.max(axis=0)
-    diag = float(np.linalg.norm(hi - lo)) or 1.0
-    if merge_tolerance > 0:
-        key_pos = np.round((p - lo) / (merge_tolerance * diag))
-    else:
-        key_pos = p
-    key = key_pos if mesh.uvs is None else np.concatenate([key_pos, mesh.uvs], axis=1)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    order = np.argsort(first)  # keep the original vertex order (stable ids for users)
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    remap = rank[inverse]
-    keep_vertex = first[order]
+    diag = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0))) or 1.0
+    remap, keep_vertex = _merge_map(p, mesh.uvs, merge_tolerance * diag)
     merged = p.shape[0] - keep_vertex.size
 
     faces = remap[mesh.faces]

@@ -142,6 +142,59 @@ def _optimize(spheres, origins, directions, labels, weights, iterations, report)
     return x.reshape(m, 4)
 
 
+def _coverage_spheres(unit, inner, params, rng):
+    """The greedy medial coverage (Coverage Axis, Dou et al. 2022): inscribed balls at inside
+    samples (radius: the distance to the surface samples), dilated by ``DILATION``, chosen to
+    cover the inside targets; ``(count, 4)`` in the unit frame."""
+    from scipy.spatial import cKDTree
+
+    from sgbake.occluders._fit_kernels import greedy_cover
+
+    n_in = inner.shape[0]
+    surf = surface_samples(unit, max(4 * params.samples, 100000), rng)
+    inner_r, _ = cKDTree(surf).query(inner)
+    cand = rng.choice(n_in, size=min(n_in, CANDIDATES), replace=False)
+    cand.sort()
+    targ = rng.choice(n_in, size=min(n_in, TARGETS), replace=False)
+    targ.sort()
+    picked = greedy_cover(inner[cand], inner_r[cand] + DILATION, inner[targ],
+                          np.ones(targ.size), params.count)
+    if picked.size < params.count:
+        picked = _farthest_fill(picked, inner[cand], params.count)
+    spheres = np.concatenate([inner[cand][picked], inner_r[cand][picked, None]], axis=1)
+    if spheres.shape[0] < params.count:  # fewer inside candidates than spheres asked for
+        spheres = np.concatenate([spheres] * (params.count // spheres.shape[0] + 1))[: params.count]
+    return spheres
+
+
+def _optimized(spheres, scene, pts, inside, params, rng, report):
+    """The ``optimized`` method's last step: the spheres refined against the volume samples'
+    inside/outside labels and ``params.rays`` silhouette rays labelled by Embree (soft union,
+    L-BFGS, :func:`_optimize`), on ``params.threads`` numba threads."""
+    import numba
+
+    if params.rays > 0:
+        ro, rd, blocked = _training_rays(scene, params.rays, rng)
+    else:
+        ro, rd, blocked = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool)
+    origins = np.concatenate([pts, ro])
+    directions = np.concatenate([np.zeros_like(pts), rd])
+    labels = np.concatenate([inside, blocked]).astype(np.float64)
+    weights = np.concatenate([np.full(pts.shape[0], 1.0 / pts.shape[0]),
+                              np.full(ro.shape[0], RAY_WEIGHT / max(ro.shape[0], 1))])
+    report["rays"] = int(ro.shape[0])
+    t_opt = time.perf_counter()
+    previous = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(params.threads, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        spheres = _optimize(spheres, np.ascontiguousarray(origins), np.ascontiguousarray(directions),
+                            labels, weights, params.iterations, report)
+    finally:
+        numba.set_num_threads(previous)
+    report["seconds_optimize"] = time.perf_counter() - t_opt
+    return spheres
+
+
 def fit_spheres(mesh, params: SphereFitParams | None = None, *, evaluate: bool = True,
                 progress=None) -> SphereSet:
     """Fit ``params.count`` spheres to ``mesh`` (see the module docstring for the method).
@@ -165,9 +218,6 @@ def fit_spheres(mesh, params: SphereFitParams | None = None, *, evaluate: bool =
     InputError
         The mesh encloses no volume (flat, a point cloud, no inside sample found).
     """
-    from scipy.spatial import cKDTree
-
-    from sgbake.occluders._fit_kernels import greedy_cover
     from sgbake.visibility.rays import RayScene
 
     params = (params or SphereFitParams()).check()
@@ -192,47 +242,13 @@ def fit_spheres(mesh, params: SphereFitParams | None = None, *, evaluate: bool =
     if progress:
         progress("samples")
 
-    surf = surface_samples(unit, max(4 * params.samples, 100000), rng)
-    inner = pts[inside]
-    inner_r, _ = cKDTree(surf).query(inner)
-    cand = rng.choice(n_in, size=min(n_in, CANDIDATES), replace=False)
-    cand.sort()
-    targ = rng.choice(n_in, size=min(n_in, TARGETS), replace=False)
-    targ.sort()
-    picked = greedy_cover(inner[cand], inner_r[cand] + DILATION, inner[targ],
-                          np.ones(targ.size), params.count)
-    if picked.size < params.count:
-        picked = _farthest_fill(picked, inner[cand], params.count)
-    spheres = np.concatenate([inner[cand][picked], inner_r[cand][picked, None]], axis=1)
-    if spheres.shape[0] < params.count:  # fewer inside candidates than spheres asked for
-        spheres = np.concatenate([spheres] * (params.count // spheres.shape[0] + 1))[: params.count]
+    spheres = _coverage_spheres(unit, pts[inside], params, rng)
     report["seconds_coverage"] = time.perf_counter() - t0 - report["seconds_samples"]
     if progress:
         progress("coverage")
 
     if params.method == "optimized" and params.iterations > 0:
-        if params.rays > 0:
-            ro, rd, blocked = _training_rays(scene, params.rays, rng)
-        else:
-            ro, rd, blocked = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool)
-        origins = np.concatenate([pts, ro])
-        directions = np.concatenate([np.zeros_like(pts), rd])
-        labels = np.concatenate([inside, blocked]).astype(np.float64)
-        weights = np.concatenate([np.full(pts.shape[0], 1.0 / pts.shape[0]),
-                                  np.full(ro.shape[0], RAY_WEIGHT / max(ro.shape[0], 1))])
-        report["rays"] = int(ro.shape[0])
-        t_opt = time.perf_counter()
-        import numba
-
-        previous = numba.get_num_threads()
-        numba.set_num_threads(max(1, min(params.threads, numba.config.NUMBA_NUM_THREADS)))
-        try:
-            spheres = _optimize(spheres, np.ascontiguousarray(origins),
-                                np.ascontiguousarray(directions), labels, weights,
-                                params.iterations, report)
-        finally:
-            numba.set_num_threads(previous)
-        report["seconds_optimize"] = time.perf_counter() - t_opt
+        spheres = _optimized(spheres, scene, pts, inside, params, rng, report)
     if progress:
         progress("optimize")
 
