@@ -61,7 +61,7 @@ def test_unchanged_second_bake_does_no_stage_work(baked, tmp_path):
         times.append(time.perf_counter() - t0)
         assert report.ran == []
     assert all(s["action"] in ("cached", "skip") for s in report.summary()["stages"])
-    # DESIGN.md: an unchanged second bake takes at most 10 % of the first (best of 3, under load).
+    # An unchanged second bake takes at most 10 % of the first (best of 3, under load).
     assert min(times) <= 0.10 * first_seconds, (times, first_seconds)
     assert validate(report.layer).valid
 
