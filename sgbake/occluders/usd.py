@@ -115,31 +115,3 @@ def write_occluder_layer(path, entries, layer_data: dict | None = None) -> Path:
     layer.comment = "Written by sgbake spheres: sphere sets standing in for meshes as occluders."
     write_text(path, layer.ExportToString())
     return path
-
-
-def read_occluders(path) -> dict:
-    """``{prim path: {"spheres": (M, 4) float64, "count", "method", "fitError", "fitErrorP95",
-    "source"}}`` of every prim under ``/Occluders`` in the layer at ``path``."""
-    from pxr import Usd
-
-    from sgbake.errors import InputError
-
-    stage = Usd.Stage.Open(str(path))
-    if stage is None:
-        raise InputError("cannot open USD stage", path)
-    out = {}
-    root = stage.GetPrimAtPath(ROOT)
-    if not root:
-        return out
-    for prim in root.GetChildren():
-        rec = {}
-        for name in ("spheres", "count", "method", "fitError", "fitErrorP95", "source"):
-            attr = prim.GetAttribute(f"sgbake:occluder:{name}")
-            rec[name] = attr.Get() if attr else None
-        if rec["spheres"] is not None:
-            rec["spheres"] = np.asarray(rec["spheres"], np.float64).reshape(-1, 4)
-        if rec["source"] is not None:
-            rec["source"] = rec["source"].path
-        rec["schemas"] = list(prim.GetAppliedSchemas())
-        out[str(prim.GetPath())] = rec
-    return out
