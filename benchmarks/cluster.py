@@ -26,8 +26,6 @@ numbers.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import statistics
 import tempfile
@@ -192,16 +190,11 @@ def run(mode: str = "quick") -> dict:
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--full", action="store_true")
-    args = parser.parse_args(argv)
-    result = run("full" if args.full else "quick")
-    for table in result["tables"].values():
-        print(table)
-    for note in result["notes"]:
-        print("-", note)
-    print(json.dumps(result["checks"], indent=1))
+    from benchmarks.harness import stage_main
+
+    return stage_main(run, __doc__.splitlines()[0], argv,
+                      "655k-vertex mesh at R 16, 3 runs (default: a small mesh, 1 run)")
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -19,8 +19,6 @@ delays repeat; the moment a SIGKILL lands inside the bake still depends on the m
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import random
 import signal
@@ -131,16 +129,10 @@ def run(mode: str = "quick") -> dict:
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--full", action="store_true", help="5 trials (default: 1)")
-    args = parser.parse_args(argv)
-    result = run("full" if args.full else "quick")
-    for table in result["tables"].values():
-        print(table)
-    for note in result["notes"]:
-        print("-", note)
-    print(json.dumps(result["checks"], indent=1))
+    from benchmarks.harness import stage_main
+
+    return stage_main(run, __doc__.splitlines()[0], argv, "5 trials (default: 1)")
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -177,6 +177,24 @@ def _now() -> str:
 # JSON and validation of stage results
 # --------------------------------------------------------------------------------------------
 
+def stage_main(run, description: str, argv=None, full_help: str = "every size"):
+    """The command line of a stage module (``python -m benchmarks.<stage> [--full]``): run it and
+    print its tables, notes and checks. Returns 0 when every check passed, else 1."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--full", action="store_true", help=full_help)
+    args = parser.parse_args(argv)
+    result = run("full" if args.full else "quick")
+    for table in (result.get("tables") or {}).values():
+        print(table)
+    for note in result.get("notes") or []:
+        print("-", note)
+    checks = result.get("checks") or []
+    print(json.dumps(jsonable(checks), indent=1))
+    return 0 if all(c.get("passed", True) for c in checks) else 1
+
+
 def jsonable(value):
     """numpy scalars/arrays, tuples and paths to JSON types; non-finite floats become strings
     ("nan", "inf") so that a NaN in a result is visible in the report, not silently dropped."""

@@ -129,17 +129,10 @@ def run(mode: str = "quick") -> dict:
 
 
 def main(argv=None):
-    import argparse
+    from benchmarks.harness import stage_main
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--full", action="store_true", help="512 x 512 (default: 64 x 64); 3 rounds either way")
-    args = parser.parse_args(argv)
-    result = run("full" if args.full else "quick")
-    for table in result["tables"].values():
-        print(table)
-    for note in result["notes"]:
-        print("-", note)
+    return stage_main(run, __doc__.splitlines()[0], argv, "512 x 512 (default: 64 x 64); 3 rounds either way")
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

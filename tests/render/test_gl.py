@@ -314,6 +314,27 @@ def _synthetic_tiles(count, resolution=8, gutter=1, seed=0):
     return d.astype(np.float32)
 
 
+def _floor_frame(gl, floor, vis, light, lut, cam, material, spheres):
+    """The example shader's 40 x 40 frame of one floor quad with SSDF ``vis`` (and ``spheres``),
+    the reference tracer's primary hits of the same pixels, and the hits away from the lightmap's
+    texel-centre clamp at the floor's rim and from the quad's edge (``|x|, |z| < 1.6``)."""
+    from sgbake.render.gl import GLRenderer
+    from sgbake.render.reference import intersect
+
+    v, n, f = floor
+    kd, f0, roughness = material
+    r = GLRenderer("tokuyoshi", ctx=gl.ctx)
+    try:
+        img, _ = r.render([(v, n, f, 0)], [dict(diffuseColor=kd, specularColor=f0, roughness=roughness,
+                                                useSpecularWorkflow=1)], light, lut, cam, 40, 40, visibility=[vis],
+                          spheres=spheres)
+    finally:
+        r.release()
+    o, d = cam.rays(40, 40)
+    hits = intersect(scene_of((v, n, f, 0), materials=Materials.single()), o.reshape(-1, 3), d.reshape(-1, 3))
+    return img, hits, np.all(np.abs(hits.points[:, [0, 2]]) < 1.6, axis=1)
+
+
 @pytest.mark.parametrize("domain, spheres", [("texel", None), ("volume", None), ("volume", "spheres")])
 def test_texel_and_volume_domains_match_python_twin(gl, lighting, domain, spheres):
     # The example shader's texel-domain (lightmap) and volume-domain (probe grid) paths, as the
@@ -329,7 +350,7 @@ def test_texel_and_volume_domains_match_python_twin(gl, lighting, domain, sphere
 
     from render_helpers import grid_quad
 
-    from sgbake.render.gl import GLRenderer, MeshSsdf
+    from sgbake.render.gl import MeshSsdf
     from sgbake.render.shade import sg_shade
     from sgbake.visibility import runtime as vr
     from sgbake.visibility.asset import pack_atlas
@@ -351,21 +372,8 @@ def test_texel_and_volume_domains_match_python_twin(gl, lighting, domain, sphere
     kd, f0, roughness = (0.5, 0.45, 0.4), (0.6, 0.6, 0.6), 0.3
     lut = brdf_lut(resolution=LUT_RESOLUTION)
     occluders = None if spheres is None else np.array([[0.3, 0.5, 0.2, 0.35], [-0.8, 0.9, -0.4, 0.5]])
-    r = GLRenderer("tokuyoshi", ctx=gl.ctx)
-    try:
-        img, _ = r.render([(v, n, f, 0)], [dict(diffuseColor=kd, specularColor=f0, roughness=roughness,
-                                                useSpecularWorkflow=1)], light, lut, cam, 40, 40, visibility=[vis],
-                          spheres=occluders)
-    finally:
-        r.release()
-    from sgbake.render.reference import intersect
-
-    o, d = cam.rays(40, 40)
-    hits = intersect(scene_of((v, n, f, 0), materials=Materials.single()), o.reshape(-1, 3), d.reshape(-1, 3))
-    p, nn = hits.points, hits.shading_normals
-    # Away from the lightmap's texel-centre clamp at the floor's rim and from the quad's edge.
-    sel = np.all(np.abs(p[:, [0, 2]]) < 1.6, axis=1)
-    p, nn, wo = p[sel], nn[sel], hits.wo[sel]
+    img, hits, sel = _floor_frame(gl, (v, n, f), vis, light, lut, cam, (kd, f0, roughness), occluders)
+    p, nn, wo = hits.points[sel], hits.shading_normals[sel], hits.wo[sel]
     if domain == "texel":
         uv = (p[:, [0, 2]] + 2.0) / 4.0
         part = partial(vr.ssdf_texel_visible_part, atlas, layout, size)
@@ -427,7 +435,7 @@ def test_moving_receiver_matches_python_twin(gl, lighting):
     # ssdf_volume_visible_part's fraction through scene_share, lobe_visibility. Made-up tiles.
     from render_helpers import grid_quad
 
-    from sgbake.render.gl import GLRenderer, MeshSsdf
+    from sgbake.render.gl import MeshSsdf
     from sgbake.render.shade import sg_shade
     from sgbake.visibility import runtime as vr
     from sgbake.visibility.asset import pack_atlas
@@ -452,20 +460,8 @@ def test_moving_receiver_matches_python_twin(gl, lighting):
     kd, f0, roughness = (0.5, 0.45, 0.4), (0.6, 0.6, 0.6), 0.3
     lut = brdf_lut(resolution=LUT_RESOLUTION)
     others = np.array([[0.3, 0.5, 0.2, 0.35], [-0.8, 0.9, -0.4, 0.5]])
-    r = GLRenderer("tokuyoshi", ctx=gl.ctx)
-    try:
-        img, _ = r.render([(v, n, f, 0)], [dict(diffuseColor=kd, specularColor=f0, roughness=roughness,
-                                                useSpecularWorkflow=1)], light, lut, cam, 40, 40, visibility=[vis],
-                          spheres=[others])
-    finally:
-        r.release()
-    from sgbake.render.reference import intersect
-
-    o, d = cam.rays(40, 40)
-    hits = intersect(scene_of((v, n, f, 0), materials=Materials.single()), o.reshape(-1, 3), d.reshape(-1, 3))
-    p, nn = hits.points, hits.shading_normals
-    sel = np.all(np.abs(p[:, [0, 2]]) < 1.6, axis=1)
-    p, nn, wo = p[sel], nn[sel], hits.wo[sel]
+    img, hits, sel = _floor_frame(gl, (v, n, f), vis, light, lut, cam, (kd, f0, roughness), [others])
+    p, nn, wo = hits.points[sel], hits.shading_normals[sel], hits.wo[sel]
     uv = (p[:, [0, 2]] + 2.0) / 4.0
 
     def part(lead, axis, sharpness):
