@@ -108,6 +108,15 @@ def soft_union_loss(spheres, origins, directions, labels, weights, tau):
     return loss, grad
 
 
+@numba.njit(cache=True, inline="always")
+def _in_ball(points, j, centres, i, r2):
+    """Whether point ``j`` lies in the ball of centre ``i`` and squared radius ``r2``."""
+    dx = points[j, 0] - centres[i, 0]
+    dy = points[j, 1] - centres[i, 1]
+    dz = points[j, 2] - centres[i, 2]
+    return dx * dx + dy * dy + dz * dz <= r2
+
+
 @numba.njit(cache=True)
 def greedy_cover(centres, radii, targets, weights, count):
     """Greedy weighted set cover (lazy, after Minoux 1978): pick ``count`` candidate spheres
@@ -125,10 +134,7 @@ def greedy_cover(centres, radii, targets, weights, count):
         r2 = radii[i] * radii[i]
         g = 0.0
         for j in range(t):
-            dx = targets[j, 0] - centres[i, 0]
-            dy = targets[j, 1] - centres[i, 1]
-            dz = targets[j, 2] - centres[i, 2]
-            if dx * dx + dy * dy + dz * dz <= r2:
+            if _in_ball(targets, j, centres, i, r2):
                 g += weights[j]
         bound[i] = g
     fresh = np.zeros(c, np.int64) - 1
@@ -142,10 +148,7 @@ def greedy_cover(centres, radii, targets, weights, count):
             picked[n_picked] = best
             r2 = radii[best] * radii[best]
             for j in range(t):
-                dx = targets[j, 0] - centres[best, 0]
-                dy = targets[j, 1] - centres[best, 1]
-                dz = targets[j, 2] - centres[best, 2]
-                if dx * dx + dy * dy + dz * dz <= r2:
+                if _in_ball(targets, j, centres, best, r2):
                     covered[j] = True
             bound[best] = 0.0
             n_picked += 1
@@ -156,10 +159,7 @@ def greedy_cover(centres, radii, targets, weights, count):
         for j in range(t):
             if covered[j]:
                 continue
-            dx = targets[j, 0] - centres[best, 0]
-            dy = targets[j, 1] - centres[best, 1]
-            dz = targets[j, 2] - centres[best, 2]
-            if dx * dx + dy * dy + dz * dz <= r2:
+            if _in_ball(targets, j, centres, best, r2):
                 g += weights[j]
         bound[best] = g
         fresh[best] = n_picked

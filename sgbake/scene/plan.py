@@ -27,6 +27,7 @@ Each stage carries the typed parameter record its task takes (:mod:`sgbake.param
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 from sgbake.brdf.params import BrdfTableParams
 from sgbake.errors import UsageError
@@ -224,10 +225,10 @@ def make_plan(scene, options: BakeOptions, *, cache=None, occlusion=None) -> Pla
     unbound = [m.path for m in scene.meshes if m.material is None]
     stages += _lighting_stages(scene, options, specular)
     stages += _brdf_stages(scene, options, specular)
-    dynamic = dynamic_meshes(scene, options.dynamic)
-    stages += _visibility_stages(scene, options, dynamic)
-    stages += _scene_volume_stages(scene, options, dynamic)
-    stages += _occluder_stages(scene, options, dynamic)
+    geometry = _geometry(scene, dynamic_meshes(scene, options.dynamic))
+    stages += _visibility_stages(scene, options, geometry)
+    stages += _scene_volume_stages(scene, options, geometry)
+    stages += _occluder_stages(scene, options, geometry)
     plan = Plan(stages, scene, options)
     _mark_cached(plan, cache, occlusion, no_cache=options.no_cache)
     if unbound:
@@ -307,13 +308,31 @@ def local_mesh(item):
     return Mesh(positions, mesh.faces, normals, mesh.uvs, mesh.name, mesh.source, mesh.normals_from_source)
 
 
-def _visibility_stages(scene, options: BakeOptions, dynamic: set) -> list:
+class _Geometry(NamedTuple):
+    """The scene's geometry as the stage keys see it, hashed once per plan: ``dynamic`` and
+    ``static`` mesh indices, each static mesh's hash, the static scene's key, and each dynamic
+    mesh's hash in its local frame."""
+
+    dynamic: set
+    static: tuple
+    hashes: dict
+    scene_key: str
+    local_hashes: dict
+
+
+def _geometry(scene, dynamic: set) -> _Geometry:
+    static = tuple(i for i in range(len(scene.meshes)) if i not in dynamic)
+    hashes = {i: hash_mesh(scene.meshes[i].mesh) for i in static}
+    scene_key = stage_key("visibility", {"meshes": [hashes[i] for i in static]}, {})  # occluders of every mesh
+    local = {i: hash_mesh(local_mesh(scene.meshes[i])) for i in dynamic}
+    return _Geometry(dynamic, static, hashes, scene_key, local)
+
+
+def _visibility_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
     """One SSDF stage per mesh; with ``--visibility volume`` every static mesh shares one probe
     grid (the same key, so it runs once). Static meshes are occluded by the static meshes; a
     dynamic mesh by itself, in its local frame."""
-    static = tuple(i for i in range(len(scene.meshes)) if i not in dynamic)
-    geometry = {i: hash_mesh(scene.meshes[i].mesh) for i in static}
-    scene_geometry = stage_key("visibility", {"meshes": [geometry[i] for i in static]}, {})
+    dynamic, static, geometry, scene_geometry = geo.dynamic, geo.static, geo.hashes, geo.scene_key
     stages = []
     for index, item in enumerate(scene.meshes):
         name = f"visibility:{item.path}"
@@ -325,7 +344,7 @@ def _visibility_stages(scene, options: BakeOptions, dynamic: set) -> list:
             domain = "vertex" if options.visibility == "volume" else (
                 auto_domain(item.mesh) if options.visibility == "auto" else options.visibility)
             params = options.ssdf(domain)
-            key = stage_key("visibility", {"target": hash_mesh(local_mesh(item)), "space": "local"},
+            key = stage_key("visibility", {"target": geo.local_hashes[index], "space": "local"},
                             dict(params.key_params(), index=0))
             stages.append(Stage(name, "visibility", "bake",
                                 f"dynamic: self-occlusion, {domain} SSDF in the prim's local frame, "
@@ -354,36 +373,35 @@ def _visibility_stages(scene, options: BakeOptions, dynamic: set) -> list:
 SCENE_VOLUME = "visibility:scene-volume"
 
 
-def _scene_volume_stages(scene, options: BakeOptions, dynamic: set) -> list:
+def _scene_volume_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
     """A probe-volume SSDF of the static meshes when something moves: a moving prim reads its
     occlusion by the static scene there (the grid is the one ``--visibility volume`` bakes, so the
     two share a key)."""
+    dynamic, static = geo.dynamic, geo.static
     if not dynamic or options.visibility == "none":
         return []
-    static = tuple(i for i in range(len(scene.meshes)) if i not in dynamic)
     targets = [scene.meshes[i].path for i in sorted(dynamic)]
     if not static:
         return [Stage(SCENE_VOLUME, "visibility", "skip", "no static mesh: nothing static occludes the moving prims",
                       None, None, targets)]
     params = options.ssdf("volume")
-    scene_geometry = stage_key("visibility", {"meshes": [hash_mesh(scene.meshes[i].mesh) for i in static]}, {})
-    key = stage_key("visibility", {"scene": scene_geometry}, dict(params.key_params(), index=0))
+    key = stage_key("visibility", {"scene": geo.scene_key}, dict(params.key_params(), index=0))
     return [Stage(SCENE_VOLUME, "visibility", "bake",
                   f"dynamic prims read the static scene's occlusion from a probe volume, "
                   f"{params.resolution}^2 per probe", key, params, targets, index=static[0], occluders=static)]
 
 
-def _occluder_stages(scene, options: BakeOptions, dynamic: set) -> list:
+def _occluder_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
     """A sphere set per dynamic mesh, fitted in its local frame; one skip line when nothing moves."""
-    if not dynamic:
+    if not geo.dynamic:
         return [Stage("occluders", "occluders", "skip",
                       "nothing moves: no prim is dynamic (sgbake:dynamic = true, or --dynamic PRIM)",
                       None, None, [])]
     params = options.occluders()
     stages = []
-    for index in sorted(dynamic):
+    for index in sorted(geo.dynamic):
         item = scene.meshes[index]
-        key = stage_key("occluders", {"mesh": hash_mesh(local_mesh(item))}, params.key_params())
+        key = stage_key("occluders", {"mesh": geo.local_hashes[index]}, params.key_params())
         stages.append(Stage(f"occluders:{item.path}", "occluders", "bake",
                             f"dynamic: {params.count} spheres ({params.method}) in the prim's local frame",
                             key, params, [item.path], index=index))
