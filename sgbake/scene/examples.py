@@ -9,7 +9,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from sgbake.errors import UsageError, check_range
+from sgbake.io.atomic import atomic_path
 from sgbake.io.images import write_exr
+from sgbake.scene import animated
 from sgbake.scene import procedural as proc
 from sgbake.scene.compose import MaterialSpec, MeshPart, write_scene
 
@@ -71,11 +73,52 @@ def _diffuse(out: Path, detail: float):
                        camera=((0.4, 1.9, 4.4), (0.0, 0.45, 0.0)))
 
 
+#: The dynamic example's sun: 59 degrees above the horizon, so the orbiter's shadow is a short,
+#: clear ellipse 0.97 m from the point under it (its height 1.6 m / tan 59 deg).
+DYNAMIC_SUN = (0.35, 0.8, 0.3)
+#: The orbiter: a 0.35 m sphere whose centre circles +Y at 1.5 m from the axis and 1.6 m up.
+ORBIT_RADIUS, ORBIT_HEIGHT, ORBITER_RADIUS = 1.5, 1.6, 0.35
+#: The static block: 0.7 m a side, centred under the point where the sun's ray through the
+#: orbiter's centre meets the plane y = 0.7 at half a turn (frame 25), so the shadow crosses its top.
+BLOCK_SIZE, BLOCK_CENTRE = 0.7, (-1.9, -0.35)
+
+
+def _dynamic(out: Path, detail: float):
+    w, h = _map_size(detail)
+    write_exr(out / "sky.exr", proc.sky_map(w, h, sun_direction=DYNAMIC_SUN),
+              {"sgbake:content": "environment", "sgbake:generator": "sgbake.scene.procedural.sky_map"})
+    materials = [MaterialSpec("diffuse", color=(0.5, 0.5, 0.5), name="Ground"),
+                 MaterialSpec("diffuse", color=(0.2, 0.4, 0.7), name="Paint"),
+                 MaterialSpec("ggx", color=(0.95, 0.64, 0.54), roughness=0.3, metallic=1.0, name="Copper"),
+                 MaterialSpec("diffuse", color=(0.7, 0.3, 0.2), name="Clay")]
+    half = 0.5 * BLOCK_SIZE
+    arm = animated.Arm()
+    parts = [# the moving shadow is about 0.8 m across: 48 cells a side (0.125 m) put six floor
+             # vertices across it, twice the cells the static examples need for their shadows
+             MeshPart("Floor", proc.plane(6.0, _n(48, detail)), material=0),
+             # the block's faces are tessellated too, so the orbiter's shadow on its top has
+             # vertices to land on (8 x 8 cells of 0.09 m per face)
+             MeshPart("Block", proc.box_between((-half, 0.0, -half), (half, BLOCK_SIZE, half), _n(8, detail, 2),
+                                                name="Block"), material=1,
+                      translate=(BLOCK_CENTRE[0], 0.0, BLOCK_CENTRE[1])),
+             MeshPart("Orbiter", proc.uv_sphere(ORBITER_RADIUS, _n(16, detail), _n(32, detail)), material=2,
+                      translate=(ORBIT_RADIUS, ORBIT_HEIGHT, 0.0)),
+             # rings along the whole capsule (1.24 m): 32 at detail 1, 4 cm apart, so it bends smoothly
+             MeshPart("Arm", arm.mesh(proc.uv_sphere(1.0, _n(32, detail, 8), _n(24, detail, 8))), material=3)]
+    with atomic_path(out / "scene.usda") as tmp:
+        write_scene(tmp, env=out / "sky.exr", parts=parts, materials=materials,
+                    camera=((0.6, 3.6, 6.8), (-0.5, 0.5, -0.4)))
+        animated.animate(tmp, animated.Orbit(), arm)
+    return out / "scene.usda"
+
+
 #: name -> (builder, one-line description)
 EXAMPLES = {
     "spheres": (_spheres, "a roughness ramp of five GGX spheres on a plane under a procedural sky with a sun"),
     "studio": (_studio, "a self-occluding gold torus on a floor under procedural studio softboxes"),
     "diffuse": (_diffuse, "diffuse-only objects on a plane under a sky (no specular stages)"),
+    "dynamic": (_dynamic, "an orbiting copper sphere whose shadow sweeps a floor and a block, and a skinned "
+                          "arm bending (48 frames of USD time samples and UsdSkel)"),
 }
 
 
