@@ -338,7 +338,18 @@ def _corner_primvars(prim, mesh, time, n_points, corners, faces, source):
     return corner_uv, corner_n
 
 
-def mesh_from_usd(prim, time=None) -> Mesh:
+def _posed_points(world_points, shape, source):
+    """``world_points`` as float64 ``(P, 3)``, checked against the prim's ``shape`` and finite."""
+    world = np.asarray(world_points, np.float64)
+    if world.shape != shape:
+        raise InputError(f"posed points have shape {world.shape}, the mesh has {shape[0]} points", source)
+    if not np.isfinite(world).all():
+        bad = int((~np.isfinite(world).all(axis=1)).sum())
+        raise InputError(f"{bad} posed points have NaN or infinite coordinates", source)
+    return world
+
+
+def mesh_from_usd(prim, time=None, *, world_points=None) -> Mesh:
     """One ``UsdGeom.Mesh`` prim as a :class:`Mesh` in world space.
 
     The local-to-world transform ``M`` (row-vector convention, ``p' = p M``) is applied to points;
@@ -348,6 +359,14 @@ def mesh_from_usd(prim, time=None) -> Mesh:
     ``faceVertexCounts``. ``primvars:st`` (or ``primvars:uv``) becomes the UVs when it is vertex,
     varying or faceVarying (faceVarying UVs split vertices at seams). Normals come from
     ``primvars:normals`` or ``normals`` when present, else from the faces (area-weighted).
+
+    ``world_points (P, 3)``, when given, are the prim's points already posed in world space (a
+    skinned mesh's, :func:`sgbake.scene.skin.posed_points`): they replace the authored
+    points, no transform is applied (so only ``orientation`` decides the winding; the caller
+    handles a mirror in the transforms that posed them, as
+    :func:`sgbake.scene.skin.posed_mesh` does), and the normals are recomputed from the
+    posed faces (authored normals are of the unposed points and are not skinned here). Topology and
+    UVs are the prim's, as without it.
     """
     from pxr import Usd, UsdGeom
 
@@ -372,10 +391,14 @@ def mesh_from_usd(prim, time=None) -> Mesh:
         bad = int((~np.isfinite(points).all(axis=1)).sum())
         raise InputError(f"{bad} points have NaN or infinite coordinates", source)
 
-    xf = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time), dtype=np.float64)
-    lin, trans = xf[:3, :3], xf[3, :3]
-    world = points @ lin + trans
-    det = np.linalg.det(lin)
+    if world_points is None:
+        xf = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time), dtype=np.float64)
+        lin, trans = xf[:3, :3], xf[3, :3]
+        world = points @ lin + trans
+        det = np.linalg.det(lin)
+    else:
+        world = _posed_points(world_points, points.shape, source)
+        det = 1.0
     flip = (det < 0.0) != (mesh.GetOrientationAttr().Get(time) == UsdGeom.Tokens.leftHanded)
     if flip:
         faces = faces[:, ::-1].copy()
@@ -391,7 +414,7 @@ def mesh_from_usd(prim, time=None) -> Mesh:
 
     from_source = False
     normals = None
-    if corner_n is not None and np.isfinite(corner_n).all():
+    if world_points is None and corner_n is not None and np.isfinite(corner_n).all():
         # per-vertex normal: average of the corners' normals that land on the vertex
         inv_t = np.linalg.inv(lin).T
         acc = np.zeros((len(positions), 3))
