@@ -45,6 +45,10 @@ FOLDER_NAME = "frame.####.png"
 #: refuse images over 16384 pixels a side).
 MAX_SHEET_SIDE = 16384
 
+#: Fastest GIF: delays are whole hundredths of a second, and browsers play delays under 0.02 s
+#: at 0.1 s, so a GIF above 50 frames per second is refused.
+GIF_MAX_FPS = 50.0
+
 _HASHES = re.compile(r"#+")
 _PRINTF = re.compile(r"%(\d*)d")
 
@@ -256,7 +260,7 @@ def write_animation(images, path, fps: float = 24.0, exposure: float = 0.0, oper
 
     Frames are tone mapped like :func:`contact_sheet`; each lasts ``1 / fps`` seconds. APNG stores
     the delay as a fraction (1/24 s exactly), GIF in hundredths of a second (1/24 s becomes 0.04 s,
-    so 24 fps plays at 25; above 50 fps browsers slow GIFs down, so a GIF refuses it). GIF
+    so 24 fps plays at 25; above :data:`GIF_MAX_FPS` browsers slow GIFs down, so a GIF refuses it). GIF
     quantizes each frame to 256 colours; APNG and MP4 keep the 8-bit values (MP4 as 4:2:0 video,
     lossy). Pillow merges identical consecutive frames into one longer frame (same playback).
     The file is written under a temporary name and renamed.
@@ -266,8 +270,9 @@ def write_animation(images, path, fps: float = 24.0, exposure: float = 0.0, oper
     check_range("fps", fps, 0.1, 1000.0)
     if suffix not in (".gif", ".png", ".apng", ".mp4"):
         raise UsageError(f"an animation must end in .gif, .png, .apng or .mp4, got {path.name!r}")
-    if suffix == ".gif" and fps > 50:
-        raise UsageError(f"a GIF plays at most 50 frames per second (delays are in 1/100 s), got {fps:g}")
+    if suffix == ".gif" and fps > GIF_MAX_FPS:
+        raise UsageError(f"a GIF plays at most {GIF_MAX_FPS:g} frames per second (delays are in 1/100 s), "
+                         f"got {fps:g}; write .png (APNG) or lower --fps")
     frames = _display_frames(images, exposure, operator)
     if suffix == ".mp4":
         return _write_mp4(frames, path, fps)

@@ -180,6 +180,23 @@ def test_contact_sheet_tiles_are_the_tone_mapped_frames(tmp_path, exposure, oper
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sheet.png"]  # no temporary left
 
 
+def test_a_sheet_too_large_is_scaled_down_to_fit(tmp_path):
+    from PIL import Image
+
+    from sgbake.render.frames import MAX_SHEET_SIDE
+
+    # two 9000-pixel-wide frames side by side would be 18012 pixels wide: tiles are halved to fit
+    frames = [np.full((40, 9000, 3), value, np.float32) for value in (0.2, 3.0)]
+    path = contact_sheet(frames, ["a", "b"], tmp_path / "wide.png", columns=2)
+    with Image.open(path) as image:
+        sheet = np.asarray(image).astype(int)
+    assert sheet.shape[1] <= MAX_SHEET_SIDE and sheet.shape[1] > 0.95 * MAX_SHEET_SIDE
+    tile_w = (sheet.shape[1] - 3 * 4) // 2
+    for i, frame in enumerate(frames):  # a box filter keeps a constant tile's value
+        tile = sheet[4:4 + 10, 4 + i * (tile_w + 4):4 + i * (tile_w + 4) + tile_w]
+        assert np.abs(tile - _expected(frame[:1, :1])).max() <= 1
+
+
 def test_contact_sheet_refuses_mismatched_input_and_writes_nothing(tmp_path):
     frames = _frames(2)
     for call, says in [(lambda: contact_sheet(frames, [1], tmp_path / "s.png"), "1 labels for 2 images"),
