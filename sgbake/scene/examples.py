@@ -73,8 +73,8 @@ def _diffuse(out: Path, detail: float):
                        camera=((0.4, 1.9, 4.4), (0.0, 0.45, 0.0)))
 
 
-#: The dynamic example's sun: 59 degrees above the horizon, so the orbiter's shadow is a short,
-#: clear ellipse 0.97 m from the point under it (its height 1.6 m / tan 59 deg).
+#: The dynamic example's sun: 60 degrees above the horizon, so the orbiter's shadow is a short,
+#: clear ellipse (0.70 x 0.81 m) 0.92 m from the point under it (its height 1.6 m / tan 60 deg).
 DYNAMIC_SUN = (0.35, 0.8, 0.3)
 #: The orbiter: a 0.35 m sphere whose centre circles +Y at 1.5 m from the axis and 1.6 m up.
 ORBIT_RADIUS, ORBIT_HEIGHT, ORBITER_RADIUS = 1.5, 1.6, 0.35
@@ -93,8 +93,8 @@ def _dynamic(out: Path, detail: float):
                  MaterialSpec("diffuse", color=(0.7, 0.3, 0.2), name="Clay")]
     half = 0.5 * BLOCK_SIZE
     arm = animated.Arm()
-    parts = [# the moving shadow is about 0.8 m across: 48 cells a side (0.125 m) put six floor
-             # vertices across it, twice the cells the static examples need for their shadows
+    parts = [# the moving shadow is 0.7-0.8 m across: 48 cells a side (0.125 m) put six floor
+             # vertices across it (the static examples' 32 would put four)
              MeshPart("Floor", proc.plane(6.0, _n(48, detail)), material=0),
              # the block's faces are tessellated too, so the orbiter's shadow on its top has
              # vertices to land on (8 x 8 cells of 0.09 m per face)

@@ -10,7 +10,7 @@ import pytest
 import sgbake.usd  # noqa: F401  (schemas before the first stage)
 from sgbake.io.images import read_image
 from sgbake.scene import animated
-from sgbake.scene.examples import BLOCK_SIZE, ORBIT_HEIGHT, ORBIT_RADIUS, build_example
+from sgbake.scene.examples import BLOCK_SIZE, ORBIT_HEIGHT, ORBIT_RADIUS, ORBITER_RADIUS, build_example
 
 ORBITER = "/World/Geometry/Orbit/Orbiter"
 BLOCK = "/World/Geometry/Block"
@@ -78,9 +78,9 @@ def test_the_orbiter_circles_the_axis_one_turn_in_48_frames(stage, time):
     theta = np.radians(7.5 * (time - 1.0))  # rotateY: +X turns towards -Z
     expected = (ORBIT_RADIUS * np.cos(theta), ORBIT_HEIGHT, -ORBIT_RADIUS * np.sin(theta))
     np.testing.assert_allclose(centre, expected, atol=1e-6)
-    # and the local origin is the sphere's centre: every point 0.35 m from it
+    # and the local origin is the sphere's centre: every point ORBITER_RADIUS from it
     points = _world_points(stage, ORBITER, time)
-    np.testing.assert_allclose(np.linalg.norm(points - centre, axis=1), 0.35, rtol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(points - centre, axis=1), ORBITER_RADIUS, rtol=1e-5)
 
 
 def _sun_from_map(scene):
@@ -121,7 +121,8 @@ def test_the_orbiters_shadow_sweeps_the_floor_and_crosses_the_block(scene, stage
     for time in range(1, 49):
         centre = np.asarray(UsdGeom.XformCache(time).GetLocalToWorldTransform(stage.GetPrimAtPath(ORBITER)))[3, :3]
         hits[time] = _shadow_hit(centre, sun, lo, hi)
-        assert np.all(np.abs(hits[time][1][[0, 2]]) < 3.0 - 0.35)  # the whole shadow on the 6 m floor
+        # the whole shadow on the 6 m floor: its ellipse reaches r / sin(elevation) from its centre
+        assert np.all(np.abs(hits[time][1][[0, 2]]) < 3.0 - ORBITER_RADIUS / sun[1])
     assert hits[1][0] == hits[13][0] == "floor" and hits[25][0] == "block"
     assert hits[25][1][1] == pytest.approx(BLOCK_SIZE)  # on the block's top face
     assert np.linalg.norm(hits[1][1] - hits[13][1]) > 1.5  # it sweeps
