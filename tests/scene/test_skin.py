@@ -80,18 +80,19 @@ def _quat(axis, degrees):
 
 
 def write_arm(path, *, element_size=2, rigid=False, geom_bind=None, mesh_joints=None, around=16,
-              along=40):
+              along=40, world_scale=(1.5, 1.5, 1.5)):
     """The arm as a USD file: /World (translated, rotated, scaled) / Arm (SkelRoot) / Skel
     (translated) with Anim (elbow and wrist rotations sampled on frames 1..24), and Mesh
     (its own transform, ignored by UsdSkel) bound with ``element_size`` influences (``rigid``:
-    one constant influence, the elbow). Returns the path."""
+    one constant influence, the elbow; ``world_scale`` negative somewhere: a mirror). Returns the
+    path."""
     stage = Usd.Stage.CreateNew(str(path))
     stage.SetStartTimeCode(1)
     stage.SetEndTimeCode(24)
     world = UsdGeom.Xform.Define(stage, "/World")
     world.AddTranslateOp().Set(Gf.Vec3d(1.0, 0.5, -2.0))
     world.AddRotateYOp().Set(30.0)
-    world.AddScaleOp().Set(Gf.Vec3f(1.5, 1.5, 1.5))
+    world.AddScaleOp().Set(Gf.Vec3f(*map(float, world_scale)))
     UsdSkel.Root.Define(stage, "/World/Arm")
     skel = UsdSkel.Skeleton.Define(stage, "/World/Arm/Skel")
     UsdGeom.Xformable(skel).AddTranslateOp().Set(Gf.Vec3d(0.0, 0.3, 0.0))
@@ -252,3 +253,294 @@ def test_posed_mesh_is_the_posed_points_with_outward_winding(arm):
     # the bent arm's volume: the cylinder's (pi r^2 L) scaled by /World's 1.5^3, within 10 %
     cylinder = np.pi * RADIUS ** 2 * LENGTH * 1.5 ** 3
     assert 0.9 * cylinder < volume < 1.02 * cylinder
+
+
+def _signed_volume(mesh):
+    p = mesh.positions[mesh.faces]
+    return np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6.0
+
+
+def test_mirrored_skeleton_keeps_outward_winding(tmp_path):
+    """A mirror above the SkelRoot (scale -1.5 in x): posed_mesh reverses the winding, so the
+    signed volume stays positive, and its normals point outward (away from the arm's axis)."""
+    stage = Usd.Stage.Open(str(write_arm(tmp_path / "mirror.usda", world_scale=(-1.5, 1.5, 1.5))))
+    skinning = skin.find_skinned(stage)["/World/Arm/Mesh"]
+    prim = stage.GetPrimAtPath(skinning.mesh_path)
+    transforms, to_world = skin.skinning_transforms(prim, skinning, 9.0)
+    assert skin.mirrored(skinning, transforms, to_world)
+    mesh = skin.posed_mesh(prim, skinning, 9.0)
+    cylinder = np.pi * RADIUS ** 2 * LENGTH * 1.5 ** 3
+    assert 0.9 * cylinder < _signed_volume(mesh) < 1.02 * cylinder
+    # normals of points on the upper arm (bind x < 0.3, rigid on the shoulder) point away from it
+    upper = (skinning.bind_points[:, 0] > 0.05) & (skinning.bind_points[:, 0] < 0.3)
+    m = to_world @ transforms[0]
+    axis_points = (skinning.bind_points[upper] * [1, 0, 0]) @ m[:3, :3].T + m[:3, 3]
+    outward = mesh.positions[upper] - axis_points
+    assert (np.einsum("ij,ij->i", outward, mesh.normals[upper]) > 0).all()
+
+
+# --------------------------------------------------------------------------------------------
+# linear blend skinning over random inputs, against USD's UsdSkel.SkinPointsLBS
+# --------------------------------------------------------------------------------------------
+
+def _transform(quat, scale, shift):
+    """Column-vector ``translate @ rotate @ scale``, from a (non-zero) quaternion (w, x, y, z)."""
+    w, x, y, z = np.asarray(quat, float) / np.linalg.norm(quat)
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    m = np.eye(4)
+    m[:3, :3] = r * np.asarray(scale, float)
+    m[:3, 3] = shift
+    return m
+
+
+_quats = st.tuples(*[st.floats(-1, 1)] * 4).filter(lambda q: np.linalg.norm(q) > 0.1)
+_scales = st.tuples(*[st.floats(0.01, 50.0)] * 3)
+_shifts = st.tuples(*[st.floats(-1000.0, 1000.0)] * 3)
+_xforms = st.builds(_transform, _quats, _scales, _shifts)
+
+
+@st.composite
+def skinning_cases(draw):
+    joints = draw(st.integers(1, 6))
+    k = draw(st.integers(1, 4))
+    p = draw(st.integers(1, 40))
+    seed = draw(st.integers(0, 2 ** 32 - 1))
+    rng = np.random.default_rng(seed)
+    weights = rng.uniform(0.0, 5.0, (p, k)) * (rng.random((p, k)) < draw(st.floats(0.3, 1.0)))
+    transforms = np.stack([draw(_xforms) for _ in range(joints)])
+    return (rng.uniform(-10, 10, (p, 3)), rng.integers(0, joints, (p, k)), weights, transforms,
+            draw(_xforms))
+
+
+def _skinning(points, indices, weights, joints):
+    total = weights.sum(1, keepdims=True)
+    normalised = np.divide(weights, total, out=np.zeros_like(weights), where=total > 0)
+    return skin.Skinning("/M", "/S", tuple(f"j{i}" for i in range(joints)), np.asarray(points, float),
+                         indices.astype(np.int32), normalised)
+
+
+@settings(max_examples=80, deadline=None)
+@given(skinning_cases())
+def test_skin_points_match_usd_lbs(case):
+    points, indices, weights, transforms, to_world = case
+    skinning = _skinning(points, indices, weights, len(transforms))
+    posed = skin.skin_points(skinning, transforms, to_world)
+    assert posed.shape == points.shape and np.isfinite(posed).all()
+    # USD: float32 points and weights, row-vector matrices, skeleton space; then S in float64
+    usd = Vt.Vec3fArray.FromNumpy(points.astype(np.float32))
+    xforms = Vt.Matrix4dArray([Gf.Matrix4d(*m.T.ravel().tolist()) for m in transforms])
+    assert UsdSkel.SkinPointsLBS(Gf.Matrix4d(1), xforms, Vt.IntArray(indices.ravel().tolist()),
+                                 Vt.FloatArray(skinning.weights.ravel().tolist()), indices.shape[1], usd)
+    reference = np.array(usd, np.float64) @ to_world[:3, :3].T + to_world[:3, 3]
+    # where every weight is zero, sgbake keeps the bind point (USD sends it to the origin)
+    still = weights.sum(1) == 0
+    reference[still] = points[still] @ to_world[:3, :3].T + to_world[:3, 3]
+    # float32 rounding of USD's points and weights, relative to the largest intermediate: over 400
+    # examples the error reached 0.25 of this bound (median 0.05)
+    scale = (np.abs(transforms[:, :3, :3]).sum(2).max() * np.abs(points).max() + np.abs(transforms[:, :3, 3]).max())
+    bound = 4e-7 * (scale * np.abs(to_world[:3, :3]).sum(1).max() + np.abs(to_world[:3, 3]).max() + 1.0)
+    assert np.abs(posed - reference).max() <= bound
+
+
+@settings(max_examples=40, deadline=None)
+@given(skinning_cases())
+def test_skin_points_match_a_per_point_loop(case):
+    """The formula of the module docstring, point by point, for any weights (not normalised)."""
+    points, indices, weights, transforms, to_world = case
+    skinning = skin.Skinning("/M", "/S", tuple(f"j{i}" for i in range(len(transforms))), points,
+                             indices.astype(np.int32), weights)
+    posed = skin.skin_points(skinning, transforms, to_world)
+    for i, b in enumerate(np.c_[points, np.ones(len(points))]):
+        blend = sum(w * transforms[j] for j, w in zip(indices[i], weights[i])) + (1 - weights[i].sum()) * np.eye(4)
+        expected = (to_world @ blend @ b)[:3]
+        assert np.allclose(posed[i], expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max() + 1e-9)
+
+
+def test_skin_points_rejects_non_finite_transforms(arm):
+    _, skinning = arm
+    transforms = np.tile(np.eye(4), (3, 1, 1))
+    transforms[1, 0, 3] = np.nan
+    with pytest.raises(InputError, match="finite"):
+        skin.skin_points(skinning, transforms, np.eye(4))
+    with pytest.raises(InputError, match="3 finite"):
+        skin.skin_points(skinning, transforms[:2], np.eye(4))
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2 ** 32 - 1), zero_rows=st.integers(0, 5))
+def test_unnormalised_weights_pose_as_usd_normalised(tmp_path_factory, seed, zero_rows):
+    """Authored weights scaled per point (exporters that skip UsdSkelNormalizeWeights): sgbake
+    normalises them; USD's ComputeSkinnedPoints on the same weights normalised by USD's own
+    UsdSkel.NormalizeWeights is the reference."""
+    rng = np.random.default_rng(seed)
+    path = write_arm(tmp_path_factory.mktemp("norm") / "arm.usda", element_size=3)
+    stage = Usd.Stage.Open(str(path))
+    weights_attr = UsdSkel.BindingAPI(stage.GetPrimAtPath("/World/Arm/Mesh")).GetJointWeightsPrimvar().GetAttr()
+    w = np.array(weights_attr.Get(), np.float64).reshape(-1, 3)
+    w = w * rng.uniform(0.05, 20.0, (len(w), 1))
+    w[:, 2] = rng.uniform(0, 1, len(w)) * (rng.random(len(w)) < 0.3)  # a third influence (on the shoulder)
+    w[rng.choice(len(w), zero_rows, replace=False)] = 0.0
+    weights_attr.Set(Vt.FloatArray(w.ravel().tolist()))
+    skinning = skin.find_skinned(stage)["/World/Arm/Mesh"]
+    normalised = Vt.FloatArray(w.ravel().tolist())
+    assert UsdSkel.NormalizeWeights(normalised, 3)
+    weights_attr.Set(normalised)
+    prim = stage.GetPrimAtPath(skinning.mesh_path)
+    for time in (6.0, 18.5):
+        posed, to_world = skin.posed_points(prim, skinning, time)
+        reference = usd_posed(stage, skinning.mesh_path, time)
+        still = w.sum(1) == 0
+        reference[still] = skinning.bind_points[still] @ to_world[:3, :3].T + to_world[:3, 3]
+        assert np.abs(posed - reference).max() <= POSE_TOLERANCE * extent(reference)
+
+
+# --------------------------------------------------------------------------------------------
+# bad input: one line naming <layer>:<prim>
+# --------------------------------------------------------------------------------------------
+
+MESH, SKEL, ANIM = "/World/Arm/Mesh", "/World/Arm/Skel", "/World/Arm/Skel/Anim"
+
+
+def _binding(stage):
+    return UsdSkel.BindingAPI(stage.GetPrimAtPath(MESH))
+
+
+def _set_index(stage, value):
+    attr = _binding(stage).GetJointIndicesPrimvar().GetAttr()
+    v = list(attr.Get())
+    v[7] = value
+    attr.Set(Vt.IntArray(v))
+
+
+def _set_weight(stage, value):
+    attr = _binding(stage).GetJointWeightsPrimvar().GetAttr()
+    v = list(attr.Get())
+    v[3] = value
+    attr.Set(Vt.FloatArray(v))
+
+
+def _truncate(attr, n=2):
+    attr.Set(type(attr.Get())(list(attr.Get())[:n]))
+
+
+def _skeleton(stage):
+    return UsdSkel.Skeleton(stage.GetPrimAtPath(SKEL))
+
+
+def _animation(stage):
+    return UsdSkel.Animation(stage.GetPrimAtPath(ANIM))
+
+
+def _no_animation(stage):
+    UsdSkel.BindingAPI(stage.GetPrimAtPath(SKEL)).GetAnimationSourceRel().ClearTargets(True)
+
+
+def _bind_nan(stage):
+    m = list(_skeleton(stage).GetBindTransformsAttr().Get())
+    m[1] = Gf.Matrix4d(1).SetTranslate(Gf.Vec3d(float("nan"), 0, 0))
+    _skeleton(stage).GetBindTransformsAttr().Set(Vt.Matrix4dArray(m))
+
+
+def _anim_sample(name, value, time=5.0):
+    def edit(stage):
+        attr = _animation(stage).GetPrim().GetAttribute(name)
+        v = list(attr.Get(time))
+        v[1] = value
+        attr.Set(type(attr.Get(time))(v), time)
+    return edit
+
+
+def _translations_sampled_nan(stage):
+    attr = _animation(stage).GetTranslationsAttr()
+    v = list(attr.Get())
+    attr.Set(Vt.Vec3fArray(v), 2.0)
+    v[2] = Gf.Vec3f(0, float("nan"), 0)
+    attr.Set(Vt.Vec3fArray(v), 3.0)
+
+
+def _weights_sampled(stage):
+    attr = _binding(stage).GetJointWeightsPrimvar().GetAttr()
+    for time in (3.0, 4.0):
+        attr.Set(attr.Get(), time)
+
+
+BAD = {
+    "joint index past the joint order": (lambda s: _set_index(s, 7), MESH, "jointIndices has 7, out of range for 3 joints"),
+    "negative joint index": (lambda s: _set_index(s, -1), MESH, "jointIndices has -1"),
+    "bindTransforms missing": (lambda s: _skeleton(s).GetPrim().RemoveProperty("bindTransforms"), SKEL,
+                               "no bindTransforms"),
+    "bindTransforms wrong length": (lambda s: _truncate(_skeleton(s).GetBindTransformsAttr()), SKEL,
+                                    "bindTransforms has 2 matrices for 3 joints"),
+    "bindTransforms NaN": (_bind_nan, SKEL, r"bindTransforms\[1\] has NaN"),
+    "bindTransforms singular": (lambda s: _skeleton(s).GetBindTransformsAttr().Set(
+        Vt.Matrix4dArray([Gf.Matrix4d(1), Gf.Matrix4d(0.0), Gf.Matrix4d(1)])), SKEL, r"bindTransforms\[1\].*singular"),
+    "restTransforms wrong length": (lambda s: _truncate(_skeleton(s).GetRestTransformsAttr()), SKEL,
+                                    "restTransforms has 2 matrices for 3 joints"),
+    "restTransforms missing, no animation": (
+        lambda s: (_no_animation(s), _skeleton(s).GetPrim().RemoveProperty("restTransforms")), SKEL,
+        "no restTransforms, and no animation poses joint shoulder"),
+    "jointIndices wrong length": (lambda s: _truncate(_binding(s).GetJointIndicesPrimvar().GetAttr(), 10), MESH,
+                                  "jointIndices has 10 values, expected"),
+    "jointWeights wrong length": (lambda s: _truncate(_binding(s).GetJointWeightsPrimvar().GetAttr(), 10), MESH,
+                                  "jointWeights has 10 values, expected"),
+    "elementSize mismatch": (lambda s: _binding(s).GetJointWeightsPrimvar().SetElementSize(3), MESH,
+                             "elementSize 2 and jointWeights elementSize 3"),
+    "interpolation mismatch": (lambda s: _binding(s).GetJointWeightsPrimvar().SetInterpolation("constant"), MESH,
+                               "interpolation must"),
+    "jointWeights missing": (lambda s: s.GetPrimAtPath(MESH).RemoveProperty("primvars:skel:jointWeights"), MESH,
+                             "jointWeights is not"),
+    "weight NaN": (lambda s: _set_weight(s, float("nan")), MESH, "jointWeights has 1 NaN or infinite"),
+    "weight Inf": (lambda s: _set_weight(s, float("inf")), MESH, "jointWeights has 1 NaN or infinite"),
+    "weight negative": (lambda s: _set_weight(s, -0.5), MESH, "negative"),
+    "geomBindTransform singular": (lambda s: _binding(s).GetGeomBindTransformAttr().Set(
+        Gf.Matrix4d(1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1)), MESH, "geomBindTransform is singular"),
+    "geomBindTransform NaN": (lambda s: _binding(s).GetGeomBindTransformAttr().Set(
+        Gf.Matrix4d(1).SetTranslate(Gf.Vec3d(0, float("inf"), 0))), MESH, "geomBindTransform has NaN"),
+    "skel:skeleton to nothing": (lambda s: _binding(s).GetSkeletonRel().SetTargets(["/World/Nothing"]), MESH,
+                                 "skel:skeleton targets /World/Nothing, which is not a Skeleton"),
+    "skel:animationSource to nothing": (
+        lambda s: UsdSkel.BindingAPI(s.GetPrimAtPath(SKEL)).GetAnimationSourceRel().SetTargets(["/World/Arm"]), SKEL,
+        "skel:animationSource targets /World/Arm, which is not a SkelAnimation"),
+    "skel:joints names a missing joint": (lambda s: _binding(s).CreateJointsAttr(["shoulder", "knee", "wrist"]), MESH,
+                                          "skel:joints names knee"),
+    "dual-quaternion skinning": (lambda s: _binding(s).CreateSkinningMethodAttr("dualQuaternion"), MESH,
+                                 "classicLinear"),
+    "animation rotation NaN": (_anim_sample("rotations", Gf.Quatf(float("nan"), 0, 0, 0)), ANIM,
+                               "rotations at time 5 has NaN"),
+    "animation rotation zero": (_anim_sample("rotations", Gf.Quatf(0, 0, 0, 0)), ANIM, "zero quaternion"),
+    "animation translation NaN": (_translations_sampled_nan, ANIM, "translations at time 3 has NaN"),
+    "animation scale Inf": (lambda s: _animation(s).GetScalesAttr().Set(
+        Vt.Vec3hArray([Gf.Vec3h(1, 1, 1), Gf.Vec3h(float("inf"), 1, 1), Gf.Vec3h(1, 1, 1)])), ANIM,
+        "scales has NaN or infinite"),
+    "animation translations wrong length": (lambda s: _truncate(_animation(s).GetTranslationsAttr()), ANIM,
+                                            "translations has 2 values for 3 joints"),
+    "animation rotations missing": (lambda s: _animation(s).GetPrim().RemoveProperty("rotations"), ANIM,
+                                    "rotations is not authored"),
+    "time-sampled weights": (_weights_sampled, MESH, "jointWeights is time-sampled"),
+}
+
+
+@pytest.fixture(scope="module")
+def arm_file(tmp_path_factory):
+    return write_arm(tmp_path_factory.mktemp("bad") / "arm.usda")
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_bindings_raise_one_line(arm_file, tmp_path, case):
+    edit, prim, message = BAD[case]
+    path = tmp_path / "bad.usda"
+    path.write_bytes(arm_file.read_bytes())  # a layer of its own: the registry shares open layers
+    bad = Usd.Stage.Open(str(path))
+    edit(bad)
+    with pytest.raises(InputError, match=message) as info:
+        skin.find_skinned(bad)
+    text = str(info.value)
+    assert "\n" not in text
+    assert info.value.path == f"{bad.GetRootLayer().realPath}:{prim}"
+
+
+def test_the_unedited_arm_file_reads(arm_file):
+    """The bad cases' starting point is good (so each error above is its edit's)."""
+    assert list(skin.find_skinned(Usd.Stage.Open(str(arm_file)))) == [MESH]
