@@ -107,7 +107,7 @@ def _dynamic(out: Path, detail: float):
              MeshPart("Arm", arm.mesh(proc.uv_sphere(1.0, _n(32, detail, 8), _n(24, detail, 8))), material=3)]
     with atomic_path(out / "scene.usda") as tmp:
         write_scene(tmp, env=out / "sky.exr", parts=parts, materials=materials,
-                    camera=((0.6, 3.6, 6.8), (-0.5, 0.5, -0.4)))
+                    camera=((0.7, 3.3, 4.8), (-0.1, 0.6, -0.5)))
         animated.animate(tmp, animated.Orbit(), arm)
     return out / "scene.usda"
 

@@ -166,17 +166,21 @@ def test_usdskel_bends_the_arm_as_the_joint_chain_says(stage):
         assert _skinned(stage, time)[:, 1].min() > -1e-4
 
 
-def test_the_camera_sees_every_object_at_every_frame(stage):
+def test_the_camera_sees_every_object_and_the_shadow_at_every_frame(scene, stage):
     from pxr import Gf, UsdGeom
 
     camera = UsdGeom.Camera(stage.GetPrimAtPath("/World/Camera"))
+    sun = _sun_from_map(scene)
+    block = _world_points(stage, BLOCK, 1.0)
     for time in np.arange(1.0, 49.0, 3.0):
         frustum = camera.GetCamera(time).frustum
         to_ndc = frustum.ComputeViewMatrix() * frustum.ComputeProjectionMatrix()
-        points = np.concatenate([_world_points(stage, ORBITER, time), _world_points(stage, BLOCK, time),
-                                 _skinned(stage, time)])
+        orbiter = _world_points(stage, ORBITER, time)
+        centre = 0.5 * (orbiter.min(axis=0) + orbiter.max(axis=0))
+        shadow = _shadow_hit(centre, sun, block.min(axis=0), block.max(axis=0))[1]
+        points = np.concatenate([orbiter, block, _skinned(stage, time), shadow[None]])
         ndc = np.array([to_ndc.Transform(Gf.Vec3d(*p)) for p in points[::7]])
-        assert np.all(np.abs(ndc[:, :2]) < 0.95), time
+        assert np.all(np.abs(ndc[:, :2]) < 0.9), time  # framed with a margin (measured: 0.84)
 
 
 def test_detail_scales_the_tessellation(tmp_path, stage):
