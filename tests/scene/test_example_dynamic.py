@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 import sgbake.usd  # noqa: F401  (schemas before the first stage)
 from sgbake.io.images import read_image
@@ -192,3 +194,38 @@ def test_detail_scales_the_tessellation(tmp_path, stage):
         n_coarse = len(UsdGeom.Mesh(coarse.GetPrimAtPath(path)).GetPointsAttr().Get())
         assert 2.0 < n_fine / n_coarse < 5.0, path
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.usda", "sky.exr"]  # no temporary left
+
+
+def test_the_arm_is_a_closed_outward_capsule():
+    from sgbake.scene import procedural as proc
+
+    arm = animated.Arm()
+    mesh = arm.mesh(proc.uv_sphere(1.0, 32, 24))
+    p, f, n = mesh.positions, mesh.faces, mesh.normals
+    r, length = arm.radius, arm.length
+    # every point is r from the axis segment between the two hemisphere centres
+    y = np.clip(p[:, 1], r, r + length)
+    np.testing.assert_allclose(np.linalg.norm(p - np.stack([0 * y, y, 0 * y], 1), axis=1), r, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-12)
+    fn = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    assert np.all(np.sum(fn * n[f].mean(axis=1), axis=1) > 0)  # counter-clockwise about the normal
+    volume = np.sum(np.einsum("ij,ij->i", p[f[:, 0]], np.cross(p[f[:, 1]], p[f[:, 2]]))) / 6.0
+    exact = np.pi * r * r * length + 4.0 / 3.0 * np.pi * r ** 3
+    assert volume == pytest.approx(exact, rel=0.02)  # inscribed: 1.6 % low (a 24-gon alone: 1.1 %)
+    assert p[:, 1].min() == pytest.approx(0.0, abs=1e-12)  # it stands on the floor
+
+
+@given(heights=st.lists(st.floats(-0.2, 1.5), min_size=1, max_size=50))
+def test_skin_weights_are_a_partition_of_unity(heights):
+    arm = animated.Arm()
+    points = np.stack([np.zeros(len(heights)), heights, np.zeros(len(heights))], 1)
+    indices, weights = arm.weights(points)
+    assert indices.dtype == np.int32 and weights.dtype == np.float32
+    assert np.all((indices >= 0) & (indices < len(arm.joints))) and np.all(indices[:, 1] == indices[:, 0] + 1)
+    assert np.all(np.isfinite(weights)) and np.all((weights >= 0) & (weights <= 1))
+    np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-6)
+    # below the elbow's band only the base moves a point; above the wrist's only the wrist
+    y = np.asarray(heights)
+    low, high = y < arm.joint_heights[1] - arm.blend, y > arm.joint_heights[2] + arm.blend
+    assert np.all(weights[low, 0] == 1) and np.all(indices[low, 0] == 0)
+    assert np.all(weights[high, 1] == 1) and np.all(indices[high, 1] == 2)
