@@ -1,13 +1,18 @@
 // sgbake/brdf.glsl — world-space BRDF lobes from a baked lobe LUT; twin of sgbake/brdf/lut.py.
 //
 // use:   #include "sgbake/brdf.glsl"
-//        (a sampler2D uniform `lut` holding the LUT EXR, RGBA float; any filter, it uses texelFetch)
+//        (a sampler2D uniform `lut` holding the LUT EXR, RGBA float; any filter, it uses texelFetch;
+//        GL_LINEAR with SGBAKE_BRDF_LUT_SAMPLER)
 //        SG lobes[SGBAKE_BRDF_MAX_LOBES];
 //        sgBrdfLobes(lut, lobeCount, roughnessRange, n, v, roughness, f0, lobes);
 //        // or one lobe: SG g = sgBrdfLobe(lut, lobeCount, roughnessRange, j, n, v, roughness, f0);
 //        // then  radiance = sum_j sgInnerProduct(lobes[j], light) ... (Iwasaki 2013, eq. (18)-(20))
-// options: SGBAKE_BRDF_MAX_LOBES (default 4), the size of the array sgBrdfLobes fills.
-// Profiles: GLSL 330 core, 450 core, ES 300 (texelFetch and textureSize only).
+// options: SGBAKE_BRDF_MAX_LOBES (default 4), the size of the array sgBrdfLobes fills;
+//          SGBAKE_BRDF_LUT_SAMPLER (set by SGBAKE_QUALITY_FAST, sgbake/quality.glsl; the define
+//          SGBAKE_BRDF_LUT_TEXEL_FETCH keeps texelFetch in that tier): one bilinear sample per
+//          lobe instead of four texelFetch, the LUT bound with GL_LINEAR (its weights are the
+//          sampler's: 8 bits on llvmpipe and many GPUs, a 1/256 step of the texel spacing).
+// Profiles: GLSL 330 core, 450 core, ES 300 (texelFetch, texture lookups and textureSize only).
 //
 // The LUT (layout "lobes-side-by-side", docs/brdf.md): lobeCount tiles of nCos x nRough texels side
 // by side, texel (j nCos + i, k) holds lobe j at node cos(theta_o) = i / (nCos - 1) and roughness
@@ -27,22 +32,30 @@
 #ifndef SGBAKE_BRDF_GLSL
 #define SGBAKE_BRDF_GLSL
 
+#include "sgbake/quality.glsl"
 #include "sgbake/sg.glsl"
 
 #ifndef SGBAKE_BRDF_MAX_LOBES
 #define SGBAKE_BRDF_MAX_LOBES 4
 #endif
 
-// The four stored parameters of lobe j, bilinear in (cos theta_o, roughness) between texel centres,
-// clamped at the table's edges (Lut.interpolate).
-vec4 sgBrdfLutParams(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, float cosO, float roughness) {
+// Where one shading point reads the table: the two cos(theta_o) columns and two roughness rows
+// around it (inside lobe 0's tile; lobe j adds j nCos) and the bilinear weights. Every lobe of a
+// point shares it, so sgShade computes it once per point instead of once per lobe
+// (docs/decisions/100-runtime-tiers.md).
+struct SgBrdfLutCoords {
+    ivec4 texels;   // x0, x1 (columns in lobe 0's tile), y0, y1 (rows)
+    vec2 weights;   // fractions along cos(theta_o) and roughness
+    int nCos;       // columns per lobe
+    vec2 position;  // (x, y) in lobe 0's tile, texel units from the first centre
+};
+
+SgBrdfLutCoords sgBrdfLutCoords(sampler2D lut, int lobeCount, vec2 roughnessRange, float cosO, float roughness) {
     ivec2 size = textureSize(lut, 0);
-    int nCos = size.x / lobeCount;
+    int nCos = size.x / max(lobeCount, 1);
     int nRough = size.y;
     float x = clamp(cosO, 0.0, 1.0) * float(nCos - 1);
     int i0 = clamp(int(floor(x)), 0, max(nCos - 2, 0));
-    int i1 = min(i0 + 1, nCos - 1);
-    float fx = x - float(i0);
     float y = 0.0;
     if (nRough > 1 && roughnessRange.y > roughnessRange.x) {
         // logarithmic roughness axis (sgbake:roughnessAxis = "log")
@@ -50,38 +63,82 @@ vec4 sgBrdfLutParams(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, f
         y = log(r / roughnessRange.x) / log(roughnessRange.y / roughnessRange.x) * float(nRough - 1);
     }
     int k0 = clamp(int(floor(y)), 0, max(nRough - 2, 0));
-    int k1 = min(k0 + 1, nRough - 1);
-    float fy = y - float(k0);
-    int base = j * nCos;
-    vec4 p00 = texelFetch(lut, ivec2(base + i0, k0), 0);
-    vec4 p01 = texelFetch(lut, ivec2(base + i1, k0), 0);
-    vec4 p10 = texelFetch(lut, ivec2(base + i0, k1), 0);
-    vec4 p11 = texelFetch(lut, ivec2(base + i1, k1), 0);
-    return mix(mix(p00, p01, fx), mix(p10, p11, fx), fy);
+    SgBrdfLutCoords c;
+    c.texels = ivec4(i0, min(i0 + 1, nCos - 1), k0, min(k0 + 1, nRough - 1));
+    c.weights = vec2(x - float(i0), y - float(k0));
+    c.nCos = nCos;
+    c.position = vec2(x, y);
+    return c;
 }
 
-// Lobe j of the BRDF at normal n, view v (unit, towards the viewer), roughness in [0, 1] and
-// Schlick f0; its sum over j approximates rho_s(wi, v) max(0, n.wi) (Lut.lobes).
-SG sgBrdfLobe(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, vec3 n, vec3 v,
-              float roughness, vec3 f0) {
-    // A view below the horizon is treated as grazing (n.v = 0), as on the Python side.
-    float cosO = clamp(dot(n, v), 0.0, 1.0);
-    float sinO = sqrt(max(1.0 - cosO * cosO, 0.0));
-    vec3 t = v - cosO * n;
+// The four stored parameters of lobe j at coordinates c: four texelFetch, bilinear (or one
+// sample with SGBAKE_BRDF_LUT_SAMPLER).
+vec4 sgBrdfLutParamsAt(sampler2D lut, SgBrdfLutCoords c, int j) {
+#ifdef SGBAKE_BRDF_LUT_SAMPLER
+    // One bilinear sample between the same four texel centres (x, y stay inside the tile's
+    // centres, so nothing bleeds from the next lobe's tile); needs GL_LINEAR on the LUT.
+    vec2 size = vec2(textureSize(lut, 0));
+    return textureLod(lut, (c.position + vec2(float(j * c.nCos) + 0.5, 0.5)) / size, 0.0);
+#else
+    int base = j * c.nCos;
+    vec4 p00 = texelFetch(lut, ivec2(base + c.texels.x, c.texels.z), 0);
+    vec4 p01 = texelFetch(lut, ivec2(base + c.texels.y, c.texels.z), 0);
+    vec4 p10 = texelFetch(lut, ivec2(base + c.texels.x, c.texels.w), 0);
+    vec4 p11 = texelFetch(lut, ivec2(base + c.texels.y, c.texels.w), 0);
+    return mix(mix(p00, p01, c.weights.x), mix(p10, p11, c.weights.x), c.weights.y);
+#endif
+}
+
+// The four stored parameters of lobe j, bilinear in (cos theta_o, roughness) between texel centres,
+// clamped at the table's edges (Lut.interpolate).
+vec4 sgBrdfLutParams(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, float cosO, float roughness) {
+    return sgBrdfLutParamsAt(lut, sgBrdfLutCoords(lut, lobeCount, roughnessRange, cosO, roughness), j);
+}
+
+// The view's frame at a shading point, shared by its lobes: n, the unit tangent t toward v and
+// (cos, sin) of theta_o. A view below the horizon is treated as grazing (n.v = 0), as on the
+// Python side.
+struct SgBrdfFrame {
+    vec3 n;
+    vec3 t;
+    float cosO;
+    float sinO;
+};
+
+SgBrdfFrame sgBrdfViewFrame(vec3 n, vec3 v) {
+    SgBrdfFrame f;
+    f.n = n;
+    f.cosO = clamp(dot(n, v), 0.0, 1.0);
+    f.sinO = sqrt(max(1.0 - f.cosO * f.cosO, 0.0));
+    vec3 t = v - f.cosO * n;
     float len = length(t);
     // Below 1e-6 the projected view is float32 rounding noise: take a fixed tangent (delta is 0
     // at normal incidence, so the lobes do not depend on it).
     // (sgOrthonormalBasis of sphere.glsl, the same tangent as sgbake.sphere.orthonormal_basis(n)[0]).
     vec3 fallback, unused;
     sgOrthonormalBasis(n, fallback, unused);
-    t = len > 1e-6 ? t / len : fallback;
-    vec4 p = sgBrdfLutParams(lut, lobeCount, roughnessRange, j, cosO, roughness);
-    float cd = cos(p.x);
-    float sd = sin(p.x);
-    float c = cosO * cd - sinO * sd;  // cos(theta_o + delta)
-    float s = sinO * cd + cosO * sd;  // sin(theta_o + delta)
+    f.t = len > 1e-6 ? t / len : fallback;
+    return f;
+}
+
+// The unit axis of a lobe whose stored offset from the view's mirror angle is delta = p.x:
+// cos(theta_o + delta) n - sin(theta_o + delta) t.
+vec3 sgBrdfLobeAxis(SgBrdfFrame f, float delta) {
+    float cd = cos(delta);
+    float sd = sin(delta);
+    float c = f.cosO * cd - f.sinO * sd;  // cos(theta_o + delta)
+    float s = f.sinO * cd + f.cosO * sd;  // sin(theta_o + delta)
+    return normalize(c * f.n - s * f.t);
+}
+
+// Lobe j of the BRDF at normal n, view v (unit, towards the viewer), roughness in [0, 1] and
+// Schlick f0; its sum over j approximates rho_s(wi, v) max(0, n.wi) (Lut.lobes).
+SG sgBrdfLobe(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, vec3 n, vec3 v,
+              float roughness, vec3 f0) {
+    SgBrdfFrame f = sgBrdfViewFrame(n, v);
+    vec4 p = sgBrdfLutParams(lut, lobeCount, roughnessRange, j, f.cosO, roughness);
     SG g;
-    g.axis = normalize(c * n - s * t);
+    g.axis = sgBrdfLobeAxis(f, p.x);
     g.sharpness = exp(p.y);
     g.amplitude = (f0 * p.z + vec3(p.w)) * sgNormalizedAmplitude(g.sharpness);
     return g;

@@ -6,6 +6,7 @@
 //        vec3 p = sgPrefiltered(xi, eta);     // P(xi, eta): SG-weighted mean radiance about xi
 //        vec3 q = sgPrefilteredSqrtBlend(xi, eta);  // the same levels, blended linearly in sqrt(eta)
 //        vec3 r = sgPrefilteredQuadratic(xi, eta);  // three levels, log P quadratic in log eta
+//        vec3 f = sgPrefilteredTrilinear(xi, eta);  // sgPrefiltered's blend in one trilinear fetch
 //        vec3 l = sgLightRadiance(w);         // the K-lobe mixture in direction w
 //        vec3 e = sgLightIrradiance(n);       // its irradiance (Tokuyoshi et al. 2024 per lobe)
 //
@@ -60,22 +61,26 @@ float sgLightingLevelSharpness(int m) {
     return c == 0 ? v.x : (c == 1 ? v.y : (c == 2 ? v.z : v.w));
 }
 
-// Fractional level of eta: 0 at level 0 (sharpest), linear in log(eta) between levels.
+// Fractional level of eta: 0 at level 0 (sharpest), linear in log(eta) between levels. The search
+// compares sharpnesses directly and takes two logs for the bracket found (log is monotonic), not
+// two per level passed: on llvmpipe the loop runs as long as its slowest lane, and this is called
+// once per BRDF lobe.
 float sgPrefilteredLevel(float eta) {
     int levels = sgLightingCounts.y;
     if (levels < 2) return 0.0;
-    float le = log(max(eta, 1e-30));
-    if (le >= log(sgLightingLevelSharpness(0))) return 0.0;
-    if (le <= log(sgLightingLevelSharpness(levels - 1))) return float(levels - 1);
+    float e = max(eta, 1e-30);
+    float a = sgLightingLevelSharpness(0);
+    if (e >= a) return 0.0;
+    if (e <= sgLightingLevelSharpness(levels - 1)) return float(levels - 1);
     float x = float(levels - 1);
     for (int m = 0; m < SGBAKE_LIGHTING_MAX_LEVELS - 1; ++m) {
         if (m + 1 >= levels) break;
-        float a = log(sgLightingLevelSharpness(m));
-        float b = log(sgLightingLevelSharpness(m + 1));
-        if (le >= b) {
-            x = float(m) + (a - le) / max(a - b, 1e-6);
+        float b = sgLightingLevelSharpness(m + 1);
+        if (e >= b) {
+            x = float(m) + log(a / e) / max(log(a / b), 1e-6);
             break;
         }
+        a = b;
     }
     return x;
 }
@@ -141,6 +146,16 @@ vec3 sgPrefilteredQuadratic(vec3 xi, float eta) {
     vec3 ld = log(max(d, vec3(1e-30)));
     vec3 q = exp(0.5 * u * (u - 1.0) * la + (1.0 - u) * (1.0 + u) * lb + 0.5 * u * (u + 1.0) * ld);
     return clamp(q, min(a, min(b, d)), max(a, max(b, d)));
+}
+
+// P(xi, eta) as sgPrefiltered (linear in log(eta) between the bracketing levels) in one
+// trilinear fetch at the fractional level: the sampler blends the two mips
+// (GL_LINEAR_MIPMAP_LINEAR), so one fetch call instead of two, at the driver's precision for the
+// mip weight (8 bits on some hardware: a 1/256 step between levels a factor 4 apart in eta).
+// SGBAKE_QUALITY_FAST's blend (docs/decisions/100-runtime-tiers.md). Python twin:
+// sgbake.render.shade.prefiltered(blend="log").
+vec3 sgPrefilteredTrilinear(vec3 xi, float eta) {
+    return textureLod(sgPrefilteredMap, xi, sgPrefilteredLevel(eta)).rgb;
 }
 
 // The light as K lobes (Iwasaki 2013, section 4): sum_k mu_k exp(eta_k (w.xi_k - 1)).

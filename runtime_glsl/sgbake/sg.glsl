@@ -315,16 +315,11 @@ vec3 sgIrradianceHill(SG g, vec3 normal) {
 // (truncation 0.5^10 / 12! < 3e-12).
 vec2 sgUpperLowerHemisphere(float s) {
     if (s <= 0.5) {
-        float upper = 0.0;
-        float lower = 0.0;
-        float fact = 1.0;
-        float power = 1.0;
-        for (int n = 1; n <= 10; ++n) {
-            fact *= float(n + 1);
-            upper += power / fact;
-            lower += float(n) * power / fact;
-            power *= -s;
-        }
+        // the two series in Horner form, x = -s (constant coefficients 1/(n+1)! and n/(n+1)!:
+        // no loop, no division; the same sums to rounding)
+        float x = -s;
+        float upper = 5.000000000e-01 + x * (1.666666667e-01 + x * (4.166666667e-02 + x * (8.333333333e-03 + x * (1.388888889e-03 + x * (1.984126984e-04 + x * (2.480158730e-05 + x * (2.755731922e-06 + x * (2.755731922e-07 + x * (2.505210839e-08)))))))));
+        float lower = 5.000000000e-01 + x * (3.333333333e-01 + x * (1.250000000e-01 + x * (3.333333333e-02 + x * (6.944444444e-03 + x * (1.190476190e-03 + x * (1.736111111e-04 + x * (2.204585538e-05 + x * (2.480158730e-06 + x * (2.505210839e-07)))))))));
         return vec2(upper, lower * exp(-s));
     }
     float e = exp(-s);

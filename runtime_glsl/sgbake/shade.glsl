@@ -9,6 +9,10 @@
 //
 // options (#define before the include; each variant family takes at most one name, the default
 // when none is given; docs/decisions/030-runtime-variants.md has the measurements):
+//   quality tier, one of SGBAKE_QUALITY_FAST, SGBAKE_QUALITY_DEFAULT (default),
+//                               SGBAKE_QUALITY_REFERENCE: the defaults of the blend below, of
+//                               SGBAKE_SHADE_BENT_LOOKUP and of visibility.glsl's SGBAKE_SSDF_TAPS
+//                               (sgbake/quality.glsl has the table; docs/runtime.md the costs)
 //   SGBAKE_LIGHTING_MAX_LOBES   size of the lobe arrays of the lighting block (lighting.glsl's, 64)
 //   SGBAKE_LIGHTING_MAX_LEVELS  prefiltered levels at most (lighting.glsl's, 16)
 //   SGBAKE_BRDF_MAX_LOBES       J at most (brdf.glsl's option, default 4)
@@ -19,10 +23,15 @@
 //                                 cosine SG of Wang et al. 2009 (up to 0.17 of the energy off);
 //                                 kept to reproduce the paper's images
 //   blend of the prefiltered chain's levels around eta, sgPrefilteredBlend():
-//     SGBAKE_SHADE_BLEND_QUADRATIC (default)  log P quadratic in log eta through three levels,
-//                                 sgPrefilteredQuadratic (3 fetches)
+//     SGBAKE_SHADE_BLEND_QUADRATIC (default of the DEFAULT and REFERENCE tiers)  log P quadratic
+//                                 in log eta through three levels, sgPrefilteredQuadratic (3 fetches)
 //     SGBAKE_SHADE_BLEND_SQRT     the two bracketing levels blended linearly in sqrt(eta),
 //                                 sgPrefilteredSqrtBlend (2 fetches)
+//     SGBAKE_SHADE_BLEND_TRILINEAR (default of the FAST tier)  linear in log eta, one trilinear
+//                                 fetch at the fractional level, sgPrefilteredTrilinear (1 fetch)
+//   SGBAKE_SHADE_BENT_LOOKUP    1 (DEFAULT, REFERENCE): with SGBAKE_SHADE_VISIBILITY_PART defined,
+//                               P is read at the visible part's direction; 0 (FAST): at the axis,
+//                               with the PART's fraction (a compiler drops the direction's reads)
 //   SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal)
 //                               visible fraction in [0, 1] of a normalized lobe (the ratio
 //                               (∫ G V) / (∫ G) of eq. (17) and (20)); default 1.0 (unoccluded).
@@ -79,7 +88,12 @@
 #if defined(SGBAKE_SHADE_BLEND_QUADRATIC) && defined(SGBAKE_SHADE_BLEND_SQRT)
 #error define at most one SGBAKE_SHADE_BLEND_* variant
 #endif
+#if defined(SGBAKE_SHADE_BLEND_TRILINEAR) && (defined(SGBAKE_SHADE_BLEND_QUADRATIC) || defined(SGBAKE_SHADE_BLEND_SQRT))
+#error define at most one SGBAKE_SHADE_BLEND_* variant
+#endif
 
+// The tier first: it gives the blend family its member when none is named.
+#include "sgbake/quality.glsl"
 #include "sgbake/sg.glsl"
 #include "sgbake/brdf.glsl"
 #include "sgbake/lighting.glsl"
@@ -136,8 +150,10 @@ vec3 sgIrradiance(vec3 axis, float sharpness, vec3 amplitude, vec3 normal) {
 
 // P(xi, eta) from the prefiltered chain (SGBAKE_SHADE_BLEND_*).
 vec3 sgPrefilteredBlend(vec3 axis, float sharpness) {
-#ifdef SGBAKE_SHADE_BLEND_SQRT
+#if defined(SGBAKE_SHADE_BLEND_SQRT)
     return sgPrefilteredSqrtBlend(axis, sharpness);
+#elif defined(SGBAKE_SHADE_BLEND_TRILINEAR)
+    return sgPrefilteredTrilinear(axis, sharpness);
 #else
     return sgPrefilteredQuadratic(axis, sharpness);
 #endif
@@ -162,9 +178,10 @@ float sgShadeVisibility(vec3 axis, float sharpness, vec3 position, vec3 normal) 
 }
 
 // A lobe's visible part: vec4(unit direction to look the light up at, visible fraction).
-// Without SGBAKE_SHADE_VISIBILITY_PART: the lobe's axis and sgShadeVisibility.
+// Without SGBAKE_SHADE_VISIBILITY_PART, or with SGBAKE_SHADE_BENT_LOOKUP 0: the lobe's axis and
+// sgShadeVisibility.
 vec4 sgShadeVisiblePart(vec3 axis, float sharpness, vec3 position, vec3 normal) {
-#ifdef SGBAKE_SHADE_VISIBILITY_PART
+#if defined(SGBAKE_SHADE_VISIBILITY_PART) && SGBAKE_SHADE_BENT_LOOKUP
     vec4 part = SGBAKE_SHADE_VISIBILITY_PART(axis, sharpness, position, normal);
     part.w *= sgShadeOccluders(axis, sharpness, position, normal);
     return part;
@@ -208,12 +225,20 @@ vec3 sgShadeDiffuse(vec3 position, vec3 normal, vec3 kd) {
 vec3 sgShadeSpecular(vec3 position, vec3 normal, vec3 viewDir, vec3 f0, float roughness) {
     vec3 sum = vec3(0.0);
     int lobes = int(sgBrdfLutInfo.x);
-    vec2 range = sgBrdfLutInfo.yz;
+    // The view's frame and the LUT coordinates are the same for every lobe: computed once
+    // (sgBrdfLobe's steps, split; docs/decisions/100-runtime-tiers.md).
+    SgBrdfFrame frame = sgBrdfViewFrame(normal, viewDir);
+    SgBrdfLutCoords coords = sgBrdfLutCoords(sgBrdfLut, lobes, sgBrdfLutInfo.yz, frame.cosO, roughness);
     for (int j = 0; j < SGBAKE_BRDF_MAX_LOBES; ++j) {
         if (j >= lobes) break;
-        SG g = sgBrdfLobe(sgBrdfLut, lobes, range, j, normal, viewDir, roughness, f0);
-        vec4 part = sgShadeVisiblePart(g.axis, g.sharpness, position, normal);
-        sum += sgIntegral(g) * sgPrefilteredBlend(part.xyz, g.sharpness) * part.w;
+        vec4 p = sgBrdfLutParamsAt(sgBrdfLut, coords, j);
+        vec3 axis = sgBrdfLobeAxis(frame, p.x);
+        float eta = exp(p.y);
+        // ∫ G_j = f0 E_A + E_B: the LUT's amplitudes are normalized to it (brdf.glsl), so the
+        // normalization and the integral, which cancel, are not evaluated.
+        vec3 integral = f0 * p.z + vec3(p.w);
+        vec4 part = sgShadeVisiblePart(axis, eta, position, normal);
+        sum += integral * sgPrefilteredBlend(part.xyz, eta) * part.w;
     }
     return sum;
 }

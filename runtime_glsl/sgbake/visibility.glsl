@@ -12,7 +12,8 @@
 //        d) is the one-direction estimate from a distance d (narrow lobes)
 //        vec4 p = sgSsdfVertexVisiblePart(...same arguments...);  // (and Texel, Volume): xyz the
 //        mean direction of the lobe's visible part, w the visible fraction (bent lookup)
-// options: SGBAKE_SSDF_TAPS (32), SGBAKE_SSDF_TAP_SHARPNESS (50.0), SGBAKE_SSDF_GRADIENT_STEP (0.1), defined before the include,
+// options: SGBAKE_SSDF_TAPS (the quality tier's: 8 FAST, 32 DEFAULT, 64 REFERENCE; sgbake/quality.glsl),
+//        SGBAKE_SSDF_TAP_SHARPNESS (50.0), SGBAKE_SSDF_GRADIENT_STEP (0.1), defined before the include,
 //        trade accuracy for fetches (Python: lobe_visible_fraction's taps, tap_sharpness).
 // Profiles: GLSL 330 core, 450 core, ES 300 (texelFetch only; no buffers).
 //
@@ -33,6 +34,7 @@
 #ifndef SGBAKE_VISIBILITY_GLSL
 #define SGBAKE_VISIBILITY_GLSL
 
+#include "sgbake/quality.glsl"
 #include "sgbake/sg.glsl"
 #include "sgbake/sphere.glsl"
 
@@ -131,9 +133,7 @@ float sgSsdfVisibleFraction(float sharpness, float d) {
 // benchmarks/visibility.py, sharpness 2..20: mean error 0.043 -> 0.012 and 0.028 -> 0.007;
 // docs/visibility.md). With the shading normal the exact horizon is taken out of the quadrature.
 // Twins: sgbake.visibility.runtime.lobe_visible_fraction, lobe_taps.
-#ifndef SGBAKE_SSDF_TAPS
-#define SGBAKE_SSDF_TAPS 32
-#endif
+// SGBAKE_SSDF_TAPS: the quality tier's default (sgbake/quality.glsl, included above).
 #ifndef SGBAKE_SSDF_TAP_SHARPNESS
 #define SGBAKE_SSDF_TAP_SHARPNESS 50.0
 #endif

@@ -266,12 +266,13 @@ def _texture_r32f(ctx, array):
 
 
 def _lut_texture(ctx, lut):
-    """The BRDF lobe table as an RGBA32F texture (texelFetch only: nearest)."""
+    """The BRDF lobe table as an RGBA32F texture, bilinear (texelFetch ignores the filter; the FAST
+    tier's ``SGBAKE_BRDF_LUT_SAMPLER`` samples it, brdf.glsl)."""
     import moderngl
 
     tex = lut.texture()
     out = ctx.texture((tex.shape[1], tex.shape[0]), 4, tex.tobytes(), dtype="f4")
-    out.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    out.filter = (moderngl.LINEAR, moderngl.LINEAR)
     return out
 
 
@@ -354,8 +355,9 @@ def draw_corners(vis, vertices, normals, faces):
 
 
 #: The example shaders' visibility option of each domain. The preview compiles one program per set
-#: of domains a frame uses (always with the vertex domain, its default): every domain compiled in
-#: doubles llvmpipe's frame time even for unoccluded meshes (docs/decisions/074-preview-program-per-domain-set.md).
+#: of domains a frame uses, none for a frame of unoccluded meshes: every domain compiled in
+#: doubles llvmpipe's frame time even for unoccluded meshes (docs/decisions/074-preview-program-per-domain-set.md;
+#: the vertex domain alone 3.7x on the render benchmark's unoccluded frame, record 100).
 SSDF_DEFINES = {"vertex": "SGBAKE_EXAMPLE_SSDF_VERTEX", "texel": "SGBAKE_EXAMPLE_SSDF_TEXEL",
                 "volume": "SGBAKE_EXAMPLE_SSDF_VOLUME"}
 
@@ -363,7 +365,12 @@ SSDF_DEFINES = {"vertex": "SGBAKE_EXAMPLE_SSDF_VERTEX", "texel": "SGBAKE_EXAMPLE
 #: shade.glsl's named variants: the Python twin's names (``sg_shade(irradiance=, blend=)``) and
 #: the define that selects each (docs/decisions/030-runtime-variants.md).
 IRRADIANCE_DEFINES = {"tokuyoshi": "SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI", "cosine": "SGBAKE_SHADE_IRRADIANCE_COSINE_SG"}
-BLEND_DEFINES = {"quadratic": "SGBAKE_SHADE_BLEND_QUADRATIC", "sqrt": "SGBAKE_SHADE_BLEND_SQRT"}
+BLEND_DEFINES = {"quadratic": "SGBAKE_SHADE_BLEND_QUADRATIC", "sqrt": "SGBAKE_SHADE_BLEND_SQRT",
+                 "trilinear": "SGBAKE_SHADE_BLEND_TRILINEAR"}
+#: The runtime's quality tiers (``sgbake/quality.glsl``; docs/runtime.md, "Quality tiers"):
+#: ``GLRenderer(quality=...)`` compiles the example shaders with the tier's define.
+QUALITY_DEFINES = {"fast": "SGBAKE_QUALITY_FAST", "default": "SGBAKE_QUALITY_DEFAULT",
+                   "reference": "SGBAKE_QUALITY_REFERENCE"}
 
 
 class GLRenderer:
@@ -371,27 +378,40 @@ class GLRenderer:
 
     Parameters
     ----------
-    irradiance : {"tokuyoshi", "cosine"}
-        ``SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI`` (Tokuyoshi et al. 2024's fit, default) or
-        ``SGBAKE_SHADE_IRRADIANCE_COSINE_SG`` (the seed's cosine SG).
-    blend : {"quadratic", "sqrt"}
-        ``SGBAKE_SHADE_BLEND_QUADRATIC`` (default) or ``SGBAKE_SHADE_BLEND_SQRT``.
+    irradiance : {"tokuyoshi", "cosine"} or None
+        ``SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI`` (Tokuyoshi et al. 2024's fit) or
+        ``SGBAKE_SHADE_IRRADIANCE_COSINE_SG`` (the seed's cosine SG); None (default): the
+        quality tier's (cosine for ``"fast"``, Tokuyoshi otherwise).
+    blend : {"quadratic", "sqrt", "trilinear"} or None
+        ``SGBAKE_SHADE_BLEND_QUADRATIC``, ``_SQRT`` or ``_TRILINEAR``; None (default): the
+        quality tier's (trilinear for ``"fast"``, quadratic otherwise).
+    quality : {"fast", "default", "reference"}
+        The runtime's quality tier, ``SGBAKE_QUALITY_FAST`` / ``_DEFAULT`` / ``_REFERENCE``
+        (``sgbake/quality.glsl``: the blend, the bent lookup and the SSDF taps of each; costs and
+        errors in docs/runtime.md). A name in ``defines`` overrides the tier's value.
     max_lobes : int
         ``SGBAKE_LIGHTING_MAX_LOBES``, the most lighting lobes a frame can carry (see
         :func:`block_lobes`).
     """
 
-    def __init__(self, irradiance: str = "tokuyoshi", ctx=None, defines=None, fragment_source=None,
-                 max_lobes: int = MAX_LOBES, blend: str = "quadratic", max_occluders: int = MAX_OCCLUDERS):
+    def __init__(self, irradiance: str | None = None, ctx=None, defines=None, fragment_source=None,
+                 max_lobes: int = MAX_LOBES, blend: str | None = None, max_occluders: int = MAX_OCCLUDERS,
+                 quality: str = "default"):
         from sgbake.glsl.bundle import bundle
         from sgbake.glsl.context import create_context
 
-        if irradiance not in IRRADIANCE_DEFINES:
+        if irradiance is not None and irradiance not in IRRADIANCE_DEFINES:
             raise UsageError(f"irradiance must be one of {', '.join(IRRADIANCE_DEFINES)}, got {irradiance!r}")
-        if blend not in BLEND_DEFINES:
+        if blend is not None and blend not in BLEND_DEFINES:
             raise UsageError(f"blend must be one of {', '.join(BLEND_DEFINES)}, got {blend!r}")
-        defs = {IRRADIANCE_DEFINES[irradiance]: 1, BLEND_DEFINES[blend]: 1,
-                "SGBAKE_LIGHTING_MAX_LOBES": block_lobes(max_lobes)}
+        if quality not in QUALITY_DEFINES:
+            raise UsageError(f"quality must be one of {', '.join(QUALITY_DEFINES)}, got {quality!r}")
+        self.quality = quality
+        defs = {QUALITY_DEFINES[quality]: 1, "SGBAKE_LIGHTING_MAX_LOBES": block_lobes(max_lobes)}
+        if irradiance is not None:
+            defs[IRRADIANCE_DEFINES[irradiance]] = 1
+        if blend is not None:
+            defs[BLEND_DEFINES[blend]] = 1
         defs.update(defines or {})
         # The block is packed for the size the program was compiled with.
         self.max_lobes = int(defs["SGBAKE_LIGHTING_MAX_LOBES"])
@@ -406,6 +426,9 @@ class GLRenderer:
         # baseline), so both are timed through the same draw loop.
         self._fragment_source = fragment_source
         self._programs = {}
+        #: CPU seconds of this process per timed frame of the last ``render(timing_frames > 0)``
+        #: (llvmpipe: the frame's cost net of other processes' load; a GPU: the driver's share only).
+        self.frame_cpu_seconds = 0.0
         self.program = self._program(())
 
     def _program(self, domains, occluders: bool = False):
@@ -413,7 +436,7 @@ class GLRenderer:
         the dynamic occluders compiled in or out (``SGBAKE_SHADE_OCCLUDERS``)."""
         from sgbake.glsl.bundle import bundle
 
-        key = tuple(sorted(set(domains) | {"vertex"})) + (("occluders",) if occluders else ())
+        key = tuple(sorted(set(domains))) + (("occluders",) if occluders else ())
         if key not in self._programs:
             options = {SSDF_DEFINES[d]: 1 for d in key if d in SSDF_DEFINES}
             shade = dict(options)
@@ -557,11 +580,14 @@ class GLRenderer:
                 import time
 
                 ctx.finish()
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 for _ in range(timing_frames):
                     draw()
                 ctx.finish()
                 seconds = (time.perf_counter() - t0) / timing_frames
+                # llvmpipe draws on this process's threads: its CPU time per frame is the cost
+                # without the time other processes held the cores (the benchmarks' machine is shared)
+                self.frame_cpu_seconds = (time.process_time() - c0) / timing_frames
             return pixels, seconds
         finally:
             for r in reversed(resources):
