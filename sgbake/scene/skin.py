@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numba
 import numpy as np
 
 from sgbake.errors import InputError
@@ -123,8 +124,9 @@ def skin_points(skinning: Skinning, transforms, skel_to_world) -> np.ndarray:
 
     ``transforms (J, 4, 4)`` are the skeleton's skinning transforms and ``skel_to_world (4, 4)``
     its local-to-world, column-vector form (:func:`skinning_transforms`). Computes
-    ``S (sum_k w_k T_k) b + S (1 - sum_k w_k) b`` (module docstring), one influence at a time
-    over all points; 10 000 points of 4 influences take about a millisecond.
+    ``S (sum_k w_k T_k) b + S (1 - sum_k w_k) b`` (module docstring) in a numba loop over the
+    points: 10 000 points of 4 influences in 0.3 ms, as fast as USD's ``ComputeSkinnedPoints``
+    (numpy's gathers took 4-9 ms; medians, load average 5 on the shared 2-core machine).
     """
     t = np.asarray(transforms, np.float64)
     s = np.asarray(skel_to_world, np.float64)
@@ -134,14 +136,30 @@ def skin_points(skinning: Skinning, transforms, skel_to_world) -> np.ndarray:
                          skinning.source)
     if s.shape != (4, 4) or not np.isfinite(s).all():
         raise InputError(f"skeleton-to-world must be a finite 4x4 matrix, got shape {s.shape}", skinning.source)
-    world = s[:3, :] @ t  # (J, 3, 4): S T_j, rows of the world position
-    b = skinning.bind_points
-    w = skinning.weights
-    rest = 1.0 - w.sum(axis=1)
-    out = rest[:, None] * (b @ s[:3, :3].T + s[:3, 3])
-    for k in range(w.shape[1]):
-        m = world[skinning.indices[:, k]]  # (P, 3, 4)
-        out += w[:, k, None] * (np.einsum("pij,pj->pi", m[:, :, :3], b) + m[:, :, 3])
+    world = np.ascontiguousarray(s[:3, :] @ t)  # (J, 3, 4): S T_j, rows of the world position
+    return _blend_points(world, np.ascontiguousarray(s[:3, :]), np.ascontiguousarray(skinning.indices),
+                         np.ascontiguousarray(skinning.weights, np.float64),
+                         np.ascontiguousarray(skinning.bind_points, np.float64))
+
+
+@numba.njit(cache=True)
+def _blend_points(world, still, indices, weights, bind):
+    """``sum_k w_k world[j_k] b + (1 - sum_k w_k) still b`` per point (3x4 matrices, b
+    homogeneous)."""
+    n, k_count = weights.shape
+    out = np.empty((n, 3))
+    for p in range(n):
+        b0, b1, b2 = bind[p, 0], bind[p, 1], bind[p, 2]
+        for r in range(3):
+            rest = 1.0
+            x = 0.0
+            for k in range(k_count):
+                w = weights[p, k]
+                if w != 0.0:
+                    j = indices[p, k]
+                    rest -= w
+                    x += w * (world[j, r, 0] * b0 + world[j, r, 1] * b1 + world[j, r, 2] * b2 + world[j, r, 3])
+            out[p, r] = x + rest * (still[r, 0] * b0 + still[r, 1] * b1 + still[r, 2] * b2 + still[r, 3])
     return out
 
 

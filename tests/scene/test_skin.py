@@ -544,3 +544,93 @@ def test_bad_bindings_raise_one_line(arm_file, tmp_path, case):
 def test_the_unedited_arm_file_reads(arm_file):
     """The bad cases' starting point is good (so each error above is its edit's)."""
     assert list(skin.find_skinned(Usd.Stage.Open(str(arm_file)))) == [MESH]
+
+
+# --------------------------------------------------------------------------------------------
+# occluder spheres: fitted in the bind pose, following their joints
+# --------------------------------------------------------------------------------------------
+
+#: Fit and evaluation settings of the sphere tests (a few seconds; docs/decisions/092 used the
+#: defaults and a denser arm).
+FIT = dict(count=16, method="optimized", samples=20000, rays=8000, iterations=40, seed=0)
+EVALUATE = dict(seed=2, points=96, directions=512, volume_samples=60000, surface_samples_count=40000)
+#: Measured at frames 1, 13 and 24 (elbow 0, 60, 115 degrees), 16 spheres: visibility error mean
+#: 0.0060 / 0.0062 / 0.0101, uncovered volume 0.038 / 0.037 / 0.034 (decision 092, a denser arm
+#: and the default settings: 0.0032 / 0.0063 / 0.0106). Bounds: 1.5x the worst.
+VISIBILITY_BOUND = 0.015
+UNCOVERED_BOUND = 0.06
+#: All spheres on the shoulder (no joint following): 0.130 at 60 degrees, 0.265 at 115.
+RIGID_FLOOR = 0.1
+
+
+@pytest.fixture(scope="module")
+def arm_spheres(arm):
+    from sgbake.io.meshes import mesh_from_usd
+    from sgbake.occluders.fit import fit_spheres
+    from sgbake.occluders.params import SphereFitParams
+
+    pytest.importorskip("embreex")
+    stage, skinning = arm
+    prim = stage.GetPrimAtPath(skinning.mesh_path)
+    bind = mesh_from_usd(prim, 1.0, world_points=skinning.bind_points)
+    fitted = fit_spheres(bind, SphereFitParams(**FIT), evaluate=False)
+    return fitted.spheres, skin.sphere_joints(fitted.spheres, skinning)
+
+
+def test_sphere_joints_follow_the_segment_they_sit_on(arm, arm_spheres):
+    """Spheres on the upper arm (x < 0.35) follow the shoulder, on the forearm (0.65 < x < 0.85)
+    the elbow, on the hand (x > 1.15) the wrist: the dominant joint of the weights there."""
+    _, skinning = arm
+    spheres, joints = arm_spheres
+    assert joints.dtype == np.int32 and joints.shape == (len(spheres),)
+    x = spheres[:, 0]
+    for lo, hi, joint in ((-1, 0.35, 0), (0.65, 0.85, 1), (1.15, 9, 2)):
+        inside = (x > lo) & (x < hi)
+        assert inside.any() and (joints[inside] == joint).all()
+
+
+@pytest.mark.parametrize("frame", [1, 13, 24])
+def test_posed_spheres_stand_in_for_the_posed_mesh(arm, arm_spheres, frame):
+    from sgbake.occluders.metrics import evaluate_spheres
+
+    stage, skinning = arm
+    spheres, joints = arm_spheres
+    prim = stage.GetPrimAtPath(skinning.mesh_path)
+    transforms, to_world = skin.skinning_transforms(prim, skinning, frame)
+    posed = skin.posed_mesh(prim, skinning, frame)
+    report = evaluate_spheres(posed, pose_joint_spheres(spheres, joints, transforms, to_world), **EVALUATE)
+    assert report["visibility_error_mean"] <= VISIBILITY_BOUND
+    assert report["volume_uncovered"] <= UNCOVERED_BOUND
+    if frame == 24:
+        rigid = pose_joint_spheres(spheres, np.zeros_like(joints), transforms, to_world)
+        assert evaluate_spheres(posed, rigid, **EVALUATE)["visibility_error_mean"] >= RIGID_FLOOR
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(_xforms, min_size=1, max_size=4), _xforms, st.integers(0, 2 ** 32 - 1))
+def test_pose_joint_spheres_is_pose_spheres_per_joint(transforms, to_world, seed):
+    """Each sphere posed as :func:`pose_spheres` poses it under its joint's full matrix; the
+    posed sphere encloses the transformed sphere's surface (exact for uniform scales)."""
+    from sgbake.occluders.pose import pose_spheres
+
+    rng = np.random.default_rng(seed)
+    transforms = np.stack(transforms)
+    spheres = np.c_[rng.uniform(-5, 5, (6, 3)), rng.uniform(0.01, 2.0, 6)]
+    joints = rng.integers(0, len(transforms), 6)
+    posed = pose_joint_spheres(spheres, joints, transforms, to_world)
+    d = rng.normal(size=(200, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    for i, (sphere, joint) in enumerate(zip(spheres, joints)):
+        m = to_world @ transforms[joint]
+        np.testing.assert_allclose(posed[i], pose_spheres(sphere[None], m)[0], rtol=1e-12, atol=1e-9)
+        surface = (sphere[:3] + sphere[3] * d) @ m[:3, :3].T + m[:3, 3]
+        assert (np.linalg.norm(surface - posed[i, :3], axis=1) <= posed[i, 3] * (1 + 1e-9) + 1e-9).all()
+
+
+def test_pose_joint_spheres_rejects_bad_joints():
+    from sgbake.errors import UsageError
+
+    with pytest.raises(UsageError, match="joints must be 1 indices into 2"):
+        pose_joint_spheres(np.zeros((1, 4)), [2], np.tile(np.eye(4), (2, 1, 1)), np.eye(4))
+    with pytest.raises(UsageError, match="finite"):
+        pose_joint_spheres(np.zeros((1, 4)), [0], np.full((1, 4, 4), np.nan), np.eye(4))
