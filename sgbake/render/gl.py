@@ -373,6 +373,20 @@ QUALITY_DEFINES = {"fast": "SGBAKE_QUALITY_FAST", "default": "SGBAKE_QUALITY_DEF
                    "reference": "SGBAKE_QUALITY_REFERENCE"}
 
 
+def _time_frames(ctx, draw, frames: int):
+    """Wall and CPU seconds per frame of ``frames`` calls of ``draw`` between two ``finish``.
+    llvmpipe draws on this process's threads, so its CPU time per frame is the frame's work
+    without the time other processes held the cores (the benchmarks' machine is shared)."""
+    import time
+
+    ctx.finish()
+    t0, c0 = time.perf_counter(), time.process_time()
+    for _ in range(frames):
+        draw()
+    ctx.finish()
+    return (time.perf_counter() - t0) / frames, (time.process_time() - c0) / frames
+
+
 class GLRenderer:
     """A reusable context + program (compiling costs more than a small frame).
 
@@ -577,17 +591,7 @@ class GLRenderer:
             pixels = np.frombuffer(color.read(), np.float32).reshape(height, width, 4)[::-1].copy()
             seconds = 0.0
             if timing_frames > 0:
-                import time
-
-                ctx.finish()
-                t0, c0 = time.perf_counter(), time.process_time()
-                for _ in range(timing_frames):
-                    draw()
-                ctx.finish()
-                seconds = (time.perf_counter() - t0) / timing_frames
-                # llvmpipe draws on this process's threads: its CPU time per frame is the cost
-                # without the time other processes held the cores (the benchmarks' machine is shared)
-                self.frame_cpu_seconds = (time.process_time() - c0) / timing_frames
+                seconds, self.frame_cpu_seconds = _time_frames(ctx, draw, timing_frames)
             return pixels, seconds
         finally:
             for r in reversed(resources):
