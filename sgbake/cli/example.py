@@ -19,7 +19,7 @@ from sgbake.errors import UsageError
 @overwrite_option("Replace an existing scene.usda in DIR.")
 @command_options
 def example(run, name, output, list_, detail, overwrite):
-    """Write the procedural example scene NAME (spheres, studio, diffuse) into a folder."""
+    """Write the procedural example scene NAME (spheres, studio, diffuse, dynamic) into a folder."""
     from sgbake.scene.examples import EXAMPLES, build_example
 
     if list_:

@@ -57,8 +57,22 @@ class RenderInputs:
         Per mesh, a moving prim's ``sgbake:visibility:sceneFile`` (the static scene's probe volume);
         None for the others.
     spheres : list or None
-        Per mesh, the world-space occluder spheres (M, 4) of every OTHER moving prim, posed at the
-        stage's default time (:func:`sgbake.occluders.pose.pose_spheres`); None when nothing moves.
+        Per mesh, the world-space occluder spheres (M, 4) of every OTHER moving prim, posed at
+        ``time`` (:func:`sgbake.occluders.pose.pose_spheres`); None when nothing moves.
+    time : float or None
+        The time code the meshes, spheres and camera are posed at (None: the read time of a
+        stage without a time range).
+    timeline : sgbake.scene.animation.Timeline or None
+    poser : sgbake.scene.animation.ScenePoser or None
+        Poses the scene at another time (:func:`pose_inputs`).
+    occluders : list or None
+        Per mesh, ``(spheres (M, 4) in the prim's frame, joints (M,) or None)`` as baked
+        (``sgbake:occluder:spheres`` / ``joints``); None for a prim without spheres.
+    camera_animated : bool
+        Whether the camera comes from the scene (and so follows it in time); a framing camera
+        made for a scene without one stays put.
+    material_index : tuple
+        ``({material prim path: index into materials}, index of the unbound fallback)``.
     """
 
     meshes: list
@@ -75,6 +89,12 @@ class RenderInputs:
     to_local: list = None
     scene_files: list = None
     spheres: list = None
+    time: float | None = None
+    timeline: object = None
+    poser: object = None
+    occluders: list = None
+    camera_animated: bool = False
+    material_index: tuple = None
 
 
 def _authored_lobes(dome):
@@ -87,8 +107,10 @@ def _authored_lobes(dome):
     return tuple(np.asarray(v, np.float64) for v in values)
 
 
-def load_inputs(path, camera_path=None, env_width: int = 256) -> RenderInputs:
-    """Read ``path`` (opened once) and prepare meshes, materials, light and camera.
+def load_inputs(path, camera_path=None, env_width: int = 256, time=None) -> RenderInputs:
+    """Read ``path`` (opened once) and prepare meshes, materials, light and camera, posed at
+    ``time`` (default: the stage's read time, :func:`sgbake.scene.animation.read_time`; another
+    time is :func:`pose_inputs` of the result, which re-reads nothing).
 
     Raises
     ------
@@ -99,6 +121,7 @@ def load_inputs(path, camera_path=None, env_width: int = 256) -> RenderInputs:
     """
     from sgbake.lighting.environment import load_environment, resample_latlong
     from sgbake.render.camera import Camera, frame_bounds
+    from sgbake.scene.animation import ScenePoser
     from sgbake.scene.read import Material, read_scene
     from sgbake.usd.layer import read_baked
 
@@ -116,11 +139,7 @@ def load_inputs(path, camera_path=None, env_width: int = 256) -> RenderInputs:
     names = sorted({m.material for m in scene.meshes if m.material})
     index = {name: k for k, name in enumerate(names)}
     records = [scene.materials[name] for name in names] + [Material(path="")]  # unbound: fallbacks
-    meshes = []
-    for item in scene.meshes:
-        mesh = item.mesh
-        meshes.append((np.asarray(mesh.positions, float), np.asarray(mesh.normals, float),
-                       np.asarray(mesh.faces, np.int64), index.get(item.material, len(names))))
+    meshes = [_mesh_arrays(item, index, len(names)) for item in scene.meshes]
     if scene.camera is not None:
         info = scene.camera
         cam, aspect = Camera.from_matrix(info.to_world, info.fov_y, info.near, info.far), info.aspect
@@ -129,32 +148,98 @@ def load_inputs(path, camera_path=None, env_width: int = 256) -> RenderInputs:
         hi = np.max([m[0].max(0) for m in meshes], axis=0)
         cam, aspect = frame_bounds(lo, hi), 1.0
     dome = baked.environment.get(scene.dome.path)
-    return RenderInputs(
+    occluders = _occluder_sources(baked, scene)
+    to_local, scene_files = _own_frames(baked, scene)
+    inputs = RenderInputs(
         meshes, [m.preview_surface_inputs() for m in records], env, cam, _authored_lobes(dome), aspect,
         _brdf_file(baked, names), _visibility_files(baked, scene),
         None if dome is None else dome.get(spec.PREFILTERED_FILE),
         np.broadcast_to(scene.dome.radiance_scale, 3).astype(np.float64),
-        any(m.is_specular for m in records), *_moving_prims(baked, scene))
+        any(m.is_specular for m in records), to_local, scene_files,
+        _posed_spheres(baked.stage, scene.meshes, occluders, scene.time), scene.time, scene.timeline,
+        ScenePoser(baked.stage, scene, camera_path), occluders, scene.camera is not None, (index, len(names)))
+    return inputs if time is None else pose_inputs(inputs, time)
 
 
-def _moving_prims(baked, scene):
-    """``(to_local, scene_files, spheres)`` of :class:`RenderInputs` from the layer's moving prims
-    (``SgbakeOccluderAPI``, ``sgbake:visibility:space`` local)."""
-    from sgbake.occluders.pose import pose_spheres
+def _mesh_arrays(item, index, unbound):
+    mesh = item.mesh
+    return (np.asarray(mesh.positions, float), np.asarray(mesh.normals, float),
+            np.asarray(mesh.faces, np.int64), index.get(item.material, unbound))
 
-    to_local, scene_files, posed = [], [], []
+
+def pose_inputs(inputs: RenderInputs, time: float) -> RenderInputs:
+    """``inputs`` posed at ``time``: the moving meshes, the occluder spheres, the world-to-local
+    matrices of the prims whose SSDF is in their own frame, and the scene camera. Nothing is read
+    again but the skinned meshes' points; the baked assets are the same (nothing is re-baked).
+    ``time`` is used as given: clamp it first (:meth:`sgbake.scene.animation.Timeline.clamp`)."""
+    from sgbake.render.camera import Camera
+
+    poser = inputs.poser
+    items = poser.meshes(time)
+    index, unbound = inputs.material_index
+    meshes = [_mesh_arrays(item, index, unbound) for item in items]
+    to_local = [None if old is None else np.linalg.inv(item.to_world) for old, item in zip(inputs.to_local, items)]
+    camera = inputs.camera
+    if inputs.camera_animated:
+        info = poser.camera(time)
+        camera = Camera.from_matrix(info.to_world, info.fov_y, info.near, info.far)
+    out = dataclasses.replace(inputs, meshes=meshes, to_local=to_local, camera=camera, time=float(time),
+                              spheres=_posed_spheres(poser.stage, items, inputs.occluders, time))
+    return out
+
+
+def _own_frames(baked, scene):
+    """``(to_local, scene_files)``: per mesh, the world-to-local matrix of a prim whose SSDF is in
+    its own frame (``sgbake:visibility:space`` local) and its static-scene probe volume."""
+    to_local, scene_files = [], []
     for item in scene.meshes:
         prim = baked.meshes.get(item.path)
         local = prim is not None and prim.value(spec.VISIBILITY_SPACE) == "local"
         to_local.append(np.linalg.inv(item.to_world) if local and item.to_world is not None else None)
         scene_files.append(prim.get(spec.VISIBILITY_SCENE_FILE) or None if local else None)
+    return to_local, scene_files
+
+
+def _occluder_sources(baked, scene):
+    """Per mesh, ``(spheres (M, 4), joints (M,) or None)`` as the layer holds them; None for a
+    prim without spheres."""
+    out = []
+    for item in scene.meshes:
+        prim = baked.meshes.get(item.path)
         spheres = None if prim is None else prim.get(spec.OCCLUDER_SPHERES)
-        has = spheres is not None and len(spheres) > 0 and item.to_world is not None
-        posed.append(pose_spheres(np.asarray(spheres, np.float64), item.to_world) if has else np.zeros((0, 4)))
+        if spheres is None or len(spheres) == 0 or item.to_world is None:
+            out.append(None)
+            continue
+        joints = prim.get(spec.OCCLUDER_JOINTS)
+        joints = np.asarray(joints, np.int64) if joints is not None and len(joints) else None
+        out.append((np.asarray(spheres, np.float64).reshape(-1, 4), joints))
+    return out
+
+
+def _posed_spheres(stage, items, occluders, time):
+    """Per mesh, the world-space spheres of every OTHER moving prim at ``time``; None when no
+    prim carries spheres. A skinned prim's spheres follow their joints
+    (:func:`sgbake.occluders.pose.pose_joint_spheres`), the others their prim's transform."""
+    from sgbake.occluders.pose import pose_spheres
+
+    posed = []
+    for item, source in zip(items, occluders):
+        if source is None:
+            posed.append(np.zeros((0, 4)))
+        elif source[1] is not None and item.skinning is not None:
+            from pxr import Usd
+
+            from sgbake.occluders.pose import pose_joint_spheres
+            from sgbake.scene.skin import skinning_transforms
+
+            when = Usd.TimeCode.EarliestTime() if time is None else Usd.TimeCode(float(time))
+            transforms, skel_to_world = skinning_transforms(stage.GetPrimAtPath(item.path), item.skinning, when)
+            posed.append(pose_joint_spheres(source[0], source[1], transforms, skel_to_world))
+        else:
+            posed.append(pose_spheres(source[0], item.to_world))
     if not any(len(s) for s in posed):
-        return to_local, scene_files, None
-    others = [np.concatenate([s for j, s in enumerate(posed) if j != i] or [np.zeros((0, 4))]) for i in range(len(posed))]
-    return to_local, scene_files, others
+        return None
+    return [np.concatenate([s for j, s in enumerate(posed) if j != i] or [np.zeros((0, 4))]) for i in range(len(posed))]
 
 
 def _brdf_file(baked, names):
@@ -229,15 +314,16 @@ def preview_lut(inputs: RenderInputs, lighting, info=None):
     return brdf_lut(resolution=(16, 20))
 
 
-def preview_visibility(inputs: RenderInputs) -> list:
+def preview_visibility(inputs: RenderInputs, assets: dict | None = None) -> list:
     """Per mesh, its :class:`sgbake.render.gl.MeshSsdf` (None: unoccluded); a probe volume is one
     file that every mesh names, read once. A moving prim's own SSDF is matched to its vertices in
     its local frame and read through the rotation into that frame; its static-scene probe volume
-    rides along (``MeshSsdf.scene``)."""
+    rides along (``MeshSsdf.scene``). ``assets`` (file -> loaded asset) keeps the files read
+    across calls: an animation reads each once."""
     from sgbake.render.gl import MeshSsdf
     from sgbake.visibility import load
 
-    assets = {}
+    assets = {} if assets is None else assets
 
     def asset(f):
         if f not in assets:

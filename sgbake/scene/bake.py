@@ -170,10 +170,11 @@ def _run_stages(plan, cache: Cache, executor, progress, seconds=None):
                 chunked.append(stage)  # run below, its sample chunks spread over the executor
                 continue
             f = executor.submit(_Timed(tasks.run_visibility), stage.key, stage.params, target, meshes,
-                                str(cache.root))
+                                str(cache.root), None, "unoccluded", stage.box)
         elif stage.kind == "occluders":
+            item = plan.scene.meshes[stage.index]
             f = executor.submit(_Timed(tasks.run_occluders), stage.key, stage.params,
-                                local_mesh(plan.scene.meshes[stage.index]), str(cache.root))
+                                local_mesh(item), str(cache.root), getattr(item, "skinning", None))
         else:
             continue
         futures[f] = stage.name
@@ -185,7 +186,7 @@ def _run_stages(plan, cache: Cache, executor, progress, seconds=None):
             meshes, target = stage_meshes(plan.scene, stage)
             results[stage.name], seconds[stage.name] = _Timed(tasks.run_visibility)(
                 stage.key, stage.params, target, meshes, str(cache.root),
-                tasks.chunk_mapper(executor))
+                tasks.chunk_mapper(executor), "unoccluded", stage.box)
             if progress is not None:
                 progress.update(1, item=stage.name)
         running = None
@@ -415,9 +416,12 @@ def _occluder_values(plan, cache: Cache, prim_path: str):
     if result is None:
         raise InputError(f"occluder stage {stage.key[:12]} has no cache entry after the bake", cache.root)
     spheres = result["spheres"]
-    return {"sgbake:occluder:spheres": spheres,
-            "sgbake:occluder:count": len(spheres), "sgbake:occluder:method": result["method"],
-            "sgbake:occluder:fitError": result["fit_error"], "sgbake:occluder:fitErrorP95": result["fit_error_p95"]}
+    out = {"sgbake:occluder:spheres": spheres,
+           "sgbake:occluder:count": len(spheres), "sgbake:occluder:method": result["method"],
+           "sgbake:occluder:fitError": result["fit_error"], "sgbake:occluder:fitErrorP95": result["fit_error_p95"]}
+    if result.get("joints"):
+        out["sgbake:occluder:joints"] = result["joints"]
+    return out
 
 
 def _clear_temporaries(out_dir: Path):
@@ -440,7 +444,10 @@ def _stage_metadata(scene_path) -> dict:
 
     layer = Sdf.Layer.FindOrOpen(str(scene_path))
     out = {}
-    for key in ("defaultPrim", "upAxis", "metersPerUnit"):
+    # The time codes too: a sublayer's time samples are scaled by the ratio of the two layers'
+    # timeCodesPerSecond (USD's layer offsets), so the baked layer states the input's own.
+    for key in ("defaultPrim", "upAxis", "metersPerUnit", "startTimeCode", "endTimeCode",
+                "timeCodesPerSecond", "framesPerSecond"):
         if layer.pseudoRoot.HasInfo(key):
             out[key] = layer.pseudoRoot.GetInfo(key)
     return out

@@ -156,6 +156,9 @@ class Stage:
         target alone, in its local frame).
     space : str
         Visibility stages: ``world`` or ``local`` (:data:`sgbake.usd._spec.VISIBILITY_SPACE`).
+    box : ndarray of shape (2, 3) or None
+        A probe volume's box when it is not the occluders' bounds (the static scene's volume,
+        which spans where the dynamic prims go: :func:`scene_volume_box`).
     """
 
     name: str
@@ -169,6 +172,7 @@ class Stage:
     index: int | None = None
     occluders: tuple | None = None
     space: str = "world"
+    box: object = None
 
     def to_json(self) -> dict:
         return {"name": self.name, "kind": self.kind, "action": self.action, "reason": self.reason,
@@ -291,12 +295,16 @@ def dynamic_meshes(scene, extra_paths=()) -> set:
 
 
 def local_mesh(item):
-    """The mesh of a :class:`~sgbake.scene.read.SceneMesh` in its prim's local frame (points
-    through the inverse local-to-world matrix, normals through its transpose, renormalised)."""
+    """The mesh of a :class:`~sgbake.scene.read.SceneMesh` in its prim's own frame: the mesh
+    read from its authored points (``rest``; a skinned mesh's bind pose in skeleton space), or,
+    for a mesh read without it, the world mesh through the inverse local-to-world matrix (normals
+    through its transpose, renormalised)."""
     import numpy as np
 
     from sgbake.io.meshes import Mesh
 
+    if getattr(item, "rest", None) is not None:
+        return item.rest
     mesh = item.mesh
     if item.to_world is None:
         return mesh
@@ -306,6 +314,33 @@ def local_mesh(item):
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     normals = normals / np.where(length > 0.0, length, 1.0)
     return Mesh(positions, mesh.faces, normals, mesh.uvs, mesh.name, mesh.source, mesh.normals_from_source)
+
+
+def _local_hash(item) -> str:
+    """The hash of a dynamic mesh as its stages see it: its own-frame mesh, and for a skinned mesh
+    the joints and weights its spheres follow."""
+    import json
+
+    from sgbake.scene.cache import hash_arrays, hash_bytes
+
+    base = hash_mesh(local_mesh(item))
+    skin = getattr(item, "skinning", None)
+    if skin is None:
+        return base
+    doc = {"mesh": base, "joints": list(skin.joints), "influences": hash_arrays(skin.indices, skin.weights)}
+    return hash_bytes(json.dumps(doc, sort_keys=True).encode())
+
+
+def motion_of(item) -> str:
+    """Why a dynamic mesh moves, in words (the plan's reasons and ``--dry-run``)."""
+    motion = getattr(item, "motion", "")
+    if motion.startswith("transform "):
+        return f"animated transform (time samples on {motion.split(' ', 1)[1]})"
+    if motion.startswith("skinned "):
+        return f"skinned by {motion.split(' ', 1)[1]} ({len(item.skinning.joints)} joints)"
+    if motion == "points":
+        return "time-sampled points"
+    return "marked dynamic"
 
 
 class _Geometry(NamedTuple):
@@ -324,7 +359,7 @@ def _geometry(scene, dynamic: set) -> _Geometry:
     static = tuple(i for i in range(len(scene.meshes)) if i not in dynamic)
     hashes = {i: hash_mesh(scene.meshes[i].mesh) for i in static}
     scene_key = stage_key("visibility", {"meshes": [hashes[i] for i in static]}, {})  # occluders of every mesh
-    local = {i: hash_mesh(local_mesh(scene.meshes[i])) for i in dynamic}
+    local = {i: _local_hash(scene.meshes[i]) for i in dynamic}
     return _Geometry(dynamic, static, hashes, scene_key, local)
 
 
@@ -340,6 +375,12 @@ def _visibility_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
             stages.append(Stage(name, "visibility", "skip", "visibility disabled (--visibility none)", None,
                                 None, [item.path], index=index))
             continue
+        if index in dynamic and getattr(item, "skinning", None) is not None:
+            stages.append(Stage(name, "visibility", "skip",
+                                f"dynamic, {motion_of(item)}: the mesh deforms, so no self-occlusion baked "
+                                f"in one pose holds; it reads the static scene's volume and the other prims' "
+                                f"spheres", None, None, [item.path], index=index, space="local"))
+            continue
         if index in dynamic:
             domain = "vertex" if options.visibility == "volume" else (
                 auto_domain(item.mesh) if options.visibility == "auto" else options.visibility)
@@ -347,7 +388,7 @@ def _visibility_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
             key = stage_key("visibility", {"target": geo.local_hashes[index], "space": "local"},
                             dict(params.key_params(), index=0))
             stages.append(Stage(name, "visibility", "bake",
-                                f"dynamic: self-occlusion, {domain} SSDF in the prim's local frame, "
+                                f"dynamic, {motion_of(item)}: self-occlusion, {domain} SSDF in the prim's local frame, "
                                 f"{params.resolution}^2 per sample", key, params, [item.path],
                                 index=index, occluders=(index,), space="local"))
             continue
@@ -385,10 +426,33 @@ def _scene_volume_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
         return [Stage(SCENE_VOLUME, "visibility", "skip", "no static mesh: nothing static occludes the moving prims",
                       None, None, targets)]
     params = options.ssdf("volume")
-    key = stage_key("visibility", {"scene": geo.scene_key}, dict(params.key_params(), index=0))
+    box = scene_volume_box(scene, static, dynamic)
+    key = stage_key("visibility", {"scene": geo.scene_key, "box": box.tolist()}, dict(params.key_params(), index=0))
     return [Stage(SCENE_VOLUME, "visibility", "bake",
                   f"dynamic prims read the static scene's occlusion from a probe volume, "
-                  f"{params.resolution}^2 per probe", key, params, targets, index=static[0], occluders=static)]
+                  f"{params.resolution}^2 per probe", key, params, targets, index=static[0], occluders=static,
+                  box=box)]
+
+
+def scene_volume_box(scene, static, dynamic):
+    """The static scene's probe volume box ``(2, 3)``: the static meshes' bounds and where the
+    dynamic ones go (their sweep over the animation, else their bounds as read), snapped outward
+    to 1/16 of the largest extent, so small edits of the motion keep the key (and the bake).
+    Every axis spans at least that step: a flat floor still gets a volume above it."""
+    import numpy as np
+
+    boxes = [np.stack([scene.meshes[i].mesh.positions.min(0), scene.meshes[i].mesh.positions.max(0)])
+             for i in static]
+    for i in dynamic:
+        item = scene.meshes[i]
+        sweep = getattr(item, "sweep", None)
+        boxes.append(sweep if sweep is not None else np.stack([item.mesh.positions.min(0), item.mesh.positions.max(0)]))
+    lo = np.min([b[0] for b in boxes], axis=0)
+    hi = np.max([b[1] for b in boxes], axis=0)
+    step = max(float(np.max(hi - lo)), 1e-6) / 16.0
+    lo, hi = np.floor(lo / step) * step, np.ceil(hi / step) * step
+    hi = np.maximum(hi, lo + step)
+    return np.round(np.stack([lo, hi]), 9)
 
 
 def _occluder_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
@@ -403,7 +467,9 @@ def _occluder_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
         item = scene.meshes[index]
         key = stage_key("occluders", {"mesh": geo.local_hashes[index]}, params.key_params())
         stages.append(Stage(f"occluders:{item.path}", "occluders", "bake",
-                            f"dynamic: {params.count} spheres ({params.method}) in the prim's local frame",
+                            f"dynamic, {motion_of(item)}: {params.count} spheres ({params.method}) in the prim's "
+                            + ("bind pose, each following a joint" if getattr(item, "skinning", None) is not None
+                               else "local frame"),
                             key, params, [item.path], index=index))
     return stages
 

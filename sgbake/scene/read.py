@@ -137,16 +137,28 @@ class Material:
 
 
 class SceneMesh(NamedTuple):
-    """One mesh of the scene: its prim path, the :class:`sgbake.io.meshes.Mesh` in world space,
-    the bound material's prim path (None when unbound), whether the prim is marked dynamic
-    (``sgbake:dynamic = true`` on it or an ancestor: it moves, so it gets occluder spheres and
-    a local-space SSDF) and its local-to-world matrix (4, 4), column-vector form."""
+    """One mesh of the scene: its prim path, the :class:`sgbake.io.meshes.Mesh` in world space
+    (at the time the scene was read), the bound material's prim path (None when unbound), whether
+    the prim is dynamic (``sgbake:dynamic = true`` on it or an ancestor, or animated: it moves, so
+    it gets occluder spheres and visibility in its own frame), its local-to-world matrix (4, 4),
+    column-vector form, ``motion`` (why it moves when it is animated: ``"transform /World/Orbit"``,
+    ``"skinned /World/Arm/Skel"``, ``"points"``; empty for a still prim) and, for a mesh skinned by
+    a UsdSkel skeleton, its :class:`sgbake.scene.skin.Skinning` (the bind pose, joints and weights;
+    ``to_world`` is then the skeleton's local-to-world). ``rest`` is a dynamic mesh in its own
+    frame, read from its points as authored (time-independent: editing time samples leaves it, and
+    every stage keyed by it, unchanged); for a skinned mesh its bind pose in skeleton space.
+    ``sweep`` (2, 3) is an animated mesh's world bounds over all its time samples (None when it
+    does not move): the static scene's probe volume spans where the moving prims go."""
 
     path: str
     mesh: object
     material: str | None
     dynamic: bool = False
     to_world: np.ndarray | None = None
+    motion: str = ""
+    skinning: object = None
+    rest: object = None
+    sweep: np.ndarray | None = None
 
 
 def is_marked_dynamic(prim) -> bool:
@@ -201,6 +213,10 @@ class Scene:
     camera : CameraInfo or None
     up_axis : str
     meters_per_unit : float
+    timeline : sgbake.scene.animation.Timeline
+        The stage's time codes and whether anything moves.
+    time : float or None
+        The time code the scene was read at (None: the earliest time, for a stage with no range).
     """
 
     path: Path
@@ -210,13 +226,19 @@ class Scene:
     camera: CameraInfo | None
     up_axis: str = "Y"
     meters_per_unit: float = 1.0
+    timeline: object = None
+    time: float | None = None
 
 
-def _matrix(prim) -> np.ndarray:
+def _matrix(prim, time=None) -> np.ndarray:
     from pxr import Usd, UsdGeom
 
-    m = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
-    return np.array(m, dtype=np.float64).T
+    m = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default() if time is None else time)
+    out = np.array(m, dtype=np.float64).T
+    if not np.all(np.isfinite(out)):
+        layer = prim.GetStage().GetRootLayer()
+        raise InputError("the prim's transform is not finite", f"{layer.realPath or layer.identifier}:{prim.GetPath()}")
+    return out
 
 
 def _rotation_y(to_world: np.ndarray, where: str) -> float:
@@ -237,8 +259,8 @@ def _rotation_y(to_world: np.ndarray, where: str) -> float:
     return math.degrees(math.atan2(rot[0, 2], rot[0, 0]))
 
 
-def _dome(stage, scene_path: Path):
-    from pxr import Usd, UsdLux
+def _dome(stage, scene_path: Path, time=None):
+    from pxr import UsdLux
 
     domes = [p for p in stage.Traverse() if p.IsA(UsdLux.DomeLight)]
     if not domes:
@@ -261,7 +283,7 @@ def _dome(stage, scene_path: Path):
             raise InputError(f"DomeLight texture {value.path!r} not found (looked for {candidate})",
                              scene_path)
         texture = Path(resolved).resolve()
-    to_world = _matrix(prim)
+    to_world = _matrix(prim, time)
     where = f"{scene_path}:{prim.GetPath()}"
     return Dome(
         path=str(prim.GetPath()), texture=texture, to_world=to_world,
@@ -309,7 +331,7 @@ def _material(prim) -> Material:
     return out
 
 
-def _camera(stage, explicit=None):
+def _camera(stage, explicit=None, time=None):
     from pxr import Usd, UsdGeom
 
     if explicit:
@@ -322,15 +344,16 @@ def _camera(stage, explicit=None):
         if not cams:
             return None
         prim = cams[0]
-    cam = UsdGeom.Camera(prim).GetCamera(Usd.TimeCode.Default())
+    time = Usd.TimeCode.Default() if time is None else time
+    cam = UsdGeom.Camera(prim).GetCamera(time)
     vfov = 2.0 * math.atan(0.5 * cam.verticalAperture / cam.focalLength)
     clip = cam.clippingRange
-    return CameraInfo(path=str(prim.GetPath()), to_world=_matrix(prim), fov_y=vfov,
+    return CameraInfo(path=str(prim.GetPath()), to_world=_matrix(prim, time), fov_y=vfov,
                       aspect=float(cam.horizontalAperture / cam.verticalAperture),
                       near=float(clip.min), far=float(clip.max))
 
 
-def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=None) -> Scene:
+def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=None, time=None) -> Scene:
     """Read a USD scene.
 
     Parameters
@@ -344,6 +367,9 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=No
     stage : pxr.Usd.Stage, optional
         The stage of ``path`` when the caller has it open already (the render path opens a baked
         layer once, :func:`sgbake.usd.layer.read_baked`).
+    time : float, optional
+        The time code to read at; by default :func:`sgbake.scene.animation.read_time` (the
+        stage's start, or the earliest time when it authors no range).
 
     Returns
     -------
@@ -353,30 +379,92 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=No
     ------
     InputError
         Missing or unreadable file, more than one DomeLight, a missing dome texture, a tilted dome,
-        a mesh with bad geometry (see :func:`sgbake.io.meshes.mesh_from_usd`).
+        a mesh with bad geometry (see :func:`sgbake.io.meshes.mesh_from_usd`), a non-finite
+        transform or time sample, a malformed skeleton binding (:mod:`sgbake.scene.skin`).
     UsageError
         ``camera`` is not a camera prim of the stage.
     """
-    from pxr import UsdGeom, UsdShade
+    from pxr import Usd, UsdGeom, UsdShade
 
-    from sgbake.io.meshes import mesh_from_usd
+    from sgbake.scene import animation
 
     path = Path(path).resolve()
     stage = open_stage(path) if stage is None else stage
-    dome = _dome(stage, path)
-    scene_meshes = []
-    materials = {}
+    when = animation.read_time(stage) if time is None else Usd.TimeCode(float(time))
+    dome = _dome(stage, path, when)
+    scene_meshes, materials, samples = [], {}, set()
+    skinned = _skinned(stage)
     for prim in stage.Traverse():
         if not prim.IsA(UsdGeom.Mesh):
             continue
-        if UsdGeom.Imageable(prim).ComputeVisibility() == UsdGeom.Tokens.invisible:
+        if UsdGeom.Imageable(prim).ComputeVisibility(when) == UsdGeom.Tokens.invisible:
             continue
         bound = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
         mat_path = str(bound.GetPath()) if bound else None
         if bound and mat_path not in materials:
             materials[mat_path] = _material(bound.GetPrim())
-        mesh = mesh_from_usd(prim) if meshes else None
-        scene_meshes.append(SceneMesh(str(prim.GetPath()), mesh, mat_path, is_marked_dynamic(prim), _matrix(prim)))
+        item = _scene_mesh(prim, mat_path, when, skinned.get(str(prim.GetPath())), meshes, samples)
+        scene_meshes.append(item)
     return Scene(path=path, dome=dome, meshes=scene_meshes, materials=materials,
-                 camera=_camera(stage, camera), up_axis=str(UsdGeom.GetStageUpAxis(stage)),
-                 meters_per_unit=float(UsdGeom.GetStageMetersPerUnit(stage)))
+                 camera=_camera(stage, camera, when), up_axis=str(UsdGeom.GetStageUpAxis(stage)),
+                 meters_per_unit=float(UsdGeom.GetStageMetersPerUnit(stage)),
+                 timeline=animation.timeline_of(stage, samples),
+                 time=None if when.IsEarliestTime() else float(when.GetValue()))
+
+
+def _skinned(stage) -> dict:
+    """Mesh prim path -> :class:`sgbake.scene.skin.Skinning` of every skinned mesh (empty when
+    the stage has no UsdSkel skeleton, without importing the skinning module)."""
+    from pxr import UsdSkel
+
+    if not any(p.IsA(UsdSkel.Root) for p in stage.Traverse()):
+        return {}
+    from sgbake.scene.skin import find_skinned
+
+    return find_skinned(stage)
+
+
+def _scene_mesh(prim, material, when, skinning, load: bool, samples: set) -> SceneMesh:
+    """One :class:`SceneMesh`, with why it moves; adds the time samples of what moves to
+    ``samples``."""
+    from sgbake.io.meshes import mesh_from_usd
+    from sgbake.scene import animation
+
+    motion, to_world, times = "", _matrix(prim, when), []
+    if skinning is not None and skinning.time_varying:
+        motion, times = f"skinned {skinning.skeleton_path}", list(skinning.sample_times)
+    elif (moving := animation.transform_motion(prim)) is not None:
+        motion, times = f"transform {moving}", animation.transform_samples(prim)
+    elif animation.points_motion(prim):
+        from pxr import UsdGeom
+
+        motion, times = "points", [float(t) for t in UsdGeom.Mesh(prim).GetPointsAttr().GetTimeSamples()]
+    samples.update(times)
+    dynamic = bool(motion) or is_marked_dynamic(prim)
+    mesh = rest = sweep = None
+    if load:
+        if skinning is not None:
+            from sgbake.scene.skin import posed_mesh, skinning_transforms
+
+            mesh, to_world = posed_mesh(prim, skinning, when), skinning_transforms(prim, skinning, when)[1]
+        else:
+            mesh = mesh_from_usd(prim, when)
+        if dynamic:
+            rest = _rest_mesh(prim, when, skinning)
+        if motion:
+            sweep = animation.swept_bounds(prim, mesh, motion, skinning, times)
+    return SceneMesh(str(prim.GetPath()), mesh, material, dynamic, to_world, motion, skinning, rest, sweep)
+
+
+def _rest_mesh(prim, when, skinning):
+    """A dynamic mesh in its own frame: its authored points (a skinned mesh's bind pose in
+    skeleton space), triangulated and split as :func:`sgbake.io.meshes.mesh_from_usd` does."""
+    from pxr import UsdGeom
+
+    from sgbake.io.meshes import mesh_from_usd
+
+    if skinning is not None:
+        points = skinning.bind_points
+    else:
+        points = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(when), np.float64).reshape(-1, 3)
+    return mesh_from_usd(prim, when, world_points=points)

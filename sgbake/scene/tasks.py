@@ -123,9 +123,9 @@ def run_brdf(key: str, params, cache_root: str) -> dict:
 
 
 def run_visibility(key: str, params, index: int, meshes: list, cache_root: str, map_chunks=None,
-                   reason: str = "unoccluded") -> dict:
+                   reason: str = "unoccluded", box=None) -> dict:
     """Bake the SSDF of mesh ``index`` with every mesh occluding (or record domain ``none``,
-    with ``reason``).
+    with ``reason``); a probe volume spans ``box`` (2, 3) when given, else the meshes' bounds.
 
     ``params`` is a :class:`sgbake.visibility.params.SsdfParams`. With ``map_chunks`` (see
     :func:`chunk_mapper`) the samples are split into chunks that run as separate tasks: the bake
@@ -139,12 +139,12 @@ def run_visibility(key: str, params, index: int, meshes: list, cache_root: str, 
         if params.domain == "none":
             out = {"kind": "visibility", "key": key, "files": [], "domain": "none", "reason": reason}
         else:
-            out = _bake_ssdf_into(tmp, key, params, index, meshes, map_chunks)
+            out = _bake_ssdf_into(tmp, key, params, index, meshes, map_chunks, box)
         Cache.commit(tmp, out)
     return cache.lookup(key)
 
 
-def _bake_ssdf_into(tmp: Path, key: str, params, index: int, meshes: list, map_chunks) -> dict:
+def _bake_ssdf_into(tmp: Path, key: str, params, index: int, meshes: list, map_chunks, box=None) -> dict:
     """Bake one SSDF stage's files into the cache's temporary folder; its ``result.json``."""
     from sgbake.io.images import read_attributes
     from sgbake.visibility import bake_visibility
@@ -155,7 +155,8 @@ def _bake_ssdf_into(tmp: Path, key: str, params, index: int, meshes: list, map_c
         (result,) = bake_visibility(meshes, [index], domain=params.domain, resolution=params.resolution,
                                     stored_resolution=params.stored_resolution,
                                     quantization=params.quantization, out_dir=work,
-                                    lightmap_size=params.lightmap_size, map_chunks=map_chunks)
+                                    lightmap_size=params.lightmap_size, map_chunks=map_chunks,
+                                    volume_box=box)
         if result.domain == "none" or result.path is None:
             return {"kind": "visibility", "key": key, "files": [], "domain": "none",
                     "reason": "unoccluded: no ray from the mesh hits any geometry"}
@@ -174,10 +175,12 @@ def _bake_ssdf_into(tmp: Path, key: str, params, index: int, meshes: list, map_c
         shutil.rmtree(work, ignore_errors=True)
 
 
-def run_occluders(key: str, params, mesh, cache_root: str) -> dict:
+def run_occluders(key: str, params, mesh, cache_root: str, skinning=None) -> dict:
     """Fit the occluder spheres of one dynamic mesh, given in its local frame (``params``: a
     :class:`sgbake.occluders.params.SphereFitParams`); the spheres and the fit's visibility
-    error go into ``result.json`` (they are USD attributes, no file)."""
+    error go into ``result.json`` (they are USD attributes, no file). A skinned mesh
+    (``skinning``: :class:`sgbake.scene.skin.Skinning`) comes in its bind pose, and each sphere
+    is given the joint it follows (:func:`sgbake.scene.skin.sphere_joints`)."""
     from sgbake.occluders.fit import fit_spheres
 
     cache = Cache(cache_root)
@@ -187,10 +190,16 @@ def run_occluders(key: str, params, mesh, cache_root: str) -> dict:
     with cache.writing(key) as tmp:
         fitted = fit_spheres(mesh, params, evaluate=True)
         report = fitted.report
-        Cache.commit(tmp, {"kind": "occluders", "key": key, "files": [], "method": fitted.method,
-                           "spheres": np.asarray(fitted.spheres, np.float64).tolist(),
-                           "fit_error": float(report.get("visibility_error_mean", -1.0)),
-                           "fit_error_p95": float(report.get("visibility_error_p95", -1.0))})
+        spheres = np.asarray(fitted.spheres, np.float64)
+        result = {"kind": "occluders", "key": key, "files": [], "method": fitted.method,
+                  "spheres": spheres.tolist(),
+                  "fit_error": float(report.get("visibility_error_mean", -1.0)),
+                  "fit_error_p95": float(report.get("visibility_error_p95", -1.0))}
+        if skinning is not None:
+            from sgbake.scene.skin import sphere_joints
+
+            result["joints"] = [int(j) for j in sphere_joints(spheres, skinning)]
+        Cache.commit(tmp, result)
     return cache.lookup(key)
 
 

@@ -23,10 +23,16 @@ def vertex_samples(mesh):
 
 
 def default_volume_dims(box, probes: int = 512):
-    """Grid dimensions with about ``probes`` probes, spaced alike on every axis (>= 2 per axis)."""
+    """Grid dimensions with about ``probes`` probes, spaced alike on every axis (>= 2 per axis).
+
+    An axis under 1e-3 of the largest extent (a flat box: a floor alone) gets 2 probes, and the
+    spacing comes from the other axes, so the grid stays near ``probes`` instead of growing as
+    the inverse of the flat axis's extent."""
     extent = np.maximum(np.asarray(box[1], float) - np.asarray(box[0], float), 1e-12)
-    spacing = (np.prod(extent) / probes) ** (1.0 / 3.0)
-    return np.maximum(2, np.round(extent / spacing).astype(np.int64) + 1)
+    wide = extent >= 1e-3 * extent.max()
+    spacing = (np.prod(extent[wide]) / probes) ** (1.0 / int(wide.sum()))
+    dims = np.maximum(2, np.round(extent / spacing).astype(np.int64) + 1)
+    return np.where(wide, dims, 2)
 
 
 def volume_samples(scene, box=None, dims=None, *, threads=None):

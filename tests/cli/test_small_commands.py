@@ -25,9 +25,9 @@ def _points(scene_usda) -> int:
 
 def test_example_list_and_json_list():
     r = sgbake("example", "--list")
-    assert r.exit_code == 0 and r.stdout.split() == ["spheres", "studio", "diffuse"]
+    assert r.exit_code == 0 and r.stdout.split() == ["spheres", "studio", "diffuse", "dynamic"]
     doc = sgbake("example", "--list", "--json").json
-    assert set(doc["examples"]) == {"spheres", "studio", "diffuse"}
+    assert set(doc["examples"]) == {"spheres", "studio", "diffuse", "dynamic"}
     assert all(isinstance(v, str) and v for v in doc["examples"].values())
 
 
