@@ -14,6 +14,10 @@
 // include to trade accuracy for fetches). The specular lobes look the light up at the mean
 // direction of their visible part (SGBAKE_SHADE_VISIBILITY_PART of shade.glsl; narrow lobes read
 // the SSDF three times); SGBAKE_EXAMPLE_BENT_LOOKUP 0 looks it up at the axis.
+// Quality tier: define SGBAKE_QUALITY_FAST, _DEFAULT (none defined) or _REFERENCE before the
+// first include (sgbake/quality.glsl); FAST reads the light at the lobes' axes whatever
+// SGBAKE_EXAMPLE_BENT_LOOKUP says, samples sgBrdfLut through the sampler (bind it GL_LINEAR) and
+// reads 8 taps per broad lobe.
 // Dynamic occluders: define SGBAKE_SHADE_OCCLUDERS (and SGBAKE_OCCLUDERS_MAX, default 64) and
 // bind the SgbakeOccluders block of sgbake/occluders.glsl (world-space spheres, refilled when
 // they move); their visible fraction multiplies the SSDF's in every lobe (shade.glsl).

@@ -371,17 +371,40 @@ vec3 sgIrradianceTokuyoshi(SG g, vec3 normal) {
 // lerp = clamp(0.5 + 0.5 erf(steepness sin d) / erf(steepness), 0, 1),
 // T = mix(e^{-eta}, 1, lerp) / (1 + e^{-eta}). Largest error against quadrature 0.0046 (near
 // eta = 6, d = 45 degrees), below 0.001 for eta > 200 (sgbake.sg.halfspace_fraction).
-float sgHalfspaceFraction(float sharpness, float signedDistance) {
+// What T(eta, .) needs of eta alone, so that a loop of distances under one sharpness (an SSDF
+// lobe's taps, visibility.glsl) evaluates it once: the steepness, 1 / erf(steepness), e^{-eta}
+// and expm1(-eta).
+struct SgHalfspace {
+    float steep;
+    float invDenom;   // 1 / erf(steep); 0 where the ratio tends to sin d (steep -> 0)
+    float e;
+    float em;
+};
+
+SgHalfspace sgHalfspace(float sharpness) {
     float s = sharpness;
-    float d = clamp(signedDistance, -0.5 * SGBAKE_PI, 0.5 * SGBAKE_PI);
-    float steep = s * sqrt((0.5 * s + 0.65173288269) / ((s + 1.34182800331) * s + 7.22166877990));
+    SgHalfspace h;
+    h.steep = s * sqrt((0.5 * s + 0.65173288269) / ((s + 1.34182800331) * s + 7.22166877990));
+    float denom = sgErf(h.steep);
+    h.invDenom = (h.steep > 1e-8 && denom > 0.0) ? 1.0 / denom : 0.0;
+    h.e = exp(-s);
+    h.em = sgExpm1(-s);
+    return h;
+}
+
+// T from sin d (d in [-pi/2, pi/2]): a caller that has sin d (the horizon's is n.w) skips the
+// angle.
+float sgHalfspaceFractionSin(SgHalfspace h, float sinD) {
     // erf(steep) -> 2 steep / sqrt(pi) as steep -> 0: the ratio tends to sin d.
-    float denom = sgErf(steep);
-    float ratio = (steep > 1e-8 && denom > 0.0) ? sgErf(steep * sin(d)) / denom : sin(d);
+    float ratio = h.invDenom > 0.0 ? sgErf(h.steep * sinD) * h.invDenom : sinD;
     float lerpV = clamp(0.5 + 0.5 * ratio, 0.0, 1.0);
-    float e = exp(-s);
     // 1 - e^{-eta} as -expm1(-eta): exact also for small eta.
-    return (e - sgExpm1(-s) * lerpV) / (1.0 + e);
+    return (h.e - h.em * lerpV) / (1.0 + h.e);
+}
+
+float sgHalfspaceFraction(float sharpness, float signedDistance) {
+    float d = clamp(signedDistance, -0.5 * SGBAKE_PI, 0.5 * SGBAKE_PI);
+    return sgHalfspaceFractionSin(sgHalfspace(sharpness), sin(d));
 }
 
 // Amplitude that makes an SG integrate to 1: 1 / (4 pi expm1_over_x(-2 eta))

@@ -54,27 +54,51 @@ float sgSsdfFetch(sampler2D atlas, SgSsdfLayout tiles, int tile, int x, int y) {
     return texelFetch(atlas, p, 0).r * tiles.dequantize.x + tiles.dequantize.y;
 }
 
-// Signed distance of one sample's tile at a direction: bilinear over the octahedral texel
-// centres, x = u Rs - 0.5 + gutter (the gutter keeps both taps inside the tile).
-float sgSsdfLookup(sampler2D atlas, SgSsdfLayout tiles, int tile, vec3 axis) {
+// Where a direction falls in every tile: its bilinear footprint over the octahedral texel
+// centres, x = u Rs - 0.5 + gutter (the gutter keeps both taps inside the tile). The same for all
+// tiles, so the domain functions compute it once per direction and read every sample's tile with
+// it (3 vertices, 4 lightmap texels, 8 probes), not once per tile.
+struct SgSsdfFootprint {
+    ivec2 i0;   // lower texel, tile-local
+    ivec2 i1;   // upper texel
+    vec2 f;     // bilinear weights
+};
+
+SgSsdfFootprint sgSsdfFootprint(SgSsdfLayout tiles, vec3 axis) {
     vec2 uv = sgDirectionToOctahedral(axis);
     vec2 x = uv * float(tiles.storedResolution) - 0.5 + float(tiles.gutter);
     vec2 x0f = floor(x);
-    vec2 f = x - x0f;
     int last = tiles.tileSize - 1;
-    ivec2 i0 = clamp(ivec2(x0f), ivec2(0), ivec2(last));
-    ivec2 i1 = clamp(i0 + 1, ivec2(0), ivec2(last));
-    float a = mix(sgSsdfFetch(atlas, tiles, tile, i0.x, i0.y), sgSsdfFetch(atlas, tiles, tile, i1.x, i0.y), f.x);
-    float b = mix(sgSsdfFetch(atlas, tiles, tile, i0.x, i1.y), sgSsdfFetch(atlas, tiles, tile, i1.x, i1.y), f.x);
-    return mix(a, b, f.y);
+    SgSsdfFootprint fp;
+    fp.f = x - x0f;
+    fp.i0 = clamp(ivec2(x0f), ivec2(0), ivec2(last));
+    fp.i1 = clamp(fp.i0 + 1, ivec2(0), ivec2(last));
+    return fp;
+}
+
+// Signed distance of one sample's tile at a footprint: four texelFetch about the tile's origin,
+// bilinear, dequantized once (d = value * x + y is linear, so after the blend it is the same to
+// rounding).
+float sgSsdfLookupAt(sampler2D atlas, SgSsdfLayout tiles, int tile, SgSsdfFootprint fp) {
+    int row = tile / tiles.tilesPerRow;
+    ivec2 o = ivec2(tile - row * tiles.tilesPerRow, row) * tiles.tileSize;
+    float a = mix(texelFetch(atlas, o + fp.i0, 0).r, texelFetch(atlas, o + ivec2(fp.i1.x, fp.i0.y), 0).r, fp.f.x);
+    float b = mix(texelFetch(atlas, o + ivec2(fp.i0.x, fp.i1.y), 0).r, texelFetch(atlas, o + fp.i1, 0).r, fp.f.x);
+    return mix(a, b, fp.f.y) * tiles.dequantize.x + tiles.dequantize.y;
+}
+
+// Signed distance of one sample's tile at a direction (bilinear over the octahedral texel centres).
+float sgSsdfLookup(sampler2D atlas, SgSsdfLayout tiles, int tile, vec3 axis) {
+    return sgSsdfLookupAt(atlas, tiles, tile, sgSsdfFootprint(tiles, axis));
 }
 
 // Vertex domain: the signed distances of the triangle's three vertices (flat ids), interpolated
 // with the barycentrics of the shading point.
 float sgSsdfVertex(sampler2D atlas, SgSsdfLayout tiles, ivec3 ids, vec3 barycentrics, vec3 axis) {
-    return barycentrics.x * sgSsdfLookup(atlas, tiles, ids.x, axis)
-         + barycentrics.y * sgSsdfLookup(atlas, tiles, ids.y, axis)
-         + barycentrics.z * sgSsdfLookup(atlas, tiles, ids.z, axis);
+    SgSsdfFootprint fp = sgSsdfFootprint(tiles, axis);
+    return barycentrics.x * sgSsdfLookupAt(atlas, tiles, ids.x, fp)
+         + barycentrics.y * sgSsdfLookupAt(atlas, tiles, ids.y, fp)
+         + barycentrics.z * sgSsdfLookupAt(atlas, tiles, ids.z, fp);
 }
 
 // Texel domain: bilinear over the four lightmap texels around uv (texel centres at
@@ -85,10 +109,11 @@ float sgSsdfTexel(sampler2D atlas, SgSsdfLayout tiles, ivec2 lightmapSize, vec2 
     vec2 f = clamp(x - x0f, 0.0, 1.0);
     ivec2 i0 = clamp(ivec2(x0f), ivec2(0), lightmapSize - 1);
     ivec2 i1 = clamp(ivec2(x0f) + 1, ivec2(0), lightmapSize - 1);
-    float a = mix(sgSsdfLookup(atlas, tiles, i0.y * lightmapSize.x + i0.x, axis),
-                  sgSsdfLookup(atlas, tiles, i0.y * lightmapSize.x + i1.x, axis), f.x);
-    float b = mix(sgSsdfLookup(atlas, tiles, i1.y * lightmapSize.x + i0.x, axis),
-                  sgSsdfLookup(atlas, tiles, i1.y * lightmapSize.x + i1.x, axis), f.x);
+    SgSsdfFootprint fp = sgSsdfFootprint(tiles, axis);
+    float a = mix(sgSsdfLookupAt(atlas, tiles, i0.y * lightmapSize.x + i0.x, fp),
+                  sgSsdfLookupAt(atlas, tiles, i0.y * lightmapSize.x + i1.x, fp), f.x);
+    float b = mix(sgSsdfLookupAt(atlas, tiles, i1.y * lightmapSize.x + i0.x, fp),
+                  sgSsdfLookupAt(atlas, tiles, i1.y * lightmapSize.x + i1.x, fp), f.x);
     return mix(a, b, f.y);
 }
 
@@ -100,13 +125,14 @@ float sgSsdfVolume(sampler2D atlas, SgSsdfLayout tiles, ivec3 dims, vec3 boxLowe
     vec3 g = clamp((position - boxLower) / extent * vec3(dims - 1), vec3(0.0), vec3(dims - 1));
     ivec3 i0 = min(ivec3(floor(g)), max(dims - 2, ivec3(0)));
     vec3 f = g - vec3(i0);
+    SgSsdfFootprint fp = sgSsdfFootprint(tiles, axis);
     float d = 0.0;
     for (int c = 0; c < 8; ++c) {
         ivec3 off = ivec3(c & 1, (c >> 1) & 1, (c >> 2) & 1);
         ivec3 i = min(i0 + off, dims - 1);
         vec3 w3 = mix(vec3(1.0) - f, f, vec3(off));
         float w = w3.x * w3.y * w3.z;
-        d += w * sgSsdfLookup(atlas, tiles, i.x + dims.x * (i.y + dims.y * i.z), axis);
+        d += w * sgSsdfLookupAt(atlas, tiles, i.x + dims.x * (i.y + dims.y * i.z), fp);
     }
     return d;
 }
@@ -152,15 +178,35 @@ void sgSsdfBasis(vec3 axis, out vec3 t, out vec3 b) {
 // Tap i of count: polar quantile xi = (i + 0.5) / count of the lobe's density
 // (1 - cos theta = -log1p(xi expm1(-2 eta)) / eta), golden-angle azimuth about the Duff et al.
 // 2017 basis of the axis (sgbake.sphere.orthonormal_basis).
-vec3 sgSsdfLobeTap(vec3 axis, float sharpness, int i, int count) {
-    float eta = max(sharpness, 1e-6);
+// What the taps of one lobe share: its axis, basis and sharpness, and expm1(-2 eta). Built once
+// per lobe, outside the tap loop (the loop reads it SGBAKE_SSDF_TAPS times).
+struct SgSsdfLobeFrame {
+    vec3 axis;
+    vec3 t;
+    vec3 b;
+    float eta;
+    float em;   // expm1(-2 eta)
+};
+
+SgSsdfLobeFrame sgSsdfLobeFrame(vec3 axis, float sharpness) {
+    SgSsdfLobeFrame f;
+    f.axis = axis;
+    f.eta = max(sharpness, 1e-6);
+    f.em = sgExpm1(-2.0 * f.eta);
+    sgSsdfBasis(axis, f.t, f.b);
+    return f;
+}
+
+vec3 sgSsdfLobeTapIn(SgSsdfLobeFrame f, int i, int count) {
     float xi = (float(i) + 0.5) / float(count);
-    float omc = clamp(-sgLog1p(xi * sgExpm1(-2.0 * eta)) / eta, 0.0, 2.0);
+    float omc = clamp(-sgLog1p(xi * f.em) / f.eta, 0.0, 2.0);
     float sinT = sqrt(max(omc * (2.0 - omc), 0.0));
     float phi = SGBAKE_TWO_PI * fract(float(i) * 0.618033988749895);
-    vec3 t, bt;
-    sgSsdfBasis(axis, t, bt);
-    return sinT * (cos(phi) * t + sin(phi) * bt) + (1.0 - omc) * axis;
+    return sinT * (cos(phi) * f.t + sin(phi) * f.b) + (1.0 - omc) * f.axis;
+}
+
+vec3 sgSsdfLobeTap(vec3 axis, float sharpness, int i, int count) {
+    return sgSsdfLobeTapIn(sgSsdfLobeFrame(axis, sharpness), i, count);
 }
 
 // The mean direction of a narrow lobe's visible part in the great-circle model: the boundary
@@ -224,11 +270,13 @@ struct SgSsdfTaps {
     vec3 mean;
 };
 
-void sgSsdfAddTap(inout SgSsdfTaps acc, vec3 w, float d, float sub, vec3 normal) {
-    float f = sgHalfspaceFraction(sub, d);
+// One tap: its fraction T(sub, d) and its horizon's T(sub, asin(n.w)), whose sine is n.w itself
+// (no angle taken); `sub` holds the sub-lobe sharpness's share of T (sgHalfspace, once per lobe).
+void sgSsdfAddTap(inout SgSsdfTaps acc, vec3 w, float d, SgHalfspace sub, vec3 normal) {
+    float f = sgHalfspaceFractionSin(sub, sin(clamp(d, -0.5 * SGBAKE_PI, 0.5 * SGBAKE_PI)));
     acc.sum += f;
     acc.mean += f * w;
-    acc.sumH += sgHalfspaceFraction(sub, sgSsdfHorizon(normal, w));
+    acc.sumH += sgHalfspaceFractionSin(sub, clamp(dot(normal, w), -1.0, 1.0));
 }
 
 vec4 sgSsdfBroadPart(SgSsdfTaps acc, float sharpness, vec3 normal, vec3 axis) {
@@ -249,10 +297,11 @@ vec4 sgSsdfVertexVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec3 ids, vec
                                 sgSsdfVertex(atlas, tiles, ids, barycentrics, sgSsdfStep(axis, t)),
                                 sgSsdfVertex(atlas, tiles, ids, barycentrics, sgSsdfStep(axis, b)), t, b);
     }
-    float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
+    SgHalfspace sub = sgHalfspace(float(SGBAKE_SSDF_TAPS) * sharpness);
     SgSsdfTaps acc = SgSsdfTaps(0.0, 0.0, vec3(0.0));
+    SgSsdfLobeFrame lobe = sgSsdfLobeFrame(axis, sharpness);
     for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
-        vec3 w = sgSsdfLobeTap(axis, sharpness, i, SGBAKE_SSDF_TAPS);
+        vec3 w = sgSsdfLobeTapIn(lobe, i, SGBAKE_SSDF_TAPS);
         sgSsdfAddTap(acc, w, sgSsdfVertex(atlas, tiles, ids, barycentrics, w), sub, normal);
     }
     return sgSsdfBroadPart(acc, sharpness, normal, axis);
@@ -268,10 +317,11 @@ vec4 sgSsdfTexelVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec2 lightmapS
                                 sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, sgSsdfStep(axis, t)),
                                 sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, sgSsdfStep(axis, b)), t, b);
     }
-    float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
+    SgHalfspace sub = sgHalfspace(float(SGBAKE_SSDF_TAPS) * sharpness);
     SgSsdfTaps acc = SgSsdfTaps(0.0, 0.0, vec3(0.0));
+    SgSsdfLobeFrame lobe = sgSsdfLobeFrame(axis, sharpness);
     for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
-        vec3 w = sgSsdfLobeTap(axis, sharpness, i, SGBAKE_SSDF_TAPS);
+        vec3 w = sgSsdfLobeTapIn(lobe, i, SGBAKE_SSDF_TAPS);
         sgSsdfAddTap(acc, w, sgSsdfTexel(atlas, tiles, lightmapSize, lightmapUv, w), sub, normal);
     }
     return sgSsdfBroadPart(acc, sharpness, normal, axis);
@@ -294,10 +344,11 @@ vec4 sgSsdfVolumeVisiblePart(sampler2D atlas, SgSsdfLayout tiles, ivec3 dims, ve
             sgSsdfVolumeRead(atlas, tiles, dims, boxLower, boxUpper, position, normal, sgSsdfStep(axis, t)),
             sgSsdfVolumeRead(atlas, tiles, dims, boxLower, boxUpper, position, normal, sgSsdfStep(axis, b)), t, b);
     }
-    float sub = float(SGBAKE_SSDF_TAPS) * sharpness;
+    SgHalfspace sub = sgHalfspace(float(SGBAKE_SSDF_TAPS) * sharpness);
     SgSsdfTaps acc = SgSsdfTaps(0.0, 0.0, vec3(0.0));
+    SgSsdfLobeFrame lobe = sgSsdfLobeFrame(axis, sharpness);
     for (int i = 0; i < SGBAKE_SSDF_TAPS; ++i) {
-        vec3 w = sgSsdfLobeTap(axis, sharpness, i, SGBAKE_SSDF_TAPS);
+        vec3 w = sgSsdfLobeTapIn(lobe, i, SGBAKE_SSDF_TAPS);
         sgSsdfAddTap(acc, w, sgSsdfVolumeRead(atlas, tiles, dims, boxLower, boxUpper, position, normal, w), sub,
                      normal);
     }
