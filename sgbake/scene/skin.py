@@ -47,10 +47,8 @@ WEIGHT_ROUNDING = 1e-6
 #: flattened mesh, or a bind transform with no inverse): float64 rounding of a rotation-scale
 #: product stays near 1e-16 of it.
 SINGULAR = 1e-9
-#: Band, in sphere radii, around a sphere whose bind points vote for its joint (sphere_joints).
-VOTE_BAND = 1.5
-#: Points that vote when the band holds none: the nearest ones.
-VOTE_NEAREST = 8
+#: Rays per sphere that find the surface it stands for (sphere_joints): 4 pi / 32 sr each.
+JOINT_RAYS = 32
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -79,6 +77,9 @@ class Skinning:
         The time codes of those samples, sorted.
     geom_bind : ndarray of shape (4, 4), float64
         The ``geomBindTransform``, column-vector form.
+    faces : ndarray of shape (F, 3), int64
+        The prim's polygons fan-triangulated over ``bind_points`` (as authored, before any UV
+        split); :func:`sphere_joints` casts rays at them.
     source : str
         ``<layer>:<mesh prim>`` for messages.
     """
@@ -93,6 +94,7 @@ class Skinning:
     time_varying: bool = False
     sample_times: tuple = ()
     geom_bind: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
+    faces: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3), np.int64))
     source: str = ""
 
     @property
@@ -164,34 +166,59 @@ def _blend_points(world, still, indices, weights, bind):
 
 
 def sphere_joints(spheres, skinning: Skinning) -> np.ndarray:
-    """The joint ``(M,)`` int32 each of ``spheres (M, 4)`` (fitted to ``skinning.bind_points``,
-    skeleton space) follows: the joint of largest summed weight over the bind points within
-    :data:`VOTE_BAND` radii of the sphere's centre (the nearest :data:`VOTE_NEAREST` points
-    when none is). An inscribed sphere touches the surface it stands for at about one radius, so
-    the band holds the points it covers and their neighbours across the sphere's width.
-    docs/decisions/092-skinned-occluders.md compares this vote with the joint of the nearest
-    point on a bent arm.
+    """The joint ``(M,)`` int32 each of ``spheres (M, 4)`` (fitted to the bind pose,
+    ``skinning.bind_points``, skeleton space) follows.
+
+    From each centre, :data:`JOINT_RAYS` rays in spherical-Fibonacci directions hit the bind-pose
+    surface (Embree, ``skinning.faces``); each hit votes its barycentrically interpolated weights
+    with weight ``1 / distance^2``, and the joint of the largest total wins. A sphere's centre lies
+    inside the part of the mesh it stands for, so its rays meet that part's surface first, however
+    the mesh is tessellated and whatever lies beyond it. Where no ray hits (no faces, an open
+    mesh), the dominant joint of the nearest bind point. docs/decisions/092-skinned-occluders.md
+    has the measurements against the nearest point and a vote of the points near the sphere.
     """
     from scipy.spatial import cKDTree
 
     s = np.asarray(spheres, np.float64).reshape(-1, 4)
     if s.size and not np.isfinite(s).all():
         raise InputError("occluder spheres contain NaN or infinite values", skinning.source)
-    if not s.size:
-        return np.zeros(0, np.int32)
-    tree = cKDTree(skinning.bind_points)
-    near = tree.query_ball_point(s[:, :3], VOTE_BAND * s[:, 3], return_length=True)
-    k = int(min(max(VOTE_NEAREST, near.max()), len(skinning.bind_points)))
-    dist, idx = tree.query(s[:, :3], k=k)
-    idx = idx.reshape(len(s), k)
-    dist = dist.reshape(len(s), k)
-    # the k nearest, sorted by distance, hold every point of the band; fall back to the nearest
-    vote = (dist <= (VOTE_BAND * s[:, 3])[:, None]) | (near[:, None] == 0) & (np.arange(k) < VOTE_NEAREST)
     totals = np.zeros((len(s), skinning.joint_count))
-    rows = np.repeat(np.arange(len(s)), k * skinning.influences).reshape(len(s), k, -1)
-    weights = skinning.weights[idx] * vote[:, :, None]
-    np.add.at(totals, (rows, skinning.indices[idx]), weights)
-    return totals.argmax(axis=1).astype(np.int32)
+    if len(s) and len(skinning.faces):
+        _vote_by_rays(s[:, :3], skinning, totals)
+    out = totals.argmax(axis=1).astype(np.int32)
+    missed = totals.sum(axis=1) <= 0.0
+    if missed.any():
+        _, i = cKDTree(skinning.bind_points).query(s[missed, :3])
+        out[missed] = skinning.indices[i, skinning.weights[i].argmax(axis=1)]
+    return out
+
+
+def _vote_by_rays(centres, skinning: Skinning, totals):
+    """Add each centre's ray votes (sphere_joints) into ``totals (M, J)``."""
+    from sgbake.io.meshes import Mesh
+    from sgbake.sphere import fibonacci_directions
+    from sgbake.visibility.rays import RayScene
+
+    p, faces = skinning.bind_points, skinning.faces
+    scene = RayScene([Mesh(p, faces, np.zeros_like(p))])
+    d = np.tile(fibonacci_directions(JOINT_RAYS), (len(centres), 1))
+    o = np.repeat(centres, JOINT_RAYS, axis=0)
+    geom, prim, dist = scene.first_hit(o, d)
+    hit = (geom >= 0) & np.isfinite(dist) & (dist > 0.0)
+    tri = faces[prim[hit]]
+    x = o[hit] + dist[hit, None] * d[hit]
+    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    n = np.cross(b - a, c - a)
+    area2 = np.maximum((n * n).sum(axis=1), 1e-300)
+    bary = np.stack([(np.cross(c - b, x - b) * n).sum(axis=1), (np.cross(a - c, x - c) * n).sum(axis=1),
+                     (np.cross(b - a, x - a) * n).sum(axis=1)], axis=1) / area2[:, None]
+    bary = np.clip(bary, 0.0, 1.0)  # float32 hits land a rounding outside their triangle
+    vote = 1.0 / dist[hit] ** 2
+    rows = np.repeat(np.arange(len(centres)), JOINT_RAYS)[hit]
+    for corner in range(3):
+        v = tri[:, corner]
+        for k in range(skinning.influences):
+            np.add.at(totals, (rows, skinning.indices[v, k]), vote * bary[:, corner] * skinning.weights[v, k])
 
 
 # --------------------------------------------------------------------------------------------
@@ -414,7 +441,25 @@ def _read_mesh(prim, query, skeleton: _Skeleton, layer):
     bind_points = points @ geom_bind[:3, :3].T + geom_bind[:3, 3]
     return Skinning(str(prim.GetPath()), skeleton.path, skeleton.joints, bind_points,
                     mapping[indices].astype(np.int32), weights, rigid, skeleton.time_varying,
-                    skeleton.sample_times, geom_bind, where)
+                    skeleton.sample_times, geom_bind, _triangles(prim, len(points), first, where), where)
+
+
+def _triangles(prim, n_points, when, where):
+    """The mesh's polygons fan-triangulated, ``(F, 3)`` int64 over its points, checked."""
+    from pxr import UsdGeom
+
+    from sgbake.io.meshes import _fan_triangulate
+
+    mesh = UsdGeom.Mesh(prim)
+    counts = mesh.GetFaceVertexCountsAttr().Get(when)
+    indices = mesh.GetFaceVertexIndicesAttr().Get(when)
+    if not counts or not indices:
+        raise InputError("mesh has no faces", where)
+    corners = np.asarray(indices, np.int64)
+    if corners.min() < 0 or corners.max() >= n_points:
+        raise InputError(f"faceVertexIndices reach {int(corners.max())}, out of range for {n_points} points", where)
+    faces, _ = _fan_triangulate(counts, corners, where)
+    return faces
 
 
 def _influences(query, indices_pv, weights_pv, n_points, when, where):

@@ -183,6 +183,18 @@ def test_reads_the_binding(arm):
     assert skinning.indices.dtype == np.int32 and skinning.indices.shape == (len(points), 2)
 
 
+def test_skinning_pickles_without_pxr(arm):
+    """A Skinning crosses to worker processes: plain arrays, no pxr objects."""
+    import pickle
+
+    _, skinning = arm
+    copy = pickle.loads(pickle.dumps(skinning))
+    for name in ("bind_points", "indices", "weights", "geom_bind", "faces"):
+        np.testing.assert_array_equal(getattr(copy, name), getattr(skinning, name))
+    assert copy.joints == skinning.joints and copy.sample_times == skinning.sample_times
+    assert "pxr" not in pickle.dumps(skinning).decode("latin-1")
+
+
 @pytest.mark.parametrize("time", [1.0, 4.0, 7.25, 12.5, 19.9, 24.0])
 def test_posed_points_match_usd(arm, time):
     stage, skinning = arm
@@ -634,3 +646,43 @@ def test_pose_joint_spheres_rejects_bad_joints():
         pose_joint_spheres(np.zeros((1, 4)), [2], np.tile(np.eye(4), (2, 1, 1)), np.eye(4))
     with pytest.raises(UsageError, match="finite"):
         pose_joint_spheres(np.zeros((1, 4)), [0], np.full((1, 4, 4), np.nan), np.eye(4))
+
+
+def _tube(radius, y0, pitch, around, base=0):
+    """A capped tube along +X from 0 to 1 at height ``y0``: rings every ``pitch``; ``(points,
+    triangles + base)``."""
+    x = np.arange(0.0, 1.0 + 1e-9, pitch)
+    a = np.linspace(0.0, 2.0 * np.pi, around, endpoint=False)
+    xx, aa = np.meshgrid(x, a, indexing="ij")
+    points = np.stack([xx, y0 + radius * np.cos(aa), radius * np.sin(aa)], -1).reshape(-1, 3)
+    points = np.concatenate([points, [[0.0, y0, 0.0], [x[-1], y0, 0.0]]])
+    i, j = np.meshgrid(np.arange(len(x) - 1), np.arange(around), indexing="ij")
+    a0 = (i * around + j).ravel()
+    a1 = (i * around + (j + 1) % around).ravel()
+    k = np.arange(around)
+    last = (len(x) - 1) * around
+    faces = np.concatenate([np.stack([a0, a1, a1 + around], 1), np.stack([a0, a1 + around, a0 + around], 1),
+                            np.stack([np.full(around, len(points) - 2), (k + 1) % around, k], 1),
+                            np.stack([np.full(around, len(points) - 1), last + k, last + (k + 1) % around], 1)])
+    return points, faces + base
+
+
+@pytest.mark.parametrize("gap, pitch", [(0.01, 0.15), (0.01, 0.3), (0.03, 0.3)])
+def test_sphere_joints_ignore_a_finely_tessellated_neighbour(gap, pitch):
+    """A coarse arm (rings every ``pitch``, radius 0.1, joint 0) beside a finely tessellated
+    torso (joint 1) ``gap`` away: spheres inscribed in the arm follow the arm. The bind vertex
+    nearest the centre is often the torso's (decision 092: 13-27 of these 50 spheres), a vote of
+    the points within 1.5 radii worse (20-50); the rays see only the arm."""
+    pytest.importorskip("embreex")
+    from scipy.spatial import cKDTree
+
+    arm, arm_faces = _tube(0.1, 0.0, pitch, 8)
+    torso, torso_faces = _tube(0.3, -(0.1 + gap + 0.3), 0.02, 64, base=len(arm))
+    points = np.concatenate([arm, torso])
+    indices = np.r_[np.zeros(len(arm)), np.ones(len(torso))].astype(np.int32)[:, None]
+    skinning = skin.Skinning("/M", "/S", ("arm", "torso"), points, indices, np.ones((len(points), 1)),
+                             faces=np.concatenate([arm_faces, torso_faces]))
+    spheres = np.c_[np.linspace(0.05, 0.95, 50), np.zeros((50, 2)), np.full(50, 0.09)]
+    assert (skin.sphere_joints(spheres, skinning) == 0).all()
+    _, nearest = cKDTree(points).query(spheres[:, :3])
+    assert (indices[nearest, 0] == 1).sum() >= 10  # the alternative this rule replaced fails here
