@@ -20,8 +20,8 @@ point whose weights are all zero stays at its bind point in skeleton space (UsdS
 it to the skeleton's origin). The mesh's own transform is not used: UsdSkel poses skinned points
 in skeleton space and carries them with the skeleton. Against USD's own skinning
 (``UsdSkel.SkinningQuery.ComputeSkinnedPoints`` and ``UsdSkel.BakeSkinning``), the posed points
-agree to 1e-6 of the mesh's extent (float32 rounding of USD's points;
-tests/scene/test_skin.py).
+agree within 1.1e-7 of the mesh's extent (47 time codes on and between samples, four bindings:
+the float32 rounding of USD's points; tests/scene/test_skin.py holds 1e-5).
 
 Occluder spheres of a skinned mesh are fitted once to its bind pose (skeleton space) and each
 follows one joint (:func:`sphere_joints`; :func:`sgbake.occluders.pose.pose_joint_spheres` poses
@@ -330,18 +330,25 @@ def _read_skeleton(query, layer) -> _Skeleton:
     if rest is None and not set(joints) <= covered:
         missing = next(j for j in joints if j not in covered)
         raise InputError(f"no restTransforms, and no animation poses joint {missing}", where)
-    times = set(float(t) for t in (anim.GetJointTransformTimeSamples() if anim else ()))
-    varying = bool(anim) and anim.JointTransformsMightBeTimeVarying()
-    prim = skel.GetPrim()
-    while prim and not prim.IsPseudoRoot():
-        from pxr import UsdGeom
+    moving, times = _transform_samples(skel.GetPrim())
+    times.update(float(t) for t in (anim.GetJointTransformTimeSamples() if anim else ()))
+    varying = moving or (bool(anim) and anim.JointTransformsMightBeTimeVarying())
+    return _Skeleton(str(skel.GetPrim().GetPath()), joints, bool(varying), tuple(sorted(times)))
 
+
+def _transform_samples(prim):
+    """``(might vary, time samples)`` of the xformOps of ``prim`` and its ancestors: what moves
+    the skeleton's local-to-world."""
+    from pxr import UsdGeom
+
+    varying, times = False, set()
+    while prim and not prim.IsPseudoRoot():
         xformable = UsdGeom.Xformable(prim)
         if xformable:
             varying = varying or xformable.TransformMightBeTimeVarying()
             times.update(float(t) for t in xformable.GetTimeSamples())
         prim = prim.GetParent()
-    return _Skeleton(str(skel.GetPrim().GetPath()), joints, bool(varying), tuple(sorted(times)))
+    return varying, times
 
 
 def _matrices(attr, count, name, where, *, required):
