@@ -12,6 +12,8 @@ STAGES.setdefault("cluster", {"title": "Scale-out: vertex SSDF chunks on a real 
                               "full": 900})
 STAGES.setdefault("cluster_faults", {"title": "Faults on a real Dask cluster: a worker killed at a random moment",
                                      "quick": 240, "full": 1500})
+STAGES.setdefault("animation", {"title": "Animated example: bake once, frames against per-frame references",
+                                "quick": 240, "full": 3000})
 STAGES.setdefault("runtime_tiers", {"title": "Runtime quality tiers: cost and error", "quick": 240, "full": 3000})
 
 sys.exit(main())

@@ -3,6 +3,7 @@ reference, and compare two renders."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import click
@@ -28,6 +29,7 @@ from sgbake.errors import UsageError
 @click.option("--seed", default=0, show_default=True, type=int, help="Reference: random seed.")
 @click.option("--compare", "compare_path", default=None, type=click.Path(), help="Compare with this EXR (the reference; with --frames a pattern like -o's): print metrics and write an error map.")
 @click.option("--error-map", "error_map_path", default=None, type=click.Path(), help="Heat map PNG (default: OUTPUT with -error.png).")
+@click.option("--no-occluders", "no_occluders", is_flag=True, help="Leave out the moving prims' occluder spheres (to see what they add).")
 @click.option("--irradiance", type=click.Choice(["tokuyoshi", "cosine"]), default="tokuyoshi", show_default=True, help="GL preview: diffuse irradiance form.")
 @click.option("--lobes", default=32, show_default=True, type=int, help="GL preview: SG lobes to fit when the layer carries none.")
 @click.option("--exposure", default=0.0, show_default=True, type=float, help="Tone mapping exposure in stops (PNG and metrics on display values).")
@@ -35,7 +37,7 @@ from sgbake.errors import UsageError
 @overwrite_option()
 @command_options
 def render(run, baked, output, size, camera_path, time_code, frames, sheet_path, animation_path, fps, reference,
-           spp, seed, compare_path, error_map_path, irradiance, lobes, exposure, operator, overwrite):
+           spp, seed, compare_path, error_map_path, no_occluders, irradiance, lobes, exposure, operator, overwrite):
     """Render BAKED (the layer sgbake bake writes, or any sgbake scene) to OUTPUT, at one time
     or over a range of time codes."""
     if spp < 1:
@@ -46,6 +48,8 @@ def render(run, baked, output, size, camera_path, time_code, frames, sheet_path,
         from sgbake.render.scene_input import load_inputs
 
         inputs = load_inputs(baked, camera_path)
+    if no_occluders:
+        inputs = dataclasses.replace(inputs, occluders=[None] * len(inputs.meshes), spheres=None)
     times = [_clamped(run, inputs, t) for t in plan["times"]]
     run.record(timeline=inputs.timeline.to_json() if inputs.timeline is not None else None)
     renderer = _Reference(run, inputs, spp, seed) if reference else _Preview(run, inputs, irradiance, lobes)

@@ -57,6 +57,11 @@ def test_frames_sheet_and_animation(animated, tmp_path):
         assert gif.n_frames == 3 and gif.size == (24, 16)
         assert gif.info["duration"] in (80, 90)  # 1/12 s in GIF's hundredths
     assert Image.open(tmp_path / "sheet.png").size[0] >= 2 * 24
+    # without the occluder spheres the orbiter's shadow is gone: the frame gets brighter
+    bare = tmp_path / "bare.exr"
+    r = sgbake("render", animated, "-o", bare, "--time", "13", "--size", "24x16", "--no-occluders", "-q")
+    assert r.exit_code == 0, r
+    assert _read(bare)[..., :3].sum() > images[1][..., :3].sum()
     # one frame at --time is the same picture as that frame of the range
     single = tmp_path / "t13.exr"
     r = sgbake("render", animated, "-o", single, "--time", "13", "--size", "24x16", "-q")
