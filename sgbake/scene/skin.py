@@ -276,7 +276,7 @@ def find_skinned(stage) -> dict:
             skel = binding.GetSkeleton()
             path = str(skel.GetPrim().GetPath())
             if path not in skeletons:
-                skeletons[path] = _read_skeleton(cache.GetSkelQuery(skel), layer)
+                skeletons[path] = _read_skeleton(skel, cache.GetSkelQuery(skel), layer)
             for query in binding.GetSkinningTargets():
                 mesh = query.GetPrim()
                 if mesh.IsA(UsdGeom.Mesh) and str(mesh.GetPath()) not in out:
@@ -306,11 +306,13 @@ def _check_targets(root, predicate, layer):
                                      f"{layer}:{prim.GetPath()}")
 
 
-def _read_skeleton(query, layer) -> _Skeleton:
-    """Validate one skeleton (joints, bind and rest transforms, its animation) for skinning."""
+def _read_skeleton(skel, query, layer) -> _Skeleton:
+    """Validate one skeleton (joints, bind and rest transforms, its animation) for skinning.
+    ``skel`` is the binding's skeleton (an instance proxy under an instance: its transform is the
+    instance's), ``query`` its skeleton query (shared by instances: its skeleton may be the
+    prototype's)."""
     from pxr import UsdSkel
 
-    skel = query.GetSkeleton()
     where = f"{layer}:{skel.GetPrim().GetPath()}"
     joints = tuple(str(j) for j in (skel.GetJointsAttr().Get() or ()))
     if not joints:

@@ -479,7 +479,8 @@ def _weights_sampled(stage):
 
 
 BAD = {
-    "joint index past the joint order": (lambda s: _set_index(s, 7), MESH, "jointIndices has 7, out of range for 3 joints"),
+    "joint index past the joint order": (lambda s: _set_index(s, 7), MESH,
+                                         "jointIndices has 7, out of range for 3 joints"),
     "negative joint index": (lambda s: _set_index(s, -1), MESH, "jointIndices has -1"),
     "bindTransforms missing": (lambda s: _skeleton(s).GetPrim().RemoveProperty("bindTransforms"), SKEL,
                                "no bindTransforms"),
@@ -686,3 +687,33 @@ def test_sphere_joints_ignore_a_finely_tessellated_neighbour(gap, pitch):
     assert (skin.sphere_joints(spheres, skinning) == 0).all()
     _, nearest = cKDTree(points).query(spheres[:, :3])
     assert (indices[nearest, 0] == 1).sum() >= 10  # the alternative this rule replaced fails here
+
+
+def test_instanced_skel_roots_are_skinned_per_instance(arm_file, tmp_path):
+    """Two instanceable references to the arm's SkelRoot: both instance-proxy meshes are found
+    (Usd.TraverseInstanceProxies) and each poses as USD poses it, under its own transform."""
+    stage = Usd.Stage.CreateNew(str(tmp_path / "instances.usda"))
+    for name, shift in (("A", (0.0, 0.0, 0.0)), ("B", (3.0, 0.0, 1.0))):
+        holder = UsdGeom.Xform.Define(stage, f"/{name}")
+        holder.AddTranslateOp().Set(Gf.Vec3d(*shift))
+        inner = stage.DefinePrim(f"/{name}/Arm")
+        inner.GetReferences().AddReference(str(arm_file), "/World/Arm")
+        inner.SetInstanceable(True)
+    stage.GetRootLayer().Save()
+    found = skin.find_skinned(stage)
+    assert sorted(found) == ["/A/Arm/Mesh", "/B/Arm/Mesh"]
+    posed = {}
+    for path, skinning in found.items():
+        prim = stage.GetPrimAtPath(path)
+        assert prim.IsInstanceProxy()
+        posed[path], _ = skin.posed_points(prim, skinning, 16.0)
+        reference = usd_posed(stage, path, 16.0)
+        assert np.abs(posed[path] - reference).max() <= POSE_TOLERANCE * extent(reference)
+    shift = posed["/B/Arm/Mesh"] - posed["/A/Arm/Mesh"]
+    np.testing.assert_allclose(shift, np.broadcast_to([3.0, 0.0, 1.0], shift.shape), atol=1e-9)
+
+
+def test_a_stage_without_skel_roots_has_no_skinned_meshes(tmp_path):
+    stage = Usd.Stage.CreateNew(str(tmp_path / "plain.usda"))
+    UsdGeom.Mesh.Define(stage, "/Mesh").CreatePointsAttr([(0, 0, 0), (1, 0, 0), (0, 1, 0)])
+    assert skin.find_skinned(stage) == {}
