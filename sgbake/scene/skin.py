@@ -118,7 +118,7 @@ class _Skeleton:
 
 
 # --------------------------------------------------------------------------------------------
-# posing (numpy only)
+# posing (arrays only: numpy and numba, no pxr)
 # --------------------------------------------------------------------------------------------
 
 def skin_points(skinning: Skinning, transforms, skel_to_world) -> np.ndarray:
