@@ -13,6 +13,10 @@
 // options (#define before the include):
 //   SGBAKE_LIGHTING_MAX_LOBES   size of the lobe arrays of the block (default 64)
 //   SGBAKE_LIGHTING_MAX_LEVELS  prefiltered levels at most, a multiple of 4 (default 16)
+//   SGBAKE_LIGHTING_LOG_SPACED_LEVELS  (set by SGBAKE_QUALITY_FAST, sgbake/quality.glsl; the define
+//                               SGBAKE_LIGHTING_LEVELS_SEARCHED keeps the search in that tier) the
+//                               levels' sharpness has a constant ratio: the level of eta in closed
+//                               form instead of a search (wrong levels for a chain that is not)
 //
 // Bindings (std140; the same block as sgbake/shade.glsl declares, so one buffer serves both):
 //   uniform block SgbakeLighting:
@@ -36,6 +40,7 @@
 #ifndef SGBAKE_LIGHTING_GLSL
 #define SGBAKE_LIGHTING_GLSL
 
+#include "sgbake/quality.glsl"
 #include "sgbake/sg.glsl"
 
 #ifndef SGBAKE_LIGHTING_MAX_LOBES
@@ -68,6 +73,14 @@ float sgLightingLevelSharpness(int m) {
 float sgPrefilteredLevel(float eta) {
     int levels = sgLightingCounts.y;
     if (levels < 2) return 0.0;
+#ifdef SGBAKE_LIGHTING_LOG_SPACED_LEVELS
+    // Levels log-spaced (a constant ratio, as every chain sgbake writes: sgbake.lighting.prefilter's
+    // default_level_sharpness, level_sharpness_from_range, the bake's ladder of powers of 4): the
+    // level in closed form, no search (the FAST tier; 1.86x -> 1.50x split-sum's frame, record 100).
+    float first = sgLightingLevelSharpness(0);
+    float span = log(first / sgLightingLevelSharpness(levels - 1));
+    return clamp(float(levels - 1) * log(first / max(eta, 1e-30)) / max(span, 1e-6), 0.0, float(levels - 1));
+#else
     float e = max(eta, 1e-30);
     float a = sgLightingLevelSharpness(0);
     if (e >= a) return 0.0;
@@ -83,6 +96,7 @@ float sgPrefilteredLevel(float eta) {
         a = b;
     }
     return x;
+#endif
 }
 
 // P(xi, eta) = ∫ L G(.; xi, eta, 1) / ∫ G(.; xi, eta, 1) (Iwasaki 2013, eq. (21) over eq. (7)).
@@ -121,6 +135,16 @@ vec3 sgPrefilteredSqrtBlend(vec3 xi, float eta) {
     return mix(p0, p1, t);
 }
 
+// P(xi, eta) as sgPrefiltered (linear in log(eta) between the bracketing levels) in one
+// trilinear fetch at the fractional level: the sampler blends the two mips
+// (GL_LINEAR_MIPMAP_LINEAR), so one fetch call instead of two, at the driver's precision for the
+// mip weight (8 bits on some hardware: a 1/256 step between levels a factor 4 apart in eta).
+// SGBAKE_QUALITY_FAST's blend (docs/decisions/100-runtime-tiers.md). Python twin:
+// sgbake.render.shade.prefiltered(blend="log").
+vec3 sgPrefilteredTrilinear(vec3 xi, float eta) {
+    return textureLod(sgPrefilteredMap, xi, sgPrefilteredLevel(eta)).rgb;
+}
+
 // P(xi, eta) from three levels: log P interpolated quadratically in the level coordinate (log eta)
 // through the level nearest eta and its two neighbours, clamped to the three values' range. Why:
 // a blend of two levels cannot follow both cases of sgPrefilteredSqrtBlend's comment (P ~ eta for
@@ -134,7 +158,10 @@ vec3 sgPrefilteredSqrtBlend(vec3 xi, float eta) {
 // Python twin: sgbake.render.shade.prefiltered(blend="quadratic").
 vec3 sgPrefilteredQuadratic(vec3 xi, float eta) {
     int levels = sgLightingCounts.y;
-    if (levels < 3) return sgPrefiltered(xi, eta);
+    // Fewer than three levels: the log(eta) blend of the two, in one trilinear fetch (a
+    // uniform branch, which llvmpipe runs masked whichever way it goes: one fetch instead of
+    // sgPrefiltered's two cut the DEFAULT frame by 7 %, record 100).
+    if (levels < 3) return sgPrefilteredTrilinear(xi, eta);
     float x = sgPrefilteredLevel(eta);
     float c = clamp(floor(x + 0.5), 1.0, float(levels - 2));
     float u = x - c;
@@ -146,16 +173,6 @@ vec3 sgPrefilteredQuadratic(vec3 xi, float eta) {
     vec3 ld = log(max(d, vec3(1e-30)));
     vec3 q = exp(0.5 * u * (u - 1.0) * la + (1.0 - u) * (1.0 + u) * lb + 0.5 * u * (u + 1.0) * ld);
     return clamp(q, min(a, min(b, d)), max(a, max(b, d)));
-}
-
-// P(xi, eta) as sgPrefiltered (linear in log(eta) between the bracketing levels) in one
-// trilinear fetch at the fractional level: the sampler blends the two mips
-// (GL_LINEAR_MIPMAP_LINEAR), so one fetch call instead of two, at the driver's precision for the
-// mip weight (8 bits on some hardware: a 1/256 step between levels a factor 4 apart in eta).
-// SGBAKE_QUALITY_FAST's blend (docs/decisions/100-runtime-tiers.md). Python twin:
-// sgbake.render.shade.prefiltered(blend="log").
-vec3 sgPrefilteredTrilinear(vec3 xi, float eta) {
-    return textureLod(sgPrefilteredMap, xi, sgPrefilteredLevel(eta)).rgb;
 }
 
 // The light as K lobes (Iwasaki 2013, section 4): sum_k mu_k exp(eta_k (w.xi_k - 1)).

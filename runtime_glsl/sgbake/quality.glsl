@@ -13,6 +13,7 @@
 //   irradiance (SGBAKE_SHADE_IRRADIANCE_*)  COSINE_SG  TOKUYOSHI  TOKUYOSHI
 //   blend of P (SGBAKE_SHADE_BLEND_*)   TRILINEAR   QUADRATIC    QUADRATIC
 //   SGBAKE_BRDF_LUT_SAMPLER          defined     undefined    undefined   (LUT bilinear by the sampler)
+//   SGBAKE_LIGHTING_LOG_SPACED_LEVELS defined    undefined    undefined   (chain level in closed form)
 //   SGBAKE_SSDF_TAPS                 8           32           64          (taps per broad lobe)
 //   SGBAKE_SHADE_BENT_LOOKUP         0           1            1           (P at the visible part)
 //
@@ -20,8 +21,9 @@
 //              2013, eq. (16); half the ALU of Tokuyoshi et al. 2024's fit, up to 0.17 of a lobe's
 //              energy off), the BRDF lobes' LUT parameters in one bilinear sample per lobe
 //              (GL_LINEAR on sgBrdfLut; the sampler's weights, 8 bits on llvmpipe), P in one
-//              trilinear fetch per BRDF lobe (sgPrefilteredTrilinear, the log(eta) blend), the
-//              specular lobes looked up at their axes, 8 taps per broad lobe.
+//              trilinear fetch per BRDF lobe (sgPrefilteredTrilinear, the log(eta) blend) at a
+//              level found in closed form (the chain's levels log-spaced, as sgbake writes them),
+//              the specular lobes looked up at their axes, 8 taps per broad lobe.
 //   DEFAULT    the shipped accuracy: three-level P (record 065), bent lookup (record 064),
 //              32 taps (record 069).
 //   REFERENCE  DEFAULT with 64 taps per broad lobe (record 069: 0.012 -> 0.010 and
@@ -62,6 +64,10 @@
 
 #if defined(SGBAKE_QUALITY_FAST) && !defined(SGBAKE_BRDF_LUT_TEXEL_FETCH)
 #define SGBAKE_BRDF_LUT_SAMPLER
+#endif
+
+#if defined(SGBAKE_QUALITY_FAST) && !defined(SGBAKE_LIGHTING_LEVELS_SEARCHED)
+#define SGBAKE_LIGHTING_LOG_SPACED_LEVELS
 #endif
 
 #ifndef SGBAKE_SSDF_TAPS

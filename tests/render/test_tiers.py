@@ -99,11 +99,11 @@ void main() {{ o = vec4({body}, 1.0); }}
 def test_tier_changes_fetches_as_documented():
     """Per BRDF lobe (the loop body appears once): FAST reads the LUT with one bilinear sample
     and P with one trilinear fetch (2); DEFAULT and REFERENCE 4 texelFetch and the three levels of
-    sgPrefilteredQuadratic, plus the two of its fewer-than-3-levels fallback (4 + 3 + 2 = 9)."""
+    sgPrefilteredQuadratic, plus the one of its fewer-than-3-levels fallback (4 + 3 + 1 = 8)."""
     body = "sgShadeSpecular(vec3(0.0), uN, uV, vec3(0.9), 0.3)"
     assert _image_instructions("fast", body) == 2
-    assert _image_instructions("default", body) == 9
-    assert _image_instructions("reference", body) == 9
+    assert _image_instructions("default", body) == 8
+    assert _image_instructions("reference", body) == 8
     # the diffuse term reads no texture in any tier (unoccluded)
     assert all(_image_instructions(t, "sgShadeDiffuse(vec3(0.0), uN, vec3(0.8))") == 0 for t in TIERS)
 
