@@ -349,7 +349,7 @@ def _posed_points(world_points, shape, source):
     return world
 
 
-def mesh_from_usd(prim, time=None, *, world_points=None) -> Mesh:
+def mesh_from_usd(prim, time=None, *, world_points=None, local: bool = False) -> Mesh:
     """One ``UsdGeom.Mesh`` prim as a :class:`Mesh` in world space.
 
     The local-to-world transform ``M`` (row-vector convention, ``p' = p M``) is applied to points;
@@ -367,6 +367,9 @@ def mesh_from_usd(prim, time=None, *, world_points=None) -> Mesh:
     :func:`sgbake.scene.skin.posed_mesh` does), and the normals are recomputed from the
     posed faces (authored normals are of the unposed points and are not skinned here). Topology and
     UVs are the prim's, as without it.
+
+    ``local=True`` reads the mesh in the prim's own frame: the authored points and normals with no
+    transform (a moving prim's rest mesh, independent of its time samples).
     """
     from pxr import Usd, UsdGeom
 
@@ -392,7 +395,8 @@ def mesh_from_usd(prim, time=None, *, world_points=None) -> Mesh:
         raise InputError(f"{bad} points have NaN or infinite coordinates", source)
 
     if world_points is None:
-        xf = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time), dtype=np.float64)
+        xf = (np.eye(4) if local else
+              np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time), dtype=np.float64))
         lin, trans = xf[:3, :3], xf[3, :3]
         world = points @ lin + trans
         det = np.linalg.det(lin)

@@ -457,14 +457,11 @@ def _scene_mesh(prim, material, when, skinning, load: bool, samples: set) -> Sce
 
 
 def _rest_mesh(prim, when, skinning):
-    """A dynamic mesh in its own frame: its authored points (a skinned mesh's bind pose in
-    skeleton space), triangulated and split as :func:`sgbake.io.meshes.mesh_from_usd` does."""
-    from pxr import UsdGeom
-
+    """A dynamic mesh in its own frame: its authored points and normals (a skinned mesh's bind
+    pose in skeleton space, normals from its faces), triangulated and split as
+    :func:`sgbake.io.meshes.mesh_from_usd` does."""
     from sgbake.io.meshes import mesh_from_usd
 
     if skinning is not None:
-        points = skinning.bind_points
-    else:
-        points = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(when), np.float64).reshape(-1, 3)
-    return mesh_from_usd(prim, when, world_points=points)
+        return mesh_from_usd(prim, when, world_points=skinning.bind_points)
+    return mesh_from_usd(prim, when, local=True)

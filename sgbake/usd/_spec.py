@@ -120,8 +120,9 @@ OCCLUDER = dict(_COMMON, **{
     "sgbake:occluder:spheres": (
         "float4[]", False, [], None,
         "Spheres standing in for the prim's geometry as a dynamic occluder: centre xyz and radius w, "
-        "in the prim's local space (the space of its points), in stage units. The runtime moves them "
-        "with the prim's transform (or their joint's, sgbake:occluder:joints) every frame."),
+        "in the prim's local space (the space of its points), in stage units; for a skinned mesh "
+        "(sgbake:occluder:joints authored), in its skeleton's space at the bind pose. The runtime moves "
+        "them with the prim's transform (or their joint's skinning transform and the skeleton's) every frame."),
     "sgbake:occluder:count": (
         "int", True, 0, None,
         "Number of spheres in sgbake:occluder:spheres."),
