@@ -349,6 +349,18 @@ def _posed_points(world_points, shape, source):
     return world
 
 
+def _authored_normals(corner_n, lin, faces, count):
+    """Per-vertex normals ``(count, 3)`` from authored corner normals through the linear part
+    ``lin`` (row-vector form): the average of the corners' normals that land on each vertex;
+    None when a vertex's average vanishes."""
+    inv_t = np.linalg.inv(lin).T
+    acc = np.zeros((count, 3))
+    # row vectors: tangents map as v A, so normals as n A^{-T} (n A^{-T} . v A = n . v)
+    np.add.at(acc, faces.reshape(-1), corner_n.reshape(-1, 3) @ inv_t)
+    length = np.linalg.norm(acc, axis=1)
+    return acc / length[:, None] if (length > 0).all() else None
+
+
 def mesh_from_usd(prim, time=None, *, world_points=None, local: bool = False) -> Mesh:
     """One ``UsdGeom.Mesh`` prim as a :class:`Mesh` in world space.
 
@@ -416,18 +428,10 @@ def mesh_from_usd(prim, time=None, *, world_points=None, local: bool = False) ->
         faces, vmap, uvs = _split_by_corner_uv(faces, corner_uv[..., :2])
     positions = world[vmap]
 
-    from_source = False
     normals = None
     if world_points is None and corner_n is not None and np.isfinite(corner_n).all():
-        # per-vertex normal: average of the corners' normals that land on the vertex
-        inv_t = np.linalg.inv(lin).T
-        acc = np.zeros((len(positions), 3))
-        # row vectors: tangents map as v A, so normals as n A^{-T} (n A^{-T} . v A = n . v)
-        np.add.at(acc, faces.reshape(-1), corner_n.reshape(-1, 3) @ inv_t)
-        length = np.linalg.norm(acc, axis=1)
-        if (length > 0).all():
-            normals = acc / length[:, None]
-            from_source = True
+        normals = _authored_normals(corner_n, lin, faces, len(positions))
+    from_source = normals is not None
     if normals is None:
         normals = vertex_normals(positions, faces)
     validate_mesh(positions, faces, source, uvs)
