@@ -104,3 +104,42 @@ def test_bad_times_and_ranges_are_one_line(animated, tmp_path, args, needle):
     assert r.exit_code == 2, r
     assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
+
+
+def _broken_copy(animated, tmp_path, edit):
+    """The example's scene copied beside its map and edited with plain pxr."""
+    import shutil
+
+    from pxr import Usd
+
+    src = animated.parent.parent / "scene"
+    dst = tmp_path / "scene"
+    shutil.copytree(src, dst)
+    stage = Usd.Stage.Open(str(dst / "scene.usda"))
+    edit(stage)
+    stage.GetRootLayer().Save()
+    return dst / "scene.usda"
+
+
+def _nan_rotation(stage):
+    from pxr import UsdGeom
+
+    op = UsdGeom.Xformable(stage.GetPrimAtPath("/World/Geometry/Orbit")).GetOrderedXformOps()[0]
+    op.Set(float("nan"), 10)
+
+
+def _no_bind_transforms(stage):
+    from pxr import UsdSkel
+
+    UsdSkel.Skeleton(stage.GetPrimAtPath("/World/Geometry/ArmRig/Skeleton")).GetBindTransformsAttr().Clear()
+
+
+@pytest.mark.parametrize("edit, needle", [(_nan_rotation, "/World/Geometry/Orbit"),
+                                          (_no_bind_transforms, "bindTransforms")])
+def test_broken_animation_fails_the_bake_in_one_line(animated, tmp_path, edit, needle):
+    scene = _broken_copy(animated, tmp_path, edit)
+    out = tmp_path / "baked"
+    r = sgbake("bake", scene, "-o", out, *TINY, "--occluder-spheres", "4", "--json")
+    assert r.exit_code == 1, r
+    assert needle in r.stderr and r.json["error"]["code"] and len(r.stderr.strip().splitlines()) == 1
+    assert not out.exists() or not list(out.glob("*.usda"))
