@@ -302,9 +302,10 @@ def _check_mesh(prim, problems):
                                                            f"wide, USD says {resolution}"))
 
 
-def _check_occluders(prim, problems):
+def _check_occluders(prim, problems, stage=None):
     """A dynamic mesh's sphere set: an (M, 4) array of finite centres and positive radii, M equal
-    to sgbake:occluder:count, one joint per sphere when joints are given."""
+    to sgbake:occluder:count, one joint per sphere when joints are given, each a joint of the
+    mesh's skeleton."""
     where = prim.path
     raw = prim.get(spec.OCCLUDER_SPHERES)
     try:
@@ -324,6 +325,22 @@ def _check_occluders(prim, problems):
     joints = prim.get(spec.OCCLUDER_JOINTS)
     if joints is not None and len(joints) not in (0, spheres.shape[0]):
         problems.append(Problem("occluders", where, f"{len(joints)} joints for {spheres.shape[0]} spheres"))
+    if joints is not None and len(joints) and stage is not None:
+        _check_joints(stage, where, np.asarray(joints), problems)
+
+
+def _check_joints(stage, where, joints, problems):
+    """Sphere joints index the joint order of the skeleton the mesh is bound to."""
+    from pxr import UsdSkel
+
+    skeleton = UsdSkel.BindingAPI(stage.GetPrimAtPath(where)).GetInheritedSkeleton()
+    if not skeleton:
+        problems.append(Problem("occluders", where, "sgbake:occluder:joints without a bound UsdSkel skeleton"))
+        return
+    count = len(skeleton.GetJointsAttr().Get() or [])
+    if joints.min() < 0 or joints.max() >= count:
+        problems.append(Problem("occluders", where, f"sgbake:occluder:joints reach {int(joints.max())}, the "
+                                                    f"skeleton {skeleton.GetPath()} has {count} joints"))
 
 
 def _stale(baked, problems):
@@ -393,7 +410,7 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
         _check_mesh(prim, problems)
         if "SgbakeOccluderAPI" in prim.schemas:
             counts["SgbakeOccluderAPI"] = counts.get("SgbakeOccluderAPI", 0) + 1
-            _check_occluders(prim, problems)
+            _check_occluders(prim, problems, baked.stage)
     for prim in baked.materials.values():
         _common(prim, "SgbakeBrdfAPI", problems, counts)
         _check_material(prim, problems)

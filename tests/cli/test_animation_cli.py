@@ -143,3 +143,21 @@ def test_broken_animation_fails_the_bake_in_one_line(animated, tmp_path, edit, n
     assert r.exit_code == 1, r
     assert needle in r.stderr and r.json["error"]["code"] and len(r.stderr.strip().splitlines()) == 1
     assert not out.exists() or not list(out.glob("*.usda"))
+
+
+def test_baked_animation_validates_and_bad_joints_do_not(animated, tmp_path):
+    import shutil
+
+    from pxr import Sdf, Vt
+
+    r = sgbake("validate", animated)
+    assert r.exit_code == 0 and "occluders 2" in r.stdout, r
+    shutil.copytree(animated.parent.parent / "scene", tmp_path / "scene")  # the layer sublayers ../scene
+    copy = tmp_path / "baked"
+    shutil.copytree(animated.parent, copy, symlinks=True)
+    layer = Sdf.Layer.FindOrOpen(str(copy / animated.name))
+    attr = layer.GetAttributeAtPath("/World/Geometry/ArmRig/Arm.sgbake:occluder:joints")
+    attr.default = Vt.IntArray([99] * len(attr.default))
+    layer.Save()
+    r = sgbake("validate", copy / animated.name)
+    assert r.exit_code == 1 and "sgbake:occluder:joints reach 99" in r.stdout, r
