@@ -88,12 +88,15 @@ def _term_fragment(quality: str, body: str) -> str:
     return bundle("sgbake/shade.glsl", "450", defines={QUALITY_DEFINES[quality]: 1}) + main
 
 
-def _split_sum(ctx):
+def _split_sum(ctx, lobes: int = 64):
+    """The split-sum baseline through the preview's draw loop, its block sized for ``lobes``."""
     from benchmarks.render import BASELINE_FRAG
     from sgbake.glsl.bundle import bundle
-    from sgbake.render.gl import GLRenderer
+    from sgbake.render.gl import GLRenderer, block_lobes
 
-    return GLRenderer(ctx=ctx, fragment_source=bundle("sgbake/shade.glsl", "450") + BASELINE_FRAG)
+    size = block_lobes(lobes)
+    src = bundle("sgbake/shade.glsl", "450", defines={"SGBAKE_LIGHTING_MAX_LOBES": size}) + BASELINE_FRAG
+    return GLRenderer(ctx=ctx, fragment_source=src, max_lobes=size)
 
 
 def _frame_scene():
@@ -390,7 +393,8 @@ def _example_error_rows(ctx, tmp, spp=256, size=(128, 96), names=("spheres", "st
         classes = _example_classes(inputs, w, h)
         for q in (SPLIT,) + TIERS:
             # split-sum has no visibility input: drawn unoccluded, as an engine without SSDF would
-            r = _split_sum(ctx) if q == SPLIT else GLRenderer(ctx=ctx, quality=q, max_lobes=len(light.sharpness))
+            lobes = len(light.sharpness)
+            r = _split_sum(ctx, lobes) if q == SPLIT else GLRenderer(ctx=ctx, quality=q, max_lobes=lobes)
             img, _ = r.render(inputs.meshes, inputs.materials, light, lut, inputs.camera, w, h,
                               visibility=None if q == SPLIT else vis, spheres=None if q == SPLIT else inputs.spheres)
             r.release()
