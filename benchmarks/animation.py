@@ -140,6 +140,9 @@ def _render_all(d, baked, cfg):
     summary = _sgbake("render", baked, "-o", d / "timing.####.exr", "--frames", cfg["timing_frames"],
                       "--size", f"{side}x{side}", "--contact-sheet", d / "sheet.png")
     out["timing"] = summary["frames"]
+    summary = _sgbake("render", baked, "-o", d / "timing-bare.####.exr", "--frames", cfg["timing_frames"],
+                      "--size", f"{side}x{side}", "--no-occluders")
+    out["timing_bare"] = summary["frames"]
     return out
 
 
@@ -166,13 +169,16 @@ def run(mode: str = "quick") -> dict:
         if sheet.exists():
             (plots / "animation_frames.png").write_bytes(sheet.read_bytes())
     gl_frame = [f["seconds"] for f in frames["timing"][1:]] or [frames["timing"][0]["seconds"]]
+    bare_frame = [f["seconds"] for f in frames["timing_bare"][1:]] or [frames["timing_bare"][0]["seconds"]]
     ref_frame = [f["seconds"] for f in frames["ref3"]]
     rows = _rows(per_frame, cfg, float(np.median(gl_frame)), float(np.median(ref_frame)))
     load_end = os.getloadavg()
     notes = [
         f"bake once {bake_s:.1f} s ({' '.join(cfg['bake'])}; stages {sum(1 for s in bake.get('plan', []) if s.get('action') == 'bake')} baked); "
         f"GL preview {np.median(gl_frame):.2f} s a frame at {cfg['timing_size']}^2 on llvmpipe (median of "
-        f"{len(gl_frame)} frames after the first; the first, with the shader compile, {frames['timing'][0]['seconds']:.1f} s); "
+        f"{len(gl_frame)} frames after the first; the first, with the shader compile, {frames['timing'][0]['seconds']:.1f} s), "
+        f"{np.median(bare_frame):.2f} s with --no-occluders ({np.median(gl_frame) / np.median(bare_frame):.1f}x: the "
+        f"occluder loop, every lobe against every sphere above the horizon, docs/decisions/031); "
         f"reference {np.median(ref_frame):.1f} s a frame at {cfg['size'][0]}x{cfg['size'][1]}, {cfg['spp']} spp; "
         "no GPU measured (none lent)",
         f"times {', '.join(f'{t:g}' for t in times)}; detail {cfg['detail']}; moving-shadow mask: floor and block "
@@ -183,6 +189,7 @@ def run(mode: str = "quick") -> dict:
               "rows": rows, "notes": notes, "tables": {"frames": _table(per_frame)},
               "checks": _checks(per_frame, mode), "per_frame": per_frame,
               "seconds": {"bake": bake_s, "gl_frame": float(np.median(gl_frame)),
+                          "gl_frame_without_occluders": float(np.median(bare_frame)),
                           "gl_first_frame": frames["timing"][0]["seconds"], "reference_frame": float(np.median(ref_frame))}}
     partial(result)
     return result
