@@ -178,7 +178,7 @@ def pose_inputs(inputs: RenderInputs, time: float) -> RenderInputs:
     items = poser.meshes(time)
     index, unbound = inputs.material_index
     meshes = [_mesh_arrays(item, index, unbound) for item in items]
-    to_local = [None if old is None else np.linalg.inv(item.to_world) for old, item in zip(inputs.to_local, items)]
+    to_local = [None if old is None else _inverse(item.to_world) for old, item in zip(inputs.to_local, items)]
     camera = inputs.camera
     if inputs.camera_animated:
         info = poser.camera(time)
@@ -188,6 +188,13 @@ def pose_inputs(inputs: RenderInputs, time: float) -> RenderInputs:
     return out
 
 
+def _inverse(matrix):
+    """The world-to-local matrix of a prim: the inverse of its local-to-world, the
+    pseudo-inverse when it is singular (a prim scaled to nothing at this time, which shows
+    nothing)."""
+    return np.linalg.pinv(np.asarray(matrix, np.float64))
+
+
 def _own_frames(baked, scene):
     """``(to_local, scene_files)``: per mesh, the world-to-local matrix of a prim whose SSDF is in
     its own frame (``sgbake:visibility:space`` local) and its static-scene probe volume."""
@@ -195,7 +202,7 @@ def _own_frames(baked, scene):
     for item in scene.meshes:
         prim = baked.meshes.get(item.path)
         local = prim is not None and prim.value(spec.VISIBILITY_SPACE) == "local"
-        to_local.append(np.linalg.inv(item.to_world) if local and item.to_world is not None else None)
+        to_local.append(_inverse(item.to_world) if local and item.to_world is not None else None)
         scene_files.append(prim.get(spec.VISIBILITY_SCENE_FILE) or None if local else None)
     return to_local, scene_files
 

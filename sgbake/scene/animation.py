@@ -136,20 +136,23 @@ def timeline_of(stage, sample_times=()) -> Timeline:
     return Timeline(start, end, per_second, False, animated)
 
 
-def moved_mesh(mesh, to_world_then, to_world_now):
-    """``mesh`` (world space under ``to_world_then``) carried rigidly to ``to_world_now``: points
-    through ``now @ inv(then)``, normals through the inverse transpose of its 3x3 part,
-    renormalised. Winding is kept: a prim whose transform changes handedness over time is posed
-    mirrored (rare; its normals stay consistent with the faces' orientation at read time)."""
+def moved_mesh(rest, to_world):
+    """A rigid prim's ``rest`` mesh (its own frame, :attr:`sgbake.scene.read.SceneMesh.rest`)
+    through ``to_world`` (4, 4): points through the matrix, normals through the inverse transpose
+    of its 3x3 part (the pseudo-inverse for a singular one: a prim scaled to nothing at this time,
+    drawn as nothing), renormalised; the winding reversed under a mirror, as
+    :func:`sgbake.io.meshes.mesh_from_usd` does, so triangles stay counter-clockwise about the
+    outward normal."""
     from sgbake.io.meshes import Mesh
 
-    rel = np.asarray(to_world_now, np.float64) @ np.linalg.inv(np.asarray(to_world_then, np.float64))
-    lin, trans = rel[:3, :3], rel[:3, 3]
-    positions = mesh.positions @ lin.T + trans
-    normals = mesh.normals @ np.linalg.inv(lin)
+    m = np.asarray(to_world, np.float64)
+    lin, trans = m[:3, :3], m[:3, 3]
+    positions = rest.positions @ lin.T + trans
+    normals = rest.normals @ np.linalg.pinv(lin)
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     normals = normals / np.where(length > 0.0, length, 1.0)
-    return Mesh(positions, mesh.faces, normals, mesh.uvs, mesh.name, mesh.source, mesh.normals_from_source)
+    faces = rest.faces[:, ::-1].copy() if np.linalg.det(lin) < 0.0 else rest.faces
+    return Mesh(positions, faces, normals, rest.uvs, rest.name, rest.source, rest.normals_from_source)
 
 
 #: At most this many time samples are visited to bound a moving prim's sweep (evenly chosen).
@@ -203,8 +206,8 @@ def swept_bounds(prim, mesh, motion: str, skinning, times) -> np.ndarray:
 class ScenePoser:
     """The meshes of a :class:`sgbake.scene.read.Scene`, read once, posed at any time code.
 
-    A still mesh is returned as read; a rigidly moving one is carried by its transform at the
-    new time (:func:`moved_mesh`, no re-read); a skinned one is re-posed by linear blend skinning
+    A still mesh is returned as read; a rigidly moving one is its rest mesh carried by its
+    transform at the new time (:func:`moved_mesh`, no re-read); a skinned one is re-posed by linear blend skinning
     of its bind pose (:func:`sgbake.scene.skin.posed_points`) and a points-animated one re-read.
     The camera follows its own transform and lens at the new time.
     """
@@ -241,7 +244,7 @@ class ScenePoser:
                 to_world, mesh = _matrix(prim, when), mesh_from_usd(prim, when)
             else:
                 to_world = _matrix(prim, when)
-                mesh = moved_mesh(item.mesh, item.to_world, to_world)
+                mesh = moved_mesh(item.rest, to_world)
             out.append(item._replace(mesh=mesh, to_world=to_world))
         return out
 

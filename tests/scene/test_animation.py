@@ -26,10 +26,10 @@ CUBE = np.array([[x, y, z] for x in (-0.3, 0.3) for y in (-0.3, 0.3) for z in (-
 CUBE_FACES = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
 
 
-def write_orbit(folder, *, end_angle=180.0, reach=1.5, extra_sample=None, nan_at=None, rise=None):
+def write_orbit(folder, *, end_angle=180.0, reach=1.5, extra_sample=None, nan_at=None, rise=None, pop=False):
     """A floor, a static post and a box carried round a pivot (rotateY sampled at frames 1 and 9,
     the arm's translate static, or rising to ``rise = (frame, height)``) under a dome; frames 1..9
-    at 24 per second."""
+    at 24 per second; ``pop``: the box grows from nothing (a scale sampled 0 at frame 1, 1 at 9)."""
     from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, Vt
 
     from sgbake.io.images import write_exr
@@ -72,6 +72,10 @@ def write_orbit(folder, *, end_angle=180.0, reach=1.5, extra_sample=None, nan_at
         lift.Set(Gf.Vec3d(reach, 1.0, 0.0), 1)
         lift.Set(Gf.Vec3d(reach, rise[1], 0.0), rise[0])
     box = UsdGeom.Mesh.Define(stage, MOVER)
+    if pop:
+        grow = box.AddScaleOp()
+        grow.Set(Gf.Vec3f(0.0, 0.0, 0.0), 1)
+        grow.Set(Gf.Vec3f(1.0, 1.0, 1.0), 9)
     box.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(CUBE.astype(np.float32)))
     box.CreateFaceVertexCountsAttr([4] * 6)
     box.CreateFaceVertexIndicesAttr(sum(CUBE_FACES, []))
@@ -220,3 +224,24 @@ def test_skinned_mesh_plans_joint_spheres_and_poses_as_usd(tmp_path):
         reference = usd_posed(stage, item.path, time)
         assert np.abs(posed.mesh.positions - reference).max() <= 1e-5 * extent(reference)
     assert scene.timeline.start == 1.0 and scene.timeline.end == 24.0
+
+
+def test_a_prim_that_grows_from_nothing(tmp_path):
+    """Scaled to zero at the start (a pop-in): read, planned from its rest mesh, posed finite at
+    the start and as USD at the end, its world-to-local matrix finite."""
+    from pxr import Usd
+
+    from sgbake.render.scene_input import _inverse
+
+    path = write_orbit(tmp_path, pop=True)
+    scene = read_scene(path)
+    item = next(m for m in scene.meshes if m.path == MOVER)
+    assert item.motion == "transform /World/Pivot/Arm/Box" and np.ptp(item.rest.positions, axis=0).min() > 0.5
+    plan = make_plan(scene, tiny_options(occluder_spheres=4), occlusion=lambda m, i: True)
+    assert plan.by_name(f"occluders:{MOVER}").action == "bake"
+    poser = ScenePoser(Usd.Stage.Open(str(path)), scene)
+    start = {m.path: m for m in poser.meshes(1.0)}[MOVER]
+    assert np.isfinite(start.mesh.positions).all() and np.isfinite(start.mesh.normals).all()
+    assert np.isfinite(_inverse(start.to_world)).all()
+    end = {m.path: m for m in poser.meshes(9.0)}[MOVER]
+    np.testing.assert_allclose(end.mesh.positions, usd_world_points(path, MOVER, 9.0), atol=1e-6)
