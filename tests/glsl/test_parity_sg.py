@@ -237,6 +237,20 @@ def test_halfspace_fraction(gl, logs, dist):
     assert np.all((got >= 0) & (got <= 1))
 
 
+@SETTINGS
+@given(st.lists(st.floats(-4, 4), min_size=1, max_size=48),
+       st.lists(st.floats(-1.0, 1.0), min_size=48, max_size=48))
+def test_halfspace_fraction_from_sine(gl, logs, sines):
+    # the SSDF taps' form (visibility.glsl): T from sin d, the sharpness part once (sgHalfspace);
+    # the horizon tap passes n.w itself as sin(asin(n.w))
+    s = f32(10.0 ** np.array(logs))
+    x = f32(np.array(sines[:s.size]))
+    got = gl.run("sgHalfspaceFractionSin(sgHalfspace(s), x)", {"s": s, "x": x})
+    ref = sg.halfspace_fraction(s, np.arcsin(np.asarray(x, np.float64)))
+    check(got, ref, 1e-6, "sgHalfspaceFractionSin")
+    assert np.all((got >= 0) & (got <= 1))
+
+
 def test_halfspace_fraction_at_zero_is_half(gl):
     s = f32(10.0 ** np.linspace(-4, 4, 33))
     got = gl.run("sgHalfspaceFraction(s, 0.0)", {"s": s})

@@ -29,16 +29,17 @@ CAMERA = Camera.look_at((0, 0.5, 3.5), (0, 0, 0), fov_y_degrees=40)
 SIZE = 40
 
 #: Each tier's bound on the unoccluded sphere (40 x 40, the analytic environment of test_gl, a
-#: 16 x 20 J = 3 LUT), relative RMSE against the quadrature. Measured (benchmarks/runtime_tiers.py,
-#: 48 x 48): fast diffuse 0.062 (the cosine SG's error; split-sum 0.112), glossy 0.2 0.012;
-#: default and reference diffuse 0.0002, glossy 0.2 0.017. Bounds: about 1.5 x measured + 0.005
-#: for the smaller image.
-SPHERE_BOUNDS = {("fast", "diffuse"): 0.10, ("fast", "glossy"): 0.03,
-                 ("default", "diffuse"): 0.005, ("default", "glossy"): 0.035,
-                 ("reference", "diffuse"): 0.005, ("reference", "glossy"): 0.035}
-#: The sphere on a floor, vertex SSDF (diffuse), against the Monte Carlo reference, noise-corrected.
-#: Measured at 48 x 48: fast 0.047 (8 taps), default 0.035, reference 0.034; without visibility 0.17.
-FLOOR_BOUNDS = {"fast": 0.075, "default": 0.055, "reference": 0.055}
+#: 16 x 20 J = 3 LUT), relative RMSE against the quadrature. Measured at these settings: fast
+#: diffuse 0.0626 (the cosine SG's error; split-sum's 0.113 in the benchmark), glossy 0.2 0.0124;
+#: default and reference diffuse 0.00021, glossy 0.2 0.0175. Bounds about 1.2 x measured.
+SPHERE_BOUNDS = {("fast", "diffuse"): 0.075, ("fast", "glossy"): 0.015,
+                 ("default", "diffuse"): 0.001, ("default", "glossy"): 0.021,
+                 ("reference", "diffuse"): 0.001, ("reference", "glossy"): 0.021}
+#: The sphere on a floor, vertex SSDF (diffuse), against the Monte Carlo reference (128 spp, two
+#: seeds), noise-corrected. Measured at these settings: fast 0.047 (8 taps), default 0.034,
+#: reference 0.033, with Monte Carlo noise 0.030 (which the correction removes only on average:
+#: bounds 1.3 x measured); without visibility 0.17-0.18.
+FLOOR_BOUNDS = {"fast": 0.062, "default": 0.045, "reference": 0.045}
 MATERIALS = {"diffuse": dict(kd=(0.8, 0.8, 0.8), f0=(0.0, 0.0, 0.0), roughness=0.5),
              "glossy": dict(kd=(0.05, 0.05, 0.05), f0=(0.9, 0.8, 0.7), roughness=0.2)}
 
