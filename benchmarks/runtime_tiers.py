@@ -423,19 +423,19 @@ def _fmt(x, digits=4):
 def _tables(size, unocc, occ, terms, fetches, spirv, errors):
     """The tier summary, the cost per term (tier x term) and the error per scene row."""
     summary = ["| tier | frame / split-sum (CPU) | (wall) | vertex-SSDF frame / split-sum (CPU) | fetches / px "
-               "| fetches / px, vertex SSDF | SPIR-V instructions (vertex SSDF) | image instructions | worst error "
-               "/ split-sum's | GPU ms at 1920x1080 |", "|" + " --- |" * 10]
+               "| fetches / px, vertex SSDF | SPIR-V instructions (vertex SSDF) | image instructions | rows with "
+               "a lower error than split-sum | GPU ms at 1920x1080 |", "|" + " --- |" * 10]
+    split = {(e["scene"], e["material"]): e["error"] for e in errors if e["shader"] == SPLIT}
     for q in (SPLIT,) + TIERS:
         sv = spirv.get(q) or {}
-        errs = [e for e in errors if e["shader"] == q]
-        split = {(e["scene"], e["material"]): e["error"] for e in errors if e["shader"] == SPLIT}
-        worst = max((e["error"] / split[(e["scene"], e["material"])] for e in errs
-                     if split.get((e["scene"], e["material"]))), default=None)
+        # rows split-sum can draw (a diffuse-only bake has no chain: split-sum draws black, error 1)
+        rows = [e for e in errors if e["shader"] == q and split.get((e["scene"], e["material"]), 1.0) < 0.999]
+        lower = sum(e["error"] < split[(e["scene"], e["material"])] for e in rows)
         o = occ.get(f"{q} +ssdf", occ.get(q))
         summary.append(f"| {q} | {unocc[q]['cpu_ratio']:.2f} | {unocc[q]['wall_ratio']:.2f} | {o['cpu_ratio']:.2f} "
                        f"| {fetches[q]['total unoccluded']:.0f} | {fetches[q]['total vertex ssdf']:.0f} "
                        f"| {sv.get('instructions', '–')} | {sv.get('image_fetch_instructions', '–')} "
-                       f"| {_fmt(worst, 3)} | not measured (no GPU lent) |")
+                       f"| {'–' if q == SPLIT else f'{lower} of {len(rows)}'} | not measured (no GPU lent) |")
     cost = [f"| tier | raster | diffuse | BRDF lobes (LUT) | P (chain) | SSDF visibility (floor scene) | sgShade "
             f"| split-sum | fetches: LUT / P / SSDF diffuse / SSDF specular |", "|" + " --- |" * 9]
     for q in TIERS:
@@ -463,7 +463,7 @@ def _checks(unocc, errors):
                "limit": 4.0, "passed": unocc["default"]["cpu_ratio"] <= 4.0}]
     for e in errors:
         key = (e["scene"], e["material"])
-        if e["shader"] == "fast" and key in split:
+        if e["shader"] == "fast" and split.get(key, 1.0) < 0.999:
             checks.append({"name": f"fast error < split-sum's: {key[0]} {key[1]}", "value": e["error"],
                            "limit": split[key], "passed": e["error"] < split[key]})
         if e["shader"] == "default" and key in EXAMPLE_LIMITS:
