@@ -30,14 +30,16 @@ from sgbake.errors import UsageError
 @click.option("--compare", "compare_path", default=None, type=click.Path(), help="Compare with this EXR (the reference; with --frames a pattern like -o's): print metrics and write an error map.")
 @click.option("--error-map", "error_map_path", default=None, type=click.Path(), help="Heat map PNG (default: OUTPUT with -error.png).")
 @click.option("--no-occluders", "no_occluders", is_flag=True, help="Leave out the moving prims' occluder spheres (to see what they add).")
-@click.option("--irradiance", type=click.Choice(["tokuyoshi", "cosine"]), default="tokuyoshi", show_default=True, help="GL preview: diffuse irradiance form.")
+@click.option("--quality", type=click.Choice(["fast", "default", "reference"]), default="default", show_default=True, help="GL preview: the runtime's quality tier (SGBAKE_QUALITY_*; costs and errors in docs/runtime.md).")
+@click.option("--irradiance", type=click.Choice(["tokuyoshi", "cosine"]), default=None, help="GL preview: diffuse irradiance form (default: the tier's, cosine for fast, Tokuyoshi otherwise).")
 @click.option("--lobes", default=32, show_default=True, type=int, help="GL preview: SG lobes to fit when the layer carries none.")
 @click.option("--exposure", default=0.0, show_default=True, type=float, help="Tone mapping exposure in stops (PNG and metrics on display values).")
 @click.option("--tonemap", "operator", type=click.Choice(["aces", "reinhard", "clamp"]), default="aces", show_default=True)
 @overwrite_option()
 @command_options
 def render(run, baked, output, size, camera_path, time_code, frames, sheet_path, animation_path, fps, reference,
-           spp, seed, compare_path, error_map_path, no_occluders, irradiance, lobes, exposure, operator, overwrite):
+           spp, seed, compare_path, error_map_path, no_occluders, quality, irradiance, lobes, exposure, operator,
+           overwrite):
     """Render BAKED (the layer sgbake bake writes, or any sgbake scene) to OUTPUT, at one time
     or over a range of time codes."""
     if spp < 1:
@@ -52,7 +54,7 @@ def render(run, baked, output, size, camera_path, time_code, frames, sheet_path,
         inputs = dataclasses.replace(inputs, occluders=[None] * len(inputs.meshes), spheres=None)
     times = [_clamped(run, inputs, t) for t in plan["times"]]
     run.record(timeline=inputs.timeline.to_json() if inputs.timeline is not None else None)
-    renderer = _Reference(run, inputs, spp, seed) if reference else _Preview(run, inputs, irradiance, lobes)
+    renderer = _Reference(run, inputs, spp, seed) if reference else _Preview(run, inputs, irradiance, lobes, quality)
     images, records = [], []
     bar = run.progress(len(times), "frames", unit="frames") if len(times) > 1 else None
     try:
@@ -73,6 +75,8 @@ def render(run, baked, output, size, camera_path, time_code, frames, sheet_path,
         renderer.release()
     _summaries(run, plan, images, times, exposure, operator)
     run.record(renderer="reference" if reference else "gl", size=list(size), frames=records)
+    if not reference:
+        run.record(quality=quality)
     if len(records) == 1 and "metrics" in records[0]:
         run.record(metrics=records[0]["metrics"])
 
@@ -212,7 +216,7 @@ class _Preview:
     """The GL preview: lighting, BRDF table and renderer made once; per frame only the posed
     meshes, the occluder spheres and the moving prims' frames change."""
 
-    def __init__(self, run, inputs, irradiance, lobes):
+    def __init__(self, run, inputs, irradiance, lobes, quality="default"):
         from sgbake.render.gl import GLRenderer
         from sgbake.render.scene_input import preview_lighting, preview_lut
 
@@ -226,7 +230,8 @@ class _Preview:
         self.assets = {}
         most = max((len(s) for s in inputs.spheres), default=0) if inputs.spheres is not None else 0
         with run.stage("gl"):
-            self.gl = GLRenderer(irradiance, max_lobes=len(self.light.sharpness), max_occluders=max(64, most))
+            self.gl = GLRenderer(irradiance, max_lobes=len(self.light.sharpness), max_occluders=max(64, most),
+                                 quality=quality)
 
     def frame(self, inputs, width, height):
         import time

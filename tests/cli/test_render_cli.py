@@ -75,6 +75,26 @@ def test_preview_compare_error_map_irradiance(baked, reference, tmp_path, gl):
     assert wrong.exit_code == 2 and "is 24x16, the render is 16x16" in wrong.stderr
 
 
+def test_preview_quality_tiers(baked, reference, tmp_path, gl):
+    """--quality picks the runtime's tier: FAST is a different image (cosine irradiance, one-fetch
+    blend; its error against the reference is measured in benchmarks/runtime_tiers.py, this
+    reference is too noisy to rank tiers); an explicit --irradiance overrides the tier's."""
+    ref, _ = reference
+    errors, images = {}, {}
+    for tier in ("fast", "default"):
+        out = tmp_path / f"{tier}.exr"
+        r = sgbake("render", baked, "-o", out, "--size", "24x16", "--quality", tier, "--compare", ref, "--json", "-q")
+        assert r.exit_code == 0 and r.json["quality"] == tier, r
+        errors[tier], images[tier] = r.json["metrics"]["relative_rmse"], _image(out)
+    assert not np.allclose(images["fast"], images["default"])
+    assert errors["default"] < 1.0 and errors["fast"] < 1.0
+    r = sgbake("render", baked, "-o", tmp_path / "ft.exr", "--size", "24x16", "--quality", "fast",
+               "--irradiance", "tokuyoshi", "-q")
+    assert r.exit_code == 0 and not np.allclose(_image(tmp_path / "ft.exr"), images["fast"])
+    bad = sgbake("render", baked, "-o", tmp_path / "x.exr", "--quality", "ultra")
+    assert bad.exit_code == 2 and "--quality" in bad.stderr
+
+
 def test_preview_exposure_tonemap_overwrite(baked, tmp_path, gl):
     from PIL import Image
 
