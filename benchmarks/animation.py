@@ -82,21 +82,16 @@ def _sun_cone(rng, n):
 
 def _masks(baked, t, size, rng):
     """``(interior, material index per pixel, shadow mask, material records)`` at time ``t``."""
-    from benchmarks.render import interior_mask
+    from benchmarks.render import interior_mask, primary_hits
 
     from sgbake.render.reference import Materials, TriangleScene, intersect
     from sgbake.render.scene_input import load_inputs, pose_inputs
-    from sgbake.render.shade import preview_surface_terms
 
     w, h = size
     inputs = pose_inputs(load_inputs(baked), t)
-    params = [preview_surface_terms(m) for m in inputs.materials]
+    hits, mat, params = primary_hits(inputs, w, h)
+    mat = mat.reshape(-1)
     mats = Materials([p[0] for p in params], [p[1] for p in params], [p[2] for p in params])
-    scene = TriangleScene.from_meshes(inputs.meshes, mats)
-    origins, dirs = inputs.camera.rays(w, h)
-    hits = intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
-    mat = np.full(w * h, -1, np.int64)
-    mat[hits.mask] = hits.material
     # the orbiter alone, posed: the caster of the moving shadow
     names = [m.path for m in inputs.poser.scene.meshes]
     orbiter = [k for k, n in enumerate(names) if n.endswith("/Orbiter")][0]

@@ -237,6 +237,34 @@ EXAMPLE_BAKES = (("defaults (auto, R 48)", []),
                  ("texel 128, R 64", ["--visibility", "texel", "--lightmap-size", "128", "--ssdf-resolution", "64"]))
 
 
+def primary_hits(inputs, w, h):
+    """Embree rays through the pixel centres of ``inputs``' camera (a
+    :class:`sgbake.render.scene_input.RenderInputs`) against its meshes: ``(hits, material index
+    per pixel (h, w), -1 where nothing is hit, (kd, f0, roughness) per material)``."""
+    from sgbake.render.reference import Materials, TriangleScene, intersect
+    from sgbake.render.shade import preview_surface_terms
+
+    params = [preview_surface_terms(m) for m in inputs.materials]
+    scene = TriangleScene.from_meshes(inputs.meshes, Materials([p[0] for p in params], [p[1] for p in params],
+                                                                [p[2] for p in params]))
+    origins, dirs = inputs.camera.rays(w, h)
+    hits = intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
+    mat = np.full(w * h, -1, np.int64)
+    mat[hits.mask] = hits.material
+    return hits, mat.reshape(h, w), params
+
+
+def material_classes(params) -> dict:
+    """Material indices per class: ``diffuse`` (no F0), ``glossy`` (roughness in :data:`_GLOSSY`),
+    ``other specular``."""
+    classes = {}
+    for k, (kd, f0, rough) in enumerate(params):
+        cls = ("diffuse" if max(f0) <= 0 else f"glossy {_GLOSSY[0]}-{_GLOSSY[1]}"
+               if _GLOSSY[0] <= rough <= _GLOSSY[1] else "other specular")
+        classes.setdefault(cls, []).append(k)
+    return classes
+
+
 def interior_mask(mat):
     """Pixels whose primary hit's material (``mat`` (H, W), -1 for none) is also that of their 8
     neighbours: material edges, where two renderers' pixel footprints differ, are left out."""
@@ -261,7 +289,6 @@ def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_B
     import tempfile
 
     from sgbake.io.images import read_image
-    from sgbake.render.reference import Materials, TriangleScene, intersect
     from sgbake.render.shade import preview_surface_terms as material_from_preview_surface
     from sgbake.render.scene_input import load_inputs
     from sgbake.brdf.params import BrdfTableParams
@@ -295,24 +322,9 @@ def _example_rows(spp: int, size=(128, 96), detail: float = 1.0, bakes=EXAMPLE_B
                     images[key] = np.asarray(read_image(d / f"{key}{b}.exr")[0][..., :3], np.float64)
                 if b == 0:
                     inputs = load_inputs(baked)
-                    params = [material_from_preview_surface(m) for m in inputs.materials]
-                    scene = TriangleScene.from_meshes(inputs.meshes, Materials([p[0] for p in params],
-                                                                                [p[1] for p in params],
-                                                                                [p[2] for p in params]))
-                    origins, dirs = inputs.camera.rays(w, h)
-                    hits = intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
-                    mat = np.full(w * h, -1, np.int64)
-                    mat[hits.mask] = hits.material
-                    mat = mat.reshape(h, w)
+                    _, mat, _ = primary_hits(inputs, w, h)
                     interior = interior_mask(mat)
-                    classes = {}
-                    for k, (kd, f0, rough) in enumerate(params):
-                        if max(f0) <= 0:
-                            classes.setdefault("diffuse", []).append(k)
-                        elif _GLOSSY[0] <= rough <= _GLOSSY[1]:
-                            classes.setdefault(f"glossy {_GLOSSY[0]}-{_GLOSSY[1]}", []).append(k)
-                        else:
-                            classes.setdefault("other specular", []).append(k)
+                    classes = material_classes([material_from_preview_surface(m) for m in inputs.materials])
                 for cls, ids in classes.items():
                     sel = interior & np.isin(mat, ids)
                     if sel.sum() < 20:

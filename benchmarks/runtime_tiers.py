@@ -43,7 +43,6 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -344,25 +343,11 @@ def _floor_error_rows(ctx, mode, tmp):
 
 def _example_classes(inputs, w, h):
     """Interior pixels per material class of a baked example (``benchmarks.render``'s rule)."""
-    from benchmarks.render import _GLOSSY, interior_mask
-    from sgbake.render.reference import Materials, TriangleScene, intersect
-    from sgbake.render.shade import preview_surface_terms
+    from benchmarks.render import interior_mask, material_classes, primary_hits
 
-    params = [preview_surface_terms(m) for m in inputs.materials]
-    scene = TriangleScene.from_meshes(inputs.meshes, Materials([p[0] for p in params], [p[1] for p in params],
-                                                                [p[2] for p in params]))
-    origins, dirs = inputs.camera.rays(w, h)
-    hits = intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
-    mat = np.full(w * h, -1, np.int64)
-    mat[hits.mask] = hits.material
-    mat = mat.reshape(h, w)
+    _, mat, params = primary_hits(inputs, w, h)
     interior = interior_mask(mat)
-    classes = {}
-    for k, (kd, f0, rough) in enumerate(params):
-        cls = ("diffuse" if max(f0) <= 0 else f"glossy {_GLOSSY[0]}-{_GLOSSY[1]}"
-               if _GLOSSY[0] <= rough <= _GLOSSY[1] else "other specular")
-        classes.setdefault(cls, []).append(k)
-    return {cls: interior & np.isin(mat, ids) for cls, ids in classes.items()}
+    return {cls: interior & np.isin(mat, ids) for cls, ids in material_classes(params).items()}
 
 
 def _example_error_rows(ctx, tmp, spp=256, size=(128, 96), names=("spheres", "studio", "diffuse")):

@@ -34,15 +34,13 @@ RAYS = 512
 
 def decompose(baked, gl_image, references, size):
     """The rows above for a baked layer, its GL image and reference images (paths)."""
-    from benchmarks.render import interior_mask
+    from benchmarks.render import interior_mask, primary_hits
     from sgbake import sg
     from sgbake.brdf.lut import load_lut
     from sgbake.io.images import read_image
     from sgbake.io.meshes import Mesh
     from sgbake.lighting import load_prefiltered
     from sgbake.render.inputs import Lighting
-    from sgbake.render.reference import Materials, TriangleScene, intersect
-    from sgbake.render.shade import preview_surface_terms as material_from_preview_surface
     from sgbake.render.scene_input import load_inputs
     from sgbake.render.shade import prefiltered
     from sgbake.sphere import direction_to_latlong
@@ -51,13 +49,8 @@ def decompose(baked, gl_image, references, size):
 
     w, h = size
     inputs = load_inputs(baked)
-    params = [material_from_preview_surface(m) for m in inputs.materials]
-    scene = TriangleScene.from_meshes(inputs.meshes, Materials([p[0] for p in params], [p[1] for p in params],
-                                                               [p[2] for p in params]))
-    origins, dirs = inputs.camera.rays(w, h)
-    hits = intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
-    mat = np.full(w * h, -1, np.int64)
-    mat[hits.mask] = hits.material
+    hits, mat, params = primary_hits(inputs, w, h)
+    mat = mat.reshape(-1)
     specular = [k for k, p in enumerate(params) if max(p[1]) > 0]
     if not specular:
         raise SystemExit("the example has no specular material")
