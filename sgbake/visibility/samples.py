@@ -25,12 +25,20 @@ def vertex_samples(mesh):
 def default_volume_dims(box, probes: int = 512):
     """Grid dimensions with about ``probes`` probes, spaced alike on every axis (>= 2 per axis).
 
-    An axis under 1e-3 of the largest extent (a flat box: a floor alone) gets 2 probes, and the
-    spacing comes from the other axes, so the grid stays near ``probes`` instead of growing as
-    the inverse of the flat axis's extent."""
+    An axis shorter than the spacing (a flat or thin box: a floor alone) gets 2 probes, and the
+    spacing is taken again from the other axes with the budget left to them, so the grid stays
+    within a small factor of ``probes`` (at most about 2.5 per axis from rounding up) instead of
+    growing as the inverse of the thin axis's extent. A box whose every axis is longer than the
+    spacing gets the grid of the plain rule ``spacing = (volume / probes)^(1/3)``."""
     extent = np.maximum(np.asarray(box[1], float) - np.asarray(box[0], float), 1e-12)
-    wide = extent >= 1e-3 * extent.max()
-    spacing = (np.prod(extent[wide]) / probes) ** (1.0 / int(wide.sum()))
+    wide = np.ones(3, bool)
+    for _ in range(3):
+        budget = probes / 2.0 ** int((~wide).sum())
+        spacing = (np.prod(extent[wide]) / max(budget, 1.0)) ** (1.0 / int(wide.sum()))
+        still = wide & (extent >= spacing)
+        if still.sum() == wide.sum() or not still.any():
+            break
+        wide = still
     dims = np.maximum(2, np.round(extent / spacing).astype(np.int64) + 1)
     return np.where(wide, dims, 2)
 

@@ -245,3 +245,42 @@ def test_a_prim_that_grows_from_nothing(tmp_path):
     assert np.isfinite(_inverse(start.to_world)).all()
     end = {m.path: m for m in poser.meshes(9.0)}[MOVER]
     np.testing.assert_allclose(end.mesh.positions, usd_world_points(path, MOVER, 9.0), atol=1e-6)
+
+
+@settings(max_examples=80, deadline=None)
+@given(extent=st.tuples(*[st.floats(0.0, 1e4)] * 3), probes=st.integers(8, 4096))
+def test_volume_grid_stays_near_its_probe_budget(extent, probes):
+    """Any box, flat and thin ones included (a floor alone), gets a grid of at least 2 probes an
+    axis and within the rounding-up factor (2.5 an axis) of the budget."""
+    from sgbake.visibility.samples import default_volume_dims
+
+    dims = default_volume_dims([(0.0, 0.0, 0.0), extent], probes)
+    assert (dims >= 2).all() and int(np.prod(dims)) <= max(8, 2.5 ** 3 * probes)
+
+
+@settings(max_examples=60, deadline=None)
+@given(angles=st.tuples(*[st.floats(-360.0, 360.0)] * 3), scale=st.tuples(*[st.floats(-4.0, 4.0)] * 3),
+       shift=st.tuples(*[st.floats(-100.0, 100.0)] * 3))
+def test_moved_mesh_is_usd_transform_of_the_rest_mesh(angles, scale, shift):
+    """``moved_mesh`` against ``Gf.Matrix4d`` built by USD from the same rotation, scale and
+    translation: points equal, normals finite and unit (or zero for a flattened prim), winding
+    reversed exactly when the matrix mirrors."""
+    from pxr import Gf
+
+    from sgbake.io.meshes import Mesh, vertex_normals
+    from sgbake.scene.animation import moved_mesh
+
+    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    rest = Mesh(CUBE, faces, vertex_normals(CUBE, faces))
+    m = (Gf.Matrix4d().SetScale(Gf.Vec3d(*scale)) * Gf.Matrix4d().SetRotate(
+        Gf.Rotation(Gf.Vec3d(1, 0, 0), angles[0]) * Gf.Rotation(Gf.Vec3d(0, 1, 0), angles[1])
+        * Gf.Rotation(Gf.Vec3d(0, 0, 1), angles[2])) * Gf.Matrix4d().SetTranslate(Gf.Vec3d(*shift)))
+    row = np.array(m, np.float64)
+    moved = moved_mesh(rest, row.T)
+    np.testing.assert_allclose(moved.positions, CUBE @ row[:3, :3] + row[3, :3], atol=1e-9 * (1 + np.abs(shift).max()))
+    assert np.isfinite(moved.normals).all()
+    length = np.linalg.norm(moved.normals, axis=1)
+    assert np.all((np.abs(length - 1.0) < 1e-9) | (length < 1e-9))
+    mirrored = np.linalg.det(row[:3, :3]) < 0.0
+    assert np.array_equal(moved.faces, faces[:, ::-1]) == mirrored
