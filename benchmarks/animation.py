@@ -17,6 +17,9 @@ two reference seeds' difference over sqrt(2); per class: glossy (the orbiter), d
 block, arm), and the moving shadow on its own: floor and block pixels from which any of
 :data:`SUN_RAYS` rays inside the sun's disk hits the posed orbiter (its umbra and penumbra).
 
+Writes ``plots/animation_frames.png`` (quick: ``animation_frames_quick.png``), the contact sheet
+of the timing frames.
+
 Times: the bake; the GL preview per frame at :data:`MODES`' ``timing_size`` (median of the frames
 after the first, whose time holds the shader compile; llvmpipe, and a GPU whenever one is lent:
 recorded, never depended on); the reference per frame at the error size.
@@ -162,7 +165,9 @@ def run(mode: str = "quick") -> dict:
         plots = Path(__file__).resolve().parent / "plots"
         plots.mkdir(exist_ok=True)
         if sheet.exists():
-            (plots / "animation_frames.png").write_bytes(sheet.read_bytes())
+            # quick runs keep their own file, so they never overwrite the full run's sheet
+            name = "animation_frames.png" if mode == "full" else "animation_frames_quick.png"
+            (plots / name).write_bytes(sheet.read_bytes())
     gl_frame = [f["seconds"] for f in frames["timing"][1:]] or [frames["timing"][0]["seconds"]]
     bare_frame = [f["seconds"] for f in frames["timing_bare"][1:]] or [frames["timing_bare"][0]["seconds"]]
     ref_frame = [f["seconds"] for f in frames["ref3"]]
