@@ -79,8 +79,10 @@ def transform_motion(prim):
     return None
 
 
-def transform_samples(prim) -> list:
+def transform_samples(prim, memo: dict | None = None) -> list:
     """Every time sample of the xformOps of ``prim`` and its ancestors, checked finite.
+    ``memo`` (prim path -> its samples and its ancestors') keeps what one read has checked, so
+    meshes under one animated ancestor read its samples once.
 
     Raises
     ------
@@ -89,21 +91,23 @@ def transform_samples(prim) -> list:
     """
     from pxr import UsdGeom
 
-    times = set()
-    while prim and prim.GetPath().pathString != "/":
+    memo = {} if memo is None else memo
+    if not prim or prim.GetPath().pathString == "/":
+        return []
+    key = str(prim.GetPath())
+    if key not in memo:
+        times = set(transform_samples(prim.GetParent(), memo))
         xformable = UsdGeom.Xformable(prim)
-        if xformable:
-            for op in xformable.GetOrderedXformOps():
-                attr = op.GetAttr()
-                for t in attr.GetTimeSamples():
-                    value = np.asarray(attr.Get(t), np.float64)
-                    if not np.all(np.isfinite(value)):
-                        layer = prim.GetStage().GetRootLayer()
-                        raise InputError(f"{attr.GetName()} has a non-finite time sample at {t:g}",
-                                         f"{layer.realPath or layer.identifier}:{prim.GetPath()}")
-                    times.add(float(t))
-        prim = prim.GetParent()
-    return sorted(times)
+        for op in (xformable.GetOrderedXformOps() if xformable else []):
+            attr = op.GetAttr()
+            for t in attr.GetTimeSamples():
+                if not np.all(np.isfinite(np.asarray(attr.Get(t), np.float64))):
+                    layer = prim.GetStage().GetRootLayer()
+                    raise InputError(f"{attr.GetName()} has a non-finite time sample at {t:g}",
+                                     f"{layer.realPath or layer.identifier}:{prim.GetPath()}")
+                times.add(float(t))
+        memo[key] = sorted(times)
+    return memo[key]
 
 
 def points_motion(prim) -> bool:

@@ -392,7 +392,7 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=No
     stage = open_stage(path) if stage is None else stage
     when = animation.read_time(stage) if time is None else Usd.TimeCode(float(time))
     dome = _dome(stage, path, when)
-    scene_meshes, materials, samples = [], {}, set()
+    scene_meshes, materials, samples, memo = [], {}, set(), {}
     skinned = _skinned(stage)
     for prim in stage.Traverse():
         if not prim.IsA(UsdGeom.Mesh):
@@ -403,7 +403,7 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=No
         mat_path = str(bound.GetPath()) if bound else None
         if bound and mat_path not in materials:
             materials[mat_path] = _material(bound.GetPrim())
-        item = _scene_mesh(prim, mat_path, when, skinned.get(str(prim.GetPath())), meshes, samples)
+        item = _scene_mesh(prim, mat_path, when, skinned.get(str(prim.GetPath())), meshes, samples, memo)
         scene_meshes.append(item)
     return Scene(path=path, dome=dome, meshes=scene_meshes, materials=materials,
                  camera=_camera(stage, camera, when), up_axis=str(UsdGeom.GetStageUpAxis(stage)),
@@ -424,9 +424,9 @@ def _skinned(stage) -> dict:
     return find_skinned(stage)
 
 
-def _scene_mesh(prim, material, when, skinning, load: bool, samples: set) -> SceneMesh:
+def _scene_mesh(prim, material, when, skinning, load: bool, samples: set, memo: dict) -> SceneMesh:
     """One :class:`SceneMesh`, with why it moves; adds the time samples of what moves to
-    ``samples``."""
+    ``samples`` (``memo``: :func:`sgbake.scene.animation.transform_samples`' of this read)."""
     from sgbake.io.meshes import mesh_from_usd
     from sgbake.scene import animation
 
@@ -434,7 +434,7 @@ def _scene_mesh(prim, material, when, skinning, load: bool, samples: set) -> Sce
     if skinning is not None and skinning.time_varying:
         motion, times = f"skinned {skinning.skeleton_path}", list(skinning.sample_times)
     elif (moving := animation.transform_motion(prim)) is not None:
-        motion, times = f"transform {moving}", animation.transform_samples(prim)
+        motion, times = f"transform {moving}", animation.transform_samples(prim, memo)
     elif animation.points_motion(prim):
         from pxr import UsdGeom
 
