@@ -143,8 +143,8 @@ def timeline_of(stage, sample_times=()) -> Timeline:
 def moved_mesh(rest, to_world):
     """A rigid prim's ``rest`` mesh (its own frame, :attr:`sgbake.scene.read.SceneMesh.rest`)
     through ``to_world`` (4, 4): points through the matrix, normals through the inverse transpose
-    of its 3x3 part (the pseudo-inverse for a singular one: a prim scaled to nothing at this time,
-    drawn as nothing), renormalised; the winding reversed under a mirror, as
+    of its 3x3 part (its cofactors: a prim scaled to nothing at this time keeps finite normals and
+    is drawn as nothing), renormalised; the winding reversed under a mirror, as
     :func:`sgbake.io.meshes.mesh_from_usd` does, so triangles stay counter-clockwise about the
     outward normal."""
     from sgbake.io.meshes import Mesh
@@ -152,10 +152,18 @@ def moved_mesh(rest, to_world):
     m = np.asarray(to_world, np.float64)
     lin, trans = m[:3, :3], m[:3, 3]
     positions = rest.positions @ lin.T + trans
-    normals = rest.normals @ np.linalg.pinv(lin)
+    # The inverse transpose is the cofactor matrix over the determinant; only its direction
+    # matters, so the cofactors (cross products of the columns) times the determinant's sign
+    # carry the normals with no division: finite for any finite matrix, singular ones included.
+    c0, c1, c2 = lin[:, 0], lin[:, 1], lin[:, 2]
+    cofactors = np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=1)
+    det = float(np.dot(c0, np.cross(c1, c2)))
+    normals = (rest.normals @ cofactors.T) * (-1.0 if det < 0.0 else 1.0)
+    peak = np.abs(normals).max(axis=1, keepdims=True)  # to at most 1 first: no overflow in the squares
+    normals = normals / np.where(peak > 0.0, peak, 1.0)
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     normals = normals / np.where(length > 0.0, length, 1.0)
-    faces = rest.faces[:, ::-1].copy() if np.linalg.det(lin) < 0.0 else rest.faces
+    faces = rest.faces[:, ::-1].copy() if det < 0.0 else rest.faces
     return Mesh(positions, faces, normals, rest.uvs, rest.name, rest.source, rest.normals_from_source)
 
 

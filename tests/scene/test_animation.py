@@ -282,5 +282,6 @@ def test_moved_mesh_is_usd_transform_of_the_rest_mesh(angles, scale, shift):
     assert np.isfinite(moved.normals).all()
     length = np.linalg.norm(moved.normals, axis=1)
     assert np.all((np.abs(length - 1.0) < 1e-9) | (length < 1e-9))
-    mirrored = np.linalg.det(row[:3, :3]) < 0.0
+    a = row[:3, :3]
+    mirrored = float(np.dot(a[0], np.cross(a[1], a[2]))) < 0.0  # the determinant, without numpy's warnings
     assert np.array_equal(moved.faces, faces[:, ::-1]) == mirrored
