@@ -136,6 +136,27 @@ def test_cli_bake_on_a_real_cluster_matches_the_local_bake(baked, cluster, tmp_p
     assert again["ran"] == [] and again["baked"] == 0
 
 
+def test_animated_scene_on_the_cluster_matches_the_local_bake(cluster, tmp_path):
+    """The animated example (a rigid orbiter, a UsdSkel arm): its occluder stages (the skin's with
+    the joint each sphere follows), own-frame visibility and the static scene's volume over the
+    movers' sweep run on the cluster's workers and publish the local bake's bytes."""
+    scene_dir = tmp_path / "scene"
+    done = subprocess.run([sys.executable, "-m", "sgbake", "example", "dynamic", "-o", str(scene_dir),
+                           "--detail", "0.1", "-q"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    scene = scene_dir / "scene.usda"
+    options = [*TINY_CLI, "--occluder-spheres", "4"]
+    code, err, summary, _ = _bake(scene, tmp_path / "local", *options)
+    assert code == 0, err
+    code, err, summary, _ = _bake(scene, tmp_path / "dask", "--scheduler", cluster.address, *options)
+    assert code == 0, err
+    ran = {s["kind"] for s in summary["plan"] if s["action"] == "bake"}
+    assert {"occluders", "visibility"} <= ran, summary["plan"]
+    assert_same_assets(tmp_path / "local", tmp_path / "dask")
+    texts = [(tmp_path / d / "scene.sgbake.usda").read_text() for d in ("local", "dask")]
+    assert texts[0] == texts[1] and "sgbake:occluder:joints" in texts[0]
+
+
 def test_chunked_stages_are_byte_identical_local_and_on_the_cluster(cluster, tmp_path):
     """A vertex SSDF split into chunks merges to the same bytes inline, on a local pool and on the
     cluster's two workers (each chunk's SSDF depends only on its samples; results return in chunk
