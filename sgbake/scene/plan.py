@@ -437,19 +437,21 @@ def _scene_volume_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
 def scene_volume_box(scene, static, dynamic):
     """The static scene's probe volume box ``(2, 3)``: the static meshes' bounds and where the
     dynamic ones go (their sweep over the animation, else their bounds as read), snapped outward
-    to 1/16 of the largest extent, so small edits of the motion keep the key (and the bake).
-    Every axis spans at least that step: a flat floor still gets a volume above it."""
+    to 1/16 of the static meshes' largest extent (a step the motion cannot change), so edits of
+    the motion that stay inside a step keep the key (and the bake). Every axis spans at least
+    that step: a flat floor still gets a volume above it."""
     import numpy as np
 
     boxes = [np.stack([scene.meshes[i].mesh.positions.min(0), scene.meshes[i].mesh.positions.max(0)])
              for i in static]
+    step = max(float(np.max(np.max([b[1] for b in boxes], axis=0) - np.min([b[0] for b in boxes], axis=0))),
+               1e-6) / 16.0
     for i in dynamic:
         item = scene.meshes[i]
         sweep = getattr(item, "sweep", None)
         boxes.append(sweep if sweep is not None else np.stack([item.mesh.positions.min(0), item.mesh.positions.max(0)]))
     lo = np.min([b[0] for b in boxes], axis=0)
     hi = np.max([b[1] for b in boxes], axis=0)
-    step = max(float(np.max(hi - lo)), 1e-6) / 16.0
     lo, hi = np.floor(lo / step) * step, np.ceil(hi / step) * step
     hi = np.maximum(hi, lo + step)
     return np.round(np.stack([lo, hi]), 9)
