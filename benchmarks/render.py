@@ -106,20 +106,11 @@ def _shared_scenes():
 
 
 def _exact_image(px, hits, size, m):
-    """The reference integral of eq. (13) on the reference's own primary hits, by texel
-    quadrature (``sgbake.render.budget``): no Monte Carlo noise; exact for an unoccluded convex
-    object. ``(size, size, 4)`` like ``render_reference``."""
+    """The noise-free reference on the reference's own primary hits
+    (:func:`sgbake.render.budget.exact_image`)."""
     from sgbake.render import budget
 
-    sub = 4 if m["roughness"] < 0.35 and max(m["f0"]) > 0 else 2
-    dirs, vals, om = budget.cells(px, sub)
-    rgb = np.asarray(m["kd"]) / np.pi * budget.exact_irradiance(hits.shading_normals, dirs, vals, om)
-    if max(m["f0"]) > 0:
-        rgb = rgb + budget.exact_specular(hits.shading_normals, hits.wo, m["roughness"], m["f0"], dirs, vals, om)
-    img = np.zeros((size * size, 4))
-    img[hits.mask, :3] = rgb
-    img[hits.mask, 3] = 1.0
-    return img.reshape(size, size, 4)
+    return budget.exact_image(px, hits, size, m)
 
 
 def run(mode: str = "quick") -> dict:

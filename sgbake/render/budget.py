@@ -147,6 +147,23 @@ def lobe_convolutions(normals, axis, sharpness, dirs, values, omega):
     return sph[..., :3], sph[..., 3], hemi
 
 
+def exact_image(latlong, hits, size: int, material) -> np.ndarray:
+    """The reference integral of eq. (13) on primary ``hits`` (:class:`sgbake.render.reference.Hits`
+    of a ``size x size`` camera) by texel quadrature of ``latlong``: no Monte Carlo noise, exact
+    for an unoccluded convex object. ``material``: a dict with ``kd``, ``f0``, ``roughness``.
+    Returns ``(size, size, 4)`` like ``render_reference`` (alpha 1 where a ray hit)."""
+    m = material
+    sub = 4 if m["roughness"] < 0.35 and max(m["f0"]) > 0 else 2  # finer cells for sharp lobes
+    dirs, vals, om = cells(latlong, sub)
+    rgb = np.asarray(m["kd"]) / np.pi * exact_irradiance(hits.shading_normals, dirs, vals, om)
+    if max(m["f0"]) > 0:
+        rgb = rgb + exact_specular(hits.shading_normals, hits.wo, m["roughness"], m["f0"], dirs, vals, om)
+    img = np.zeros((size * size, 4))
+    img[hits.mask, :3] = rgb
+    img[hits.mask, 3] = 1.0
+    return img.reshape(size, size, 4)
+
+
 def relative_rmse(a, b) -> float:
     """``sqrt(Σ (a - b)^2 / Σ b^2)`` over points and channels (metrics.relative_rmse on arrays)."""
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)

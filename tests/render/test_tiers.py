@@ -140,15 +140,7 @@ def tier_renderers(gl):
 def _quadrature(px, hits, m):
     from sgbake.render import budget
 
-    sub = 4 if m["roughness"] < 0.35 and max(m["f0"]) > 0 else 2
-    dirs, vals, om = budget.cells(px, sub)
-    rgb = np.asarray(m["kd"]) / np.pi * budget.exact_irradiance(hits.shading_normals, dirs, vals, om)
-    if max(m["f0"]) > 0:
-        rgb = rgb + budget.exact_specular(hits.shading_normals, hits.wo, m["roughness"], m["f0"], dirs, vals, om)
-    img = np.zeros((SIZE * SIZE, 4))
-    img[hits.mask, :3] = rgb
-    img[hits.mask, 3] = 1.0
-    return img.reshape(SIZE, SIZE, 4)
+    return budget.exact_image(px, hits, SIZE, m)
 
 
 @pytest.mark.gl
