@@ -21,44 +21,8 @@ import numpy as np
 import sgbake.usd  # noqa: F401  (registers the schemas before the first stage opens)
 from sgbake.errors import InputError, UsageError
 from sgbake.render.shade import PREVIEW_SURFACE_FALLBACKS, preview_surface_terms
+from sgbake.scene.lights import Dome, read_dome
 from sgbake.usd.layer import open_stage
-
-
-@dataclasses.dataclass
-class Dome:
-    """The scene's DomeLight.
-
-    Attributes
-    ----------
-    path : str
-        Prim path.
-    texture : Path or None
-        ``inputs:texture:file`` resolved to an absolute path (None when unauthored).
-    to_world : ndarray of shape (4, 4), float64
-        Local-to-world transform, column-vector form.
-    rotation_y : float
-        The transform's rotation about +Y in degrees (the only dome rotation sgbake bakes).
-    intensity, exposure : float
-        ``inputs:intensity`` and ``inputs:exposure``; the radiance scale is ``intensity * 2**exposure``.
-    color : ndarray of shape (3,)
-        ``inputs:color``.
-    texture_format : str
-        ``inputs:texture:format`` (``automatic``, ``latlong``, ...).
-    """
-
-    path: str
-    texture: Path | None
-    to_world: np.ndarray
-    rotation_y: float = 0.0
-    intensity: float = 1.0
-    exposure: float = 0.0
-    color: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
-    texture_format: str = "automatic"
-
-    @property
-    def radiance_scale(self) -> np.ndarray:
-        """``color * intensity * 2**exposure`` (usdLux): what a renderer multiplies the texture by."""
-        return np.asarray(self.color, np.float64) * self.intensity * 2.0 ** self.exposure
 
 
 #: Material field -> UsdPreviewSurface input name (the fallbacks are
@@ -148,7 +112,10 @@ class SceneMesh(NamedTuple):
     frame, read from its points as authored (time-independent: editing time samples leaves it, and
     every stage keyed by it, unchanged); for a skinned mesh its bind pose in skeleton space.
     ``sweep`` (2, 3) is an animated mesh's world bounds over all its time samples (None when it
-    does not move): the static scene's probe volume spans where the moving prims go."""
+    does not move): the static scene's probe volume spans where the moving prims go.
+    ``prototype`` is, for an instance (an instance proxy of an instanceable prim, or one
+    PointInstancer instance), a key shared by every instance of the same prototype mesh (empty
+    for a mesh that is not instanced): work that belongs to the prototype is done once per key."""
 
     path: str
     mesh: object
@@ -159,6 +126,7 @@ class SceneMesh(NamedTuple):
     skinning: object = None
     rest: object = None
     sweep: np.ndarray | None = None
+    prototype: str = ""
 
 
 def is_marked_dynamic(prim) -> bool:
@@ -217,6 +185,11 @@ class Scene:
         The stage's time codes and whether anything moves.
     time : float or None
         The time code the scene was read at (None: the earliest time, for a stage with no range).
+    lights : list
+        Analytic lights besides the dome (:mod:`sgbake.scene.lights`), in the order traversed.
+    skipped : list of (str, str)
+        ``(prim path, reason)`` for every prim the reader did not turn into a mesh or a light
+        (unsupported type, guide or proxy purpose, invisible, inactive): nothing is dropped silently.
     """
 
     path: Path
@@ -228,6 +201,8 @@ class Scene:
     meters_per_unit: float = 1.0
     timeline: object = None
     time: float | None = None
+    lights: list = dataclasses.field(default_factory=list)
+    skipped: list = dataclasses.field(default_factory=list)
 
 
 def _matrix(prim, time=None) -> np.ndarray:
@@ -239,64 +214,6 @@ def _matrix(prim, time=None) -> np.ndarray:
         layer = prim.GetStage().GetRootLayer()
         raise InputError("the prim's transform is not finite", f"{layer.realPath or layer.identifier}:{prim.GetPath()}")
     return out
-
-
-def _rotation_y(to_world: np.ndarray, where: str) -> float:
-    """Rotation about +Y (degrees) of a transform; :class:`InputError` for other rotations.
-
-    sgbake bakes dome lighting for a dome that only turns about the up axis: a tilted dome would
-    need the lobes rotated in 3D, which the lighting stage does not take (docs/conventions.md, "Frames and directions").
-    """
-    lin = to_world[:3, :3]
-    scale = np.linalg.norm(lin, axis=0)
-    if np.any(scale <= 0):
-        raise InputError("DomeLight transform is singular", where)
-    rot = lin / scale
-    # A pure rotation about Y leaves +Y fixed; 1e-6 is float32 rounding of authored matrices.
-    if np.linalg.norm(rot[:, 1] - np.array([0.0, 1.0, 0.0])) > 1e-5:
-        raise InputError("DomeLight is rotated about an axis other than +Y; sgbake supports only "
-                         "rotations about the up axis", where)
-    return math.degrees(math.atan2(rot[0, 2], rot[0, 0]))
-
-
-def _dome(stage, scene_path: Path, time=None):
-    from pxr import UsdLux
-
-    domes = [p for p in stage.Traverse() if p.IsA(UsdLux.DomeLight)]
-    if not domes:
-        return None
-    if len(domes) > 1:
-        names = ", ".join(str(p.GetPath()) for p in domes)
-        raise InputError(f"the scene has {len(domes)} DomeLights ({names}); sgbake bakes one", scene_path)
-    prim = domes[0]
-    light = UsdLux.DomeLight(prim)
-    tex_attr = light.GetTextureFileAttr()
-    texture = None
-    value = tex_attr.Get()
-    if value is not None and value.path:
-        resolved = value.resolvedPath
-        if not resolved:
-            # Unresolved: anchor to the layer that authored the value, then report a missing file.
-            spec_layer = _authoring_layer(tex_attr)
-            base = Path(spec_layer.realPath).parent if spec_layer and spec_layer.realPath else scene_path.parent
-            candidate = (base / value.path).resolve()
-            raise InputError(f"DomeLight texture {value.path!r} not found (looked for {candidate})",
-                             scene_path)
-        texture = Path(resolved).resolve()
-    to_world = _matrix(prim, time)
-    where = f"{scene_path}:{prim.GetPath()}"
-    return Dome(
-        path=str(prim.GetPath()), texture=texture, to_world=to_world,
-        rotation_y=_rotation_y(to_world, where),
-        intensity=float(light.GetIntensityAttr().Get()), exposure=float(light.GetExposureAttr().Get()),
-        color=np.array(light.GetColorAttr().Get(), np.float64),
-        texture_format=str(light.GetTextureFormatAttr().Get()),
-    )
-
-
-def _authoring_layer(attr):
-    stack = attr.GetPropertyStack()
-    return stack[0].layer if stack else None
 
 
 def _input(shader, name):
@@ -391,7 +308,7 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=No
     path = Path(path).resolve()
     stage = open_stage(path) if stage is None else stage
     when = animation.read_time(stage) if time is None else Usd.TimeCode(float(time))
-    dome = _dome(stage, path, when)
+    dome = read_dome(stage, path, when)
     scene_meshes, materials, samples, memo = [], {}, set(), {}
     skinned = _skinned(stage)
     for prim in stage.Traverse():
