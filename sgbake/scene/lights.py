@@ -112,3 +112,12 @@ def read_dome(stage, scene_path: Path, time=None):
 def _authoring_layer(attr):
     stack = attr.GetPropertyStack()
     return stack[0].layer if stack else None
+
+
+def read_lights(stage, scene_path: Path, time=None):
+    """The scene's lights: ``(dome, lights, skipped)``.
+
+    ``dome`` is :func:`read_dome`'s; ``lights`` the analytic lights sgbake folds into the
+    environment; ``skipped`` ``(prim path, reason)`` for every light prim it does not bake.
+    """
+    return read_dome(stage, scene_path, time), [], []

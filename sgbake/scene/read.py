@@ -21,7 +21,7 @@ import numpy as np
 import sgbake.usd  # noqa: F401  (registers the schemas before the first stage opens)
 from sgbake.errors import InputError, UsageError
 from sgbake.render.shade import PREVIEW_SURFACE_FALLBACKS, preview_surface_terms
-from sgbake.scene.lights import Dome, read_dome
+from sgbake.scene.lights import Dome, read_lights
 from sgbake.usd.layer import open_stage
 
 
@@ -308,7 +308,7 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=No
     path = Path(path).resolve()
     stage = open_stage(path) if stage is None else stage
     when = animation.read_time(stage) if time is None else Usd.TimeCode(float(time))
-    dome = read_dome(stage, path, when)
+    dome, lights, skipped = read_lights(stage, path, when)
     scene_meshes, materials, samples, memo = [], {}, set(), {}
     skinned = _skinned(stage)
     for prim in stage.Traverse():
@@ -326,7 +326,8 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=No
                  camera=_camera(stage, camera, when), up_axis=str(UsdGeom.GetStageUpAxis(stage)),
                  meters_per_unit=float(UsdGeom.GetStageMetersPerUnit(stage)),
                  timeline=animation.timeline_of(stage, samples),
-                 time=None if when.IsEarliestTime() else float(when.GetValue()))
+                 time=None if when.IsEarliestTime() else float(when.GetValue()),
+                 lights=lights, skipped=skipped)
 
 
 def _skinned(stage) -> dict:
