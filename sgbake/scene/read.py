@@ -5,6 +5,12 @@ UsdPreviewSurface materials and a camera.
 validator and the preview renderer all use it, so they agree on what a scene contains. Field names
 are part of the team's internal contract (docs/architecture.md): keep them stable.
 
+The traversal draws what a renderer asked for the render purpose draws (docs/usd-input.md):
+meshes and implicit gprims (:mod:`sgbake.scene.gprims`) that are visible with the ``default`` or
+``render`` purpose, through instanceable references (instance proxies), PointInstancer
+instances, payloads and variant selections as composed; every other prim it meets is listed in
+:attr:`Scene.skipped` with the reason.
+
 Matrices are float64 4x4 in **column-vector** form (``p_world = M @ p_local``), the transpose of
 USD's row-vector ``GfMatrix4d``.
 """
@@ -301,7 +307,7 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=No
     UsageError
         ``camera`` is not a camera prim of the stage.
     """
-    from pxr import Usd, UsdGeom, UsdShade
+    from pxr import Usd, UsdGeom
 
     from sgbake.scene import animation
 
@@ -309,25 +315,219 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=No
     stage = open_stage(path) if stage is None else stage
     when = animation.read_time(stage) if time is None else Usd.TimeCode(float(time))
     dome, lights, skipped = read_lights(stage, path, when)
-    scene_meshes, materials, samples, memo = [], {}, set(), {}
-    skinned = _skinned(stage)
-    for prim in stage.Traverse():
-        if not prim.IsA(UsdGeom.Mesh):
-            continue
-        if UsdGeom.Imageable(prim).ComputeVisibility(when) == UsdGeom.Tokens.invisible:
-            continue
-        bound = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
-        mat_path = str(bound.GetPath()) if bound else None
-        if bound and mat_path not in materials:
-            materials[mat_path] = _material(bound.GetPrim())
-        item = _scene_mesh(prim, mat_path, when, skinned.get(str(prim.GetPath())), meshes, samples, memo)
-        scene_meshes.append(item)
-    return Scene(path=path, dome=dome, meshes=scene_meshes, materials=materials,
+    read = _Read(when, meshes, _skinned(stage), skipped)
+    read.walk(stage.GetPseudoRoot(), _Frame(), (True, UsdGeom.Tokens.default_))
+    return Scene(path=path, dome=dome, meshes=read.meshes, materials=read.materials,
                  camera=_camera(stage, camera, when), up_axis=str(UsdGeom.GetStageUpAxis(stage)),
                  meters_per_unit=float(UsdGeom.GetStageMetersPerUnit(stage)),
-                 timeline=animation.timeline_of(stage, samples),
+                 timeline=animation.timeline_of(stage, read.samples),
                  time=None if when.IsEarliestTime() else float(when.GetValue()),
-                 lights=lights, skipped=skipped)
+                 lights=lights, skipped=read.skipped)
+
+
+#: Purposes a renderer asked for the render purpose does not draw (UsdGeom, "Imageable
+#: purpose": ``default`` and ``render`` are drawn, ``proxy`` stands in for ``render`` in
+#: interactive views only, ``guide`` never).
+NOT_DRAWN_PURPOSES = ("guide", "proxy")
+
+
+def _draw_state(prim, parent, when):
+    """``(visible, purpose)`` of ``prim`` from its parent's, by UsdGeom's inheritance rules (the
+    same as ``UsdGeom.Imageable.ComputeVisibility`` / ``ComputePurpose``, computed once per prim
+    on the way down; tests compare them): ``invisible`` on the prim or any ancestor hides the
+    subtree; a purpose authored on the prim is its purpose, else it inherits its parent's."""
+    from pxr import UsdGeom
+
+    imageable = UsdGeom.Imageable(prim)
+    if not imageable:
+        return parent
+    visible, purpose = parent
+    if visible and imageable.GetVisibilityAttr().Get(when) == UsdGeom.Tokens.invisible:
+        visible = False
+    attr = imageable.GetPurposeAttr()
+    if attr.HasAuthoredValue():
+        purpose = attr.Get()
+    return visible, str(purpose)
+
+
+class _Frame(NamedTuple):
+    """Where a traversal is: the stage itself (``base`` None), or the subtree of a
+    PointInstancer prototype rooted at ``root`` for one instance, whose frame is ``base`` (4, 4,
+    column-vector: the instancer's local-to-world times the instance's transform, the prototype
+    root's own transform included) and whose prims are named under ``name``."""
+
+    base: np.ndarray | None = None
+    root: object = None
+    name: str = ""
+    xform_cache: object = None
+
+    def to_world(self, prim, when) -> np.ndarray:
+        if self.base is None:
+            return _matrix(prim, when)
+        if prim.GetPath() == self.root.GetPath():
+            return self.base
+        rel = np.array(self.xform_cache.ComputeRelativeTransform(prim, self.root)[0], np.float64).T
+        return self.base @ rel
+
+    def path(self, prim) -> str:
+        if self.base is None:
+            return str(prim.GetPath())
+        return self.name + "/" + str(prim.GetPath().MakeRelativePath(self.root.GetPath().GetParentPath()))
+
+
+class _Read:
+    """One :func:`read_scene` traversal: what a renderer asked for the render purpose draws
+    becomes a :class:`SceneMesh` (meshes, implicit gprims, instance proxies of instanceable
+    prims, PointInstancer instances); everything else it meets is listed in ``skipped`` with
+    the reason (docs/usd-input.md)."""
+
+    def __init__(self, when, load: bool, skinned: dict, skipped: list):
+        self.when, self.load, self.skinned = when, load, skinned
+        self.skipped, self.meshes, self.materials = list(skipped), [], {}
+        self.samples, self.memo, self.rests, self._seen = set(), {}, {}, set()
+
+    def skip(self, path: str, reason: str):
+        if (path, reason) not in self._seen:
+            self._seen.add((path, reason))
+            self.skipped.append((path, reason))
+
+    def walk(self, start, frame: _Frame, seed):
+        """Visit ``start`` and its descendants (instance proxies included, inactive prims seen
+        so that they are reported) with ``seed`` the ``(visible, purpose)`` they inherit."""
+        from pxr import Usd
+
+        predicate = Usd.TraverseInstanceProxies(Usd.PrimAllPrimsPredicate)
+        states = {start.GetPath().GetParentPath(): seed}
+        it = iter(Usd.PrimRange(start, predicate))
+        for prim in it:
+            if prim.IsPseudoRoot():
+                states[prim.GetPath()] = seed
+            elif not self.visit(prim, frame, states):
+                it.PruneChildren()
+
+    def visit(self, prim, frame: _Frame, states: dict) -> bool:
+        """Read or report one prim; False when its children are not to be visited."""
+        from pxr import UsdGeom, UsdLux
+
+        from sgbake.scene import gprims
+
+        where = frame.path(prim) if frame.base is None else str(prim.GetPath())
+        if not prim.IsActive():
+            return self.skip(where, "inactive (not composed: active = false)") or False
+        if not prim.IsDefined() or prim.IsAbstract():
+            return False  # an over without a def, or a class: nothing a renderer draws
+        if not prim.IsLoaded():
+            return self.skip(where, "payload not loaded") or False
+        if prim.HasAPI(UsdLux.LightAPI) or prim.IsA(UsdLux.LightFilter):
+            return True  # lights are read by sgbake.scene.lights
+        if prim.GetTypeName() and prim.GetPrimTypeInfo().GetSchemaType().isUnknown:
+            self.skip(where, f"unknown prim type {prim.GetTypeName()!r} (no schema registered)")
+        state = states[prim.GetPath()] = _draw_state(prim, states[prim.GetPath().GetParentPath()], self.when)
+        if not prim.IsA(UsdGeom.Imageable):
+            return True
+        if not state[0]:
+            return self.skip(where, "invisible (visibility = invisible here or above)") or False
+        if state[1] in NOT_DRAWN_PURPOSES:
+            # reported where the purpose is authored; a descendant may author a drawn one
+            if UsdGeom.Imageable(prim).GetPurposeAttr().HasAuthoredValue():
+                self.skip(where, f"purpose {state[1]}: not drawn for the render purpose (nor what "
+                                 f"it holds that authors no other)")
+            return True
+        if prim.IsA(UsdGeom.PointInstancer):
+            self.instancer(prim, frame, state)
+            return False
+        if prim.IsA(UsdGeom.Mesh):
+            self.meshes.append(self.mesh(prim, frame))
+        elif gprims.is_supported(prim):
+            self.meshes.append(self.rigid(prim, frame, self.prototype_key(prim, frame), gprims.gprim_mesh))
+        elif prim.IsA(UsdGeom.Gprim):
+            return self.skip(where, f"unsupported type {prim.GetTypeName()}: sgbake bakes meshes and "
+                                    f"implicit gprims only") or False
+        return True
+
+    def material(self, prim):
+        from pxr import UsdShade
+
+        bound = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
+        mat_path = str(bound.GetPath()) if bound else None
+        if bound and mat_path not in self.materials:
+            self.materials[mat_path] = _material(bound.GetPrim())
+        return mat_path
+
+    @staticmethod
+    def prototype_key(prim, frame: _Frame) -> str:
+        """The key shared by every instance of one prototype prim: its path in the USD
+        prototype for an instance proxy, the prim's own path in a PointInstancer prototype, empty
+        for a prim that is not instanced."""
+        if prim.IsInstanceProxy():
+            return str(prim.GetPrimInPrototype().GetPath())
+        return str(prim.GetPath()) if frame.base is not None else ""
+
+    def mesh(self, prim, frame: _Frame) -> SceneMesh:
+        from sgbake.io.meshes import mesh_from_usd
+
+        key = self.prototype_key(prim, frame)
+        if not key:  # a mesh as authored: read as before instancing was read
+            return _scene_mesh(prim, self.material(prim), self.when, self.skinned.get(str(prim.GetPath())),
+                               self.load, self.samples, self.memo)
+        return self.rigid(prim, frame, key, lambda p, when: mesh_from_usd(p, when, local=True))
+
+    def rigid(self, prim, frame: _Frame, key: str, read_rest) -> SceneMesh:
+        """A prim drawn as its own-frame mesh (``read_rest(prim, when)``, read once per
+        prototype key) through its local-to-world matrix: an instance, or an implicit gprim."""
+        from sgbake.scene import animation
+
+        when = self.when
+        to_world, motion, times = frame.to_world(prim, when), "", []
+        if frame.base is None and (moving := animation.transform_motion(prim)) is not None:
+            motion, times = f"transform {moving}", animation.transform_samples(prim, self.memo)
+        self.samples.update(times)
+        mesh = rest = sweep = None
+        if self.load:
+            rest = self.rests.get(key) if key else None
+            if rest is None:
+                rest = read_rest(prim, when)
+                if key:
+                    self.rests[key] = rest
+            mesh = animation.moved_mesh(rest, to_world)
+            if motion:
+                sweep = animation.swept_bounds(prim, mesh, motion, None, times)
+        return SceneMesh(frame.path(prim), mesh, self.material(prim), bool(motion) or is_marked_dynamic(prim),
+                         to_world, motion, None, rest, sweep, key)
+
+    def instancer(self, prim, frame: _Frame, state):
+        """Every instance a PointInstancer draws at the read time: its prototype's subtree walked
+        in the instance's frame, named ``<instancer>/instance_<i>/<prototype>/...`` (``i`` the
+        index into its arrays); the instances its mask hides are listed as skipped."""
+        from pxr import UsdGeom
+
+        pi, when = UsdGeom.PointInstancer(prim), self.when
+        where = f"{prim.GetStage().GetRootLayer().realPath}:{prim.GetPath()}"
+        protos = [prim.GetStage().GetPrimAtPath(t) for t in pi.GetPrototypesRel().GetForwardedTargets()]
+        indices = np.asarray(pi.GetProtoIndicesAttr().Get(when) or [], np.int64)
+        name = frame.path(prim)
+        if indices.size and (indices.min() < 0 or indices.max() >= len(protos)):
+            raise InputError(f"protoIndices reach {int(indices.max())}, out of range for "
+                             f"{len(protos)} prototypes", where)
+        if any(not p for p in protos):
+            raise InputError("a prototypes target is not a prim of the stage", where)
+        xforms = pi.ComputeInstanceTransformsAtTime(when, when, UsdGeom.PointInstancer.IncludeProtoXform,
+                                                    UsdGeom.PointInstancer.IgnoreMask)
+        if len(xforms) != indices.size:
+            raise InputError(f"the instance arrays disagree ({indices.size} protoIndices; positions, "
+                             f"orientations or scales of another length)", where)
+        mask = np.asarray(pi.ComputeMaskAtTime(when) or [True] * indices.size, bool)
+        if not mask.all():
+            self.skip(name, f"{int((~mask).sum())} of {indices.size} instances hidden by invisibleIds "
+                            f"or inactiveIds")
+        base = frame.to_world(prim, when)
+        cache = UsdGeom.XformCache(when)
+        for i in np.flatnonzero(mask):
+            matrix = np.array(xforms[int(i)], np.float64).T
+            if not np.all(np.isfinite(matrix)):
+                raise InputError(f"instance {int(i)}'s transform is not finite", where)
+            self.walk(protos[indices[i]], _Frame(base @ matrix, protos[indices[i]], f"{name}/instance_{int(i)}",
+                                                 cache), state)
 
 
 def _skinned(stage) -> dict:
