@@ -190,8 +190,11 @@ def load_environment(path, rotate: float = 0.0, sanitize: bool = False, *, width
     ----------
     path : str or Path
         ``.hdr``, ``.exr`` or anything OpenImageIO reads; lat-long or a cube layout (module doc).
-    rotate : float
-        Degrees about +Y.
+    rotate : float or EnvironmentFrame
+        Degrees about +Y; or an :class:`EnvironmentFrame` (a dome under any rotation and the
+        DistantLights folded into it): the map returned is then an :class:`EnvironmentMap`, the
+        world-frame map (suns splatted, :func:`splat_sun`) that also carries the dome-frame map
+        the lobe fit and the chain read (:func:`framed_map`).
     sanitize : bool
         Replace NaN, Inf and negative pixels with 0 and count them, instead of failing.
     width : int, optional
@@ -205,8 +208,8 @@ def load_environment(path, rotate: float = 0.0, sanitize: bool = False, *, width
     """
     from sgbake.io.images import read_image
 
-    rotate = float(rotate)
-    if not np.isfinite(rotate):
+    rotate = rotate if isinstance(rotate, EnvironmentFrame) else float(rotate)
+    if not np.isfinite(float(rotate)):
         raise UsageError(f"rotate must be finite, got {rotate!r}")
     path = Path(path)
     pixels, _ = read_image(path)
@@ -218,11 +221,14 @@ def load_environment(path, rotate: float = 0.0, sanitize: bool = False, *, width
     pixels, counts = check_finite(pixels, path, sanitize=sanitize)
     if layout != "latlong":
         pixels = cube_to_latlong(cube_faces_from_image(pixels, layout), width)
-    if rotate != 0.0:
-        pixels = rotate_latlong(pixels, rotate)
-    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
+    if isinstance(rotate, EnvironmentFrame):
+        pixels = framed_map(pixels, rotate)
+    else:
+        if rotate != 0.0:
+            pixels = rotate_latlong(pixels, rotate)
+        pixels = np.ascontiguousarray(pixels, dtype=np.float32)
     report = LoadReport(str(path), layout, (w, h), (pixels.shape[1], pixels.shape[0]), nch,
-                        rotate, counts)
+                        float(rotate), counts)
     return pixels, report
 
 
@@ -261,3 +267,196 @@ def resample_latlong(latlong, width: int, height: int | None = None):
     out = np.einsum("ij,jkc->ikc", rows, img)
     out = np.einsum("kl,ilc->ikc", cols, out)
     return out.astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------------
+# the environment's frame: a dome under any rotation, and the distant lights folded into it
+# --------------------------------------------------------------------------------------------
+
+#: A rotation whose +Y column is within this of +Y is a turn about +Y (float32 rounding of
+#: authored matrices is about 1e-7; the old reader used the same bound).
+ABOUT_Y_TOLERANCE = 1e-5
+
+
+class EnvironmentFrame(float):
+    """How the DomeLight's map lies in the world, and the DistantLights folded into it.
+
+    It is the value of the lighting records' ``rotate`` field (``LightingParams``,
+    ``ChainParams``) and of ``load_environment(rotate=...)``, so every reader of a record reads
+    the frame through the one field it already passes on. As a float it is the dome's turn about
+    +Y in degrees when the rotation is one (what the chain's header records), else 0.
+
+    Attributes
+    ----------
+    matrix : tuple of 9 float
+        The dome-to-world rotation ``R`` (row-major; ``w_world = R @ w_dome``), orthonormal.
+    suns : tuple of tuple
+        Per DistantLight ``(dx, dy, dz, half_angle, er, eg, eb)``: the world direction toward the
+        light, the cone's half angle (radians) and its energy ``∫ L dw`` per channel in the map's
+        texture units (the light's radiance divided by the dome's usdLux scale,
+        docs/decisions/005-distant-lights.md).
+    about_y : bool
+        Whether ``R`` is a turn about +Y (then the map is rotated as for a float ``rotate``).
+    """
+
+    def __new__(cls, matrix=None, suns=()):
+        m = np.eye(3) if matrix is None else np.asarray(matrix, np.float64).reshape(3, 3)
+        if not np.all(np.isfinite(m)) or np.max(np.abs(m.T @ m - np.eye(3))) > 1e-6 or np.linalg.det(m) < 0:
+            raise UsageError("the environment's rotation must be a proper rotation matrix")
+        about_y = bool(np.linalg.norm(m[:, 1] - np.array([0.0, 1.0, 0.0])) <= ABOUT_Y_TOLERANCE)
+        yaw = float(np.degrees(np.arctan2(m[0, 2], m[0, 0]))) if about_y else 0.0
+        obj = super().__new__(cls, yaw)
+        obj.matrix = tuple(float(v) for v in m.ravel())
+        obj.suns = tuple(tuple(float(v) for v in sun) for sun in suns)
+        obj.about_y = about_y
+        for sun in obj.suns:
+            if len(sun) != 7 or not all(np.isfinite(sun)) or min(sun[4:]) < 0 or not 0 <= sun[3] <= np.pi:
+                raise UsageError(f"a sun is (dx, dy, dz, half angle in [0, pi], energy >= 0 x3), got {sun}")
+        return obj
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """``R`` (3, 3) float64, dome to world."""
+        return np.array(self.matrix, np.float64).reshape(3, 3)
+
+    def key(self) -> dict:
+        """What the stages that read the map are keyed by, rounded (9 decimals for the rotation
+        and the directions, 9 significant digits for angles and energies)."""
+        sig = lambda v: float(f"{v:.9g}")  # noqa: E731
+        return {"matrix": [round(v, 9) + 0.0 for v in self.matrix],
+                "suns": [[round(v, 9) + 0.0 for v in s[:3]] + [sig(v) for v in s[3:]] for s in self.suns]}
+
+    def __eq__(self, other):
+        return isinstance(other, EnvironmentFrame) and self.key() == other.key()
+
+    def __ne__(self, other):
+        return not self.__eq__(other)
+
+    def __hash__(self):
+        return hash(repr(self.key()))
+
+    def __reduce__(self):
+        return (EnvironmentFrame, (self.matrix, self.suns))
+
+    def __repr__(self):
+        return f"EnvironmentFrame(matrix={self.matrix}, suns={self.suns})"
+
+
+class EnvironmentMap(np.ndarray):
+    """A world-frame lat-long map that also carries the dome-frame map it was resampled from.
+
+    ``local`` (H, 2H, 3) float32 is the map in the dome's frame (the suns splatted in it too) and
+    ``to_world`` the dome-to-world rotation ``R``; :func:`sgbake.lighting.fit.fit_mixture` fits
+    ``local`` and turns the axes by ``R`` (exact), :func:`sgbake.lighting.prefilter.prefilter`
+    evaluates ``local`` at ``R^T`` of each cube texel's direction (no resampling). The attributes
+    belong to this object only: views and results of arithmetic are plain maps.
+    """
+
+    local = None
+    to_world = None
+
+    def __array_finalize__(self, obj):
+        self.local = None
+        self.to_world = None
+
+
+def _equal_area_subsamples(rows, cols, h, w, sub):
+    """Directions ``(N, sub*sub, 3)`` of ``sub x sub`` equal-area cells inside texels (rows, cols)."""
+    a = (np.arange(sub) + 0.5) / sub
+    z0, z1 = np.cos(np.pi * rows / h), np.cos(np.pi * (rows + 1) / h)
+    z = z0[:, None, None] + (z1 - z0)[:, None, None] * a[None, :, None]
+    u = (cols[:, None, None] + a[None, None, :]) / w
+    z, u = np.broadcast_arrays(z, u)
+    s = np.sqrt(np.maximum(1.0 - z * z, 0.0))
+    phi = 2.0 * np.pi * (0.5 - u)
+    return np.stack([s * np.sin(phi), z, s * np.cos(phi)], -1).reshape(len(rows), sub * sub, 3)
+
+
+def splat_sun(latlong, direction, half_angle: float, energy, *, sub: int = 8):
+    """Add a uniform cone of light to a lat-long map, conserving its energy exactly.
+
+    The cone (axis ``direction``, half angle ``half_angle`` radians) covers each texel by the
+    fraction of ``sub x sub`` equal-area cells whose centre lies inside it; the covered texels get
+    ``energy (3,) * coverage / sum(coverage * Omega)``, so ``sum(added * Omega) = energy`` to
+    rounding (a cone smaller than one cell lands in the texel holding its axis). Returns a float64
+    copy. A cone narrower than a texel is as wide as the texel in the map: the energy, not the
+    shape, is kept (docs/decisions/005-distant-lights.md).
+    """
+    img = np.array(latlong, np.float64)
+    h, w = img.shape[:2]
+    s = np.asarray(direction, np.float64)
+    s = s / np.linalg.norm(s)
+    energy = np.broadcast_to(np.asarray(energy, np.float64), (3,))
+    if not np.any(energy > 0):
+        return img
+    reach = min(float(half_angle) + 1.5 * np.pi / h * max(1.0, w / (2.0 * h)), np.pi)
+    centres = sphere.latlong_directions(w, h)
+    rows, cols = np.nonzero(centres @ s >= np.cos(reach) - 1e-12)
+    cells = _equal_area_subsamples(rows.astype(np.float64), cols.astype(np.float64), h, w, sub)
+    coverage = np.mean(cells @ s >= np.cos(float(half_angle)), axis=1)
+    if not np.any(coverage > 0):
+        u, v = sphere.direction_to_latlong(s[None])
+        rows = np.array([min(int(v[0] * h), h - 1)])
+        cols = np.array([min(int(u[0] * w), w - 1)])
+        coverage = np.ones(1)
+    omega = sphere.latlong_solid_angles(w, h)[rows, 0]
+    img[rows, cols] += coverage[:, None] * (energy / float(np.sum(coverage * omega)))[None, :]
+    return img
+
+
+def rotate_map(latlong, to_world, *, sub: int = 2, block_rows: int = 64):
+    """Resample a lat-long map under any rotation: the world-frame map of a map given in a frame
+    with ``w_world = to_world @ w_map``.
+
+    Each output texel is the mean of ``sub x sub`` equal-area cells, each a bilinear lookup
+    (periodic in azimuth, clamped at the poles) at ``to_world^T`` of the cell's direction. The
+    measured error is in docs/decisions/004-dome-rotation.md; nothing exact reads this map (the
+    fit and the chain read the dome-frame map).
+    """
+    img = np.asarray(latlong, np.float64)
+    h, w, nch = img.shape
+    m = np.asarray(to_world, np.float64).reshape(3, 3)
+    out = np.empty((h, w, nch))
+    cols = np.tile(np.arange(w, dtype=np.float64), block_rows)
+    for a in range(0, h, block_rows):
+        b = min(h, a + block_rows)
+        rows = np.repeat(np.arange(a, b, dtype=np.float64), w)
+        d = _equal_area_subsamples(rows, cols[:len(rows)], h, w, sub) @ m  # (N, sub^2, 3), dome frame
+        u, v = sphere.direction_to_latlong(d.reshape(-1, 3))
+        x = u * w - 0.5
+        y = np.clip(v * h - 0.5, 0.0, h - 1.0)
+        x0 = np.floor(x).astype(np.int64)
+        y0 = np.minimum(np.floor(y).astype(np.int64), max(h - 2, 0))
+        ax, ay = (x - x0)[:, None], (y - y0)[:, None]
+        x0, x1 = np.mod(x0, w), np.mod(x0 + 1, w)
+        y1 = np.minimum(y0 + 1, h - 1)
+        val = ((1 - ax) * (1 - ay) * img[y0, x0] + ax * (1 - ay) * img[y0, x1]
+               + (1 - ax) * ay * img[y1, x0] + ax * ay * img[y1, x1])
+        out[a:b] = val.reshape(b - a, w, sub * sub, nch).mean(axis=2)
+    return out
+
+
+def framed_map(pixels, frame: EnvironmentFrame):
+    """The world-frame map of a dome-frame map under ``frame`` (an :class:`EnvironmentMap`).
+
+    A turn about +Y is :func:`rotate_latlong` (as a float ``rotate`` gives; no ``local``); any
+    other rotation is :func:`rotate_map`, with the dome-frame map kept as ``local`` for the exact
+    fit and chain. Each sun is splatted (:func:`splat_sun`) into both, at its direction in each.
+    """
+    r = frame.rotation
+    local = None
+    if frame.about_y:
+        world = rotate_latlong(pixels, float(frame)) if float(frame) != 0.0 else np.asarray(pixels)
+    else:
+        local = np.asarray(pixels, np.float64)
+        world = rotate_map(local, r)
+    for sun in frame.suns:
+        s = np.array(sun[:3])
+        world = splat_sun(world, s, sun[3], sun[4:])
+        if local is not None:
+            local = splat_sun(local, r.T @ s, sun[3], sun[4:])
+    out = np.ascontiguousarray(world, dtype=np.float32).view(EnvironmentMap)
+    if local is not None:
+        out.local = np.ascontiguousarray(local, dtype=np.float32)
+        out.to_world = r
+    return out

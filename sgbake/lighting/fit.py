@@ -44,6 +44,7 @@ The error reported (:mod:`sgbake.lighting.metrics`) is always measured on the fu
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 import functools
 import time
@@ -708,6 +709,13 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
     """
     if (lobes is None) == (max_error is None):
         raise UsageError("give exactly one of lobes and max_error")
+    to_world = getattr(latlong, "to_world", None)
+    if to_world is not None:
+        # A dome under a rotation other than about +Y (sgbake.lighting.environment.EnvironmentMap):
+        # fit the map in the dome's frame and turn the axes, exactly (docs/decisions/004-dome-rotation.md).
+        fit = fit_mixture(latlong.local, lobes, max_error, coarse_width=coarse_width,
+                          block_width=block_width, evaluations=evaluations)
+        return dataclasses.replace(fit, axis=np.asarray(fit.axis, np.float64) @ np.asarray(to_world, np.float64).T)
     latlong = np.asarray(latlong)
     if latlong.ndim != 3 or latlong.shape[2] != 3 or latlong.shape[1] != 2 * latlong.shape[0]:
         raise UsageError(f"expected a lat-long map of shape (H, 2H, 3), got {latlong.shape}")

@@ -49,8 +49,11 @@ class LightingParams(StageParams):
         return self.lobes, self.max_error
 
     def key_params(self) -> dict:
-        return {"lobes": self.lobes, "max_error": None if self.lobes else self.max_error,
-                "rotate": round(float(self.rotate), 9), "sanitize": bool(self.sanitize)}
+        return _with_frame({"lobes": self.lobes, "max_error": None if self.lobes else self.max_error,
+                            "rotate": round(float(self.rotate), 9), "sanitize": bool(self.sanitize)}, self.rotate)
+
+    def to_json(self) -> dict:
+        return _with_frame(super().to_json(), self.rotate)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,8 +110,22 @@ class ChainParams(StageParams):
                    sanitize=bool(sanitize)).check()
 
     def key_params(self) -> dict:
-        return {"sharpness": [float(e) for e in self.sharpness], "base_size": int(self.base_size),
-                "rotate": round(float(self.rotate), 9), "sanitize": bool(self.sanitize)}
+        return _with_frame({"sharpness": [float(e) for e in self.sharpness], "base_size": int(self.base_size),
+                            "rotate": round(float(self.rotate), 9), "sanitize": bool(self.sanitize)}, self.rotate)
+
+    def to_json(self) -> dict:
+        return _with_frame(super().to_json(), self.rotate)
+
+
+def _with_frame(doc: dict, rotate) -> dict:
+    """``doc`` with the environment's frame (a dome under any rotation, the DistantLights folded
+    in: :class:`sgbake.lighting.environment.EnvironmentFrame`) when ``rotate`` is one; a plain
+    ``rotate`` (degrees about +Y) adds nothing, so such a record keys and prints as before."""
+    from sgbake.lighting.environment import EnvironmentFrame
+
+    if isinstance(rotate, EnvironmentFrame):
+        doc = dict(doc, rotate=round(float(rotate), 9), frame=rotate.key())
+    return doc
 
 
 def chain_for_roughness(roughness_values, max_base_size: int = 256):

@@ -121,7 +121,14 @@ def _check_levels(level_sharpness, base_size):
     return eta, base_size
 
 
-def _resample_to_cube(grid, size):
+def _cube_directions(size, to_world=None):
+    """Cube texel directions ``(6 S S, 3)`` in the map's frame: the world directions turned by
+    ``to_world^T`` when the map is a dome's under a rotation (docs/decisions/004-dome-rotation.md)."""
+    dirs = sphere.cube_directions(size).reshape(-1, 3)
+    return dirs if to_world is None else np.ascontiguousarray(dirs @ np.asarray(to_world, np.float64))
+
+
+def _resample_to_cube(grid, size, to_world=None):
     """Cubic interpolation (Keys 1981) of a lat-long grid ``(H, W, C)`` at cube texel centres.
 
     The grid is padded across the poles (row ``-1 - i`` is row ``i`` half a turn around) and
@@ -134,7 +141,7 @@ def _resample_to_cube(grid, size):
     bottom = np.roll(grid[-pad:][::-1], w // 2, axis=1)
     ext = np.concatenate([top, grid, bottom], axis=0)
     ext = np.ascontiguousarray(np.concatenate([ext[:, -pad:], ext, ext[:, :pad]], axis=1))
-    dirs = sphere.cube_directions(size).reshape(-1, 3)
+    dirs = _cube_directions(size, to_world)
     u, v = sphere.direction_to_latlong(dirs)
     rows = np.ascontiguousarray(v * h - 0.5 + pad)
     cols = np.ascontiguousarray(u * w - 0.5 + pad)
@@ -142,7 +149,7 @@ def _resample_to_cube(grid, size):
     return out.reshape(6, size, size, nch)
 
 
-def _normalise(level, img, size):
+def _normalise(level, img, size, to_world=None):
     """``sum L Omega G / sum Omega G``; where no source texel lies inside the lobe's window (a lobe
     far sharper than the source's texels) the weighted mean's limit, the nearest texel, is used."""
     weight = level[..., 3:4]
@@ -150,7 +157,7 @@ def _normalise(level, img, size):
     out = level[..., :3] / np.where(bad, 1.0, weight)
     if bad.any():
         h, w = img.shape[:2]
-        dirs = sphere.cube_directions(size)[bad[..., 0]]
+        dirs = _cube_directions(size, to_world).reshape(6, size, size, 3)[bad[..., 0]]
         u, v = sphere.direction_to_latlong(dirs)
         rows = np.clip((v * h).astype(int), 0, h - 1)
         cols = np.clip((u * w).astype(int), 0, w - 1)
@@ -192,6 +199,9 @@ def prefilter(latlong, level_sharpness=None, base_size: int = 256, *, levels: in
     eta, base_size = _check_levels(level_sharpness, base_size)
     if method not in ("auto", "sh", "direct"):
         raise UsageError(f"method must be auto, sh or direct, got {method!r}")
+    to_world = getattr(latlong, "to_world", None)
+    if to_world is not None:  # a dome under any rotation: its own frame's map, read turned (exact)
+        latlong = latlong.local
     img = np.asarray(latlong, np.float64)
     h, w = img.shape[:2]
     band = sphere.latlong_solid_angles(w, h)[:, 0]
@@ -215,14 +225,14 @@ def prefilter(latlong, level_sharpness=None, base_size: int = 256, *, levels: in
         if u:
             rows = max(16, int(np.ceil(GRID_STEPS_PER_WIDTH * np.pi * np.sqrt(e))))
             grid = sh.synthesise_latlong(coeff[:L + 1, :L + 1], sh.sg_zonal_kernel(e, L), 2 * rows, rows)
-            level = _resample_to_cube(grid, s)
+            level = _resample_to_cube(grid, s, to_world)
             methods.append(f"sh:{L}")
         else:
-            dirs = np.ascontiguousarray(sphere.cube_directions(s).reshape(-1, 3))
+            dirs = np.ascontiguousarray(_cube_directions(s, to_world))
             level = _kernels.latlong_convolve_windowed(np.ascontiguousarray(img), band, dirs, e)
             level = level.reshape(6, s, s, 4)
             methods.append("direct")
-        level = _normalise(level, img, s)
+        level = _normalise(level, img, s, to_world)
         # P is a weighted mean of non-negative radiance: clip the interpolation's undershoot
         out.append(np.maximum(level, 0.0).astype(np.float32))
         seconds.append(time.perf_counter() - t0)

@@ -17,7 +17,11 @@ Estimator, per shading point and sample (two shadow rays):
   direction (Malley's method);
 * the spp samples of a point Latin-hypercube stratified in each of their 8 dimensions;
 * combined with the power heuristic (Veach 1997, eq. 9.13, beta = 2), the BRDF's pdf being the
-  one-sample mixture ``(1 - P_s) cos/pi + P_s pdf_vndf``.
+  one-sample mixture ``(1 - P_s) cos/pi + P_s pdf_vndf``;
+* per distant light (``Environment.suns``, a UsdLux DistantLight), one more direction uniform in
+  its cone (a third shadow ray): the map holds the dome only and no other strategy sees the sun,
+  so the sum is unbiased for both (:func:`sun_samples`). The sun is an independent light here,
+  not the disk the bake splats into the map.
 
 Visibility rays go through Embree (embreex), split over two threads (one Embree call is
 single-threaded and releases the GIL). Random numbers come from ``numpy.random.PCG64(seed)`` in a
@@ -271,6 +275,10 @@ class Environment:
     col_cdf : ndarray of shape (H, W + 1)
     texel_pdf : ndarray of shape (H, W)
         Probability per unit solid angle of a direction inside each texel.
+    suns : tuple
+        Distant lights sampled on their own (:func:`sun_samples`), besides the map: per sun
+        ``(direction (3,), half angle (radians), energy (3,))`` with the energy ``∫ L dw`` of a
+        uniform cone of that half angle (0: a delta light of that irradiance).
     """
 
     radiance: np.ndarray
@@ -279,9 +287,10 @@ class Environment:
     col_cdf: np.ndarray
     texel_pdf: np.ndarray
     cos_edges: np.ndarray
+    suns: tuple = ()
 
     @staticmethod
-    def from_latlong(pixels, to_world=None) -> "Environment":
+    def from_latlong(pixels, to_world=None, suns=()) -> "Environment":
         """Build the sampling tables of a lat-long map ``(H, W, 3)``.
 
         Texel weights are luminance × exact solid angle; a texel with zero luminance still gets a
@@ -315,7 +324,7 @@ class Environment:
         texel_pdf = weight / omega
         theta = np.pi * np.arange(h + 1) / h
         r = np.eye(3) if to_world is None else np.asarray(to_world, np.float64)
-        return Environment(rad, r, row_cdf, col_cdf, texel_pdf, np.cos(theta))
+        return Environment(rad, r, row_cdf, col_cdf, texel_pdf, np.cos(theta), _check_suns(suns))
 
     @staticmethod
     def uniform(value, height: int = 16, width: int = 32) -> "Environment":
@@ -615,9 +624,60 @@ def shade_points(scene: TriangleScene, env: Environment, points, geometric_norma
                 blocked = occluded(scene, origins[sl][idx_p], dirs[idx_p, idx_k])
                 keep = ~blocked
                 np.add.at(out[sl], idx_p[keep], contrib[idx_p[keep], idx_k[keep]])
+            for sun in env.suns:  # drawn after the map's: a scene without suns keeps its stream
+                cone = ((perm[:, :2, k] + rng.random((m, 2))) / spp)
+                sd, sc = sun_samples(sun, ns[sl], ng[sl], wo[sl], material[sl], mats, cone,
+                                     fresnel=fresnel, masking=masking)
+                hit = np.nonzero(np.any(sc != 0.0, axis=1))[0]
+                if len(hit):
+                    lit = ~occluded(scene, origins[sl][hit], sd[hit])
+                    out[sl][hit[lit]] += sc[hit[lit]]
             if progress is not None:
                 progress(m)
     return out / spp
+
+
+def _check_suns(suns) -> tuple:
+    out = []
+    for direction, half_angle, energy in suns:
+        d = np.asarray(direction, np.float64).reshape(3)
+        e = np.broadcast_to(np.asarray(energy, np.float64), (3,)).copy()
+        if not (np.all(np.isfinite(d)) and np.linalg.norm(d) > 0 and np.all(np.isfinite(e)) and np.all(e >= 0)
+                and 0.0 <= float(half_angle) <= np.pi):
+            raise InputError("a sun needs a finite direction, a half angle in [0, pi] and energy >= 0")
+        out.append((d / np.linalg.norm(d), float(half_angle), e))
+    return tuple(out)
+
+
+def sun_samples(sun, ns, ng, wo, material, mats: Materials, uni, *, fresnel: bool = True,
+                masking: str = "correlated"):
+    """One sample of a distant light per point: a direction uniform in its cone and the estimate
+    ``(L / pdf) f n.w = energy f n.w`` (``L = energy / Omega``, ``pdf = 1 / Omega``), without
+    visibility; zero below the shading or the geometric horizon.
+
+    ``uni`` (N, 2) in [0, 1). The cone is sampled on its own, not through the map: with the map
+    holding the dome only, the estimator of the map plus this one is unbiased for dome and sun.
+    Returns ``(directions (N, 3), contributions (N, 3))``.
+    """
+    from sgbake.sphere import orthonormal_basis
+
+    d, half, energy = sun
+    n = len(ns)
+    if half > 0.0:
+        ct = 1.0 - uni[:, 0] * (1.0 - np.cos(half))
+        st = np.sqrt(np.maximum(1.0 - ct * ct, 0.0))
+        phi = 2.0 * np.pi * uni[:, 1]
+        t, b = orthonormal_basis(d)
+        wi = (st * np.cos(phi))[:, None] * t + (st * np.sin(phi))[:, None] * b + ct[:, None] * d
+    else:
+        wi = np.tile(d, (n, 1))
+    nl = np.einsum("ij,ij->i", ns, wi)
+    gl = np.einsum("ij,ij->i", ng, wi)
+    kd, f0, rough = mats.kd[material], mats.f0[material], mats.roughness[material]
+    f = kd / np.pi + ggx_brdf(wi, wo, ns, rough, f0, fresnel=fresnel, masking=masking)
+    ok = (nl > 0.0) & (gl > 0.0)
+    contrib = np.where(ok[:, None], energy[None, :] * f * np.maximum(nl, 0.0)[:, None], 0.0)
+    return np.ascontiguousarray(wi), contrib
 
 
 def render_reference(scene: TriangleScene, env: Environment, camera, width: int, height: int, *,

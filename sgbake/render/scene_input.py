@@ -2,9 +2,11 @@
 
 File handling is here, at the edge. The layer is opened once (:func:`sgbake.usd.layer.read_baked`,
 the one reader of baked layers); on that stage ``sgbake.scene.read.read_scene`` gives meshes (world space),
-UsdPreviewSurface materials, the DomeLight and the camera; the dome texture is loaded by the
-lighting stage's reader with the dome's rotation about +Y applied, and scaled by the usdLux
-``intensity * 2^exposure * color``, so the GL preview and the reference see the same light.
+UsdPreviewSurface materials, the DomeLight, the DistantLights and the camera; the dome texture is
+loaded by the lighting stage's reader under the dome's rotation (any rotation) with the suns
+splatted in, and scaled by the usdLux ``intensity * 2^exposure * color``, so the GL preview and the
+reference see the same light. The reference's own light (:func:`reference_environment`) is the
+dome's map in its frame plus each sun as a cone light, an independent check of the splat.
 
 The baked lighting (the DomeLight's ``sgbake:lobes:*`` and ``sgbake:prefiltered:file``) stays in
 texture units, as the asset contract stores it ("Radiance units"): the GL preview applies the same
@@ -73,6 +75,13 @@ class RenderInputs:
         made for a scene without one stays put.
     material_index : tuple
         ``({material prim path: index into materials}, index of the unbound fallback)``.
+    dome_map : ndarray of shape (H, 2H, 3) or None
+        The DomeLight's map in its own frame, scaled, without the DistantLights (the reference's).
+    dome_to_world : ndarray of shape (3, 3) or None
+        The dome's rotation (:attr:`sgbake.scene.lights.Dome.rotation`).
+    suns : tuple
+        Per DistantLight ``(direction (3,), half angle, energy (3,))``, energy ``∫ L dw`` in
+        scene radiance units (:class:`sgbake.scene.lights.Sun`).
     """
 
     meshes: list
@@ -95,6 +104,9 @@ class RenderInputs:
     occluders: list = None
     camera_animated: bool = False
     material_index: tuple = None
+    dome_map: np.ndarray = None
+    dome_to_world: np.ndarray = None
+    suns: tuple = ()
 
 
 def _authored_lobes(dome):
@@ -119,7 +131,6 @@ def load_inputs(path, camera_path=None, env_width: int = 256, time=None) -> Rend
     UsageError
         ``camera_path`` is not a camera prim of the stage.
     """
-    from sgbake.lighting.environment import load_environment, resample_latlong
     from sgbake.render.camera import Camera, frame_bounds
     from sgbake.scene.animation import ScenePoser
     from sgbake.scene.read import Material, read_scene
@@ -131,11 +142,7 @@ def load_inputs(path, camera_path=None, env_width: int = 256, time=None) -> Rend
         raise InputError("the scene has no DomeLight with a texture to light it", path)
     if not scene.meshes:
         raise InputError("the scene has no meshes to render", path)
-    env, _ = load_environment(scene.dome.texture, rotate=scene.dome.rotation_y)
-    env = np.asarray(env, np.float64)
-    if env.shape[1] > env_width:
-        env = np.asarray(resample_latlong(env, env_width), np.float64)
-    env = env * scene.dome.radiance_scale
+    env, dome_map, suns = _environment(scene, env_width)
     names = sorted({m.material for m in scene.meshes if m.material})
     index = {name: k for k, name in enumerate(names)}
     records = [scene.materials[name] for name in names] + [Material(path="")]  # unbound: fallbacks
@@ -157,8 +164,44 @@ def load_inputs(path, camera_path=None, env_width: int = 256, time=None) -> Rend
         np.broadcast_to(scene.dome.radiance_scale, 3).astype(np.float64),
         any(m.is_specular for m in records), to_local, scene_files,
         _posed_spheres(baked.stage, scene.meshes, occluders, scene.time), scene.time, scene.timeline,
-        ScenePoser(baked.stage, scene, camera_path), occluders, scene.camera is not None, (index, len(names)))
+        ScenePoser(baked.stage, scene, camera_path), occluders, scene.camera is not None, (index, len(names)),
+        dome_map, np.asarray(scene.dome.rotation, np.float64), suns)
     return inputs if time is None else pose_inputs(inputs, time)
+
+
+def _environment(scene, env_width: int):
+    """``(environment, dome_map, suns)`` of :class:`RenderInputs`: the world-frame map with the
+    DistantLights splatted in (as the bake's stages see it), the dome's own map without them, and
+    the suns as cone lights; every radiance times the usdLux scales."""
+    from sgbake.lighting.environment import load_environment, resample_latlong
+    from sgbake.scene.lights import environment_frame
+
+    scale = np.broadcast_to(scene.dome.radiance_scale, 3)
+    frame = environment_frame(scene.dome, scene.lights)
+    env, _ = load_environment(scene.dome.texture, rotate=frame)
+    env = np.asarray(env, np.float64)
+    if env.shape[1] > env_width:
+        env = np.asarray(resample_latlong(env, env_width), np.float64)
+    if type(frame) is float:  # a turn about +Y and no sun: the world map is the reference's too
+        return env * scale, None, ()
+    dome, _ = load_environment(scene.dome.texture)
+    dome = np.asarray(dome, np.float64)
+    if dome.shape[1] > env_width:
+        dome = np.asarray(resample_latlong(dome, env_width), np.float64)
+    suns = tuple((np.asarray(s.direction, np.float64), s.half_angle, np.asarray(s.energy, np.float64))
+                 for s in scene.lights if hasattr(s, "energy"))
+    return env * scale, dome * scale, suns
+
+
+def reference_environment(inputs: RenderInputs):
+    """The Monte Carlo reference's light (:class:`sgbake.render.reference.Environment`): the dome's
+    own map turned by its rotation (no resampling) and each DistantLight sampled as a cone of its
+    angle, not through the map the bake splats it into, so the reference checks that splat."""
+    from sgbake.render.reference import Environment
+
+    if inputs.dome_map is None:
+        return Environment.from_latlong(inputs.environment)
+    return Environment.from_latlong(inputs.dome_map, inputs.dome_to_world, suns=inputs.suns)
 
 
 def _mesh_arrays(item, index, unbound):

@@ -159,6 +159,9 @@ class Stage:
     box : ndarray of shape (2, 3) or None
         A probe volume's box when it is not the occluders' bounds (the static scene's volume,
         which spans where the dynamic prims go: :func:`scene_volume_box`).
+    prototype : str
+        The prototype key of an instance's own-frame stage (every instance's stage has the
+        same key and publishes one asset folder); empty otherwise.
     """
 
     name: str
@@ -173,11 +176,15 @@ class Stage:
     occluders: tuple | None = None
     space: str = "world"
     box: object = None
+    prototype: str = ""
 
     def to_json(self) -> dict:
-        return {"name": self.name, "kind": self.kind, "action": self.action, "reason": self.reason,
-                "key": self.key, "targets": self.targets,
-                "params": None if self.params is None else self.params.to_json()}
+        out = {"name": self.name, "kind": self.kind, "action": self.action, "reason": self.reason,
+               "key": self.key, "targets": self.targets,
+               "params": None if self.params is None else self.params.to_json()}
+        if self.prototype:
+            out["prototype"] = self.prototype
+        return out
 
 
 @dataclasses.dataclass
@@ -243,11 +250,21 @@ def make_plan(scene, options: BakeOptions, *, cache=None, occlusion=None) -> Pla
 def _lighting_stages(scene, options: BakeOptions, specular: dict) -> list:
     """The lobe fit and the prefiltered chain: separate stages, so a roughness change that moves
     the chain's range re-runs the chain only, never the lobe fit."""
+    from sgbake.scene.lights import environment_frame
+
     env = str(scene.dome.texture)
     env_hash = hash_file(scene.dome.texture)
-    lighting = options.lighting(scene.dome.rotation_y)
+    # A dome under any rotation and the DistantLights folded into its map travel as the records'
+    # ``rotate`` (sgbake.lighting.environment.EnvironmentFrame; a plain float keeps old keys).
+    frame = environment_frame(scene.dome, getattr(scene, "lights", ()))
+    framed = {} if type(frame) is float else {"rotate": frame}
+    lighting = dataclasses.replace(options.lighting(frame), **framed)
     lobes_reason = (f"{options.lobes} lobes" if options.lobes else f"lobe count for max error {options.max_error:g}")
-    stages = [Stage("lighting", "lighting", "bake", f"{lobes_reason}; needed for diffuse and specular shading",
+    suns = "".join(f"; {light.describe()} folded into the environment" for light in getattr(scene, "lights", ())
+                   if hasattr(light, "describe"))
+    if getattr(frame, "about_y", True) is False:
+        suns = f"; dome tilted off +Y (lobes turned exactly, chain read turned){suns}"
+    stages = [Stage("lighting", "lighting", "bake", f"{lobes_reason}; needed for diffuse and specular shading{suns}",
                     stage_key("lighting", {"environment": env_hash}, lighting.key_params()), lighting,
                     [scene.dome.path], source=env)]
     levels, base = chain_for_roughness([m.roughness for m in specular.values()], options.base_size)
@@ -255,11 +272,11 @@ def _lighting_stages(scene, options: BakeOptions, specular: dict) -> list:
         stages.append(Stage("prefiltered", "prefiltered", "skip", "no specular material in the scene",
                             None, None, [scene.dome.path]))
         return stages
-    chain = options.chain(levels, base, scene.dome.rotation_y)
+    chain = dataclasses.replace(options.chain(levels, base, frame), **framed)
     rough = sorted(m.roughness for m in specular.values())
     stages.append(Stage("prefiltered", "prefiltered", "bake",
                         f"{len(specular)} specular material(s), roughness {rough[0]:.3g}..{rough[-1]:.3g}: "
-                        f"{len(levels)} levels, sharpness {levels[-1]:g}..{levels[0]:g}, base {base}",
+                        f"{len(levels)} levels, sharpness {levels[-1]:g}..{levels[0]:g}, base {base}{suns}",
                         stage_key("prefiltered", {"environment": env_hash}, chain.key_params()), chain,
                         [scene.dome.path], source=env))
     return stages
@@ -345,28 +362,68 @@ def motion_of(item) -> str:
 
 class _Geometry(NamedTuple):
     """The scene's geometry as the stage keys see it, hashed once per plan: ``dynamic`` and
-    ``static`` mesh indices, each static mesh's hash, the static scene's key, and each dynamic
-    mesh's hash in its local frame."""
+    ``static`` mesh indices, each static mesh's hash, the static scene's key, each dynamic or
+    instanced mesh's hash in its own frame (one hash per prototype), the static ``instanced``
+    meshes (visibility in their prototype's frame, shared: docs/decisions/006-instancing.md),
+    ``surround`` (the static meshes that are not instances: what the probe volume of the moving
+    and instanced prims holds) with its key, and ``groups`` (prototype key -> mesh indices)."""
 
     dynamic: set
     static: tuple
     hashes: dict
     scene_key: str
     local_hashes: dict
+    instanced: frozenset = frozenset()
+    surround: tuple = ()
+    surround_key: str = ""
+    groups: dict = {}
+
+
+def instance_groups(scene) -> dict:
+    """``{prototype key: [mesh indices]}`` of the instanced meshes (``SceneMesh.prototype``)."""
+    groups = {}
+    for i, item in enumerate(scene.meshes):
+        if getattr(item, "prototype", ""):
+            groups.setdefault(item.prototype, []).append(i)
+    return groups
 
 
 def _geometry(scene, dynamic: set) -> _Geometry:
     static = tuple(i for i in range(len(scene.meshes)) if i not in dynamic)
     hashes = {i: hash_mesh(scene.meshes[i].mesh) for i in static}
     scene_key = stage_key("visibility", {"meshes": [hashes[i] for i in static]}, {})  # occluders of every mesh
-    local = {i: _local_hash(scene.meshes[i]) for i in dynamic}
-    return _Geometry(dynamic, static, hashes, scene_key, local)
+    groups = instance_groups(scene)
+    instanced = frozenset(i for members in groups.values() for i in members if i not in dynamic)
+    local, by_prototype = {}, {}
+    for i in sorted(set(dynamic) | instanced):
+        prototype = getattr(scene.meshes[i], "prototype", "")
+        if prototype and getattr(scene.meshes[i], "skinning", None) is None:
+            # Every instance of a prototype has the same own-frame mesh: hashed once.
+            if prototype not in by_prototype:
+                by_prototype[prototype] = _local_hash(scene.meshes[i])
+            local[i] = by_prototype[prototype]
+        else:
+            local[i] = _local_hash(scene.meshes[i])
+    surround = tuple(i for i in static if i not in instanced)
+    surround_key = (scene_key if not instanced else
+                    stage_key("visibility", {"meshes": [hashes[i] for i in surround]}, {}))
+    return _Geometry(dynamic, static, hashes, scene_key, local, instanced, surround, surround_key, groups)
+
+
+def _shared_by(scene, geo: _Geometry, index: int) -> str:
+    """``"; shared by the N instances of prototype P"`` for an instanced mesh, else ``""``."""
+    prototype = getattr(scene.meshes[index], "prototype", "")
+    members = geo.groups.get(prototype, ()) if prototype else ()
+    if len(members) < 2:
+        return ""
+    return f"; baked once, shared by the {len(members)} instances of prototype {prototype}"
 
 
 def _visibility_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
     """One SSDF stage per mesh; with ``--visibility volume`` every static mesh shares one probe
     grid (the same key, so it runs once). Static meshes are occluded by the static meshes; a
-    dynamic mesh by itself, in its local frame."""
+    dynamic mesh by itself, in its local frame; an instance by its prototype alone, in the
+    prototype's frame (one key for every instance, so it runs once)."""
     dynamic, static, geometry, scene_geometry = geo.dynamic, geo.static, geo.hashes, geo.scene_key
     stages = []
     for index, item in enumerate(scene.meshes):
@@ -381,16 +438,8 @@ def _visibility_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
                                 f"in one pose holds; it reads the static scene's volume and the other prims' "
                                 f"spheres", None, None, [item.path], index=index, space="local"))
             continue
-        if index in dynamic:
-            domain = "vertex" if options.visibility == "volume" else (
-                auto_domain(item.mesh) if options.visibility == "auto" else options.visibility)
-            params = options.ssdf(domain)
-            key = stage_key("visibility", {"target": geo.local_hashes[index], "space": "local"},
-                            dict(params.key_params(), index=0))
-            stages.append(Stage(name, "visibility", "bake",
-                                f"dynamic, {motion_of(item)}: self-occlusion, {domain} SSDF in the prim's local frame, "
-                                f"{params.resolution}^2 per sample", key, params, [item.path],
-                                index=index, occluders=(index,), space="local"))
+        if index in dynamic or index in geo.instanced:
+            stages.append(_local_stage(scene, options, geo, index))
             continue
         if options.visibility == "volume":
             params, index_key = options.ssdf("volume"), 0
@@ -410,27 +459,51 @@ def _visibility_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
     return stages
 
 
+def _local_stage(scene, options: BakeOptions, geo: _Geometry, index: int) -> Stage:
+    """The own-frame SSDF stage of a dynamic or instanced mesh: its self-occlusion, keyed by its
+    own-frame mesh only (so every instance of a prototype has the same key and one bake)."""
+    item = scene.meshes[index]
+    domain = "vertex" if options.visibility == "volume" else (
+        auto_domain(item.mesh) if options.visibility == "auto" else options.visibility)
+    params = options.ssdf(domain)
+    key = stage_key("visibility", {"target": geo.local_hashes[index], "space": "local"},
+                    dict(params.key_params(), index=0))
+    if index in geo.dynamic:
+        why = f"dynamic, {motion_of(item)}: self-occlusion, {domain} SSDF in the prim's local frame"
+    else:
+        why = (f"instance of {item.prototype}: self-occlusion, {domain} SSDF in the prototype's frame; "
+               f"the rest of the scene from the scene's probe volume")
+    return Stage(f"visibility:{item.path}", "visibility", "bake",
+                 f"{why}, {params.resolution}^2 per sample{_shared_by(scene, geo, index)}", key, params,
+                 [item.path], index=index, occluders=(index,), space="local",
+                 prototype=getattr(item, "prototype", ""))
+
+
 #: The stage of the static scene's probe volume that dynamic prims read (decision 091).
 SCENE_VOLUME = "visibility:scene-volume"
 
 
 def _scene_volume_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
-    """A probe-volume SSDF of the static meshes when something moves: a moving prim reads its
-    occlusion by the static scene there (the grid is the one ``--visibility volume`` bakes, so the
-    two share a key)."""
-    dynamic, static = geo.dynamic, geo.static
-    if not dynamic or options.visibility == "none":
+    """A probe-volume SSDF of the static meshes when something moves or is instanced: a moving
+    prim or an instance reads its occlusion by the rest of the scene there (the static meshes
+    that are not instances; the grid is the one ``--visibility volume`` bakes, so the two share a
+    key when nothing is instanced)."""
+    readers = sorted(set(geo.dynamic) | geo.instanced)
+    if not readers or options.visibility == "none":
         return []
-    targets = [scene.meshes[i].path for i in sorted(dynamic)]
-    if not static:
+    targets = [scene.meshes[i].path for i in readers]
+    surround = geo.surround
+    if not surround:
         return [Stage(SCENE_VOLUME, "visibility", "skip", "no static mesh: nothing static occludes the moving prims",
                       None, None, targets)]
     params = options.ssdf("volume")
-    box = scene_volume_box(scene, static, dynamic)
-    key = stage_key("visibility", {"scene": geo.scene_key, "box": box.tolist()}, dict(params.key_params(), index=0))
+    box = scene_volume_box(scene, surround, readers)
+    key = stage_key("visibility", {"scene": geo.surround_key, "box": box.tolist()}, dict(params.key_params(), index=0))
+    who = " and ".join(w for w, n in (("dynamic prims", geo.dynamic), (f"{len(geo.instanced)} instances", geo.instanced))
+                       if n)
     return [Stage(SCENE_VOLUME, "visibility", "bake",
-                  f"dynamic prims read the static scene's occlusion from a probe volume, "
-                  f"{params.resolution}^2 per probe", key, params, targets, index=static[0], occluders=static,
+                  f"{who} read the static scene's occlusion from a probe volume, "
+                  f"{params.resolution}^2 per probe", key, params, targets, index=surround[0], occluders=surround,
                   box=box)]
 
 
@@ -471,18 +544,28 @@ def _occluder_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
         stages.append(Stage(f"occluders:{item.path}", "occluders", "bake",
                             f"dynamic, {motion_of(item)}: {params.count} spheres ({params.method}) in the prim's "
                             + ("bind pose, each following a joint" if getattr(item, "skinning", None) is not None
-                               else "local frame"),
-                            key, params, [item.path], index=index))
+                               else "local frame") + _shared_by(scene, geo, index),
+                            key, params, [item.path], index=index, prototype=getattr(item, "prototype", "")))
     return stages
 
 
 def _mark_cached(plan: Plan, cache, occlusion, no_cache: bool):
-    """Mark cached stages, and decide (with the occlusion test) which meshes need no SSDF."""
+    """Mark cached stages, and decide (with the occlusion test) which meshes need no SSDF. Stages
+    that share a key (every instance of a prototype) are looked up, verified and tested once."""
+    hits, occluded = {}, {}
     for stage in plan.stages:
         if stage.action != "bake":
             continue
-        hit = cache.lookup(stage.key) if (cache is not None and not no_cache) else None
-        if hit is not None:
+        if stage.key not in hits:
+            hit = cache.lookup(stage.key) if (cache is not None and not no_cache) else None
+            hits[stage.key] = "damaged" if hit is not None and hit.get("files") and not cache.verify(stage.key) else hit
+        hit = hits[stage.key]
+        if hit == "damaged":
+            # Its files changed since they were committed (a published asset is a hard link to
+            # the entry, so an asset written into in place changes the entry): bake it again
+            # (the bake discards the entry first: sgbake.scene.bake._prepare_cache).
+            stage.reason = f"cache entry {stage.key[:12]} damaged (its files changed), baked again; {stage.reason}"
+        elif hit is not None:
             stage.action = "cached"
             stage.reason = f"unchanged since a previous bake ({stage.key[:12]}); {stage.reason}"
             if stage.kind == "visibility" and hit.get("domain") == "none":
@@ -493,13 +576,15 @@ def _mark_cached(plan: Plan, cache, occlusion, no_cache: bool):
         if stage.kind == "visibility" and stage.action == "bake" and stage.params.domain != "volume":
             if occlusion is None:  # imported only when needed: Embree and numba cost a second
                 from sgbake.visibility import is_occluded_anywhere as occlusion
-            meshes, target = stage_meshes(plan.scene, stage)
-            if not occlusion(meshes, target):
+            if stage.key not in occluded:
+                occluded[stage.key] = bool(occlusion(*stage_meshes(plan.scene, stage)))
+            if not occluded[stage.key]:
                 # The bake records the decision in the cache (no files), so the next plan of the
                 # same geometry casts no rays.
                 stage.action = "skip"
                 stage.params = dataclasses.replace(stage.params, domain="none")
-                stage.reason = UNOCCLUDED
+                stage.reason = UNOCCLUDED + (f" (the prototype {stage.prototype} alone, in its own frame; "
+                                             f"the rest of the scene from the probe volume)" if stage.prototype else "")
 
 
 def stage_meshes(scene, stage):
