@@ -178,7 +178,7 @@ def _shape(prim, when, where: str):
     half = RINGS // 2
     low = _sphere_profile(r, np.linspace(np.pi, 0.5 * np.pi, half + 1), -0.5 * h)
     high = _sphere_profile(r, np.linspace(0.5 * np.pi, 0.0, half + 1), 0.5 * h)
-    return _revolve([tuple(np.concatenate([a, b[1:]]) for a, b in zip(low, high))]), axis
+    return _revolve([tuple(np.concatenate([a, b]) for a, b in zip(low, high))]), axis
 
 
 def gprim_mesh(prim, time=None):
