@@ -218,3 +218,40 @@ def test_frame_is_the_plain_angle_without_suns(tmp_path):
     assert isinstance(frame, EnvironmentFrame) and frame.about_y and len(frame.suns) == 1
     # energy in texture units: the dome's scale is 1 here
     assert np.allclose(frame.suns[0][4:], lights[0].energy)
+
+
+def _rotation(q):
+    q = np.asarray(q, float)
+    q = q / np.linalg.norm(q)
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+@given(q=st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(lambda v: np.linalg.norm(v) > 0.1),
+       seed=st.integers(0, 2**16), height=st.sampled_from([4, 9, 16]))
+@settings(max_examples=40, deadline=None)
+def test_rotate_map_is_a_convex_resampling(q, seed, height):
+    """Any rotation: every output texel is a convex mix of input texels (within the input's range,
+    finite), and a constant map stays that constant."""
+    r = _rotation(q)
+    img = np.random.default_rng(seed).gamma(0.5, 2.0, (height, 2 * height, 3))
+    out = rotate_map(img, r)
+    assert np.all(np.isfinite(out))
+    assert out.min() >= img.min() - 1e-12 and out.max() <= img.max() + 1e-12
+    flat = rotate_map(np.full((height, 2 * height, 3), 2.5), r)
+    assert np.allclose(flat, 2.5, rtol=1e-12)
+
+
+def test_bad_frames_are_usage_errors():
+    from sgbake.errors import UsageError
+
+    with pytest.raises(UsageError):
+        EnvironmentFrame(np.diag([1.0, 1.0, -1.0]))  # a mirror
+    with pytest.raises(UsageError):
+        EnvironmentFrame(2.0 * np.eye(3))
+    with pytest.raises(UsageError):
+        EnvironmentFrame(np.eye(3), [(0.0, 1.0, 0.0, 4.0, 1.0, 1.0, 1.0)])  # half angle past pi
+    with pytest.raises(UsageError):
+        EnvironmentFrame(np.eye(3), [(0.0, 1.0, 0.0, 0.1, -1.0, 1.0, 1.0)])  # negative energy
