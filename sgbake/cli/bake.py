@@ -16,11 +16,31 @@ from sgbake.scene.plan import AUTO_TEXEL_VERTICES, BakeOptions, VISIBILITY_POLIC
 from sgbake.visibility.params import SsdfParams
 
 
-def print_plan(stages, echo=click.echo):
-    """The plan as text: one stage per line, its action and why."""
+def print_plan(stages, echo=click.echo, scene=None):
+    """The plan as text: one stage per line, its action and why; then, with ``scene``, the prims
+    it does not draw and the meshes it bakes as their subdivision cage, one per line."""
     width = max(len(s["name"]) for s in stages)
     for s in stages:
         echo(f"{s['action']:7s} {s['name']:{width}s}  {s['reason']}")
+    for line in scene_lines(scene):
+        echo(line)
+
+
+def scene_lines(scene) -> list:
+    """``not drawn: PRIM: reason`` for every prim of :attr:`sgbake.scene.read.Scene.skipped`,
+    ``cage    : PRIM: note`` for every mesh of :attr:`~sgbake.scene.read.Scene.subdivision`."""
+    if scene is None:
+        return []
+    return ([f"not drawn: {path}: {reason}" for path, reason in getattr(scene, "skipped", [])]
+            + [f"cage     : {path}: {note}" for path, note in getattr(scene, "subdivision", [])])
+
+
+def scene_figures(scene) -> dict:
+    """The same for ``--json``: ``not_drawn`` and ``subdivision``, lists of ``{prim, reason}``."""
+    if scene is None:
+        return {"not_drawn": [], "subdivision": []}
+    return {"not_drawn": [{"prim": p, "reason": r} for p, r in getattr(scene, "skipped", [])],
+            "subdivision": [{"prim": p, "reason": r} for p, r in getattr(scene, "subdivision", [])]}
 
 
 @click.command()
@@ -85,7 +105,7 @@ def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, ma
 
     def show_plan(plan):  # before the work (stderr; stdout keeps --json's one object)
         if run.verbosity >= 0:
-            print_plan(plan.to_json(), echo=lambda m: click.echo(m, err=True))
+            print_plan(plan.to_json(), echo=lambda m: click.echo(m, err=True), scene=getattr(plan, "scene", None))
 
     if jobs is None:
         jobs = max(1, min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1, 4))
@@ -103,10 +123,10 @@ def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, ma
     run.record(dry_run=dry_run, plan=summary["stages"], ran=summary["ran"], baked=summary["baked"],
                cached=summary["cached"], skipped=summary["skipped"], executor=summary["executor"],
                layer=summary["layer"], stage_timings=summary["stage_timings"],
-               cache_hits=summary["cache_hits"])
+               cache_hits=summary["cache_hits"], **scene_figures(getattr(report.plan, "scene", None)))
     if not run.json_mode:
         if dry_run:
-            print_plan(summary["stages"])
+            print_plan(summary["stages"], scene=getattr(report.plan, "scene", None))
         elif run.verbosity >= 0:
             run.info(f"wrote {report.layer} ({len(summary['ran'])} stage(s) ran, {summary['cached']} cached, "
                      f"{summary['skipped']} skipped)")

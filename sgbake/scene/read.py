@@ -196,6 +196,12 @@ class Scene:
     skipped : list of (str, str)
         ``(prim path, reason)`` for every prim the reader did not turn into a mesh or a light
         (unsupported type, guide or proxy purpose, invisible, inactive): nothing is dropped silently.
+    subdivision : list of (str, str)
+        ``(prim path, note)`` for every mesh a subdivision renderer would draw rounder than sgbake
+        bakes it: its ``subdivisionScheme`` is not ``none`` and it has faces of more than three
+        corners (sgbake bakes every mesh's cage, docs/decisions/003-subdivision-surfaces.md;
+        triangle meshes, which most exports leave at the ``catmullClark`` fallback and mean as
+        they are, are not listed).
     """
 
     path: Path
@@ -209,6 +215,7 @@ class Scene:
     time: float | None = None
     lights: list = dataclasses.field(default_factory=list)
     skipped: list = dataclasses.field(default_factory=list)
+    subdivision: list = dataclasses.field(default_factory=list)
 
 
 def _matrix(prim, time=None) -> np.ndarray:
@@ -322,7 +329,7 @@ def read_scene(path, *, meshes: bool = True, camera: str | None = None, stage=No
                  meters_per_unit=float(UsdGeom.GetStageMetersPerUnit(stage)),
                  timeline=animation.timeline_of(stage, read.samples),
                  time=None if when.IsEarliestTime() else float(when.GetValue()),
-                 lights=lights, skipped=read.skipped)
+                 lights=lights, skipped=read.skipped, subdivision=read.subdivision)
 
 
 #: Purposes a renderer asked for the render purpose does not draw (UsdGeom, "Imageable
@@ -385,6 +392,7 @@ class _Read:
         self.when, self.load, self.skinned = when, load, skinned
         self.skipped, self.meshes, self.materials = list(skipped), [], {}
         self.samples, self.memo, self.rests, self._seen = set(), {}, {}, set()
+        self.subdivision, self._subdivided = [], set()
 
     def skip(self, path: str, reason: str):
         if (path, reason) not in self._seen:
@@ -467,10 +475,30 @@ class _Read:
         from sgbake.io.meshes import mesh_from_usd
 
         key = self.prototype_key(prim, frame)
+        self.note_subdivision(prim, frame.path(prim), key)
         if not key:  # a mesh as authored: read as before instancing was read
             return _scene_mesh(prim, self.material(prim), self.when, self.skinned.get(str(prim.GetPath())),
                                self.load, self.samples, self.memo)
         return self.rigid(prim, frame, key, lambda p, when: mesh_from_usd(p, when, local=True))
+
+    def note_subdivision(self, prim, path: str, key: str):
+        """List a mesh whose subdivision scheme would round it in a subdivision renderer (once
+        per prototype): sgbake bakes its cage (docs/decisions/003-subdivision-surfaces.md)."""
+        from pxr import UsdGeom
+
+        mesh = UsdGeom.Mesh(prim)
+        attr = mesh.GetSubdivisionSchemeAttr()
+        scheme = str(attr.Get())
+        if scheme == UsdGeom.Tokens.none or (key and key in self._subdivided):
+            return
+        counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(self.when) or [], np.int64)
+        polygons = int((counts > 3).sum())
+        if polygons:
+            self._subdivided.add(key)
+            origin = "authored" if attr.HasAuthoredValue() else "USD's fallback"
+            self.subdivision.append((path, f"subdivisionScheme {scheme} ({origin}) on {polygons} of "
+                                           f"{counts.size} faces with more than 3 corners: baked as its "
+                                           f"cage, not the limit surface"))
 
     def rigid(self, prim, frame: _Frame, key: str, read_rest) -> SceneMesh:
         """A prim drawn as its own-frame mesh (``read_rest(prim, when)``, read once per

@@ -72,6 +72,7 @@ class Report:
     problems: list
     checked: dict
     skipped: tuple = ()
+    not_drawn: list = dataclasses.field(default_factory=list)
 
     @property
     def valid(self) -> bool:
@@ -81,13 +82,17 @@ class Report:
         """The report's figures: ``path``, ``valid``, ``problems``, ``checked``, ``skipped``
         (the ``sgbake validate --json`` object adds the command's keys to these)."""
         return {"path": self.path, "valid": self.valid, "problems": [p.to_json() for p in self.problems],
-                "checked": self.checked, "skipped": list(self.skipped)}
+                "checked": self.checked, "skipped": list(self.skipped),
+                "not_drawn": [{"prim": prim, "reason": reason} for prim, reason in self.not_drawn]}
 
     def to_text(self) -> str:
         if self.valid:
-            return f"{self.path}: valid ({', '.join(f'{k} {v}' for k, v in self.checked.items())})"
-        lines = [f"{self.path}: {len(self.problems)} problem(s)"]
-        lines += [f"  {p}" for p in self.problems]
+            lines = [f"{self.path}: valid ({', '.join(f'{k} {v}' for k, v in self.checked.items())})"]
+        else:
+            lines = [f"{self.path}: {len(self.problems)} problem(s)"]
+            lines += [f"  {p}" for p in self.problems]
+        # what the scene reader did not bake (not a problem: a renderer does not draw it either)
+        lines += [f"  not drawn: {prim}: {reason}" for prim, reason in self.not_drawn]
         return "\n".join(lines)
 
     def to_junit(self) -> str:
@@ -343,17 +348,17 @@ def _check_joints(stage, where, joints, problems):
                                                     f"skeleton {skeleton.GetPath()} has {count} joints"))
 
 
-def _stale(baked, problems):
+def _stale(baked, scene, prims, problems):
     """Recompute every stage key from the current inputs; report prims whose hash differs."""
     from sgbake.scene.bake import diffuse_material_key, dome_input_hash, mesh_input_hash
     from sgbake.scene.plan import BakeOptions, brdf_model_of, make_plan
-    from sgbake.scene.read import read_scene
 
     try:
+        if isinstance(scene, SgbakeError):
+            raise scene
         fields = {f.name for f in dataclasses.fields(BakeOptions)}
         stored = json.loads(baked.data.get("options", "{}"))
         options = BakeOptions(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in stored.items() if k in fields})
-        scene = read_scene(baked.path, stage=baked.stage)
         plan = make_plan(scene, options, cache=None, occlusion=lambda meshes, index: True)
     except SgbakeError as exc:
         problems.append(Problem("stale", str(baked.path), f"cannot recompute the input hashes: {exc}"))
@@ -366,7 +371,7 @@ def _stale(baked, problems):
         key = mesh_input_hash(plan, item.path)
         if key:
             expected[item.path] = key
-    prims = {**baked.environment, **baked.materials, **baked.meshes}
+    prims = {**baked.environment, **prims}
     for prim_path, key in expected.items():
         prim = prims.get(prim_path)
         have = prim.get(spec.INPUT_HASH) if prim else None
@@ -405,17 +410,20 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
     for prim in baked.environment.values():
         _common(prim, "SgbakeEnvironmentAPI", problems, counts)
         _check_dome(prim, problems)
-    for prim in baked.meshes.values():
+    scene = _read_scene(baked)
+    meshes = _drawn_meshes(baked, scene)
+    for prim in meshes.values():
         _common(prim, "SgbakeVisibilityAPI", problems, counts)
         _check_mesh(prim, problems)
         if "SgbakeOccluderAPI" in prim.schemas:
             counts["SgbakeOccluderAPI"] = counts.get("SgbakeOccluderAPI", 0) + 1
             _check_occluders(prim, problems, baked.stage)
-    for prim in baked.materials.values():
+    materials = _drawn_materials(baked, scene)
+    for prim in materials.values():
         _common(prim, "SgbakeBrdfAPI", problems, counts)
         _check_material(prim, problems)
     if stale and data:
-        _stale(baked, problems)
+        _stale(baked, scene, {**materials, **meshes}, problems)
     # A file shared by several prims (one BRDF table) is reported once.
     unique = list(dict.fromkeys((p.code, p.where, p.message) for p in problems))
     problems = [Problem(*key) for key in unique]
@@ -423,5 +431,80 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
                "meshes": counts.get("SgbakeVisibilityAPI", 0)}
     if counts.get("SgbakeOccluderAPI"):
         checked["occluders"] = counts["SgbakeOccluderAPI"]
+    drawn = [] if isinstance(scene, SgbakeError) else scene.meshes
+    if any(m.prototype for m in drawn):
+        checked["instances"] = sum(bool(m.prototype) for m in drawn)
     skipped = tuple(code for code, ran in (("usd", usd), ("stale", stale)) if not ran)
-    return Report(str(path), problems, checked, skipped)
+    not_drawn = [] if isinstance(scene, SgbakeError) else list(scene.skipped)
+    return Report(str(path), problems, checked, skipped, not_drawn)
+
+
+def _read_scene(baked):
+    """The scene as :func:`sgbake.scene.read.read_scene` reads it from the layer's stage, or the
+    error reading it raised (reported by the stale check)."""
+    from sgbake.scene.read import read_scene
+
+    try:
+        return read_scene(baked.path, stage=baked.stage)
+    except SgbakeError as exc:
+        return exc
+
+
+def _drawn_meshes(baked, scene) -> dict:
+    """Prim path -> :class:`sgbake.usd.layer.BakedPrim` of every mesh the scene reader draws (the
+    prims the bake wrote visibility for): what :func:`sgbake.usd.layer.read_baked` found on the
+    composed stage, else the baked layer's own opinions at that path (an implicit gprim, an
+    instance proxy, whose overs composition ignores inside an instance, a PointInstancer
+    instance). All of ``baked.meshes`` when the scene cannot be read."""
+    if isinstance(scene, SgbakeError):
+        return dict(baked.meshes)
+    out = {}
+    for item in scene.meshes:
+        prim = baked.meshes.get(item.path)
+        out[item.path] = prim if prim is not None else _layer_prim(baked, item.path, _point_count(baked, item))
+    return out
+
+
+def _drawn_materials(baked, scene) -> dict:
+    """Like :func:`_drawn_meshes` for the materials bound to the drawn meshes (a material inside
+    an instance is an instance proxy)."""
+    if isinstance(scene, SgbakeError):
+        return dict(baked.materials)
+    return {path: baked.materials.get(path) or _layer_prim(baked, path, 0, "Material") for path in scene.materials}
+
+
+def _point_count(baked, item) -> int:
+    """The points of the USD mesh an item is drawn from (its prototype's for a PointInstancer
+    instance), the tessellation's vertices for an implicit gprim."""
+    from pxr import UsdGeom
+
+    source = baked.stage.GetPrimAtPath(item.path) or baked.stage.GetPrimAtPath(item.prototype or item.path)
+    points = UsdGeom.Mesh(source).GetPointsAttr().Get() if source and source.IsA(UsdGeom.Mesh) else None
+    return len(points) if points is not None else (item.mesh.vertex_count if item.mesh is not None else 0)
+
+
+def _layer_prim(baked, path: str, count: int, type_name: str = "Mesh"):
+    """The sgbake opinions the baked layer writes at ``path``, read from its prim spec (asset
+    paths resolved against the layer, as USD resolves them)."""
+    from pxr import Sdf
+
+    from sgbake.usd.layer import BakedPrim
+
+    layer = baked.stage.GetRootLayer()
+    prim_spec = layer.GetPrimAtPath(path)
+    values, assets, schemas = {}, {}, ()
+    if prim_spec is not None:
+        for attr in prim_spec.attributes:
+            if not attr.name.startswith("sgbake:") or not attr.HasDefaultValue():
+                continue
+            value = attr.default
+            if isinstance(value, Sdf.AssetPath):
+                assets[attr.name] = value.path or ""
+                resolved = layer.ComputeAbsolutePath(value.path) if value.path else ""
+                value = resolved if resolved and Path(resolved).exists() else None
+            elif hasattr(value, "__len__") and not isinstance(value, str):
+                value = np.asarray(value, np.float64)
+            values[attr.name] = value
+        if prim_spec.HasInfo("apiSchemas"):
+            schemas = tuple(prim_spec.GetInfo("apiSchemas").GetAddedOrExplicitItems())
+    return BakedPrim(path, type_name, schemas, values, assets, count)

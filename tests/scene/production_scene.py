@@ -17,7 +17,7 @@ Layout (Y up, metres; the floor is 6 x 6 at y = 0):
 - ``/World/Hair``: a BasisCurves prim.
 - ``/World/Hidden``: an invisible mesh; ``/World/Off``: an inactive one.
 - The DomeLight's texture is a small procedural sky (:func:`sgbake.scene.procedural.sky_map`)
-  with its sun nearly overhead, so the roof's shadow falls under it.
+  with a wide sun nearly overhead, so the roof's shadow falls under it.
 """
 
 from __future__ import annotations
@@ -36,6 +36,9 @@ SCATTER_SCALES = (1.0, 1.4, 0.8, 1.0)
 #: The instanceable references' translations.
 PROP_POSITIONS = ((-1.5, 0.0, 0.6), (1.6, 0.0, 0.9))
 SUN = (0.2, 0.9, 0.15)
+#: A wide, soft sun (6 degrees, 200 times the sky): a 64-texel map resolves it (a 1.5 degree sun
+#: is one texel there), and its shadow edges are as wide as a small bake's texels.
+SUN_RADIUS, SUN_RADIANCE = 6.0, 60.0
 
 
 def _box_mesh(stage, path, size, centre=(0.0, 0.0, 0.0), quads=True):
@@ -103,7 +106,8 @@ def write_production_scene(out: Path, *, floor_divisions: int = 16, map_width: i
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_exr(out / "sky.exr", proc.sky_map(map_width, map_width // 2, sun_direction=SUN))
+    write_exr(out / "sky.exr", proc.sky_map(map_width, map_width // 2, sun_direction=SUN, sun_radius_degrees=SUN_RADIUS,
+                                            sun_radiance=SUN_RADIANCE))
     write_prop(out / "prop.usda")
     scene = write_scene(out / "scene.usda", env=out / "sky.exr",
                         parts=[MeshPart("Floor", proc.plane(6.0, floor_divisions), material=0)],
