@@ -199,9 +199,9 @@ class Scene:
     subdivision : list of (str, str)
         ``(prim path, note)`` for every mesh a subdivision renderer would draw rounder than sgbake
         bakes it: its ``subdivisionScheme`` is not ``none`` and it has faces of more than three
-        corners (sgbake bakes every mesh's cage, docs/decisions/003-subdivision-surfaces.md;
-        triangle meshes, which most exports leave at the ``catmullClark`` fallback and mean as
-        they are, are not listed).
+        corners, or it authors ``loop`` (sgbake bakes every mesh's cage,
+        docs/decisions/003-subdivision-surfaces.md; triangle meshes, which most exports leave at
+        the ``catmullClark`` fallback and mean as they are, are not listed otherwise).
     """
 
     path: Path
@@ -493,11 +493,12 @@ class _Read:
             return
         counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(self.when) or [], np.int64)
         polygons = int((counts > 3).sum())
-        if polygons:
+        # an authored loop scheme asks for triangles to be smoothed: listed too
+        if polygons or (scheme == UsdGeom.Tokens.loop and attr.HasAuthoredValue()):
             self._subdivided.add(key)
             origin = "authored" if attr.HasAuthoredValue() else "USD's fallback"
-            self.subdivision.append((path, f"subdivisionScheme {scheme} ({origin}) on {polygons} of "
-                                           f"{counts.size} faces with more than 3 corners: baked as its "
+            what = f"{polygons} of {counts.size} faces with more than 3 corners" if polygons else f"{counts.size} triangles"
+            self.subdivision.append((path, f"subdivisionScheme {scheme} ({origin}) on {what}: baked as its "
                                            f"cage, not the limit surface"))
 
     def rigid(self, prim, frame: _Frame, key: str, read_rest) -> SceneMesh:

@@ -121,3 +121,32 @@ def test_bad_point_instancer_is_an_input_error(tmp_path):
     stage.GetRootLayer().Save()
     with pytest.raises(InputError, match="instance arrays disagree"):
         read_scene(tmp_path / "bad.usda")
+
+
+def test_subdivision_listing(tmp_path):
+    """Meshes a subdivision renderer would round are listed once each (per prototype); triangle
+    meshes at the catmullClark fallback and meshes marked none are not."""
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.CreateNew(str(tmp_path / "s.usda"))
+    quad = ([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], [4], [0, 1, 2, 3])
+    tri = ([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [3], [0, 1, 2])
+    cases = {"QuadFallback": (quad, None), "QuadNone": (quad, "none"), "QuadBilinear": (quad, "bilinear"),
+             "TriFallback": (tri, None), "TriCatmull": (tri, "catmullClark"), "TriLoop": (tri, "loop")}
+    for name, ((points, counts, indices), scheme) in cases.items():
+        mesh = UsdGeom.Mesh.Define(stage, f"/W/{name}")
+        mesh.CreatePointsAttr(points)
+        mesh.CreateFaceVertexCountsAttr(counts)
+        mesh.CreateFaceVertexIndicesAttr(indices)
+        if scheme:
+            mesh.CreateSubdivisionSchemeAttr(scheme)
+    pi = UsdGeom.PointInstancer.Define(stage, "/W/PI")
+    pi.CreatePrototypesRel().AddTarget("/W/QuadFallback")  # drawn where it sits and twice here
+    pi.CreateProtoIndicesAttr([0, 0])
+    pi.CreatePositionsAttr([(0, 0, 2), (0, 0, 4)])
+    stage.GetRootLayer().Save()
+    notes = dict(read_scene(tmp_path / "s.usda").subdivision)
+    assert set(notes) == {"/W/QuadFallback", "/W/QuadBilinear", "/W/TriLoop", "/W/PI/instance_0/QuadFallback"}
+    assert notes["/W/QuadFallback"] == ("subdivisionScheme catmullClark (USD's fallback) on 1 of 1 faces with "
+                                        "more than 3 corners: baked as its cage, not the limit surface")
+    assert notes["/W/TriLoop"].startswith("subdivisionScheme loop (authored) on 1 triangles")
