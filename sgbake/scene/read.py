@@ -436,11 +436,12 @@ class _Read:
         if not state[0]:
             return self.skip(where, "invisible (visibility = invisible here or above)") or False
         if state[1] in NOT_DRAWN_PURPOSES:
-            # reported where the purpose is authored; a descendant may author a drawn one
+            # reported where the purpose is authored; a descendant may author a drawn one (not
+            # under a PointInstancer: its children are its prototypes)
             if UsdGeom.Imageable(prim).GetPurposeAttr().HasAuthoredValue():
                 self.skip(where, f"purpose {state[1]}: not drawn for the render purpose (nor what "
                                  f"it holds that authors no other)")
-            return True
+            return not prim.IsA(UsdGeom.PointInstancer)
         if prim.IsA(UsdGeom.PointInstancer):
             self.instancer(prim, frame, state)
             return False

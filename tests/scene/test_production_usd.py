@@ -150,3 +150,18 @@ def test_subdivision_listing(tmp_path):
     assert notes["/W/QuadFallback"] == ("subdivisionScheme catmullClark (USD's fallback) on 1 of 1 faces with "
                                         "more than 3 corners: baked as its cage, not the limit surface")
     assert notes["/W/TriLoop"].startswith("subdivisionScheme loop (authored) on 1 triangles")
+
+
+def test_guide_point_instancer_draws_neither_instances_nor_prototypes(tmp_path):
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.CreateNew(str(tmp_path / "g.usda"))
+    pi = UsdGeom.PointInstancer.Define(stage, "/W/PI")
+    pi.CreatePurposeAttr("guide")
+    UsdGeom.Cube.Define(stage, "/W/PI/Protos/C").CreatePurposeAttr("render")
+    pi.CreatePrototypesRel().AddTarget("/W/PI/Protos/C")
+    pi.CreateProtoIndicesAttr([0])
+    pi.CreatePositionsAttr([(0, 0, 0)])
+    stage.GetRootLayer().Save()
+    scene = read_scene(tmp_path / "g.usda")
+    assert scene.meshes == [] and [p for p, _ in scene.skipped] == ["/W/PI"]
