@@ -165,3 +165,25 @@ def test_guide_point_instancer_draws_neither_instances_nor_prototypes(tmp_path):
     stage.GetRootLayer().Save()
     scene = read_scene(tmp_path / "g.usda")
     assert scene.meshes == [] and [p for p, _ in scene.skipped] == ["/W/PI"]
+
+
+def test_payloads_and_variant_selections_as_composed(tmp_path):
+    from pxr import Usd, UsdGeom
+
+    from .production_scene import write_prop
+
+    write_prop(tmp_path / "prop.usda")
+    stage = Usd.Stage.CreateNew(str(tmp_path / "v.usda"))
+    holder = UsdGeom.Xform.Define(stage, "/W/Payloaded").GetPrim()
+    holder.GetPayloads().AddPayload("./prop.usda")
+    choice = UsdGeom.Xform.Define(stage, "/W/Choice").GetPrim()
+    variants = choice.GetVariantSets().AddVariantSet("shape")
+    for name in ("ball", "block"):
+        variants.AddVariant(name)
+        variants.SetVariantSelection(name)
+        with variants.GetVariantEditContext():
+            (UsdGeom.Sphere if name == "ball" else UsdGeom.Cube).Define(stage, f"/W/Choice/{name.title()}")
+    variants.SetVariantSelection("block")
+    stage.GetRootLayer().Save()
+    paths = [m.path for m in read_scene(tmp_path / "v.usda").meshes]
+    assert paths == ["/W/Payloaded/Geo/Box", "/W/Choice/Block"]
