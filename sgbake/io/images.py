@@ -15,10 +15,22 @@ import numpy as np
 from sgbake import FORMAT_VERSION
 from sgbake.errors import InputError, UsageError
 from sgbake.io.atomic import atomic_path
+from sgbake.io.files import check_declared_size, regular_file
 
 #: Compression names OpenImageIO's EXR writer knows. It silently writes zip for an unknown name,
 #: so names are checked here first.
 EXR_COMPRESSIONS = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
+
+#: The largest image read: 2^16 texels a side and 2^29 texels (a 32768 x 16384 lat-long map; as
+#: float32 RGB 6 GiB, a quarter of the machine's memory).
+MAX_SIDE = 1 << 16
+MAX_TEXELS = 1 << 29
+#: Decoded float32 bytes per byte of file beyond which a header is not believed. Deflate (EXR zip,
+#: PNG) tops out near 1032:1, and a float32 decode of half data doubles it; 4096 leaves room for
+#: run-length coding of constant images while refusing a 100-byte file that claims gigabytes.
+MAX_DECODE_RATIO = 4096.0
+#: Headers of at most this many decoded bytes are believed whatever the file size (16 MiB).
+DECODE_FLOOR = 1 << 24
 
 
 def _oiio():
@@ -42,27 +54,15 @@ def read_image(path, *, channels: int | None = None):
     attributes : dict
         The header's extra attributes (``sgbake:*`` values decoded from JSON where they are JSON).
     """
-    oiio = _oiio()
     path = Path(path)
-    if not path.exists():
-        raise InputError("file not found", path)
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise InputError(f"cannot open image: {_clean(oiio.geterror())}", path)
+    inp, size = _open(path)
     try:
         spec = inp.spec()
+        _check_spec(path, spec, size)
         pixels = inp.read_image(0, 0, 0, spec.nchannels, "float")
         if pixels is None or inp.has_error:
             raise InputError(f"cannot read pixels (truncated or corrupt?): {_clean(inp.geterror())}", path)
-        attributes = {}
-        for attr in spec.extra_attribs:
-            value = attr.value
-            if isinstance(value, str) and attr.name.startswith("sgbake:"):
-                try:
-                    value = json.loads(value)
-                except ValueError:
-                    pass
-            attributes[attr.name] = value
+        attributes = _attributes(path, spec)
     finally:
         inp.close()
     pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
@@ -71,6 +71,50 @@ def read_image(path, *, channels: int | None = None):
             raise InputError(f"expected {channels} channels, found {spec.nchannels}", path)
         pixels = pixels[..., :channels]
     return pixels, attributes
+
+
+def _open(path: Path):
+    """``(ImageInput, file size)`` for a regular file OpenImageIO can open; :class:`InputError`
+    for anything else (a FIFO or device is refused before OpenImageIO would block on it)."""
+    oiio = _oiio()
+    size = regular_file(path)
+    if size == 0:
+        raise InputError("the file is empty (0 bytes)", path)
+    try:
+        inp = oiio.ImageInput.open(str(path))
+    except UnicodeDecodeError:
+        inp = None
+    if inp is None:
+        raise InputError(f"cannot open image: {_clean(oiio.geterror())}", path)
+    return inp, size
+
+
+def _check_spec(path: Path, spec, file_bytes: int):
+    """Refuse a header whose size no image sgbake reads has, or that its file cannot hold."""
+    w, h, c = int(spec.width), int(spec.height), int(spec.nchannels)
+    if w < 1 or h < 1 or c < 1:
+        raise InputError(f"image has no pixels ({w} x {h}, {c} channels)", path)
+    if w > MAX_SIDE or h > MAX_SIDE or w * h > MAX_TEXELS:
+        raise InputError(f"image is {w} x {h}; sgbake reads at most {MAX_SIDE} a side and {MAX_TEXELS} texels", path)
+    check_declared_size(path, w * h * c * 4, file_bytes, ratio=MAX_DECODE_RATIO, floor=DECODE_FLOOR,
+                        what=f"the {w} x {h} x {c} image header")
+
+
+def _attributes(path: Path, spec) -> dict:
+    """The header's extra attributes (``sgbake:*`` strings decoded from JSON where they are)."""
+    out = {}
+    try:
+        for attr in spec.extra_attribs:
+            value = attr.value
+            if isinstance(value, str) and attr.name.startswith("sgbake:"):
+                try:
+                    value = json.loads(value)
+                except ValueError:
+                    pass
+            out[attr.name] = value
+    except UnicodeDecodeError:
+        raise InputError("the header holds text that is not UTF-8 (damaged file?)", path) from None
+    return out
 
 
 def _clean(message: str) -> str:
@@ -128,22 +172,15 @@ def write_exr(path, pixels, attributes: dict | None = None, *, compression: str 
 
 
 def read_attributes(path) -> dict:
-    """Header attributes of an image without reading its pixels."""
-    oiio = _oiio()
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise InputError(f"cannot open image: {_clean(oiio.geterror())}", path)
+    """Header attributes of an image without reading its pixels (``width``, ``height``,
+    ``channels`` and the extra attributes, as :func:`read_image` decodes them)."""
+    path = Path(path)
+    inp, size = _open(path)
     try:
         spec = inp.spec()
+        _check_spec(path, spec, size)
         out = {"width": spec.width, "height": spec.height, "channels": spec.nchannels}
-        for attr in spec.extra_attribs:
-            value = attr.value
-            if isinstance(value, str) and attr.name.startswith("sgbake:"):
-                try:
-                    value = json.loads(value)
-                except ValueError:
-                    pass
-            out[attr.name] = value
+        out.update(_attributes(path, spec))
         return out
     finally:
         inp.close()
