@@ -219,12 +219,21 @@ class Sun:
             return np.asarray(self.color, np.float64) * self.intensity * 2.0 ** self.exposure
         return self.radiance * self.solid_angle
 
+    @property
+    def facing_irradiance(self) -> np.ndarray:
+        """Irradiance on a surface facing the light (3,): ``L pi sin^2 theta_max`` (the cap's
+        projected solid angle; ``L pi`` past a hemisphere), the energy itself at angle 0."""
+        t = self.half_angle
+        if t == 0.0:
+            return self.energy
+        return self.radiance * math.pi * (math.sin(t) ** 2 if t <= math.pi / 2 else 1.0)
+
     def describe(self) -> str:
         """One line for the plan's reasons and ``--dry-run``."""
         d = ", ".join(f"{v:.3f}" for v in self.direction)
-        e = float(np.max(self.energy))
+        e = float(np.max(self.facing_irradiance))
         return (f"sun {self.path} (DistantLight, angle {self.angle:g} deg, toward ({d}), "
-                f"irradiance {e:.4g}{' normalized' if self.normalize else ''})")
+                f"irradiance {e:.4g} on a facing surface{', normalized' if self.normalize else ''})")
 
 
 #: Why a light prim of each other type is not baked (``Scene.skipped``).
@@ -270,10 +279,19 @@ def read_sun(prim, time=None) -> Sun:
                          f"{layer.realPath or layer.identifier}:{prim.GetPath()}")
     api = UsdLux.LightAPI(prim)
     angle = float(light.GetAngleAttr().Get(when))
-    return Sun(path=str(prim.GetPath()), direction=d / norm, angle=min(max(angle, 0.0), 360.0 - 1e-9),
-               intensity=float(light.GetIntensityAttr().Get(when)), exposure=float(api.GetExposureAttr().Get(when)),
-               color=np.array(api.GetColorAttr().Get(when), np.float64),
-               normalize=bool(api.GetNormalizeAttr().Get(when)))
+    sun = Sun(path=str(prim.GetPath()), direction=d / norm, angle=min(max(angle, 0.0), 360.0 - 1e-9),
+              intensity=float(light.GetIntensityAttr().Get(when)), exposure=float(api.GetExposureAttr().Get(when)),
+              color=np.array(api.GetColorAttr().Get(when), np.float64),
+              normalize=bool(api.GetNormalizeAttr().Get(when)))
+    values = np.concatenate([[angle, sun.intensity, sun.exposure], sun.color])
+    energy = sun.energy if np.all(np.isfinite(values)) else np.full(3, np.nan)
+    if not np.all(np.isfinite(energy)) or np.any(energy < 0) or sun.intensity < 0 or np.any(sun.color < 0):
+        layer = prim.GetStage().GetRootLayer()
+        raise InputError(f"the DistantLight's intensity, exposure, color and angle must give finite, non-negative "
+                         f"light (intensity {sun.intensity:g}, exposure {sun.exposure:g}, color "
+                         f"{np.array2string(sun.color, precision=4)}, angle {angle:g})",
+                         f"{layer.realPath or layer.identifier}:{prim.GetPath()}")
+    return sun
 
 
 def read_lights(stage, scene_path: Path, time=None):

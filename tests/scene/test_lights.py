@@ -255,3 +255,12 @@ def test_bad_frames_are_usage_errors():
         EnvironmentFrame(np.eye(3), [(0.0, 1.0, 0.0, 4.0, 1.0, 1.0, 1.0)])  # half angle past pi
     with pytest.raises(UsageError):
         EnvironmentFrame(np.eye(3), [(0.0, 1.0, 0.0, 0.1, -1.0, 1.0, 1.0)])  # negative energy
+
+
+@pytest.mark.parametrize("setup", [_sun_setup(intensity=float("inf")), _sun_setup(intensity=-5.0),
+                                   _sun_setup(exposure=float("nan")), _sun_setup(color=(1.0, -0.5, 1.0))])
+def test_bad_sun_is_an_input_error_naming_the_prim(tmp_path, setup):
+    stage, path = _stage(tmp_path, lights=[("Sun", "DistantLight", setup)])
+    with pytest.raises(InputError, match="DistantLight") as info:
+        read_lights(stage, path)
+    assert "/World/Sun" in str(info.value)
