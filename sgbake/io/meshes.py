@@ -169,12 +169,15 @@ def load_mesh(path) -> Mesh:
     is not filtered: all meshes), merged in world space (:func:`mesh_from_usd` each). The result is
     validated (see :func:`validate_mesh`) but not cleaned: call :func:`clean_mesh`.
     """
+    from sgbake.io.mesh_checks import check_mesh_file
+    from sgbake.io.files import regular_file
+
     path = Path(path)
-    if not path.exists():
-        raise InputError("file not found", path)
     suffix = path.suffix.lower()
     if suffix in USD_SUFFIXES:
+        regular_file(path)
         return _load_usd(path)
+    check_mesh_file(path, MESH_SUFFIXES)  # before pymeshlab, which crashes on what it cannot read
     return _load_pymeshlab(path)
 
 
