@@ -282,3 +282,39 @@ def _set_dir(prim, direction):
 
     op = UsdGeom.Xformable(prim).GetOrderedXformOps()[0]
     op.Set(Gf.Matrix4d(_look(direction).T.tolist()))
+
+
+@pytest.mark.parametrize("half_deg, tilt_deg", [(0.0, 30.0), (0.265, 50.0), (10.0, 80.0), (30.0, 75.0)])
+def test_reference_cone_sampling_is_unbiased(half_deg, tilt_deg):
+    """The reference's sun estimator on an unoccluded diffuse point under a black sky: the mean
+    of its samples equals kd/pi times the cone's irradiance on the point (closed form, or
+    quadrature where the horizon cuts the cone), within 4 sigma of the samples' spread."""
+    from render_helpers import quad, scene_of
+    from sgbake import sphere
+    from sgbake.render.reference import Environment, Materials, shade_points
+
+    half, tilt = math.radians(half_deg), math.radians(tilt_deg)
+    d = np.array([math.sin(tilt), math.cos(tilt), 0.0])
+    energy = np.array([2.0, 1.0, 0.5])
+    mats = Materials.single(kd=(0.8, 0.6, 0.4), roughness=1.0)
+    env = Environment.from_latlong(np.zeros((8, 16, 3)), suns=[(d, half, energy)])
+    scene = scene_of(quad(4.0), materials=mats)
+    n = 400
+    p = np.zeros((n, 3))
+    up = np.tile([0.0, 1.0, 0.0], (n, 1))
+    view = np.tile([0.0, 0.6, 0.8], (n, 1))
+    got = shade_points(scene, env, p + [0, 1e-3, 0], up, up, view, np.zeros(n, np.int64), spp=16, seed=3)
+    # a cap wholly above the horizon: L pi sin^2(half) cos(tilt), exact (its projected solid
+    # angle); a cap cut by the horizon: quadrature over Fibonacci directions inside it
+    if half == 0.0:
+        irr = energy * max(d[1], 0.0)
+    elif tilt + half < math.pi / 2:
+        irr = energy / (2 * math.pi * (1 - math.cos(half))) * math.pi * math.sin(half) ** 2 * math.cos(tilt)
+    else:
+        w = sphere.fibonacci_directions(400000)
+        inside = w @ d >= math.cos(half)
+        omega = 2 * math.pi * (1 - math.cos(half))
+        irr = energy / omega * (4 * math.pi / len(w)) * np.sum(np.maximum(w[inside, 1], 0.0))
+    expect = np.array([0.8, 0.6, 0.4]) / math.pi * irr
+    sigma = got.std(axis=0) / math.sqrt(n) + 1e-12
+    assert np.all(np.abs(got.mean(axis=0) - expect) <= 4 * sigma + 2e-3 * expect), (got.mean(0), expect)
