@@ -15,5 +15,7 @@ STAGES.setdefault("cluster_faults", {"title": "Faults on a real Dask cluster: a 
 STAGES.setdefault("animation", {"title": "Animated example: bake once, frames against per-frame references",
                                 "quick": 240, "full": 3000})
 STAGES.setdefault("runtime_tiers", {"title": "Runtime quality tiers: cost and error", "quick": 240, "full": 3000})
+STAGES.setdefault("instancing", {"title": "Instancing and many small meshes: bake time, bytes, image error",
+                                 "quick": 600, "full": 3000})
 
 sys.exit(main())

@@ -364,12 +364,50 @@ def preview_lut(inputs: RenderInputs, lighting, info=None):
     return brdf_lut(resolution=(16, 20))
 
 
+def _instance_frames(inputs: RenderInputs):
+    """``(visibility files, world-to-local matrices, scene files)`` per mesh: the inputs' own, and
+    for an instance proxy (``SceneMesh.prototype``) whose baked properties composition hides
+    (USD composes nothing authored below an instanceable prim from a layer over it) the baked
+    layer's own opinions at the instance's path, read with Sdf: its prototype's own-frame SSDF
+    and the scene's probe volume (docs/decisions/006-instancing.md)."""
+    import os
+
+    count = len(inputs.meshes)
+    files = list(inputs.visibility_files or [None] * count)
+    frames = list(inputs.to_local or [None] * count)
+    scenes = list(inputs.scene_files or [None] * count)
+    poser = inputs.poser
+    if poser is None or getattr(poser, "stage", None) is None:
+        return files, frames, scenes
+    layer = poser.stage.GetRootLayer()
+    here = os.path.dirname(layer.realPath or "")
+
+    def own(path, name):
+        spec_ = layer.GetAttributeAtPath(f"{path}.{name}")
+        value = None if spec_ is None else spec_.default
+        if value is not None and hasattr(value, "path"):  # an asset path, relative to the layer
+            value = os.path.normpath(os.path.join(here, value.path)) if value.path else None
+        return value
+
+    for i, item in enumerate(poser.scene.meshes[:count]):
+        if not getattr(item, "prototype", "") or frames[i] is not None or item.to_world is None:
+            continue
+        if own(item.path, spec.VISIBILITY_SPACE) != "local":
+            continue
+        frames[i] = _inverse(item.to_world)
+        scenes[i] = own(item.path, spec.VISIBILITY_SCENE_FILE)
+        if own(item.path, spec.VISIBILITY_DOMAIN) in ("vertex", "texel", "volume"):
+            files[i] = own(item.path, spec.VISIBILITY_FILE)
+    return files, frames, scenes
+
+
 def preview_visibility(inputs: RenderInputs, assets: dict | None = None) -> list:
     """Per mesh, its :class:`sgbake.render.gl.MeshSsdf` (None: unoccluded); a probe volume is one
     file that every mesh names, read once. A moving prim's own SSDF is matched to its vertices in
     its local frame and read through the rotation into that frame; its static-scene probe volume
-    rides along (``MeshSsdf.scene``). ``assets`` (file -> loaded asset) keeps the files read
-    across calls: an animation reads each once."""
+    rides along (``MeshSsdf.scene``); an instance reads its prototype's SSDF the same way
+    (:func:`_instance_frames`). ``assets`` (file -> loaded asset) keeps the files read across
+    calls: an animation reads each once."""
     from sgbake.render.gl import MeshSsdf
     from sgbake.visibility import load
 
@@ -382,8 +420,8 @@ def preview_visibility(inputs: RenderInputs, assets: dict | None = None) -> list
 
     count = len(inputs.meshes)
     out = []
-    for f, mesh, to_local, scene_file in zip(inputs.visibility_files or [None] * count, inputs.meshes,
-                                             inputs.to_local or [None] * count, inputs.scene_files or [None] * count):
+    files, frames, scenes = _instance_frames(inputs)
+    for f, mesh, to_local, scene_file in zip(files, inputs.meshes, frames, scenes):
         scene = None if scene_file is None else MeshSsdf.from_asset(asset(scene_file), mesh[0])
         frame = None
         vertices = mesh[0]

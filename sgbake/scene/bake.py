@@ -3,8 +3,9 @@
 Safe writes (the order matters):
 
 1. every stage computes into a temporary folder of the cache and renames it into place;
-2. its files are copied into ``DIR/assets/`` under names that carry the stage key, each through a
-   temporary name and a rename, so an asset a previous layer points to is never overwritten;
+2. its files are hard-linked into ``DIR/assets/`` (one copy on disk: the asset is the cache
+   file) under names that carry the stage key, each through a temporary name and a rename, so an
+   asset a previous layer points to is never overwritten or written into;
 3. the layer ``DIR/<scene>.sgbake.usda`` is written to a temporary name and renamed: the switch
    from the previous bake to this one is this single rename;
 4. only then are assets that no layer in DIR refers to any more removed.
@@ -24,8 +25,7 @@ import time
 from pathlib import Path
 
 from sgbake.errors import EnvironmentError_, InputError
-from sgbake.io.atomic import atomic_path
-from sgbake.scene.cache import Cache, combine_keys, stage_key
+from sgbake.scene.cache import Cache, combine_keys, publish_file, stage_key
 from sgbake.scene.lock import bake_lock
 from sgbake.scene.plan import SCENE_VOLUME, BakeOptions, brdf_model_of, make_plan
 from sgbake.scene.read import read_scene
@@ -49,12 +49,15 @@ def dome_input_hash(plan) -> str:
 def mesh_input_hash(plan, prim_path: str):
     """A mesh's ``sgbake:inputHash``: its visibility stage's key, combined, when the mesh is
     dynamic, with its occluder stage's and the static scene volume's keys (one hash per prim
-    covers all three)."""
-    key = plan.by_name(f"visibility:{prim_path}").key
+    covers all three); an instance's combines its prototype's SSDF stage with the volume."""
+    stage = plan.by_name(f"visibility:{prim_path}")
+    key = stage.key
     try:
         occluders = plan.by_name(f"occluders:{prim_path}").key
     except KeyError:
-        return key
+        if not stage.prototype or stage.space != "local":
+            return key
+        occluders = None  # an instance: its prototype's SSDF and the scene's volume
     try:
         volume = plan.by_name(SCENE_VOLUME).key
     except KeyError:
@@ -94,6 +97,8 @@ def _asset_folder(stage) -> str:
     use for each other and a changed input never overwrites an asset a previous layer names."""
     if stage.name == SCENE_VOLUME:
         label = "ssdf-scene-volume"
+    elif stage.kind == "visibility" and stage.prototype:  # one folder for every instance
+        label = "ssdf-prototype-" + "".join(c if c.isalnum() else "_" for c in stage.prototype.strip("/"))[:48]
     elif stage.kind == "visibility":
         label = "ssdf-" + stage.targets[0].strip("/").replace("/", "_")
     else:
@@ -102,19 +107,16 @@ def _asset_folder(stage) -> str:
 
 
 def _publish(cache: Cache, stage, result, assets: Path) -> dict:
-    """Copy a stage's cached files into ``assets/<folder>/`` (atomically, skipping ones already
-    there); returns ``{file name: published path}``."""
+    """Publish a stage's cached files into ``assets/<folder>/`` (:func:`sgbake.scene.cache.publish_file`:
+    hard links, each put in place by a rename; files already linked are left); returns
+    ``{file name: published path}``."""
     published = {}
     folder = assets / _asset_folder(stage)
     for filename in result.get("files", []):
-        source = cache.entry(stage.key) / filename
-        target = folder / filename
-        if not target.is_file() or target.stat().st_size != source.stat().st_size:
-            # A copy, not a hard link: editing an asset in DIR must not corrupt the cache.
-            with atomic_path(target) as tmp:
-                shutil.copyfile(source, tmp)
-                os.chmod(tmp, 0o644)
-        published[filename] = target
+        # A hard link to the cache file (one copy on disk); the planner verifies every cache
+        # entry it reuses, so an asset damaged in place (and with it the entry) is baked again.
+        publish_file(cache.entry(stage.key) / filename, folder / filename)
+        published[filename] = folder / filename
     return published
 
 
@@ -143,41 +145,68 @@ class _Timed:
         return self.fn(*args), time.perf_counter() - t0
 
 
-def _run_stages(plan, cache: Cache, executor, progress, seconds=None):
-    """Submit every stage to bake; return ``{stage name: result}`` and the names that ran.
-    ``seconds`` (a dict) receives each stage's run time."""
-    seconds = {} if seconds is None else seconds
+def _submit(plan, stage, cache: Cache, executor):
+    """Submit one stage's task; None for a stage that runs elsewhere (chunked or batched)."""
     from sgbake.scene.plan import local_mesh, stage_meshes
 
+    root = str(cache.root)
+    if stage.kind == "lighting":
+        return executor.submit(_Timed(tasks.run_lighting), stage.key, stage.params, stage.source, root)
+    if stage.kind == "prefiltered":
+        return executor.submit(_Timed(tasks.run_prefiltered), stage.key, stage.params, stage.source, root)
+    if stage.kind == "brdf":
+        return executor.submit(_Timed(tasks.run_brdf), stage.key, stage.params, root)
+    if stage.kind == "visibility":
+        meshes, target = stage_meshes(plan.scene, stage)
+        return executor.submit(_Timed(tasks.run_visibility), stage.key, stage.params, target, meshes,
+                               root, None, "unoccluded", stage.box)
+    if stage.kind == "occluders":
+        item = plan.scene.meshes[stage.index]
+        return executor.submit(_Timed(tasks.run_occluders), stage.key, stage.params,
+                               local_mesh(item), root, getattr(item, "skinning", None))
+    return None
+
+
+def _submit_batches(plan, batches: dict, cache: Cache, executor) -> dict:
+    """One task per batch of small meshes' stages (:func:`sgbake.scene.tasks.run_visibility_batch`,
+    one occluder scene for all); ``{future: [stage names]}``."""
+    from sgbake.scene.plan import stage_meshes
+
     futures = {}
-    submitted = set()
-    chunked = []
+    for members in batches.values():
+        meshes, _ = stage_meshes(plan.scene, members[0])
+        jobs = [(s.key, s.params, stage_meshes(plan.scene, s)[1]) for s in members]
+        f = executor.submit(_Timed(tasks.run_visibility_batch), jobs, meshes, str(cache.root))
+        futures[f] = [s.name for s in members]
+    return futures
+
+
+def _run_stages(plan, cache: Cache, executor, progress, seconds=None):
+    """Submit every stage to bake; return ``{stage name: result}`` and the names that ran.
+    ``seconds`` (a dict) receives each stage's run time (a batch's time goes to each of its
+    stages, divided evenly)."""
+    seconds = {} if seconds is None else seconds
+    from sgbake.scene.plan import stage_meshes
+
+    futures, submitted, chunked, batches = {}, set(), [], {}
     # A cluster's workers are checked (the same sgbake, the shared storage) before any submission.
     executor.prepare(cache.root, [p for p in (getattr(plan.scene.dome, "texture", None),) if p])
     for stage in plan.stages:
         if stage.action != "bake" or stage.key in submitted:
             continue  # stages sharing a key (a volume shared by every mesh) run once
         submitted.add(stage.key)
-        if stage.kind == "lighting":
-            f = executor.submit(_Timed(tasks.run_lighting), stage.key, stage.params, stage.source, str(cache.root))
-        elif stage.kind == "prefiltered":
-            f = executor.submit(_Timed(tasks.run_prefiltered), stage.key, stage.params, stage.source, str(cache.root))
-        elif stage.kind == "brdf":
-            f = executor.submit(_Timed(tasks.run_brdf), stage.key, stage.params, str(cache.root))
-        elif stage.kind == "visibility":
+        if stage.kind == "visibility" and stage.batch is not None:
+            batches.setdefault(stage.batch, []).append(stage)
+            continue
+        if stage.kind == "visibility":
             meshes, target = stage_meshes(plan.scene, stage)
             if _distribute_samples(stage, meshes[target]):
                 chunked.append(stage)  # run below, its sample chunks spread over the executor
                 continue
-            f = executor.submit(_Timed(tasks.run_visibility), stage.key, stage.params, target, meshes,
-                                str(cache.root), None, "unoccluded", stage.box)
-        elif stage.kind == "occluders":
-            item = plan.scene.meshes[stage.index]
-            f = executor.submit(_Timed(tasks.run_occluders), stage.key, stage.params,
-                                local_mesh(item), str(cache.root), getattr(item, "skinning", None))
-        else:
-            continue
-        futures[f] = stage.name
+        f = _submit(plan, stage, cache, executor)
+        if f is not None:
+            futures[f] = [stage.name]
+    futures.update(_submit_batches(plan, batches, cache, executor))
     results = {}
     running = None  # the stage being awaited, for the error message of a cluster failure
     try:
@@ -191,17 +220,21 @@ def _run_stages(plan, cache: Cache, executor, progress, seconds=None):
                 progress.update(1, item=stage.name)
         running = None
         for f in executor.as_completed(list(futures)):
-            running = futures[f]
-            results[running], seconds[running] = f.result()
-            key = results[running].get("key")
-            if key and cache.lookup(key) is None:  # a worker wrote it where this machine cannot see
-                raise EnvironmentError_(f"stage {running} finished but its cache entry {key[:16]} is not in "
-                                        f"{cache.root} on this machine: a cluster bake needs the cache folder on "
-                                        f"storage every worker mounts at the same path (docs/cluster.md)")
-            if progress is not None:
-                progress.update(1, item=running)
+            names = futures[f]
+            running = names[0]
+            out, took = f.result()
+            for name, result in zip(names, out if isinstance(out, list) else [out]):
+                running = name
+                results[name], seconds[name] = result, took / len(names)
+                key = result.get("key")
+                if key and cache.lookup(key) is None:  # a worker wrote it where this machine cannot see
+                    raise EnvironmentError_(f"stage {name} finished but its cache entry {key[:16]} is not in "
+                                            f"{cache.root} on this machine: a cluster bake needs the cache folder on "
+                                            f"storage every worker mounts at the same path (docs/cluster.md)")
+                if progress is not None:
+                    progress.update(1, item=name)
     except BaseException as exc:
-        pending = sorted(name for name in futures.values() if name not in results)
+        pending = sorted(n for names in futures.values() for n in names if n not in results)
         if running is None and pending:
             running = pending[0]
         executor.cancel(list(futures))
@@ -216,7 +249,7 @@ def _run_stages(plan, cache: Cache, executor, progress, seconds=None):
 
 def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs: int = 1,
                scheduler: str | None = None, client=None, cache_dir=None, dry_run: bool = False,
-               progress=None, occlusion=None, on_plan=None) -> BakeReport:
+               progress=None, occlusion=None, on_plan=None, scene=None) -> BakeReport:
     """Bake ``scene_path`` into ``out_dir``.
 
     Parameters
@@ -234,6 +267,9 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
         ``total`` stages to run; ``item`` names the stage that just finished.
     occlusion : callable, optional
         Passed to :func:`sgbake.scene.plan.make_plan`.
+    scene : sgbake.scene.read.Scene, optional
+        The scene as read from ``scene_path`` (default: :func:`~sgbake.scene.read.read_scene` of
+        it), for callers that hold it already or adjust the reader's result.
 
     Returns
     -------
@@ -246,7 +282,7 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
     out_dir = Path(out_dir).resolve()
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("output exists and is not a folder", out_dir)
-    scene = read_scene(scene_path)
+    scene = read_scene(scene_path) if scene is None else scene
     timings["read"] = time.perf_counter() - t0
     cache = Cache(Path(cache_dir).resolve() if cache_dir else out_dir / CACHE)
     layer = layer_path_for(scene_path, out_dir)
@@ -291,12 +327,12 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
 
 
 def _prepare_cache(plan, cache: Cache, options):
-    """Before the stages run: discard the entries ``--no-cache`` recomputes, and record "no SSDF"
-    decisions so the next plan of the same geometry casts no rays."""
-    if options.no_cache:
-        for stage in plan.stages:
-            if stage.action == "bake" and stage.key:
-                cache.discard(stage.key)
+    """Before the stages run: discard the entries ``--no-cache`` recomputes and the damaged ones
+    the plan bakes again, and record "no SSDF" decisions so the next plan of the same geometry
+    casts no rays."""
+    for stage in plan.stages:
+        if stage.action == "bake" and stage.key and (options.no_cache or cache.lookup(stage.key) is not None):
+            cache.discard(stage.key)
     for stage in plan.stages:
         if stage.kind == "visibility" and stage.action == "skip" and stage.key and cache.lookup(stage.key) is None:
             tasks.run_visibility(stage.key, stage.params, 0, [], str(cache.root), reason=stage.reason)
@@ -362,7 +398,7 @@ def _overs(plan, cache: Cache, assets: Path, layer: Path):
         stage = plan.by_name(f"visibility:{item.path}")
         values = {"sgbake:visibility:domain": "none", "sgbake:visibility:reason": stage.reason}
         if stage.key:
-            values["sgbake:inputHash"] = stage.key
+            values["sgbake:inputHash"] = mesh_input_hash(plan, item.path)
             result = cache.lookup(stage.key)
             if result is not None and result.get("domain", "none") != "none":
                 files = _publish(cache, stage, result, assets)

@@ -151,11 +151,27 @@ class Cache:
             result = json.loads(path.read_text())
         except (OSError, ValueError):
             return None
-        # An entry whose files went missing (deleted by hand) is not a hit.
+        # An entry whose files went missing (deleted by hand) or changed size is not a hit.
+        sizes = result.get("sizes", {})
         for name in result.get("files", []):
-            if not (self.entry(key) / name).is_file():
+            path = self.entry(key) / name
+            if not path.is_file() or (name in sizes and path.stat().st_size != sizes[name]):
                 return None
         return result
+
+    def verify(self, key: str) -> bool:
+        """Whether the entry ``key`` is complete and every file still holds the bytes it was
+        committed with (``result.json``'s ``digests``; an entry written before they were
+        recorded is checked by its files' presence only). A published asset is a hard link to
+        its cache file (:func:`publish_file`), so writing into the asset in place writes into
+        the entry: the planner verifies every entry it would reuse, and a damaged one is
+        discarded and baked again (one sha256 pass over the entry's files, ~2 ms per MB)."""
+        result = self.lookup(key)
+        if result is None:
+            return False
+        digests = result.get("digests", {})
+        return all(hash_file(self.entry(key) / name) == digests[name]
+                   for name in result.get("files", []) if name in digests)
 
     @contextlib.contextmanager
     def writing(self, key: str):
@@ -176,8 +192,11 @@ class Cache:
             try:
                 os.rename(tmp, target)
             except OSError:
-                if self.lookup(key) is None:
-                    raise
+                if self.verify(key):
+                    return  # another worker committed the same bytes first
+                # An entry in the way that is incomplete or damaged: replace it.
+                self.discard(key)
+                os.rename(tmp, target)
         finally:
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
@@ -197,7 +216,12 @@ class Cache:
 
     @staticmethod
     def commit(folder: Path, result: dict):
-        """Write ``result.json`` into an entry folder being written (last, atomically)."""
+        """Write ``result.json`` into an entry folder being written (last, atomically), with the
+        size and sha256 of each of its files (what :meth:`lookup` and :meth:`verify` check)."""
+        files = result.get("files", [])
+        if files:
+            result = dict(result, sizes={n: (folder / n).stat().st_size for n in files},
+                          digests={n: hash_file(folder / n) for n in files})
         write_text(folder / "result.json", json.dumps(_canonical(result), indent=1, sort_keys=True))
 
     def clear_stale_temporaries(self, older_than_s: float = 3600.0):
@@ -221,6 +245,28 @@ class Cache:
                     shutil.rmtree(path, ignore_errors=True)
                     removed += 1
         return removed
+
+
+def publish_file(source: Path, target: Path) -> bool:
+    """Make ``target`` hold the cache file ``source``'s bytes, as a hard link to it (no second
+    copy on disk), through a temporary name and a rename, so a reader sees the old file or the
+    new one. Nothing is done when ``target`` is already that file (the same inode). A target
+    that is another file (an older copy, or a file replaced by hand) is replaced, never written
+    into: writing into it would write into the inode it shares. Where the cache is on another
+    file system (``--cache``), or the file system has no hard links, the file is copied.
+    Returns True when ``target`` was (re)written."""
+    from sgbake.io.atomic import atomic_path
+
+    with contextlib.suppress(OSError):
+        if os.path.samefile(source, target):
+            return False
+    with atomic_path(target) as tmp:
+        tmp.unlink()
+        try:
+            os.link(source, tmp)
+        except OSError:
+            shutil.copyfile(source, tmp)
+    return True
 
 
 def _alive(pid: int) -> bool:

@@ -46,6 +46,26 @@ VISIBILITY_POLICIES = ("auto", "vertex", "texel", "volume", "none")
 #: whole bake and the vertices are dense enough to sample by (docs/decisions/063-auto-visibility-domain.md).
 AUTO_TEXEL_VERTICES = 10_000
 
+#: A mesh of at most this many vertices is small: its visibility stage shares a task with other
+#: small meshes' (:data:`BATCH_STAGES` a task), which builds the occluder scene once for all of
+#: them (issue #26: a scene of many eight-vertex boxes spent most of each box's stage building
+#: the whole scene's BVH again). The bytes of each stage are the same either way.
+SMALL_MESH_VERTICES = 256
+
+#: Small meshes' stages per task: enough that the scene build is a small share of a task, few
+#: enough that a scene of thousands of props still spreads over a pool's or cluster's workers.
+BATCH_STAGES = 64
+
+#: A scene with at least this many small meshes (not instances) is crowded: with ``--visibility
+#: auto`` and no ``--lightmap-size``, each small mesh's lightmap is :data:`CROWD_LIGHTMAP` on a
+#: side instead of the per-mesh default (32, :func:`sgbake.visibility.texel.default_lightmap_size`),
+#: which for an eight-vertex box is 300 KB and 0.22 s of the bake per box at the bake's 48^2 rays
+#: (docs/decisions/006-instancing.md; a scene of a few props keeps the per-mesh default).
+CROWD_MESHES = 32
+
+#: Lightmap side of a small mesh in a crowded scene (docs/decisions/006-instancing.md).
+CROWD_LIGHTMAP = 10
+
 UNOCCLUDED = "unoccluded: nothing blocks any direction above the mesh's horizon, no SSDF"
 
 
@@ -162,6 +182,9 @@ class Stage:
     prototype : str
         The prototype key of an instance's own-frame stage (every instance's stage has the
         same key and publishes one asset folder); empty otherwise.
+    batch : int or None
+        Small meshes' visibility stages that run as one task (:data:`SMALL_MESH_VERTICES`), the
+        same number for each stage of the task; None: a task of its own.
     """
 
     name: str
@@ -177,6 +200,7 @@ class Stage:
     space: str = "world"
     box: object = None
     prototype: str = ""
+    batch: int | None = None
 
     def to_json(self) -> dict:
         out = {"name": self.name, "kind": self.kind, "action": self.action, "reason": self.reason,
@@ -242,6 +266,7 @@ def make_plan(scene, options: BakeOptions, *, cache=None, occlusion=None) -> Pla
     stages += _occluder_stages(scene, options, geometry)
     plan = Plan(stages, scene, options)
     _mark_cached(plan, cache, occlusion, no_cache=options.no_cache)
+    _batch_small_meshes(plan)
     if unbound:
         plan.unbound = unbound
     return plan
@@ -377,6 +402,7 @@ class _Geometry(NamedTuple):
     surround: tuple = ()
     surround_key: str = ""
     groups: dict = {}
+    crowded: int = 0
 
 
 def instance_groups(scene) -> dict:
@@ -407,7 +433,9 @@ def _geometry(scene, dynamic: set) -> _Geometry:
     surround = tuple(i for i in static if i not in instanced)
     surround_key = (scene_key if not instanced else
                     stage_key("visibility", {"meshes": [hashes[i] for i in surround]}, {}))
-    return _Geometry(dynamic, static, hashes, scene_key, local, instanced, surround, surround_key, groups)
+    small = sum(1 for i in surround if scene.meshes[i].mesh.vertex_count <= SMALL_MESH_VERTICES)
+    return _Geometry(dynamic, static, hashes, scene_key, local, instanced, surround, surround_key, groups,
+                     small if small >= CROWD_MESHES else 0)
 
 
 def _shared_by(scene, geo: _Geometry, index: int) -> str:
@@ -447,12 +475,18 @@ def _visibility_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
         else:
             domain = auto_domain(item.mesh) if options.visibility == "auto" else options.visibility
             params, index_key = options.ssdf(domain), index
+            if geo.crowded and domain == "texel" and options.lightmap_size is None \
+                    and item.mesh.vertex_count <= SMALL_MESH_VERTICES:
+                params = dataclasses.replace(params, lightmap_size=CROWD_LIGHTMAP)
             inputs = {"target": geometry[index], "scene": scene_geometry}
         if dynamic:
             index_key = static.index(index) if options.visibility != "volume" else 0
         key = stage_key("visibility", inputs, dict(params.key_params(), index=index_key))
         why = (f" (auto: {item.mesh.vertex_count} vertices, texel at most {AUTO_TEXEL_VERTICES})"
                if options.visibility == "auto" else "")
+        if params.lightmap_size == CROWD_LIGHTMAP and options.lightmap_size is None:
+            why += (f"; one of {geo.crowded} small meshes (at most {SMALL_MESH_VERTICES} vertices): "
+                    f"a {CROWD_LIGHTMAP}^2 lightmap")
         stages.append(Stage(name, "visibility", "bake",
                             f"{params.domain} SSDF, {params.resolution}^2 per sample{why}", key,
                             params, [item.path], index=index, occluders=static))
@@ -574,8 +608,8 @@ def _mark_cached(plan: Plan, cache, occlusion, no_cache: bool):
                 stage.reason = f"{hit.get('reason', 'unoccluded')} (decided by a previous bake)"
     for stage in plan.stages:
         if stage.kind == "visibility" and stage.action == "bake" and stage.params.domain != "volume":
-            if occlusion is None:  # imported only when needed: Embree and numba cost a second
-                from sgbake.visibility import is_occluded_anywhere as occlusion
+            if occlusion is None:
+                occlusion = _SharedOcclusionTest()
             if stage.key not in occluded:
                 occluded[stage.key] = bool(occlusion(*stage_meshes(plan.scene, stage)))
             if not occluded[stage.key]:
@@ -585,6 +619,47 @@ def _mark_cached(plan: Plan, cache, occlusion, no_cache: bool):
                 stage.params = dataclasses.replace(stage.params, domain="none")
                 stage.reason = UNOCCLUDED + (f" (the prototype {stage.prototype} alone, in its own frame; "
                                              f"the rest of the scene from the probe volume)" if stage.prototype else "")
+
+
+class _SharedOcclusionTest:
+    """:func:`sgbake.visibility.is_occluded_anywhere` with the occluder scene (cleaned meshes,
+    Embree BVH) built once per set of meshes instead of once per call: the same answers, and a
+    plan of N meshes builds one BVH instead of N (256 boxes: 256 builds of 257 meshes before)."""
+
+    def __init__(self):
+        self._scenes = {}
+
+    def __call__(self, meshes, target: int) -> bool:
+        # imported only when needed: Embree and numba cost a second
+        from sgbake.visibility import OccluderScene, is_occluded_anywhere
+
+        ids = tuple(id(m) for m in meshes)
+        if ids not in self._scenes:
+            self._scenes[ids] = (OccluderScene.build(meshes), list(meshes))  # the list keeps the ids alive
+        scene = self._scenes[ids][0]
+        return is_occluded_anywhere(scene.cleaned, target, scene=scene.rays)
+
+
+def _batch_small_meshes(plan: Plan):
+    """Put the world-space vertex and texel stages of small meshes (at most
+    :data:`SMALL_MESH_VERTICES` vertices) into tasks of :data:`BATCH_STAGES` stages, each task
+    building the occluder scene once for all its meshes (one stage per mesh still: its own key,
+    cache entry and bytes). Only where two or more such stages are to bake."""
+    small = [s for s in plan.stages if s.kind == "visibility" and s.action == "bake" and s.space == "world"
+             and s.params.domain in ("vertex", "texel") and plan.scene.meshes[s.index].mesh.vertex_count
+             <= SMALL_MESH_VERTICES]
+    seen = {}
+    for stage in small:
+        seen.setdefault(stage.key, stage)
+    unique = list(seen.values())
+    if len(unique) < 2:
+        return
+    for k, stage in enumerate(unique):
+        stage.batch = k // BATCH_STAGES
+    count = -(-len(unique) // BATCH_STAGES)
+    for stage in small:
+        stage.batch = seen[stage.key].batch
+        stage.reason += f"; one task with the other small meshes ({len(unique)} in {count} task(s))"
 
 
 def stage_meshes(scene, stage):

@@ -144,19 +144,58 @@ def run_visibility(key: str, params, index: int, meshes: list, cache_root: str, 
     return cache.lookup(key)
 
 
-def _bake_ssdf_into(tmp: Path, key: str, params, index: int, meshes: list, map_chunks, box=None) -> dict:
-    """Bake one SSDF stage's files into the cache's temporary folder; its ``result.json``."""
+def run_visibility_batch(stages: list, meshes: list, cache_root: str) -> list:
+    """Bake several visibility stages of one scene in one task: ``stages`` is a list of
+    ``(key, params, index)`` (vertex or texel domain, world space, all tracing ``meshes``). The
+    occluder scene (every mesh cleaned, one Embree BVH) is built once for all of them instead of
+    once per stage, which for many small meshes is most of a stage's time (issue #26: 0.24 s per
+    extra eight-vertex box, the build growing with the scene). Each stage still gets its own
+    cache entry, with the bytes :func:`run_visibility` writes for it. Returns the entries'
+    ``result.json`` in the order of ``stages``."""
+    cache = Cache(cache_root)
+    todo = [(key, params, index) for key, params, index in stages if cache.lookup(key) is None]
+    if todo:
+        from sgbake.visibility import OccluderScene
+
+        scene = OccluderScene.build(meshes)
+        for key, params, index in todo:
+            if cache.lookup(key) is not None:  # two stages of the batch with one key
+                continue
+            with cache.writing(key) as tmp:
+                Cache.commit(tmp, _bake_ssdf_into(tmp, key, params, index, meshes, None, scene=scene))
+    return [cache.lookup(key) for key, _, _ in stages]
+
+
+def _bake_one(scene, params, index: int, work: Path):
+    """One texel or vertex target on a prebuilt :class:`sgbake.visibility.OccluderScene`, with the
+    settings :func:`sgbake.visibility.bake_visibility` checks for the same record."""
+    from sgbake.visibility import BakeSettings, bake_texel, bake_vertex
+
+    settings = BakeSettings.checked(params.resolution, params.stored_resolution, params.quantization)
+    if params.domain == "texel":
+        return bake_texel(scene, index, settings, work, params.lightmap_size)
+    return bake_vertex(scene, index, settings, work)
+
+
+def _bake_ssdf_into(tmp: Path, key: str, params, index: int, meshes: list, map_chunks, box=None,
+                    scene=None) -> dict:
+    """Bake one SSDF stage's files into the cache's temporary folder; its ``result.json``. With
+    ``scene`` (an :class:`sgbake.visibility.OccluderScene` of ``meshes``) the stage traces it
+    instead of building its own."""
     from sgbake.io.images import read_attributes
     from sgbake.visibility import bake_visibility
 
     work = tmp / "work"
     work.mkdir()
     try:
-        (result,) = bake_visibility(meshes, [index], domain=params.domain, resolution=params.resolution,
-                                    stored_resolution=params.stored_resolution,
-                                    quantization=params.quantization, out_dir=work,
-                                    lightmap_size=params.lightmap_size, map_chunks=map_chunks,
-                                    volume_box=box)
+        if scene is not None:
+            result = _bake_one(scene, params, index, work)
+        else:
+            (result,) = bake_visibility(meshes, [index], domain=params.domain, resolution=params.resolution,
+                                        stored_resolution=params.stored_resolution,
+                                        quantization=params.quantization, out_dir=work,
+                                        lightmap_size=params.lightmap_size, map_chunks=map_chunks,
+                                        volume_box=box)
         if result.domain == "none" or result.path is None:
             return {"kind": "visibility", "key": key, "files": [], "domain": "none",
                     "reason": "unoccluded: no ray from the mesh hits any geometry"}
