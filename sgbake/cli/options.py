@@ -335,6 +335,11 @@ def command_options(func):
             raise
         except KeyboardInterrupt:
             fail("interrupted", "interrupted", 130, line="sgbake: interrupted")
+        except OSError as exc:  # the file system said no (read-only, full, permissions): the user's to fix
+            where = exc.filename if exc.filename is not None else None
+            problem = exc.strerror or " ".join(str(exc).split()) or type(exc).__name__
+            fail("io", problem, 1, where,
+                 line=f"sgbake: error: {where}: {problem}" if where else f"sgbake: error: {problem}")
         except Exception as exc:  # an internal error: still one line unless -vv
             if verbosity >= 2:
                 traceback.print_exc()

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import click
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -102,3 +103,32 @@ def test_readme_test_command_is_what_ci_runs():
     test_cmd = [b for b in blocks if "pytest" in b]
     assert len(test_cmd) == 1
     assert test_cmd[0].strip() in ci
+
+
+@pytest.fixture
+def read_only_dir(tmp_path):
+    """A read-only tmpfs (root can write through file modes, so a mode bit would not do)."""
+    target = tmp_path / "ro"
+    target.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(target)],
+                             capture_output=True).returncode == 0
+    if not mounted:
+        pytest.skip("cannot mount a read-only tmpfs here (not root, or no mount)")
+    yield target
+    subprocess.run(["umount", str(target)], check=False)
+
+
+def test_a_read_only_output_is_an_error_naming_it(read_only_dir, tmp_path):
+    """The file system's refusal is the user's to fix: one line naming the path, exit 1, and
+    --json says so with code "io" (it was an "internal error")."""
+    from sgbake.io.images import write_exr
+
+    env = tmp_path / "sky.exr"
+    write_exr(env, np.full((16, 32, 3), 1.0, np.float32))
+    out = read_only_dir / "light"
+    r = CliRunner().invoke(cli, ["light", str(env), "-o", str(out), "--lobes", "2", "--json", "-q"])
+    assert r.exit_code == 1
+    line = [x for x in r.stderr.splitlines() if x.strip()][-1]
+    assert line == f"sgbake: error: {out}: Read-only file system"
+    assert json.loads(r.stdout)["error"] == {"code": "io", "message": "Read-only file system", "path": str(out)}
+    assert not any(read_only_dir.iterdir())
