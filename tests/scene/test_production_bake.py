@@ -20,7 +20,7 @@ removed from the error as tests/render/test_tiers.py does):
 - ``--dry-run`` and ``validate`` list the BasisCurves prim and the guide mesh with their reasons,
   and the catmullClark mesh as baked as its cage.
 
-The instances' own pixels are further off: 9.6-14.7 % (noise-corrected) on 4-66 pixels each,
+The instances' own pixels are further off: 8.8-14.7 % (noise-corrected) on 4-66 pixels each,
 brighter in the preview than in the reference (it does not yet darken an instance's sides by the
 floor it stands on: no instance carries an SSDF of its own in this scene); they are bounded at
 20 % here so that this cannot grow unseen.
