@@ -177,10 +177,12 @@ class _Reference:
     """The Monte Carlo reference of each frame, on the true meshes posed at its time."""
 
     def __init__(self, run, inputs, spp, seed):
-        from sgbake.render.reference import Environment, Materials
+        from sgbake.render.reference import Materials
+        from sgbake.render.scene_input import reference_environment
 
         self.run, self.spp, self.seed = run, spp, seed
-        self.environment = Environment.from_latlong(inputs.environment)
+        # the dome's own map and each DistantLight as a cone: an independent check of the splat
+        self.environment = reference_environment(inputs)
         self.materials = Materials.from_preview_surfaces(inputs.materials)
 
     def frame(self, inputs, width, height):

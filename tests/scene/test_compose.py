@@ -116,17 +116,24 @@ def test_example_list_and_every_example_reads(tmp_path):
     assert bad.exit_code == 2
 
 
-def test_tilted_dome_is_an_input_error(tmp_path):
+def test_tilted_dome_is_read_with_its_rotation_and_a_mirrored_one_is_refused(tmp_path):
+    """A dome turned about X is read (its rotation is the transform's; the lighting turns with
+    it, tests/scene/test_lights.py); a mirroring transform has no rotation and is an error."""
     from pxr import Usd, UsdGeom
+
+    from sgbake.errors import InputError
 
     path = write_scene(tmp_path / "t.usda", env=_env(tmp_path), parts=[MeshPart("b", proc.box(), 0)],
                        materials=[MaterialSpec()])
     stage = Usd.Stage.Open(str(path))
-    UsdGeom.Xformable(stage.GetPrimAtPath("/World/Lights/Environment")).AddRotateXOp().Set(30.0)
+    dome = UsdGeom.Xformable(stage.GetPrimAtPath("/World/Lights/Environment"))
+    dome.AddRotateXOp().Set(30.0)
     stage.Save()
-    from sgbake.errors import InputError
-
-    with pytest.raises(InputError, match="rotated about an axis other than"):
+    c, s = np.cos(np.radians(30.0)), np.sin(np.radians(30.0))
+    np.testing.assert_allclose(read_scene(path).dome.rotation, [[1, 0, 0], [0, c, -s], [0, s, c]], atol=1e-6)
+    dome.AddScaleOp().Set((-1.0, 1.0, 1.0))
+    stage.Save()
+    with pytest.raises(InputError, match="mirror"):
         read_scene(path)
 
 
