@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -190,11 +191,9 @@ def load_environment(path, rotate: float = 0.0, sanitize: bool = False, *, width
     ----------
     path : str or Path
         ``.hdr``, ``.exr`` or anything OpenImageIO reads; lat-long or a cube layout (module doc).
-    rotate : float or EnvironmentFrame
-        Degrees about +Y; or an :class:`EnvironmentFrame` (a dome under any rotation and the
-        DistantLights folded into it): the map returned is then an :class:`EnvironmentMap`, the
-        world-frame map (suns splatted, :func:`splat_sun`) that also carries the dome-frame map
-        the lobe fit and the chain read (:func:`framed_map`).
+    rotate : float
+        Degrees about +Y (a dome under any rotation, or with DistantLights folded in:
+        :func:`load_framed`).
     sanitize : bool
         Replace NaN, Inf and negative pixels with 0 and count them, instead of failing.
     width : int, optional
@@ -208,8 +207,8 @@ def load_environment(path, rotate: float = 0.0, sanitize: bool = False, *, width
     """
     from sgbake.io.images import read_image
 
-    rotate = rotate if isinstance(rotate, EnvironmentFrame) else float(rotate)
-    if not np.isfinite(float(rotate)):
+    rotate = float(rotate)
+    if not np.isfinite(rotate):
         raise UsageError(f"rotate must be finite, got {rotate!r}")
     path = Path(path)
     pixels, _ = read_image(path)
@@ -221,14 +220,10 @@ def load_environment(path, rotate: float = 0.0, sanitize: bool = False, *, width
     pixels, counts = check_finite(pixels, path, sanitize=sanitize)
     if layout != "latlong":
         pixels = cube_to_latlong(cube_faces_from_image(pixels, layout), width)
-    if isinstance(rotate, EnvironmentFrame):
-        pixels = framed_map(pixels, rotate)
-    else:
-        if rotate != 0.0:
-            pixels = rotate_latlong(pixels, rotate)
-        pixels = np.ascontiguousarray(pixels, dtype=np.float32)
-    report = LoadReport(str(path), layout, (w, h), (pixels.shape[1], pixels.shape[0]), nch,
-                        float(rotate), counts)
+    if rotate != 0.0:
+        pixels = rotate_latlong(pixels, rotate)
+    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
+    report = LoadReport(str(path), layout, (w, h), (pixels.shape[1], pixels.shape[0]), nch, rotate, counts)
     return pixels, report
 
 
@@ -278,13 +273,11 @@ def resample_latlong(latlong, width: int, height: int | None = None):
 ABOUT_Y_TOLERANCE = 1e-5
 
 
-class EnvironmentFrame(float):
-    """How the DomeLight's map lies in the world, and the DistantLights folded into it.
-
-    It is the value of the lighting records' ``rotate`` field (``LightingParams``,
-    ``ChainParams``) and of ``load_environment(rotate=...)``, so every reader of a record reads
-    the frame through the one field it already passes on. As a float it is the dome's turn about
-    +Y in degrees when the rotation is one (what the chain's header records), else 0.
+@dataclass(frozen=True)
+class EnvironmentFrame:
+    """How the DomeLight's map lies in the world, and the DistantLights folded into it: the
+    ``frame`` field of the lighting records (``LightingParams``, ``ChainParams``; None for a map
+    turned only about +Y by their ``rotate`` with no sun, which keys and bakes as before).
 
     Attributes
     ----------
@@ -295,29 +288,37 @@ class EnvironmentFrame(float):
         light, the cone's half angle (radians) and its energy ``∫ L dw`` per channel in the map's
         texture units (the light's radiance divided by the dome's usdLux scale,
         docs/decisions/005-distant-lights.md).
-    about_y : bool
-        Whether ``R`` is a turn about +Y (then the map is rotated as for a float ``rotate``).
     """
 
-    def __new__(cls, matrix=None, suns=()):
-        m = np.eye(3) if matrix is None else np.asarray(matrix, np.float64).reshape(3, 3)
+    matrix: tuple = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    suns: tuple = ()
+
+    def __post_init__(self):
+        m = np.asarray(self.matrix, np.float64).reshape(3, 3)
         if not np.all(np.isfinite(m)) or np.max(np.abs(m.T @ m - np.eye(3))) > 1e-6 or np.linalg.det(m) < 0:
             raise UsageError("the environment's rotation must be a proper rotation matrix")
-        about_y = bool(np.linalg.norm(m[:, 1] - np.array([0.0, 1.0, 0.0])) <= ABOUT_Y_TOLERANCE)
-        yaw = float(np.degrees(np.arctan2(m[0, 2], m[0, 0]))) if about_y else 0.0
-        obj = super().__new__(cls, yaw)
-        obj.matrix = tuple(float(v) for v in m.ravel())
-        obj.suns = tuple(tuple(float(v) for v in sun) for sun in suns)
-        obj.about_y = about_y
-        for sun in obj.suns:
+        suns = tuple(tuple(float(v) for v in sun) for sun in self.suns)
+        for sun in suns:
             if len(sun) != 7 or not all(np.isfinite(sun)) or min(sun[4:]) < 0 or not 0 <= sun[3] <= np.pi:
                 raise UsageError(f"a sun is (dx, dy, dz, half angle in [0, pi], energy >= 0 x3), got {sun}")
-        return obj
+        object.__setattr__(self, "matrix", tuple(float(v) for v in m.ravel()))
+        object.__setattr__(self, "suns", suns)
 
     @property
     def rotation(self) -> np.ndarray:
         """``R`` (3, 3) float64, dome to world."""
         return np.array(self.matrix, np.float64).reshape(3, 3)
+
+    @property
+    def about_y(self) -> bool:
+        """Whether ``R`` is a turn about +Y (the map is then turned exactly by :func:`rotate_latlong`)."""
+        return bool(np.linalg.norm(self.rotation[:, 1] - np.array([0.0, 1.0, 0.0])) <= ABOUT_Y_TOLERANCE)
+
+    @property
+    def yaw(self) -> float:
+        """The turn about +Y in degrees (0 when ``R`` is not one)."""
+        m = self.rotation
+        return float(np.degrees(np.arctan2(m[0, 2], m[0, 0]))) if self.about_y else 0.0
 
     def key(self) -> dict:
         """What the stages that read the map are keyed by, rounded (9 decimals for the rotation
@@ -326,38 +327,34 @@ class EnvironmentFrame(float):
         return {"matrix": [round(v, 9) + 0.0 for v in self.matrix],
                 "suns": [[round(v, 9) + 0.0 for v in s[:3]] + [sig(v) for v in s[3:]] for s in self.suns]}
 
-    def __eq__(self, other):
-        return isinstance(other, EnvironmentFrame) and self.key() == other.key()
 
-    def __ne__(self, other):
-        return not self.__eq__(other)
+class FramedMap(NamedTuple):
+    """An environment under an :class:`EnvironmentFrame`: ``world`` (H, 2H, 3) float32 is the
+    world-frame map with the suns splatted in (the error report and the preview read it);
+    ``local`` is the dome-frame map (suns splatted too) and ``to_world`` its rotation ``R`` when
+    the dome is turned other than about +Y, else both None. The lobe fit and the chain read
+    :meth:`source`: the dome-frame map read turned, exactly (docs/decisions/004-dome-rotation.md)."""
 
-    def __hash__(self):
-        return hash(repr(self.key()))
+    world: np.ndarray
+    local: np.ndarray | None = None
+    to_world: np.ndarray | None = None
 
-    def __reduce__(self):
-        return (EnvironmentFrame, (self.matrix, self.suns))
+    def source(self):
+        """``(map, to_world)`` for :func:`sgbake.lighting.fit.fit_mixture` and
+        :func:`sgbake.lighting.prefilter.prefilter` (``to_world`` None: the map is the world's)."""
+        return (self.world, None) if self.local is None else (self.local, self.to_world)
 
-    def __repr__(self):
-        return f"EnvironmentFrame(matrix={self.matrix}, suns={self.suns})"
 
-
-class EnvironmentMap(np.ndarray):
-    """A world-frame lat-long map that also carries the dome-frame map it was resampled from.
-
-    ``local`` (H, 2H, 3) float32 is the map in the dome's frame (the suns splatted in it too) and
-    ``to_world`` the dome-to-world rotation ``R``; :func:`sgbake.lighting.fit.fit_mixture` fits
-    ``local`` and turns the axes by ``R`` (exact), :func:`sgbake.lighting.prefilter.prefilter`
-    evaluates ``local`` at ``R^T`` of each cube texel's direction (no resampling). The attributes
-    belong to this object only: views and results of arithmetic are plain maps.
-    """
-
-    local = None
-    to_world = None
-
-    def __array_finalize__(self, obj):
-        self.local = None
-        self.to_world = None
+def load_framed(path, rotate: float = 0.0, sanitize: bool = False, frame: EnvironmentFrame | None = None):
+    """``(FramedMap, LoadReport)``: :func:`load_environment` under the lighting records'
+    ``rotate`` and ``frame`` (a frame replaces ``rotate``, which must then be 0)."""
+    if frame is None:
+        pixels, report = load_environment(path, rotate, sanitize)
+        return FramedMap(pixels), report
+    if float(rotate) != 0.0:
+        raise UsageError("give the environment's rotation as rotate or in its frame, not both")
+    pixels, report = load_environment(path, 0.0, sanitize)
+    return framed_map(pixels, frame), report
 
 
 def _equal_area_subsamples(rows, cols, h, w, sub):
@@ -436,17 +433,18 @@ def rotate_map(latlong, to_world, *, sub: int = 2, block_rows: int = 64):
     return out
 
 
-def framed_map(pixels, frame: EnvironmentFrame):
-    """The world-frame map of a dome-frame map under ``frame`` (an :class:`EnvironmentMap`).
+def framed_map(pixels, frame: EnvironmentFrame) -> FramedMap:
+    """The :class:`FramedMap` of a dome-frame map under ``frame``.
 
-    A turn about +Y is :func:`rotate_latlong` (as a float ``rotate`` gives; no ``local``); any
-    other rotation is :func:`rotate_map`, with the dome-frame map kept as ``local`` for the exact
-    fit and chain. Each sun is splatted (:func:`splat_sun`) into both, at its direction in each.
+    A turn about +Y is :func:`rotate_latlong` (exactly as the records' ``rotate`` turns a map; no
+    ``local``); any other rotation is :func:`rotate_map`, with the dome-frame map kept as
+    ``local`` for the exact fit and chain. Each sun is splatted (:func:`splat_sun`) into both,
+    at its direction in each.
     """
     r = frame.rotation
     local = None
     if frame.about_y:
-        world = rotate_latlong(pixels, float(frame)) if float(frame) != 0.0 else np.asarray(pixels)
+        world = rotate_latlong(pixels, frame.yaw) if frame.yaw != 0.0 else np.asarray(pixels)
     else:
         local = np.asarray(pixels, np.float64)
         world = rotate_map(local, r)
@@ -455,8 +453,7 @@ def framed_map(pixels, frame: EnvironmentFrame):
         world = splat_sun(world, s, sun[3], sun[4:])
         if local is not None:
             local = splat_sun(local, r.T @ s, sun[3], sun[4:])
-    out = np.ascontiguousarray(world, dtype=np.float32).view(EnvironmentMap)
-    if local is not None:
-        out.local = np.ascontiguousarray(local, dtype=np.float32)
-        out.to_world = r
-    return out
+    world = np.ascontiguousarray(world, dtype=np.float32)
+    if local is None:
+        return FramedMap(world)
+    return FramedMap(world, np.ascontiguousarray(local, dtype=np.float32), r)

@@ -689,7 +689,8 @@ def hybrid_init(samples: SampleSet, lobes: int):
 
 
 def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = None,
-                *, coarse_width: int = 64, block_width: int = 128, evaluations=(150, 60)) -> FitResult:
+                *, coarse_width: int = 64, block_width: int = 128, evaluations=(150, 60),
+                to_world=None) -> FitResult:
     """Fit K SG lobes to a lat-long map ``(H, 2H, 3)`` (see the module doc for the method).
 
     Parameters
@@ -701,6 +702,10 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
     max_error : float, optional
         Instead of ``lobes``: the smallest K (searched by doubling, then bisection) whose relative
         L2 radiance error on the full map is at most this.
+    to_world : ndarray of shape (3, 3), optional
+        The map is in a frame with ``w_world = to_world @ w_map`` (a DomeLight turned other than
+        about +Y, :meth:`sgbake.lighting.environment.FramedMap.source`): it is fitted in its own
+        frame and the axes are turned into the world's, exactly (docs/decisions/004-dome-rotation.md).
 
     Returns
     -------
@@ -709,11 +714,8 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
     """
     if (lobes is None) == (max_error is None):
         raise UsageError("give exactly one of lobes and max_error")
-    to_world = getattr(latlong, "to_world", None)
     if to_world is not None:
-        # A dome under a rotation other than about +Y (sgbake.lighting.environment.EnvironmentMap):
-        # fit the map in the dome's frame and turn the axes, exactly (docs/decisions/004-dome-rotation.md).
-        fit = fit_mixture(latlong.local, lobes, max_error, coarse_width=coarse_width,
+        fit = fit_mixture(latlong, lobes, max_error, coarse_width=coarse_width,
                           block_width=block_width, evaluations=evaluations)
         return dataclasses.replace(fit, axis=np.asarray(fit.axis, np.float64) @ np.asarray(to_world, np.float64).T)
     latlong = np.asarray(latlong)

@@ -34,9 +34,14 @@ class LightingParams(StageParams):
                                      help="instead of --lobes: the smallest K whose relative L2 radiance error is at most this")
     rotate: float = option(0.0, "--rotate", -1e6, 1e6, help="degrees about +Y")
     sanitize: bool = False
+    #: A DomeLight under any rotation, or with DistantLights folded in
+    #: (:class:`sgbake.lighting.environment.EnvironmentFrame`; then ``rotate`` is 0). None: the
+    #: map is turned by ``rotate`` alone, and the record keys as it always did.
+    frame: object = None
 
     def check(self):
         super().check()
+        _check_frame(self)
         if self.lobes is not None and self.max_error is not None:
             raise UsageError("give at most one of --lobes and --max-error")
         return self
@@ -50,10 +55,10 @@ class LightingParams(StageParams):
 
     def key_params(self) -> dict:
         return _with_frame({"lobes": self.lobes, "max_error": None if self.lobes else self.max_error,
-                            "rotate": round(float(self.rotate), 9), "sanitize": bool(self.sanitize)}, self.rotate)
+                            "rotate": round(float(self.rotate), 9), "sanitize": bool(self.sanitize)}, self.frame)
 
     def to_json(self) -> dict:
-        return _with_frame(super().to_json(), self.rotate)
+        return _with_frame(super().to_json(), self.frame)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,9 +74,12 @@ class ChainParams(StageParams):
                             help="cube face size of level 0 (a power of two)")
     rotate: float = option(0.0, "--rotate", -1e6, 1e6, help="degrees about +Y")
     sanitize: bool = False
+    #: As :attr:`LightingParams.frame`.
+    frame: object = None
 
     def check(self):
         super().check()
+        _check_frame(self)
         if self.base_size & (self.base_size - 1):
             raise UsageError(f"--base-size must be a power of two, got {self.base_size}")
         if list(self.sharpness) != sorted(self.sharpness, reverse=True) or len(set(self.sharpness)) != len(self.sharpness):
@@ -111,21 +119,28 @@ class ChainParams(StageParams):
 
     def key_params(self) -> dict:
         return _with_frame({"sharpness": [float(e) for e in self.sharpness], "base_size": int(self.base_size),
-                            "rotate": round(float(self.rotate), 9), "sanitize": bool(self.sanitize)}, self.rotate)
+                            "rotate": round(float(self.rotate), 9), "sanitize": bool(self.sanitize)}, self.frame)
 
     def to_json(self) -> dict:
-        return _with_frame(super().to_json(), self.rotate)
+        return _with_frame(super().to_json(), self.frame)
 
 
-def _with_frame(doc: dict, rotate) -> dict:
-    """``doc`` with the environment's frame (a dome under any rotation, the DistantLights folded
-    in: :class:`sgbake.lighting.environment.EnvironmentFrame`) when ``rotate`` is one; a plain
-    ``rotate`` (degrees about +Y) adds nothing, so such a record keys and prints as before."""
+def _with_frame(doc: dict, frame) -> dict:
+    """``doc`` with the environment's frame's key when there is one (a record without a frame
+    keys and prints as before: no ``frame`` entry)."""
+    doc = {k: v for k, v in doc.items() if k != "frame"}
+    return doc if frame is None else dict(doc, frame=frame.key())
+
+
+def _check_frame(record):
     from sgbake.lighting.environment import EnvironmentFrame
 
-    if isinstance(rotate, EnvironmentFrame):
-        doc = dict(doc, rotate=round(float(rotate), 9), frame=rotate.key())
-    return doc
+    if record.frame is None:
+        return
+    if not isinstance(record.frame, EnvironmentFrame):
+        raise UsageError(f"frame must be an EnvironmentFrame, got {type(record.frame).__name__}")
+    if float(record.rotate) != 0.0:
+        raise UsageError("give the environment's rotation as rotate or in its frame, not both")
 
 
 def chain_for_roughness(roughness_values, max_base_size: int = 256):

@@ -176,7 +176,7 @@ def _direct_cost(eta, size, src_texels):
 
 
 def prefilter(latlong, level_sharpness=None, base_size: int = 256, *, levels: int = 8,
-              method: str = "auto", progress=None) -> PrefilteredChain:
+              method: str = "auto", progress=None, to_world=None) -> PrefilteredChain:
     """Compute the prefiltered chain of a lat-long map.
 
     Parameters
@@ -188,6 +188,10 @@ def prefilter(latlong, level_sharpness=None, base_size: int = 256, *, levels: in
         Face size of level 0 (a power of two); level m has ``base_size >> m``.
     method : {"auto", "sh", "direct"}
         Force one path (tests); ``auto`` takes the cheaper one per level.
+    to_world : ndarray of shape (3, 3), optional
+        The map is in a frame with ``w_world = to_world @ w_map`` (a DomeLight turned other than
+        about +Y): each world cube texel reads it at ``to_world^T`` of its direction, so nothing
+        is resampled (docs/decisions/004-dome-rotation.md).
 
     Returns
     -------
@@ -199,9 +203,6 @@ def prefilter(latlong, level_sharpness=None, base_size: int = 256, *, levels: in
     eta, base_size = _check_levels(level_sharpness, base_size)
     if method not in ("auto", "sh", "direct"):
         raise UsageError(f"method must be auto, sh or direct, got {method!r}")
-    to_world = getattr(latlong, "to_world", None)
-    if to_world is not None:  # a dome under any rotation: its own frame's map, read turned (exact)
-        latlong = latlong.local
     img = np.asarray(latlong, np.float64)
     h, w = img.shape[:2]
     band = sphere.latlong_solid_angles(w, h)[:, 0]

@@ -173,23 +173,23 @@ def _environment(scene, env_width: int):
     """``(environment, dome_map, suns)`` of :class:`RenderInputs`: the world-frame map with the
     DistantLights splatted in (as the bake's stages see it), the dome's own map without them, and
     the suns as cone lights; every radiance times the usdLux scales."""
-    from sgbake.lighting.environment import load_environment, resample_latlong
-    from sgbake.scene.lights import environment_frame
+    from sgbake.lighting.environment import load_environment, load_framed, resample_latlong
+    from sgbake.scene.lights import Sun, environment_frame
 
     scale = np.broadcast_to(scene.dome.radiance_scale, 3)
     frame = environment_frame(scene.dome, scene.lights)
-    env, _ = load_environment(scene.dome.texture, rotate=frame)
-    env = np.asarray(env, np.float64)
+    framed, _ = load_framed(scene.dome.texture, scene.dome.rotation_y if frame is None else 0.0, frame=frame)
+    env = np.asarray(framed.world, np.float64)
     if env.shape[1] > env_width:
         env = np.asarray(resample_latlong(env, env_width), np.float64)
-    if type(frame) is float:  # a turn about +Y and no sun: the world map is the reference's too
+    if frame is None:  # a turn about +Y and no sun: the world map is the reference's too
         return env * scale, None, ()
     dome, _ = load_environment(scene.dome.texture)
     dome = np.asarray(dome, np.float64)
     if dome.shape[1] > env_width:
         dome = np.asarray(resample_latlong(dome, env_width), np.float64)
     suns = tuple((np.asarray(s.direction, np.float64), s.half_angle, np.asarray(s.energy, np.float64))
-                 for s in scene.lights if hasattr(s, "energy"))
+                 for s in scene.lights if isinstance(s, Sun))
     return env * scale, dome * scale, suns
 
 

@@ -29,10 +29,10 @@ class Dome:
         ``inputs:texture:file`` resolved to an absolute path (None when unauthored).
     to_world : ndarray of shape (4, 4), float64
         Local-to-world transform, column-vector form.
-    rotation_y : float or sgbake.lighting.environment.EnvironmentFrame
-        The dome's rotation as ``load_environment(rotate=...)`` and the lighting records take
-        it: degrees about +Y when it turns only about +Y, else the full rotation (a float
-        subclass; :attr:`rotation` is the matrix in either case).
+    rotation_y : float
+        The dome's turn about +Y in degrees when it turns only about +Y (the lighting records'
+        ``rotate``), else 0 (:attr:`tilted`; the turn is then :attr:`rotation`, carried by an
+        :class:`sgbake.lighting.environment.EnvironmentFrame`, :func:`environment_frame`).
     rotation : ndarray of shape (3, 3)
         Dome-to-world rotation ``R`` (``w_world = R @ w_map``), the transform's polar factor
         times DomeLight_1's ``poleAxis`` turn.
@@ -53,6 +53,7 @@ class Dome:
     color: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
     texture_format: str = "automatic"
     rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    tilted: bool = False
 
     @property
     def radiance_scale(self) -> np.ndarray:
@@ -86,19 +87,18 @@ def dome_rotation(to_world: np.ndarray, where: str, pole=None) -> np.ndarray:
 
 
 def _rotation_y(to_world: np.ndarray, where: str, pole=None):
-    """The dome's rotation as the lighting records' ``rotate`` takes it: degrees about +Y (a
-    float, computed as it always was, so such bakes keep their keys and bytes) when the dome
-    only turns about +Y, else an :class:`sgbake.lighting.environment.EnvironmentFrame` of the
-    full rotation (docs/decisions/004-dome-rotation.md)."""
-    from sgbake.lighting.environment import ABOUT_Y_TOLERANCE, EnvironmentFrame
+    """``(degrees about +Y, rotation, tilted)`` of a DomeLight: the turn about +Y computed as it
+    always was (so such bakes keep their keys and bytes) when the dome only turns about +Y, else
+    0 with ``tilted`` set (docs/decisions/004-dome-rotation.md)."""
+    from sgbake.lighting.environment import ABOUT_Y_TOLERANCE
 
     rot = dome_rotation(to_world, where, pole)
     if pole is None:
         lin = to_world[:3, :3]
         rot_cols = lin / np.linalg.norm(lin, axis=0)
         if np.linalg.norm(rot_cols[:, 1] - np.array([0.0, 1.0, 0.0])) <= ABOUT_Y_TOLERANCE:
-            return math.degrees(math.atan2(rot_cols[0, 2], rot_cols[0, 0]))
-    return EnvironmentFrame(rot)
+            return math.degrees(math.atan2(rot_cols[0, 2], rot_cols[0, 0])), rot, False
+    return 0.0, rot, True
 
 
 def _pole(prim, stage):
@@ -141,10 +141,10 @@ def read_dome(stage, scene_path: Path, time=None):
 
     to_world = _matrix(prim, time)
     where = f"{scene_path}:{prim.GetPath()}"
-    pole = _pole(prim, stage)
+    yaw, rotation, tilted = _rotation_y(to_world, where, _pole(prim, stage))
     return Dome(
         path=str(prim.GetPath()), texture=texture, to_world=to_world,
-        rotation_y=_rotation_y(to_world, where, pole), rotation=dome_rotation(to_world, where, pole),
+        rotation_y=yaw, rotation=rotation, tilted=tilted,
         intensity=float(light.GetIntensityAttr().Get()), exposure=float(light.GetExposureAttr().Get()),
         color=np.array(light.GetColorAttr().Get(), np.float64),
         texture_format=str(light.GetTextureFormatAttr().Get()),
@@ -321,11 +321,12 @@ def read_lights(stage, scene_path: Path, time=None):
 
 
 def environment_frame(dome: Dome, lights=()):
-    """The ``rotate`` value of the lighting records and ``load_environment``: the dome's
-    :attr:`Dome.rotation_y` when no DistantLight is folded in (a plain float for a turn about
-    +Y: such bakes keep their keys and bytes), else an
-    :class:`sgbake.lighting.environment.EnvironmentFrame` with every sun's energy in the dome
-    texture's units (divided by the dome's usdLux scale, which the runtime multiplies back).
+    """The ``frame`` of the lighting records (:func:`sgbake.lighting.environment.load_framed`):
+    None for a dome turned only about +Y with no DistantLight (the records' ``rotate`` is then
+    :attr:`Dome.rotation_y`, and such bakes keep their keys and bytes), else an
+    :class:`sgbake.lighting.environment.EnvironmentFrame` of the dome's rotation with every sun's
+    energy in the dome texture's units (divided by the dome's usdLux scale, which the runtime
+    multiplies back).
 
     Raises
     ------
@@ -336,8 +337,8 @@ def environment_frame(dome: Dome, lights=()):
     from sgbake.lighting.environment import EnvironmentFrame
 
     suns = [s for s in lights if isinstance(s, Sun)]
-    if not suns:
-        return dome.rotation_y
+    if not suns and not dome.tilted:
+        return None
     scale = np.broadcast_to(dome.radiance_scale, 3)
     out = []
     for sun in suns:

@@ -94,16 +94,18 @@ class BakeOptions(StageParams):
     dynamic: tuple = ()  # prim paths that move (with their descendants), besides sgbake:dynamic
     occluder_spheres: int = SphereFitParams.default("count")
 
-    def lighting(self, rotate: float = 0.0) -> LightingParams:
-        """The lobe fit's record (a fixed ``--lobes`` replaces the error target)."""
+    def lighting(self, rotate: float = 0.0, frame=None) -> LightingParams:
+        """The lobe fit's record (a fixed ``--lobes`` replaces the error target); ``frame``: a
+        :class:`sgbake.lighting.environment.EnvironmentFrame` or None (``rotate`` alone)."""
         return LightingParams(lobes=self.lobes, max_error=None if self.lobes else self.max_error,
-                              rotate=round(float(rotate), 9), sanitize=bool(self.sanitize))
+                              rotate=round(float(rotate), 9), sanitize=bool(self.sanitize), frame=frame)
 
-    def chain(self, sharpness=(), base_size: int | None = None, rotate: float = 0.0) -> ChainParams:
-        """The prefiltered chain's record at the planned levels and base size."""
+    def chain(self, sharpness=(), base_size: int | None = None, rotate: float = 0.0, frame=None) -> ChainParams:
+        """The prefiltered chain's record at the planned levels and base size (``frame``: as
+        :meth:`lighting`)."""
         return ChainParams(sharpness=tuple(float(e) for e in sharpness),
                            base_size=int(self.base_size if base_size is None else base_size),
-                           rotate=round(float(rotate), 9), sanitize=bool(self.sanitize))
+                           rotate=round(float(rotate), 9), sanitize=bool(self.sanitize), frame=frame)
 
     def brdf(self, model: str) -> BrdfTableParams:
         """The lobe table's record for ``model``."""
@@ -280,14 +282,13 @@ def _lighting_stages(scene, options: BakeOptions, specular: dict) -> list:
     env = str(scene.dome.texture)
     env_hash = hash_file(scene.dome.texture)
     # A dome under any rotation and the DistantLights folded into its map travel as the records'
-    # ``rotate`` (sgbake.lighting.environment.EnvironmentFrame; a plain float keeps old keys).
-    frame = environment_frame(scene.dome, getattr(scene, "lights", ()))
-    framed = {} if type(frame) is float else {"rotate": frame}
-    lighting = dataclasses.replace(options.lighting(frame), **framed)
+    # ``frame`` (None for a turn about +Y and no sun: ``rotate`` alone, the keys of old scenes).
+    frame = environment_frame(scene.dome, scene.lights)
+    rotate = scene.dome.rotation_y if frame is None else 0.0
+    lighting = options.lighting(rotate, frame)
     lobes_reason = (f"{options.lobes} lobes" if options.lobes else f"lobe count for max error {options.max_error:g}")
-    suns = "".join(f"; {light.describe()} folded into the environment" for light in getattr(scene, "lights", ())
-                   if hasattr(light, "describe"))
-    if getattr(frame, "about_y", True) is False:
+    suns = "".join(f"; {light.describe()} folded into the environment" for light in scene.lights)
+    if scene.dome.tilted:
         suns = f"; dome tilted off +Y (lobes turned exactly, chain read turned){suns}"
     stages = [Stage("lighting", "lighting", "bake", f"{lobes_reason}; needed for diffuse and specular shading{suns}",
                     stage_key("lighting", {"environment": env_hash}, lighting.key_params()), lighting,
@@ -297,7 +298,7 @@ def _lighting_stages(scene, options: BakeOptions, specular: dict) -> list:
         stages.append(Stage("prefiltered", "prefiltered", "skip", "no specular material in the scene",
                             None, None, [scene.dome.path]))
         return stages
-    chain = dataclasses.replace(options.chain(levels, base, frame), **framed)
+    chain = options.chain(levels, base, rotate, frame)
     rough = sorted(m.roughness for m in specular.values())
     stages.append(Stage("prefiltered", "prefiltered", "bake",
                         f"{len(specular)} specular material(s), roughness {rough[0]:.3g}..{rough[-1]:.3g}: "

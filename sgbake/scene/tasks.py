@@ -54,7 +54,8 @@ def run_lighting(key: str, params, env_path: str, cache_root: str) -> dict:
 
     ``params`` is a :class:`sgbake.lighting.params.LightingParams`.
     """
-    from sgbake.lighting import fit_mixture, load_environment
+    from sgbake.lighting import fit_mixture
+    from sgbake.lighting.environment import load_framed
     from sgbake.lighting.metrics import fit_errors
 
     cache = Cache(cache_root)
@@ -62,11 +63,12 @@ def run_lighting(key: str, params, env_path: str, cache_root: str) -> dict:
     if hit is not None:
         return hit
     with cache.writing(key) as tmp:
-        latlong, _ = load_environment(env_path, rotate=params.rotate, sanitize=params.sanitize)
+        framed, _ = load_framed(env_path, params.rotate, params.sanitize, params.frame)
         lobes, max_error = params.resolved()
-        fit = fit_mixture(latlong, lobes=lobes, max_error=max_error)
+        source, to_world = framed.source()
+        fit = fit_mixture(source, lobes=lobes, max_error=max_error, to_world=to_world)
         # "radiance": the relative L2 radiance error of the fit (sgbake.lighting.metrics.fit_errors).
-        fit_error = fit_errors(latlong, fit).get("radiance", -1.0)
+        fit_error = fit_errors(framed.world, fit).get("radiance", -1.0)
         Cache.commit(tmp, {"kind": "lighting", "key": key, "files": [],
                            "axis": np.asarray(fit.axis, np.float64).tolist(),
                            "sharpness": np.asarray(fit.sharpness, np.float64).tolist(),
@@ -81,20 +83,23 @@ def run_prefiltered(key: str, params, env_path: str, cache_root: str) -> dict:
     ``params`` is a :class:`sgbake.lighting.params.ChainParams`; the file is the one
     ``sgbake light`` writes for the same levels.
     """
-    from sgbake.lighting import load_environment, prefilter, write_prefiltered
+    from sgbake.lighting import prefilter, write_prefiltered
+    from sgbake.lighting.environment import load_framed
 
     cache = Cache(cache_root)
     hit = cache.lookup(key)
     if hit is not None:
         return hit
     with cache.writing(key) as tmp:
-        latlong, report = load_environment(env_path, rotate=params.rotate, sanitize=params.sanitize)
-        chain = prefilter(latlong, list(params.sharpness), int(params.base_size))
+        framed, report = load_framed(env_path, params.rotate, params.sanitize, params.frame)
+        source, to_world = framed.source()
+        chain = prefilter(source, list(params.sharpness), int(params.base_size), to_world=to_world)
         name = "prefiltered.exr"
-        write_prefiltered(tmp / name, chain, source=str(env_path),
-                          parameters={"rotate": float(params.rotate), "sanitize": bool(params.sanitize),
-                                      "base_size": int(params.base_size), "methods": chain.methods,
-                                      "source_size": list(report.size)})
+        header = {"rotate": float(params.rotate), "sanitize": bool(params.sanitize),
+                  "base_size": int(params.base_size), "methods": chain.methods, "source_size": list(report.size)}
+        if params.frame is not None:  # the dome's rotation and the suns folded in
+            header["frame"] = params.frame.key()
+        write_prefiltered(tmp / name, chain, source=str(env_path), parameters=header)
         Cache.commit(tmp, {"kind": "prefiltered", "key": key, "files": [name], "file": name,
                            "level_sharpness": [float(e) for e in chain.sharpness], "layout": "cube",
                            "base_size": int(params.base_size)})

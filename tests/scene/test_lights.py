@@ -60,7 +60,9 @@ def test_tilted_dome_reads_its_full_rotation(tmp_path):
     stage, path = _stage(tmp_path, dome_rotate_x=90.0)
     dome, lights, skipped = read_lights(stage, path)
     assert np.allclose(dome.rotation, _rot_x(90.0), atol=1e-6)
-    assert isinstance(dome.rotation_y, EnvironmentFrame) and not dome.rotation_y.about_y
+    assert dome.tilted and dome.rotation_y == 0.0
+    frame = environment_frame(dome, lights)
+    assert isinstance(frame, EnvironmentFrame) and not frame.about_y and np.allclose(frame.rotation, dome.rotation)
     assert lights == [] and skipped == []
 
 
@@ -78,7 +80,8 @@ def test_legacy_dome_on_z_up_stage_has_no_pole_turn(tmp_path):
     """The legacy DomeLight has no poleAxis: only its transform orients it."""
     stage, path = _stage(tmp_path, up="Z")
     dome, _, _ = read_lights(stage, path)
-    assert np.allclose(dome.rotation, np.eye(3)) and dome.rotation_y == 0.0 and type(dome.rotation_y) is float
+    assert np.allclose(dome.rotation, np.eye(3)) and dome.rotation_y == 0.0 and not dome.tilted
+    assert environment_frame(dome) is None
 
 
 def test_mirrored_dome_is_refused(tmp_path):
@@ -178,7 +181,8 @@ def test_turned_lobes_are_the_dome_frame_fit_turned_exactly():
     r = _rot_x(63.0) @ np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
     framed = framed_map(_sky(), EnvironmentFrame(r))
     assert framed.local is not None and np.allclose(framed.to_world, r)
-    turned = fit_mixture(framed, lobes=3)
+    source, to_world = framed.source()
+    turned = fit_mixture(source, lobes=3, to_world=to_world)
     own = fit_mixture(_sky(), lobes=3)
     assert np.allclose(turned.axis, own.axis @ r.T, atol=1e-12)
     assert np.array_equal(turned.sharpness, own.sharpness) and np.array_equal(turned.amplitude, own.amplitude)
@@ -191,7 +195,8 @@ def test_turned_chain_matches_brute_force_at_the_turned_directions():
 
     r = _rot_x(-71.0)
     framed = framed_map(_sky(), EnvironmentFrame(r))
-    chain = prefilter(framed, [16.0, 4.0], 8)
+    source, to_world = framed.source()
+    chain = prefilter(source, [16.0, 4.0], 8, to_world=to_world)
     for level, eta in zip(chain.levels, chain.sharpness):
         size = level.shape[1]
         dirs = sphere.cube_directions(size).reshape(-1, 3)
@@ -201,19 +206,19 @@ def test_turned_chain_matches_brute_force_at_the_turned_directions():
         assert err < 0.005, (eta, err)
 
 
-def test_frame_pickles_compares_and_keeps_plain_rotations_plain():
+def test_frame_pickles_compares_and_knows_a_turn_about_y():
     f = EnvironmentFrame(_rot_x(20.0), [(0.0, 1.0, 0.0, 0.01, 1.0, 2.0, 3.0)])
-    g = pickle.loads(pickle.dumps(f))
-    assert g == f and hash(g) == hash(f) and float(g) == 0.0 and g.suns == f.suns
+    g = pickle.loads(pickle.dumps(f))  # records travel to Dask workers pickled
+    assert g == f and hash(g) == hash(f) and g.yaw == 0.0 and g.suns == f.suns and g.key() == f.key()
     assert EnvironmentFrame(_rot_x(20.0)) != f
     turn_y = EnvironmentFrame(np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]))
-    assert turn_y.about_y and abs(float(turn_y) - 90.0) < 1e-9
+    assert turn_y.about_y and abs(turn_y.yaw - 90.0) < 1e-9
 
 
-def test_frame_is_the_plain_angle_without_suns(tmp_path):
+def test_no_frame_without_suns_or_tilt(tmp_path):
     stage, path = _stage(tmp_path, lights=[("Sun", "DistantLight", _sun_setup())])
     dome, lights, _ = read_lights(stage, path)
-    assert type(environment_frame(dome, [])) is float
+    assert environment_frame(dome, []) is None
     frame = environment_frame(dome, lights)
     assert isinstance(frame, EnvironmentFrame) and frame.about_y and len(frame.suns) == 1
     # energy in texture units: the dome's scale is 1 here
