@@ -68,6 +68,11 @@ class ChainParams(StageParams):
 
     #: ``sgbake light``'s level count (``--levels``) at the default spacing.
     STANDALONE_LEVELS = 8
+    #: ``sgbake bake``'s largest first-level face: the chain grows to 512^2 (sharpest level
+    #: 16384) when the scene's materials ask for it; ``sgbake light`` keeps 256
+    #: (docs/decisions/007-bake-chain-base-512.md: the 256 cap halved a sun's reflection in a
+    #: roughness-0.05 sphere for every shader).
+    BAKE_BASE_SIZE = 512
 
     sharpness: tuple = option((), "--sharpness", 1e-3, 1e7, help="level sharpness, sharpest first")
     base_size: int = option(256, "--base-size", 8, 8192, integer=True,

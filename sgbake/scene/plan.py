@@ -83,7 +83,7 @@ class BakeOptions(StageParams):
 
     lobes: int | None = None
     max_error: float = LightingParams.BAKE_MAX_ERROR
-    base_size: int = ChainParams.default("base_size")  # the largest first-level face
+    base_size: int = ChainParams.BAKE_BASE_SIZE  # the largest first-level face
     sanitize: bool = False
     brdf_lobes: int = BrdfTableParams.BAKE_LOBES
     brdf_resolution: tuple = BrdfTableParams.BAKE_RESOLUTION
