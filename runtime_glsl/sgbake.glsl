@@ -5,6 +5,7 @@
 #ifndef SGBAKE_GLSL
 #define SGBAKE_GLSL
 
+#include "sgbake/bindings.glsl"
 #include "sgbake/sg.glsl"
 #include "sgbake/sphere.glsl"
 #include "sgbake/brdf.glsl"

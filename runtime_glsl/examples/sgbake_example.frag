@@ -1,10 +1,14 @@
 // Minimal fragment shader: one UsdPreviewSurface material shaded by sgShade (sgbake/shade.glsl).
-// Bindings: the SgbakeLighting uniform block, sgPrefilteredMap (both from sgbake/lighting.glsl), sgBrdfLut, sgBrdfLutInfo (see
-// shade.glsl and docs/runtime.md), plus the material inputs and the eye position below.
+// Bindings: the SgbakeLighting uniform block, sgPrefilteredMap (both from sgbake/lighting.glsl),
+// sgBrdfLut and the SgbakeBrdfInfo block (sgBrdfLutInfo; see shade.glsl and docs/runtime.md),
+// the SgbakeExampleView block (eye position; shared with the vertex shader) and the
+// SgbakeExampleDraw block below (this draw's material and SSDF inputs, std140, one fixed layout
+// whatever the options; byte offsets beside each member), the atlases sgSsdfAtlas and
+// sgSceneAtlas. Names, sets and bindings: the macros of sgbake/bindings.glsl.
 // Output: linear radiance in rgb (tone map it in your post-process), coverage 1 in alpha.
 // options: SGBAKE_EXAMPLE_SSDF_VERTEX, SGBAKE_EXAMPLE_SSDF_TEXEL, SGBAKE_EXAMPLE_SSDF_VOLUME —
 // visibility from an `sgbake ssdf` asset of that domain (sgbake/visibility.glsl); define any of
-// them (the vertex shader's attributes of the first two are in sgbake_example.vert). Uniforms:
+// them (the vertex shader's attributes of the first two are in sgbake_example.vert). Inputs:
 // sgSsdfAtlas (the atlas, R32F radians or UNORM codes), sgSsdfTiles (x tile size, y gutter,
 // z stored resolution, w tiles per row), sgSsdfDequantize (d = value * x + y) and sgSsdfEnabled,
 // the domain of this draw's asset: 0 none (a mesh that nothing occludes), 1 vertex, 2 texel,
@@ -39,33 +43,52 @@ vec4 sgExampleVisiblePart(vec3 axis, float sharpness, vec3 position, vec3 normal
 #endif
 #endif
 
+#include "sgbake/bindings.glsl"
 #include "sgbake/shade.glsl"
+
+SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_EXAMPLE_VIEW, SGBAKE_BINDING_EXAMPLE_VIEW) uniform SGBAKE_NAME_EXAMPLE_VIEW {
+    mat4 sgViewProjection;           //   0  (the vertex stage's)
+    vec3 sgEyePosition;              //  64  camera position, world frame
+};
+
+// One draw's inputs (sgbake.render.gl.EXAMPLE_DRAW_LAYOUT packs it; 240 bytes).
+SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_EXAMPLE_DRAW, SGBAKE_BINDING_EXAMPLE_DRAW) uniform SGBAKE_NAME_EXAMPLE_DRAW {
+    vec3 sgDiffuseColor;             //   0  UsdPreviewSurface inputs
+    float sgMetallic;                //  12
+    vec3 sgSpecularColor;            //  16
+    float sgRoughness;               //  28
+    float sgIor;                     //  32
+    int sgUseSpecularWorkflow;       //  36
+    int sgSsdfEnabled;               //  40  0 none, 1 vertex, 2 texel, 3 volume
+    int sgSceneEnabled;              //  44  1: read the static scene's probe volume
+    vec2 sgSsdfDequantize;           //  48  d = value * x + y
+    ivec2 sgSsdfLightmapSize;        //  56
+    ivec4 sgSsdfTiles;               //  64  tile size, gutter, stored resolution, tiles per row
+    ivec4 sgSceneTiles;              //  80
+    mat3 sgSsdfFrame;                //  96  world -> the SSDF's frame (3 columns of 16 bytes)
+    ivec3 sgSsdfVolumeDims;          // 144
+    int sgBrdfLayer;                 // 156  the material's layer with SGBAKE_BRDF_LUT_ARRAY
+    vec3 sgSsdfVolumeLower;          // 160
+    vec3 sgSsdfVolumeUpper;          // 176
+    ivec3 sgSceneVolumeDims;         // 192
+    vec3 sgSceneVolumeLower;         // 208
+    vec3 sgSceneVolumeUpper;         // 224
+};
 
 #ifdef SGBAKE_EXAMPLE_SSDF
 #include "sgbake/visibility.glsl"
-uniform sampler2D sgSsdfAtlas;
-uniform ivec4 sgSsdfTiles;
-uniform vec2 sgSsdfDequantize;
-uniform int sgSsdfEnabled;
-uniform mat3 sgSsdfFrame;
+SGBAKE_LAYOUT_SAMPLER(SGBAKE_SET_SSDF_ATLAS, SGBAKE_BINDING_SSDF_ATLAS)
+uniform sampler2D SGBAKE_NAME_SSDF_ATLAS;
 #ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
-flat in ivec3 vSsdfIds;
-in vec3 vBarycentric;
+SGBAKE_LAYOUT_VARYING(2) flat in ivec3 vSsdfIds;
+SGBAKE_LAYOUT_VARYING(3) in vec3 vBarycentric;
 #endif
 #ifdef SGBAKE_EXAMPLE_SSDF_TEXEL
-uniform ivec2 sgSsdfLightmapSize;
-in vec2 vLightmapUv;
+SGBAKE_LAYOUT_VARYING(4) in vec2 vLightmapUv;
 #endif
 #ifdef SGBAKE_EXAMPLE_SSDF_VOLUME
-uniform ivec3 sgSsdfVolumeDims;
-uniform vec3 sgSsdfVolumeLower;
-uniform vec3 sgSsdfVolumeUpper;
-uniform int sgSceneEnabled;
-uniform sampler2D sgSceneAtlas;
-uniform ivec4 sgSceneTiles;
-uniform ivec3 sgSceneVolumeDims;
-uniform vec3 sgSceneVolumeLower;
-uniform vec3 sgSceneVolumeUpper;
+SGBAKE_LAYOUT_SAMPLER(SGBAKE_SET_SCENE_ATLAS, SGBAKE_BINDING_SCENE_ATLAS)
+uniform sampler2D SGBAKE_NAME_SCENE_ATLAS;
 #endif
 
 vec4 sgExampleOwnPart(vec3 axis, float sharpness, vec3 position, vec3 normal);
@@ -78,7 +101,7 @@ vec4 sgExampleVisiblePart(vec3 axis, float sharpness, vec3 position, vec3 normal
     if (sgSceneEnabled != 0) {
         SgSsdfLayout scene = SgSsdfLayout(sgSceneTiles.x, sgSceneTiles.y, sgSceneTiles.z, sgSceneTiles.w,
                                           vec2(1.0, 0.0));
-        float seen = sgSsdfVolumeVisibleFraction(sgSceneAtlas, scene, sgSceneVolumeDims, sgSceneVolumeLower,
+        float seen = sgSsdfVolumeVisibleFraction(SGBAKE_NAME_SCENE_ATLAS, scene, sgSceneVolumeDims, sgSceneVolumeLower,
                                                  sgSceneVolumeUpper, position, normal, axis, sharpness);
         part.w *= sgSsdfSceneShare(seen, normal, axis, sharpness);
     }
@@ -92,32 +115,24 @@ vec4 sgExampleOwnPart(vec3 axis, float sharpness, vec3 position, vec3 normal) {
                                       sgSsdfDequantize);
 #ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
     if (sgSsdfEnabled == 1)
-        return sgSsdfVertexVisiblePart(sgSsdfAtlas, tiles, vSsdfIds, vBarycentric, normal, axis, sharpness);
+        return sgSsdfVertexVisiblePart(SGBAKE_NAME_SSDF_ATLAS, tiles, vSsdfIds, vBarycentric, normal, axis, sharpness);
 #endif
 #ifdef SGBAKE_EXAMPLE_SSDF_TEXEL
     if (sgSsdfEnabled == 2)
-        return sgSsdfTexelVisiblePart(sgSsdfAtlas, tiles, sgSsdfLightmapSize, vLightmapUv, normal, axis,
+        return sgSsdfTexelVisiblePart(SGBAKE_NAME_SSDF_ATLAS, tiles, sgSsdfLightmapSize, vLightmapUv, normal, axis,
                                       sharpness);
 #endif
 #ifdef SGBAKE_EXAMPLE_SSDF_VOLUME
     if (sgSsdfEnabled == 3)
-        return sgSsdfVolumeVisiblePart(sgSsdfAtlas, tiles, sgSsdfVolumeDims, sgSsdfVolumeLower,
+        return sgSsdfVolumeVisiblePart(SGBAKE_NAME_SSDF_ATLAS, tiles, sgSsdfVolumeDims, sgSsdfVolumeLower,
                                        sgSsdfVolumeUpper, position, normal, axis, sharpness);
 #endif
     return vec4(axis, 1.0);
 }
 #endif
 
-uniform vec3 sgEyePosition;
-uniform vec3 sgDiffuseColor;
-uniform vec3 sgSpecularColor;
-uniform float sgMetallic;
-uniform float sgRoughness;
-uniform float sgIor;
-uniform int sgUseSpecularWorkflow;
-
-in vec3 vWorldPosition;
-in vec3 vWorldNormal;
+SGBAKE_LAYOUT_VARYING(0) in vec3 vWorldPosition;
+SGBAKE_LAYOUT_VARYING(1) in vec3 vWorldNormal;
 
 layout(location = 0) out vec4 fragColor;
 
@@ -128,5 +143,6 @@ void main() {
     if (dot(n, v) < 0.0) n = -n;
     SgMaterial m = sgMaterialFromPreviewSurface(sgDiffuseColor, sgSpecularColor, sgMetallic,
                                                 sgRoughness, sgIor, sgUseSpecularWorkflow != 0);
+    m.brdfLayer = sgBrdfLayer;
     fragColor = vec4(sgShade(vWorldPosition, n, v, m), 1.0);
 }

@@ -10,24 +10,33 @@
 // sgLightmapUv (location 4), the vertex's coordinates in the asset's lightmap (its `uvs`, drawn
 // with its `uv_faces`; xatlas may have split vertices along chart seams).
 // (The volume domain needs no attribute: the fragment reads the probe grid at its position.)
+// Uniforms: the SgbakeExampleView block (std140, both stages, binding 5: sgbake/bindings.glsl's
+// SGBAKE_*_EXAMPLE_VIEW), mat4 sgViewProjection at byte 0, vec3 sgEyePosition at 64; 80 bytes.
+// Varyings carry locations for Vulkan (SGBAKE_LAYOUT_VARYING): 0 vWorldPosition, 1 vWorldNormal,
+// 2 vSsdfIds, 3 vBarycentric, 4 vLightmapUv.
+
+#include "sgbake/bindings.glsl"
 
 layout(location = 0) in vec3 sgPosition;
 layout(location = 1) in vec3 sgNormal;
 #ifdef SGBAKE_EXAMPLE_SSDF_VERTEX
 layout(location = 2) in ivec3 sgSsdfIds;
 layout(location = 3) in vec3 sgBarycentric;
-flat out ivec3 vSsdfIds;
-out vec3 vBarycentric;
+SGBAKE_LAYOUT_VARYING(2) flat out ivec3 vSsdfIds;
+SGBAKE_LAYOUT_VARYING(3) out vec3 vBarycentric;
 #endif
 #ifdef SGBAKE_EXAMPLE_SSDF_TEXEL
 layout(location = 4) in vec2 sgLightmapUv;
-out vec2 vLightmapUv;
+SGBAKE_LAYOUT_VARYING(4) out vec2 vLightmapUv;
 #endif
 
-uniform mat4 sgViewProjection;   // clip = sgViewProjection * vec4(world, 1)
+SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_EXAMPLE_VIEW, SGBAKE_BINDING_EXAMPLE_VIEW) uniform SGBAKE_NAME_EXAMPLE_VIEW {
+    mat4 sgViewProjection;   // clip = sgViewProjection * vec4(world, 1), column-major
+    vec3 sgEyePosition;      // camera position, world frame (read by the fragment stage)
+};
 
-out vec3 vWorldPosition;
-out vec3 vWorldNormal;
+SGBAKE_LAYOUT_VARYING(0) out vec3 vWorldPosition;
+SGBAKE_LAYOUT_VARYING(1) out vec3 vWorldNormal;
 
 void main() {
     vWorldPosition = sgPosition;

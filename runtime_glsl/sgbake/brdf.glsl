@@ -12,7 +12,8 @@
 //          SGBAKE_BRDF_LUT_TEXEL_FETCH keeps texelFetch in that tier): one bilinear sample per
 //          lobe instead of four texelFetch, the LUT bound with GL_LINEAR (its weights are the
 //          sampler's: 8 bits on llvmpipe and many GPUs, a 1/256 step of the texel spacing).
-// Profiles: GLSL 330 core, 450 core, ES 300 (texelFetch, texture lookups and textureSize only).
+// Profiles: GLSL 330 core, 450 core, ES 300, Vulkan (texelFetch, texture lookups and textureSize
+// only).
 //
 // The LUT (layout "lobes-side-by-side", docs/brdf.md): lobeCount tiles of nCos x nRough texels side
 // by side, texel (j nCos + i, k) holds lobe j at node cos(theta_o) = i / (nCos - 1) and roughness
@@ -22,6 +23,11 @@
 //   sharpness = exp(log sharpness)
 //   amplitude = (f0 E_A + E_B) * sgNormalizedAmplitude(sharpness)   (Schlick is linear in f0)
 // f0 = vec3(1.0) is the F = 1 mode (Python: f0=None).
+// Several tables in one texture: every function that takes `sampler2D lut` has a
+// `sampler2DArray lut, int layer` twin (sgBrdfLutCoords(lut, layer, ...) keeps the layer in the
+// coordinates for sgBrdfLutParamsAt; sgBrdfLobe / sgBrdfLobes(lut, layer, ...)): layer l holds
+// one material's table, every layer the same size (a texture array's constraint; sgbake bake
+// writes every material's table at the same size), each with its own lobeCount and roughness range.
 //
 // Interpolation is bilinear between texel centres, done here with texelFetch and float weights, not
 // by the sampler: hardware filtering uses 8-bit weights on many GPUs (and in llvmpipe), a 1/256 step
@@ -48,10 +54,12 @@ struct SgBrdfLutCoords {
     vec2 weights;   // fractions along cos(theta_o) and roughness
     int nCos;       // columns per lobe
     vec2 position;  // (x, y) in lobe 0's tile, texel units from the first centre
+    int layer;      // the table's layer in a sampler2DArray (0 for a sampler2D)
 };
 
-SgBrdfLutCoords sgBrdfLutCoords(sampler2D lut, int lobeCount, vec2 roughnessRange, float cosO, float roughness) {
-    ivec2 size = textureSize(lut, 0);
+// The coordinates in a table of size (J nCos, nRough) texels.
+SgBrdfLutCoords sgBrdfLutCoordsOfSize(ivec2 size, int lobeCount, vec2 roughnessRange, float cosO,
+                                      float roughness) {
     int nCos = size.x / max(lobeCount, 1);
     int nRough = size.y;
     float x = clamp(cosO, 0.0, 1.0) * float(nCos - 1);
@@ -68,6 +76,19 @@ SgBrdfLutCoords sgBrdfLutCoords(sampler2D lut, int lobeCount, vec2 roughnessRang
     c.weights = vec2(x - float(i0), y - float(k0));
     c.nCos = nCos;
     c.position = vec2(x, y);
+    c.layer = 0;
+    return c;
+}
+
+SgBrdfLutCoords sgBrdfLutCoords(sampler2D lut, int lobeCount, vec2 roughnessRange, float cosO, float roughness) {
+    return sgBrdfLutCoordsOfSize(textureSize(lut, 0), lobeCount, roughnessRange, cosO, roughness);
+}
+
+SgBrdfLutCoords sgBrdfLutCoords(sampler2DArray lut, int layer, int lobeCount, vec2 roughnessRange,
+                                float cosO, float roughness) {
+    SgBrdfLutCoords c = sgBrdfLutCoordsOfSize(textureSize(lut, 0).xy, lobeCount, roughnessRange,
+                                              cosO, roughness);
+    c.layer = layer;
     return c;
 }
 
@@ -89,10 +110,30 @@ vec4 sgBrdfLutParamsAt(sampler2D lut, SgBrdfLutCoords c, int j) {
 #endif
 }
 
+// The same from layer c.layer of a table array.
+vec4 sgBrdfLutParamsAt(sampler2DArray lut, SgBrdfLutCoords c, int j) {
+#ifdef SGBAKE_BRDF_LUT_SAMPLER
+    vec2 size = vec2(textureSize(lut, 0).xy);
+    return textureLod(lut, vec3((c.position + vec2(float(j * c.nCos) + 0.5, 0.5)) / size, float(c.layer)), 0.0);
+#else
+    int base = j * c.nCos;
+    vec4 p00 = texelFetch(lut, ivec3(base + c.texels.x, c.texels.z, c.layer), 0);
+    vec4 p01 = texelFetch(lut, ivec3(base + c.texels.y, c.texels.z, c.layer), 0);
+    vec4 p10 = texelFetch(lut, ivec3(base + c.texels.x, c.texels.w, c.layer), 0);
+    vec4 p11 = texelFetch(lut, ivec3(base + c.texels.y, c.texels.w, c.layer), 0);
+    return mix(mix(p00, p01, c.weights.x), mix(p10, p11, c.weights.x), c.weights.y);
+#endif
+}
+
 // The four stored parameters of lobe j, bilinear in (cos theta_o, roughness) between texel centres,
 // clamped at the table's edges (Lut.interpolate).
 vec4 sgBrdfLutParams(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, float cosO, float roughness) {
     return sgBrdfLutParamsAt(lut, sgBrdfLutCoords(lut, lobeCount, roughnessRange, cosO, roughness), j);
+}
+
+vec4 sgBrdfLutParams(sampler2DArray lut, int layer, int lobeCount, vec2 roughnessRange, int j, float cosO,
+                     float roughness) {
+    return sgBrdfLutParamsAt(lut, sgBrdfLutCoords(lut, layer, lobeCount, roughnessRange, cosO, roughness), j);
 }
 
 // The view's frame at a shading point, shared by its lobes: n, the unit tangent t toward v and
@@ -133,15 +174,25 @@ vec3 sgBrdfLobeAxis(SgBrdfFrame f, float delta) {
 
 // Lobe j of the BRDF at normal n, view v (unit, towards the viewer), roughness in [0, 1] and
 // Schlick f0; its sum over j approximates rho_s(wi, v) max(0, n.wi) (Lut.lobes).
-SG sgBrdfLobe(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, vec3 n, vec3 v,
-              float roughness, vec3 f0) {
-    SgBrdfFrame f = sgBrdfViewFrame(n, v);
-    vec4 p = sgBrdfLutParams(lut, lobeCount, roughnessRange, j, f.cosO, roughness);
+// Lobe j from its stored parameters p (sgBrdfLutParams*) in the view's frame f.
+SG sgBrdfLobeOf(SgBrdfFrame f, vec4 p, vec3 f0) {
     SG g;
     g.axis = sgBrdfLobeAxis(f, p.x);
     g.sharpness = exp(p.y);
     g.amplitude = (f0 * p.z + vec3(p.w)) * sgNormalizedAmplitude(g.sharpness);
     return g;
+}
+
+SG sgBrdfLobe(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, vec3 n, vec3 v,
+              float roughness, vec3 f0) {
+    SgBrdfFrame f = sgBrdfViewFrame(n, v);
+    return sgBrdfLobeOf(f, sgBrdfLutParams(lut, lobeCount, roughnessRange, j, f.cosO, roughness), f0);
+}
+
+SG sgBrdfLobe(sampler2DArray lut, int layer, int lobeCount, vec2 roughnessRange, int j, vec3 n, vec3 v,
+              float roughness, vec3 f0) {
+    SgBrdfFrame f = sgBrdfViewFrame(n, v);
+    return sgBrdfLobeOf(f, sgBrdfLutParams(lut, layer, lobeCount, roughnessRange, j, f.cosO, roughness), f0);
 }
 
 // All lobes (lobeCount <= SGBAKE_BRDF_MAX_LOBES); unused slots get amplitude 0.
@@ -150,6 +201,17 @@ void sgBrdfLobes(sampler2D lut, int lobeCount, vec2 roughnessRange, vec3 n, vec3
     for (int j = 0; j < SGBAKE_BRDF_MAX_LOBES; ++j) {
         if (j < lobeCount) {
             lobes[j] = sgBrdfLobe(lut, lobeCount, roughnessRange, j, n, v, roughness, f0);
+        } else {
+            lobes[j] = SG(n, 1.0, vec3(0.0));
+        }
+    }
+}
+
+void sgBrdfLobes(sampler2DArray lut, int layer, int lobeCount, vec2 roughnessRange, vec3 n, vec3 v,
+                 float roughness, vec3 f0, out SG lobes[SGBAKE_BRDF_MAX_LOBES]) {
+    for (int j = 0; j < SGBAKE_BRDF_MAX_LOBES; ++j) {
+        if (j < lobeCount) {
+            lobes[j] = sgBrdfLobe(lut, layer, lobeCount, roughnessRange, j, n, v, roughness, f0);
         } else {
             lobes[j] = SG(n, 1.0, vec3(0.0));
         }

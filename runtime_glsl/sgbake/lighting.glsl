@@ -11,26 +11,44 @@
 //        vec3 e = sgLightIrradiance(n);       // its irradiance (Tokuyoshi et al. 2024 per lobe)
 //
 // options (#define before the include):
-//   SGBAKE_LIGHTING_MAX_LOBES   size of the lobe arrays of the block (default 64)
+//   SGBAKE_LIGHTING_MAX_LOBES   size of the lobe arrays of the block (default 64): the most lobes
+//                               a light may have. A shader cannot refuse a larger count, it reads
+//                               min(K, MAX_LOBES) lobes; the host must check K before it packs the
+//                               block (sgbake's loaders raise a UsageError naming K and the macro:
+//                               sgbake.render.gl, sgbake.glsl.layout.check_lobe_count)
 //   SGBAKE_LIGHTING_MAX_LEVELS  prefiltered levels at most, a multiple of 4 (default 16)
 //   SGBAKE_LIGHTING_LOG_SPACED_LEVELS  (set by SGBAKE_QUALITY_FAST, sgbake/quality.glsl; the define
 //                               SGBAKE_LIGHTING_LEVELS_SEARCHED keeps the search in that tier) the
 //                               levels' sharpness has a constant ratio: the level of eta in closed
 //                               form instead of a search (wrong levels for a chain that is not)
 //
-// Bindings (std140; the same block as sgbake/shade.glsl declares, so one buffer serves both):
+// Bindings (std140; the same block as sgbake/shade.glsl declares, so one buffer serves both;
+// names, sets and bindings are sgbake/bindings.glsl's macros: SGBAKE_NAME_LIGHTING,
+// SGBAKE_SET_LIGHTING, SGBAKE_BINDING_LIGHTING (default 0) and SGBAKE_*_PREFILTERED_MAP (1)):
 //   uniform block SgbakeLighting:
 //     vec4  sgLobeAxisSharpness[MAX_LOBES]   xyz: unit axis (world), w: sharpness eta_k
 //     vec4  sgLobeAmplitude[MAX_LOBES]       rgb: mu_k (linear radiance), a: unused
 //     vec4  sgLevelSharpness[MAX_LEVELS/4]   eta_m of level m, packed 4 per vec4, in level
 //                                            (mip) order: level 0 is the sharpest
 //     ivec4 sgLightingCounts                 x: K lobes, y: M levels
-//     vec4  sgLightScale                     rgb: a scale the engine applies (not used here)
+//     vec4  sgLightScale                     rgb: the DomeLight's usdLux scale, intensity
+//                                            2^exposure color. sgShade (shade.glsl) multiplies
+//                                            its radiance by it; the functions of this file
+//                                            return texture units, unscaled (multiply yourself
+//                                            when you call them directly)
 //     byte offsets: lobes at 0 and 16 MAX_LOBES, levels at 32 MAX_LOBES, counts at
 //     32 MAX_LOBES + 4 MAX_LEVELS, scale 16 bytes later; 32 MAX_LOBES + 4 MAX_LEVELS + 32 in all.
 //   samplerCube sgPrefilteredMap: mip m is level m of the `cube-mip-strip` EXR (face size
 //     S_0 >> m); filter GL_LINEAR_MIPMAP_LINEAR (or _NEAREST), GL_TEXTURE_CUBE_MAP_SEAMLESS on.
-// Profiles: GLSL 330 core, 450 core, ES 300 (a uniform block and texture fetches only).
+//     Faces in layer order +X -X +Y -Y +Z -Z (GL_TEXTURE_CUBE_MAP_POSITIVE_X + f; Vulkan array
+//     layer f of a cube view), left to right in the EXR strip, each face's EXR row 0 uploaded as
+//     its first row (t = 0). Texel (row t, column s) of a face of size S, with
+//     u = 2 (s + 0.5) / S - 1 and v = 2 (t + 0.5) / S - 1, holds the direction (normalized)
+//       +X (1, -v, -u)   -X (-1, -v, u)   +Y (u, 1, v)   -Y (u, -1, -v)   +Z (u, -v, 1)   -Z (-u, -v, -1)
+//     in sgbake's world frame (right-handed, +Y up): the OpenGL cube-map convention (GL 4.6 table
+//     8.19), which Vulkan shares, so the strip uploads unchanged in either API; an engine whose
+//     world frame differs rotates the lookup direction, not the faces (sgbake.sphere.cube_to_direction).
+// Profiles: GLSL 330 core, 450 core, ES 300, Vulkan (a uniform block and texture fetches only).
 //
 // Interpolation: bilinear inside a level with seamless cube filtering, linear in log(eta)
 // between the two levels that bracket eta (the asset contract's rule for P between levels,
@@ -40,6 +58,7 @@
 #ifndef SGBAKE_LIGHTING_GLSL
 #define SGBAKE_LIGHTING_GLSL
 
+#include "sgbake/bindings.glsl"
 #include "sgbake/quality.glsl"
 #include "sgbake/sg.glsl"
 
@@ -50,7 +69,7 @@
 #define SGBAKE_LIGHTING_MAX_LEVELS 16
 #endif
 
-layout(std140) uniform SgbakeLighting {
+SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_LIGHTING, SGBAKE_BINDING_LIGHTING) uniform SGBAKE_NAME_LIGHTING {
     vec4 sgLobeAxisSharpness[SGBAKE_LIGHTING_MAX_LOBES];
     vec4 sgLobeAmplitude[SGBAKE_LIGHTING_MAX_LOBES];
     vec4 sgLevelSharpness[SGBAKE_LIGHTING_MAX_LEVELS / 4];
@@ -58,7 +77,8 @@ layout(std140) uniform SgbakeLighting {
     vec4 sgLightScale;
 };
 
-uniform samplerCube sgPrefilteredMap;
+SGBAKE_LAYOUT_SAMPLER(SGBAKE_SET_PREFILTERED_MAP, SGBAKE_BINDING_PREFILTERED_MAP)
+uniform samplerCube SGBAKE_NAME_PREFILTERED_MAP;
 
 float sgLightingLevelSharpness(int m) {
     vec4 v = sgLevelSharpness[m / 4];
@@ -105,8 +125,8 @@ vec3 sgPrefiltered(vec3 xi, float eta) {
     float m0 = floor(x);
     float t = x - m0;
     float last = float(max(sgLightingCounts.y - 1, 0));
-    vec3 p0 = textureLod(sgPrefilteredMap, xi, m0).rgb;
-    vec3 p1 = textureLod(sgPrefilteredMap, xi, min(m0 + 1.0, last)).rgb;
+    vec3 p0 = textureLod(SGBAKE_NAME_PREFILTERED_MAP, xi, m0).rgb;
+    vec3 p1 = textureLod(SGBAKE_NAME_PREFILTERED_MAP, xi, min(m0 + 1.0, last)).rgb;
     return mix(p0, p1, t);
 }
 
@@ -130,8 +150,8 @@ vec3 sgPrefilteredSqrtBlend(vec3 xi, float eta) {
         // levels decrease in sharpness, so a > b; outside the chain t clamps to an end level
         t = clamp((a - sqrt(max(eta, 0.0))) / max(a - b, 1e-20), 0.0, 1.0);
     }
-    vec3 p0 = textureLod(sgPrefilteredMap, xi, m0).rgb;
-    vec3 p1 = textureLod(sgPrefilteredMap, xi, m1).rgb;
+    vec3 p0 = textureLod(SGBAKE_NAME_PREFILTERED_MAP, xi, m0).rgb;
+    vec3 p1 = textureLod(SGBAKE_NAME_PREFILTERED_MAP, xi, m1).rgb;
     return mix(p0, p1, t);
 }
 
@@ -142,7 +162,7 @@ vec3 sgPrefilteredSqrtBlend(vec3 xi, float eta) {
 // SGBAKE_QUALITY_FAST's blend (docs/decisions/100-runtime-tiers.md). Python twin:
 // sgbake.render.shade.prefiltered(blend="log").
 vec3 sgPrefilteredTrilinear(vec3 xi, float eta) {
-    return textureLod(sgPrefilteredMap, xi, sgPrefilteredLevel(eta)).rgb;
+    return textureLod(SGBAKE_NAME_PREFILTERED_MAP, xi, sgPrefilteredLevel(eta)).rgb;
 }
 
 // P(xi, eta) from three levels: log P interpolated quadratically in the level coordinate (log eta)
@@ -165,9 +185,9 @@ vec3 sgPrefilteredQuadratic(vec3 xi, float eta) {
     float x = sgPrefilteredLevel(eta);
     float c = clamp(floor(x + 0.5), 1.0, float(levels - 2));
     float u = x - c;
-    vec3 a = textureLod(sgPrefilteredMap, xi, c - 1.0).rgb;
-    vec3 b = textureLod(sgPrefilteredMap, xi, c).rgb;
-    vec3 d = textureLod(sgPrefilteredMap, xi, c + 1.0).rgb;
+    vec3 a = textureLod(SGBAKE_NAME_PREFILTERED_MAP, xi, c - 1.0).rgb;
+    vec3 b = textureLod(SGBAKE_NAME_PREFILTERED_MAP, xi, c).rgb;
+    vec3 d = textureLod(SGBAKE_NAME_PREFILTERED_MAP, xi, c + 1.0).rgb;
     vec3 la = log(max(a, vec3(1e-30)));
     vec3 lb = log(max(b, vec3(1e-30)));
     vec3 ld = log(max(d, vec3(1e-30)));

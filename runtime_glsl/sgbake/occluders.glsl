@@ -8,9 +8,11 @@
 //        // v = ∫ G V_spheres / ∫ G of the unit lobe exp(sharpness (w.axis - 1)), in [0, 1];
 //        // multiply with the static (SSDF) visibility, which includes the horizon
 //        float b = sgOccluderCapBlockedFraction(axisAngle, halfAngle, sharpness);  // one cap
-// options: SGBAKE_OCCLUDERS_MAX (64), spheres per draw, defined before the include.
-// Profiles: GLSL 330 core, 450 core, ES 300 (a std140 uniform block; no bitCount, which needs
-// GLSL 4.00 / ES 3.10, so the popcount is written out).
+// options: SGBAKE_OCCLUDERS_MAX (64), spheres per draw, defined before the include; the host
+// refuses more (sgbake.render.gl.occluder_block). The block's name, set and binding (default 4):
+// SGBAKE_NAME_OCCLUDERS, SGBAKE_SET_OCCLUDERS, SGBAKE_BINDING_OCCLUDERS (sgbake/bindings.glsl).
+// Profiles: GLSL 330 core, 450 core, ES 300, Vulkan (a std140 uniform block; no bitCount, which
+// needs GLSL 4.00 / ES 3.10, so the popcount is written out).
 //
 // Method (docs/occluders.md, "Visibility against spheres"): a sphere seen from x blocks the cap
 // of half-angle asin(r / |c - x|) about c - x (Iwasaki et al. 2012a, "Real-time rendering of
@@ -38,6 +40,7 @@
 #ifndef SGBAKE_OCCLUDERS_GLSL
 #define SGBAKE_OCCLUDERS_GLSL
 
+#include "sgbake/bindings.glsl"
 #include "sgbake/sg.glsl"
 #include "sgbake/sphere.glsl"
 
@@ -50,7 +53,7 @@
 #define SGBAKE_OCCLUDERS_CAP_NODES 6
 #define SGBAKE_OCCLUDERS_CULL 9.21034037
 
-layout(std140) uniform SgbakeOccluders {
+SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_OCCLUDERS, SGBAKE_BINDING_OCCLUDERS) uniform SGBAKE_NAME_OCCLUDERS {
     ivec4 sgOccluderCount;                          // x: sphere count
     vec4 sgOccluderSpheres[SGBAKE_OCCLUDERS_MAX];   // world-space centre xyz, radius w
 };

@@ -16,6 +16,14 @@
 //   SGBAKE_LIGHTING_MAX_LOBES   size of the lobe arrays of the lighting block (lighting.glsl's, 64)
 //   SGBAKE_LIGHTING_MAX_LEVELS  prefiltered levels at most (lighting.glsl's, 16)
 //   SGBAKE_BRDF_MAX_LOBES       J at most (brdf.glsl's option, default 4)
+//   SGBAKE_BRDF_LUT_ARRAY       defined: several BRDF tables per draw. sgBrdfLut is a
+//                               sampler2DArray, one layer per table (all the same size), and
+//                               sgBrdfLutInfo an array of SGBAKE_BRDF_LUT_LAYERS (default 8) vec4,
+//                               one per layer; SgMaterial.brdfLayer (a material input, 0 from
+//                               sgMaterialFromPreviewSurface) picks both. Undefined: one sampler2D
+//                               and one vec4, the table of the draw's material
+//   resource names, descriptor sets and bindings: sgbake/bindings.glsl (SGBAKE_NAME_*,
+//                               SGBAKE_SET_*, SGBAKE_BINDING_*)
 //   irradiance of a lighting lobe, sgIrradiance():
 //     SGBAKE_SHADE_IRRADIANCE_TOKUYOSHI (default)  Tokuyoshi et al. 2024's fit, sgIrradianceTokuyoshi
 //                                 (<= 0.0013 of the lobe's energy off)
@@ -57,20 +65,28 @@
 // The numbered spellings of earlier releases (SGBAKE_SHADE_IRRADIANCE 0/1,
 // SGBAKE_SHADE_PREFILTERED 0/1/2) stop the compile with #error naming the replacement.
 //
-// Bindings (all documented in docs/runtime.md):
-//   uniform block SgbakeLighting (std140) and samplerCube sgPrefilteredMap: declared by
+// Bindings (all documented in docs/runtime.md; names, sets and bindings are the macros of
+// sgbake/bindings.glsl, the defaults below):
+//   uniform block SgbakeLighting (std140, binding 0) and samplerCube sgPrefilteredMap
+//     (binding 1): declared by
 //     sgbake/lighting.glsl (byte offsets in its header). The lobes are the `sgbake:lobes:*` of the
 //     DomeLight, sgLevelSharpness the `sgbake:prefiltered:sharpness` in level (mip) order, level 0
 //     the sharpest; sgPrefilteredMap holds level m of the baked `cube-mip-strip` EXR
 //     (`sgbake:prefiltered:file`) as mip m, GL_LINEAR_MIPMAP_LINEAR, seamless cube filtering on.
 //     sgLightScale.rgb: usdLux intensity * 2^exposure * color (lobes and chain are in texture
-//     units, asset contract "Radiance units").
-//   sampler2D      sgBrdfLut       the baked BRDF lobe LUT (sgbake:brdf:file), RGBA32F, layout
-//                                  "lobes-side-by-side" of sgbake/brdf.glsl (texelFetch only)
-//   uniform vec4   sgBrdfLutInfo   x: J lobes (0: no specular; also when the scene has no
-//                                  prefiltered chain), y, z: the LUT's roughness range
-//   with SGBAKE_SHADE_OCCLUDERS: uniform block SgbakeOccluders (std140, sgbake/occluders.glsl)
-// Profiles: GLSL 330 core, 450 core, ES 300 (texture fetches and uniform blocks only).
+//     units, asset contract "Radiance units"); sgShade multiplies its result by it. The chain's
+//     face order and orientation: lighting.glsl's header.
+//   sampler2D      sgBrdfLut       (binding 3) the baked BRDF lobe LUT (sgbake:brdf:file),
+//                                  RGBA32F, layout "lobes-side-by-side" of sgbake/brdf.glsl
+//                                  (texelFetch; GL_LINEAR in the FAST tier); with
+//                                  SGBAKE_BRDF_LUT_ARRAY a sampler2DArray, one table per layer
+//   uniform block SgbakeBrdfInfo (std140, binding 2), 16 bytes (16 SGBAKE_BRDF_LUT_LAYERS with
+//                                  SGBAKE_BRDF_LUT_ARRAY, one vec4 per layer):
+//     vec4 sgBrdfLutInfo           x: J lobes (0: no specular; also when the scene has no
+//                                  prefiltered chain), y, z: the LUT's roughness range, w unused
+//   with SGBAKE_SHADE_OCCLUDERS: uniform block SgbakeOccluders (std140, binding 4,
+//     sgbake/occluders.glsl)
+// Profiles: GLSL 330 core, 450 core, ES 300, Vulkan (texture fetches and uniform blocks only).
 
 #ifndef SGBAKE_SHADE_GLSL
 #define SGBAKE_SHADE_GLSL
@@ -93,6 +109,7 @@
 #endif
 
 // The tier first: it gives the blend family its member when none is named.
+#include "sgbake/bindings.glsl"
 #include "sgbake/quality.glsl"
 #include "sgbake/sg.glsl"
 #include "sgbake/brdf.glsl"
@@ -107,8 +124,23 @@
 #define SGBAKE_SHADE_VISIBILITY(axis, sharpness, position, normal) 1.0
 #endif
 
-uniform sampler2D sgBrdfLut;
-uniform vec4 sgBrdfLutInfo;
+// The BRDF table(s) and what each holds (one vec4 per table: J, roughness range).
+#ifdef SGBAKE_BRDF_LUT_ARRAY
+#ifndef SGBAKE_BRDF_LUT_LAYERS
+#define SGBAKE_BRDF_LUT_LAYERS 8
+#endif
+SGBAKE_LAYOUT_SAMPLER(SGBAKE_SET_BRDF_LUT, SGBAKE_BINDING_BRDF_LUT)
+uniform sampler2DArray SGBAKE_NAME_BRDF_LUT;
+SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_BRDF_INFO, SGBAKE_BINDING_BRDF_INFO) uniform SGBAKE_NAME_BRDF_INFO {
+    vec4 sgBrdfLutInfo[SGBAKE_BRDF_LUT_LAYERS];
+};
+#else
+SGBAKE_LAYOUT_SAMPLER(SGBAKE_SET_BRDF_LUT, SGBAKE_BINDING_BRDF_LUT)
+uniform sampler2D SGBAKE_NAME_BRDF_LUT;
+SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_BRDF_INFO, SGBAKE_BINDING_BRDF_INFO) uniform SGBAKE_NAME_BRDF_INFO {
+    vec4 sgBrdfLutInfo;
+};
+#endif
 
 // Material from UsdPreviewSurface inputs (specification of UsdPreviewSurface: metallic workflow
 // f0 = mix(((1 - ior)/(1 + ior))^2, diffuseColor, metallic), kd = diffuseColor (1 - metallic);
@@ -117,6 +149,7 @@ struct SgMaterial {
     vec3 kd;          // diffuse albedo; the diffuse BRDF is kd / pi
     vec3 f0;          // Fresnel reflectance at normal incidence (Schlick)
     float roughness;  // perceptual roughness; GGX alpha = roughness^2
+    int brdfLayer;    // the material's BRDF table: its layer with SGBAKE_BRDF_LUT_ARRAY, else unused
 };
 
 SgMaterial sgMaterialFromPreviewSurface(vec3 diffuseColor, vec3 specularColor, float metallic,
@@ -132,7 +165,18 @@ SgMaterial sgMaterialFromPreviewSurface(vec3 diffuseColor, vec3 specularColor, f
         m.kd = diffuseColor * (1.0 - k);
     }
     m.roughness = clamp(roughness, 0.0, 1.0);
+    m.brdfLayer = 0;  // set it after the call when the draw holds several tables
     return m;
+}
+
+// What the table of `layer` holds: (J, roughness range, unused); the one table's without
+// SGBAKE_BRDF_LUT_ARRAY.
+vec4 sgShadeBrdfInfo(int layer) {
+#ifdef SGBAKE_BRDF_LUT_ARRAY
+    return sgBrdfLutInfo[clamp(layer, 0, SGBAKE_BRDF_LUT_LAYERS - 1)];
+#else
+    return sgBrdfLutInfo;
+#endif
 }
 
 // ------------------------------------------------------------------------------------------------
@@ -222,16 +266,22 @@ vec3 sgShadeDiffuse(vec3 position, vec3 normal, vec3 kd) {
 // = ∫G_j P(xi_j, eta_j) V_j (eq. (20); its denominator is the integral of the product lobe G_j
 // itself, with G_j's own sharpness in both places; P is the prefiltered mean radiance of
 // eq. (21), sgPrefilteredBlend).
-vec3 sgShadeSpecular(vec3 position, vec3 normal, vec3 viewDir, vec3 f0, float roughness) {
+// `layer`: the material's table (SgMaterial.brdfLayer; ignored without SGBAKE_BRDF_LUT_ARRAY).
+vec3 sgShadeSpecular(vec3 position, vec3 normal, vec3 viewDir, vec3 f0, float roughness, int layer) {
     vec3 sum = vec3(0.0);
-    int lobes = int(sgBrdfLutInfo.x);
+    vec4 info = sgShadeBrdfInfo(layer);
+    int lobes = int(info.x);
     // The view's frame and the LUT coordinates are the same for every lobe: computed once
     // (sgBrdfLobe's steps, split; docs/decisions/100-runtime-tiers.md).
     SgBrdfFrame frame = sgBrdfViewFrame(normal, viewDir);
-    SgBrdfLutCoords coords = sgBrdfLutCoords(sgBrdfLut, lobes, sgBrdfLutInfo.yz, frame.cosO, roughness);
+#ifdef SGBAKE_BRDF_LUT_ARRAY
+    SgBrdfLutCoords coords = sgBrdfLutCoords(SGBAKE_NAME_BRDF_LUT, layer, lobes, info.yz, frame.cosO, roughness);
+#else
+    SgBrdfLutCoords coords = sgBrdfLutCoords(SGBAKE_NAME_BRDF_LUT, lobes, info.yz, frame.cosO, roughness);
+#endif
     for (int j = 0; j < SGBAKE_BRDF_MAX_LOBES; ++j) {
         if (j >= lobes) break;
-        vec4 p = sgBrdfLutParamsAt(sgBrdfLut, coords, j);
+        vec4 p = sgBrdfLutParamsAt(SGBAKE_NAME_BRDF_LUT, coords, j);
         vec3 axis = sgBrdfLobeAxis(frame, p.x);
         float eta = exp(p.y);
         // ∫ G_j = f0 E_A + E_B: the LUT's amplitudes are normalized to it (brdf.glsl), so the
@@ -243,12 +293,17 @@ vec3 sgShadeSpecular(vec3 position, vec3 normal, vec3 viewDir, vec3 f0, float ro
     return sum;
 }
 
+// The specular term with the first (or only) table.
+vec3 sgShadeSpecular(vec3 position, vec3 normal, vec3 viewDir, vec3 f0, float roughness) {
+    return sgShadeSpecular(position, normal, viewDir, f0, roughness, 0);
+}
+
 // Outgoing radiance toward viewDir (unit, from the surface to the eye) at a surface point with
 // unit shading normal `normal`: diffuse + specular, times the light's usdLux scale.
 vec3 sgShade(vec3 position, vec3 normal, vec3 viewDir, SgMaterial m) {
     vec3 radiance = sgShadeDiffuse(position, normal, m.kd);
-    if (sgBrdfLutInfo.x > 0.0 && dot(m.f0, m.f0) > 0.0) {
-        radiance += sgShadeSpecular(position, normal, viewDir, m.f0, m.roughness);
+    if (sgShadeBrdfInfo(m.brdfLayer).x > 0.0 && dot(m.f0, m.f0) > 0.0) {
+        radiance += sgShadeSpecular(position, normal, viewDir, m.f0, m.roughness, m.brdfLayer);
     }
     return radiance * sgLightScale.rgb;
 }

@@ -199,8 +199,9 @@ class Harness:
     # ------------------------------------------------------------------------------------------
     def _source(self, expression, arrays, output, includes, prelude, body, textures, defines):
         src = bundle_source(list(includes or ()), "450", defines=defines)
-        # Look for existing declarations in code only: a usage comment must not count.
-        declared = _strip_comments(src.text + "\n" + prelude)
+        # Look for existing declarations in code only: a usage comment must not count; runtime
+        # files name their samplers through SGBAKE_NAME_* macros (bindings.glsl).
+        declared = _expand_names(_strip_comments(src.text + "\n" + prelude))
         lines = []
         for name, spec in textures.items():
             sampler = _SAMPLERS[spec.get("kind", "2d")]
@@ -291,6 +292,17 @@ class Harness:
 def _strip_comments(text: str) -> str:
     """GLSL source without ``//`` and ``/* */`` comments."""
     return re.sub(r"//[^\n]*|/\*.*?\*/", " ", text, flags=re.S)
+
+
+def _expand_names(text: str) -> str:
+    """``text`` with each ``SGBAKE_NAME_*`` macro replaced by its first definition (a define given
+    before the includes wins over bindings.glsl's ``#ifndef`` default, which comes later)."""
+    names = {}
+    for macro, value in re.findall(r"^[ \t]*#[ \t]*define[ \t]+(SGBAKE_NAME_\w+)[ \t]+(\w+)", text, re.M):
+        names.setdefault(macro, value)
+    if not names:
+        return text
+    return re.sub(r"\bSGBAKE_NAME_\w+\b", lambda m: names.get(m.group(0), m.group(0)), text)
 
 
 def _prepare_inputs(inputs):

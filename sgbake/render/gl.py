@@ -33,6 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sgbake.errors import UsageError
+from sgbake.glsl.layout import (BINDINGS, EXAMPLE_DRAW_LAYOUT, EXAMPLE_DRAW_SIZE, EXAMPLE_VIEW_LAYOUT, EXAMPLE_VIEW_SIZE,
+                                binding, check_lobe_count, mat3_std140, pack_block, pack_brdf_info)
 
 
 def _set(program, name, value):
@@ -68,9 +70,9 @@ def _lighting_block(lighting, max_lobes: int = MAX_LOBES) -> bytes:
     k = len(lighting.sharpness)
     env = lighting.prefiltered
     level_sharpness = [] if env is None else np.asarray(env.sharpness, np.float64)
+    # More lobes than the program's arrays hold: the shader would read the first max_lobes only.
     if k > max_lobes:
-        raise UsageError(f"{k} lighting lobes exceed SGBAKE_LIGHTING_MAX_LOBES = {max_lobes} "
-                         f"(make the renderer with max_lobes={block_lobes(k)})")
+        check_lobe_count(k, max_lobes, hint=f"make the renderer with max_lobes={block_lobes(k)}")
     if len(level_sharpness) > MAX_LEVELS:
         raise UsageError(f"{len(level_sharpness)} prefiltered levels exceed SGBAKE_LIGHTING_MAX_LEVELS = {MAX_LEVELS}")
     return pack_lighting_block(lighting.axis, lighting.sharpness, lighting.amplitude, level_sharpness,
@@ -276,6 +278,22 @@ def _lut_texture(ctx, lut):
     return out
 
 
+def _lut_array_texture(ctx, luts):
+    """Several BRDF tables as the layers of one RGBA32F texture array (``SGBAKE_BRDF_LUT_ARRAY``),
+    bilinear as :func:`_lut_texture`; tables of different sizes are a :class:`UsageError`."""
+    import moderngl
+
+    textures = [np.asarray(lut.texture(), np.float32) for lut in luts]
+    shapes = {tex.shape for tex in textures}
+    if len(shapes) > 1:
+        raise UsageError(f"the BRDF tables of one texture array must have one size, got {sorted(shapes)}")
+    h, w = textures[0].shape[:2]
+    out = ctx.texture_array((w, h, len(textures)), 4, np.ascontiguousarray(np.stack(textures)).tobytes(),
+                            dtype="f4")
+    out.filter = (moderngl.LINEAR, moderngl.LINEAR)
+    return out
+
+
 def _upload_mesh(ctx, prog, mesh, vis, resources):
     """One mesh's buffers, vertex array and SSDF atlases (its own and its static-scene volume's);
     returns ``(vao, material index, atlas, vis, scene atlas)`` and appends what it made to
@@ -303,7 +321,9 @@ def _upload_mesh(ctx, prog, mesh, vis, resources):
 
 
 def _material_uniforms(prog, p):
-    """The example shader's UsdPreviewSurface inputs of one draw (fallbacks where not given)."""
+    """UsdPreviewSurface inputs of one draw (fallbacks where not given) for a caller's fragment
+    shader that declares them loose (the benchmarks' split-sum baseline); the example's are in
+    its draw block (:func:`_draw_block`)."""
     _set(prog, "sgDiffuseColor", tuple(np.broadcast_to(np.asarray(p.get("diffuseColor", (0.18,) * 3), float), 3)))
     _set(prog, "sgSpecularColor", tuple(np.broadcast_to(np.asarray(p.get("specularColor", (0.0,) * 3), float), 3)))
     _set(prog, "sgMetallic", float(p.get("metallic", 0.0)))
@@ -312,16 +332,46 @@ def _material_uniforms(prog, p):
     _set(prog, "sgUseSpecularWorkflow", int(p.get("useSpecularWorkflow", 0)))
 
 
+def _draw_block(p, vis, layer: int = 0) -> bytes:
+    """The example fragment shader's ``SgbakeExampleDraw`` block of one draw: the material's
+    UsdPreviewSurface inputs (fallbacks as :func:`_material_uniforms`), its BRDF layer and the
+    mesh's SSDF inputs (as :func:`_visibility_uniforms`; zeros where the domain has none)."""
+    values = {
+        "sgDiffuseColor": np.broadcast_to(np.asarray(p.get("diffuseColor", (0.18,) * 3), float), 3),
+        "sgSpecularColor": np.broadcast_to(np.asarray(p.get("specularColor", (0.0,) * 3), float), 3),
+        "sgMetallic": float(p.get("metallic", 0.0)), "sgRoughness": float(p.get("roughness", 0.5)),
+        "sgIor": float(p.get("ior", 1.5)), "sgUseSpecularWorkflow": int(p.get("useSpecularWorkflow", 0)),
+        "sgBrdfLayer": int(layer), "sgSsdfEnabled": 0 if vis is None else vis.code,
+        "sgSsdfFrame": mat3_std140(np.eye(3) if vis is None or vis.frame is None else vis.frame),
+    }
+    scene = None if vis is None else vis.scene
+    values["sgSceneEnabled"] = 0 if scene is None else 1
+    if scene is not None:
+        values.update(sgSceneTiles=(scene.tile_size, scene.gutter, scene.stored_resolution, scene.per_row),
+                      sgSceneVolumeDims=scene.dims, sgSceneVolumeLower=scene.box[0],
+                      sgSceneVolumeUpper=scene.box[1])
+    if vis is not None:
+        values.update(sgSsdfTiles=(vis.tile_size, vis.gutter, vis.stored_resolution, vis.per_row),
+                      sgSsdfDequantize=(1.0, 0.0))
+        if vis.domain == "texel":
+            values["sgSsdfLightmapSize"] = vis.lightmap_size
+        if vis.domain == "volume":
+            values.update(sgSsdfVolumeDims=vis.dims, sgSsdfVolumeLower=vis.box[0], sgSsdfVolumeUpper=vis.box[1])
+    return pack_block(EXAMPLE_DRAW_LAYOUT, EXAMPLE_DRAW_SIZE, values)
+
+
 def _visibility_uniforms(prog, vis):
-    """The example shader's SSDF uniforms of one draw (atlas on unit 2, the scene's on unit 3):
-    the domain, tiles and domain geometry, the frame of a moving prim's own SSDF, its scene volume."""
-    _set(prog, "sgSsdfAtlas", 2)
+    """SSDF uniforms of one draw for a caller's fragment shader that declares them loose (the
+    example's are in its draw block, :func:`_draw_block`): the atlas units (the example's
+    default bindings), the domain, tiles and domain geometry, the frame of a moving prim's own
+    SSDF, its scene volume."""
+    _set(prog, "sgSsdfAtlas", binding("SSDF_ATLAS"))
     _set(prog, "sgSsdfEnabled", 0 if vis is None else vis.code)
     frame = np.eye(3) if vis is None or vis.frame is None else np.asarray(vis.frame, np.float64)
     if "sgSsdfFrame" in prog:
         prog["sgSsdfFrame"].write(frame.T.astype("f4").tobytes())  # column-major
     scene = None if vis is None else vis.scene
-    _set(prog, "sgSceneAtlas", 3)
+    _set(prog, "sgSceneAtlas", binding("SCENE_ATLAS"))
     _set(prog, "sgSceneEnabled", 0 if scene is None else 1)
     if scene is not None:
         _set(prog, "sgSceneTiles", (scene.tile_size, scene.gutter, scene.stored_resolution, scene.per_row))
@@ -385,6 +435,77 @@ def _time_frames(ctx, draw, frames: int):
         draw()
     ctx.finish()
     return (time.perf_counter() - t0) / frames, (time.process_time() - c0) / frames
+
+
+def _uniform_block(ctx, prog, resource, data: bytes, resources):
+    """A uniform buffer holding ``data`` bound at ``resource``'s default binding (bindings.glsl)
+    and the program's block of that name bound there too (binding by name, which GL 3.3 needs
+    and which overrides a layout qualifier); None when the program has no such block."""
+    name, point = BINDINGS[resource]
+    if name not in prog:
+        return None
+    buf = ctx.buffer(data)
+    resources.append(buf)
+    prog[name].binding = point
+    buf.bind_to_uniform_block(point)
+    return buf
+
+
+class _BrdfTables:
+    """The frame's BRDF tables: ``brdf_lut`` (one :class:`~sgbake.brdf.lut.Lut` or None for every
+    material, or a sequence of them, one per material) uploaded once each. Without
+    ``SGBAKE_BRDF_LUT_ARRAY`` each draw binds its material's table and ``SgbakeBrdfInfo`` row;
+    with it the distinct tables are the layers of one texture array (the same size each, else a
+    :class:`UsageError`), the block holds every layer's row and a material's layer goes in its
+    draw block. No chain: J = 0 everywhere (no specular term), as the Python twin does."""
+
+    def __init__(self, ctx, brdf_lut, materials: int, specular: bool, defines, resources):
+        luts = list(brdf_lut) if isinstance(brdf_lut, (list, tuple)) else [brdf_lut] * materials
+        if len(luts) != materials:
+            raise UsageError(f"{len(luts)} BRDF tables for {materials} materials")
+        luts = [lut if specular else None for lut in luts]
+        self.distinct = []
+        for lut in luts:
+            if lut is not None and all(lut is not d for d in self.distinct):
+                self.distinct.append(lut)
+        # layer of each material; a material without a table points at a row with J = 0
+        self.layers = [len(self.distinct) if lut is None else
+                       next(k for k, d in enumerate(self.distinct) if d is lut) for lut in luts]
+        self.array = "SGBAKE_BRDF_LUT_ARRAY" in (defines or {})
+        self.rows = [(d.lobe_count, *d.roughness_range) for d in self.distinct] + [(0, 0.0, 1.0)]
+        if self.array:
+            # shade.glsl's default SGBAKE_BRDF_LUT_LAYERS; the J = 0 row only when a material uses it
+            count = int((defines or {}).get("SGBAKE_BRDF_LUT_LAYERS", 8))
+            used = self.rows if any(lut is None for lut in luts) else self.rows[:-1]
+            self._block = pack_brdf_info(used, count)  # UsageError past count
+            self.textures = [_lut_array_texture(ctx, self.distinct)] if self.distinct else []
+        else:
+            self.textures = [_lut_texture(ctx, d) for d in self.distinct]
+        resources += self.textures
+
+    def layer(self, material: int) -> int:
+        return self.layers[material] if self.array else 0
+
+    def info(self, material: int) -> bytes:
+        if self.array:
+            return self._block
+        return pack_brdf_info([self.rows[self.layers[material]]])
+
+    def bind(self, prog, material: int, info_buffer, dummy):
+        """Bind the material's table (the array, with SGBAKE_BRDF_LUT_ARRAY) and its row."""
+        unit = binding("BRDF_LUT")
+        k = self.layers[material]
+        if self.array:
+            tex = self.textures[0] if self.textures else None
+        else:
+            tex = self.textures[k] if k < len(self.textures) else None
+        (tex or dummy).use(unit)
+        _set(prog, "sgBrdfLut", unit)
+        if not self.array:
+            if info_buffer is not None:
+                info_buffer.write(self.info(material))
+            lobes, r0, r1 = self.rows[k]
+            _set(prog, "sgBrdfLutInfo", (float(lobes), float(r0), float(r1), 0.0))
 
 
 class GLRenderer:
@@ -535,16 +656,14 @@ class GLRenderer:
             depth = ctx.depth_renderbuffer((width, height))
             fbo = ctx.framebuffer([color], depth)
             resources += [color, depth, fbo]
-            ubo = ctx.buffer(_lighting_block(lighting, self.max_lobes))
-            resources.append(ubo)
-            prog["SgbakeLighting"].binding = 0
-            ubo.bind_to_uniform_block(0)
+            # Blocks at the bindings.glsl defaults, set by name as well (GL 3.3-style binding).
+            _uniform_block(ctx, prog, "LIGHTING", _lighting_block(lighting, self.max_lobes), resources)
             occ = None
-            if occluders is not None and "SgbakeOccluders" in prog:
-                occ = ctx.buffer(reserve=len(occluders[0]))
-                resources.append(occ)
-                prog["SgbakeOccluders"].binding = 1
-                occ.bind_to_uniform_block(1)
+            if occluders is not None:
+                occ = _uniform_block(ctx, prog, "OCCLUDERS", bytes(len(occluders[0])), resources)
+            view_proj = camera.projection_matrix(width, height) @ camera.view_matrix()
+            _uniform_block(ctx, prog, "EXAMPLE_VIEW", pack_block(EXAMPLE_VIEW_LAYOUT, EXAMPLE_VIEW_SIZE, {
+                "sgViewProjection": view_proj.T.reshape(-1), "sgEyePosition": camera.eye}), resources)
             # Bilinear taps across face edges come from the neighbouring face (lighting.glsl's
             # interpolation, and its Python twin PrefilteredEnvironment.sample, assume it).
             ctx.enable_direct(_GL_TEXTURE_CUBE_MAP_SEAMLESS)
@@ -554,16 +673,20 @@ class GLRenderer:
                 # No chain: J = 0 below; the sampler still needs a complete cube texture.
                 pre = ctx.texture_cube((1, 1), 4, np.zeros(24, np.float32).tobytes(), dtype="f4")
             resources.append(pre)
-            pre.use(0)
-            _set(prog, "sgPrefilteredMap", 0)
+            pre.use(binding("PREFILTERED_MAP"))
+            _set(prog, "sgPrefilteredMap", binding("PREFILTERED_MAP"))
             dummy = ctx.texture((1, 1), 4, np.zeros(4, np.float32).tobytes(), dtype="f4")
             resources.append(dummy)
-            lut_tex = None if brdf_lut is None else _lut_texture(ctx, brdf_lut)
-            resources += [lut_tex] if lut_tex is not None else []
+            tables = _BrdfTables(ctx, brdf_lut, len(materials), lighting.prefiltered is not None,
+                                 self._defines, resources)
+            info = _uniform_block(ctx, prog, "BRDF_INFO", tables.info(0), resources)
             vaos = [_upload_mesh(ctx, prog, mesh, vis, resources) for mesh, vis in zip(meshes, visibility)]
-            view_proj = camera.projection_matrix(width, height) @ camera.view_matrix()
-            prog["sgViewProjection"].write(view_proj.T.astype("f4").tobytes())  # column-major
-            prog["sgEyePosition"].value = tuple(float(x) for x in camera.eye)
+            blocks = [_draw_block(materials[mat], vis, tables.layer(mat)) for _, mat, _, vis, _ in vaos]
+            draw_ubo = _uniform_block(ctx, prog, "EXAMPLE_DRAW", bytes(EXAMPLE_DRAW_SIZE), resources)
+            # A caller's fragment shader may declare these loose (the benchmarks' baseline).
+            if "sgViewProjection" in prog:
+                prog["sgViewProjection"].write(view_proj.T.astype("f4").tobytes())  # column-major
+            _set(prog, "sgEyePosition", tuple(float(x) for x in camera.eye))
 
             def draw():
                 fbo.use()
@@ -574,16 +697,12 @@ class GLRenderer:
                 for index, (vao, mat, atlas, vis, scene_atlas) in enumerate(vaos):
                     if occ is not None:
                         occ.write(occluders[index])
+                    if draw_ubo is not None:
+                        draw_ubo.write(blocks[index])
                     _material_uniforms(prog, materials[mat])
-                    (lut_tex or dummy).use(1)
-                    if lut_tex is None or lighting.prefiltered is None:
-                        _set(prog, "sgBrdfLutInfo", (0.0, 0.0, 1.0, 0.0))
-                    else:
-                        r0, r1 = brdf_lut.roughness_range
-                        _set(prog, "sgBrdfLutInfo", (float(brdf_lut.lobe_count), float(r0), float(r1), 0.0))
-                    _set(prog, "sgBrdfLut", 1)
-                    (atlas or dummy).use(2)
-                    (scene_atlas or dummy).use(3)
+                    tables.bind(prog, mat, info, dummy)
+                    (atlas or dummy).use(binding("SSDF_ATLAS"))
+                    (scene_atlas or dummy).use(binding("SCENE_ATLAS"))
                     _visibility_uniforms(prog, vis)
                     vao.render(moderngl.TRIANGLES)
 
