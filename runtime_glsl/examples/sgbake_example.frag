@@ -1,9 +1,8 @@
 // Minimal fragment shader: one UsdPreviewSurface material shaded by sgShade (sgbake/shade.glsl).
 // Bindings: the SgbakeLighting uniform block, sgPrefilteredMap (both from sgbake/lighting.glsl),
 // sgBrdfLut and the SgbakeBrdfInfo block (sgBrdfLutInfo; see shade.glsl and docs/runtime.md),
-// the SgbakeExampleView block (eye position; shared with the vertex shader) and the
-// SgbakeExampleDraw block below (this draw's material and SSDF inputs, std140, one fixed layout
-// whatever the options; byte offsets beside each member), the atlases sgSsdfAtlas and
+// the SgbakeExampleDraw block below (the eye, this draw's material and SSDF inputs, std140,
+// one fixed layout whatever the options; byte offsets beside each member), the atlases sgSsdfAtlas and
 // sgSceneAtlas. Names, sets and bindings: the macros of sgbake/bindings.glsl.
 // Output: linear radiance in rgb (tone map it in your post-process), coverage 1 in alpha.
 // options: SGBAKE_EXAMPLE_SSDF_VERTEX, SGBAKE_EXAMPLE_SSDF_TEXEL, SGBAKE_EXAMPLE_SSDF_VOLUME —
@@ -46,12 +45,7 @@ vec4 sgExampleVisiblePart(vec3 axis, float sharpness, vec3 position, vec3 normal
 #include "sgbake/bindings.glsl"
 #include "sgbake/shade.glsl"
 
-SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_EXAMPLE_VIEW, SGBAKE_BINDING_EXAMPLE_VIEW) uniform SGBAKE_NAME_EXAMPLE_VIEW {
-    mat4 sgViewProjection;           //   0  (the vertex stage's)
-    vec3 sgEyePosition;              //  64  camera position, world frame
-};
-
-// One draw's inputs (sgbake.render.gl.EXAMPLE_DRAW_LAYOUT packs it; 240 bytes).
+// One draw's inputs (sgbake.glsl.layout.EXAMPLE_DRAW_LAYOUT; 256 bytes).
 SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_EXAMPLE_DRAW, SGBAKE_BINDING_EXAMPLE_DRAW) uniform SGBAKE_NAME_EXAMPLE_DRAW {
     vec3 sgDiffuseColor;             //   0  UsdPreviewSurface inputs
     float sgMetallic;                //  12
@@ -73,6 +67,7 @@ SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_EXAMPLE_DRAW, SGBAKE_BINDING_EXAMPLE_DRAW) unifor
     ivec3 sgSceneVolumeDims;         // 192
     vec3 sgSceneVolumeLower;         // 208
     vec3 sgSceneVolumeUpper;         // 224
+    vec3 sgEyePosition;              // 240  camera position, world frame (the same in every draw)
 };
 
 #ifdef SGBAKE_EXAMPLE_SSDF

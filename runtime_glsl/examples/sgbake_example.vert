@@ -10,8 +10,10 @@
 // sgLightmapUv (location 4), the vertex's coordinates in the asset's lightmap (its `uvs`, drawn
 // with its `uv_faces`; xatlas may have split vertices along chart seams).
 // (The volume domain needs no attribute: the fragment reads the probe grid at its position.)
-// Uniforms: the SgbakeExampleView block (std140, both stages, binding 5: sgbake/bindings.glsl's
-// SGBAKE_*_EXAMPLE_VIEW), mat4 sgViewProjection at byte 0, vec3 sgEyePosition at 64; 80 bytes.
+// Uniforms: the SgbakeExampleView block (std140, binding 5: sgbake/bindings.glsl's
+// SGBAKE_*_EXAMPLE_VIEW), mat4 sgViewProjection, 64 bytes. Only this stage declares it, so a
+// fragment shader of the engine's own may declare what it likes (the eye is in the example
+// fragment shader's draw block).
 // Varyings carry locations for Vulkan (SGBAKE_LAYOUT_VARYING): 0 vWorldPosition, 1 vWorldNormal,
 // 2 vSsdfIds, 3 vBarycentric, 4 vLightmapUv.
 
@@ -32,7 +34,6 @@ SGBAKE_LAYOUT_VARYING(4) out vec2 vLightmapUv;
 
 SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_EXAMPLE_VIEW, SGBAKE_BINDING_EXAMPLE_VIEW) uniform SGBAKE_NAME_EXAMPLE_VIEW {
     mat4 sgViewProjection;   // clip = sgViewProjection * vec4(world, 1), column-major
-    vec3 sgEyePosition;      // camera position, world frame (read by the fragment stage)
 };
 
 SGBAKE_LAYOUT_VARYING(0) out vec3 vWorldPosition;

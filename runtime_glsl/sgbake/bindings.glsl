@@ -14,7 +14,7 @@
 //   uniform block (shade.glsl)           SGBAKE_NAME_BRDF_INFO  SgbakeBrdfInfo          SGBAKE_BINDING_BRDF_INFO        2
 //   sampler2D / sampler2DArray (shade)   SGBAKE_NAME_BRDF_LUT  sgBrdfLut                SGBAKE_BINDING_BRDF_LUT         3
 //   uniform block (occluders.glsl)       SGBAKE_NAME_OCCLUDERS  SgbakeOccluders         SGBAKE_BINDING_OCCLUDERS        4
-//   uniform block (examples, both stages) SGBAKE_NAME_EXAMPLE_VIEW  SgbakeExampleView   SGBAKE_BINDING_EXAMPLE_VIEW     5
+//   uniform block (example .vert)        SGBAKE_NAME_EXAMPLE_VIEW  SgbakeExampleView    SGBAKE_BINDING_EXAMPLE_VIEW     5
 //   uniform block (example .frag)        SGBAKE_NAME_EXAMPLE_DRAW  SgbakeExampleDraw    SGBAKE_BINDING_EXAMPLE_DRAW     6
 //   sampler2D (example .frag)            SGBAKE_NAME_SSDF_ATLAS  sgSsdfAtlas            SGBAKE_BINDING_SSDF_ATLAS       7
 //   sampler2D (example .frag)            SGBAKE_NAME_SCENE_ATLAS  sgSceneAtlas          SGBAKE_BINDING_SCENE_ATLAS      8

@@ -40,15 +40,14 @@ def binding(resource: str) -> int:
     return BINDINGS[resource][1]
 
 
-#: std140 member -> (byte offset, numpy dtype, components) of the example vertex and fragment
-#: shaders' ``SgbakeExampleView`` block (80 bytes).
+#: std140 member -> (byte offset, numpy dtype, components) of the example vertex shader's
+#: ``SgbakeExampleView`` block (64 bytes).
 EXAMPLE_VIEW_LAYOUT = {
     "sgViewProjection": (0, np.float32, 16),   # column-major
-    "sgEyePosition": (64, np.float32, 3),
 }
-EXAMPLE_VIEW_SIZE = 80
+EXAMPLE_VIEW_SIZE = 64
 
-#: The same for the example fragment shader's ``SgbakeExampleDraw`` block (240 bytes): one fixed
+#: The same for the example fragment shader's ``SgbakeExampleDraw`` block (256 bytes): one fixed
 #: layout whatever SSDF domains are compiled in. ``sgSsdfFrame`` is a mat3: three columns of 16
 #: bytes (std140), given here as 12 floats, column-major with the fourth of each column unused.
 EXAMPLE_DRAW_LAYOUT = {
@@ -72,8 +71,9 @@ EXAMPLE_DRAW_LAYOUT = {
     "sgSceneVolumeDims": (192, np.int32, 3),
     "sgSceneVolumeLower": (208, np.float32, 3),
     "sgSceneVolumeUpper": (224, np.float32, 3),
+    "sgEyePosition": (240, np.float32, 3),
 }
-EXAMPLE_DRAW_SIZE = 240
+EXAMPLE_DRAW_SIZE = 256
 
 
 def mat3_std140(matrix) -> np.ndarray:

@@ -332,8 +332,8 @@ def _material_uniforms(prog, p):
     _set(prog, "sgUseSpecularWorkflow", int(p.get("useSpecularWorkflow", 0)))
 
 
-def _draw_block(p, vis, layer: int = 0) -> bytes:
-    """The example fragment shader's ``SgbakeExampleDraw`` block of one draw: the material's
+def _draw_block(p, vis, eye, layer: int = 0) -> bytes:
+    """The example fragment shader's ``SgbakeExampleDraw`` block of one draw: the eye, the material's
     UsdPreviewSurface inputs (fallbacks as :func:`_material_uniforms`), its BRDF layer and the
     mesh's SSDF inputs (as :func:`_visibility_uniforms`; zeros where the domain has none)."""
     values = {
@@ -341,6 +341,7 @@ def _draw_block(p, vis, layer: int = 0) -> bytes:
         "sgSpecularColor": np.broadcast_to(np.asarray(p.get("specularColor", (0.0,) * 3), float), 3),
         "sgMetallic": float(p.get("metallic", 0.0)), "sgRoughness": float(p.get("roughness", 0.5)),
         "sgIor": float(p.get("ior", 1.5)), "sgUseSpecularWorkflow": int(p.get("useSpecularWorkflow", 0)),
+        "sgEyePosition": np.asarray(eye, float).reshape(3),
         "sgBrdfLayer": int(layer), "sgSsdfEnabled": 0 if vis is None else vis.code,
         "sgSsdfFrame": mat3_std140(np.eye(3) if vis is None or vis.frame is None else vis.frame),
     }
@@ -663,7 +664,7 @@ class GLRenderer:
                 occ = _uniform_block(ctx, prog, "OCCLUDERS", bytes(len(occluders[0])), resources)
             view_proj = camera.projection_matrix(width, height) @ camera.view_matrix()
             _uniform_block(ctx, prog, "EXAMPLE_VIEW", pack_block(EXAMPLE_VIEW_LAYOUT, EXAMPLE_VIEW_SIZE, {
-                "sgViewProjection": view_proj.T.reshape(-1), "sgEyePosition": camera.eye}), resources)
+                "sgViewProjection": view_proj.T.reshape(-1)}), resources)
             # Bilinear taps across face edges come from the neighbouring face (lighting.glsl's
             # interpolation, and its Python twin PrefilteredEnvironment.sample, assume it).
             ctx.enable_direct(_GL_TEXTURE_CUBE_MAP_SEAMLESS)
@@ -681,7 +682,7 @@ class GLRenderer:
                                  self._defines, resources)
             info = _uniform_block(ctx, prog, "BRDF_INFO", tables.info(0), resources)
             vaos = [_upload_mesh(ctx, prog, mesh, vis, resources) for mesh, vis in zip(meshes, visibility)]
-            blocks = [_draw_block(materials[mat], vis, tables.layer(mat)) for _, mat, _, vis, _ in vaos]
+            blocks = [_draw_block(materials[mat], vis, camera.eye, tables.layer(mat)) for _, mat, _, vis, _ in vaos]
             draw_ubo = _uniform_block(ctx, prog, "EXAMPLE_DRAW", bytes(EXAMPLE_DRAW_SIZE), resources)
             # A caller's fragment shader may declare these loose (the benchmarks' baseline).
             if "sgViewProjection" in prog:

@@ -110,6 +110,26 @@ def test_example_pair_compiles(glslang, tmp_path, options, target):
 
 @pytest.mark.glslang
 @pytest.mark.parametrize("target", TARGETS)
+def test_cli_bundles_compile(glslang, tmp_path, target):
+    # What `sgbake glsl bundle` writes (the command an engine runs), for each example stage and
+    # the aggregator, with an option and a binding override on the command line.
+    from click.testing import CliRunner
+
+    from sgbake.cli import cli
+
+    for entry, stage in (("examples/sgbake_example.frag", "frag"), ("examples/sgbake_example.vert", "vert"),
+                         ("sgbake.glsl", "frag")):
+        out = tmp_path / f"{Path(entry).name}.{target}.glsl"
+        res = CliRunner().invoke(cli, ["glsl", "bundle", "--profile", _profile(target), "-o", str(out),
+                                       "-D", "SGBAKE_EXAMPLE_SSDF_TEXEL", "-D", "SGBAKE_BINDING_BRDF_LUT=12",
+                                       entry], catch_exceptions=False)
+        assert res.exit_code == 0, res.output
+        source = out.read_text() + (STUB_MAIN if entry == "sgbake.glsl" else "")
+        _compile(glslang, tmp_path, source, stage, target, f"cli-{Path(entry).stem}-{stage}")
+
+
+@pytest.mark.glslang
+@pytest.mark.parametrize("target", TARGETS)
 def test_brdf_array_option_compiles(glslang, tmp_path, target):
     # sgShade with several tables per draw, and the sampler2DArray twins of brdf.glsl called directly.
     main = """
@@ -176,7 +196,7 @@ def test_gl_330_and_es_300_get_no_binding_qualifier(glslang, tmp_path):
                              check=True, timeout=60).stdout
         code = re.sub(r"\s+", "", re.sub(r"//[^\n]*", "", pre))
         assert "binding" not in code and "set=" not in code
-        assert code.count("layout(std140)uniform") == 4  # lighting, BRDF info, view, draw
+        assert code.count("layout(std140)uniform") == 3  # lighting, BRDF info, draw
 
 
 def test_overrides_reach_the_gl_program(gl):
@@ -226,13 +246,15 @@ def test_block_layouts_match_glslang_reflection(glslang, tmp_path):
             return f"{name}[0][0]"
         return f"float({name}[0])" if count > 1 else f"float({name})"
 
-    uses = " + ".join(use(name, count) for name, (_, _, count) in {**EXAMPLE_DRAW_LAYOUT, **EXAMPLE_VIEW_LAYOUT}.items())
+    uses = " + ".join(use(name, count) for name, (_, _, count) in EXAMPLE_DRAW_LAYOUT.items())
     frag = frag.replace("void main() {", f"void main() {{\n    float sgbakeAll = {uses};\n    if (sgbakeAll == 7.0) discard;", 1)
     _, out = _compile(glslang, tmp_path, frag, "frag", "vulkan", "layout", reflect=True)
-    offsets = _member_offsets(out)
+    vert = bundle("examples/sgbake_example.vert", "450")
+    _, out_vert = _compile(glslang, tmp_path, vert, "vert", "vulkan", "layout", reflect=True)
+    offsets = {**_member_offsets(out), **_member_offsets(out_vert)}
     for name, (offset, _, _) in {**EXAMPLE_DRAW_LAYOUT, **EXAMPLE_VIEW_LAYOUT}.items():
         assert offsets.get(name) == offset, name
-    sizes = dict(re.findall(r"^(\w+): offset -1, type ffffffff, size (\d+)", out, re.M))
+    sizes = dict(re.findall(r"^(\w+): offset -1, type ffffffff, size (\d+)", out + out_vert, re.M))
     # glslang gives the size up to the last member; GL (and the buffer) round it to 16 bytes
     assert -(-int(sizes["SgbakeExampleDraw"]) // 16) * 16 == EXAMPLE_DRAW_SIZE
     assert -(-int(sizes["SgbakeExampleView"]) // 16) * 16 == EXAMPLE_VIEW_SIZE
