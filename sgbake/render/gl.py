@@ -4,7 +4,11 @@ It uses the runtime exactly as an engine would: the example shaders of ``runtime
 bundled for GLSL 4.5 core, the ``SgbakeLighting`` uniform block of ``sgbake/lighting.glsl`` (packed
 by :func:`sgbake.lighting.runtime.pack_lighting_block`, the layout of lighting.glsl's header), the
 baked prefiltered chain as the ``sgPrefilteredMap`` cube texture (level m of the ``cube-mip-strip``
-EXR as mip m, trilinear, seamless cube filtering on), one ``sgBrdfLut`` per material, an offscreen
+EXR as mip m, trilinear, seamless cube filtering on), one ``sgBrdfLut`` per material (or all of
+them as the layers of one texture array with ``SGBAKE_BRDF_LUT_ARRAY``) and its ``SgbakeBrdfInfo``
+block, the example's ``SgbakeExampleView`` / ``SgbakeExampleDraw`` blocks
+(:mod:`sgbake.glsl.layout`; every block and texture at ``runtime_glsl/sgbake/bindings.glsl``'s
+default binding and bound by name as well), an offscreen
 RGBA32F framebuffer with a depth buffer (no multisampling: one sample per pixel centre, like the
 reference's primary rays). Output rows are flipped so that row 0 is the top of the picture
 (OpenGL's origin is bottom-left). A scene without a chain (a diffuse-only bake) is shaded with
@@ -607,8 +611,12 @@ class GLRenderer:
             UsdPreviewSurface inputs (``diffuseColor``, ``specularColor``, ``metallic``,
             ``roughness``, ``ior``, ``useSpecularWorkflow``).
         lighting : sgbake.render.inputs.Lighting
-        brdf_lut : sgbake.brdf.lut.Lut or None
-            The baked lobe table (None: no specular anywhere).
+            At most ``max_lobes`` lobes: more is a :class:`UsageError` naming both numbers and
+            ``SGBAKE_LIGHTING_MAX_LOBES`` (the shader would read only the first ``max_lobes``).
+        brdf_lut : sgbake.brdf.lut.Lut or None, or a sequence of them (one per material)
+            The baked lobe table(s) (None: no specular there). Without ``SGBAKE_BRDF_LUT_ARRAY``
+            each draw binds its material's table; with it the distinct tables are the layers of
+            one texture array (one size).
         camera : sgbake.render.camera.Camera
         visibility : list of (MeshSsdf or None), optional
             One per mesh (default: all unoccluded).
