@@ -420,7 +420,10 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150) -> O
     keep the low and middle frequencies (what irradiance and shadows see) from being traded away
     for the last digits of a sun, whose texels dominate the first term by 1e5 on
     maps with one. ``nlopt.RoundoffLimited`` (the line search cannot improve further in
-    floating point) ends the run with the best point seen, which is what it means.
+    floating point) ends the run with the best point seen, which is what it means; so does
+    nlopt's generic failure (``nlopt.runtime_error``, which nlopt 2.9+ raises instead of
+    Python's ``RuntimeError`` when L-BFGS's line search gives up, e.g. with a sun 200x the sky
+    whose lobe sits at the sharpness bound): the best point seen is still a valid fit.
     """
     import nlopt
 
@@ -474,7 +477,7 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150) -> O
     opt.set_vector_storage(12)
     try:
         opt.optimize(x0)
-    except (nlopt.RoundoffLimited, RuntimeError, ValueError):
+    except (nlopt.RoundoffLimited, getattr(nlopt, "runtime_error", RuntimeError), RuntimeError, ValueError):
         pass
     x = best["x"] if best["x"] is not None else x0
     rad = best["radiance"]
