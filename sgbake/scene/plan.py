@@ -618,8 +618,10 @@ def _mark_cached(plan: Plan, cache, occlusion, no_cache: bool):
                 # same geometry casts no rays.
                 stage.action = "skip"
                 stage.params = dataclasses.replace(stage.params, domain="none")
+                shared = stage.reason[stage.reason.find("; baked once"):] if "; baked once" in stage.reason else ""
                 stage.reason = UNOCCLUDED + (f" (the prototype {stage.prototype} alone, in its own frame; "
-                                             f"the rest of the scene from the probe volume)" if stage.prototype else "")
+                                             f"the rest of the scene from the probe volume){shared}"
+                                             if stage.prototype else "")
 
 
 class _SharedOcclusionTest:
