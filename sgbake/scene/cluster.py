@@ -236,7 +236,8 @@ _CHECKED_LOCK = threading.Lock()
 def guarded(expect: dict | None, fn, *args):
     """Run ``fn(*args)`` on a worker after checking it against the driver's ``expect``
     (:func:`preflight`'s return): the same identity, and (for stages that use the cache) the
-    cache folder's token. The result and any error travel back unchanged."""
+    cache folder's token. The result travels back unchanged, and so does any error that pickles
+    (one that does not is renamed, :func:`sgbake.scene.tasks.portable`)."""
     if expect is not None:
         ours = identity()
         if expect["identity"] != ours:
@@ -249,7 +250,9 @@ def guarded(expect: dict | None, fn, *args):
                 raise EnvironmentError_(storage_message(_worker_address(), problems))
             with _CHECKED_LOCK:
                 _CHECKED.add(token)
-    return fn(*args)
+    from sgbake.scene.tasks import portable
+
+    return portable(fn, *args)
 
 
 # --------------------------------------------------------------------------------------------

@@ -273,6 +273,24 @@ def chunk_mapper(executor):
 # executors
 # --------------------------------------------------------------------------------------------
 
+def portable(fn, *args):
+    """``fn(*args)`` in a worker process, with an error that can travel back to the driver: an
+    exception that does not pickle (nlopt's errors carry a SWIG object) would otherwise reach the
+    user as "cannot pickle 'SwigPyObject'" instead of what went wrong; it is re-raised as a
+    ``RuntimeError`` naming its type and message."""
+    import pickle
+
+    try:
+        return fn(*args)
+    except Exception as exc:  # noqa: BLE001  (re-raised, as itself when it pickles)
+        try:
+            pickle.dumps(exc)
+        except Exception:  # noqa: BLE001
+            raise RuntimeError(f"{type(exc).__module__}.{type(exc).__name__} in {getattr(fn, '__name__', 'a stage')}: "
+                               f"{exc}") from None
+        raise
+
+
 class LocalExecutor:
     """Stages on a local process pool (``jobs > 1``) or inline (``jobs == 1``)."""
 
@@ -289,7 +307,7 @@ class LocalExecutor:
 
     def submit(self, fn, *args):
         if self._pool is not None:
-            return self._pool.submit(fn, *args)
+            return self._pool.submit(portable, fn, *args)
         future = concurrent.futures.Future()
         try:
             future.set_result(fn(*args))
