@@ -418,7 +418,6 @@ def preview_visibility(inputs: RenderInputs, assets: dict | None = None) -> list
             assets[f] = load(f)
         return assets[f]
 
-    count = len(inputs.meshes)
     out = []
     files, frames, scenes = _instance_frames(inputs)
     for f, mesh, to_local, scene_file in zip(files, inputs.meshes, frames, scenes):

@@ -36,6 +36,7 @@ Without a normal (probes in a volume) there is no horizon: ``H = +inf``.
 from __future__ import annotations
 
 import functools
+import threading
 
 import numba
 import numpy as np
@@ -349,8 +350,21 @@ def ssdf_from_hits(hit, normals, resolution: int, stored_resolution: int,
     threads = threads or _default_threads()
     step = max(1, min(1024, -(-n // (4 * threads))))
     bounds = [(lo, min(lo + step, n)) for lo in range(0, n, step)]
-    run_tasks(len(bounds), work, threads)
+    first = 0
+    if bounds and not _KERNEL_READY.is_set():
+        # The first piece on this thread, under a lock: numba compiles (or loads from its cache)
+        # the kernel once, not from several threads at once (a stack of a bake that later stalled
+        # showed two ray threads inside the kernel's first compile; docs/decisions/006).
+        with _KERNEL_LOCK:
+            work(0)
+            _KERNEL_READY.set()
+        first = 1
+    run_tasks(len(bounds) - first, lambda i: work(i + first), threads)
     return out
+
+
+_KERNEL_LOCK = threading.Lock()
+_KERNEL_READY = threading.Event()
 
 
 @functools.lru_cache(maxsize=16)
