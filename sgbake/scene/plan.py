@@ -48,8 +48,8 @@ AUTO_TEXEL_VERTICES = 10_000
 
 #: A mesh of at most this many vertices is small: its visibility stage shares a task with other
 #: small meshes' (:data:`BATCH_STAGES` a task), which builds the occluder scene once for all of
-#: them (issue #26: a scene of many eight-vertex boxes spent most of each box's stage building
-#: the whole scene's BVH again). The bytes of each stage are the same either way.
+#: them (measured: a scene of many eight-vertex boxes spent most of each box's stage building
+#: the whole scene's BVH again, decision 006). The bytes of each stage are the same either way.
 SMALL_MESH_VERTICES = 256
 
 #: Small meshes' stages per task: enough that the scene build is a small share of a task, few

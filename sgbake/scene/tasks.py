@@ -153,8 +153,8 @@ def run_visibility_batch(stages: list, meshes: list, cache_root: str) -> list:
     """Bake several visibility stages of one scene in one task: ``stages`` is a list of
     ``(key, params, index)`` (vertex or texel domain, world space, all tracing ``meshes``). The
     occluder scene (every mesh cleaned, one Embree BVH) is built once for all of them instead of
-    once per stage, which for many small meshes is most of a stage's time (issue #26: 0.24 s per
-    extra eight-vertex box, the build growing with the scene). Each stage still gets its own
+    once per stage, which for many small meshes is most of a stage's time (measured: 0.24 s per
+    extra eight-vertex box, the build growing with the scene; decision 006). Each stage still gets its own
     cache entry, with the bytes :func:`run_visibility` writes for it. Returns the entries'
     ``result.json`` in the order of ``stages``."""
     cache = Cache(cache_root)
