@@ -96,7 +96,37 @@ def _display(path: Path, root: Path) -> str:
         return str(path)
 
 
+def _inside(path: Path, folder: Path) -> bool:
+    try:
+        path.relative_to(folder)
+    except ValueError:
+        return False
+    return True
+
+
+def _include_target(target: str, number: int, path: Path, root: Path) -> Path:
+    """The file ``#include "target"`` of ``path`` (at ``number``) names: under the runtime root,
+    else beside the including file; never an absolute path nor one that ``..`` or a link takes
+    outside both folders (a bundle must not copy ``/etc/passwd`` into a shader)."""
+    if Path(target).is_absolute():
+        raise InputError(f"line {number}: absolute include path {target!r} (include files by a path "
+                         "under the runtime root or beside the including file)", path=path)
+    # The runtime root first (runtime files include each other that way), then the including
+    # file's own folder (a user's shader beside its own helpers).
+    for folder in (root, path.parent):
+        candidate = (folder / target).resolve()
+        if not _inside(candidate, folder.resolve()):
+            raise InputError(f"line {number}: include {target!r} leaves {folder} (resolves to "
+                             f"{candidate})", path=path)
+        if candidate.is_file():
+            return candidate
+    raise InputError(f"line {number}: included file {target!r} not found under {root} "
+                     f"or {path.parent}", path=path)
+
+
 def _resolve_file(path: Path, root: Path, out: Bundle, done: set, stack: list):
+    from sgbake.io.files import regular_file
+
     path = path.resolve()
     name = _display(path, root)
     if path in stack:
@@ -104,6 +134,8 @@ def _resolve_file(path: Path, root: Path, out: Bundle, done: set, stack: list):
         raise InputError(f"include cycle: {chain}", path=path)
     if path in done:
         return
+    if path.exists():
+        regular_file(path)  # a FIFO or device would block or never end
     try:
         text = path.read_text()
     except FileNotFoundError:
@@ -134,15 +166,7 @@ def _resolve_file(path: Path, root: Path, out: Bundle, done: set, stack: list):
         out.add(pending, name, first)
         pending = []
         target = match.group(1) if match.group(1) is not None else match.group(2)
-        # The runtime root first (runtime files include each other that way), then the including
-        # file's own folder (a user's shader beside its own helpers).
-        for candidate in (root / target, path.parent / target):
-            if candidate.is_file():
-                break
-        else:
-            raise InputError(f"line {number}: included file {target!r} not found under {root} "
-                             f"or {path.parent}", path=path)
-        _resolve_file(candidate, root, out, done, stack)
+        _resolve_file(_include_target(target, number, path, root), root, out, done, stack)
     out.add(pending, name, first)
     stack.pop()
     done.add(path)
@@ -197,6 +221,9 @@ def define_lines(defines) -> list:
     for key, value in (defines or {}).items():
         if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", str(key)):
             raise UsageError(f"GLSL define name must be an identifier, got {key!r}")
+        if isinstance(value, str) and re.search(r"[\r\n\0\\]", value):
+            # a newline (or a backslash continuation) would add lines of the caller's choosing
+            raise UsageError(f"GLSL define {key} must be one line without backslashes, got {value!r}")
         if value is None or value is True:
             lines.append(f"#define {key}")
         elif value is False:

@@ -139,3 +139,30 @@ def test_malformed_include_is_an_error_not_dropped(tmp_path):
     root = _tree(tmp_path, {"a.glsl": '#include sgbake/sg.glsl\n'})
     with pytest.raises(InputError, match="line 1: malformed include"):
         resolve("a.glsl", root=root)
+
+
+@pytest.mark.parametrize("target, words", [("/etc/passwd", "absolute include path"),
+                                           ("../secret.glsl", "leaves"),
+                                           ("sub/../../secret.glsl", "leaves")])
+def test_includes_stay_under_the_root_and_beside_the_includer(tmp_path, target, words):
+    """A bundle never copies a file from outside the runtime root and the including file's folder
+    (``#include "/etc/passwd"`` and ``../`` escapes were inlined into the output)."""
+    _tree(tmp_path, {"secret.glsl": "float SECRET;\n", "shader/main.glsl": f'#include "{target}"\nfloat m;\n',
+                     "shader/sub/x.glsl": "float x;\n"})
+    with pytest.raises(InputError, match=words) as err:
+        resolve(tmp_path / "shader" / "main.glsl")
+    assert "line 1" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_link_out_of_the_folder_is_refused(tmp_path):
+    _tree(tmp_path, {"secret.glsl": "float SECRET;\n", "shader/main.glsl": '#include "link.glsl"\n'})
+    (tmp_path / "shader" / "link.glsl").symlink_to(tmp_path / "secret.glsl")
+    with pytest.raises(InputError, match="leaves"):
+        resolve(tmp_path / "shader" / "main.glsl")
+
+
+@pytest.mark.parametrize("value", ["1\n#error injected", "1\r#error injected", "1 \\", "a\0b"])
+def test_define_values_cannot_add_lines(value):
+    with pytest.raises(UsageError, match="one line"):
+        bundle(defines={"X": value})
+    assert "#define X 2" in bundle(defines={"X": "2"})
