@@ -277,18 +277,25 @@ def portable(fn, *args):
     """``fn(*args)`` in a worker process, with an error that can travel back to the driver: an
     exception that does not pickle (nlopt's errors carry a SWIG object) would otherwise reach the
     user as "cannot pickle 'SwigPyObject'" instead of what went wrong; it is re-raised as a
-    ``RuntimeError`` naming its type and message."""
+    ``RuntimeError`` naming its type and message, outside the handler, so that it carries no
+    ``__context__`` (tblib, which Dask installs, pickles the chain too)."""
+    try:
+        return fn(*args)
+    except Exception as exc:  # noqa: BLE001  (re-raised as itself when it pickles)
+        if _pickles(exc):
+            raise
+        message = f"{type(exc).__module__}.{type(exc).__name__} in {getattr(fn, '__name__', 'a stage')}: {exc}"
+    raise RuntimeError(message)
+
+
+def _pickles(exc) -> bool:
     import pickle
 
     try:
-        return fn(*args)
-    except Exception as exc:  # noqa: BLE001  (re-raised, as itself when it pickles)
-        try:
-            pickle.dumps(exc)
-        except Exception:  # noqa: BLE001
-            raise RuntimeError(f"{type(exc).__module__}.{type(exc).__name__} in {getattr(fn, '__name__', 'a stage')}: "
-                               f"{exc}") from None
-        raise
+        pickle.dumps(exc)
+    except Exception:  # noqa: BLE001
+        return False
+    return True
 
 
 class LocalExecutor:

@@ -34,7 +34,13 @@ def test_an_unpicklable_error_is_renamed_with_its_type_and_message():
     with pytest.raises(RuntimeError) as err:
         portable(_raises_unpicklable)
     assert "_Unpicklable" in str(err.value) and "line search failed" in str(err.value)
+    assert err.value.__context__ is None and err.value.__cause__ is None
     pickle.loads(pickle.dumps(err.value))  # it travels
+
+    pickling_support = pytest.importorskip("tblib.pickling_support")  # as Dask installs it: with the chain
+
+    pickling_support.install(err.value)
+    pickle.loads(pickle.dumps(err.value))
 
 
 def test_a_picklable_error_travels_unchanged():
