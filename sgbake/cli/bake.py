@@ -31,16 +31,16 @@ def scene_lines(scene) -> list:
     ``cage    : PRIM: note`` for every mesh of :attr:`~sgbake.scene.read.Scene.subdivision`."""
     if scene is None:
         return []
-    return ([f"not drawn: {path}: {reason}" for path, reason in getattr(scene, "skipped", [])]
-            + [f"cage     : {path}: {note}" for path, note in getattr(scene, "subdivision", [])])
+    return ([f"not drawn: {path}: {reason}" for path, reason in scene.skipped]
+            + [f"cage     : {path}: {note}" for path, note in scene.subdivision])
 
 
 def scene_figures(scene) -> dict:
     """The same for ``--json``: ``not_drawn`` and ``subdivision``, lists of ``{prim, reason}``."""
     if scene is None:
         return {"not_drawn": [], "subdivision": []}
-    return {"not_drawn": [{"prim": p, "reason": r} for p, r in getattr(scene, "skipped", [])],
-            "subdivision": [{"prim": p, "reason": r} for p, r in getattr(scene, "subdivision", [])]}
+    return {"not_drawn": [{"prim": p, "reason": r} for p, r in scene.skipped],
+            "subdivision": [{"prim": p, "reason": r} for p, r in scene.subdivision]}
 
 
 @click.command()

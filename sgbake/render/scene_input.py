@@ -173,21 +173,21 @@ def _environment(scene, env_width: int):
     """``(environment, dome_map, suns)`` of :class:`RenderInputs`: the world-frame map with the
     DistantLights splatted in (as the bake's stages see it), the dome's own map without them, and
     the suns as cone lights; every radiance times the usdLux scales."""
-    from sgbake.lighting.environment import load_environment, load_framed, resample_latlong
+    from sgbake.lighting.environment import framed_map, load_environment, resample_latlong
     from sgbake.scene.lights import Sun, environment_frame
+
+    def fit(m):
+        m = np.asarray(m, np.float64)
+        return np.asarray(resample_latlong(m, env_width), np.float64) if m.shape[1] > env_width else m
 
     scale = np.broadcast_to(scene.dome.radiance_scale, 3)
     frame = environment_frame(scene.dome, scene.lights)
-    framed, _ = load_framed(scene.dome.texture, scene.dome.rotation_y if frame is None else 0.0, frame=frame)
-    env = np.asarray(framed.world, np.float64)
-    if env.shape[1] > env_width:
-        env = np.asarray(resample_latlong(env, env_width), np.float64)
     if frame is None:  # a turn about +Y and no sun: the world map is the reference's too
-        return env * scale, None, ()
-    dome, _ = load_environment(scene.dome.texture)
-    dome = np.asarray(dome, np.float64)
-    if dome.shape[1] > env_width:
-        dome = np.asarray(resample_latlong(dome, env_width), np.float64)
+        env, _ = load_environment(scene.dome.texture, scene.dome.rotation_y)
+        return fit(env) * scale, None, ()
+    dome, _ = load_environment(scene.dome.texture)  # read once: the dome's own map, and under its frame
+    env = fit(framed_map(dome, frame).world)
+    dome = fit(dome)
     suns = tuple((np.asarray(s.direction, np.float64), s.half_angle, np.asarray(s.energy, np.float64))
                  for s in scene.lights if isinstance(s, Sun))
     return env * scale, dome * scale, suns
@@ -390,7 +390,7 @@ def _instance_frames(inputs: RenderInputs):
         return value
 
     for i, item in enumerate(poser.scene.meshes[:count]):
-        if not getattr(item, "prototype", "") or frames[i] is not None or item.to_world is None:
+        if not item.prototype or frames[i] is not None or item.to_world is None:
             continue
         if own(item.path, spec.VISIBILITY_SPACE) != "local":
             continue

@@ -410,7 +410,7 @@ def instance_groups(scene) -> dict:
     """``{prototype key: [mesh indices]}`` of the instanced meshes (``SceneMesh.prototype``)."""
     groups = {}
     for i, item in enumerate(scene.meshes):
-        if getattr(item, "prototype", ""):
+        if item.prototype:
             groups.setdefault(item.prototype, []).append(i)
     return groups
 
@@ -423,7 +423,7 @@ def _geometry(scene, dynamic: set) -> _Geometry:
     instanced = frozenset(i for members in groups.values() for i in members if i not in dynamic)
     local, by_prototype = {}, {}
     for i in sorted(set(dynamic) | instanced):
-        prototype = getattr(scene.meshes[i], "prototype", "")
+        prototype = scene.meshes[i].prototype
         if prototype and getattr(scene.meshes[i], "skinning", None) is None:
             # Every instance of a prototype has the same own-frame mesh: hashed once.
             if prototype not in by_prototype:
@@ -441,7 +441,7 @@ def _geometry(scene, dynamic: set) -> _Geometry:
 
 def _shared_by(scene, geo: _Geometry, index: int) -> str:
     """``"; shared by the N instances of prototype P"`` for an instanced mesh, else ``""``."""
-    prototype = getattr(scene.meshes[index], "prototype", "")
+    prototype = scene.meshes[index].prototype
     members = geo.groups.get(prototype, ()) if prototype else ()
     if len(members) < 2:
         return ""
@@ -511,7 +511,7 @@ def _local_stage(scene, options: BakeOptions, geo: _Geometry, index: int) -> Sta
     return Stage(f"visibility:{item.path}", "visibility", "bake",
                  f"{why}, {params.resolution}^2 per sample{_shared_by(scene, geo, index)}", key, params,
                  [item.path], index=index, occluders=(index,), space="local",
-                 prototype=getattr(item, "prototype", ""))
+                 prototype=item.prototype)
 
 
 #: The stage of the static scene's probe volume that dynamic prims read (decision 091).
@@ -580,7 +580,7 @@ def _occluder_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
                             f"dynamic, {motion_of(item)}: {params.count} spheres ({params.method}) in the prim's "
                             + ("bind pose, each following a joint" if getattr(item, "skinning", None) is not None
                                else "local frame") + _shared_by(scene, geo, index),
-                            key, params, [item.path], index=index, prototype=getattr(item, "prototype", "")))
+                            key, params, [item.path], index=index, prototype=item.prototype))
     return stages
 
 

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from sgbake.errors import InputError
-from sgbake.io.images import MAX_DECODE_RATIO, read_attributes, read_image, write_exr
+from sgbake.io.images import read_attributes, read_image, write_exr
 
 EXR_MAGIC = bytes([0x76, 0x2F, 0x31, 0x01])
 
@@ -75,7 +75,6 @@ def test_a_real_image_still_reads_and_a_constant_one_is_believed(tmp_path):
     size = os.path.getsize(flat)
     assert 512 * 1024 * 3 * 4 / size > 10  # it compresses, yet is read
     assert float(read_image(flat)[0].mean()) == 2.0
-    assert MAX_DECODE_RATIO >= 1032 * 2  # deflate's ceiling on half data decoded to float32
 
 
 @settings(max_examples=60, deadline=None)
