@@ -73,7 +73,27 @@ def read_image(path, *, channels: int | None = None):
     return pixels, attributes
 
 
-def _open(path: Path):
+def read_texture(path):
+    """A texture as stored: ``(pixels (H, W, C) float32, attributes, format)``, ``format`` the
+    file's per-channel data type (``"uint8"``, ``"half"``, ...). Alpha is read unassociated
+    (``oiio:UnassociatedAlpha``: colour channels are not multiplied by alpha, so channels that
+    pack other data than colour come back as stored); the header and size checks of
+    :func:`read_image`."""
+    path = Path(path)
+    inp, size = _open(path, unassociated=True)
+    try:
+        spec = inp.spec()
+        _check_spec(path, spec, size)
+        pixels = inp.read_image(0, 0, 0, spec.nchannels, "float")
+        if pixels is None or inp.has_error:
+            raise InputError(f"cannot read pixels (truncated or corrupt?): {_clean(inp.geterror())}", path)
+        attributes, fmt = _attributes(path, spec), str(spec.format)
+    finally:
+        inp.close()
+    return np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels), attributes, fmt
+
+
+def _open(path: Path, unassociated: bool = False):
     """``(ImageInput, file size)`` for a regular file OpenImageIO can open; :class:`InputError`
     for anything else (a FIFO or device is refused before OpenImageIO would block on it)."""
     oiio = _oiio()
@@ -81,7 +101,12 @@ def _open(path: Path):
     if size == 0:
         raise InputError("the file is empty (0 bytes)", path)
     try:
-        inp = oiio.ImageInput.open(str(path))
+        if unassociated:
+            config = oiio.ImageSpec()
+            config.attribute("oiio:UnassociatedAlpha", 1)
+            inp = oiio.ImageInput.open(str(path), config)
+        else:
+            inp = oiio.ImageInput.open(str(path))
     except UnicodeDecodeError:
         inp = None
     if inp is None:
