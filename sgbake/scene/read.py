@@ -75,10 +75,14 @@ class Material:
     clearcoat: float = _fallback("clearcoat")
     clearcoat_roughness: float = _fallback("clearcoat_roughness")
     use_specular_workflow: bool = _fallback("use_specular_workflow")
+    textures: dict = dataclasses.field(default_factory=dict)
+    opacity_threshold: float = 0.0
 
     def preview_surface_inputs(self) -> dict:
         """Every UsdPreviewSurface input sgbake reads, by its USD name, as plain Python (tuples
-        for colours, ``useSpecularWorkflow`` as 0/1): what the GL preview binds as uniforms."""
+        for colours, ``useSpecularWorkflow`` as 0/1): what the GL preview binds as uniforms.
+        A material with textures adds ``"textures"`` (input name -> :class:`sgbake.scene.materials.Texture`,
+        which replaces that input's constant) and ``"opacityThreshold"``."""
         out = {}
         for field, name in PREVIEW_SURFACE_INPUTS.items():
             value = getattr(self, field)
@@ -88,7 +92,23 @@ class Material:
                 out[name] = int(bool(value))
             else:
                 out[name] = float(value)
+        if self.textures:
+            out["textures"] = dict(self.textures)
+            out["opacityThreshold"] = float(self.opacity_threshold)
         return out
+
+    def input_range(self, name: str) -> tuple:
+        """``(min, max)`` of a scalar input over the values it takes: its texture's texels (after
+        scale and bias), or its constant twice."""
+        if name in self.textures:
+            return self.textures[name].range
+        value = float(getattr(self, {v: k for k, v in PREVIEW_SURFACE_INPUTS.items()}[name]))
+        return value, value
+
+    def roughness_range(self) -> tuple:
+        """``(min, max)`` of the roughness used, clamped to [0, 1] as the shading rule clamps it."""
+        lo, hi = self.input_range("roughness")
+        return float(np.clip(lo, 0.0, 1.0)), float(np.clip(hi, 0.0, 1.0))
 
     def terms(self):
         """``(kd (3,), f0 (3,), roughness)`` float64 (:func:`sgbake.render.shade.preview_surface_terms`)."""
@@ -96,14 +116,22 @@ class Material:
 
     @property
     def f0(self) -> np.ndarray:
-        """Normal-incidence reflectance (3,) float64 (see :meth:`terms`)."""
+        """Normal-incidence reflectance (3,) float64 (see :meth:`terms`; the constants, textures aside)."""
         return self.terms()[1]
 
     @property
     def is_specular(self) -> bool:
-        """True when the material reflects anything specularly (non-zero F0 or a clearcoat): the
-        planner bakes a BRDF table for it and the preview shades its specular term."""
-        return bool(np.max(self.f0) > 0.0 or self.clearcoat > 0.0)
+        """True when the material reflects anything specularly (non-zero F0 somewhere, or a
+        clearcoat): the planner bakes a BRDF table for it and the preview shades its specular
+        term. With textures, F0 is taken at the largest texel of each textured input (F0 grows
+        with specularColor, and with metallic where diffuseColor is not 0)."""
+        inputs = self.preview_surface_inputs()
+        inputs.pop("textures", None)
+        for name, tex in self.textures.items():
+            if name in ("specularColor", "diffuseColor", "metallic"):
+                inputs[name] = tex.range[1] if name == "metallic" else (tex.range[1],) * 3
+        f0 = preview_surface_terms(inputs)[1]
+        return bool(np.max(f0) > 0.0 or self.clearcoat > 0.0)
 
 
 class SceneMesh(NamedTuple):
@@ -121,7 +149,11 @@ class SceneMesh(NamedTuple):
     does not move): the static scene's probe volume spans where the moving prims go.
     ``prototype`` is, for an instance (an instance proxy of an instanceable prim, or one
     PointInstancer instance), a key shared by every instance of the same prototype mesh (empty
-    for a mesh that is not instanced): work that belongs to the prototype is done once per key."""
+    for a mesh that is not instanced): work that belongs to the prototype is done once per key.
+    ``face_materials`` is ``(paths, index (F,) int64)`` for a mesh with ``UsdGeomSubset``
+    material bindings (family ``materialBind``): face ``f`` takes material ``paths[index[f]]``,
+    None meaning the mesh's own ``material`` (:func:`sgbake.scene.materials.subset_materials`);
+    None for a mesh with one material."""
 
     path: str
     mesh: object
@@ -133,6 +165,7 @@ class SceneMesh(NamedTuple):
     rest: object = None
     sweep: np.ndarray | None = None
     prototype: str = ""
+    face_materials: tuple | None = None
 
 
 def is_marked_dynamic(prim) -> bool:
@@ -239,14 +272,25 @@ def _input(shader, name):
     return source[0].Get() if source else None
 
 
-def _material(prim) -> Material:
+def _material(prim, memo=None) -> Material:
+    """One Material prim: UsdPreviewSurface constants, and textures through
+    :func:`sgbake.scene.materials.read_texture_input` (``memo``: images read so far)."""
     from pxr import UsdShade
+
+    from sgbake.scene.materials import TEXTURED_INPUTS, read_texture_input
 
     mat = UsdShade.Material(prim)
     out = Material(path=str(prim.GetPath()))
     surface = mat.ComputeSurfaceSource()[0]
     if not surface or surface.GetIdAttr().Get() != "UsdPreviewSurface":
         return out  # not a preview surface: read with the spec's fallbacks
+    memo = {} if memo is None else memo
+    for name in TEXTURED_INPUTS:
+        texture = read_texture_input(surface, name, memo)
+        if texture is not None:
+            out.textures[name] = texture
+    threshold = _input(surface, "opacityThreshold")
+    out.opacity_threshold = 0.0 if threshold is None else float(threshold)
     for field, name in PREVIEW_SURFACE_INPUTS.items():
         value = _input(surface, name)
         if value is None:
@@ -393,6 +437,7 @@ class _Read:
         self.skipped, self.meshes, self.materials = list(skipped), [], {}
         self.samples, self.memo, self.rests, self._seen = set(), {}, {}, set()
         self.subdivision, self._subdivided = [], set()
+        self.images = {}  # texture file -> what sgbake.io.images.read_texture gave (one read each)
 
     def skip(self, path: str, reason: str):
         if (path, reason) not in self._seen:
@@ -446,7 +491,7 @@ class _Read:
             self.instancer(prim, frame, state)
             return False
         if prim.IsA(UsdGeom.Mesh):
-            self.meshes.append(self.mesh(prim, frame))
+            self.meshes.append(self.with_subsets(prim, self.mesh(prim, frame)))
         elif gprims.is_supported(prim):
             self.meshes.append(self.rigid(prim, frame, self.prototype_key(prim, frame), gprims.gprim_mesh))
         elif prim.IsA(UsdGeom.Gprim):
@@ -460,8 +505,21 @@ class _Read:
         bound = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
         mat_path = str(bound.GetPath()) if bound else None
         if bound and mat_path not in self.materials:
-            self.materials[mat_path] = _material(bound.GetPrim())
+            self.materials[mat_path] = _material(bound.GetPrim(), self.images)
         return mat_path
+
+    def with_subsets(self, prim, item: SceneMesh) -> SceneMesh:
+        """``item`` with the per-face materials of its ``materialBind`` GeomSubsets (when it has any)."""
+        from sgbake.scene.materials import subset_materials
+
+        faces = None if item.mesh is None else item.mesh.face_count
+        if faces is None:
+            from pxr import UsdGeom
+
+            counts = np.asarray(UsdGeom.Mesh(prim).GetFaceVertexCountsAttr().Get() or [], np.int64)
+            faces = int(np.where(counts >= 3, counts - 2, 0).sum())
+        found = subset_materials(prim, faces, self.material)
+        return item if found is None else item._replace(face_materials=found)
 
     @staticmethod
     def prototype_key(prim, frame: _Frame) -> str:
