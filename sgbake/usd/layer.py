@@ -113,9 +113,14 @@ def open_stage(path):
     """Open a USD stage; :class:`InputError` naming the file when it is missing or unreadable."""
     from pxr import Tf, Usd
 
+    from sgbake.usd import assets
+
     path = Path(path)
     if not path.exists():
         raise InputError("file not found", path)
+    # Every asset path the layers name is checked before USD composes (and opens) anything:
+    # containment, no URLs, no FIFOs or devices, no sublayer cycles (sgbake.usd.assets).
+    assets.check_layer_tree(path)
     try:
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Tf.ErrorException as exc:
@@ -123,6 +128,7 @@ def open_stage(path):
         raise InputError(f"cannot open USD stage: {message[-200:]}", path) from None
     if stage is None:
         raise InputError("cannot open USD stage", path)
+    assets.check_composition(stage, path)
     return stage
 
 
