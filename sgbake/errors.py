@@ -64,3 +64,22 @@ def check_range(name: str, value, low=None, high=None, *, integer: bool = False)
     if (low is not None and number < low) or (high is not None and number > high):
         raise UsageError(f"{name} must be in [{lo}, {hi}], got {value!r}")
     return number
+
+
+class SgbakeWarning(UserWarning):
+    """A problem with an input that does not stop the command (an 8-bit map taken as radiance
+    after decoding sRGB, ...). Library code raises it with :func:`warn`; every command shows it as
+    ``sgbake: warning: PATH: message`` and lists it in the ``--json`` summary's ``warnings``."""
+
+    def __init__(self, message: str, path: str | os.PathLike | None = None):
+        self.path = None if path is None else os.fspath(path)
+        self.message = message
+        super().__init__(f"{self.path}: {message}" if self.path else message)
+
+
+def warn(message: str, path: str | os.PathLike | None = None):
+    """Issue a :class:`SgbakeWarning` (the command line collects it; library callers see a Python
+    warning they can filter or turn into an error)."""
+    import warnings
+
+    warnings.warn(SgbakeWarning(message, path), stacklevel=2)

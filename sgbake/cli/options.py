@@ -25,11 +25,12 @@ import json
 import math
 import time
 import traceback
+import warnings
 from pathlib import Path
 
 import click
 
-from sgbake.errors import AssetError, EnvironmentError_, InputError, SgbakeError, UsageError
+from sgbake.errors import AssetError, EnvironmentError_, InputError, SgbakeError, SgbakeWarning, UsageError
 
 
 def _jsonable(value):
@@ -322,11 +323,18 @@ def command_options(func):
 
         diagnostics = []
         try:
-            try:
-                with capture(diagnostics):
-                    code = func(run, *args, **kwargs)
-            finally:
-                run.usd_diagnostics(diagnostics)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", SgbakeWarning)
+                try:
+                    with capture(diagnostics):
+                        code = func(run, *args, **kwargs)
+                finally:
+                    run.usd_diagnostics(diagnostics)
+                    for w in caught:  # the library's warnings about its inputs, before any error line
+                        if issubclass(w.category, SgbakeWarning):
+                            run.warn(str(w.message))
+                        else:
+                            run.debug(f"{w.category.__name__}: {w.message}")
         except SgbakeError as exc:
             fail(error_code(exc), exc.message, exc.exit_code, exc.path, line=f"sgbake: error: {exc}")
         except click.exceptions.Exit:

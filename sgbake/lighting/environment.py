@@ -151,6 +151,49 @@ def rotate_latlong(latlong, degrees: float):
     return ((1.0 - frac) * rolled.astype(np.float64) + frac * nxt.astype(np.float64)).astype(latlong.dtype)
 
 
+#: The smallest side of a map sgbake lights with: a 2x1 "map" has two texels for the sphere.
+MIN_SIDE = 4
+
+#: File formats that hold display-referred code values, not radiance (OpenImageIO's names).
+_INTEGER_FORMATS = ("uint8", "int8", "uint16", "int16")
+
+
+def _linear_radiance(pixels, fmt: str, attributes: dict, path):
+    """An integer (LDR) image decoded from its sRGB code values to linear, with a warning: its
+    brightest sources are clipped at 1, so the lighting it gives is dimmer and flatter than the
+    scene's. Float images (HDR, EXR, float TIFF) are radiance already and come back unchanged.
+
+    The sRGB decoding is the IEC 61966-2-1 piecewise curve (exact inverse of the encoding: a
+    linear segment below 0.04045, a 2.4 power above). A file that declares itself linear
+    (``oiio:ColorSpace`` "linear", "Linear" or "scene_linear") is not decoded.
+    """
+    from sgbake.errors import warn
+
+    if str(fmt) not in _INTEGER_FORMATS:
+        return pixels
+    space = str(attributes.get("oiio:ColorSpace", "")).lower()
+    linear = space in ("linear", "scene_linear", "lin_rec709", "raw")
+    if not linear:
+        c = np.clip(np.asarray(pixels, np.float64), 0.0, 1.0)
+        pixels = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+    warn(f"an {fmt} image holds display values, not radiance: "
+         f"{'taken as linear' if linear else 'decoded from sRGB'}, and its bright sources are clipped at 1 "
+         "(light with an HDR map, .hdr or .exr, for true highlights)", path)
+    return pixels
+
+
+def check_lit(pixels, path=None):
+    """Flush subnormal pixels to 0 (below float32's smallest normal, 1.2e-38, no fit or
+    quadrature is meaningful and nlopt refuses them) and refuse a map with no light left."""
+    tiny = np.finfo(np.float32).tiny
+    small = pixels < tiny
+    if small.any():
+        pixels = np.where(small, np.float32(0.0), pixels).astype(np.float32)
+    if not (pixels > 0).any():
+        raise InputError("the map is black everywhere (no pixel above 1.2e-38): there is no light to bake", path)
+    return pixels
+
+
 def check_finite(pixels, path=None, *, sanitize: bool = False):
     """Reject or replace NaN, Inf and negative pixels.
 
@@ -205,19 +248,23 @@ def load_environment(path, rotate: float = 0.0, sanitize: bool = False, *, width
         Missing, truncated or unreadable file; fewer than 3 channels; an unknown layout; NaN, Inf
         or negative pixels without ``sanitize``. A sun of 65,000 is ordinary input.
     """
-    from sgbake.io.images import read_image
+    from sgbake.io.images import read_texture
 
     rotate = float(rotate)
     if not np.isfinite(rotate):
         raise UsageError(f"rotate must be finite, got {rotate!r}")
     path = Path(path)
-    pixels, _ = read_image(path)
+    pixels, attributes, fmt = read_texture(path)
     h, w, nch = pixels.shape
     if nch not in (3, 4):
         raise InputError(f"expected an RGB or RGBA image, found {nch} channel(s)", path)
     pixels = pixels[..., :3]
     layout = detect_layout(w, h, path)
+    if min(w, h) < MIN_SIDE:
+        raise InputError(f"a {w}x{h} map is too small to light with (at least {MIN_SIDE} texels a side)", path)
+    pixels = _linear_radiance(pixels, fmt, attributes, path)
     pixels, counts = check_finite(pixels, path, sanitize=sanitize)
+    pixels = check_lit(pixels, path)
     if layout != "latlong":
         pixels = cube_to_latlong(cube_faces_from_image(pixels, layout), width)
     if rotate != 0.0:
