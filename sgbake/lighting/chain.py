@@ -60,7 +60,9 @@ def write_prefiltered(path, chain, *, source: str = "", parameters: dict | None 
         "sgbake:levelSizes": [int(s) for s in chain.sizes],
         "sgbake:levelOffsets": [int(o) for o in offsets],
         "sgbake:faceOrder": "+X -X +Y -Y +Z -Z",
-        "sgbake:source": str(source),
+        # The map's file name only: an absolute path would tie the asset to one machine's folders
+        # and break relocation (docs/relocation.md).
+        "sgbake:source": Path(str(source)).name if source else "",
         "sgbake:parameters": dict(parameters or {}),
     }
     return write_exr(path, img, attrs)

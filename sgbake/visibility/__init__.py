@@ -338,7 +338,7 @@ def _store(scene: OccluderScene, result, domain, ssdf, positions, normals, extra
         "sgbake:maxDistance": float(max_distance), "sgbake:sampleCount": int(len(positions)),
         "sgbake:dequantize": [scale, bias], "sgbake:mapping": "equal-area octahedral (Clarberg 2008), +Z centre",
         "sgbake:layout": layout_text(domain), "sgbake:epsilon": float(scene.rays.epsilon),
-        "sgbake:mesh": str(scene.meshes[t].source or scene.meshes[t].name),
+        "sgbake:mesh": _portable_source(scene.meshes[t].source or scene.meshes[t].name),
     }
     if domain == "volume":
         attrs["sgbake:volumeBox"] = np.asarray(extras["box"]).tolist()
@@ -508,3 +508,11 @@ def bake_visibility(meshes, targets=None, domain: str = "vertex", resolution: in
 
 __all__ = ["load", "bake_visibility", "bake_vertex", "bake_texel", "bake_volume", "BakeSettings", "OccluderScene",
            "is_occluded_anywhere", "unique_names", "VisibilityResult", "DOMAINS", "ssdf_chunk", "CHUNK_SAMPLES"]
+
+
+def _portable_source(source) -> str:
+    """``file:/prim`` with the file's name only: no absolute path in a header, so a baked folder
+    can move (docs/relocation.md)."""
+    text = str(source)
+    file_part, sep, prim = text.partition(":/")
+    return f"{Path(file_part).name}{sep}{prim}" if sep else Path(text).name
