@@ -192,6 +192,9 @@ OCCLUDER_FIT_ERROR = "sgbake:occluder:fitError"
 OCCLUDER_FIT_ERROR_P95 = "sgbake:occluder:fitErrorP95"
 OCCLUDER_JOINTS = "sgbake:occluder:joints"
 OCCLUDER_SOURCE = "sgbake:occluder:source"
+#: The texel domain's lightmap UVs as an indexed faceVarying texCoord2f[] primvar on the mesh
+#: (sgbake.export.primvar writes it; sgbake:visibility:uvSet then names it), read by any DCC.
+LIGHTMAP_PRIMVAR = "primvars:sgbake:st"
 #: Input attribute a user authors (not part of a schema): a prim with ``sgbake:dynamic = true``
 #: moves or deforms, and so do its descendants; the bake gives it occluder spheres.
 DYNAMIC = "sgbake:dynamic"
