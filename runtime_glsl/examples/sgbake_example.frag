@@ -29,6 +29,16 @@
 // sgSceneEnabled = 1 reads the static scene's probe volume (sgbake:visibility:sceneFile:
 // sgSceneAtlas, sgSceneTiles, sgSceneVolumeDims/Lower/Upper), whose share sgSsdfSceneShare
 // multiplies the lobe's visible fraction.
+// option: SGBAKE_EXAMPLE_TEXTURES — UsdPreviewSurface inputs read from textures (the vertex
+// shader's sgTexcoord, the mesh's st): sgTextured (x diffuseColor, y specularColor, z roughness,
+// w metallic; 1 where the input is the texture's, else the draw block's constant),
+// sgDiffuseTexture (RGB), sgSpecularTexture (RGB), sgRoughnessTexture (R), sgMetallicTexture (R)
+// holding the input's linear values (decoded, scaled and biased: sgbake.scene.materials.Texture),
+// sgTextureS[k] / sgTextureT[k] (st' = (dot(S, (st, 1)), dot(T, (st, 1))), UsdTransform2d) and
+// sgTextureWrap[k] (per axis 0 repeat, 1 clamp, 2 black, 3 mirror; bind repeat axes GL_REPEAT,
+// the others GL_CLAMP_TO_EDGE: mirror and black are made here), mip-mapped (trilinear). Loose
+// uniforms: an OpenGL option of the example (an engine reads its own material textures and
+// passes the values to sgMaterialFromPreviewSurface, docs/runtime.md).
 
 #ifndef SGBAKE_EXAMPLE_BENT_LOOKUP
 #define SGBAKE_EXAMPLE_BENT_LOOKUP 1
@@ -129,6 +139,36 @@ vec4 sgExampleOwnPart(vec3 axis, float sharpness, vec3 position, vec3 normal) {
 SGBAKE_LAYOUT_VARYING(0) in vec3 vWorldPosition;
 SGBAKE_LAYOUT_VARYING(1) in vec3 vWorldNormal;
 
+#ifdef SGBAKE_EXAMPLE_TEXTURES
+SGBAKE_LAYOUT_VARYING(5) in vec2 vTexcoord;
+uniform ivec4 sgTextured;
+uniform ivec2 sgTextureWrap[4];
+uniform vec3 sgTextureS[4];
+uniform vec3 sgTextureT[4];
+uniform sampler2D sgDiffuseTexture;
+uniform sampler2D sgSpecularTexture;
+uniform sampler2D sgRoughnessTexture;
+uniform sampler2D sgMetallicTexture;
+
+// Input k's texel at the fragment: GL's wrap on the transformed st, mirror folded into [0, 1]
+// (then edge-clamped: MIRRORED_REPEAT's taps, OpenGL 4.5 8.14.2) and black as the clamped tap
+// times the bilinear weight inside the image (CLAMP_TO_BORDER with a zero border; exact at
+// level 0, the reference's level); the footprint from the unfolded st, so folds keep their mip.
+vec4 sgExampleTexel(sampler2D tex, int k) {
+    vec3 st1 = vec3(vTexcoord, 1.0);
+    vec2 st = vec2(dot(sgTextureS[k], st1), dot(sgTextureT[k], st1));
+    vec2 size = vec2(textureSize(tex, 0));
+    vec2 c = st;
+    float weight = 1.0;
+    for (int a = 0; a < 2; ++a) {
+        int mode = sgTextureWrap[k][a];
+        if (mode == 3) c[a] = 1.0 - abs(mod(st[a], 2.0) - 1.0);
+        if (mode == 2) weight *= clamp(st[a] * size[a] + 0.5, 0.0, 1.0) * clamp((1.0 - st[a]) * size[a] + 0.5, 0.0, 1.0);
+    }
+    return textureGrad(tex, c, dFdx(st), dFdy(st)) * weight;
+}
+#endif
+
 layout(location = 0) out vec4 fragColor;
 
 void main() {
@@ -136,8 +176,16 @@ void main() {
     vec3 v = normalize(sgEyePosition - vWorldPosition);
     // Two-sided shading: a back face is shaded with its flipped normal, as the reference does.
     if (dot(n, v) < 0.0) n = -n;
-    SgMaterial m = sgMaterialFromPreviewSurface(sgDiffuseColor, sgSpecularColor, sgMetallic,
-                                                sgRoughness, sgIor, sgUseSpecularWorkflow != 0);
+    vec3 diffuseColor = sgDiffuseColor, specularColor = sgSpecularColor;
+    float roughness = sgRoughness, metallic = sgMetallic;
+#ifdef SGBAKE_EXAMPLE_TEXTURES
+    if (sgTextured.x != 0) diffuseColor = sgExampleTexel(sgDiffuseTexture, 0).rgb;
+    if (sgTextured.y != 0) specularColor = sgExampleTexel(sgSpecularTexture, 1).rgb;
+    if (sgTextured.z != 0) roughness = sgExampleTexel(sgRoughnessTexture, 2).r;
+    if (sgTextured.w != 0) metallic = sgExampleTexel(sgMetallicTexture, 3).r;
+#endif
+    SgMaterial m = sgMaterialFromPreviewSurface(diffuseColor, specularColor, metallic,
+                                                roughness, sgIor, sgUseSpecularWorkflow != 0);
     m.brdfLayer = sgBrdfLayer;
     fragColor = vec4(sgShade(vWorldPosition, n, v, m), 1.0);
 }

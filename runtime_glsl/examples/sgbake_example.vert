@@ -10,12 +10,14 @@
 // sgLightmapUv (location 4), the vertex's coordinates in the asset's lightmap (its `uvs`, drawn
 // with its `uv_faces`; xatlas may have split vertices along chart seams).
 // (The volume domain needs no attribute: the fragment reads the probe grid at its position.)
+// option: SGBAKE_EXAMPLE_TEXTURES — textured materials: one more attribute, sgTexcoord
+// (location 5), the mesh's st primvar, passed on as vTexcoord.
 // Uniforms: the SgbakeExampleView block (std140, binding 5: sgbake/bindings.glsl's
 // SGBAKE_*_EXAMPLE_VIEW), mat4 sgViewProjection, 64 bytes. Only this stage declares it, so a
 // fragment shader of the engine's own may declare what it likes (the eye is in the example
 // fragment shader's draw block).
 // Varyings carry locations for Vulkan (SGBAKE_LAYOUT_VARYING): 0 vWorldPosition, 1 vWorldNormal,
-// 2 vSsdfIds, 3 vBarycentric, 4 vLightmapUv.
+// 2 vSsdfIds, 3 vBarycentric, 4 vLightmapUv, 5 vTexcoord.
 
 #include "sgbake/bindings.glsl"
 
@@ -30,6 +32,11 @@ SGBAKE_LAYOUT_VARYING(3) out vec3 vBarycentric;
 #ifdef SGBAKE_EXAMPLE_SSDF_TEXEL
 layout(location = 4) in vec2 sgLightmapUv;
 SGBAKE_LAYOUT_VARYING(4) out vec2 vLightmapUv;
+#endif
+
+#ifdef SGBAKE_EXAMPLE_TEXTURES
+layout(location = 5) in vec2 sgTexcoord;
+SGBAKE_LAYOUT_VARYING(5) out vec2 vTexcoord;
 #endif
 
 SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_EXAMPLE_VIEW, SGBAKE_BINDING_EXAMPLE_VIEW) uniform SGBAKE_NAME_EXAMPLE_VIEW {
@@ -48,6 +55,9 @@ void main() {
 #endif
 #ifdef SGBAKE_EXAMPLE_SSDF_TEXEL
     vLightmapUv = sgLightmapUv;
+#endif
+#ifdef SGBAKE_EXAMPLE_TEXTURES
+    vTexcoord = sgTexcoord;
 #endif
     gl_Position = sgViewProjection * vec4(sgPosition, 1.0);
 }

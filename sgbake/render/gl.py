@@ -299,12 +299,14 @@ def _lut_array_texture(ctx, luts):
 
 
 def _upload_mesh(ctx, prog, mesh, vis, resources):
-    """One mesh's buffers, vertex array and SSDF atlases (its own and its static-scene volume's);
-    returns ``(vao, material index, atlas, vis, scene atlas)`` and appends what it made to
-    ``resources`` (released by the caller)."""
-    vertices, normals, faces, mat = mesh
+    """One mesh's buffers, vertex arrays and SSDF atlases (its own and its static-scene volume's);
+    returns ``[(vao, material index, atlas, vis, scene atlas), ...]``, one vertex array per
+    material of the mesh (GeomSubsets: the triangles of each, over the same buffers), and
+    appends what it made to ``resources`` (released by the caller)."""
+    vertices, normals, faces, mat, *rest = mesh
     pos, nrm, uv, ids = draw_corners(vis, np.asarray(vertices, np.float64), np.asarray(normals, np.float64),
                                      np.asarray(faces, np.int64))
+    st = _corner_st(vis, rest[0] if rest else None, faces, len(ids))
     atlas = None if vis is None else _texture_r32f(ctx, vis.atlas)
     scene_atlas = None if vis is None or vis.scene is None else _texture_r32f(ctx, vis.scene.atlas)
     resources += [t for t in (atlas, scene_atlas) if t is not None]
@@ -317,11 +319,86 @@ def _upload_mesh(ctx, prog, mesh, vis, resources):
     ibo = ctx.buffer(np.repeat(ids, 3, axis=0).astype("i4").tobytes())
     bbo = ctx.buffer(bary.tobytes())
     ubo_uv = ctx.buffer(np.ascontiguousarray(uv, np.float32).tobytes())
+    sbo = ctx.buffer(np.ascontiguousarray(st, np.float32).tobytes())
     content = [(vbo, "3f 3f", "sgPosition", "sgNormal"), (ibo, "3i", "sgSsdfIds"),
-               (bbo, "3f", "sgBarycentric"), (ubo_uv, "2f", "sgLightmapUv")]
-    vao = ctx.vertex_array(prog, [c for c in content if all(n in prog for n in c[2:])])
-    resources += [vbo, ibo, bbo, ubo_uv, vao]
-    return vao, int(mat), atlas, vis, scene_atlas
+               (bbo, "3f", "sgBarycentric"), (ubo_uv, "2f", "sgLightmapUv"), (sbo, "2f", "sgTexcoord")]
+    content = [c for c in content if all(n in prog for n in c[2:])]
+    resources += [vbo, ibo, bbo, ubo_uv, sbo]
+    per_face = np.asarray(mat, np.int64)
+    if per_face.ndim == 0 or per_face.size != triangles:  # one material (or a lightmap of other triangles)
+        vao = ctx.vertex_array(prog, content)
+        resources.append(vao)
+        return [(vao, int(per_face.reshape(-1)[0]), atlas, vis, scene_atlas)]
+    out = []
+    for m in np.unique(per_face):
+        corners = (3 * np.flatnonzero(per_face == m)[:, None] + np.arange(3)).astype("i4")
+        index = ctx.buffer(corners.tobytes())
+        vao = ctx.vertex_array(prog, content, index_buffer=index, index_element_size=4)
+        resources += [index, vao]
+        out.append((vao, int(m), atlas, vis, scene_atlas))
+    return out
+
+
+def _corner_st(vis, uvs, faces, triangles: int) -> np.ndarray:
+    """The st primvar at each drawn corner ``(3 T, 2)`` float32 (zeros for a mesh without one):
+    the corners of :func:`draw_corners`, the lightmap's triangles in the texel domain."""
+    if uvs is None:
+        return np.zeros((3 * triangles, 2), np.float32)
+    uvs = np.asarray(uvs, np.float64).reshape(-1, 2)
+    corners = vis.uv_vertex[vis.uv_faces] if vis is not None and vis.domain == "texel" else np.asarray(faces, np.int64)
+    return uvs[corners.reshape(-1)].astype(np.float32)
+
+
+#: UsdPreviewSurface input -> (sampler uniform, index k of the example's sgTextured / sgTexture*[k])
+#: of the example fragment shader's SGBAKE_EXAMPLE_TEXTURES.
+TEXTURE_SLOTS = {"diffuseColor": ("sgDiffuseTexture", 0), "specularColor": ("sgSpecularTexture", 1),
+                 "roughness": ("sgRoughnessTexture", 2), "metallic": ("sgMetallicTexture", 3)}
+#: Texture units of those samplers: after the bindings.glsl defaults (0..8).
+TEXTURE_UNIT = 9
+
+
+def _material_textures(ctx, materials, resources) -> dict:
+    """``{id(texture): GL texture}`` of every texture the materials read: the input's values
+    (rows flipped: GL's t runs up), float32, mip-mapped and sampled trilinear; the axes that
+    repeat bound GL_REPEAT, the others GL_CLAMP_TO_EDGE (mirror and black are folded in the
+    shader, :func:`sgbake.render.textures.sample_bilinear` states the rule)."""
+    import moderngl
+
+    out = {}
+    for material in materials:
+        for texture in (material.get("textures") or {}).values():
+            if id(texture) in out:
+                continue
+            values = np.ascontiguousarray(np.asarray(texture.values, np.float32)[::-1])
+            h, w, c = values.shape
+            tex = ctx.texture((w, h), c, values.tobytes(), dtype="f4")
+            tex.build_mipmaps()
+            tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+            tex.repeat_x, tex.repeat_y = (mode == "repeat" for mode in texture.wrap)
+            resources.append(tex)
+            out[id(texture)] = tex
+    return out
+
+
+def _texture_uniforms(prog, material: dict, gl_textures: dict, dummy):
+    """Bind one draw's material textures (SGBAKE_EXAMPLE_TEXTURES) and set their uniforms."""
+    from sgbake.render.textures import WRAP_CODES
+
+    if "sgTextured" not in prog:
+        return
+    textures = material.get("textures") or {}
+    flags, wraps, rows_s, rows_t = [0] * 4, [(0, 0)] * 4, [(1.0, 0.0, 0.0)] * 4, [(0.0, 1.0, 0.0)] * 4
+    for name, (sampler, k) in TEXTURE_SLOTS.items():
+        texture = textures.get(name)
+        (gl_textures[id(texture)] if texture is not None else dummy).use(TEXTURE_UNIT + k)
+        _set(prog, sampler, TEXTURE_UNIT + k)
+        if texture is not None:
+            flags[k], wraps[k] = 1, tuple(WRAP_CODES[m] for m in texture.wrap)
+            rows_s[k], rows_t[k] = (tuple(float(x) for x in row) for row in np.asarray(texture.transform))
+    prog["sgTextured"].value = tuple(flags)
+    for name, value in (("sgTextureWrap", wraps), ("sgTextureS", rows_s), ("sgTextureT", rows_t)):
+        if name in prog:
+            prog[name].value = value
 
 
 def _material_uniforms(prog, p):
@@ -571,14 +648,18 @@ class GLRenderer:
         self.frame_cpu_seconds = 0.0
         self.program = self._program(())
 
-    def _program(self, domains, occluders: bool = False):
+    def _program(self, domains, occluders: bool = False, textures: bool = False):
         """The program for frames whose meshes use SSDF ``domains`` (compiled once per set), with
-        the dynamic occluders compiled in or out (``SGBAKE_SHADE_OCCLUDERS``)."""
+        the dynamic occluders compiled in or out (``SGBAKE_SHADE_OCCLUDERS``) and, for frames
+        with textured materials, ``SGBAKE_EXAMPLE_TEXTURES``."""
         from sgbake.glsl.bundle import bundle
 
-        key = tuple(sorted(set(domains))) + (("occluders",) if occluders else ())
+        key = (tuple(sorted(set(domains))) + (("occluders",) if occluders else ())
+               + (("textures",) if textures else ()))
         if key not in self._programs:
             options = {SSDF_DEFINES[d]: 1 for d in key if d in SSDF_DEFINES}
+            if textures:
+                options["SGBAKE_EXAMPLE_TEXTURES"] = 1
             shade = dict(options)
             if occluders:
                 shade.update(SGBAKE_SHADE_OCCLUDERS=1, SGBAKE_OCCLUDERS_MAX=self.max_occluders)
@@ -605,11 +686,14 @@ class GLRenderer:
 
         Parameters
         ----------
-        meshes : list of (vertices (V, 3), normals (V, 3), faces (F, 3), material index)
-            World space.
+        meshes : list of (vertices (V, 3), normals (V, 3), faces (F, 3), material[, uvs (V, 2)])
+            World space; ``material`` an index into ``materials``, or one per face (GeomSubsets:
+            each material's triangles are a draw of their own over the mesh's buffers).
         materials : list of dict
             UsdPreviewSurface inputs (``diffuseColor``, ``specularColor``, ``metallic``,
-            ``roughness``, ``ior``, ``useSpecularWorkflow``).
+            ``roughness``, ``ior``, ``useSpecularWorkflow``) and, for a textured material,
+            ``textures`` (:meth:`sgbake.scene.read.Material.preview_surface_inputs`): sampled per
+            pixel at the mesh's ``uvs`` with ``SGBAKE_EXAMPLE_TEXTURES``, mip-mapped.
         lighting : sgbake.render.inputs.Lighting
             At most ``max_lobes`` lobes: more is a :class:`UsageError` naming both numbers and
             ``SGBAKE_LIGHTING_MAX_LOBES`` (the shader would read only the first ``max_lobes``).
@@ -649,7 +733,8 @@ class GLRenderer:
         domains = {v.domain for v in visibility if v is not None}
         if any(v is not None and v.scene is not None for v in visibility):
             domains.add("volume")
-        prog = self._program(domains, occluders=block is not None)
+        textured = any(m.get("textures") for m in materials)
+        prog = self._program(domains, occluders=block is not None, textures=textured)
         with self.ctx:
             return self._render(prog, meshes, materials, lighting, brdf_lut, camera, width, height,
                                 timing_frames, visibility, block)
@@ -689,8 +774,10 @@ class GLRenderer:
             tables = _BrdfTables(ctx, brdf_lut, len(materials), lighting.prefiltered is not None,
                                  self._defines, resources)
             info = _uniform_block(ctx, prog, "BRDF_INFO", tables.info(0), resources)
-            vaos = [_upload_mesh(ctx, prog, mesh, vis, resources) for mesh, vis in zip(meshes, visibility)]
-            blocks = [_draw_block(materials[mat], vis, camera.eye, tables.layer(mat)) for _, mat, _, vis, _ in vaos]
+            vaos = [(k,) + draw for k, (mesh, vis) in enumerate(zip(meshes, visibility))
+                    for draw in _upload_mesh(ctx, prog, mesh, vis, resources)]
+            blocks = [_draw_block(materials[mat], vis, camera.eye, tables.layer(mat)) for _, _, mat, _, vis, _ in vaos]
+            gl_textures = _material_textures(ctx, materials, resources)
             draw_ubo = _uniform_block(ctx, prog, "EXAMPLE_DRAW", bytes(EXAMPLE_DRAW_SIZE), resources)
             # A caller's fragment shader may declare these loose (the benchmarks' baseline).
             if "sgViewProjection" in prog:
@@ -703,12 +790,13 @@ class GLRenderer:
                 ctx.enable(moderngl.DEPTH_TEST)
                 ctx.disable(moderngl.CULL_FACE)
                 fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-                for index, (vao, mat, atlas, vis, scene_atlas) in enumerate(vaos):
+                for index, (mesh_index, vao, mat, atlas, vis, scene_atlas) in enumerate(vaos):
                     if occ is not None:
-                        occ.write(occluders[index])
+                        occ.write(occluders[mesh_index])
                     if draw_ubo is not None:
                         draw_ubo.write(blocks[index])
                     _material_uniforms(prog, materials[mat])
+                    _texture_uniforms(prog, materials[mat], gl_textures, dummy)
                     tables.bind(prog, mat, info, dummy)
                     (atlas or dummy).use(binding("SSDF_ATLAS"))
                     (scene_atlas or dummy).use(binding("SCENE_ATLAS"))

@@ -73,11 +73,15 @@ class Materials:
         ``fresnel=False``, a constant factor.
     roughness : ndarray of shape (M,)
         Perceptual roughness in [0, 1]; the GGX ``alpha = roughness^2``.
+    surfaces : list of dict or None
+        The UsdPreviewSurface inputs each material came from, kept when one of them has textures
+        (:meth:`at_points` looks the textures up at the hit points); None otherwise.
     """
 
     kd: np.ndarray
     f0: np.ndarray
     roughness: np.ndarray
+    surfaces: list | None = None
 
     def __post_init__(self):
         self.kd = np.atleast_2d(np.asarray(self.kd, np.float64))
@@ -103,8 +107,29 @@ class Materials:
         ``sgMaterialFromPreviewSurface``)."""
         from sgbake.render.shade import preview_surface_terms
 
+        surfaces = list(surfaces)
         terms = [preview_surface_terms(s) for s in surfaces]
-        return Materials([t[0] for t in terms], [t[1] for t in terms], [t[2] for t in terms])
+        textured = any(s.get("textures") for s in surfaces)
+        return Materials([t[0] for t in terms], [t[1] for t in terms], [t[2] for t in terms],
+                         surfaces if textured else None)
+
+    def at_points(self, material, st) -> "Materials":
+        """One material per point: point ``i`` has material ``material[i]`` with its textures
+        looked up at ``st[i]`` (:func:`sgbake.render.textures.point_inputs`: bilinear, level 0,
+        the preview's wrap) through the one rule
+        (:func:`sgbake.render.shade.preview_surface_point_terms`)."""
+        from sgbake.render.shade import preview_surface_point_terms
+        from sgbake.render.textures import point_inputs
+
+        material = np.asarray(material, np.int64)
+        n = len(material)
+        kd, f0, rough = self.kd[material].copy(), self.f0[material].copy(), self.roughness[material].copy()
+        st = np.zeros((n, 2)) if st is None else np.asarray(st, np.float64)
+        for m, surface in enumerate(self.surfaces or ()):
+            sel = np.flatnonzero(material == m)
+            if sel.size and surface.get("textures"):
+                kd[sel], f0[sel], rough[sel] = preview_surface_point_terms(point_inputs(surface, st[sel]), sel.size)
+        return Materials(kd, f0, rough)
 
 
 @dataclass
@@ -120,6 +145,9 @@ class TriangleScene:
     face_material : ndarray of shape (F,), int
         Index into ``materials``.
     materials : Materials
+    uvs : ndarray of shape (V, 2) or None
+        Per-vertex texture coordinates (``st``; zeros for a mesh without them), for textured
+        materials.
     """
 
     vertices: np.ndarray
@@ -127,6 +155,7 @@ class TriangleScene:
     faces: np.ndarray
     face_material: np.ndarray
     materials: Materials
+    uvs: np.ndarray | None = None
     _embree: object = field(default=None, repr=False)
 
     def __post_init__(self):
@@ -147,16 +176,20 @@ class TriangleScene:
 
     @staticmethod
     def from_meshes(meshes, materials: Materials) -> "TriangleScene":
-        """Merge ``[(vertices, normals, faces, material_index), ...]``."""
-        vs, ns, fs, ms, base = [], [], [], [], 0
-        for vertices, normals, faces, mat in meshes:
+        """Merge ``[(vertices, normals, faces, material, [uvs]), ...]``: ``material`` an index, or
+        one per face (GeomSubsets); ``uvs (V, 2)`` optional (kept when a material has textures)."""
+        vs, ns, fs, ms, us, base = [], [], [], [], [], 0
+        for vertices, normals, faces, mat, *rest in meshes:
             vs.append(np.asarray(vertices, np.float64))
             ns.append(np.asarray(normals, np.float64))
             fs.append(np.asarray(faces, np.int64) + base)
-            ms.append(np.full(len(faces), int(mat)))
+            ms.append(np.broadcast_to(np.asarray(mat, np.int64), (len(faces),)))
+            uv = rest[0] if rest else None
+            us.append(np.zeros((len(vs[-1]), 2)) if uv is None else np.asarray(uv, np.float64).reshape(-1, 2))
             base += len(vertices)
+        uvs = np.concatenate(us) if materials.surfaces is not None else None
         return TriangleScene(np.concatenate(vs), np.concatenate(ns), np.concatenate(fs),
-                             np.concatenate(ms), materials)
+                             np.concatenate(ms), materials, uvs)
 
     @property
     def extent(self) -> float:
@@ -229,6 +262,7 @@ class Hits:
     shading_normals: np.ndarray
     material: np.ndarray
     wo: np.ndarray
+    st: np.ndarray | None = None
 
 
 def intersect(scene: TriangleScene, origins, directions) -> Hits:
@@ -255,7 +289,10 @@ def intersect(scene: TriangleScene, origins, directions) -> Hits:
     ng[flip] *= -1.0
     # Keep the shading normal in the geometric normal's hemisphere (two-sided shading).
     ns[np.sum(ns * ng, axis=1) < 0.0] *= -1.0
-    return Hits(mask, points, ng, ns, scene.face_material[prim], wo)
+    st = None
+    if scene.uvs is not None:
+        st = sum(w * scene.uvs[tri[:, k]] for k, w in enumerate((1.0 - u - v, u, v)))
+    return Hits(mask, points, ng, ns, scene.face_material[prim], wo, st)
 
 
 # --------------------------------------------------------------------------------------------
@@ -561,7 +598,7 @@ def _check_options(spp, masking):
 
 def shade_points(scene: TriangleScene, env: Environment, points, geometric_normals, shading_normals,
                  wo, material, *, spp: int = 64, seed: int = 0, fresnel: bool = True,
-                 masking: str = "correlated", heuristic: str = "power", progress=None):
+                 masking: str = "correlated", heuristic: str = "power", progress=None, st=None):
     """Outgoing radiance (Iwasaki 2013, eq. (13), direct only) at ``N`` shading points.
 
     Parameters
@@ -579,6 +616,8 @@ def shade_points(scene: TriangleScene, env: Environment, points, geometric_norma
     progress : callable ``progress(n)``, optional
         Called after each pass of one sample over a block of ``n`` points: the calls add up to
         ``N * spp`` (point-samples).
+    st : ndarray of shape (N, 2), optional
+        Texture coordinates of the points, for textured materials (:meth:`Materials.at_points`).
 
     Returns
     -------
@@ -598,6 +637,8 @@ def shade_points(scene: TriangleScene, env: Environment, points, geometric_norma
         return out
     rng = np.random.Generator(np.random.PCG64(seed))
     mats = scene.materials
+    if mats.surfaces is not None:  # textured: each point its own material, its texels looked up
+        mats, material = mats.at_points(material, st), np.arange(n, dtype=np.int64)
     eps = 1e-4 * max(scene.extent, 1e-6)
     origins = points + ng * eps
     # Points in blocks, so the stratification table (block x 8 x spp int32) stays under 64 MiB.
@@ -704,7 +745,7 @@ def render_reference(scene: TriangleScene, env: Environment, camera, width: int,
     rgb[hits.mask] = shade_points(scene, env, hits.points, hits.geometric_normals,
                                   hits.shading_normals, hits.wo, hits.material, spp=spp, seed=seed,
                                   fresnel=fresnel, masking=masking, heuristic=heuristic,
-                                  progress=None if reporter is None else reporter.update)
+                                  progress=None if reporter is None else reporter.update, st=hits.st)
     if background:
         miss = ~hits.mask
         rgb[miss] = environment_radiance(env, dirs.reshape(-1, 3)[miss])

@@ -209,15 +209,26 @@ def preview_surface_terms(inputs):
     ``specularColor``). ``roughness`` is clamped to [0, 1]. Exact in float64; the GLSL twin
     agrees to float32 rounding (tests/render/test_material.py).
     """
-    value = {**PREVIEW_SURFACE_FALLBACKS, **dict(inputs)}
-    diffuse = np.broadcast_to(np.asarray(value["diffuseColor"], np.float64), 3).copy()
+    kd, f0, roughness = preview_surface_point_terms(inputs, 1)
+    return kd[0], f0[0], float(roughness[0])
+
+
+def preview_surface_point_terms(inputs, count: int):
+    """:func:`preview_surface_terms` at ``count`` points whose inputs may vary (textured inputs:
+    ``diffuseColor``/``specularColor`` ``(count, 3)``, ``metallic``/``roughness`` ``(count,)``;
+    constants broadcast): ``(kd (count, 3), f0 (count, 3), roughness (count,))`` float64, the same
+    operations in the same order as the scalar rule (it is this function at one point), so a
+    constant input gives bit-identical terms either way."""
+    value = {**PREVIEW_SURFACE_FALLBACKS, **{k: v for k, v in dict(inputs).items() if k in PREVIEW_SURFACE_FALLBACKS}}
+    diffuse = np.broadcast_to(np.asarray(value["diffuseColor"], np.float64), (count, 3)).copy()
     if int(value["useSpecularWorkflow"]):
         kd = diffuse
-        f0 = np.broadcast_to(np.asarray(value["specularColor"], np.float64), 3).copy()
+        f0 = np.broadcast_to(np.asarray(value["specularColor"], np.float64), (count, 3)).copy()
     else:
-        k = float(np.clip(value["metallic"], 0.0, 1.0))
+        k = np.clip(np.broadcast_to(np.asarray(value["metallic"], np.float64), (count,)), 0.0, 1.0)[:, None]
         ior = float(value["ior"])
         dielectric = ((1.0 - ior) / (1.0 + ior)) ** 2
         f0 = dielectric * (1.0 - k) + diffuse * k
         kd = diffuse * (1.0 - k)
-    return kd, f0, float(np.clip(value["roughness"], 0.0, 1.0))
+    roughness = np.clip(np.broadcast_to(np.asarray(value["roughness"], np.float64), (count,)), 0.0, 1.0)
+    return kd, f0, roughness.copy()
