@@ -30,8 +30,8 @@ class RenderInputs:
 
     Attributes
     ----------
-    meshes : list of (vertices (V, 3), normals (V, 3), faces (F, 3), material index)
-        World space, float64 / int64.
+    meshes : list of (vertices (V, 3), normals (V, 3), faces (F, 3), material, uvs (V, 2) or None)
+        World space, float64 / int64; ``material`` an index, or one per face (GeomSubsets).
     materials : list of dict
         Every UsdPreviewSurface input sgbake reads, per bound material in prim-path order, then
         the fallback material of unbound meshes (:meth:`sgbake.scene.read.Material.preview_surface_inputs`;
@@ -143,7 +143,8 @@ def load_inputs(path, camera_path=None, env_width: int = 256, time=None) -> Rend
     if not scene.meshes:
         raise InputError("the scene has no meshes to render", path)
     env, dome_map, suns = _environment(scene, env_width)
-    names = sorted({m.material for m in scene.meshes if m.material})
+    names = sorted({m.material for m in scene.meshes if m.material}
+                   | {p for m in scene.meshes if m.face_materials for p in m.face_materials[0] if p})
     index = {name: k for k, name in enumerate(names)}
     records = [scene.materials[name] for name in names] + [Material(path="")]  # unbound: fallbacks
     meshes = [_mesh_arrays(item, index, len(names)) for item in scene.meshes]
@@ -205,9 +206,15 @@ def reference_environment(inputs: RenderInputs):
 
 
 def _mesh_arrays(item, index, unbound):
+    """``(vertices, normals, faces, material, uvs or None)``: ``material`` one index, or one per
+    face for a mesh with GeomSubset materials (``SceneMesh.face_materials``)."""
     mesh = item.mesh
+    material = index.get(item.material, unbound)
+    if item.face_materials is not None:
+        paths, per_face = item.face_materials
+        material = np.array([index.get(p, material) if p else material for p in paths], np.int64)[per_face]
     return (np.asarray(mesh.positions, float), np.asarray(mesh.normals, float),
-            np.asarray(mesh.faces, np.int64), index.get(item.material, unbound))
+            np.asarray(mesh.faces, np.int64), material, mesh.uvs)
 
 
 def pose_inputs(inputs: RenderInputs, time: float) -> RenderInputs:
