@@ -42,7 +42,7 @@ import re
 import tempfile
 from pathlib import Path
 
-from sgbake.errors import InputError
+from sgbake.errors import InputError, SgbakeError
 
 #: The largest asset copied out of a package or a custom resolver (8 GiB: more than the largest
 #: image :mod:`sgbake.io.images` reads, 2^29 float32 RGBA texels).
@@ -125,14 +125,18 @@ def resolve(asset_path: str, layer) -> str:
 def _open_layer(identifier: str, named_by: str):
     from pxr import Sdf, Tf
 
+    what = "USD stage" if named_by == _ROOT else "layer"
     try:
         layer = Sdf.Layer.FindOrOpen(identifier)
     except Tf.ErrorException as exc:
         message = " ".join(str(exc).split())
-        raise InputError(f"cannot open layer: {message[-200:]}", identifier) from None
+        raise InputError(f"cannot open {what}: {message[-200:]}", identifier) from None
     if layer is None:
-        raise InputError(f"cannot open layer (named by {named_by})", identifier)
+        raise InputError(f"cannot open {what} (named by {named_by})", identifier)
     return layer
+
+
+_ROOT = "the command line"
 
 
 def _check_file(resolved: str, authored: str, layer_id: str):
@@ -152,7 +156,7 @@ def default_roots(root_path) -> tuple:
     of its sublayers (the scene it was baked from)."""
     root_path = os.path.realpath(_outer(os.fspath(root_path)))
     roots = [os.path.dirname(root_path)]
-    layer = _open_layer(root_path, "the command line")
+    layer = _open_layer(root_path, _ROOT)
     if "sgbake" in dict(layer.customLayerData):
         for sub in layer.subLayerPaths:
             if not is_url(sub):
@@ -186,7 +190,7 @@ def check_layer_tree(root_path, roots=None) -> Containment:
     if roots is None:
         roots = default_roots(root_path) + allowed_roots()
     policy = Containment(tuple(os.path.realpath(r) for r in roots))
-    root = _open_layer(os.path.abspath(os.fspath(root_path)), "the command line")
+    root = _open_layer(os.path.abspath(os.fspath(root_path)), _ROOT)
     _walk(root, policy, (root.identifier,), set())
     return policy
 
@@ -290,16 +294,46 @@ def local_file(resolved):
         return
     asset, size = _asset(resolved)
     fd, tmp = tempfile.mkstemp(prefix="sgbake-asset-", suffix=_suffix(resolved))
+    renamed = None
     try:
         with os.fdopen(fd, "wb") as out:
             for offset in range(0, size, CHUNK_BYTES):
-                chunk = asset.Read(min(CHUNK_BYTES, size - offset), offset)
-                out.write(chunk)
+                out.write(asset.Read(min(CHUNK_BYTES, size - offset), offset))
         if os.path.getsize(tmp) != size:
             raise InputError(f"copied {os.path.getsize(tmp)} of {size} bytes (truncated asset?)", resolved)
         yield Path(tmp)
+    except SgbakeError as err:
+        if err.path != tmp:
+            raise
+        # A reader's error names the asset, not the temporary copy; raised outside the handler
+        # so it carries no __context__ (errors are pickled across processes, sgbake.scene.tasks).
+        renamed = type(err)(err.message, resolved)
     finally:
         os.unlink(tmp)
+    if renamed is not None:
+        raise renamed
+
+
+def read_image(resolved, **kwargs):
+    """:func:`sgbake.io.images.read_image` of an asset opened through Ar (its header checks apply
+    to the bytes as to any file)."""
+    from sgbake.io import images
+
+    with local_file(resolved) as path:
+        return images.read_image(path, **kwargs)
+
+
+def sibling(resolved, name: str) -> str:
+    """The asset ``name`` in the folder of ``resolved`` (inside the same package for a package
+    member: ``a.usdz[d/x.exr]`` -> ``a.usdz[d/name]``)."""
+    from pxr import Ar
+
+    resolved = os.fspath(resolved)
+    if Ar.IsPackageRelativePath(resolved):
+        package, inner = Ar.SplitPackageRelativePathInner(resolved)
+        return Ar.JoinPackageRelativePath(package, sibling(inner, name))
+    parent = os.path.dirname(resolved)
+    return os.path.join(parent, name) if parent else name
 
 
 def load_npz(resolved) -> dict:
