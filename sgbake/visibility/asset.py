@@ -275,11 +275,12 @@ class VisibilityAsset:
 
 def read_asset(path) -> VisibilityAsset:
     """Read an asset written by :func:`write_asset`; checks the header against the contract."""
-    from sgbake.io.images import read_image
+    from sgbake.usd import assets
     from sgbake.visibility.ssdf import dequantize
 
+    # Through USD's asset resolver: a plain file, or a member of a usdz package (sgbake.usd.assets).
+    pixels, attrs = assets.read_image(path)
     path = Path(path)
-    pixels, attrs = read_image(path)
     if attrs.get("sgbake:content") != CONTENT:
         raise AssetError(f"not an SSDF asset (sgbake:content = {attrs.get('sgbake:content')!r})", path)
     needed = ("sgbake:domain", "sgbake:resolution", "sgbake:storedResolution", "sgbake:tileSize",
@@ -288,13 +289,10 @@ def read_asset(path) -> VisibilityAsset:
     missing = [k for k in needed if k not in attrs]
     if missing:
         raise AssetError(f"SSDF header lacks {', '.join(missing)}", path)
-    npz = path.with_name(str(attrs["sgbake:samplesFile"]))
-    if not npz.exists():
-        raise InputError(f"sample file {npz.name} next to it is missing", path)
-    try:
-        samples = np.load(npz)
-    except Exception as exc:
-        raise InputError(f"cannot read sample file: {exc}", npz) from None
+    npz = assets.sibling(path, Path(str(attrs["sgbake:samplesFile"])).name)
+    if not assets.exists(npz):
+        raise InputError(f"sample file {Path(npz).name} next to it is missing", path)
+    samples = assets.load_npz(npz)
     tile = int(attrs["sgbake:tileSize"])
     count = int(attrs["sgbake:sampleCount"])
     codes = unpack_atlas(pixels[..., 0], count, tile, int(attrs["sgbake:tilesPerRow"]))
