@@ -468,9 +468,9 @@ def write_lut(lut: Lut, path):
 
 def load_lut(path) -> Lut:
     """Read a LUT written by :func:`write_lut`; an EXR that is not one is an :class:`AssetError`."""
-    from sgbake.io.images import read_image
+    from sgbake.usd.assets import read_image
 
-    pixels, attrs = read_image(path)
+    pixels, attrs = read_image(path)  # through USD's asset resolver (a usdz member too)
     if attrs.get("sgbake:content") != "brdf-lut":
         raise AssetError(f"not a BRDF LUT (sgbake:content is {attrs.get('sgbake:content')!r})", path)
     try:
