@@ -123,10 +123,10 @@ class PrefilteredEnvironment:
 
 def load_prefiltered(path) -> PrefilteredEnvironment:
     """Read a prefiltered chain EXR written by sgbake; :class:`AssetError` if it is not one."""
-    from sgbake.io.images import read_image
+    from sgbake.usd.assets import read_image
 
+    img, attrs = read_image(path)  # through USD's asset resolver (a usdz member too)
     path = Path(path)
-    img, attrs = read_image(path)
     if attrs.get("sgbake:content") != CONTENT or attrs.get("sgbake:layout") != LAYOUT:
         raise AssetError(f"not an sgbake prefiltered chain (content {attrs.get('sgbake:content')!r}, "
                          f"layout {attrs.get('sgbake:layout')!r})", path)
