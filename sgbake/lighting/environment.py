@@ -253,8 +253,11 @@ def load_environment(path, rotate: float = 0.0, sanitize: bool = False, *, width
     rotate = float(rotate)
     if not np.isfinite(rotate):
         raise UsageError(f"rotate must be finite, got {rotate!r}")
+    from sgbake.usd.assets import local_file
+
     path = Path(path)
-    pixels, attributes, fmt = read_texture(path)
+    with local_file(path) as local:  # through USD's asset resolver (a usdz member too)
+        pixels, attributes, fmt = read_texture(local)
     h, w, nch = pixels.shape
     if nch not in (3, 4):
         raise InputError(f"expected an RGB or RGBA image, found {nch} channel(s)", path)
