@@ -156,8 +156,10 @@ def _asset(prim, name, problems):
     written = prim.assets.get(name, "")
     if not written:
         return None
+    from sgbake.usd import assets
+
     resolved = prim.get(name)
-    if not resolved or not Path(resolved).is_file():
+    if not resolved or not assets.exists(resolved):  # through Ar: a usdz member exists too
         problems.append(Problem("asset-missing", prim.path, f"{name} {written!r} does not exist"))
         return None
     return Path(resolved)
@@ -167,10 +169,12 @@ def _read_asset(path, problems, where, *, pixels=True, content=None):
     """Header (and pixels) of an EXR; reports unreadable files, non-finite pixels, format version
     and, when ``content`` is given, a header whose ``sgbake:content`` is not that."""
     from sgbake.io.images import read_attributes, read_image
+    from sgbake.usd import assets
 
     try:
-        header = read_attributes(path)
-        data = read_image(path)[0] if pixels else None
+        with assets.local_file(path) as local:  # opened through USD's asset resolver
+            header = read_attributes(local)
+            data = read_image(local)[0] if pixels else None
     except SgbakeError as exc:
         problems.append(Problem("asset-unreadable", str(path), exc.message))
         return None, None
@@ -488,6 +492,7 @@ def _layer_prim(baked, path: str, count: int, type_name: str = "Mesh"):
     paths resolved against the layer, as USD resolves them)."""
     from pxr import Sdf
 
+    from sgbake.usd import assets as asset_paths
     from sgbake.usd.layer import BakedPrim
 
     layer = baked.stage.GetRootLayer()
@@ -500,8 +505,8 @@ def _layer_prim(baked, path: str, count: int, type_name: str = "Mesh"):
             value = attr.default
             if isinstance(value, Sdf.AssetPath):
                 assets[attr.name] = value.path or ""
-                resolved = layer.ComputeAbsolutePath(value.path) if value.path else ""
-                value = resolved if resolved and Path(resolved).exists() else None
+                resolved = asset_paths.resolve(value.path, layer) if value.path else ""
+                value = resolved or None
             elif hasattr(value, "__len__") and not isinstance(value, str):
                 value = np.asarray(value, np.float64)
             values[attr.name] = value
