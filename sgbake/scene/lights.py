@@ -114,7 +114,7 @@ def _pole(prim, stage):
 
 
 def read_dome(stage, scene_path: Path, time=None):
-    from pxr import UsdLux
+    from pxr import Ar, UsdLux
 
     domes = [p for p in stage.Traverse() if p.IsA(UsdLux.DomeLight) or p.IsA(UsdLux.DomeLight_1)]
     if not domes:
@@ -136,7 +136,8 @@ def read_dome(stage, scene_path: Path, time=None):
             candidate = (base / value.path).resolve()
             raise InputError(f"DomeLight texture {value.path!r} not found (looked for {candidate})",
                              scene_path)
-        texture = Path(resolved).resolve()
+        # A usdz member (``scene.usdz[env.exr]``) is opened through Ar as it is, not as a folder path.
+        texture = Path(resolved) if Ar.IsPackageRelativePath(resolved) else Path(resolved).resolve()
     from sgbake.scene.read import _matrix
 
     to_world = _matrix(prim, time)
