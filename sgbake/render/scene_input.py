@@ -377,7 +377,7 @@ def _instance_frames(inputs: RenderInputs):
     (USD composes nothing authored below an instanceable prim from a layer over it) the baked
     layer's own opinions at the instance's path, read with Sdf: its prototype's own-frame SSDF
     and the scene's probe volume (docs/decisions/006-instancing.md)."""
-    import os
+    from sgbake.usd import assets
 
     count = len(inputs.meshes)
     files = list(inputs.visibility_files or [None] * count)
@@ -387,13 +387,12 @@ def _instance_frames(inputs: RenderInputs):
     if poser is None or getattr(poser, "stage", None) is None:
         return files, frames, scenes
     layer = poser.stage.GetRootLayer()
-    here = os.path.dirname(layer.realPath or "")
 
     def own(path, name):
         spec_ = layer.GetAttributeAtPath(f"{path}.{name}")
         value = None if spec_ is None else spec_.default
-        if value is not None and hasattr(value, "path"):  # an asset path, relative to the layer
-            value = os.path.normpath(os.path.join(here, value.path)) if value.path else None
+        if value is not None and hasattr(value, "path"):  # an asset path, resolved from the layer (Ar)
+            value = (assets.resolve(value.path, layer) or assets.anchor(value.path, layer)) if value.path else None
         return value
 
     for i, item in enumerate(poser.scene.meshes[:count]):
