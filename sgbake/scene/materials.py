@@ -177,19 +177,21 @@ def _colorspace(token: str, pixels, attributes: dict) -> str:
 def _image(file: str, where: str, memo: dict):
     """``(pixels, attributes, format)`` of a texture file, read once per read (``memo``)."""
     from sgbake.io.images import read_texture
+    from sgbake.usd import assets
 
     if file not in memo:
         try:
-            memo[file] = read_texture(file)
+            with assets.local_file(file) as local:  # through Ar: a usdz member reads as a file does
+                memo[file] = read_texture(local)
         except InputError as err:
             raise InputError(f"texture {file}: {err.message}", where) from None
     return memo[file]
 
 
 def _file(shader, where: str) -> str:
-    """The resolved, regular image file of a UsdUVTexture's ``file`` input."""
-    from sgbake.io.files import regular_file
-
+    """The resolved image file of a UsdUVTexture's ``file`` input (USD resolves it through Ar,
+    anchored to the layer that authored it; :func:`sgbake.usd.assets.local_file` refuses a
+    FIFO or device when it is read)."""
     asset = _value(shader, "file", None)
     authored = getattr(asset, "path", "") if asset is not None else ""
     if not authored:
@@ -199,10 +201,6 @@ def _file(shader, where: str) -> str:
     resolved = getattr(asset, "resolvedPath", "")
     if not resolved:
         raise InputError(f"texture {authored} not found (resolved relative to the layer that authors it)", where)
-    try:
-        regular_file(resolved)
-    except InputError as err:
-        raise InputError(f"texture {resolved}: {err.message}", where) from None
     return resolved
 
 

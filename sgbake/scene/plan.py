@@ -293,19 +293,29 @@ def _lighting_stages(scene, options: BakeOptions, specular: dict) -> list:
     stages = [Stage("lighting", "lighting", "bake", f"{lobes_reason}; needed for diffuse and specular shading{suns}",
                     stage_key("lighting", {"environment": env_hash}, lighting.key_params()), lighting,
                     [scene.dome.path], source=env)]
-    levels, base = chain_for_roughness([m.roughness for m in specular.values()], options.base_size)
+    rough = roughness_used(specular)
+    levels, base = chain_for_roughness(rough, options.base_size)
     if not levels:
         stages.append(Stage("prefiltered", "prefiltered", "skip", "no specular material in the scene",
                             None, None, [scene.dome.path]))
         return stages
     chain = options.chain(levels, base, rotate, frame)
-    rough = sorted(m.roughness for m in specular.values())
+    textured = sum(1 for m in specular.values() if "roughness" in m.textures)
+    texels = f" ({textured} from roughness texels)" if textured else ""
     stages.append(Stage("prefiltered", "prefiltered", "bake",
-                        f"{len(specular)} specular material(s), roughness {rough[0]:.3g}..{rough[-1]:.3g}: "
+                        f"{len(specular)} specular material(s), roughness {rough[0]:.3g}..{rough[-1]:.3g}{texels}: "
                         f"{len(levels)} levels, sharpness {levels[-1]:g}..{levels[0]:g}, base {base}{suns}",
                         stage_key("prefiltered", {"environment": env_hash}, chain.key_params()), chain,
                         [scene.dome.path], source=env))
     return stages
+
+
+def roughness_used(specular: dict) -> list:
+    """The roughness values the specular materials take, sorted: each material's constant, or
+    the least and greatest of its roughness texels after scale and bias, clamped to [0, 1]
+    (:meth:`sgbake.scene.read.Material.roughness_range`): the chain spans what the texels ask for,
+    and a texture rough everywhere needs no sharp levels."""
+    return sorted(r for m in specular.values() for r in m.roughness_range())
 
 
 def _brdf_stages(scene, options: BakeOptions, specular: dict) -> list:
