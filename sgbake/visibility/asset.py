@@ -133,7 +133,7 @@ class VisibilityAsset:
         self.tiles = tiles
         self.positions = np.asarray(samples["positions"], np.float64)
         self.normals = np.asarray(samples["normals"], np.float64)
-        self.extras = {k: samples[k] for k in samples.files if k not in ("positions", "normals")}
+        self.extras = {k: samples[k] for k in samples if k not in ("positions", "normals")}
 
     @property
     def sample_count(self) -> int:
