@@ -41,6 +41,10 @@ def hash_bytes(data: bytes) -> str:
 
 def hash_file(path) -> str:
     """sha256 of a file's bytes; :class:`InputError` naming the file when it cannot be read."""
+    from sgbake.usd import assets
+
+    if assets.is_package_path(path):  # a usdz member: its bytes through USD's asset resolver
+        return hash_bytes(assets.read_bytes(path))
     h = hashlib.sha256()
     try:
         with open(path, "rb") as fh:
