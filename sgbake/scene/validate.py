@@ -135,12 +135,24 @@ def _usd_problems(stage):
     context = UsdValidation.ValidationContext(registry.GetOrLoadAllValidators())
     out = []
     for error in context.Validate(stage):
-        if error.GetType() != UsdValidation.ValidationErrorType.Error:
+        if error.GetType() != UsdValidation.ValidationErrorType.Error or _sgbake_member(error):
             continue
         sites = [str(s.GetPrim().GetPath()) for s in error.GetSites() if s.GetPrim()]
         where = sites[0] if sites else str(stage.GetRootLayer().identifier)
         out.append(Problem("usd", where, f"{error.GetName()}: {' '.join(error.GetMessage().split())[:300]}"))
     return out
+
+
+#: sgbake's own data files, which a usdz holds for sgbake's readers: USD's package validator lists
+#: only the file types an AR viewer plays (usdz specification, "Usdz Specifics": usd*, png, jpeg,
+#: exr, avif, m4a, mp3, wav), so it flags them, though ``sgbake validate`` checks each itself.
+_SGBAKE_DATA = (".npz", ".ktx2", ".json")
+
+
+def _sgbake_member(error) -> bool:
+    message = error.GetMessage()
+    return error.GetName().endswith("UnsupportedFileExtensionInPackage") and any(
+        f"{ext}'" in message for ext in _SGBAKE_DATA)
 
 
 def _array(value, width=None):
