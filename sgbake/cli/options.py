@@ -359,3 +359,20 @@ def command_options(func):
         ctx.exit(int(code or 0))
 
     return wrapper
+
+
+def allow_path_option(func):
+    """``--allow-path DIR`` (repeatable): assets the layers name may also resolve under DIR, besides
+    the scene's and the baked folder (:func:`sgbake.usd.assets.allowed`); put it under
+    :func:`command_options`, so the command body runs with the folders allowed."""
+
+    @click.option("--allow-path", "allow_paths", multiple=True, type=click.Path(file_okay=False),
+                  help="A folder assets may resolve under besides the scene's and the baked folder (repeatable).")
+    @functools.wraps(func)
+    def wrapper(*args, allow_paths=(), **kwargs):
+        from sgbake.usd.assets import allowed
+
+        with allowed(allow_paths):
+            return func(*args, **kwargs)
+
+    return wrapper
