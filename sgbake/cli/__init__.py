@@ -26,6 +26,7 @@ COMMANDS = {
     "validate": "sgbake.cli.validate:validate",
     "render": "sgbake.cli.render:render",
     "spheres": "sgbake.cli.spheres:spheres",
+    "package": "sgbake.cli.package:package",
 }
 
 
