@@ -350,6 +350,9 @@ def _publish_layer(plan, cache: Cache, scene_path: Path, out_dir: Path, layer: P
             "options": json.dumps(plan.options.to_json(), sort_keys=True)}
     write_baked_layer(layer, scene_path, overs, data, stage_metadata=_stage_metadata(scene_path))
     outputs.append(layer)
+    from sgbake.export import export_layer  # KTX2 beside the named assets, manifest beside the layer
+
+    outputs += export_layer(layer)
     _collect_garbage(out_dir, assets)
     return outputs
 
