@@ -33,11 +33,12 @@ def test_output_with_cache_is_one_copy_of_the_assets(baked, tmp_path):
     assets = _disk_bytes(out / "assets")
     assert assets > 20_000  # the chain, the table and the SSDFs (tiny settings)
     cached = {(p.stat().st_dev, p.stat().st_ino) for p in _files(out / ".sgbake-cache")}
-    for p in _files(out / "assets"):
-        assert (p.stat().st_dev, p.stat().st_ino) in cached, p  # a link into the cache, not a copy
-    # Beyond the assets, the folder holds only the layer and the entries' result.json files
-    # (the 1.2x bound on the issue's scene, where assets dominate: benchmarks/instancing.py).
-    extra = sum(p.stat().st_size for p in _files(out) if p.name == "result.json" or p.suffix == ".usda")
+    for p in _files(out / "assets"):  # the KTX2 engine textures are derived beside them (sgbake.export)
+        assert p.suffix == ".ktx2" or (p.stat().st_dev, p.stat().st_ino) in cached, p  # a link, not a copy
+    # Beyond the assets, the folder holds only the layer, the entries' result.json files and the
+    # engine output (the 1.2x bound on the issue's scene, where assets dominate: benchmarks/instancing.py).
+    extra = sum(p.stat().st_size for p in _files(out)
+                if p.name == "result.json" or p.suffix == ".usda" or p.parent == out and p.suffix in (".json", ".ktx2"))
     assert _disk_bytes(out) == assets + extra
     assert validate(out / "scene.sgbake.usda").valid
 
