@@ -26,7 +26,7 @@ def package(run, baked, output, overwrite):
     import os
     from pathlib import Path
 
-    from sgbake.usd import assets
+    from sgbake.usd import relocate
 
     if not str(output).endswith(".usdz"):
         raise UsageError(f"-o must name a .usdz file, got {output}")
@@ -36,7 +36,7 @@ def package(run, baked, output, overwrite):
 
         raise InputError("file not found", baked)
     with run.stage("package"):
-        files = assets.package(baked, output)
+        files = relocate.package(baked, output)
     run.output(output)
     root = os.path.dirname(os.path.abspath(baked))
     run.record(files=[os.path.relpath(f, root) for f in files], bytes=os.path.getsize(output))

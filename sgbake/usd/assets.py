@@ -387,33 +387,3 @@ def outside(layer_path, folder) -> list:
     folder = os.path.realpath(os.fspath(folder))
     return [f for f in dependencies(layer_path).files() if not _inside(os.path.realpath(_outer(f)), (folder,))]
 
-
-def package(layer_path, usdz_path) -> list:
-    """Write ``layer_path`` and every file it needs into the usdz package ``usdz_path``, atomically.
-
-    Dependencies are USD's own (``UsdUtils.ComputeAllDependencies``) and the package is
-    ``UsdUtils.CreateNewUsdzPackage``'s, which rewrites paths that leave the layer's folder (an input
-    scene at ``../scene.usda`` becomes ``0/scene.usda`` inside). The layer tree is checked first
-    (:func:`check_layer_tree`); an asset path that resolves to nothing is an error, so a package never
-    silently lacks a file.
-
-    Returns
-    -------
-    list of str
-        The files packaged (layers first), as absolute paths on disk.
-    """
-    from pxr import Sdf, UsdUtils
-
-    from sgbake.io.atomic import atomic_path
-
-    layer_path = os.path.abspath(os.fspath(layer_path))
-    check_layer_tree(layer_path)
-    needed = dependencies(layer_path)
-    if needed.unresolved:
-        raise InputError(f"asset path {needed.unresolved[0]!r} resolves to no file "
-                         f"({len(needed.unresolved)} unresolved)", layer_path)
-    with atomic_path(usdz_path) as tmp:
-        os.unlink(tmp)  # the packager refuses to replace a file
-        if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(layer_path), str(tmp)):
-            raise InputError("USD could not write the usdz package", usdz_path)
-    return list(needed.files())
