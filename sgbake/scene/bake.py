@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 from sgbake.errors import EnvironmentError_, InputError
+from sgbake.io.images import check_image
 from sgbake.scene.cache import Cache, combine_keys, publish_file, stage_key
 from sgbake.scene.lock import bake_lock
 from sgbake.scene.plan import SCENE_VOLUME, BakeOptions, brdf_model_of, make_plan
@@ -249,7 +250,7 @@ def _run_stages(plan, cache: Cache, executor, progress, seconds=None):
 
 def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs: int = 1,
                scheduler: str | None = None, client=None, cache_dir=None, dry_run: bool = False,
-               progress=None, occlusion=None, on_plan=None, scene=None) -> BakeReport:
+               progress=None, occlusion=None, on_plan=None, scene=None, localize: bool = False) -> BakeReport:
     """Bake ``scene_path`` into ``out_dir``.
 
     Parameters
@@ -270,6 +271,9 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
     scene : sgbake.scene.read.Scene, optional
         The scene as read from ``scene_path`` (default: :func:`~sgbake.scene.read.read_scene` of
         it), for callers that hold it already or adjust the reader's result.
+    localize : bool
+        Copy the scene and every file it needs into ``out_dir/inputs/`` and sublayer the copy, so
+        the folder moves on its own (:func:`sgbake.usd.relocate.localize`; docs/relocation.md).
 
     Returns
     -------
@@ -283,6 +287,8 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("output exists and is not a folder", out_dir)
     scene = read_scene(scene_path) if scene is None else scene
+    if scene.dome is not None and scene.dome.texture is not None:
+        check_image(scene.dome.texture)  # a plan fails where the bake would: a file that is no image
     timings["read"] = time.perf_counter() - t0
     cache = Cache(Path(cache_dir).resolve() if cache_dir else out_dir / CACHE)
     layer = layer_path_for(scene_path, out_dir)
@@ -319,7 +325,7 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
                 executor.close()
         timings["stages"] = time.perf_counter() - t2
         t3 = time.perf_counter()
-        outputs = _publish_layer(plan, cache, scene_path, out_dir, layer)
+        outputs = _publish_layer(plan, cache, scene_path, out_dir, layer, localize)
         timings["publish"] = time.perf_counter() - t3
     timings["total"] = time.perf_counter() - t0
     return BakeReport(plan, layer, outputs, ran, timings,
@@ -338,10 +344,14 @@ def _prepare_cache(plan, cache: Cache, options):
             tasks.run_visibility(stage.key, stage.params, 0, [], str(cache.root), reason=stage.reason)
 
 
-def _publish_layer(plan, cache: Cache, scene_path: Path, out_dir: Path, layer: Path) -> list:
+def _publish_layer(plan, cache: Cache, scene_path: Path, out_dir: Path, layer: Path, localize=False) -> list:
     """Publish every stage's files, write the layer (the one rename that switches bakes), then
     remove assets no layer names; returns the written paths."""
+    from sgbake.usd import relocate
     from sgbake.usd.layer import write_baked_layer
+
+    if localize:  # the scene and its files copied into DIR/inputs/, the layer sublayers the copy
+        scene_path = relocate.localize(scene_path, out_dir)
 
     assets = out_dir / ASSETS
     overs, outputs = _overs(plan, cache, assets, layer)
@@ -354,6 +364,7 @@ def _publish_layer(plan, cache: Cache, scene_path: Path, out_dir: Path, layer: P
 
     outputs += export_layer(layer)
     _collect_garbage(out_dir, assets)
+    relocate.collect_inputs(out_dir)
     return outputs
 
 
