@@ -7,7 +7,7 @@ import os
 
 import click
 
-from sgbake.cli.options import (command_options, deprecated_alias, output_option, size_option,
+from sgbake.cli.options import (allow_path_option, command_options, deprecated_alias, output_option, size_option,
                                 threads_option)
 from sgbake.errors import UsageError
 from sgbake.brdf.params import BrdfTableParams
@@ -81,9 +81,13 @@ def scene_figures(scene) -> dict:
               help="Spheres fitted to each dynamic mesh, 1..4096.")
 @click.option("--no-cache", is_flag=True, help="Ignore the stage cache and run every stage.")
 @deprecated_alias("--force", "--no-cache", "no_cache")
+@click.option("--localize", is_flag=True,
+              help="Copy the scene and every file it needs into DIR/inputs/, so DIR moves on its own.")
 @command_options
+@allow_path_option
 def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, max_error, base_size,
-         brdf_lobes, brdf_resolution, visibility, ssdf_resolution, lightmap_size, dynamic, occluder_spheres, no_cache):
+         brdf_lobes, brdf_resolution, visibility, ssdf_resolution, lightmap_size, dynamic, occluder_spheres, no_cache,
+         localize):
     """Bake SCENE (a USD file with a DomeLight, meshes, UsdPreviewSurface materials) into DIR."""
     from sgbake.scene.bake import bake_scene
 
@@ -113,7 +117,7 @@ def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, ma
         closing.callback(lambda: [bar.close() for bar in bars])
         report = bake_scene(scene_path, output, options, jobs=jobs, scheduler=scheduler,
                             cache_dir=cache_dir, dry_run=dry_run, progress=progress,
-                            on_plan=None if dry_run else show_plan)
+                            on_plan=None if dry_run else show_plan, localize=localize)
         for bar in bars:
             bar.finish()  # stages sharing a key run once: the count, not the plan, is the total
     summary = report.summary()
@@ -124,6 +128,10 @@ def bake(run, scene_path, output, dry_run, jobs, scheduler, cache_dir, lobes, ma
                cached=summary["cached"], skipped=summary["skipped"], executor=summary["executor"],
                layer=summary["layer"], stage_timings=summary["stage_timings"],
                cache_hits=summary["cache_hits"], **scene_figures(getattr(report.plan, "scene", None)))
+    if not dry_run:  # what moving DIR alone would lose (docs/relocation.md)
+        from sgbake.usd.relocate import external_inputs
+
+        run.record(external=external_inputs(report.layer, output))
     if not run.json_mode:
         if dry_run:
             print_plan(summary["stages"], scene=getattr(report.plan, "scene", None))
