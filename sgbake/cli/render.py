@@ -9,7 +9,8 @@ from pathlib import Path
 import click
 import numpy as np
 
-from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option, size_option
+from sgbake.cli.options import (allow_path_option, check_overwrite, command_options, output_option,
+                                overwrite_option, size_option)
 from sgbake.errors import UsageError
 
 
@@ -37,6 +38,7 @@ from sgbake.errors import UsageError
 @click.option("--tonemap", "operator", type=click.Choice(["aces", "reinhard", "clamp"]), default="aces", show_default=True)
 @overwrite_option()
 @command_options
+@allow_path_option
 def render(run, baked, output, size, camera_path, time_code, frames, sheet_path, animation_path, fps, reference,
            spp, seed, compare_path, error_map_path, no_occluders, quality, irradiance, lobes, exposure, operator,
            overwrite):

@@ -14,7 +14,7 @@ import json
 
 import click
 
-from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option
+from sgbake.cli.options import allow_path_option, check_overwrite, command_options, output_option, overwrite_option
 from sgbake.errors import UsageError
 
 
@@ -28,6 +28,7 @@ from sgbake.errors import UsageError
 @click.option("--no-usd", is_flag=True, help="Skip pxr.UsdValidation (only sgbake's own checks).")
 @click.option("--no-stale", is_flag=True, help="Skip the stale-input check (inputs may be absent).")
 @command_options
+@allow_path_option
 def validate(run, baked, fmt, output, overwrite, no_usd, no_stale):
     """Check a baked layer: USD validators plus schemas, arrays, values, assets and stale inputs."""
     from sgbake.io.atomic import write_text
