@@ -115,9 +115,13 @@ def open_stage(path):
 
     from sgbake.usd import assets
 
+    from sgbake.io.files import regular_file
+
     path = Path(path)
     if not path.exists():
         raise InputError("file not found", path)
+    if not str(path).endswith("]"):  # a package member (scene.usdz[x.usda]) is no file of its own
+        regular_file(path)  # a FIFO would block USD's reader forever, a folder is no layer
     # Every asset path the layers name is checked before USD composes (and opens) anything:
     # containment, no URLs, no FIFOs or devices, no sublayer cycles (sgbake.usd.assets).
     assets.check_layer_tree(path)
