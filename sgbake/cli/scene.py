@@ -22,10 +22,13 @@ from sgbake.errors import UsageError
                    "sgbake:dynamic so the bake gives it occluder spheres.")
 @click.option("--rotate", type=float, default=0.0, show_default=True, help="Dome rotation about +Y, degrees.")
 @click.option("--fov", type=float, default=35.0, show_default=True, help="Camera vertical field of view, degrees.")
+@click.option("--localize/--no-localize", default=True, show_default=True,
+              help="Copy an env map that lies outside SCENE.usda's folder into it, so the folder holds all "
+                   "the scene reads (--no-localize: name it where it is; a bake then needs --allow-path).")
 @output_option("SCENE.usda to write.", dir_okay=False)
 @overwrite_option()
 @command_options
-def scene(run, env, meshes, materials, dynamic_meshes, rotate, fov, output, overwrite):
+def scene(run, env, meshes, materials, dynamic_meshes, rotate, fov, output, overwrite, localize):
     """Compose a scene from loose files: one command from an env map and meshes to SCENE.usda."""
     from sgbake.errors import check_range
     from sgbake.io.meshes import load_mesh
@@ -46,6 +49,10 @@ def scene(run, env, meshes, materials, dynamic_meshes, rotate, fov, output, over
     for i, spec in enumerate(specs):
         spec.name = spec.name or (parts[i].name + "_material" if len(specs) > 1 else "Material")
     with run.stage("write"):
+        if localize:  # docs/relocation.md: a bake reads assets inside the scene's folder by default
+            from sgbake.usd.relocate import localize_file
+
+            env = localize_file(env, Path(output).parent)
         out = write_scene(output, env=env, parts=parts, materials=specs, dome_rotation=rotate,
                           fov_y_degrees=fov)
     run.output(out)
