@@ -31,7 +31,8 @@ from sgbake.errors import UsageError
 def scene(run, env, meshes, materials, dynamic_meshes, rotate, fov, output, overwrite, localize):
     """Compose a scene from loose files: one command from an env map and meshes to SCENE.usda."""
     from sgbake.errors import check_range
-    from sgbake.io.meshes import load_mesh
+    from sgbake.io.meshes import clean_mesh, load_mesh
+    from sgbake.lighting.environment import load_environment
     from sgbake.scene.compose import MaterialSpec, MeshPart, parse_material, write_scene
 
     check_overwrite(output, overwrite)
@@ -42,9 +43,11 @@ def scene(run, env, meshes, materials, dynamic_meshes, rotate, fov, output, over
         raise UsageError(f"give --material once or once per mesh (--mesh, then --dynamic: {len(files)}), "
                          f"got {len(specs)}")
     with run.stage("load"):
+        load_environment(env)  # the map is checked as the bake will read it (size, layout, values)
         parts = []
         for i, (path, dynamic) in enumerate(files):
             mesh = load_mesh(path)
+            clean_mesh(mesh)  # refuses a mesh whose faces are all degenerate now, not at bake time
             parts.append(MeshPart(Path(path).stem, mesh, material=i if len(specs) > 1 else 0, dynamic=dynamic))
     for i, spec in enumerate(specs):
         spec.name = spec.name or (parts[i].name + "_material" if len(specs) > 1 else "Material")

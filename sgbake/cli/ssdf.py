@@ -28,16 +28,12 @@ def _load_inputs(paths):
     for p in paths:
         p = Path(p)
         if p.suffix.lower() in USD_SUFFIXES:
-            import sgbake.usd  # noqa: F401  (register the schemas before the first stage)
-            from pxr import Usd, UsdGeom
+            from pxr import UsdGeom
 
             from sgbake.errors import InputError
+            from sgbake.usd.layer import open_stage
 
-            if not p.exists():
-                raise InputError("file not found", p)
-            stage = Usd.Stage.Open(str(p))
-            if stage is None:
-                raise InputError("cannot open USD stage", p)
+            stage = open_stage(p)  # the one USD opener: checked asset paths, parse errors as InputError
             prims = [prim for prim in stage.Traverse() if prim.IsA(UsdGeom.Mesh)]
             if not prims:
                 raise InputError("USD stage has no UsdGeom.Mesh", p)

@@ -73,6 +73,20 @@ def read_image(path, *, channels: int | None = None):
     return pixels, attributes
 
 
+def check_image(path) -> tuple:
+    """``(width, height, channels)`` from the header alone, with every check of
+    :func:`read_image` that needs no pixels (a regular, non-empty file OpenImageIO opens, a size
+    sgbake reads and the file could hold): for a plan that must fail where the bake would."""
+    path = Path(path)
+    inp, size = _open(path)
+    try:
+        spec = inp.spec()
+        _check_spec(path, spec, size)
+        return int(spec.width), int(spec.height), int(spec.nchannels)
+    finally:
+        inp.close()
+
+
 def read_texture(path):
     """A texture as stored: ``(pixels (H, W, C) float32, attributes, format)``, ``format`` the
     file's per-channel data type (``"uint8"``, ``"half"``, ...). Alpha is read unassociated

@@ -102,6 +102,11 @@ def vertex_normals(positions, faces):
     return out
 
 
+#: Coordinates beyond this are refused: squared distances in the float32 ray tracer and SSDF
+#: kernels overflow near 1.8e19, and no scene in metres or centimetres comes near it.
+MAX_COORDINATE = 1e18
+
+
 def validate_mesh(positions, faces, path, uvs=None):
     """Raise :class:`InputError` for NaN/Inf coordinates, no faces, or indices out of range."""
     positions = np.asarray(positions)
@@ -113,6 +118,11 @@ def validate_mesh(positions, faces, path, uvs=None):
         first = int(np.flatnonzero(bad)[0])
         raise InputError(f"{int(bad.sum())} vertices have NaN or infinite coordinates (first: vertex {first})",
                          path)
+    far = np.abs(positions).max(axis=1) > MAX_COORDINATE
+    if far.any():
+        raise InputError(f"{int(far.sum())} vertices lie beyond {MAX_COORDINATE:.0e} units "
+                         f"(first: vertex {int(np.flatnonzero(far)[0])}); such coordinates overflow the float32 "
+                         "distances of the ray tracer", path)
     if faces.ndim != 2 or faces.shape[0] == 0:
         raise InputError("mesh has no faces", path)
     if faces.min() < 0 or faces.max() >= positions.shape[0]:
@@ -270,15 +280,11 @@ def _load_usd(path: Path) -> Mesh:
         import sgbake.usd  # noqa: F401  (registers sgbake's schemas before the first stage opens)
     except EnvironmentError_:
         pass  # a stage was opened before registration: geometry needs no sgbake schema
-    from pxr import Usd, UsdGeom
+    from pxr import UsdGeom
 
-    try:
-        stage = Usd.Stage.Open(str(path))
-    except Exception as exc:
-        message = " ".join(str(exc).split())[:200]
-        raise InputError(f"cannot open USD stage: {message}", path) from None
-    if stage is None:
-        raise InputError("cannot open USD stage", path)
+    from sgbake.usd.layer import open_stage
+
+    stage = open_stage(path)  # the one USD opener: checked asset paths, parse errors as InputError
     meshes = [mesh_from_usd(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
     if not meshes:
         raise InputError("USD stage has no UsdGeom.Mesh", path)

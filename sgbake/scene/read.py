@@ -320,8 +320,17 @@ def _camera(stage, explicit=None, time=None):
         prim = cams[0]
     time = Usd.TimeCode.Default() if time is None else time
     cam = UsdGeom.Camera(prim).GetCamera(time)
+    lens = {"focalLength": cam.focalLength, "horizontalAperture": cam.horizontalAperture,
+            "verticalAperture": cam.verticalAperture}
+    for name, value in lens.items():
+        if not (math.isfinite(value) and value > 0):
+            raise InputError(f"camera {prim.GetPath()} has {name} {value!r}; it must be a positive number",
+                             stage.GetRootLayer().realPath or None)
     vfov = 2.0 * math.atan(0.5 * cam.verticalAperture / cam.focalLength)
     clip = cam.clippingRange
+    if not (math.isfinite(clip.min) and math.isfinite(clip.max) and 0 < clip.min < clip.max):
+        raise InputError(f"camera {prim.GetPath()} has clippingRange ({clip.min}, {clip.max}); it must be "
+                         "0 < near < far, both finite", stage.GetRootLayer().realPath or None)
     return CameraInfo(path=str(prim.GetPath()), to_world=_matrix(prim, time), fov_y=vfov,
                       aspect=float(cam.horizontalAperture / cam.verticalAperture),
                       near=float(clip.min), far=float(clip.max))
