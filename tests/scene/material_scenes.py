@@ -39,7 +39,7 @@ def texture_node(stage, material, name: str, file: str, *, output="rgb", colorsp
     path = material.GetPath()
     reader = UsdShade.Shader.Define(stage, path.AppendChild(f"{name}Reader"))
     reader.CreateIdAttr("UsdPrimvarReader_float2")
-    reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set(st_name)
+    reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set(st_name)
     st = reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
     if transform is not None:
         node = UsdShade.Shader.Define(stage, path.AppendChild(f"{name}Transform"))
@@ -73,7 +73,9 @@ def preview_material(stage, path: str, **constants):
     surface = UsdShade.Shader.Define(stage, f"{path}/Surface")
     surface.CreateIdAttr("UsdPreviewSurface")
     for name, value in constants.items():
-        kind = Sdf.ValueTypeNames.Color3f if isinstance(value, tuple) else Sdf.ValueTypeNames.Float
+        kind = (Sdf.ValueTypeNames.Color3f if isinstance(value, tuple) else
+                Sdf.ValueTypeNames.Int if isinstance(value, int) and not isinstance(value, bool) and name == "useSpecularWorkflow"
+                else Sdf.ValueTypeNames.Float)
         surface.CreateInput(name, kind).Set(value)
     material.CreateSurfaceOutput().ConnectToSource(surface.ConnectableAPI(), "surface")
     return material, surface

@@ -1,0 +1,176 @@
+"""Textured, multi-material scenes through bake, validate and both renderers: the GL preview
+(textures sampled per pixel, mip-mapped) within 5 % of the Monte Carlo reference (the same texels,
+bilinear at level 0) on interior pixels with the reference's own noise taken out; a texture, its
+inverse and the untextured fallback render apart, following the texels; a missing texture is the
+same one-line error in bake and render."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scene"))
+
+from material_scenes import checker, write_textured_scene  # noqa: E402
+
+TINY_CLI = ["--lobes", "8", "--base-size", "16", "--brdf-resolution", "4x4", "--brdf-lobes", "2",
+            "--ssdf-resolution", "4", "--visibility", "vertex"]
+
+
+def sgbake(*args):
+    from sgbake.cli import cli
+
+    res = CliRunner().invoke(cli, [str(a) for a in args], prog_name="sgbake")
+    if res.exception is not None and not isinstance(res.exception, SystemExit):
+        raise res.exception
+    return res
+
+
+def _read(path):
+    from sgbake.io.images import read_image
+
+    return read_image(path)[0]
+
+
+def _interior(image):
+    """Pixels whose 3 x 3 neighbourhood is all covered (no silhouette or image edge)."""
+    covered = image[..., 3] > 0.5
+    inner = covered.copy()
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            inner &= np.roll(np.roll(covered, dy, 0), dx, 1)
+    inner[[0, -1], :] = inner[:, [0, -1]] = False
+    return inner
+
+
+def _rr(a, b, mask):
+    return float(np.sqrt(np.sum((a[mask, :3] - b[mask, :3]) ** 2) / np.sum(b[mask, :3] ** 2)))
+
+
+def _compare(scene: Path, out: Path, size=48, spp=48):
+    """``(error, noise)``: the preview's relative RMSE against the reference and the reference's
+    own relative noise (two seeds differ by sqrt(2) times it), on interior pixels."""
+    gl, ref, ref2 = out / "gl.exr", out / "ref.exr", out / "ref2.exr"
+    for args in ((gl,), (ref, "--reference", "--spp", spp, "--seed", 1),
+                 (ref2, "--reference", "--spp", spp, "--seed", 2)):
+        res = sgbake("render", scene, "-o", args[0], "--size", size, "-q", *args[1:])
+        assert res.exit_code == 0, res.output
+    a, b, b2 = _read(gl), _read(ref), _read(ref2)
+    mask = _interior(b) & _interior(a)
+    assert mask.sum() > 0.5 * size * size
+    return _rr(a, b, mask), _rr(b2, b, mask) / np.sqrt(2.0), (a, b, mask)
+
+
+@pytest.fixture(scope="module")
+def baked(tmp_path_factory):
+    """The checker scene with a roughness texture (specular), baked and validated."""
+    from material_scenes import write_png
+
+    root = tmp_path_factory.mktemp("textured")
+    write_png(root / "rough.png", np.repeat(np.linspace(0.3, 0.7, 64).reshape(8, 8, 1), 3, axis=2))
+    scene = write_textured_scene(root, roughness_texture="rough.png")
+    res = sgbake("bake", scene, "-o", root / "out", "-q", *TINY_CLI)
+    assert res.exit_code == 0, res.output
+    layer = root / "out" / "scene.sgbake.usda"
+    res = sgbake("validate", layer, "-q")
+    assert res.exit_code == 0, res.output
+    return layer
+
+
+def test_baked_preview_within_5_percent_of_reference(baked, tmp_path, gl):
+    err, noise, _ = _compare(baked, tmp_path)
+    corrected = np.sqrt(max(err * err - noise * noise, 0.0))
+    assert corrected < 0.05, (err, noise)
+
+
+@pytest.mark.parametrize("wrap", ["mirror", "black", "clamp"])
+def test_wrap_modes_agree(tmp_path, wrap, gl):
+    # st scaled 1.5x about the texture's centre: the floor reads past [0, 1]^2, where each wrap
+    # mode decides the texel (the preview folds mirror and black in its shader, the reference
+    # on the texel indices)
+    from pxr import Sdf, Usd, UsdShade
+
+    scene = write_textured_scene(tmp_path)
+    stage = Usd.Stage.Open(str(scene))
+    texture = UsdShade.Shader.Get(stage, "/World/Geometry/TexLooks/Checker/Albedo")
+    for axis in ("wrapS", "wrapT"):
+        texture.GetInput(axis).Set(wrap)
+    reader = texture.GetInput("st").GetConnectedSources()[0][0].source
+    node = UsdShade.Shader.Define(stage, "/World/Geometry/TexLooks/Checker/Zoom")
+    node.CreateIdAttr("UsdTransform2d")
+    node.CreateInput("in", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.GetOutput("result"))
+    node.CreateInput("scale", Sdf.ValueTypeNames.Float2).Set((1.5, 1.5))
+    node.CreateInput("translation", Sdf.ValueTypeNames.Float2).Set((-0.25, -0.25))
+    texture.GetInput("st").ConnectToSource(node.CreateOutput("result", Sdf.ValueTypeNames.Float2))
+    stage.GetRootLayer().Save()
+    err, noise, _ = _compare(scene, tmp_path)
+    assert np.sqrt(max(err * err - noise * noise, 0.0)) < 0.05, (err, noise)
+
+
+def _gl_image(scene: Path, strip=False, size=48):
+    """The GL preview of ``scene`` (its textures dropped with ``strip``: the constant fallback)."""
+    from sgbake.render.gl import GLRenderer
+    from sgbake.render.scene_input import load_inputs, preview_lighting
+
+    inputs = load_inputs(scene)
+    light = preview_lighting(inputs, lobes=8)
+    materials = [{k: v for k, v in m.items() if not strip or k != "textures"} for m in inputs.materials]
+    renderer = GLRenderer()
+    try:
+        return renderer.render(inputs.meshes, materials, light, None, inputs.camera, size, size)[0]
+    finally:
+        renderer.release()
+
+
+def test_texture_inverse_and_fallback_render_apart(tmp_path, gl):
+    from sgbake.render.reference import intersect, Materials, TriangleScene
+    from sgbake.render.scene_input import load_inputs
+
+    plain = _gl_image(write_textured_scene(tmp_path / "a"))
+    inverse = _gl_image(write_textured_scene(tmp_path / "b", inverse=True))
+    fallback = _gl_image(tmp_path / "a" / "scene.usda", strip=True)
+    # where each pixel hits the floor's checkered half, and its st there
+    inputs = load_inputs(tmp_path / "a" / "scene.usda")
+    scene = TriangleScene.from_meshes(inputs.meshes, Materials.from_preview_surfaces(inputs.materials))
+    origins, dirs = inputs.camera.rays(48, 48)
+    hits = intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
+    left = np.zeros(48 * 48, bool)
+    left[np.flatnonzero(hits.mask)[hits.material == 0]] = True
+    st = np.zeros((48 * 48, 2))
+    st[hits.mask] = hits.st
+    # the checker's own cell at each pixel, from the image the test wrote (row 0 at t = 1)
+    texels = checker(16, 4)[..., 0]
+    row = np.clip(((1.0 - st[:, 1]) * 16).astype(int), 0, 15)
+    col = np.clip((st[:, 0] * 16).astype(int), 0, 15)
+    expected = texels[row, col] - 0.5
+    diff = (plain - inverse)[..., 0].reshape(-1)
+    on = left & _interior(plain).reshape(-1)
+    assert on.sum() > 200
+    # a texture and its inverse differ cell by cell with the sign of the texel (a t-flip, a
+    # constant fallback or a texture read in the other workflow fails this)
+    assert np.corrcoef(diff[on], expected[on])[0, 1] > 0.9
+    assert np.mean(np.abs(diff[on])) > 0.2 * np.mean(plain[..., 0].reshape(-1)[on])
+    # the untextured render is the constant 0.18 material: not the textured one
+    gap = np.abs(plain - fallback)[..., 0].reshape(-1)[on]
+    assert np.mean(gap) > 0.2 * np.mean(plain[..., 0].reshape(-1)[on])
+    # the constant red half is the same in all three
+    right = hits.mask.copy()
+    right[np.flatnonzero(hits.mask)[hits.material == 0]] = False
+    right &= _interior(plain).reshape(-1)
+    np.testing.assert_allclose(plain.reshape(-1, 4)[right], inverse.reshape(-1, 4)[right], rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("command", ["bake", "render"])
+def test_missing_texture_is_one_error_in_bake_and_render(tmp_path, command):
+    scene = write_textured_scene(tmp_path)
+    (tmp_path / "checker.png").unlink()
+    out = tmp_path / ("out" if command == "bake" else "image.exr")
+    res = sgbake(command, scene, "-o", out, *(["--dry-run"] if command == "bake" else []))
+    assert res.exit_code == 1
+    lines = [line for line in res.output.splitlines() if line.startswith("sgbake: error:")]
+    assert len(lines) == 1 and "checker.png not found" in lines[0] and "TexLooks/Checker/Albedo" in lines[0]
+    assert not out.exists()
