@@ -1,0 +1,100 @@
+"""``sgbake package``: a usdz that pxr opens, holding what USD's own dependency walk lists, that
+``sgbake validate`` and ``sgbake render`` read through Ar; and ``--allow-path`` on the commands
+that read layers."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import zipfile
+
+import numpy as np
+import pytest
+
+from .conftest import TINY, sgbake
+
+
+@pytest.fixture(scope="module")
+def usdz(baked, tmp_path_factory):
+    out = tmp_path_factory.mktemp("package") / "scene.usdz"
+    r = sgbake("package", baked, "-o", out, "--json")
+    assert r.exit_code == 0, r
+    return out, r.json
+
+
+def test_the_package_holds_what_usd_lists(usdz, baked):
+    from pxr import Usd, UsdUtils
+
+    out, summary = usdz
+    layers, assets, unresolved = UsdUtils.ComputeAllDependencies(str(baked))
+    needed = [layer.realPath for layer in layers] + list(assets)
+    assert not unresolved and len(summary["files"]) == len(set(needed))
+    root = baked.parent
+    assert sorted(summary["files"]) == sorted({os.path.relpath(p, root) for p in needed})
+    with zipfile.ZipFile(out) as zf:
+        names = zf.namelist()
+        assert len(names) == len(set(needed)) and names[0] == baked.name  # the root layer first
+        blob = b"".join(zf.read(n) for n in names)
+    assert str(root).encode() not in blob and str(root.parent).encode() not in blob  # nothing absolute
+    stage = Usd.Stage.Open(str(out))
+    assert stage is not None and stage.GetRootLayer().customLayerData["sgbake"]
+    assert summary["outputs"] == [str(out)] and summary["bytes"] == out.stat().st_size
+
+
+def test_the_package_validates_and_renders_as_the_folder_does(usdz, baked, tmp_path):
+    from sgbake.io.images import read_image
+
+    out, _ = usdz
+    r = sgbake("validate", out, "--json")
+    assert r.exit_code == 0 and r.json["valid"], r
+    images = []
+    for source, name in ((baked, "folder.exr"), (out, "usdz.exr")):
+        r = sgbake("render", source, "-o", tmp_path / name, "--size", "32x24", "-q")
+        assert r.exit_code == 0, r
+        images.append(read_image(tmp_path / name)[0])
+    np.testing.assert_array_equal(images[1], images[0])
+    assert not [p for p in os.listdir(os.environ.get("TMPDIR", "/tmp")) if p.startswith("sgbake-asset-")]
+
+
+def test_package_errors(baked, tmp_path, usdz):
+    r = sgbake("package", baked, "-o", tmp_path / "scene.zip")
+    assert r.exit_code == 2 and ".usdz" in r.stderr
+    r = sgbake("package", tmp_path / "missing.usda", "-o", tmp_path / "x.usdz", "--json")
+    assert r.exit_code == 1 and r.json["error"]["path"].endswith("missing.usda"), r
+    assert not (tmp_path / "x.usdz").exists()
+    out, _ = usdz
+    r = sgbake("package", baked, "-o", out)
+    assert r.exit_code == 2 and "--overwrite" in r.stderr
+    before = out.stat().st_mtime_ns
+    r = sgbake("package", baked, "-o", out, "--overwrite", "-q")
+    assert r.exit_code == 0 and out.stat().st_mtime_ns >= before
+    assert not [p for p in os.listdir(out.parent) if p.endswith(".tmp.usdz")]
+
+
+def test_allow_path_on_the_commands_that_read_layers(tmp_path, sky, meshes):
+    """A map kept in a library folder: refused by default (an error naming it), read with
+    --allow-path; the usdz of that bake holds the map, so it needs no --allow-path."""
+    library = tmp_path / "library"
+    library.mkdir()
+    shutil.copy(sky, library / "sky.exr")
+    scene = tmp_path / "scene" / "scene.usda"
+    r = sgbake("scene", "--env", library / "sky.exr", "--mesh", meshes[0], "--no-localize", "-o", scene, "-q")
+    assert r.exit_code == 0, r
+    out = tmp_path / "scene" / "baked"
+    r = sgbake("bake", scene, "-o", out, *TINY, "--json")
+    assert r.exit_code == 1 and "outside the allowed folders" in r.json["error"]["message"], r
+    assert "sky.exr" in r.json["error"]["message"] and not (out / "scene.sgbake.usda").exists()
+    r = sgbake("bake", scene, "-o", out, *TINY, "--allow-path", library, "-q")
+    assert r.exit_code == 0, r
+    layer = out / "scene.sgbake.usda"
+    refused = sgbake("validate", layer, "--json")
+    assert refused.exit_code == 1 and "outside the allowed folders" in refused.json["problems"][0]["message"]
+    assert sgbake("validate", layer, "--allow-path", library, "-q").exit_code == 0
+    r = sgbake("render", layer, "-o", tmp_path / "x.exr", "--size", "16x12", "-q")
+    assert r.exit_code == 1 and "outside the allowed folders" in r.stderr
+    r = sgbake("render", layer, "-o", tmp_path / "x.exr", "--size", "16x12", "--allow-path", library, "-q")
+    assert r.exit_code == 0, r
+    assert sgbake("package", layer, "-o", tmp_path / "s.usdz", "-q").exit_code == 1
+    assert sgbake("package", layer, "-o", tmp_path / "s.usdz", "--allow-path", library, "-q").exit_code == 0
+    r = sgbake("validate", tmp_path / "s.usdz", "--json")
+    assert r.exit_code == 0 and r.json["valid"], r
