@@ -7,7 +7,7 @@ import os
 
 import click
 
-from sgbake.cli.options import (allow_path_option, command_options, deprecated_alias, output_option, size_option,
+from sgbake.cli.options import (FINITE, allow_path_option, command_options, deprecated_alias, output_option, size_option,
                                 threads_option)
 from sgbake.errors import UsageError
 from sgbake.brdf.params import BrdfTableParams
@@ -55,7 +55,7 @@ def scene_figures(scene) -> dict:
 @click.option("--cache", "cache_dir", type=click.Path(file_okay=False), help="Stage cache folder (default DIR/.sgbake-cache).")
 @click.option("--lobes", type=int, default=None,
               help=LightingParams.field_help("lobes") + " (default: follow --max-error).")
-@click.option("--max-error", type=float, default=BakeOptions.max_error, show_default=True,
+@click.option("--max-error", type=FINITE, default=BakeOptions.max_error, show_default=True,
               help=LightingParams.field_help("max_error").split("; default")[0] + ".")
 @click.option("--base-size", type=int, default=BakeOptions.base_size, show_default=True,
               help="Largest cube-face size of the first prefiltered level (a power of two, "

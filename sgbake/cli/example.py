@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option
+from sgbake.cli.options import FINITE, check_overwrite, command_options, output_option, overwrite_option
 from sgbake.errors import UsageError
 
 
@@ -14,7 +14,7 @@ from sgbake.errors import UsageError
 @click.argument("name", required=False)
 @output_option("Folder to write scene.usda and its maps into.", required=False, file_okay=False)
 @click.option("--list", "list_", is_flag=True, help="Print the example names, one per line.")
-@click.option("--detail", type=float, default=1.0, show_default=True,
+@click.option("--detail", type=FINITE, default=1.0, show_default=True,
               help="Scale of tessellation and map size (tests use 0.25).")
 @overwrite_option("Replace an existing scene.usda in DIR.")
 @command_options

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option
+from sgbake.cli.options import FINITE, check_overwrite, command_options, output_option, overwrite_option
 from sgbake.errors import UsageError
 from sgbake.lighting.params import ChainParams, LightingParams
 
@@ -17,17 +17,17 @@ from sgbake.lighting.params import ChainParams, LightingParams
 @click.option("--lobes", type=int, default=None,
               help=f"Number of SG lobes K, 1..256 (default {LightingParams.STANDALONE_LOBES}; sgbake bake "
                    f"follows --max-error {LightingParams.BAKE_MAX_ERROR:g} instead).")
-@click.option("--max-error", type=float, default=None,
+@click.option("--max-error", type=FINITE, default=None,
               help="Instead of --lobes: the smallest K with relative L2 radiance error <= this, 1e-4..1.")
 @click.option("--levels", type=int, default=ChainParams.STANDALONE_LEVELS, show_default=True,
               help="Prefiltered levels, 0..14 (0: no chain).")
 @click.option("--base-size", type=int, default=ChainParams.default("base_size"), show_default=True,
               help="Cube face size of level 0 (power of two, 8..8192); level m has base >> m.")
-@click.option("--sharpness-range", nargs=2, type=float, default=None,
+@click.option("--sharpness-range", nargs=2, type=FINITE, default=None,
               help="LOW HIGH: log-spaced level sharpness (default: (base/4)^2 / 4^m).")
 @click.option("--sharpness", "sharpness_list", type=str, default=None,
               help="Comma-separated level sharpness values (overrides --levels).")
-@click.option("--rotate", type=float, default=0.0, show_default=True, help="Degrees about +Y.")
+@click.option("--rotate", type=FINITE, default=0.0, show_default=True, help="Degrees about +Y.")
 @click.option("--sanitize", is_flag=True, help="Replace NaN/Inf/negative pixels by 0 and count them.")
 @click.option("--no-usd", is_flag=True, help="Do not write light.usda.")
 @overwrite_option("Replace an existing prefiltered.exr or light.usda in the output directory.")
@@ -38,11 +38,13 @@ def light(run, env, output, lobes, max_error, levels, base_size, sharpness_range
     from sgbake.lighting import bake_environment
 
     sharpness = None
-    if sharpness_list:
+    if sharpness_list is not None:
         try:
             sharpness = [float(v) for v in sharpness_list.split(",") if v.strip()]
         except ValueError:
             raise UsageError(f"--sharpness must be comma-separated numbers, got {sharpness_list!r}") from None
+        if not sharpness:
+            raise UsageError("--sharpness got no values (give comma-separated level sharpness, or leave it out)")
 
     def progress(name):
         run.debug(f"[light] {name}")

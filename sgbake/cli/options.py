@@ -115,6 +115,28 @@ class Size(click.ParamType):
 # shared options
 # ---------------------------------------------------------------------------------------------
 
+class Finite(click.ParamType):
+    """A float option that must be a finite number: click's ``float`` takes ``nan`` and ``inf``,
+    which no sgbake parameter means (a NaN rotation or exposure would reach every pixel)."""
+
+    name = "number"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, float) and math.isfinite(value):
+            return value
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is not a number", param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return number
+
+
+#: The type of every float option of the command line.
+FINITE = Finite()
+
+
 def output_option(help: str, *, required: bool = True, file_okay: bool = True, dir_okay: bool = True,
                   dest: str = "output"):
     """``-o/--output PATH``: where the command writes (a file or a folder, as ``help`` says)."""

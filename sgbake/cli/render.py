@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from sgbake.cli.options import (allow_path_option, check_overwrite, command_options, output_option,
+from sgbake.cli.options import (FINITE, allow_path_option, check_overwrite, command_options, output_option,
                                 overwrite_option, size_option)
 from sgbake.errors import UsageError
 
@@ -20,11 +20,11 @@ from sgbake.errors import UsageError
                "pattern such as out/frame.####.exr.", dir_okay=True)
 @size_option("--size", (256, 256), "Image size WxH (N alone: NxN).")
 @click.option("--camera", "camera_path", default=None, help="Camera prim path (default: the scene's first camera, else a framing camera).")
-@click.option("--time", "time_code", default=None, type=float, help="Time code to render (default: the stage's start). Outside the stage's range it is held at the nearest end, with a warning, as USD does.")
+@click.option("--time", "time_code", default=None, type=FINITE, help="Time code to render (default: the stage's start). Outside the stage's range it is held at the nearest end, with a warning, as USD does.")
 @click.option("--frames", "frames", default=None, help="Render time codes A:B[:STEP] (B included when a step lands on it); -o is then a folder or a name.####.exr pattern.")
 @click.option("--contact-sheet", "sheet_path", default=None, type=click.Path(dir_okay=False), help="With --frames: a tone-mapped PNG grid of the frames, labelled by time.")
 @click.option("--animation", "animation_path", default=None, type=click.Path(dir_okay=False), help="With --frames: an animated preview (.gif, or .png/.apng).")
-@click.option("--fps", default=None, type=float, help="Animated preview rate (default: the stage's timeCodesPerSecond over the step).")
+@click.option("--fps", default=None, type=FINITE, help="Animated preview rate (default: the stage's timeCodesPerSecond over the step).")
 @click.option("--reference", is_flag=True, help="Monte Carlo reference of eq. (13) on the CPU instead of the GL preview (the true meshes, posed at each time).")
 @click.option("--spp", default=64, show_default=True, type=int, help="Reference: samples per pixel (two shadow rays each).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Reference: random seed.")
@@ -34,7 +34,7 @@ from sgbake.errors import UsageError
 @click.option("--quality", type=click.Choice(["fast", "default", "reference"]), default="default", show_default=True, help="GL preview: the runtime's quality tier (SGBAKE_QUALITY_*; costs and errors in docs/runtime.md).")
 @click.option("--irradiance", type=click.Choice(["tokuyoshi", "cosine"]), default=None, help="GL preview: diffuse irradiance form (default: the tier's, cosine for fast, Tokuyoshi otherwise).")
 @click.option("--lobes", default=32, show_default=True, type=int, help="GL preview: SG lobes to fit when the layer carries none.")
-@click.option("--exposure", default=0.0, show_default=True, type=float, help="Tone mapping exposure in stops (PNG and metrics on display values).")
+@click.option("--exposure", default=0.0, show_default=True, type=FINITE, help="Tone mapping exposure in stops (PNG and metrics on display values).")
 @click.option("--tonemap", "operator", type=click.Choice(["aces", "reinhard", "clamp"]), default="aces", show_default=True)
 @overwrite_option()
 @command_options

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from sgbake.cli.options import check_overwrite, command_options, output_option, overwrite_option
+from sgbake.cli.options import FINITE, check_overwrite, command_options, output_option, overwrite_option
 from sgbake.errors import UsageError
 
 
@@ -20,8 +20,8 @@ from sgbake.errors import UsageError
 @click.option("--dynamic", "dynamic_meshes", multiple=True, type=click.Path(),
               help="A mesh file that moves (repeatable): added like --mesh, after them, and marked "
                    "sgbake:dynamic so the bake gives it occluder spheres.")
-@click.option("--rotate", type=float, default=0.0, show_default=True, help="Dome rotation about +Y, degrees.")
-@click.option("--fov", type=float, default=35.0, show_default=True, help="Camera vertical field of view, degrees.")
+@click.option("--rotate", type=FINITE, default=0.0, show_default=True, help="Dome rotation about +Y, degrees.")
+@click.option("--fov", type=FINITE, default=35.0, show_default=True, help="Camera vertical field of view, degrees.")
 @click.option("--localize/--no-localize", default=True, show_default=True,
               help="Copy an env map that lies outside SCENE.usda's folder into it, so the folder holds all "
                    "the scene reads (--no-localize: name it where it is; a bake then needs --allow-path).")
@@ -51,6 +51,11 @@ def scene(run, env, meshes, materials, dynamic_meshes, rotate, fov, output, over
             parts.append(MeshPart(Path(path).stem, mesh, material=i if len(specs) > 1 else 0, dynamic=dynamic))
     for i, spec in enumerate(specs):
         spec.name = spec.name or (parts[i].name + "_material" if len(specs) > 1 else "Material")
+    if not materials:  # an OBJ's own mtllib / usemtl materials, textures copied in with --localize
+        from sgbake.scene.obj_materials import adopt_obj_materials
+
+        for note in adopt_obj_materials(parts, [f for f, _ in files], specs, Path(output).parent if localize else None):
+            run.warn(note)
     with run.stage("write"):
         if localize:  # docs/relocation.md: a bake reads assets inside the scene's folder by default
             from sgbake.usd.relocate import localize_file

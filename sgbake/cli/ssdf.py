@@ -15,7 +15,7 @@ from pathlib import Path
 
 import click
 
-from sgbake.cli.options import command_options, output_option, overwrite_option, size_option, threads_option
+from sgbake.cli.options import FINITE, command_options, output_option, overwrite_option, size_option, threads_option
 from sgbake.errors import UsageError
 from sgbake.visibility.params import SsdfParams
 
@@ -46,6 +46,22 @@ def _load_inputs(paths):
     return meshes, origins
 
 
+#: Probes per axis of ``--dims`` (a 512^3 grid is 134 M probes, past any bake on one machine).
+MAX_PROBES_PER_AXIS = 512
+
+
+def _check_volume_options(domain: str, box, dims):
+    """``--box`` and ``--dims`` describe the volume domain: refused with another domain, an
+    empty or inverted box, or a probe count outside 1..512 per axis."""
+    for flag, value in (("--box", box), ("--dims", dims)):
+        if value is not None and domain != "volume":
+            raise UsageError(f"{flag} applies to --domain volume, not --domain {domain}")
+    if box is not None and not all(box[i] < box[i + 3] for i in range(3)):
+        raise UsageError(f"--box needs x0 < x1, y0 < y1 and z0 < z1, got {' '.join(f'{v:g}' for v in box)}")
+    if dims is not None and not all(1 <= d <= MAX_PROBES_PER_AXIS for d in dims):
+        raise UsageError(f"--dims must be 1..{MAX_PROBES_PER_AXIS} probes per axis, got {' '.join(map(str, dims))}")
+
+
 @click.command()
 @click.argument("meshes", nargs=-1, required=True, type=click.Path())
 @output_option("Output folder.", file_okay=False, dest="out_dir")
@@ -60,7 +76,7 @@ def _load_inputs(paths):
               help="Bits per stored distance.")
 @click.option("--target", "targets", multiple=True,
               help="Mesh to sample (name or USD prim path; repeatable) [default: every mesh].")
-@click.option("--box", "volume_box", nargs=6, type=float, default=None,
+@click.option("--box", "volume_box", nargs=6, type=FINITE, default=None,
               help="Volume domain: x0 y0 z0 x1 y1 z1 [default: scene bounds].")
 @click.option("--dims", "volume_dims", nargs=3, type=int, default=None,
               help="Volume domain: probes per axis [default: about 512 probes].")
@@ -92,6 +108,7 @@ def ssdf(run, meshes, out_dir, domain, resolution, stored_resolution, quantizati
         target_ids = list(range(len(loaded)))
     if threads is not None and threads < 1:
         raise UsageError(f"--threads must be >= 1, got {threads}")
+    _check_volume_options(domain, volume_box, volume_dims)
 
     from sgbake.visibility import unique_names
 
