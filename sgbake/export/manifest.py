@@ -221,7 +221,7 @@ def _write_primvars(layer: Path, primvars: list):
     """Add the lightmap primvars to the baked layer (rewritten atomically; an open copy reloads)."""
     from pxr import Sdf
 
-    from sgbake.export.primvar import NAME, author
+    from sgbake.export.primvar import NAME, attribute_spec, author
     from sgbake.io.atomic import write_text
 
     if not primvars:
@@ -229,8 +229,8 @@ def _write_primvars(layer: Path, primvars: list):
     edit = Sdf.Layer.OpenAsAnonymous(str(layer))
     for path, values, indices in primvars:
         author(edit, path, values, indices)
-        uv_set = Sdf.AttributeSpec(edit.GetPrimAtPath(path), _spec.VISIBILITY_UV_SET,
-                                   Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform)
+        uv_set = attribute_spec(edit.GetPrimAtPath(path), _spec.VISIBILITY_UV_SET, Sdf.ValueTypeNames.Token,
+                                uniform=True)
         uv_set.default = NAME
     write_text(layer, edit.ExportToString())
     opened = Sdf.Layer.Find(str(layer))

@@ -63,11 +63,22 @@ def author(layer, prim_path: str, values, indices):
     from pxr import Sdf, UsdGeom, Vt
 
     spec = layer.GetPrimAtPath(prim_path) or Sdf.CreatePrimInLayer(layer, Sdf.Path(prim_path))
-    attr = Sdf.AttributeSpec(spec, ATTRIBUTE, Sdf.ValueTypeNames.TexCoord2fArray)
+    attr = attribute_spec(spec, ATTRIBUTE, Sdf.ValueTypeNames.TexCoord2fArray)
     attr.SetInfo("interpolation", UsdGeom.Tokens.faceVarying)
     attr.default = Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(values, np.float32))
-    idx = Sdf.AttributeSpec(spec, ATTRIBUTE + ":indices", Sdf.ValueTypeNames.IntArray)
+    idx = attribute_spec(spec, ATTRIBUTE + ":indices", Sdf.ValueTypeNames.IntArray)
     idx.default = Vt.IntArray.FromNumpy(np.ascontiguousarray(indices, np.int32))
 
 
-__all__ = ["lightmap_primvar", "author", "NAME", "ATTRIBUTE"]
+def attribute_spec(spec, name, type_name, uniform: bool = False):
+    """The attribute ``name`` of the prim ``spec``: the one already there (a layer exported
+    again), else a new one."""
+    from pxr import Sdf
+
+    existing = spec.attributes.get(name)
+    if existing is not None:
+        return existing
+    return Sdf.AttributeSpec(spec, name, type_name, Sdf.VariabilityUniform if uniform else Sdf.VariabilityVarying)
+
+
+__all__ = ["lightmap_primvar", "author", "attribute_spec", "NAME", "ATTRIBUTE"]
