@@ -56,6 +56,10 @@ class MaterialSpec:
     ior : float
     clearcoat : float
     name : str
+    textures : dict
+        UsdPreviewSurface input -> ``(image file, UsdUVTexture output, sourceColorSpace)``, e.g.
+        ``{"diffuseColor": (Path("albedo.png"), "rgb", "auto")}``: written as a UsdUVTexture
+        network reading the mesh's ``st`` (repeat wrap), the file named relative to the scene.
     """
 
     model: str = "diffuse"
@@ -66,6 +70,7 @@ class MaterialSpec:
     ior: float = 1.5
     clearcoat: float = 0.0
     name: str = ""
+    textures: dict = dataclasses.field(default_factory=dict)
 
     def surface_inputs(self) -> dict:
         """UsdPreviewSurface inputs ``name -> value`` for this material."""
@@ -129,13 +134,16 @@ def parse_material(spec: str) -> MaterialSpec:
 @dataclasses.dataclass
 class MeshPart:
     """A mesh to place in the scene: geometry in its local frame plus a translation; ``dynamic``
-    marks it ``sgbake:dynamic = true`` (it moves: the bake gives it occluder spheres)."""
+    marks it ``sgbake:dynamic = true`` (it moves: the bake gives it occluder spheres).
+    ``face_materials`` (F,) indexes the scene's materials per triangle (an OBJ's ``usemtl``
+    groups): written as ``UsdGeomSubset`` material bindings, ``material`` bound to the mesh."""
 
     name: str
     mesh: object  # sgbake.io.meshes.Mesh
     material: int = 0
     translate: tuple = (0.0, 0.0, 0.0)
     dynamic: bool = False
+    face_materials: np.ndarray | None = None
 
 
 def _prim_name(name: str, used: set) -> str:
@@ -210,10 +218,12 @@ def write_scene(path, *, env, parts, materials, camera=None, dome_rotation: floa
     if dome_rotation:
         UsdGeom.Xformable(dome).AddRotateYOp().Set(float(dome_rotation))
 
-    mat_prims = _define_materials(stage, materials)
+    mat_prims = _define_materials(stage, materials, path.resolve().parent)
     used_names: set = set()
     for part in parts:
-        _define_mesh(stage, part, _prim_name(part.name, used_names), mat_prims[part.material])
+        prim = _define_mesh(stage, part, _prim_name(part.name, used_names), mat_prims[part.material])
+        if part.face_materials is not None:
+            _define_subsets(prim, part, mat_prims)
 
     if camera is None:
         eye, target, near, far = auto_camera(parts, fov_y_degrees)
@@ -228,8 +238,53 @@ def write_scene(path, *, env, parts, materials, camera=None, dome_rotation: floa
     return path
 
 
-def _define_materials(stage, materials) -> list:
-    """One UsdPreviewSurface Material per spec under ``/World/Materials``; returns them in order."""
+def _relative(file, folder: Path) -> str:
+    """``file`` as an asset path relative to ``folder`` (``./x`` inside it, ``../x`` outside)."""
+    rel = os.path.relpath(Path(file).resolve(), folder)
+    return rel if rel.startswith("..") else f"./{rel}"
+
+
+def _define_texture(stage, material, name: str, texture, folder: Path):
+    """A UsdUVTexture reading ``texture = (file, output, colour space)`` at the mesh's ``st``
+    (UsdPrimvarReader_float2, repeat wrap); returns its output to connect."""
+    from pxr import Sdf, UsdShade
+
+    file, output, space = texture
+    base = material.GetPath()
+    reader = UsdShade.Shader.Define(stage, base.AppendChild(f"{name}St"))
+    reader.CreateIdAttr("UsdPrimvarReader_float2")
+    reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
+    node = UsdShade.Shader.Define(stage, base.AppendChild(f"{name}Texture"))
+    node.CreateIdAttr("UsdUVTexture")
+    node.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(_relative(file, folder)))
+    node.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(
+        reader.CreateOutput("result", Sdf.ValueTypeNames.Float2))
+    for axis in ("wrapS", "wrapT"):
+        node.CreateInput(axis, Sdf.ValueTypeNames.Token).Set("repeat")
+    node.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set(space)
+    kind = Sdf.ValueTypeNames.Float3 if output == "rgb" else Sdf.ValueTypeNames.Float
+    return node.CreateOutput(output, kind)
+
+
+def _define_subsets(prim, part, mat_prims):
+    """One ``materialBind`` GeomSubset per material of the part's faces but its own."""
+    from pxr import UsdShade
+
+    binding = UsdShade.MaterialBindingAPI.Apply(prim.GetPrim())
+    per_face = np.asarray(part.face_materials, np.int64)
+    if per_face.shape != (part.mesh.face_count,) or per_face.min() < 0 or per_face.max() >= len(mat_prims):
+        raise UsageError(f"mesh {part.name!r}: face_materials must give one material index per face")
+    for m in np.unique(per_face):
+        if m == part.material:
+            continue
+        faces = np.flatnonzero(per_face == m).astype(np.int32).tolist()
+        subset = binding.CreateMaterialBindSubset(f"{mat_prims[m].GetPrim().GetName()}_faces", faces)
+        UsdShade.MaterialBindingAPI.Apply(subset.GetPrim()).Bind(mat_prims[m])
+
+
+def _define_materials(stage, materials, folder: Path = Path(".")) -> list:
+    """One UsdPreviewSurface Material per spec under ``/World/Materials``, textures named
+    relative to ``folder`` (the scene's); returns them in order."""
     from pxr import Gf, Sdf, UsdShade
 
     used_names: set = set()
@@ -246,6 +301,10 @@ def _define_materials(stage, materials) -> list:
                 shader.CreateInput(key, Sdf.ValueTypeNames.Int).Set(int(value))
             else:
                 shader.CreateInput(key, Sdf.ValueTypeNames.Float).Set(float(value))
+        for key, texture in spec.textures.items():
+            kind = Sdf.ValueTypeNames.Color3f if key in ("diffuseColor", "specularColor") else Sdf.ValueTypeNames.Float
+            source = _define_texture(stage, mat, key[0].upper() + key[1:], texture, folder)
+            (shader.GetInput(key) or shader.CreateInput(key, kind)).ConnectToSource(source)
         mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
         mat_prims.append(mat)
     return mat_prims
@@ -278,6 +337,7 @@ def _define_mesh(stage, part, name: str, material):
         from sgbake.usd._spec import DYNAMIC
 
         prim.GetPrim().CreateAttribute(DYNAMIC, Sdf.ValueTypeNames.Bool, custom=True).Set(True)
+    return prim
 
 
 def _define_camera(stage, prim_path, eye, target, fov_y_degrees, aspect, near, far):
