@@ -262,8 +262,9 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
     options : BakeOptions
     jobs, scheduler, client
         Where stages run (:func:`sgbake.scene.tasks.make_executor`).
-    dry_run : bool
-        Plan only: nothing is written, no stage runs.
+    dry_run, localize : bool
+        Plan only: nothing is written, no stage runs. Sublayer a copy of the scene in
+        ``out_dir/inputs/`` (:func:`sgbake.usd.relocate.localize`), so the folder moves on its own.
     progress : callable ``progress(total) -> reporter with update(n, item=None)``, optional
         ``total`` stages to run; ``item`` names the stage that just finished.
     occlusion : callable, optional
@@ -271,9 +272,6 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
     scene : sgbake.scene.read.Scene, optional
         The scene as read from ``scene_path`` (default: :func:`~sgbake.scene.read.read_scene` of
         it), for callers that hold it already or adjust the reader's result.
-    localize : bool
-        Copy the scene and every file it needs into ``out_dir/inputs/`` and sublayer the copy, so
-        the folder moves on its own (:func:`sgbake.usd.relocate.localize`; docs/relocation.md).
 
     Returns
     -------
