@@ -26,6 +26,7 @@ FAILING = {
     "example": (["example", "no-such-example", "-o", "out"], 2, "usage"),
     "glsl bundle": (["glsl", "bundle", "missing.glsl", "-o", "x.glsl"], 1, "input"),
     "glsl path": None,
+    "package": (["package", "missing.usda", "-o", "x.usdz"], 1, "input"),
     "light": (["light", "missing.exr", "-o", "out"], 1, "input"),
     "render": (["render", "missing.usda", "-o", "x.png"], 1, "input"),
     "scene": (["scene", "--env", "missing.exr", "--mesh", "missing.ply", "-o", "x.usda"], 1, "input"),
