@@ -174,3 +174,17 @@ def test_missing_texture_is_one_error_in_bake_and_render(tmp_path, command):
     lines = [line for line in res.output.splitlines() if line.startswith("sgbake: error:")]
     assert len(lines) == 1 and "checker.png not found" in lines[0] and "TexLooks/Checker/Albedo" in lines[0]
     assert not out.exists()
+
+
+@pytest.mark.parametrize("profile", ["330", "450", "es300"])
+def test_textured_example_compiles_for_every_gl_profile(glslang, tmp_path, profile):
+    # SGBAKE_EXAMPLE_TEXTURES is an OpenGL option (loose uniforms): each GL profile compiles it
+    import subprocess
+
+    from sgbake.glsl.bundle import bundle
+
+    for stage, entry in (("frag", "examples/sgbake_example.frag"), ("vert", "examples/sgbake_example.vert")):
+        src = tmp_path / f"example.{stage}"
+        src.write_text(bundle(entry, profile, defines={"SGBAKE_EXAMPLE_TEXTURES": 1, "SGBAKE_EXAMPLE_SSDF_TEXEL": 1}))
+        proc = subprocess.run([glslang, "-S", stage, str(src)], capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stdout[-2000:]
