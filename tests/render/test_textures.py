@@ -2,7 +2,7 @@
 (textures sampled per pixel, mip-mapped) within 5 % of the Monte Carlo reference (the same texels,
 bilinear at level 0) on interior pixels with the reference's own noise taken out; a texture, its
 inverse and the untextured fallback render apart, following the texels; a missing texture is the
-same one-line error in bake and render."""
+same one-line error in bake and render, and nothing is written."""
 
 from __future__ import annotations
 
@@ -169,7 +169,7 @@ def test_missing_texture_is_one_error_in_bake_and_render(tmp_path, command):
     scene = write_textured_scene(tmp_path)
     (tmp_path / "checker.png").unlink()
     out = tmp_path / ("out" if command == "bake" else "image.exr")
-    res = sgbake(command, scene, "-o", out, *(["--dry-run"] if command == "bake" else []))
+    res = sgbake(command, scene, "-o", out)
     assert res.exit_code == 1
     lines = [line for line in res.output.splitlines() if line.startswith("sgbake: error:")]
     assert len(lines) == 1 and "checker.png not found" in lines[0] and "TexLooks/Checker/Albedo" in lines[0]

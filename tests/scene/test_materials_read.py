@@ -87,7 +87,7 @@ def test_transform2d_by_hand(tmp_path):
 
 @pytest.mark.parametrize("case, message", [
     ("missing", "not found"), ("udim", "UDIM tiles are not supported"), ("truncated", "texture"),
-    ("empty", "empty"), ("channels", "gives 1 channels, not 3")])
+    ("empty", "empty"), ("zero", "texture"), ("channels", "gives 1 channels, not 3")])
 def test_bad_textures_are_one_line_errors(tmp_path, case, message):
     kwargs = {}
     if case == "channels":
@@ -103,10 +103,24 @@ def test_bad_textures_are_one_line_errors(tmp_path, case, message):
         png.write_bytes(png.read_bytes()[:40])
     elif case == "empty":
         png.write_bytes(b"")
+    elif case == "zero":
+        png.write_bytes(_png_header(0, 0))
     with pytest.raises(InputError) as err:
         read_scene(path)
     text = str(err.value)
     assert message in text and "\n" not in text and "/Looks/A" in text
+
+
+def _png_header(width: int, height: int) -> bytes:
+    """A PNG signature and IHDR chunk declaring ``width`` x ``height`` 8-bit RGB (PNG
+    specification, 11.2.2), then an empty IEND: a 0 x 0 image as a damaged writer leaves it."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)) + chunk(b"IEND", b"")
 
 
 def test_planner_range_is_the_texels_range(tmp_path):
