@@ -48,6 +48,8 @@ def render(run, baked, output, size, camera_path, time_code, frames, sheet_path,
         raise UsageError(f"--spp must be at least 1, got {spp}")
     plan = _frame_plan(output, time_code, frames, sheet_path, animation_path, fps, compare_path,
                        error_map_path, overwrite)
+    with run.stage("check"):
+        _check_baked(baked)
     with run.stage("read"):
         from sgbake.render.scene_input import load_inputs
 
@@ -81,6 +83,23 @@ def render(run, baked, output, size, camera_path, time_code, frames, sheet_path,
         run.record(quality=quality)
     if len(records) == 1 and "metrics" in records[0]:
         run.record(metrics=records[0]["metrics"])
+
+
+def _check_baked(baked):
+    """A baked layer is drawn only when ``sgbake validate``'s own checks pass (without
+    pxr.UsdValidation and the stale-input check): a damaged, missing, retyped or out-of-range
+    asset or property is an error naming it, not a degraded picture. A scene that is not a baked
+    layer has nothing to check here."""
+    from sgbake.errors import AssetError
+    from sgbake.scene.validate import validate
+    from sgbake.usd.layer import read_layer_data
+
+    if not Path(baked).is_file() or not read_layer_data(baked):
+        return
+    report = validate(baked, usd=False, stale=False)
+    if not report.valid:
+        raise AssetError(f"{len(report.problems)} problem(s) in the baked data, first: {report.problems[0]} "
+                         "(sgbake validate lists them; bake again to repair)", baked)
 
 
 def _frame_plan(output, time_code, frames, sheet_path, animation_path, fps, compare_path, error_map_path, overwrite):

@@ -30,7 +30,7 @@ from sgbake.scene.cache import Cache, combine_keys, publish_file, stage_key
 from sgbake.scene.lock import bake_lock
 from sgbake.scene.plan import SCENE_VOLUME, BakeOptions, brdf_model_of, make_plan
 from sgbake.scene.read import read_scene
-from sgbake.scene import tasks
+from sgbake.scene import integrity, tasks
 
 ASSETS = "assets"
 CACHE = ".sgbake-cache"
@@ -355,7 +355,8 @@ def _publish_layer(plan, cache: Cache, scene_path: Path, out_dir: Path, layer: P
     overs, outputs = _overs(plan, cache, assets, layer)
     keys = {s.name: s.key for s in plan.stages if s.key}
     data = {"scene": os.path.relpath(scene_path, out_dir), "stages": json.dumps(keys, sort_keys=True),
-            "options": json.dumps(plan.options.to_json(), sort_keys=True)}
+            "options": json.dumps(plan.options.to_json(), sort_keys=True),
+            integrity.KEY: integrity.digest_table(overs, layer)}  # checked by validate and render
     write_baked_layer(layer, scene_path, overs, data, stage_metadata=_stage_metadata(scene_path))
     outputs.append(layer)
     from sgbake.export import export_layer  # KTX2 beside the named assets, manifest beside the layer

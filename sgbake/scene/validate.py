@@ -156,10 +156,42 @@ def _sgbake_member(error) -> bool:
 
 
 def _array(value, width=None):
-    if value is None:
-        return np.zeros((0,) if width is None else (0, width))
-    arr = np.asarray(value, np.float64)
-    return arr.reshape(-1, width) if width else arr.reshape(-1)
+    """A property's values as float64 rows; an empty array for a value that is no number array
+    (a retyped property, reported by :func:`_common`'s type check)."""
+    empty = np.zeros((0,) if width is None else (0, width))
+    if value is None or isinstance(value, (str, bytes)):
+        return empty
+    try:
+        arr = np.asarray(value, np.float64)
+        return arr.reshape(-1, width) if width else arr.reshape(-1)
+    except (TypeError, ValueError):
+        return empty
+
+
+#: Python types a property of each schema type reads back as (read_properties' conversions).
+_NUMERIC = ("float[]", "vector3f[]", "color3f[]", "float4[]", "int[]")
+
+
+def _check_types(prim, schema, problems):
+    """Each authored property holds the schema's type: arrays of numbers, ints, floats, strings."""
+    for name, prop in SCHEMAS[schema][1].items():
+        value = prim.get(name)
+        if value is None:
+            continue
+        type_name = prop[0]
+        if type_name in _NUMERIC:
+            ok = not isinstance(value, (str, bytes)) and _array(value).size == np.size(value)
+        elif type_name == "int":
+            ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+        elif type_name == "float":
+            ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
+        elif type_name in ("string", "token"):
+            ok = isinstance(value, str)
+        else:
+            ok = True
+        if not ok:
+            problems.append(Problem("property-type", prim.path, f"{name} holds {type(value).__name__} "
+                                                                f"{str(value)[:40]!r}, expected {type_name}"))
 
 
 def _asset(prim, name, problems):
@@ -216,6 +248,7 @@ def _common(prim, schema, problems, counts):
             value = prim.get(name)
             if value is not None and value not in allowed:
                 problems.append(Problem("token", where, f"{name} is {value!r}, expected one of {', '.join(allowed)}"))
+    _check_types(prim, schema, problems)
     counts[schema] = counts.get(schema, 0) + 1
 
 
@@ -302,6 +335,7 @@ def _check_mesh(prim, problems):
         problems.append(Problem("domain", where, f"domain {domain} needs sgbake:visibility:file, which is empty"))
         return
     _asset(prim, spec.VISIBILITY_SAMPLES_FILE, problems)
+    _check_samples(prim, problems)
     samples = prim.get(spec.VISIBILITY_SAMPLES)
     resolution = prim.get(spec.VISIBILITY_RESOLUTION)
     if domain == "vertex" and samples != prim.points:
@@ -373,7 +407,12 @@ def _stale(baked, scene, prims, problems):
         if isinstance(scene, SgbakeError):
             raise scene
         fields = {f.name for f in dataclasses.fields(BakeOptions)}
-        stored = json.loads(baked.data.get("options", "{}"))
+        try:
+            stored = json.loads(baked.data.get("options", "{}"))
+        except (TypeError, ValueError):
+            return  # reported by _check_layer_data
+        if not isinstance(stored, dict):
+            return
         options = BakeOptions(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in stored.items() if k in fields})
         plan = make_plan(scene, options, cache=None, occlusion=lambda meshes, index: True)
     except SgbakeError as exc:
@@ -418,6 +457,7 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
     elif data.get("formatVersion") != FORMAT_VERSION:
         problems.append(Problem("layer", str(path), f"layer format version {data.get('formatVersion')!r}, "
                                                     f"expected {FORMAT_VERSION}"))
+    table = _check_layer_data(data, path, problems)
     if usd:
         problems += _usd_problems(baked.stage)
 
@@ -440,6 +480,9 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
         _check_material(prim, problems)
     if stale and data:
         _stale(baked, scene, {**materials, **meshes}, problems)
+    _check_lightmap_uvs(baked.stage, meshes, problems)
+    if table is not None:
+        _check_hashes([*baked.environment.values(), *meshes.values(), *materials.values()], table, problems)
     # A file shared by several prims (one BRDF table) is reported once.
     unique = list(dict.fromkeys((p.code, p.where, p.message) for p in problems))
     problems = [Problem(*key) for key in unique]
@@ -453,6 +496,96 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
     skipped = tuple(code for code, ran in (("usd", usd), ("stale", stale)) if not ran)
     not_drawn = [] if isinstance(scene, SgbakeError) else list(scene.skipped)
     return Report(str(path), problems, checked, skipped, not_drawn)
+
+
+def _check_layer_data(data: dict, path: Path, problems):
+    """The layer's own JSON values (options, stage keys, the asset hash table); returns the hash
+    table (None when the layer has none or it is unreadable, which is reported)."""
+    from sgbake.scene import integrity
+
+    for key in ("options", "stages"):
+        if key in data:
+            try:
+                value = json.loads(data[key]) if isinstance(data[key], str) else data[key]
+            except (TypeError, ValueError):
+                problems.append(Problem("layer-data", str(path), f"customLayerData sgbake.{key} is not JSON"))
+                continue
+            if not isinstance(value, dict):
+                problems.append(Problem("layer-data", str(path), f"customLayerData sgbake.{key} is not a JSON object"))
+    try:
+        return integrity.recorded(data)
+    except ValueError as exc:
+        problems.append(Problem("layer-data", str(path), f"customLayerData sgbake.{integrity.KEY}: {exc}"))
+        return None
+
+
+def _check_hashes(prims, table: dict, problems):
+    """Every asset the prims name against the content hashes the bake recorded (each file once)."""
+    from sgbake.scene import integrity
+    from sgbake.usd import assets
+
+    seen = set()
+    for prim in prims:
+        for name, written in prim.assets.items():
+            resolved = prim.get(name)
+            if not written or not resolved or written in seen or not assets.exists(resolved):
+                continue  # empty, or missing (reported as asset-missing)
+            seen.add(written)
+            message = integrity.check(written, resolved, table)
+            if message:
+                problems.append(Problem("asset-damaged", str(resolved), f"{name} {message}"))
+
+
+def _check_lightmap_uvs(stage, meshes: dict, problems):
+    """The ``primvars:sgbake:st`` lightmap UVs the bake writes on texel-domain meshes: finite,
+    indices in range, one index per face corner when face-varying."""
+    from pxr import UsdGeom
+
+    for path in meshes:
+        prim = stage.GetPrimAtPath(path)
+        if not prim or not prim.IsA(UsdGeom.Mesh):
+            continue
+        primvar = UsdGeom.PrimvarsAPI(prim).GetPrimvar("sgbake:st")
+        if not primvar or not primvar.HasAuthoredValue():
+            continue
+        values = np.asarray(primvar.Get() or [], np.float64).reshape(-1, 2)
+        indices = np.asarray(primvar.GetIndices() or [], np.int64)
+        corners = len(UsdGeom.Mesh(prim).GetFaceVertexIndicesAttr().Get() or [])
+        if not np.all(np.isfinite(values)):
+            problems.append(Problem("primvar", path, "primvars:sgbake:st has NaN or infinite values"))
+        if indices.size and (indices.min() < 0 or indices.max() >= len(values)):
+            problems.append(Problem("primvar", path, f"primvars:sgbake:st:indices reach {int(indices.max())}, "
+                                                     f"past its {len(values)} values"))
+        count = indices.size if indices.size else len(values)
+        if primvar.GetInterpolation() == UsdGeom.Tokens.faceVarying and count != corners:
+            problems.append(Problem("primvar", path, f"primvars:sgbake:st has {count} face-varying values, "
+                                                     f"the mesh {corners} face corners"))
+
+
+def _check_samples(prim, problems):
+    """The SSDF's samples NPZ: positions and normals (N, 3) finite, N the layer's sample count,
+    read without pickles (a pickled object array is refused, never loaded)."""
+    from sgbake.usd import assets
+
+    resolved = prim.get(spec.VISIBILITY_SAMPLES_FILE)
+    if not resolved or not assets.exists(resolved):
+        return
+    try:
+        arrays = assets.load_npz(resolved)
+    except SgbakeError as exc:
+        problems.append(Problem("asset-unreadable", str(resolved), exc.message))
+        return
+    count = prim.get(spec.VISIBILITY_SAMPLES)
+    for key in ("positions", "normals"):
+        arr = arrays.get(key)
+        if arr is None or arr.ndim != 2 or arr.shape[1] != 3 or arr.dtype.kind != "f":
+            shape = None if arr is None else (arr.shape, str(arr.dtype))
+            problems.append(Problem("asset-values", str(resolved), f"{key} must be a float (N, 3) array, found {shape}"))
+        elif not np.all(np.isfinite(arr)):
+            problems.append(Problem("asset-values", str(resolved), f"{key} has NaN or infinite values"))
+        elif count is not None and arr.shape[0] != count:
+            problems.append(Problem("asset-values", str(resolved), f"{key} has {arr.shape[0]} rows, the layer says "
+                                                                   f"{count} samples"))
 
 
 def _read_scene(baked):

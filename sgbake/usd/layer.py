@@ -138,9 +138,12 @@ def open_stage(path):
 
 def read_layer_data(path) -> dict:
     """The ``customLayerData["sgbake"]`` of a baked layer (empty dict when absent)."""
-    from pxr import Sdf
+    from pxr import Sdf, Tf
 
-    layer = Sdf.Layer.OpenAsAnonymous(str(path))
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(str(path))
+    except Tf.ErrorException as exc:
+        raise InputError(f"cannot read the layer: {' '.join(str(exc).split())[-200:]}", path) from None
     if layer is None:
         return {}
     data = layer.customLayerData.get("sgbake", {})
