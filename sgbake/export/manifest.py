@@ -179,11 +179,33 @@ def _ssdf(path, out: _Out, done: dict) -> dict:
     return entry
 
 
-def _meshes(baked, out: _Out, primvars: list):
-    """Each mesh's material, SSDF and occluder spheres; texel meshes add to ``primvars``."""
-    from pxr import UsdShade
-
+def _visibility(mesh, prim, out: _Out, done: dict, primvars: list) -> dict:
+    """One mesh's visibility entry: its SSDF (none: nothing occludes it) and, for a moving prim,
+    the static scene's probe volume it reads as well."""
     from sgbake.export.primvar import ATTRIBUTE, lightmap_primvar
+
+    vis = {"domain": str(mesh.value(_spec.VISIBILITY_DOMAIN)), "reason": str(mesh.value(_spec.VISIBILITY_REASON)),
+           "space": str(mesh.value(_spec.VISIBILITY_SPACE))}
+    file = out.asset(mesh, _spec.VISIBILITY_FILE)
+    if file is not None and vis["domain"] != "none":
+        vis = dict(_ssdf(file, out, done), **vis)
+        if vis["domain"] == "texel":
+            samples = np.load(out.asset(mesh, _spec.VISIBILITY_SAMPLES_FILE))
+            values, indices, why = lightmap_primvar(prim, samples)
+            vis["uvPrimvar"] = None if values is None else ATTRIBUTE
+            if values is None:
+                vis["uvPrimvarReason"] = why
+            else:
+                primvars.append((mesh.path, values, indices))
+    scene = out.asset(mesh, _spec.VISIBILITY_SCENE_FILE)
+    if scene is not None:
+        vis["sceneVolume"] = _ssdf(scene, out, done)
+    return vis
+
+
+def _meshes(baked, out: _Out, primvars: list):
+    """Each mesh's material, visibility and occluder spheres; texel meshes add to ``primvars``."""
+    from pxr import UsdShade
 
     done, meshes = {}, []
     for mesh in baked.meshes.values():
@@ -191,28 +213,12 @@ def _meshes(baked, out: _Out, primvars: list):
         bound = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
         entry = {"prim": mesh.path, "points": mesh.points,
                  "material": str(bound.GetPath()) if bound else None,
-                 "visibility": {"domain": str(mesh.value(_spec.VISIBILITY_DOMAIN)),
-                                "reason": str(mesh.value(_spec.VISIBILITY_REASON))}}
-        file = out.asset(mesh, _spec.VISIBILITY_FILE)
-        if file is not None and entry["visibility"]["domain"] != "none":
-            vis = dict(_ssdf(file, out, done), space=str(mesh.value(_spec.VISIBILITY_SPACE)),
-                       reason=entry["visibility"]["reason"])
-            if vis["domain"] == "texel":
-                samples = np.load(out.asset(mesh, _spec.VISIBILITY_SAMPLES_FILE))
-                values, indices, why = lightmap_primvar(prim, samples)
-                vis["uvPrimvar"] = None if values is None else ATTRIBUTE
-                if values is None:
-                    vis["uvPrimvarReason"] = why
-                else:
-                    primvars.append((mesh.path, values, indices))
-            scene = out.asset(mesh, _spec.VISIBILITY_SCENE_FILE)
-            if scene is not None:
-                vis["sceneVolume"] = _ssdf(scene, out, done)
-            entry["visibility"] = vis
+                 "visibility": _visibility(mesh, prim, out, done, primvars)}
         spheres = mesh.get(_spec.OCCLUDER_SPHERES)
         if spheres is not None and len(spheres):
+            joints = mesh.get(_spec.OCCLUDER_JOINTS)
             entry["occluders"] = {"space": "local", "spheres": _floats(spheres, 4),
-                                  "joints": [int(j) for j in mesh.get(_spec.OCCLUDER_JOINTS) or []]}
+                                  "joints": [] if joints is None else [int(j) for j in np.ravel(joints)]}
         meshes.append(entry)
     return meshes
 

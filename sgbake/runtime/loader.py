@@ -66,6 +66,8 @@ class RuntimeScene:
         By mesh prim path (meshes of domain ``none`` have none).
     bindings : dict
         Resource -> ``{"name", "binding", "set"}``.
+    scene_volumes : dict of str to MeshVisibility
+        A moving prim's static-scene probe volume (``sgSceneAtlas``), by mesh prim path.
     """
 
     manifest: dict
@@ -75,6 +77,7 @@ class RuntimeScene:
     brdf_info: bytes
     visibility: dict
     bindings: dict
+    scene_volumes: dict = dataclasses.field(default_factory=dict)
 
 
 def _manifest_file(baked) -> Path:
@@ -153,16 +156,20 @@ def load(baked, *, max_lobes: int = 64, max_levels: int = 16, brdf_layers: int =
     block, mips = _lighting(manifest, root, max_lobes, max_levels)
     tables = [_texture(root, t, "2d-array").levels[0][:, 0] for t in manifest["brdf"]["textures"]]
     info = pack_brdf_info([tuple(t["info"][:3]) for t in manifest["brdf"]["tables"]], max(brdf_layers, 1))
-    visibility = {}
+    visibility, scene_volumes = {}, {}
     for mesh in manifest["meshes"]:
         vis = mesh["visibility"]
-        if vis["domain"] == "none":
-            continue
-        atlas = _texture(root, vis["atlas"], "2d").levels[0][0, 0, :, :, 0]
-        tiles = np.array([vis["tileSize"], vis["gutter"], vis["storedResolution"], vis["tilesPerRow"]], np.int32)
-        visibility[mesh["prim"]] = MeshVisibility(vis["domain"], atlas, tiles,
-                                                  np.asarray(vis["encoding"]["dequantize"], np.float32), vis)
-    return RuntimeScene(manifest, block, mips, tables, info, visibility, dict(manifest["bindings"]))
+        if vis["domain"] != "none":
+            visibility[mesh["prim"]] = _mesh_visibility(root, vis)
+        if "sceneVolume" in vis:
+            scene_volumes[mesh["prim"]] = _mesh_visibility(root, vis["sceneVolume"])
+    return RuntimeScene(manifest, block, mips, tables, info, visibility, dict(manifest["bindings"]), scene_volumes)
+
+
+def _mesh_visibility(root, vis) -> MeshVisibility:
+    atlas = _texture(root, vis["atlas"], "2d").levels[0][0, 0, :, :, 0]
+    tiles = np.array([vis["tileSize"], vis["gutter"], vis["storedResolution"], vis["tilesPerRow"]], np.int32)
+    return MeshVisibility(vis["domain"], atlas, tiles, np.asarray(vis["encoding"]["dequantize"], np.float32), vis)
 
 
 __all__ = ["load", "RuntimeScene", "MeshVisibility"]

@@ -287,3 +287,37 @@ def test_lightmap_primvar_of_quads_unwrapped_by_xatlas(tmp_path):
         assert len(covered) > 20 and all(s in found for s in covered)
         err = max(np.linalg.norm(found[s] - samples["positions"][s]) for s in covered)
         assert err <= 1e-5
+
+
+@pytest.mark.parametrize("example,visibility", [("dynamic", "vertex"), ("spheres", "volume"), ("diffuse", "auto")])
+def test_every_example_and_domain_exports(tmp_path, ktx_parse, example, visibility):
+    """Moving prims (spheres in their own frame, the static scene's probe volume), probe volumes,
+    a diffuse-only scene (no chain, no table): the manifest validates and every KTX2 file it
+    names reads back through ktx-parse with the layout the specification fixes."""
+    from sgbake.scene.bake import bake_scene
+    from sgbake.scene.examples import build_example
+    from sgbake.scene.plan import BakeOptions
+
+    from .conftest import TINY
+
+    scene = build_example(example, tmp_path / "scene", detail=0.25)
+    report = bake_scene(scene, tmp_path / "baked", BakeOptions(**TINY, visibility=visibility))
+    manifest = _manifest(report)
+    jsonschema.Draft202012Validator(json.loads(SCHEMA.read_text())).validate(manifest)
+    files = sorted({s for s in _strings(manifest) if s.endswith(".ktx2")})
+    assert files
+    for k, name in enumerate(files):
+        info, _ = ktx_parse.read(report.layer.parent / name, tmp_path / f"levels{k}")
+        assert info["problems"] == [], name
+    meshes = {m["prim"]: m for m in manifest["meshes"]}
+    if example == "dynamic":
+        moving = [m for m in meshes.values() if "occluders" in m]
+        assert moving and all(m["visibility"]["space"] == "local" and "sceneVolume" in m["visibility"]
+                              and len(m["occluders"]["spheres"]) > 0 for m in moving)
+        assert all(m["visibility"]["sceneVolume"]["domain"] == "volume" for m in moving)
+    if example == "spheres":
+        vol = [m["visibility"] for m in meshes.values()]
+        assert all(v["domain"] == "volume" and v["sampleCount"] == int(np.prod(v["volumeDims"])) for v in vol)
+    if example == "diffuse":
+        assert manifest["lighting"]["prefiltered"] is None and manifest["brdf"]["tables"] == []
+        assert all(m["table"] is None for m in manifest["materials"])
