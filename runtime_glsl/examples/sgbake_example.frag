@@ -32,8 +32,10 @@
 // option: SGBAKE_EXAMPLE_TEXTURES — UsdPreviewSurface inputs read from textures (the vertex
 // shader's sgTexcoord, the mesh's st): sgTextured (x diffuseColor, y specularColor, z roughness,
 // w metallic; 1 where the input is the texture's, else the draw block's constant),
-// sgDiffuseTexture (RGB), sgSpecularTexture (RGB), sgRoughnessTexture (R), sgMetallicTexture (R)
-// holding the input's linear values (decoded, scaled and biased: sgbake.scene.materials.Texture),
+// sgDiffuseTexture (RGB), sgSpecularTexture (RGB), sgRoughnessTexture (R), sgMetallicTexture (R),
+// sgOpacityTexture (R, k = 4, used where sgOpacityTextured != 0) holding the input's linear values
+// (decoded, scaled and biased: sgbake.scene.materials.Texture), sgOpacity and sgOpacityThreshold
+// (UsdPreviewSurface: where threshold > 0 and opacity < threshold the fragment is cut out),
 // sgTextureS[k] / sgTextureT[k] (st' = (dot(S, (st, 1)), dot(T, (st, 1))), UsdTransform2d) and
 // sgTextureWrap[k] (per axis 0 repeat, 1 clamp, 2 black, 3 mirror; bind repeat axes GL_REPEAT,
 // the others GL_CLAMP_TO_EDGE: mirror and black are made here), mip-mapped (trilinear). Loose
@@ -142,13 +144,17 @@ SGBAKE_LAYOUT_VARYING(1) in vec3 vWorldNormal;
 #ifdef SGBAKE_EXAMPLE_TEXTURES
 SGBAKE_LAYOUT_VARYING(5) in vec2 vTexcoord;
 uniform ivec4 sgTextured;
-uniform ivec2 sgTextureWrap[4];
-uniform vec3 sgTextureS[4];
-uniform vec3 sgTextureT[4];
+uniform int sgOpacityTextured;
+uniform float sgOpacity;
+uniform float sgOpacityThreshold;
+uniform ivec2 sgTextureWrap[5];
+uniform vec3 sgTextureS[5];
+uniform vec3 sgTextureT[5];
 uniform sampler2D sgDiffuseTexture;
 uniform sampler2D sgSpecularTexture;
 uniform sampler2D sgRoughnessTexture;
 uniform sampler2D sgMetallicTexture;
+uniform sampler2D sgOpacityTexture;
 
 // Input k's texel at the fragment: GL's wrap on the transformed st, mirror folded into [0, 1]
 // (then edge-clamped: MIRRORED_REPEAT's taps, OpenGL 4.5 8.14.2) and black as the clamped tap
@@ -183,6 +189,8 @@ void main() {
     if (sgTextured.y != 0) specularColor = sgExampleTexel(sgSpecularTexture, 1).rgb;
     if (sgTextured.z != 0) roughness = sgExampleTexel(sgRoughnessTexture, 2).r;
     if (sgTextured.w != 0) metallic = sgExampleTexel(sgMetallicTexture, 3).r;
+    float opacity = sgOpacityTextured != 0 ? sgExampleTexel(sgOpacityTexture, 4).r : sgOpacity;
+    if (sgOpacityThreshold > 0.0 && opacity < sgOpacityThreshold) discard;
 #endif
     SgMaterial m = sgMaterialFromPreviewSurface(diffuseColor, specularColor, metallic,
                                                 roughness, sgIor, sgUseSpecularWorkflow != 0);

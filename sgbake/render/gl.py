@@ -352,7 +352,8 @@ def _corner_st(vis, uvs, faces, triangles: int) -> np.ndarray:
 #: UsdPreviewSurface input -> (sampler uniform, index k of the example's sgTextured / sgTexture*[k])
 #: of the example fragment shader's SGBAKE_EXAMPLE_TEXTURES.
 TEXTURE_SLOTS = {"diffuseColor": ("sgDiffuseTexture", 0), "specularColor": ("sgSpecularTexture", 1),
-                 "roughness": ("sgRoughnessTexture", 2), "metallic": ("sgMetallicTexture", 3)}
+                 "roughness": ("sgRoughnessTexture", 2), "metallic": ("sgMetallicTexture", 3),
+                 "opacity": ("sgOpacityTexture", 4)}
 #: Texture units of those samplers: after the bindings.glsl defaults (0..8).
 TEXTURE_UNIT = 9
 
@@ -387,7 +388,8 @@ def _texture_uniforms(prog, material: dict, gl_textures: dict, dummy):
     if "sgTextured" not in prog:
         return
     textures = material.get("textures") or {}
-    flags, wraps, rows_s, rows_t = [0] * 4, [(0, 0)] * 4, [(1.0, 0.0, 0.0)] * 4, [(0.0, 1.0, 0.0)] * 4
+    slots = len(TEXTURE_SLOTS)
+    flags, wraps, rows_s, rows_t = [0] * slots, [(0, 0)] * slots, [(1.0, 0.0, 0.0)] * slots, [(0.0, 1.0, 0.0)] * slots
     for name, (sampler, k) in TEXTURE_SLOTS.items():
         texture = textures.get(name)
         (gl_textures[id(texture)] if texture is not None else dummy).use(TEXTURE_UNIT + k)
@@ -395,7 +397,10 @@ def _texture_uniforms(prog, material: dict, gl_textures: dict, dummy):
         if texture is not None:
             flags[k], wraps[k] = 1, tuple(WRAP_CODES[m] for m in texture.wrap)
             rows_s[k], rows_t[k] = (tuple(float(x) for x in row) for row in np.asarray(texture.transform))
-    prog["sgTextured"].value = tuple(flags)
+    prog["sgTextured"].value = tuple(flags[:4])
+    _set(prog, "sgOpacityTextured", flags[4])
+    _set(prog, "sgOpacity", float(material.get("opacity", 1.0)))
+    _set(prog, "sgOpacityThreshold", float(material.get("opacityThreshold", 0.0)))
     for name, value in (("sgTextureWrap", wraps), ("sgTextureS", rows_s), ("sgTextureT", rows_t)):
         if name in prog:
             prog[name].value = value
@@ -733,7 +738,7 @@ class GLRenderer:
         domains = {v.domain for v in visibility if v is not None}
         if any(v is not None and v.scene is not None for v in visibility):
             domains.add("volume")
-        textured = any(m.get("textures") for m in materials)
+        textured = any(m.get("textures") or m.get("opacityThreshold", 0.0) > 0.0 for m in materials)
         prog = self._program(domains, occluders=block is not None, textures=textured)
         with self.ctx:
             return self._render(prog, meshes, materials, lighting, brdf_lut, camera, width, height,

@@ -109,9 +109,24 @@ class Materials:
 
         surfaces = list(surfaces)
         terms = [preview_surface_terms(s) for s in surfaces]
-        textured = any(s.get("textures") for s in surfaces)
+        textured = any(s.get("textures") or s.get("opacityThreshold", 0.0) > 0.0 for s in surfaces)
         return Materials([t[0] for t in terms], [t[1] for t in terms], [t[2] for t in terms],
                          surfaces if textured else None)
+
+    def cut_out(self, material, st) -> np.ndarray:
+        """``(N,)`` bool: the points a cut-out removes (UsdPreviewSurface ``opacityThreshold > 0``
+        and ``opacity`` below it, the opacity texture looked up as :meth:`at_points` does)."""
+        from sgbake.render.textures import point_inputs
+
+        material = np.asarray(material, np.int64)
+        out = np.zeros(len(material), bool)
+        for m, surface in enumerate(self.surfaces or ()):
+            threshold = float(surface.get("opacityThreshold", 0.0))
+            sel = np.flatnonzero(material == m)
+            if threshold > 0.0 and sel.size:
+                opacity = point_inputs(surface, np.zeros((sel.size, 2)) if st is None else st[sel]).get("opacity", 1.0)
+                out[sel] = np.broadcast_to(np.asarray(opacity, np.float64), (sel.size,)) < threshold
+        return out
 
     def at_points(self, material, st) -> "Materials":
         """One material per point: point ``i`` has material ``material[i]`` with its textures
@@ -590,6 +605,39 @@ def ggx_brdf(wi, wo, normal, roughness, f0, *, fresnel: bool = True, masking: st
 # the estimator
 # --------------------------------------------------------------------------------------------
 
+#: The most cut-out surfaces a camera ray passes through before the pixel is left empty.
+CUTOUT_LAYERS = 16
+
+
+def intersect_opaque(scene: TriangleScene, origins, directions) -> Hits:
+    """:func:`intersect`, passing through cut-outs (:meth:`Materials.cut_out`): a ray whose hit is
+    cut out goes on from just past it, up to :data:`CUTOUT_LAYERS` times, as the preview's
+    ``discard`` lets the surface behind show. Shadow rays do not pass through cut-outs (the
+    SSDF bake treats every surface as opaque, and the reference checks the preview)."""
+    directions = np.asarray(directions, np.float64)
+    hits = intersect(scene, origins, directions)
+    if scene.materials.surfaces is None:
+        return hits
+    eps = 1e-4 * max(scene.extent, 1e-6)
+    for _ in range(CUTOUT_LAYERS):
+        cut = scene.materials.cut_out(hits.material, hits.st)
+        if not cut.any():
+            break
+        rows = np.flatnonzero(hits.mask)
+        again = rows[cut]
+        more = intersect(scene, hits.points[cut] + eps * directions[again], directions[again])
+        mask = hits.mask.copy()
+        mask[again] = False
+        mask[again[more.mask]] = True
+        order = np.argsort(np.concatenate([rows[~cut], again[more.mask]]), kind="stable")
+
+        def merged(a, b):
+            return None if a is None else np.concatenate([a[~cut], b])[order]
+        hits = Hits(mask, *(merged(getattr(hits, f), getattr(more, f))
+                            for f in ("points", "geometric_normals", "shading_normals", "material", "wo", "st")))
+    return hits
+
+
 def _check_options(spp, masking):
     check_range("spp", spp, 1, 1 << 20, integer=True)
     if masking not in MASKING:
@@ -739,7 +787,7 @@ def render_reference(scene: TriangleScene, env: Environment, camera, width: int,
     """
     _check_options(spp, masking)
     origins, dirs = camera.rays(width, height)
-    hits = intersect(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
+    hits = intersect_opaque(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
     rgb = np.zeros((width * height, 3))
     reporter = progress(int(np.count_nonzero(hits.mask)) * spp) if progress is not None else None
     rgb[hits.mask] = shade_points(scene, env, hits.points, hits.geometric_normals,

@@ -82,7 +82,8 @@ class Material:
         """Every UsdPreviewSurface input sgbake reads, by its USD name, as plain Python (tuples
         for colours, ``useSpecularWorkflow`` as 0/1): what the GL preview binds as uniforms.
         A material with textures adds ``"textures"`` (input name -> :class:`sgbake.scene.materials.Texture`,
-        which replaces that input's constant) and ``"opacityThreshold"``."""
+        which replaces that input's constant), and one with textures or a cut-out
+        (``opacityThreshold > 0``) ``"opacityThreshold"``."""
         out = {}
         for field, name in PREVIEW_SURFACE_INPUTS.items():
             value = getattr(self, field)
@@ -94,6 +95,7 @@ class Material:
                 out[name] = float(value)
         if self.textures:
             out["textures"] = dict(self.textures)
+        if self.textures or self.opacity_threshold > 0.0:
             out["opacityThreshold"] = float(self.opacity_threshold)
         return out
 

@@ -188,3 +188,40 @@ def test_textured_example_compiles_for_every_gl_profile(glslang, tmp_path, profi
         src.write_text(bundle(entry, profile, defines={"SGBAKE_EXAMPLE_TEXTURES": 1, "SGBAKE_EXAMPLE_SSDF_TEXEL": 1}))
         proc = subprocess.run([glslang, "-S", stage, str(src)], capture_output=True, text=True, timeout=120)
         assert proc.returncode == 0, proc.stdout[-2000:]
+
+
+def test_cut_out_shows_what_is_behind(tmp_path, gl):
+    # opacity from the checker (0.9 kept, 0.1 cut at threshold 0.5) over a red sheet below: the
+    # preview's discard and the reference's pass-through agree, and the cut cells show red
+    from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade
+
+    from material_scenes import connect, texture_node
+
+    scene = write_textured_scene(tmp_path)
+    stage = Usd.Stage.Open(str(scene))
+    Sdf.CopySpec(stage.GetRootLayer(), "/World/Geometry/Floor", stage.GetRootLayer(), "/World/Geometry/Under")
+    under = stage.GetPrimAtPath("/World/Geometry/Under")
+    for child in list(under.GetChildren()):
+        stage.RemovePrim(child.GetPath())
+    UsdGeom.Xformable(under).AddTranslateOp().Set(Gf.Vec3d(0.0, -0.4, 0.0))
+    red = UsdShade.Material.Get(stage, "/World/Geometry/TexLooks/Red")
+    UsdShade.MaterialBindingAPI.Apply(under).Bind(red)
+    material = UsdShade.Material.Get(stage, "/World/Geometry/TexLooks/Checker")
+    surface = UsdShade.Shader.Get(stage, "/World/Geometry/TexLooks/Checker/Surface")
+    connect(surface, "opacity", texture_node(stage, material, "Mask", "./checker.png", output="r", colorspace="raw"))
+    surface.CreateInput("opacityThreshold", Sdf.ValueTypeNames.Float).Set(0.5)
+    stage.GetRootLayer().Save()
+    # baked, so that the preview's sheet is shadowed by the floor as the reference's is (both
+    # treat the cut-out as opaque for shadows: the SSDF bake sees every surface as opaque)
+    res = sgbake("bake", scene, "-o", tmp_path / "out", "-q", *TINY_CLI[:-4], "--ssdf-resolution", "12",
+                 "--visibility", "vertex")
+    assert res.exit_code == 0, res.output
+    err, noise, (a, b, mask) = _compare(tmp_path / "out" / "scene.sgbake.usda", tmp_path)
+    assert np.sqrt(max(err * err - noise * noise, 0.0)) < 0.05, (err, noise)
+    plain = _gl_image(write_textured_scene(tmp_path / "plain"))
+    # on the checkered half, the cut cells turned red in both renderers
+    left = np.zeros(a.shape[:2], bool)
+    left[:, 4:20] = True
+    redder = (a[..., 0] > 2.0 * a[..., 1]) & ~(plain[..., 0] > 2.0 * plain[..., 1]) & mask & left
+    assert redder.sum() > 20
+    np.testing.assert_array_less(b[redder, 1] * 2.0, b[redder, 0])
