@@ -159,3 +159,23 @@ def test_bilinear_is_a_bounded_mean(c, s, t, mode):
     if mode != "black" or (0.5 / 7 <= s <= 1 - 0.5 / 7 and 0.5 / 5 <= t <= 1 - 0.5 / 5):
         assert flat[0, 0] == pytest.approx(c, abs=1e-12)
     assert math.isfinite(float(flat[0, 0]))
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2 ** 31), workflow=st.booleans(), ior=st.floats(1.0, 4.0), n=st.integers(1, 40))
+def test_point_terms_are_the_rule_at_each_point(seed, workflow, ior, n):
+    # Texel-driven inputs over (and past) what textures hold after scale and bias: the rule at
+    # many points is the scalar rule at each, bit for bit, and never NaN or infinite.
+    from sgbake.render.shade import preview_surface_point_terms, preview_surface_terms
+
+    rng = np.random.default_rng(seed)
+    inputs = {"diffuseColor": rng.uniform(0, 1, (n, 3)), "specularColor": rng.uniform(0, 1, (n, 3)),
+              "metallic": rng.uniform(-0.5, 1.5, n), "roughness": rng.uniform(-0.5, 1.5, n), "ior": ior,
+              "useSpecularWorkflow": int(workflow)}
+    kd, f0, rough = preview_surface_point_terms(inputs, n)
+    assert np.all(np.isfinite(kd)) and np.all(np.isfinite(f0)) and np.all((rough >= 0) & (rough <= 1))
+    for i in range(n):
+        one = preview_surface_terms({k: (v[i] if isinstance(v, np.ndarray) else v) for k, v in inputs.items()})
+        np.testing.assert_array_equal(kd[i], one[0])
+        np.testing.assert_array_equal(f0[i], one[1])
+        assert rough[i] == one[2]
