@@ -16,13 +16,19 @@ import numpy as np
 from sgbake import FORMAT_VERSION
 from sgbake.errors import UsageError
 from sgbake.lighting.chain import LAYOUT, write_prefiltered
-from sgbake.lighting.environment import load_environment
+from sgbake.lighting.environment import box_reduce, load_environment
 from sgbake.lighting.fit import fit_mixture
 from sgbake.lighting.metrics import fit_errors
 from sgbake.lighting.params import ChainParams, LightingParams
 from sgbake.lighting.prefilter import prefilter
 
 PREFILTERED_NAME = "prefiltered.exr"
+#: The widest map the lobe fit and its error report read: a wider source is box-reduced to it
+#: (:func:`sgbake.lighting.environment.box_reduce`, energy-preserving). 2048 x 1024 texels are
+#: 0.18 degrees, a fifth of the width of the sharpest lobe a fit of up to 256 lobes placed on
+#: the shared 1k maps, and an 8192 x 4096 map read whole in float64 by the fit and its report
+#: peaked at 8.2 GB. The chain always reads the full source (its SH projection streams rows).
+FIT_WIDTH = 2048
 USD_NAME = "light.usda"
 
 
@@ -81,6 +87,17 @@ def write_light_usd(path, env_path, axis, sharpness, amplitude, *, prefiltered_p
     return path
 
 
+def fit_map(latlong, max_width: int = FIT_WIDTH):
+    """The map the fit reads: ``latlong`` itself up to ``max_width``, else its box reduction by
+    the largest integer factor that divides both sides and keeps at least ``max_width`` columns
+    (``latlong`` itself when no such factor exists)."""
+    h, w = latlong.shape[:2]
+    if w <= max_width:
+        return latlong
+    factor = next((f for f in range(w // max_width, 1, -1) if w % f == 0 and h % f == 0), 1)
+    return box_reduce(latlong, factor)
+
+
 def bake_environment(env_path, out_dir, lighting: LightingParams | None = None, chain: ChainParams | None = None,
                      *, write_usd=True, progress=None) -> EnvironmentResult:
     """Fit, prefilter and write the lighting of one environment map.
@@ -122,12 +139,13 @@ def bake_environment(env_path, out_dir, lighting: LightingParams | None = None, 
     timings["load"] = time.perf_counter() - t
 
     t = stage("fit")
+    work = fit_map(latlong)
     lobes, max_error = lighting.resolved()
-    fit = fit_mixture(latlong, lobes=lobes, max_error=max_error)
+    fit = fit_mixture(work, lobes=lobes, max_error=max_error)
     timings["fit"] = time.perf_counter() - t
 
     t = stage("errors")
-    errors = fit_errors(latlong, fit)
+    errors = fit_errors(work, fit)
     timings["errors"] = time.perf_counter() - t
 
     levels = None
@@ -153,7 +171,7 @@ def bake_environment(env_path, out_dir, lighting: LightingParams | None = None, 
     timings["write"] = time.perf_counter() - t
     counts = {"lobes": fit.lobes, "levels": 0 if levels is None else len(levels.levels),
               "level_sizes": [] if levels is None else levels.sizes,
-              "sanitized": report.sanitized, "source_size": list(report.source_size),
+              "fit_size": [int(work.shape[1]), int(work.shape[0])], "sanitized": report.sanitized, "source_size": list(report.source_size),
               "layout": report.layout}
     return EnvironmentResult(fit.axis, fit.sharpness, fit.amplitude, pre_path,
                              [] if levels is None else [float(e) for e in levels.sharpness],

@@ -289,6 +289,32 @@ def _overlap_matrix(edges_out, edges_in, weight_in):
     return frac * weight_in[None, :]
 
 
+def box_reduce(latlong, factor: int, *, block_rows: int = 256):
+    """Energy-preserving box reduction of a lat-long map by an integer ``factor``: ``(H/f, W/f, C)``.
+
+    Each output texel is the solid-angle-weighted mean of the ``f x f`` source texels it covers
+    (rows weighted by their exact band solid angle), so ``sum L Omega`` over any output texel,
+    and over the sphere, is the source's to float64 rounding. Works through ``block_rows`` output
+    rows at a time in float64, so the memory it needs beyond the output is about
+    ``block_rows f W 24`` bytes, not a float64 copy of the map. float32 out.
+    """
+    f = int(factor)
+    h, w, nch = latlong.shape
+    if f <= 1:
+        return np.asarray(latlong, np.float32)
+    if h % f or w % f:
+        raise UsageError(f"a {w}x{h} map does not reduce by {f}")
+    band = sphere.latlong_solid_angles(w, h)[:, 0]
+    out = np.empty((h // f, w // f, nch), np.float32)
+    for lo in range(0, h // f, block_rows):
+        hi = min(h // f, lo + block_rows)
+        src = np.asarray(latlong[lo * f:hi * f], np.float64).reshape(hi - lo, f, w // f, f, nch)
+        wgt = band[lo * f:hi * f].reshape(hi - lo, f)
+        acc = np.einsum("rkcjn,rk->rcn", src, wgt)
+        out[lo:hi] = acc / (f * wgt.sum(axis=1))[:, None, None]
+    return out
+
+
 def resample_latlong(latlong, width: int, height: int | None = None):
     """Area-average a lat-long map to ``(height, width)`` (default height ``width // 2``).
 

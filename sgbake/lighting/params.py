@@ -75,7 +75,9 @@ class ChainParams(StageParams):
     BAKE_BASE_SIZE = 512
 
     sharpness: tuple = option((), "--sharpness", 1e-3, 1e7, help="level sharpness, sharpest first")
-    base_size: int = option(256, "--base-size", 8, 8192, integer=True,
+    #: 512: with four texels per lobe width (docs/decisions/140) the sharpest of the 8 default
+    #: levels is 4096, as with the 256 face at two texels per width before.
+    base_size: int = option(512, "--base-size", 8, 8192, integer=True,
                             help="cube face size of level 0 (a power of two)")
     rotate: float = option(0.0, "--rotate", -1e6, 1e6, help="degrees about +Y")
     sanitize: bool = False
@@ -92,13 +94,15 @@ class ChainParams(StageParams):
         return self
 
     @classmethod
-    def from_spacing(cls, *, levels: int = STANDALONE_LEVELS, base_size: int = 256, sharpness_range=None,
+    def from_spacing(cls, *, levels: int = STANDALONE_LEVELS, base_size: int = 512, sharpness_range=None,
                      sharpness=None, rotate: float = 0.0, sanitize: bool = False):
         """The record of ``sgbake light``'s options: explicit ``sharpness`` values, or ``levels``
         log-spaced over ``sharpness_range``, or ``levels`` of the default spacing
-        ``(base/4)^2 / 4^m`` (:func:`sgbake.lighting.prefilter.default_level_sharpness`)."""
+        ``(base/8)^2 / 4^m``, four texels per lobe width
+        (:func:`sgbake.lighting.prefilter.default_level_sharpness`, docs/decisions/140)."""
         from sgbake.errors import check_range
-        from sgbake.lighting.prefilter import default_level_sharpness, level_sharpness_from_range
+        from sgbake.lighting.prefilter import (STANDALONE_TEXELS_PER_WIDTH, default_level_sharpness,
+                                              level_sharpness_from_range)
 
         levels = int(check_range("--levels", levels, 0, 14, integer=True))
         base_size = int(check_range("--base-size", base_size, 8, 8192, integer=True))
@@ -118,7 +122,7 @@ class ChainParams(StageParams):
                 raise UsageError(f"--sharpness-range must have LOW < HIGH, got {lo:g}, {hi:g}")
             eta = level_sharpness_from_range(lo, hi, levels)
         else:
-            eta = default_level_sharpness(base_size, levels)
+            eta = default_level_sharpness(base_size, levels, STANDALONE_TEXELS_PER_WIDTH)
         return cls(sharpness=tuple(float(e) for e in eta), base_size=base_size, rotate=float(rotate),
                    sanitize=bool(sanitize)).check()
 

@@ -47,9 +47,17 @@ SH_TOLERANCE = 1e-5
 GRID_STEPS_PER_WIDTH = 4.0
 
 
-def default_level_sharpness(base_size: int, levels: int):
-    """``eta_m = (base / 4)^2 / 4^m``: two texels per lobe width on every level."""
-    eta0 = (base_size / 4.0) ** 2
+#: Texels per lobe width ``1/sqrt(eta)`` of ``sgbake light``'s chain (at a face centre; every
+#: level the same, since a mip level halves the face as the sharpness falls by 4). Measured
+#: against quadrature of the source map (:mod:`sgbake.lighting.chain_error`, docs/decisions/140):
+#: two per width left 0.3-1.1 % relative RMSE per level on the shared 1k maps, four 0.04-0.29 %.
+STANDALONE_TEXELS_PER_WIDTH = 4
+
+
+def default_level_sharpness(base_size: int, levels: int, texels_per_width: float = 2.0):
+    """``eta_m = (base / (2 t))^2 / 4^m``: ``t`` texels (of ``2 / base`` radians at a face
+    centre) per lobe width on every level; ``t = 2`` gives ``(base / 4)^2 / 4^m``."""
+    eta0 = (base_size / (2.0 * float(texels_per_width))) ** 2
     return eta0 / 4.0 ** np.arange(levels)
 
 
@@ -165,6 +173,29 @@ def _normalise(level, img, size, to_world=None):
     return out
 
 
+def _bilinear_compensation(coeff, kernel, size, rows, level, to_world=None):
+    """``-(h^2 / 12) lap P`` times the normaliser, at the cube texels of a level (``h^2`` the
+    texel's solid angle), to add to the level's numerator channels.
+
+    The runtime reads a level by bilinear filtering, whose error for a smooth field is
+    ``-(1/2) f'' t (1 - t) h^2`` per axis inside a texel: a mean of ``-f'' h^2 / 12`` and an RMS
+    about ``h^2 |f''| / sqrt(120)``. Storing ``c = f - (h^2 / 12) lap f`` instead of ``f`` removes
+    the mean, leaving RMS ``h^2 |f''| / sqrt(720)``, 2.4 times less (the piecewise-linear
+    quasi-interpolant's error; de Boor, "A Practical Guide to Splines", 2001, ch. XII). ``lap`` of
+    the numerator and of the normaliser come from the same SH series (``lap Y_l = -l (l + 1) Y_l``,
+    one more synthesis); ``lap (N / D) = (lap N - P lap D) / D`` drops the gradient product
+    ``2 grad P . grad D / D``, which is zero for a normaliser constant over the sphere, so a
+    constant map stays exactly constant.
+    """
+    l = np.arange(kernel.size, dtype=np.float64)
+    neg_lap = _resample_to_cube(sh.synthesise_latlong(coeff, kernel * l * (l + 1.0), 2 * rows, rows),
+                                size, to_world)
+    weight = level[..., 3:4]
+    p = level[..., :3] / np.where(weight > 0, weight, 1.0)
+    omega = sphere.cube_solid_angles(size)[None, :, :, None]
+    return omega / 12.0 * (neg_lap[..., :3] - p * neg_lap[..., 3:4])
+
+
 def _sh_cost(eta, lmax):
     rows = int(np.ceil(GRID_STEPS_PER_WIDTH * np.pi * np.sqrt(eta)))
     return rows * (lmax + 1) ** 2 * 2.0
@@ -203,7 +234,9 @@ def prefilter(latlong, level_sharpness=None, base_size: int = 256, *, levels: in
     eta, base_size = _check_levels(level_sharpness, base_size)
     if method not in ("auto", "sh", "direct"):
         raise UsageError(f"method must be auto, sh or direct, got {method!r}")
-    img = np.asarray(latlong, np.float64)
+    # float32 maps stay float32 (an 8192 x 4096 map would take 0.8 GB more in float64): the SH
+    # projection reads them in float64 blocks, the direct sum takes float64 only when it runs
+    img = latlong if getattr(latlong, "dtype", None) in (np.float32, np.float64) else np.asarray(latlong, np.float64)
     h, w = img.shape[:2]
     band = sphere.latlong_solid_angles(w, h)[:, 0]
     sizes = [max(base_size >> m, 1) for m in range(eta.size)]
@@ -218,19 +251,20 @@ def prefilter(latlong, level_sharpness=None, base_size: int = 256, *, levels: in
     if any(use_sh):
         lproj = max(L for L, u in zip(lmax, use_sh) if u)
         # a fourth channel of ones gives the discrete normaliser sum_j Omega_j G(w_j)
-        ones = np.ones(img.shape[:2] + (1,))
-        coeff = sh.project_latlong(np.concatenate([img, ones], axis=2), lproj)
+        coeff = sh.project_latlong(img, lproj, ones=True)
     out, methods, seconds = [], [], []
     for m, (e, L, s, u) in enumerate(zip(eta, lmax, sizes, use_sh)):
         t0 = time.perf_counter()
         if u:
             rows = max(16, int(np.ceil(GRID_STEPS_PER_WIDTH * np.pi * np.sqrt(e))))
-            grid = sh.synthesise_latlong(coeff[:L + 1, :L + 1], sh.sg_zonal_kernel(e, L), 2 * rows, rows)
+            kernel = sh.sg_zonal_kernel(e, L)
+            grid = sh.synthesise_latlong(coeff[:L + 1, :L + 1], kernel, 2 * rows, rows)
             level = _resample_to_cube(grid, s, to_world)
+            level[..., :3] += _bilinear_compensation(coeff[:L + 1, :L + 1], kernel, s, rows, level, to_world)
             methods.append(f"sh:{L}")
         else:
             dirs = np.ascontiguousarray(_cube_directions(s, to_world))
-            level = _kernels.latlong_convolve_windowed(np.ascontiguousarray(img), band, dirs, e)
+            level = _kernels.latlong_convolve_windowed(np.ascontiguousarray(img, np.float64), band, dirs, e)
             level = level.reshape(6, s, s, 4)
             methods.append("direct")
         level = _normalise(level, img, s, to_world)

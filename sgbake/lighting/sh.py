@@ -183,27 +183,55 @@ def _row_theta(height: int):
     return np.pi * (np.arange(height) + 0.5) / height
 
 
-def project_latlong(latlong, lmax: int):
+#: Source texels per block of :func:`project_latlong` (row pairs about the equator): bounds its
+#: working memory to about 0.6 GB of complex spectra however large the map (a 16384 x 8192 map
+#: in float64 with its spectrum would need 6 GB at once).
+PROJECT_BLOCK_TEXELS = 1 << 22
+
+
+def _project_rows(img, rows, weight, lmax, ones):
+    """The part of :func:`project_latlong`'s sums from ``rows`` (symmetric about the equator)."""
+    w = img.shape[1]
+    block = np.asarray(img[rows], np.float64)
+    nch = block.shape[2] + (1 if ones else 0)
+    pad = [block] + ([np.ones(block.shape[:2] + (1,))] if ones else [])
+    pad.append(np.zeros(block.shape[:2] + (4 - nch,)))
+    block = np.concatenate(pad, axis=2)
+    m = np.arange(lmax + 1)
+    # sum_c L e^{-i m a_c}, a_c = pi - 2 pi (c + 0.5)/W  ->  (-1)^m e^{i pi m / W} sum_c L e^{2 pi i m c / W}
+    spec = np.fft.ifft(block, axis=1) * w                    # [r, k, c] = sum_c L e^{+2 pi i k c/W}
+    cm = spec[:, m % w, :] * (((-1.0) ** m) * np.exp(1j * np.pi * m / w))[None, :, None]
+    a, b, logc = _recurrence_tables(int(lmax))
+    theta = _row_theta(img.shape[0])[rows]
+    are, aim = _project_columns(theta, weight[rows], np.ascontiguousarray(cm.real),
+                                np.ascontiguousarray(cm.imag), int(lmax), a, b, logc)
+    return are + 1j * aim, nch
+
+
+def project_latlong(latlong, lmax: int, *, ones: bool = False):
     """SH coefficients ``a[m, l, c]`` (m >= 0; m < 0 follow by conjugate symmetry) of a map.
 
     ``a_lm = sum_texels L Omega conj(Y_lm)`` with exact texel solid angles. Cost
-    ``H (W log W + lmax^2)``.
+    ``H (W log W + lmax^2)``. ``ones`` appends a channel of ones (the discrete normaliser of
+    :mod:`sgbake.lighting.prefilter`) without copying the map. Large maps are summed in blocks
+    of row pairs (:data:`PROJECT_BLOCK_TEXELS`), read from ``latlong`` in its own dtype.
     """
-    img = np.asarray(latlong, np.float64)
-    h, w, nch = img.shape
-    if nch > 4:
+    h, w, nch = latlong.shape
+    if nch + (1 if ones else 0) > 4:
         raise ValueError("at most 4 channels")
-    if nch < 4:
-        img = np.concatenate([img, np.zeros((h, w, 4 - nch))], axis=2)
-    m = np.arange(lmax + 1)
-    # sum_c L e^{-i m a_c}, a_c = pi - 2 pi (c + 0.5)/W  ->  (-1)^m e^{i pi m / W} sum_c L e^{2 pi i m c / W}
-    spec = np.fft.ifft(img, axis=1) * w                      # [r, k, c] = sum_c L e^{+2 pi i k c/W}
-    cm = spec[:, m % w, :] * (((-1.0) ** m) * np.exp(1j * np.pi * m / w))[None, :, None]
     weight = sphere.latlong_solid_angles(w, h)[:, 0]
-    a, b, logc = _recurrence_tables(int(lmax))
-    are, aim = _project_columns(_row_theta(h), weight, np.ascontiguousarray(cm.real),
-                                np.ascontiguousarray(cm.imag), int(lmax), a, b, logc)
-    return (are + 1j * aim)[..., :nch]      # [m, l, c]
+    half = h // 2
+    step = max(1, PROJECT_BLOCK_TEXELS // (2 * w))
+    if h % 2 or step >= half:
+        out, n = _project_rows(latlong, np.arange(h), weight, lmax, ones)
+        return out[..., :n]
+    out = 0.0
+    for lo in range(0, half, step):
+        hi = min(half, lo + step)
+        rows = np.concatenate([np.arange(lo, hi), np.arange(h - hi, h - lo)])
+        part, n = _project_rows(latlong, rows, weight, lmax, ones)
+        out = out + part
+    return out[..., :n]
 
 
 def synthesise_latlong(coeff, kernel, width: int, height: int | None = None):

@@ -37,6 +37,22 @@ def test_sh_projection_synthesis_is_the_texel_sum():
     np.testing.assert_allclose(grid.reshape(-1, 3), ref, rtol=1e-9, atol=1e-12)
 
 
+def _brute_compensated(img, dirs, eta, size):
+    """``P - (Omega / 12) (lap N - P lap D) / D`` (``N / D = P``) at cube texels (the SH path's bilinear compensation), with
+    ``lap_xi exp(eta (w.xi - 1)) = G (eta^2 (1 - t^2) - 2 eta t)``, ``t = w.xi`` (the Laplacian
+    of a zonal function ``f(t)`` on the sphere is ``(1 - t^2) f'' - 2 t f'``), in plain numpy."""
+    h, w = img.shape[:2]
+    src = sphere.latlong_directions(w, h).reshape(-1, 3)
+    om = np.broadcast_to(sphere.latlong_solid_angles(w, h), (h, w)).reshape(-1)
+    t = dirs @ src.T
+    g = np.exp(-0.5 * eta * np.sum((dirs[:, None, :] - src[None]) ** 2, axis=-1)) * om[None]
+    lap = g * (eta * eta * (1.0 - t * t) - 2.0 * eta * t)
+    rgb = img.reshape(-1, 3).astype(np.float64)
+    omega = np.broadcast_to(sphere.cube_solid_angles(size)[None], (6, size, size)).reshape(-1, 1)
+    p = (g @ rgb) / g.sum(axis=1, keepdims=True)
+    return p - omega / 12.0 * (lap @ rgb - p * lap.sum(axis=1, keepdims=True)) / g.sum(axis=1, keepdims=True)
+
+
 @pytest.mark.parametrize("method", ["sh", "direct"])
 def test_levels_match_brute_force(sun_map, method):
     img = sun_map[::2, ::2].copy()  # 64 x 32 keeps the numpy oracle small
@@ -44,7 +60,8 @@ def test_levels_match_brute_force(sun_map, method):
     chain = prefilter(img, eta, 32, method=method)
     for lv, e in zip(chain.levels, chain.sharpness):
         dirs = sphere.cube_directions(lv.shape[1]).reshape(-1, 3)
-        ref = _brute(img, dirs, e)
+        # the SH path stores P less (Omega / 12) lap P, for the runtime's bilinear reads
+        ref = _brute(img, dirs, e) if method == "direct" else _brute_compensated(img, dirs, e, lv.shape[1])
         err = np.sqrt(np.mean((lv.reshape(-1, 3) - ref) ** 2) / np.mean(ref ** 2))
         # the acceptance bound of issue #3 is 0.5 %; measured 1e-4..6e-4 (Keys interpolation of a
         # grid with 4 steps per lobe width) for "sh", rounding only for "direct"
