@@ -62,6 +62,60 @@ def sky_map(width: int = 256, height: int = 128, *, sun_direction=(0.5, 0.6, 0.3
     return pixels * (1.0 - coverage) + coverage * sun_radiance * sun_colour
 
 
+def sun_sky_map(width: int = 1024, *, sun_direction=(0.5, 0.6, 0.35), sun_peak: float = 1e5,
+                sun_diameter_degrees: float = 0.5, block_rows: int = 256, **sky):
+    """:func:`sky_map`'s sky with a small sun, in bounded memory: ``(width/2, width, 3)`` float32.
+
+    The sun is a disk of ``sun_diameter_degrees`` (the real sun's is about 0.53) and radiance
+    ``sun_peak``; its coverage of each texel is supersampled (:data:`SUPERSAMPLE` squared
+    sub-samples) only in the rows and columns its disk can reach, and the sky is made in blocks
+    of ``block_rows`` rows, so a 16384 x 8192 map needs little more than its own 1.6 GB.
+    """
+    height = int(width) // 2
+    out = np.empty((height, int(width), 3), np.float32)
+    for lo in range(0, height, block_rows):
+        hi = min(height, lo + block_rows)
+        out[lo:hi] = _sky_pixels(_latlong_rows(width, height, lo, hi), sky)
+    sun = np.asarray(sun_direction, np.float64)
+    sun /= np.linalg.norm(sun)
+    radius = np.radians(0.5 * float(sun_diameter_degrees))
+    u, v = sphere.direction_to_latlong(sun[None])
+    r0 = max(0, int(np.floor((v[0] - radius / np.pi) * height)) - 1)
+    r1 = min(height, int(np.ceil((v[0] + radius / np.pi) * height)) + 2)
+    span = radius / max(np.sin(np.pi * (r0 + 0.5) / height), np.sin(np.pi * (r1 - 0.5) / height), 1e-6)
+    c0 = int(np.floor((u[0] - span / (2 * np.pi)) * width)) - 1
+    c1 = int(np.ceil((u[0] + span / (2 * np.pi)) * width)) + 2
+    cols = np.arange(c0, c1) % int(width)
+    off = (np.arange(SUPERSAMPLE) + 0.5) / SUPERSAMPLE
+    uu = ((np.arange(c0, c1)[:, None] + off[None]).reshape(-1)) / width
+    vv = ((np.arange(r0, r1)[:, None] + off[None]).reshape(-1)) / height
+    sub = sphere.latlong_to_direction(*np.meshgrid(np.mod(uu, 1.0), vv))
+    inside = (sub @ sun) >= np.cos(radius)
+    cover = inside.reshape(r1 - r0, SUPERSAMPLE, c1 - c0, SUPERSAMPLE).mean(axis=(1, 3))[..., None]
+    patch = out[r0:r1][:, cols].astype(np.float64)
+    colour = np.array([1.0, 0.95, 0.88])
+    out[r0:r1, cols] = patch * (1.0 - cover) + cover * float(sun_peak) * colour
+    return out
+
+
+def _latlong_rows(width, height, lo, hi):
+    u = (np.arange(width) + 0.5) / width
+    v = (np.arange(lo, hi) + 0.5) / height
+    return sphere.latlong_to_direction(*np.meshgrid(u, v))
+
+
+def _sky_pixels(d, sky):
+    """:func:`sky_map`'s gradient and ground at directions ``d (..., 3)``."""
+    zenith = np.asarray(sky.get("zenith", (0.25, 0.45, 0.95)))
+    horizon = np.asarray(sky.get("horizon", (0.9, 0.95, 1.0)))
+    ground = np.asarray(sky.get("ground", (0.25, 0.22, 0.2)))
+    y = d[..., 1:2]
+    t = np.clip(1.0 - y, 0.0, 1.0) ** 3
+    grad = zenith * (1.0 - t) + horizon * t
+    blend = np.clip(y / np.sin(np.radians(3.0)) * 0.5 + 0.5, 0.0, 1.0)
+    return grad * blend + ground * (1.0 - blend)
+
+
 def studio_map(width: int = 256, height: int = 128, *, background: float = 0.03, boxes=None):
     """A dark studio with rectangular softboxes.
 
