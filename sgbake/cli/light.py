@@ -24,7 +24,7 @@ from sgbake.lighting.params import ChainParams, LightingParams
 @click.option("--base-size", type=int, default=ChainParams.default("base_size"), show_default=True,
               help="Cube face size of level 0 (power of two, 8..8192); level m has base >> m.")
 @click.option("--sharpness-range", nargs=2, type=FINITE, default=None,
-              help="LOW HIGH: log-spaced level sharpness (default: (base/4)^2 / 4^m).")
+              help="LOW HIGH: log-spaced level sharpness (default: (base/8)^2 / 4^m, four texels per lobe width).")
 @click.option("--sharpness", "sharpness_list", type=str, default=None,
               help="Comma-separated level sharpness values (overrides --levels).")
 @click.option("--rotate", type=FINITE, default=0.0, show_default=True, help="Degrees about +Y.")
