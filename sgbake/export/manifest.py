@@ -15,6 +15,7 @@ file atomically and the manifest last:
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -284,12 +285,18 @@ def export_layer(layer) -> list:
 
     layer = Path(layer).resolve()
     out = _Out(layer)
-    baked = read_baked(layer)
-    manifest, primvars = build_manifest(baked, out)
-    del baked  # the stage holds the layer open; the primvar edit reloads any copy still open
-    _write_primvars(layer, primvars)
-    path = write_text(manifest_path(layer), json.dumps(_finite(manifest), indent=1, sort_keys=True) + "\n")
-    return out.written + [path]
+    try:
+        baked = read_baked(layer)
+        manifest, primvars = build_manifest(baked, out)
+        del baked  # the stage holds the layer open; the primvar edit reloads any copy still open
+        _write_primvars(layer, primvars)
+        # the layer as written, so an engine can tell a manifest of another bake (sha256, FIPS 180-4)
+        manifest["layerSha256"] = hashlib.sha256(layer.read_bytes()).hexdigest()
+        text = json.dumps(_finite(manifest), indent=1, sort_keys=True) + "\n"
+    except BaseException:
+        manifest_path(layer).unlink(missing_ok=True)   # no manifest of an earlier bake beside this layer
+        raise
+    return out.written + [write_text(manifest_path(layer), text)]
 
 
 def _finite(value):

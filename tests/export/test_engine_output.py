@@ -44,6 +44,9 @@ def test_manifest_validates_and_names_only_relative_files(bake, request):
     files = [s for s in _strings(manifest) if s.endswith((".ktx2", ".exr", ".usda"))]
     assert files and all(not s.startswith("/") and (root / s).is_file() for s in files)
     assert manifest["layer"] == report.layer.name
+    import hashlib
+
+    assert manifest["layerSha256"] == hashlib.sha256(report.layer.read_bytes()).hexdigest()
     # the manifest and the layer say the same: lobes, levels, tables, domains
     from sgbake.usd.layer import read_baked
 
@@ -55,6 +58,30 @@ def test_manifest_validates_and_names_only_relative_files(bake, request):
     domains = {m["prim"]: m["visibility"]["domain"] for m in manifest["meshes"]}
     assert domains == {p: m.value("sgbake:visibility:domain") for p, m in baked.meshes.items()}
     assert report.layer.parent.joinpath(manifest["brdf"]["textures"][0]["file"]).is_file()
+
+
+def test_schema_ships_with_the_package():
+    import importlib.resources
+
+    packaged = importlib.resources.files("sgbake") / "_data" / "schemas" / SCHEMA.name
+    assert json.loads(packaged.read_text()) == json.loads(SCHEMA.read_text())
+
+
+def test_a_failed_export_leaves_no_manifest_of_an_earlier_bake(studio_texel, tmp_path):
+    import shutil
+
+    from sgbake.errors import InputError
+    from sgbake.export import export_layer
+
+    out = tmp_path / "baked" / "studio"   # the layer's sublayer is ../../scenes/studio/scene.usda
+    shutil.copytree(studio_texel.layer.parent, out, ignore=shutil.ignore_patterns(".sgbake-cache"))
+    shutil.copytree(studio_texel.layer.parent.parent.parent / "scenes", tmp_path / "scenes")
+    layer = out / studio_texel.layer.name
+    chain = next(out.glob("assets/prefiltered-*/prefiltered.exr"))
+    chain.write_bytes(chain.read_bytes()[:200])   # truncated: the export cannot read it
+    with pytest.raises(InputError, match="prefiltered.exr"):
+        export_layer(layer)
+    assert not manifest_path(layer).exists()
 
 
 def test_chain_reads_back_as_the_exr_rounded_to_half(studio_texel, ktx_parse, tmp_path):
@@ -289,7 +316,9 @@ def test_lightmap_primvar_of_quads_unwrapped_by_xatlas(tmp_path):
         assert err <= 1e-5
 
 
-@pytest.mark.parametrize("example,visibility", [("dynamic", "vertex"), ("spheres", "volume"), ("diffuse", "auto")])
+@pytest.mark.parametrize("example,visibility", [
+    pytest.param("dynamic", "vertex", marks=pytest.mark.slow),   # the sphere fits: about 30 s on 2 shared cores
+    ("spheres", "volume"), ("diffuse", "auto")])
 def test_every_example_and_domain_exports(tmp_path, ktx_parse, example, visibility):
     """Moving prims (spheres in their own frame, the static scene's probe volume), probe volumes,
     a diffuse-only scene (no chain, no table): the manifest validates and every KTX2 file it
