@@ -51,7 +51,7 @@ def _rr(a, b, mask):
     return float(np.sqrt(np.sum((a[mask, :3] - b[mask, :3]) ** 2) / np.sum(b[mask, :3] ** 2)))
 
 
-def _compare(scene: Path, out: Path, size=48, spp=48):
+def _compare(scene: Path, out: Path, size=48, spp=48, cover=0.5):
     """``(error, noise)``: the preview's relative RMSE against the reference and the reference's
     own relative noise (two seeds differ by sqrt(2) times it), on interior pixels."""
     gl, ref, ref2 = out / "gl.exr", out / "ref.exr", out / "ref2.exr"
@@ -61,7 +61,7 @@ def _compare(scene: Path, out: Path, size=48, spp=48):
         assert res.exit_code == 0, res.output
     a, b, b2 = _read(gl), _read(ref), _read(ref2)
     mask = _interior(b) & _interior(a)
-    assert mask.sum() > 0.5 * size * size
+    assert mask.sum() > cover * size * size
     return _rr(a, b, mask), _rr(b2, b, mask) / np.sqrt(2.0), (a, b, mask)
 
 
@@ -225,3 +225,46 @@ def test_cut_out_shows_what_is_behind(tmp_path, gl):
     redder = (a[..., 0] > 2.0 * a[..., 1]) & ~(plain[..., 0] > 2.0 * plain[..., 1]) & mask & left
     assert redder.sum() > 20
     np.testing.assert_array_less(b[redder, 1] * 2.0, b[redder, 0])
+
+
+def test_spot_with_its_own_texture(tmp_path, shared_data, gl):
+    # The shared cow and its 1024^2 PNG (copied beside the scene: the bake reads inside the scene's
+    # folder): the texels read as an independent reader (Pillow) decodes them, and the textured
+    # cow bakes, validates and renders in both renderers. The preview mip-maps a texture this
+    # minified where the reference point-samples level 0, so their pixels are not compared here
+    # (decision 130 records the numbers).
+    import shutil
+
+    from PIL import Image
+    from pxr import Usd, UsdShade
+
+    from material_scenes import connect, texture_node
+    from sgbake.io.images import write_exr
+    from sgbake.scene.procedural import sky_map
+    from sgbake.scene.read import read_scene
+
+    src = shared_data / "meshes"
+    shutil.copy(src / "spot_texture.png", tmp_path / "spot_texture.png")
+    write_exr(tmp_path / "sky.exr", sky_map(32, 16))
+    res = sgbake("scene", "--env", tmp_path / "sky.exr", "--mesh", src / "spot_triangulated.obj", "-o",
+                 tmp_path / "scene.usda", "-q")
+    assert res.exit_code == 0, res.output
+    stage = Usd.Stage.Open(str(tmp_path / "scene.usda"))
+    material = UsdShade.Material.Get(stage, "/World/Materials/Material")
+    surface = UsdShade.Shader.Get(stage, "/World/Materials/Material/PreviewSurface")
+    connect(surface, "diffuseColor", texture_node(stage, material, "Albedo", "./spot_texture.png"))
+    stage.GetRootLayer().Save()
+    texture = read_scene(tmp_path / "scene.usda", meshes=False).materials["/World/Materials/Material"].textures[
+        "diffuseColor"]
+    pixels = np.asarray(Image.open(tmp_path / "spot_texture.png").convert("RGB"), np.float64) / 255.0
+    want = np.where(pixels <= 0.04045, pixels / 12.92, ((pixels + 0.055) / 1.055) ** 2.4)
+    assert texture.colorspace == "sRGB"
+    np.testing.assert_allclose(texture.values, want, atol=1e-6)
+    res = sgbake("bake", tmp_path / "scene.usda", "-o", tmp_path / "out", "-q", *TINY_CLI)
+    assert res.exit_code == 0, res.output
+    layer = tmp_path / "out" / "scene.sgbake.usda"
+    assert sgbake("validate", layer, "-q").exit_code == 0
+    for args in ((), ("--reference", "--spp", "4")):
+        image = tmp_path / f"spot{len(args)}.exr"
+        assert sgbake("render", layer, "-o", image, "--size", 32, "-q", *args).exit_code == 0
+        assert np.all(np.isfinite(_read(image)))
