@@ -57,8 +57,8 @@ def test_asset_damaged_in_place_is_baked_again(baked, tmp_path):
     (entry,) = [p for p in (out / ".sgbake-cache").iterdir() if p.name.startswith(key)]
     assert os.path.samefile(asset, entry / asset.name)
     with open(asset, "r+b") as fh:  # in place: the cache entry (same inode) is damaged too
-        fh.seek(len(good) // 2)
-        fh.write(b"\0" * 64)
+        fh.seek(len(good) // 2)  # every byte flipped (zeros written over zeros would change nothing)
+        fh.write(bytes(v ^ 0xFF for v in good[len(good) // 2:len(good) // 2 + 64]))
     assert not Cache(out / ".sgbake-cache").verify(entry.name)
     report = bake_scene(scene, out, tiny_options(), jobs=1)
     stage = [s for s in report.plan.stages if s.key == entry.name][0]
