@@ -129,6 +129,10 @@ def resolve(asset_path: str, layer) -> str:
     return str(Ar.GetResolver().Resolve(anchor(asset_path, layer)))
 
 
+#: Who names the root layer, in messages (its open errors read as stage errors).
+_ROOT = "the command line"
+
+
 def _open_layer(identifier: str, named_by: str):
     from pxr import Sdf, Tf
 
@@ -141,9 +145,6 @@ def _open_layer(identifier: str, named_by: str):
     if layer is None:
         raise InputError(f"cannot open {what} (named by {named_by})", identifier)
     return layer
-
-
-_ROOT = "the command line"
 
 
 def _check_file(resolved: str, authored: str, layer_id: str):
