@@ -199,3 +199,33 @@ def test_containment_matches_path_arithmetic(segments):
     normal = Path(os.path.normpath(candidate))
     expected = normal == Path(root) or Path(root) in normal.parents
     assert assets.Containment((root,)).contains(candidate) == expected
+
+
+@pytest.mark.parametrize("sublayer", ["/etc/passwd", "/dev/zero", "../../../../etc/passwd"])
+def test_a_sublayer_outside_is_refused_before_usd_opens_it(tmp_path, sublayer):
+    _map(tmp_path / "scene" / "sky.exr")
+    with pytest.raises(InputError, match="outside the allowed folders"):
+        open_stage(_scene(tmp_path / "scene", "./sky.exr", f"@{sublayer}@"))
+
+
+def test_a_baked_layer_may_read_its_scene_folder_but_not_beyond(tmp_path):
+    """A baked layer's sublayer folder (the scene it was baked from) is allowed; an sgbake asset
+    property pointing elsewhere is not."""
+    _map(tmp_path / "scene" / "sky.exr")
+    _scene(tmp_path / "scene", "./sky.exr")
+    _map(tmp_path / "secret" / "data.exr")
+    baked = tmp_path / "scene" / "baked" / "scene.sgbake.usda"
+    baked.parent.mkdir()
+    text = ('#usda 1.0\n(\n    customLayerData = {{ dictionary sgbake = {{ int formatVersion = 1 }} }}\n'
+            '    subLayers = [@../scene.usda@]\n)\nover "Dome"\n{{\n    asset sgbake:prefiltered:file = @{0}@\n}}\n')
+    baked.write_text(text.format("./assets/p.exr"))
+    assert open_stage(baked).GetPrimAtPath("/Dome")
+    for hostile in ("../../secret/data.exr", str(tmp_path / "secret" / "data.exr"), "/etc/passwd"):
+        baked.write_text(text.format(hostile))
+        from pxr import Sdf
+
+        cached = Sdf.Layer.Find(str(baked))  # the text changed under a layer USD may still hold
+        if cached:
+            cached.Reload()
+        with pytest.raises(InputError, match="outside the allowed folders"):
+            open_stage(baked)
