@@ -344,6 +344,14 @@ def test_every_example_and_domain_exports(tmp_path, ktx_parse, example, visibili
         assert moving and all(m["visibility"]["space"] == "local" and "sceneVolume" in m["visibility"]
                               and len(m["occluders"]["spheres"]) > 0 for m in moving)
         assert all(m["visibility"]["sceneVolume"]["domain"] == "volume" for m in moving)
+        from sgbake.io.images import read_image
+        from sgbake.runtime import load
+
+        loaded = load(report.layer)   # the loader reads the volume a moving prim's points look up
+        assert set(loaded.scene_volumes) == {m["prim"] for m in moving}
+        for m in moving:
+            exr = report.layer.parent / m["visibility"]["sceneVolume"]["atlas"]["file"].replace(".ktx2", ".exr")
+            assert np.array_equal(loaded.scene_volumes[m["prim"]].atlas, read_image(exr)[0][..., 0])
     if example == "spheres":
         vol = [m["visibility"] for m in meshes.values()]
         assert all(v["domain"] == "volume" and v["sampleCount"] == int(np.prod(v["volumeDims"])) for v in vol)

@@ -9,9 +9,12 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from sgbake.export import ktx2
 from sgbake.export.manifest import manifest_path
+
+pytestmark = pytest.mark.gl
 
 _CUBE = """#version 450
 layout(local_size_x = 64) in;
