@@ -68,6 +68,8 @@ def lut_array(paths):
         image, attrs = _read(path)
         if attrs.get("sgbake:content") != "brdf-lut" or image.shape[2] != 4:
             raise AssetError("not an sgbake BRDF lobe table", path)
+        if not np.isfinite(image).all():
+            raise AssetError("BRDF lobe table holds NaN or infinite values", path)
         groups.setdefault(image.shape, []).append((path, image, attrs))
     out = []
     for members in groups.values():

@@ -95,6 +95,13 @@ def test_assets_that_are_not_what_they_claim_are_refused(tmp_path):
         chain_texture(other)
     with pytest.raises(AssetError, match="not an SSDF asset"):
         ssdf_texture(other)
+    from sgbake.export.textures import lut_array
+
+    bad = np.ones((4, 8, 4), np.float32)
+    bad[1, 2, 3] = np.inf
+    lut = write_exr(tmp_path / "lut.exr", bad, {"sgbake:content": "brdf-lut", "sgbake:model": "ggx", "sgbake:lobes": 2})
+    with pytest.raises(AssetError, match="NaN or infinite"):
+        lut_array([lut])
     path = _ssdf(tmp_path / "m.ssdf.exr", 8, np.full((2, 6, 6), 3))
     from sgbake.io.images import read_image
 
