@@ -14,10 +14,10 @@ import time
 import numpy as np
 
 from sgbake import FORMAT_VERSION
-from sgbake.errors import UsageError
+from sgbake.errors import UsageError, warn
 from sgbake.lighting.chain import LAYOUT, write_prefiltered
 from sgbake.lighting.environment import box_reduce, load_environment
-from sgbake.lighting.fit import fit_mixture
+from sgbake.lighting.fit import fit_mixture, search_miss
 from sgbake.lighting.metrics import fit_errors
 from sgbake.lighting.params import ChainParams, LightingParams
 from sgbake.lighting.prefilter import prefilter
@@ -48,7 +48,7 @@ class EnvironmentResult:
 
 
 def write_light_usd(path, env_path, axis, sharpness, amplitude, *, prefiltered_path=None,
-                    level_sharpness=(), fit_error=None):
+                    level_sharpness=(), fit_error=None, warnings=()):
     """Write ``light.usda``: a DomeLight textured with the map, with ``SgbakeEnvironmentAPI``."""
     from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, Vt
 
@@ -82,6 +82,9 @@ def write_light_usd(path, env_path, axis, sharpness, amplitude, *, prefiltered_p
             prim.CreateAttribute("sgbake:prefiltered:layout", f3.Token, custom=False).Set(LAYOUT)
         if fit_error is not None:
             prim.CreateAttribute("sgbake:lobes:fitError", f3.Float, custom=False).Set(float(fit_error))
+        if warnings:
+            # what the bake could not reach, for a reader of the layer (customData: no schema change)
+            prim.SetCustomDataByKey("sgbake:warnings", Vt.StringArray([str(w) for w in warnings]))
         prim.CreateAttribute("sgbake:formatVersion", f3.Int, custom=False).Set(int(FORMAT_VERSION))
         stage.GetRootLayer().Save()
     return path
@@ -144,6 +147,13 @@ def bake_environment(env_path, out_dir, lighting: LightingParams | None = None, 
     fit = fit_mixture(work, lobes=lobes, max_error=max_error)
     timings["fit"] = time.perf_counter() - t
 
+    warnings_ = []
+    miss = search_miss(fit)
+    if miss is not None:
+        warnings_.append(f"lobe count: no K up to {max(miss['tried'])} reaches radiance error "
+                         f"{miss['target']:g}; kept K = {fit.lobes} at {miss['reached']:.4f}")
+        warn(warnings_[-1], env_path)
+
     t = stage("errors")
     errors = fit_errors(work, fit)
     timings["errors"] = time.perf_counter() - t
@@ -167,11 +177,12 @@ def bake_environment(env_path, out_dir, lighting: LightingParams | None = None, 
         usd_path = write_light_usd(out_dir / USD_NAME, env_path, fit.axis, fit.sharpness,
                                    fit.amplitude, prefiltered_path=pre_path,
                                    level_sharpness=[] if levels is None else levels.sharpness,
-                                   fit_error=errors["radiance"])
+                                   fit_error=errors["radiance"], warnings=warnings_)
     timings["write"] = time.perf_counter() - t
     counts = {"lobes": fit.lobes, "levels": 0 if levels is None else len(levels.levels),
               "level_sizes": [] if levels is None else levels.sizes,
-              "fit_size": [int(work.shape[1]), int(work.shape[0])], "sanitized": report.sanitized, "source_size": list(report.source_size),
+              "fit_size": [int(work.shape[1]), int(work.shape[0])], "warnings": list(warnings_),
+              "sanitized": report.sanitized, "source_size": list(report.source_size),
               "layout": report.layout}
     return EnvironmentResult(fit.axis, fit.sharpness, fit.amplitude, pre_path,
                              [] if levels is None else [float(e) for e in levels.sharpness],

@@ -703,8 +703,9 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
     lobes : int, optional
         K, 1..256.
     max_error : float, optional
-        Instead of ``lobes``: the smallest K (searched by doubling, then bisection) whose relative
-        L2 radiance error on the full map is at most this.
+        Instead of ``lobes``: the smallest K (searched by doubling up to :data:`SEARCH_MAX_LOBES`,
+        then bisection) whose relative L2 radiance error on the full map is at most this; when
+        none is, the best K tried, with a ``search`` stage saying so (:func:`search_miss`).
     to_world : ndarray of shape (3, 3), optional
         The map is in a frame with ``w_world = to_world @ w_map`` (a DomeLight turned other than
         about +Y, :meth:`sgbake.lighting.environment.FramedMap.source`): it is fitted in its own
@@ -770,11 +771,35 @@ def _fit_k(latlong, lobes, coarse_width, block_width, evaluations) -> FitResult:
     stages.append({"name": "amplitudes", "samples": int(fine.dirs.shape[0]),
                    "evaluations": len(RESOLVE_WEIGHTS), "loss": lr, "irradiance_loss": le,
                    "weight": w, "seconds": time.perf_counter() - t2})
+    axis, eta, mu = drop_dead_lobes(axis, eta, mu)
     order = np.lexsort((axis[:, 2], axis[:, 1], axis[:, 0], -eta))  # a stable, readable order
     return FitResult(axis[order], eta[order], mu[order], lr, stages)
 
 
-def _fit_to_error(latlong, target, **kw) -> FitResult:
+#: A lobe whose largest amplitude channel is below this fraction of the mixture's largest adds
+#: less than 1e-6 of the brightest lobe's radiance anywhere: it is dropped, never written (an
+#: unreachable error target once left lobes of amplitude ~1e-8 in a 256-lobe mixture).
+DEAD_LOBE = 1e-6
+
+
+def drop_dead_lobes(axis, sharpness, amplitude):
+    """The lobes whose peak amplitude is at least :data:`DEAD_LOBE` of the largest (at least one)."""
+    peak = np.max(np.asarray(amplitude, np.float64), axis=1)
+    keep = peak >= DEAD_LOBE * max(float(peak.max(initial=0.0)), 1e-300)
+    if not keep.any():
+        keep[int(np.argmax(peak))] = True
+    return axis[keep], sharpness[keep], amplitude[keep]
+
+
+#: The largest K the lobe-count search of ``max_error`` tries (doubling from 1): past it the
+#: search stops at the best K fitted and reports the miss. A count, not a clock, so the same map
+#: gives the same lobes on any machine; K = 1..64 by doubling is 7 fits, about 5 s on a
+#: 1024 x 512 map on two cores, where an unreachable target ran K up to 256 for 33 s
+#: (docs/decisions/141). ``--lobes`` still takes up to :data:`MAX_LOBES`.
+SEARCH_MAX_LOBES = 64
+
+
+def _fit_to_error(latlong, target, max_lobes: int = SEARCH_MAX_LOBES, **kw) -> FitResult:
     cache = {}
 
     def fit_k(k):
@@ -786,13 +811,13 @@ def _fit_to_error(latlong, target, **kw) -> FitResult:
     k = 1
     while True:
         res, err = fit_k(k)
-        if err <= target or k >= MAX_LOBES:
+        if err <= target or k >= max_lobes:
             break
-        k = min(2 * k, MAX_LOBES)
+        k = min(2 * k, max_lobes)
     if err > target:
-        # The best we can do; the caller reports the error it reached (an unreachable target runs
-        # K up to MAX_LOBES: docs/decisions/068-lighting-max-error-search.md).
-        return res
+        # the best fit tried; the search's record says the target was missed
+        best_k = min(cache, key=lambda j: (cache[j][1], j))
+        return _with_search(cache[best_k][0], target, cache[best_k][1], cache)
     lo, hi = k // 2, k  # fit_k(lo) misses (or lo == 0), fit_k(hi) meets
     while hi - lo > 1:
         mid = (lo + hi) // 2
@@ -800,4 +825,20 @@ def _fit_to_error(latlong, target, **kw) -> FitResult:
             hi = mid
         else:
             lo = mid
-    return fit_k(hi)[0]
+    return _with_search(fit_k(hi)[0], target, fit_k(hi)[1], cache)
+
+
+def _with_search(fit, target, reached, cache):
+    """``fit`` with a ``search`` stage: the target, the error reached, whether it was missed and
+    the K tried."""
+    stage = {"name": "search", "target": float(target), "reached": float(reached),
+             "missed": bool(reached > target), "tried": sorted(int(k) for k in cache)}
+    return dataclasses.replace(fit, stages=list(fit.stages) + [stage])
+
+
+def search_miss(fit):
+    """The ``search`` stage of a fit to ``max_error`` when its target was missed, else None."""
+    for stage in getattr(fit, "stages", ()):
+        if stage.get("name") == "search" and stage.get("missed"):
+            return stage
+    return None
