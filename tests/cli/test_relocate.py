@@ -101,6 +101,8 @@ def test_a_default_bake_moves_with_its_scene(tmp_path):
 
 
 def test_a_rebake_reuses_the_localized_inputs(tmp_path, spheres):
+    """A re-bake of unchanged inputs copies nothing (a changed input gets a new folder and the old
+    one is collected: tests/usd/test_relocate.py)."""
     out = tmp_path / "out"
     scene = shutil.copytree(spheres.parent, tmp_path / "scene") / "scene.usda"
     assert sgbake("bake", scene, "-o", out, *TINY, "--localize", "-q").exit_code == 0
@@ -108,11 +110,3 @@ def test_a_rebake_reuses_the_localized_inputs(tmp_path, spheres):
     stamp = (first / "scene.usda").stat().st_mtime_ns
     assert sgbake("bake", scene, "-o", out, *TINY, "--localize", "-q").exit_code == 0
     assert list((out / "inputs").iterdir()) == [first] and (first / "scene.usda").stat().st_mtime_ns == stamp
-    from sgbake.io.images import read_image, write_exr
-
-    sky = scene.parent / "sky.exr"
-    write_exr(sky, read_image(sky)[0] * 2.0)  # a changed input: a new folder, the old one collected
-    assert sgbake("bake", scene, "-o", out, *TINY, "--localize", "-q").exit_code == 0
-    (second,) = list((out / "inputs").iterdir())
-    assert second != first
-    np.testing.assert_array_equal(read_image(second / "sky.exr")[0], read_image(sky)[0])
