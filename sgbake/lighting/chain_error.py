@@ -29,8 +29,9 @@ How the quadrature is fast without approximation: on a ring of directions at one
 texel sum over one source row is a circular correlation of the row with the SG's values along it,
 so every direction of a ring costs one FFT per source row inside the lobe's window
 (:func:`ring_quadrature`); it equals the direct texel sum to float64 rounding (the tests compare it
-with the windowed direct sum). Cost: ``rings x rows in the window x W log W``, 2 to 10 s for
-every level of a 1024 x 512 map; large maps are scored on their box reduction (docs/lighting.md).
+with the windowed direct sum). Cost: ``rings x rows in the window x W log W``, 10 to 20 s for
+all eight levels of a 1024 x 512 map on two busy cores; it grows with the map (about 8 x per doubling of
+the width for the broad levels, whose window is every row).
 """
 
 from __future__ import annotations
