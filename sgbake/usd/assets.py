@@ -331,6 +331,15 @@ def read_image(resolved, **kwargs):
         return images.read_image(path, **kwargs)
 
 
+def check_image(resolved):
+    """:func:`sgbake.io.images.check_image` (the header checks, no pixels) of an asset opened
+    through Ar."""
+    from sgbake.io import images
+
+    with local_file(resolved) as path:
+        return images.check_image(path)
+
+
 def sibling(resolved, name: str) -> str:
     """The asset ``name`` in the folder of ``resolved`` (inside the same package for a package
     member: ``a.usdz[d/x.exr]`` -> ``a.usdz[d/name]``)."""
