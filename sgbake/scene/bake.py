@@ -25,12 +25,12 @@ import time
 from pathlib import Path
 
 from sgbake.errors import EnvironmentError_, InputError
-from sgbake.io.images import check_image
 from sgbake.scene.cache import Cache, combine_keys, publish_file, stage_key
 from sgbake.scene.lock import bake_lock
 from sgbake.scene.plan import SCENE_VOLUME, BakeOptions, brdf_model_of, make_plan
 from sgbake.scene.read import read_scene
 from sgbake.scene import integrity, tasks
+from sgbake.usd.assets import check_image  # through Ar: a usdz member is checked as a file is
 
 ASSETS = "assets"
 CACHE = ".sgbake-cache"
