@@ -57,9 +57,10 @@ class MaterialSpec:
     clearcoat : float
     name : str
     textures : dict
-        UsdPreviewSurface input -> ``(image file, UsdUVTexture output, sourceColorSpace)``, e.g.
-        ``{"diffuseColor": (Path("albedo.png"), "rgb", "auto")}``: written as a UsdUVTexture
-        network reading the mesh's ``st`` (repeat wrap), the file named relative to the scene.
+        UsdPreviewSurface input -> ``(image file, UsdUVTexture output, sourceColorSpace[, scale
+        (4,)[, (wrapS, wrapT)]])``, e.g. ``{"diffuseColor": (Path("albedo.png"), "rgb", "auto")}``:
+        written as a UsdUVTexture network reading the mesh's ``st`` (repeat wrap unless given),
+        the file named relative to the scene.
     """
 
     model: str = "diffuse"
@@ -245,11 +246,14 @@ def _relative(file, folder: Path) -> str:
 
 
 def _define_texture(stage, material, name: str, texture, folder: Path):
-    """A UsdUVTexture reading ``texture = (file, output, colour space)`` at the mesh's ``st``
-    (UsdPrimvarReader_float2, repeat wrap); returns its output to connect."""
-    from pxr import Sdf, UsdShade
+    """A UsdUVTexture reading ``texture = (file, output, colour space[, scale (4,)[, (wrapS,
+    wrapT)]])`` at the mesh's ``st`` (UsdPrimvarReader_float2; repeat wrap unless given); returns
+    its output to connect."""
+    from pxr import Gf, Sdf, UsdShade
 
-    file, output, space = texture
+    file, output, space = texture[:3]
+    scale = texture[3] if len(texture) > 3 else None
+    wrap = texture[4] if len(texture) > 4 else ("repeat", "repeat")
     base = material.GetPath()
     reader = UsdShade.Shader.Define(stage, base.AppendChild(f"{name}St"))
     reader.CreateIdAttr("UsdPrimvarReader_float2")
@@ -259,9 +263,11 @@ def _define_texture(stage, material, name: str, texture, folder: Path):
     node.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(_relative(file, folder)))
     node.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(
         reader.CreateOutput("result", Sdf.ValueTypeNames.Float2))
-    for axis in ("wrapS", "wrapT"):
-        node.CreateInput(axis, Sdf.ValueTypeNames.Token).Set("repeat")
+    for axis, mode in zip(("wrapS", "wrapT"), wrap):
+        node.CreateInput(axis, Sdf.ValueTypeNames.Token).Set(mode)
     node.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set(space)
+    if scale is not None:
+        node.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(*map(float, scale)))
     kind = Sdf.ValueTypeNames.Float3 if output == "rgb" else Sdf.ValueTypeNames.Float
     return node.CreateOutput(output, kind)
 

@@ -140,31 +140,37 @@ def obj_materials(path, face_count: int):
     return specs, face_material, notes
 
 
-def adopt_obj_materials(parts, files, specs: list, folder=None) -> list:
-    """Give every OBJ part its file's materials (``sgbake scene`` without ``--material``):
-    appends their specs to ``specs`` (the default material first), sets each part's
-    ``material`` to its most common group and ``face_materials`` to its groups; each texture is
-    read once now (a bad image fails here, not at bake time) and, with ``folder``, copied into
-    it when it lies outside (:func:`sgbake.usd.relocate.localize_file`). Returns the notes."""
+def adopt_obj_materials(parts, files, specs: list, folder, localize: bool = True) -> list:
+    """Give every OBJ and glTF part its file's materials (``sgbake scene`` without
+    ``--material``): appends their specs to ``specs``, sets each part's ``material`` to its most
+    common one and ``face_materials`` to its faces' (a glTF part also takes its geometry from
+    :func:`sgbake.scene.gltf_materials.read_gltf`, so faces and materials come from one reader).
+    Each texture is read once now (a bad image fails here, not at bake time) and, with
+    ``localize``, copied into ``folder`` (the scene's) when it lies outside
+    (:func:`sgbake.usd.relocate.localize_file`); a glTF's embedded images are written there.
+    Returns the notes."""
     from sgbake.io.images import read_texture
 
     notes = []
     for part, path in zip(parts, files):
-        if Path(path).suffix.lower() != ".obj":
+        suffix = Path(path).suffix.lower()
+        if suffix in (".gltf", ".glb"):
+            from sgbake.scene.gltf_materials import read_gltf
+
+            part.mesh, own, face_material, more = read_gltf(path, folder)
+        elif suffix == ".obj" and (found := obj_materials(path, part.mesh.face_count)) is not None:
+            own, face_material, more = found
+        else:
             continue
-        found = obj_materials(path, part.mesh.face_count)
-        if found is None:
-            continue
-        own, face_material, more = found
         notes += more
         for spec in own:
-            for key, (file, output, space) in list(spec.textures.items()):
-                read_texture(file)
-                if folder is not None:
+            for key, texture in list(spec.textures.items()):
+                read_texture(texture[0])
+                if localize:
                     from sgbake.usd.relocate import localize_file
 
-                    file = localize_file(file, folder)
-                spec.textures[key] = (Path(file), output, space)
+                    texture = (localize_file(texture[0], folder),) + tuple(texture[1:])
+                spec.textures[key] = (Path(texture[0]),) + tuple(texture[1:])
         offset = len(specs)
         specs += own
         part.material = offset + int(np.bincount(face_material).argmax())

@@ -176,3 +176,73 @@ def test_cornell_box_groups_bake_validate_render(tmp_path, sky, shared_data, gl)
             rgb = image[pixels, :3].sum(axis=0)
             # Kd red 0.63 / green 0.065, green 0.45 / red 0.14: the wall's own channel leads
             assert rgb[hot] > 2.0 * rgb[cold], (wall, rgb)
+
+
+def _glb(path, png_bytes: bytes, rough_png: str):
+    """A GLB written with pygltflib: two quads (one node translated by +2 in x), the first with an
+    embedded baseColorTexture times baseColorFactor, the second with an external
+    metallicRoughnessTexture; uv v = 0 at the image's top (glTF)."""
+    import pygltflib as g
+
+    quad = np.array([[0, 0, 0], [1, 0, 0], [1, 0, -1], [0, 0, -1]], np.float32)
+    uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32) * np.float32(0.5)
+    idx = np.array([0, 1, 2, 0, 2, 3], np.uint16)
+    blob = quad.tobytes() + uv.tobytes() + idx.tobytes()
+    image_offset = len(blob)
+    blob += png_bytes + b"\0" * (-len(png_bytes) % 4)
+    views = [g.BufferView(buffer=0, byteOffset=0, byteLength=48), g.BufferView(buffer=0, byteOffset=48, byteLength=32),
+             g.BufferView(buffer=0, byteOffset=80, byteLength=12),
+             g.BufferView(buffer=0, byteOffset=image_offset, byteLength=len(png_bytes))]
+    accessors = [g.Accessor(bufferView=0, componentType=5126, count=4, type="VEC3", min=[0, 0, -1], max=[1, 0, 0]),
+                 g.Accessor(bufferView=1, componentType=5126, count=4, type="VEC2"),
+                 g.Accessor(bufferView=2, componentType=5123, count=6, type="SCALAR")]
+    prim = dict(attributes=g.Attributes(POSITION=0, TEXCOORD_0=1), indices=2)
+    gltf = g.GLTF2(
+        scene=0, scenes=[g.Scene(nodes=[0, 1])],
+        nodes=[g.Node(mesh=0), g.Node(mesh=1, translation=[2.0, 0.0, 0.0])],
+        meshes=[g.Mesh(primitives=[g.Primitive(material=0, **prim)]), g.Mesh(primitives=[g.Primitive(material=1, **prim)])],
+        materials=[g.Material(name="Painted", pbrMetallicRoughness=g.PbrMetallicRoughness(
+                       baseColorFactor=[0.5, 1.0, 1.0, 1.0], baseColorTexture=g.TextureInfo(index=0), metallicFactor=0.0)),
+                   g.Material(name="Brushed", pbrMetallicRoughness=g.PbrMetallicRoughness(
+                       baseColorFactor=[0.9, 0.9, 0.9, 1.0], metallicRoughnessTexture=g.TextureInfo(index=1),
+                       roughnessFactor=0.5))],
+        textures=[g.Texture(source=0, sampler=0), g.Texture(source=1, sampler=1)],
+        samplers=[g.Sampler(wrapS=10497, wrapT=33071), g.Sampler()],
+        images=[g.Image(bufferView=3, mimeType="image/png"), g.Image(uri=rough_png)],
+        accessors=accessors, bufferViews=views, buffers=[g.Buffer(byteLength=len(blob))])
+    gltf.set_binary_blob(blob)
+    gltf.save_binary(str(path))
+    return path
+
+
+def test_glb_metallic_roughness_becomes_preview_surfaces(tmp_path, sky):
+    src = tmp_path / "src"
+    src.mkdir()
+    albedo = write_png(src / "albedo.png", checker(8, 2))
+    mr = np.zeros((4, 4, 3), np.float32)
+    mr[..., 1], mr[..., 2] = np.linspace(0.2, 1.0, 16).reshape(4, 4), 1.0  # G roughness, B metallic
+    write_png(src / "mr.png", mr)
+    glb = _glb(src / "parts.glb", albedo.read_bytes(), "mr.png")
+    out = tmp_path / "out" / "scene.usda"
+    res = sgbake("scene", "--env", sky, "--mesh", glb, "-o", out, "-q")
+    assert res.exit_code == 0, res.output
+    scene = read_scene(out)
+    (item,) = scene.meshes
+    paths, per_face = item.face_materials
+    names = [(p or item.material).rsplit("/", 1)[1] for p in paths]
+    assert [names[i] for i in per_face] == ["Painted"] * 2 + ["Brushed"] * 2
+    np.testing.assert_allclose(item.mesh.bounds()[1][0], 3.0, atol=1e-6)  # the node's translation
+    # glTF's v runs down the image: st = (u, 1 - v)
+    st = {tuple(np.round(p, 6)): tuple(np.round(t, 6)) for p, t in zip(item.mesh.positions, item.mesh.uvs)}
+    assert st[(1.0, 0.0, -1.0)] == (0.5, 0.5) and st[(0.0, 0.0, 0.0)] == (0.0, 1.0)
+    painted = scene.materials[next(p for p in scene.materials if p.endswith("/Painted"))]
+    stored = np.round(checker(8, 2) * 255) / 255
+    srgb = np.where(stored <= 0.04045, stored / 12.92, ((stored + 0.055) / 1.055) ** 2.4)
+    np.testing.assert_allclose(painted.textures["diffuseColor"].values, srgb * [0.5, 1.0, 1.0], atol=1e-6)
+    assert painted.textures["diffuseColor"].wrap == ("repeat", "clamp")
+    brushed = scene.materials[next(p for p in scene.materials if p.endswith("/Brushed"))]
+    want = np.round(np.linspace(0.2, 1.0, 16).reshape(4, 4) * 255) / 255 * 0.5
+    np.testing.assert_allclose(brushed.textures["roughness"].values[..., 0], want, atol=1e-6)
+    np.testing.assert_allclose(brushed.textures["metallic"].values, 1.0, atol=1e-6)  # metallicFactor 1 (glTF default)
+    assert brushed.roughness_range() == pytest.approx((want.min(), want.max()), abs=1e-6)
+    assert not brushed.use_specular_workflow and brushed.is_specular
