@@ -54,7 +54,7 @@ def scene(run, env, meshes, materials, dynamic_meshes, rotate, fov, output, over
     if not materials:  # an OBJ's own mtllib / usemtl materials, textures copied in with --localize
         from sgbake.scene.obj_materials import adopt_obj_materials
 
-        for note in adopt_obj_materials(parts, [f for f, _ in files], specs, Path(output).parent if localize else None):
+        for note in adopt_obj_materials(parts, [f for f, _ in files], specs, Path(output).parent, localize):
             run.warn(note)
     with run.stage("write"):
         if localize:  # docs/relocation.md: a bake reads assets inside the scene's folder by default
