@@ -98,3 +98,21 @@ def test_allow_path_on_the_commands_that_read_layers(tmp_path, sky, meshes):
     assert sgbake("package", layer, "-o", tmp_path / "s.usdz", "--allow-path", library, "-q").exit_code == 0
     r = sgbake("validate", tmp_path / "s.usdz", "--json")
     assert r.exit_code == 0 and r.json["valid"], r
+
+
+def test_a_packaged_scene_bakes_as_the_folder_does(spheres, baked, tmp_path):
+    """The unbaked scene as a usdz: its map and meshes are package members, read through Ar."""
+    from sgbake.io.images import read_image
+
+    usdz = tmp_path / "spheres.usdz"
+    assert sgbake("package", spheres, "-o", usdz, "-q").exit_code == 0
+    r = sgbake("bake", usdz, "-o", tmp_path / "out", *TINY, "--json")
+    assert r.exit_code == 0, r
+    layer = tmp_path / "out" / "spheres.sgbake.usda"
+    r = sgbake("validate", layer, "--json")
+    assert r.exit_code == 0 and r.json["valid"], r
+    images = []
+    for source, name in ((baked, "folder.exr"), (layer, "usdz.exr")):
+        assert sgbake("render", source, "-o", tmp_path / name, "--size", "32x24", "-q").exit_code == 0
+        images.append(read_image(tmp_path / name)[0])
+    np.testing.assert_array_equal(images[1], images[0])
