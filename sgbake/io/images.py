@@ -206,8 +206,25 @@ def write_exr(path, pixels, attributes: dict | None = None, *, compression: str 
             if not out.write_image(pixels):
                 raise InputError(f"cannot write pixels: {_clean(out.geterror())}", path)
         finally:
-            out.close()
+            closed = out.close()
+        if not closed:
+            raise InputError(f"cannot finish writing: {_clean(out.geterror()) or 'is the disk full?'}", path)
+        _check_written(tmp, path, spec)
     return path
+
+
+def _check_written(tmp: Path, path: Path, spec):
+    """The file just written reads back with the size written. OpenImageIO's EXR writer can
+    report success on a full disk and leave an empty file (seen on a full tmpfs); reading the
+    header back before the rename keeps that from replacing a good file or exiting 0."""
+    oiio = _oiio()
+    inp = oiio.ImageInput.open(str(tmp)) if tmp.stat().st_size > 0 else None
+    if inp is None:
+        raise InputError("writing failed: the file does not read back (is the disk full?)", path)
+    back = inp.spec()
+    inp.close()
+    if (back.width, back.height, back.nchannels) != (spec.width, spec.height, spec.nchannels):
+        raise InputError("writing failed: the file reads back with another size (is the disk full?)", path)
 
 
 def read_attributes(path) -> dict:

@@ -303,6 +303,10 @@ def _material(prim, memo=None) -> Material:
             value = bool(value)
         else:
             value = float(value)
+        if not np.all(np.isfinite(value)):
+            layer = prim.GetStage().GetRootLayer()
+            raise InputError(f"material {prim.GetPath()} input {name} is {value!r}; it must be finite",
+                             layer.realPath or layer.identifier)
         setattr(out, field, value)
     return out
 

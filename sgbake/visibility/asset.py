@@ -76,10 +76,12 @@ def write_asset(path, codes_tiles, attributes: dict, samples: dict, *, bits: int
     attrs["sgbake:samplesFile"] = npz_path.name
     # 8-bit codes are integers <= 255, exact in half; 16-bit codes need float32.
     # piz (lossless wavelet): on the bunny's atlas 8.8 MB in 0.87 s, against zip's 9.6 MB in 1.6 s
-    write_exr(path, atlas[..., None], attrs, half=(bits <= 11), channel_names=("ssdf",),
-              compression="piz")
+    # The sidecar is written first under its temporary name and renamed only after the atlas is
+    # in place: a failure of either (a full disk) leaves the previous pair, or none, never half.
     with atomic_path(npz_path) as tmp:
         tmp.write_bytes(_npz_bytes(samples))
+        write_exr(path, atlas[..., None], attrs, half=(bits <= 11), channel_names=("ssdf",),
+                  compression="piz")
     return path, npz_path, path.stat().st_size + npz_path.stat().st_size
 
 
