@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from sgbake.cli.options import FINITE, check_overwrite, command_options, output_option, overwrite_option
+from sgbake.cli.options import (FINITE, allow_path_option, check_overwrite, command_options, output_option,
+                                overwrite_option)
 from sgbake.errors import UsageError
 
 
@@ -28,6 +29,7 @@ from sgbake.errors import UsageError
 @output_option("SCENE.usda to write.", dir_okay=False)
 @overwrite_option()
 @command_options
+@allow_path_option
 def scene(run, env, meshes, materials, dynamic_meshes, rotate, fov, output, overwrite, localize):
     """Compose a scene from loose files: one command from an env map and meshes to SCENE.usda."""
     from sgbake.errors import check_range
