@@ -15,7 +15,8 @@ from pathlib import Path
 
 import click
 
-from sgbake.cli.options import FINITE, command_options, output_option, overwrite_option, size_option, threads_option
+from sgbake.cli.options import (FINITE, allow_path_option, command_options, output_option, overwrite_option,
+                                size_option, threads_option)
 from sgbake.errors import UsageError
 from sgbake.visibility.params import SsdfParams
 
@@ -84,6 +85,7 @@ def _check_volume_options(domain: str, box, dims):
 @threads_option("Ray-casting threads [default: every CPU].")
 @overwrite_option("Replace existing outputs.")
 @command_options
+@allow_path_option
 def ssdf(run, meshes, out_dir, domain, resolution, stored_resolution, quantization, targets,
          volume_box, volume_dims, lightmap_size, threads, overwrite):
     """Bake SSDF visibility for MESHES (every mesh occludes every other)."""
