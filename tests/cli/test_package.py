@@ -116,3 +116,27 @@ def test_a_packaged_scene_bakes_as_the_folder_does(spheres, baked, tmp_path):
         assert sgbake("render", source, "-o", tmp_path / name, "--size", "32x24", "-q").exit_code == 0
         images.append(read_image(tmp_path / name)[0])
     np.testing.assert_array_equal(images[1], images[0])
+
+
+def test_allow_path_on_the_commands_that_read_mesh_layers(tmp_path, sky):
+    """A USD mesh file that references geometry in another folder: scene and ssdf refuse it by
+    default (an error naming the path) and read it with --allow-path."""
+    from pxr import Usd, UsdGeom
+
+    lib = tmp_path / "lib" / "box.usda"
+    lib.parent.mkdir()
+    stage = Usd.Stage.CreateNew(str(lib))
+    mesh = UsdGeom.Mesh.Define(stage, "/Box")
+    mesh.CreatePointsAttr([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)])
+    mesh.CreateFaceVertexCountsAttr([4] * 6)
+    mesh.CreateFaceVertexIndicesAttr([0, 3, 2, 1, 4, 5, 6, 7, 0, 1, 5, 4, 2, 3, 7, 6, 1, 2, 6, 5, 0, 4, 7, 3])
+    stage.Save()
+    wrapper = tmp_path / "shot" / "box.usda"
+    wrapper.parent.mkdir()
+    wrapper.write_text('#usda 1.0\ndef Mesh "Box" (references = @../lib/box.usda@</Box>) {}\n')
+    for args in (["scene", "--env", sky, "--mesh", wrapper, "-o", tmp_path / "s.usda"],
+                 ["ssdf", wrapper, "-o", tmp_path / "ssdf", "--resolution", "4"]):
+        r = sgbake(*args, "--json")
+        assert r.exit_code == 1 and "outside the allowed folders" in r.json["error"]["message"], r
+        r = sgbake(*args, "--allow-path", lib.parent, "-q")
+        assert r.exit_code == 0, r
