@@ -136,7 +136,7 @@ def _cube_directions(size, to_world=None):
     return dirs if to_world is None else np.ascontiguousarray(dirs @ np.asarray(to_world, np.float64))
 
 
-def _resample_to_cube(grid, size, to_world=None):
+def _resample_to_cube(grid, size, to_world=None, *, dirs=None):
     """Cubic interpolation (Keys 1981) of a lat-long grid ``(H, W, C)`` at cube texel centres.
 
     The grid is padded across the poles (row ``-1 - i`` is row ``i`` half a turn around) and
@@ -149,7 +149,7 @@ def _resample_to_cube(grid, size, to_world=None):
     bottom = np.roll(grid[-pad:][::-1], w // 2, axis=1)
     ext = np.concatenate([top, grid, bottom], axis=0)
     ext = np.ascontiguousarray(np.concatenate([ext[:, -pad:], ext, ext[:, :pad]], axis=1))
-    dirs = _cube_directions(size, to_world)
+    dirs = _cube_directions(size, to_world) if dirs is None else dirs
     u, v = sphere.direction_to_latlong(dirs)
     rows = np.ascontiguousarray(v * h - 0.5 + pad)
     cols = np.ascontiguousarray(u * w - 0.5 + pad)
@@ -173,27 +173,34 @@ def _normalise(level, img, size, to_world=None):
     return out
 
 
-def _bilinear_compensation(coeff, kernel, size, rows, level, to_world=None):
-    """``-(h^2 / 12) lap P`` times the normaliser, at the cube texels of a level (``h^2`` the
-    texel's solid angle), to add to the level's numerator channels.
+def _sh_level(coeff, kernel, size, rows, to_world=None):
+    """One SH-path level, numerator and normaliser ``(6, S, S, 4)``, with the numerator
+    compensated for bilinear reads.
 
     The runtime reads a level by bilinear filtering, whose error for a smooth field is
     ``-(1/2) f'' t (1 - t) h^2`` per axis inside a texel: a mean of ``-f'' h^2 / 12`` and an RMS
-    about ``h^2 |f''| / sqrt(120)``. Storing ``c = f - (h^2 / 12) lap f`` instead of ``f`` removes
-    the mean, leaving RMS ``h^2 |f''| / sqrt(720)``, 2.4 times less (the piecewise-linear
-    quasi-interpolant's error; de Boor, "A Practical Guide to Splines", 2001, ch. XII). ``lap`` of
-    the numerator and of the normaliser come from the same SH series (``lap Y_l = -l (l + 1) Y_l``,
-    one more synthesis); ``lap (N / D) = (lap N - P lap D) / D`` drops the gradient product
-    ``2 grad P . grad D / D``, which is zero for a normaliser constant over the sphere, so a
-    constant map stays exactly constant.
+    about ``h^2 |f''| / sqrt(120)``. Storing ``c = f - (h^2 / 12) lap f`` instead of ``f``
+    (``h^2`` the texel's exact solid angle) removes the mean, leaving RMS
+    ``h^2 |f''| / sqrt(720)``, 2.4 times less (the piecewise-linear quasi-interpolant; de Boor,
+    "A Practical Guide to Splines", 2001, ch. XII). ``lap`` of the numerator N and of the
+    normaliser D come from the same SH series (``lap Y_l = -l (l + 1) Y_l``, one more synthesis),
+    resampled with them in one pass; ``lap (N / D) = (lap N - P lap D) / D`` drops the gradient
+    product ``2 grad P . grad D / D``, zero for a normaliser constant over the sphere, so a
+    constant map stays exactly constant. Measured effect: docs/decisions/140.
     """
     l = np.arange(kernel.size, dtype=np.float64)
-    neg_lap = _resample_to_cube(sh.synthesise_latlong(coeff, kernel * l * (l + 1.0), 2 * rows, rows),
-                                size, to_world)
+    dirs = _cube_directions(size, to_world)
+    level = _resample_to_cube(sh.synthesise_latlong(coeff, kernel, 2 * rows, rows), size, dirs=dirs)
+    # the correction is 1-3 % of P: its grid has 2 steps per lobe width (Keys interpolation error
+    # O(h^4), a few 1e-3 of the correction), a quarter of the synthesis
+    lap_rows = max(8, rows // 2)
+    neg_lap = _resample_to_cube(sh.synthesise_latlong(coeff, kernel * l * (l + 1.0), 2 * lap_rows, lap_rows),
+                                size, dirs=dirs)
     weight = level[..., 3:4]
     p = level[..., :3] / np.where(weight > 0, weight, 1.0)
     omega = sphere.cube_solid_angles(size)[None, :, :, None]
-    return omega / 12.0 * (neg_lap[..., :3] - p * neg_lap[..., 3:4])
+    level[..., :3] += omega / 12.0 * (neg_lap[..., :3] - p * neg_lap[..., 3:4])
+    return level
 
 
 def _sh_cost(eta, lmax):
@@ -257,10 +264,7 @@ def prefilter(latlong, level_sharpness=None, base_size: int = 256, *, levels: in
         t0 = time.perf_counter()
         if u:
             rows = max(16, int(np.ceil(GRID_STEPS_PER_WIDTH * np.pi * np.sqrt(e))))
-            kernel = sh.sg_zonal_kernel(e, L)
-            grid = sh.synthesise_latlong(coeff[:L + 1, :L + 1], kernel, 2 * rows, rows)
-            level = _resample_to_cube(grid, s, to_world)
-            level[..., :3] += _bilinear_compensation(coeff[:L + 1, :L + 1], kernel, s, rows, level, to_world)
+            level = _sh_level(coeff[:L + 1, :L + 1], sh.sg_zonal_kernel(e, L), s, rows, to_world)
             methods.append(f"sh:{L}")
         else:
             dirs = np.ascontiguousarray(_cube_directions(s, to_world))

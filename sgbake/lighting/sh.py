@@ -255,6 +255,12 @@ def synthesise_latlong(coeff, kernel, width: int, height: int | None = None):
     m = np.arange(lmax + 1)
     # sum_m F_m e^{i m a_c}, a_c = pi - 2 pi (c + 0.5)/W -> (-1)^m e^{-i pi m/W} e^{-2 pi i m c/W}
     g = f * (((-1.0) ** m) * np.exp(-1j * np.pi * m / width))[None, :, None]
+    if lmax < width // 2:
+        # 2 Re sum_m g_m e^{-2 pi i m c/W} - Re g_0 is W irfft(conj g): half the work of a
+        # complex FFT and no folding (no two orders share a frequency)
+        spec = np.zeros((height, width // 2 + 1, f.shape[2]), np.complex128)
+        spec[:, :lmax + 1] = np.conj(g)
+        return np.fft.irfft(spec, n=width, axis=1) * width
     folded = np.zeros((height, width, f.shape[2]), np.complex128)
     np.add.at(folded, (slice(None), m % width), g)
     series = np.fft.fft(folded, axis=1)
