@@ -134,9 +134,11 @@ def test_allow_path_on_the_commands_that_read_mesh_layers(tmp_path, sky):
     wrapper = tmp_path / "shot" / "box.usda"
     wrapper.parent.mkdir()
     wrapper.write_text('#usda 1.0\ndef Mesh "Box" (references = @../lib/box.usda@</Box>) {}\n')
-    for args in (["scene", "--env", sky, "--mesh", wrapper, "-o", tmp_path / "s.usda"],
-                 ["ssdf", wrapper, "-o", tmp_path / "ssdf", "--resolution", "4"]):
-        r = sgbake(*args, "--json")
+    refused = [sgbake("scene", "--env", sky, "--mesh", wrapper, "-o", tmp_path / "s.usda", "--json"),
+               sgbake("ssdf", wrapper, "-o", tmp_path / "ssdf", "--resolution", "4", "--json")]
+    for r in refused:
         assert r.exit_code == 1 and "outside the allowed folders" in r.json["error"]["message"], r
-        r = sgbake(*args, "--allow-path", lib.parent, "-q")
+    allowed = [sgbake("scene", "--env", sky, "--mesh", wrapper, "-o", tmp_path / "s.usda", "--allow-path", lib.parent),
+               sgbake("ssdf", wrapper, "-o", tmp_path / "ssdf", "--resolution", "4", "--allow-path", lib.parent)]
+    for r in allowed:
         assert r.exit_code == 0, r
