@@ -90,6 +90,17 @@ def write_light_usd(path, env_path, axis, sharpness, amplitude, *, prefiltered_p
     return path
 
 
+def _search_warnings(fit, env_path) -> list:
+    """A missed ``--max-error`` target as a warning (issued, and returned for the layer)."""
+    miss = search_miss(fit)
+    if miss is None:
+        return []
+    text = (f"lobe count: no K up to {max(miss['tried'])} reaches radiance error "
+            f"{miss['target']:g}; kept K = {fit.lobes} at {miss['reached']:.4f}")
+    warn(text, env_path)
+    return [text]
+
+
 def fit_map(latlong, max_width: int = FIT_WIDTH):
     """The map the fit reads: ``latlong`` itself up to ``max_width``, else its box reduction by
     the largest integer factor that divides both sides and keeps at least ``max_width`` columns
@@ -147,13 +158,7 @@ def bake_environment(env_path, out_dir, lighting: LightingParams | None = None, 
     fit = fit_mixture(work, lobes=lobes, max_error=max_error)
     timings["fit"] = time.perf_counter() - t
 
-    warnings_ = []
-    miss = search_miss(fit)
-    if miss is not None:
-        warnings_.append(f"lobe count: no K up to {max(miss['tried'])} reaches radiance error "
-                         f"{miss['target']:g}; kept K = {fit.lobes} at {miss['reached']:.4f}")
-        warn(warnings_[-1], env_path)
-
+    warnings_ = _search_warnings(fit, env_path)
     t = stage("errors")
     errors = fit_errors(work, fit)
     timings["errors"] = time.perf_counter() - t
