@@ -55,20 +55,11 @@ def read_image(path, *, channels: int | None = None):
         The header's extra attributes (``sgbake:*`` values decoded from JSON where they are JSON).
     """
     path = Path(path)
-    inp, size = _open(path)
-    try:
-        spec = inp.spec()
-        _check_spec(path, spec, size)
-        pixels = inp.read_image(0, 0, 0, spec.nchannels, "float")
-        if pixels is None or inp.has_error:
-            raise InputError(f"cannot read pixels (truncated or corrupt?): {_clean(inp.geterror())}", path)
-        attributes = _attributes(path, spec)
-    finally:
-        inp.close()
-    pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
+    pixels, attributes, _ = _read(path, unassociated=False)
     if channels is not None:
-        if spec.nchannels < channels:
-            raise InputError(f"expected {channels} channels, found {spec.nchannels}", path)
+        nchannels = pixels.shape[2]
+        if nchannels < channels:
+            raise InputError(f"expected {channels} channels, found {nchannels}", path)
         pixels = pixels[..., :channels]
     return pixels, attributes
 
@@ -93,8 +84,12 @@ def read_texture(path):
     (``oiio:UnassociatedAlpha``: colour channels are not multiplied by alpha, so channels that
     pack other data than colour come back as stored); the header and size checks of
     :func:`read_image`."""
-    path = Path(path)
-    inp, size = _open(path, unassociated=True)
+    return _read(Path(path), unassociated=True)
+
+
+def _read(path: Path, *, unassociated: bool):
+    """``(pixels (H, W, C) float32, attributes, format)`` after the header and size checks."""
+    inp, size = _open(path, unassociated=unassociated)
     try:
         spec = inp.spec()
         _check_spec(path, spec, size)
