@@ -73,6 +73,7 @@ def test_a_localized_bake_moves_on_its_own(tmp_path, name):
     moved = tmp_path / "elsewhere" / "two" / "levels" / "moved"
     moved.parent.mkdir(parents=True)
     shutil.move(baked, moved)
+    _no_absolute_paths(scene.parent, tmp_path)  # what sgbake example / sgbake scene wrote
     shutil.rmtree(src)  # the inputs are gone: the folder holds what it needs
     _valid(moved / "scene.sgbake.usda")
     after = _render(moved / "scene.sgbake.usda", tmp_path / "after.exr")
