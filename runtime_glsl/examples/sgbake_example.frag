@@ -36,6 +36,8 @@
 // sgOpacityTexture (R, k = 4, used where sgOpacityTextured != 0) holding the input's linear values
 // (decoded, scaled and biased: sgbake.scene.materials.Texture), sgOpacity and sgOpacityThreshold
 // (UsdPreviewSurface: where threshold > 0 and opacity < threshold the fragment is cut out),
+// sgNormalTexture (RGB, k = 5, used where sgNormalTextured != 0: a tangent-space normal, already
+// scaled and biased to [-1, 1], in the frame of vTangent and the interpolated normal),
 // sgTextureS[k] / sgTextureT[k] (st' = (dot(S, (st, 1)), dot(T, (st, 1))), UsdTransform2d) and
 // sgTextureWrap[k] (per axis 0 repeat, 1 clamp, 2 black, 3 mirror; bind repeat axes GL_REPEAT,
 // the others GL_CLAMP_TO_EDGE: mirror and black are made here), mip-mapped (trilinear). Loose
@@ -143,18 +145,21 @@ SGBAKE_LAYOUT_VARYING(1) in vec3 vWorldNormal;
 
 #ifdef SGBAKE_EXAMPLE_TEXTURES
 SGBAKE_LAYOUT_VARYING(5) in vec2 vTexcoord;
+SGBAKE_LAYOUT_VARYING(6) in vec4 vTangent;
 uniform ivec4 sgTextured;
 uniform int sgOpacityTextured;
+uniform int sgNormalTextured;
 uniform float sgOpacity;
 uniform float sgOpacityThreshold;
-uniform ivec2 sgTextureWrap[5];
-uniform vec3 sgTextureS[5];
-uniform vec3 sgTextureT[5];
+uniform ivec2 sgTextureWrap[6];
+uniform vec3 sgTextureS[6];
+uniform vec3 sgTextureT[6];
 uniform sampler2D sgDiffuseTexture;
 uniform sampler2D sgSpecularTexture;
 uniform sampler2D sgRoughnessTexture;
 uniform sampler2D sgMetallicTexture;
 uniform sampler2D sgOpacityTexture;
+uniform sampler2D sgNormalTexture;
 
 // Input k's texel at the fragment: GL's wrap on the transformed st, mirror folded into [0, 1]
 // (then edge-clamped: MIRRORED_REPEAT's taps, OpenGL 4.5 8.14.2) and black as the clamped tap
@@ -179,6 +184,15 @@ layout(location = 0) out vec4 fragColor;
 
 void main() {
     vec3 n = normalize(vWorldNormal);
+#ifdef SGBAKE_EXAMPLE_TEXTURES
+    if (sgNormalTextured != 0) {  // tangent space: x along s, y along t, z the normal
+        vec3 tn = sgExampleTexel(sgNormalTexture, 5).xyz;
+        vec3 t = normalize(vTangent.xyz - n * dot(n, vTangent.xyz));
+        vec3 b = cross(n, t) * (vTangent.w < 0.0 ? -1.0 : 1.0);
+        vec3 mapped = tn.x * t + tn.y * b + tn.z * n;
+        if (dot(mapped, mapped) > 1e-24) n = normalize(mapped);
+    }
+#endif
     vec3 v = normalize(sgEyePosition - vWorldPosition);
     // Two-sided shading: a back face is shaded with its flipped normal, as the reference does.
     if (dot(n, v) < 0.0) n = -n;

@@ -10,14 +10,16 @@
 // sgLightmapUv (location 4), the vertex's coordinates in the asset's lightmap (its `uvs`, drawn
 // with its `uv_faces`; xatlas may have split vertices along chart seams).
 // (The volume domain needs no attribute: the fragment reads the probe grid at its position.)
-// option: SGBAKE_EXAMPLE_TEXTURES — textured materials: one more attribute, sgTexcoord
-// (location 5), the mesh's st primvar, passed on as vTexcoord.
+// option: SGBAKE_EXAMPLE_TEXTURES — textured materials: two more attributes, sgTexcoord
+// (location 5), the mesh's st primvar, and sgTangent (location 6), the vertex's tangent along s
+// (xyz) and handedness (w, +-1; sgbake.render.textures.vertex_tangents), passed on as vTexcoord
+// and vTangent.
 // Uniforms: the SgbakeExampleView block (std140, binding 5: sgbake/bindings.glsl's
 // SGBAKE_*_EXAMPLE_VIEW), mat4 sgViewProjection, 64 bytes. Only this stage declares it, so a
 // fragment shader of the engine's own may declare what it likes (the eye is in the example
 // fragment shader's draw block).
 // Varyings carry locations for Vulkan (SGBAKE_LAYOUT_VARYING): 0 vWorldPosition, 1 vWorldNormal,
-// 2 vSsdfIds, 3 vBarycentric, 4 vLightmapUv, 5 vTexcoord.
+// 2 vSsdfIds, 3 vBarycentric, 4 vLightmapUv, 5 vTexcoord, 6 vTangent.
 
 #include "sgbake/bindings.glsl"
 
@@ -36,7 +38,9 @@ SGBAKE_LAYOUT_VARYING(4) out vec2 vLightmapUv;
 
 #ifdef SGBAKE_EXAMPLE_TEXTURES
 layout(location = 5) in vec2 sgTexcoord;
+layout(location = 6) in vec4 sgTangent;
 SGBAKE_LAYOUT_VARYING(5) out vec2 vTexcoord;
+SGBAKE_LAYOUT_VARYING(6) out vec4 vTangent;
 #endif
 
 SGBAKE_LAYOUT_BLOCK(SGBAKE_SET_EXAMPLE_VIEW, SGBAKE_BINDING_EXAMPLE_VIEW) uniform SGBAKE_NAME_EXAMPLE_VIEW {
@@ -58,6 +62,7 @@ void main() {
 #endif
 #ifdef SGBAKE_EXAMPLE_TEXTURES
     vTexcoord = sgTexcoord;
+    vTangent = sgTangent;
 #endif
     gl_Position = sgViewProjection * vec4(sgPosition, 1.0);
 }

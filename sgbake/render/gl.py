@@ -307,6 +307,7 @@ def _upload_mesh(ctx, prog, mesh, vis, resources):
     pos, nrm, uv, ids = draw_corners(vis, np.asarray(vertices, np.float64), np.asarray(normals, np.float64),
                                      np.asarray(faces, np.int64))
     st = _corner_st(vis, rest[0] if rest else None, faces, len(ids))
+    tangents = _corner_tangents(prog, vis, mesh, len(ids))
     atlas = None if vis is None else _texture_r32f(ctx, vis.atlas)
     scene_atlas = None if vis is None or vis.scene is None else _texture_r32f(ctx, vis.scene.atlas)
     resources += [t for t in (atlas, scene_atlas) if t is not None]
@@ -320,10 +321,12 @@ def _upload_mesh(ctx, prog, mesh, vis, resources):
     bbo = ctx.buffer(bary.tobytes())
     ubo_uv = ctx.buffer(np.ascontiguousarray(uv, np.float32).tobytes())
     sbo = ctx.buffer(np.ascontiguousarray(st, np.float32).tobytes())
+    tbo = ctx.buffer(np.ascontiguousarray(tangents, np.float32).tobytes())
     content = [(vbo, "3f 3f", "sgPosition", "sgNormal"), (ibo, "3i", "sgSsdfIds"),
-               (bbo, "3f", "sgBarycentric"), (ubo_uv, "2f", "sgLightmapUv"), (sbo, "2f", "sgTexcoord")]
+               (bbo, "3f", "sgBarycentric"), (ubo_uv, "2f", "sgLightmapUv"), (sbo, "2f", "sgTexcoord"),
+               (tbo, "4f", "sgTangent")]
     content = [c for c in content if all(n in prog for n in c[2:])]
-    resources += [vbo, ibo, bbo, ubo_uv, sbo]
+    resources += [vbo, ibo, bbo, ubo_uv, sbo, tbo]
     per_face = np.asarray(mat, np.int64)
     if per_face.ndim == 0 or per_face.size != triangles:  # one material (or a lightmap of other triangles)
         vao = ctx.vertex_array(prog, content)
@@ -349,11 +352,25 @@ def _corner_st(vis, uvs, faces, triangles: int) -> np.ndarray:
     return uvs[corners.reshape(-1)].astype(np.float32)
 
 
+def _corner_tangents(prog, vis, mesh, triangles: int) -> np.ndarray:
+    """The vertex tangent frames at each drawn corner ``(3 T, 4)`` float32
+    (:func:`sgbake.render.textures.vertex_tangents`) for a program with ``sgTangent``; zeros
+    otherwise, or for a mesh without st."""
+    vertices, normals, faces, _, *rest = mesh
+    if "sgTangent" not in prog or not rest or rest[0] is None:
+        return np.zeros((3 * triangles, 4), np.float32)
+    from sgbake.render.textures import vertex_tangents
+
+    frames = vertex_tangents(vertices, normals, rest[0], faces)
+    corners = vis.uv_vertex[vis.uv_faces] if vis is not None and vis.domain == "texel" else np.asarray(faces, np.int64)
+    return frames[corners.reshape(-1)].astype(np.float32)
+
+
 #: UsdPreviewSurface input -> (sampler uniform, index k of the example's sgTextured / sgTexture*[k])
 #: of the example fragment shader's SGBAKE_EXAMPLE_TEXTURES.
 TEXTURE_SLOTS = {"diffuseColor": ("sgDiffuseTexture", 0), "specularColor": ("sgSpecularTexture", 1),
                  "roughness": ("sgRoughnessTexture", 2), "metallic": ("sgMetallicTexture", 3),
-                 "opacity": ("sgOpacityTexture", 4)}
+                 "opacity": ("sgOpacityTexture", 4), "normal": ("sgNormalTexture", 5)}
 #: Texture units of those samplers: after the bindings.glsl defaults (0..8).
 TEXTURE_UNIT = 9
 
@@ -399,6 +416,7 @@ def _texture_uniforms(prog, material: dict, gl_textures: dict, dummy):
             rows_s[k], rows_t[k] = (tuple(float(x) for x in row) for row in np.asarray(texture.transform))
     prog["sgTextured"].value = tuple(flags[:4])
     _set(prog, "sgOpacityTextured", flags[4])
+    _set(prog, "sgNormalTextured", flags[5])
     _set(prog, "sgOpacity", float(material.get("opacity", 1.0)))
     _set(prog, "sgOpacityThreshold", float(material.get("opacityThreshold", 0.0)))
     for name, value in (("sgTextureWrap", wraps), ("sgTextureS", rows_s), ("sgTextureT", rows_t)):

@@ -128,6 +128,22 @@ class Materials:
                 out[sel] = np.broadcast_to(np.asarray(opacity, np.float64), (sel.size,)) < threshold
         return out
 
+    def mapped_normals(self, hits) -> np.ndarray:
+        """The hits' shading normals, through the normal map of each material that has one
+        (:func:`sgbake.render.textures.perturbed_normals`, the tangent frame interpolated as the
+        preview's varyings are); kept in the geometric normal's hemisphere."""
+        from sgbake.render.textures import perturbed_normals, point_inputs
+
+        out = np.array(hits.shading_normals, np.float64)
+        for m, surface in enumerate(self.surfaces or ()):
+            sel = np.flatnonzero(hits.material == m)
+            if sel.size and "normal" in (surface.get("textures") or {}):
+                tn = point_inputs(surface, hits.st[sel])["normal"]
+                out[sel] = perturbed_normals(out[sel], hits.tangents[sel], tn)
+        below = np.sum(out * hits.geometric_normals, axis=1) < 0.0
+        out[below] = hits.shading_normals[below]
+        return out
+
     def at_points(self, material, st) -> "Materials":
         """One material per point: point ``i`` has material ``material[i]`` with its textures
         looked up at ``st[i]`` (:func:`sgbake.render.textures.point_inputs`: bilinear, level 0,
@@ -163,6 +179,9 @@ class TriangleScene:
     uvs : ndarray of shape (V, 2) or None
         Per-vertex texture coordinates (``st``; zeros for a mesh without them), for textured
         materials.
+    tangents : ndarray of shape (V, 4) or None
+        Per-vertex tangent frames (:func:`sgbake.render.textures.vertex_tangents`) when a material
+        has a normal map.
     """
 
     vertices: np.ndarray
@@ -171,6 +190,7 @@ class TriangleScene:
     face_material: np.ndarray
     materials: Materials
     uvs: np.ndarray | None = None
+    tangents: np.ndarray | None = None
     _embree: object = field(default=None, repr=False)
 
     def __post_init__(self):
@@ -203,8 +223,14 @@ class TriangleScene:
             us.append(np.zeros((len(vs[-1]), 2)) if uv is None else np.asarray(uv, np.float64).reshape(-1, 2))
             base += len(vertices)
         uvs = np.concatenate(us) if materials.surfaces is not None else None
+        tangents = None
+        if uvs is not None and any("normal" in (s.get("textures") or {}) for s in materials.surfaces):
+            from sgbake.render.textures import vertex_tangents
+
+            tangents = np.concatenate([vertex_tangents(v, n, u, f - b) for v, n, u, f, b in
+                                       zip(vs, ns, us, fs, np.cumsum([0] + [len(v) for v in vs])[:-1])])
         return TriangleScene(np.concatenate(vs), np.concatenate(ns), np.concatenate(fs),
-                             np.concatenate(ms), materials, uvs)
+                             np.concatenate(ms), materials, uvs, tangents)
 
     @property
     def extent(self) -> float:
@@ -278,6 +304,7 @@ class Hits:
     material: np.ndarray
     wo: np.ndarray
     st: np.ndarray | None = None
+    tangents: np.ndarray | None = None
 
 
 def intersect(scene: TriangleScene, origins, directions) -> Hits:
@@ -304,10 +331,12 @@ def intersect(scene: TriangleScene, origins, directions) -> Hits:
     ng[flip] *= -1.0
     # Keep the shading normal in the geometric normal's hemisphere (two-sided shading).
     ns[np.sum(ns * ng, axis=1) < 0.0] *= -1.0
-    st = None
+    st = tangents = None
     if scene.uvs is not None:
         st = sum(w * scene.uvs[tri[:, k]] for k, w in enumerate((1.0 - u - v, u, v)))
-    return Hits(mask, points, ng, ns, scene.face_material[prim], wo, st)
+    if scene.tangents is not None:
+        tangents = sum(w * scene.tangents[tri[:, k]] for k, w in enumerate((1.0 - u - v, u, v)))
+    return Hits(mask, points, ng, ns, scene.face_material[prim], wo, st, tangents)
 
 
 # --------------------------------------------------------------------------------------------
@@ -634,7 +663,8 @@ def intersect_opaque(scene: TriangleScene, origins, directions) -> Hits:
         def merged(a, b):
             return None if a is None else np.concatenate([a[~cut], b])[order]
         hits = Hits(mask, *(merged(getattr(hits, f), getattr(more, f))
-                            for f in ("points", "geometric_normals", "shading_normals", "material", "wo", "st")))
+                            for f in ("points", "geometric_normals", "shading_normals", "material", "wo", "st",
+                                      "tangents")))
     return hits
 
 
@@ -788,6 +818,8 @@ def render_reference(scene: TriangleScene, env: Environment, camera, width: int,
     _check_options(spp, masking)
     origins, dirs = camera.rays(width, height)
     hits = intersect_opaque(scene, origins.reshape(-1, 3), dirs.reshape(-1, 3))
+    if hits.tangents is not None:
+        hits.shading_normals = scene.materials.mapped_normals(hits)
     rgb = np.zeros((width * height, 3))
     reporter = progress(int(np.count_nonzero(hits.mask)) * spp) if progress is not None else None
     rgb[hits.mask] = shade_points(scene, env, hits.points, hits.geometric_normals,

@@ -74,6 +74,51 @@ def sample_bilinear(values, st, wrap=("repeat", "repeat")) -> np.ndarray:
     return out
 
 
+def vertex_tangents(positions, normals, uvs, faces) -> np.ndarray:
+    """Per-vertex tangent frames ``(V, 4)`` float64 of a mesh with texture coordinates: xyz the
+    unit tangent along increasing s, orthogonal to the vertex normal, w = +1 or -1 the handedness
+    (bitangent = w * cross(n, t), along increasing t). Each triangle's tangent is solved from its
+    st gradients and summed area-weighted into its vertices (Lengyel 2001, "Computing Tangent
+    Space Basis Vectors for an Arbitrary Mesh"); a vertex whose triangles have no st gradient
+    gets any tangent orthogonal to its normal."""
+    from sgbake.sphere import orthonormal_basis
+
+    p, n = np.asarray(positions, np.float64), np.asarray(normals, np.float64)
+    st, f = np.asarray(uvs, np.float64), np.asarray(faces, np.int64)
+    e1, e2 = p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]]
+    d1, d2 = st[f[:, 1]] - st[f[:, 0]], st[f[:, 2]] - st[f[:, 0]]
+    det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
+    r = np.where(np.abs(det) > 1e-20, 1.0 / np.where(np.abs(det) > 1e-20, det, 1.0), 0.0)[:, None]
+    sdir = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * r
+    tdir = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) * r
+    tan, bit = np.zeros_like(p), np.zeros_like(p)
+    for k in range(3):
+        np.add.at(tan, f[:, k], sdir)
+        np.add.at(bit, f[:, k], tdir)
+    t = tan - n * np.sum(n * tan, axis=1, keepdims=True)
+    length = np.linalg.norm(t, axis=1, keepdims=True)
+    fallback = np.stack([orthonormal_basis(v)[0] for v in n]) if np.any(length < 1e-12) else t
+    t = np.where(length > 1e-12, t / np.maximum(length, 1e-300), fallback)
+    w = np.where(np.sum(np.cross(n, t) * bit, axis=1) < 0.0, -1.0, 1.0)
+    return np.concatenate([t, w[:, None]], axis=1)
+
+
+def perturbed_normals(normals, tangents, tangent_space) -> np.ndarray:
+    """Shading normals ``(N, 3)`` from a normal map: ``normalize(x T + y B + z n)`` with ``T`` the
+    tangent made orthogonal to ``n`` and ``B = w cross(n, T)`` (the example shader's rule; the
+    interpolated frame is re-orthogonalized per point, as MikkTSpace-style shaders do)."""
+    n = np.asarray(normals, np.float64)
+    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    t4 = np.asarray(tangents, np.float64)
+    t = t4[:, :3] - n * np.sum(n * t4[:, :3], axis=1, keepdims=True)
+    t = t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-300)
+    b = np.cross(n, t) * np.where(t4[:, 3:4] < 0.0, -1.0, 1.0)
+    m = np.asarray(tangent_space, np.float64)
+    out = m[:, :1] * t + m[:, 1:2] * b + m[:, 2:3] * n
+    length = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.where(length > 1e-12, out / np.maximum(length, 1e-300), n)
+
+
 def point_inputs(surface: dict, st) -> dict:
     """The UsdPreviewSurface inputs of ``surface`` (:meth:`sgbake.scene.read.Material.preview_surface_inputs`)
     at ``N`` points with texture coordinates ``st (N, 2)``: every textured input becomes its

@@ -14,6 +14,8 @@ Network nodes read (UsdPreviewSurface specification, openusd.org, "UsdUVTexture"
   ``value = texel * scale + bias``), ``fallback``, ``sourceColorSpace`` (``raw``, ``sRGB``,
   ``auto``), outputs ``r``, ``g``, ``b``, ``a``, ``rgb``;
 * ``UsdPrimvarReader_float2`` (``varname``): the st primvar;
+* ``normal``: a tangent-space normal map (``texel * scale + bias``, the specification's
+  ``scale = (2, 2, 2, 1)``, ``bias = (-1, -1, -1, 0)`` authored on the node; ``auto`` reads it raw);
 * ``UsdTransform2d`` (``in``, ``scale``, ``rotation`` degrees, ``translation``):
   ``st' = R(rotation) (st * scale) + translation``, an affine map, exact when applied to the
   vertices' st before interpolation.
@@ -41,7 +43,7 @@ import numpy as np
 from sgbake.errors import InputError
 
 #: The UsdPreviewSurface inputs a texture may drive, with the channels each reads.
-TEXTURED_INPUTS = {"diffuseColor": 3, "specularColor": 3, "roughness": 1, "metallic": 1, "opacity": 1}
+TEXTURED_INPUTS = {"diffuseColor": 3, "specularColor": 3, "roughness": 1, "metallic": 1, "opacity": 1, "normal": 3}
 #: UsdUVTexture output name -> channel indices.
 OUTPUT_CHANNELS = {"r": (0,), "g": (1,), "b": (2,), "a": (3,), "rgb": (0, 1, 2)}
 WRAP_MODES = ("repeat", "clamp", "black", "mirror")
@@ -226,8 +228,10 @@ def read_texture_input(surface, name: str, memo: dict):
                          f"not {TEXTURED_INPUTS[name]}", where)
     file = _file(node, where)
     pixels, attributes, fmt = _image(file, where, memo)
-    space = _colorspace(_value(node, "sourceColorSpace", "auto"), pixels, {**attributes, "oiio:BitsPerSample":
-                                                                          8 if fmt in ("uint8", "int8") else 32})
+    token = _value(node, "sourceColorSpace", "auto")
+    if name == "normal" and str(token) == "auto":
+        token = "raw"  # a normal map holds vectors, not colours (the specification authors it raw)
+    space = _colorspace(token, pixels, {**attributes, "oiio:BitsPerSample": 8 if fmt in ("uint8", "int8") else 32})
     values = _decoded(pixels, space, channels, node)
     wrap = tuple(_wrap(_value(node, w, "useMetadata"), attributes, where) for w in ("wrapS", "wrapT"))
     st, transform = _st(node, where)

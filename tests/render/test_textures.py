@@ -268,3 +268,40 @@ def test_spot_with_its_own_texture(tmp_path, shared_data, gl):
         image = tmp_path / f"spot{len(args)}.exr"
         assert sgbake("render", layer, "-o", image, "--size", 32, "-q", *args).exit_code == 0
         assert np.all(np.isfinite(_read(image)))
+
+
+def test_tangent_frame_of_the_floor():
+    # the floor's st: s along +x, t along +z, normal +y; cross(n, +x) = -z, so w = -1
+    from sgbake.render.textures import vertex_tangents
+    from sgbake.scene.procedural import plane
+
+    floor = plane(2.0, 4)
+    frames = vertex_tangents(floor.positions, floor.normals, floor.uvs, floor.faces)
+    np.testing.assert_allclose(frames, np.tile([1.0, 0.0, 0.0, -1.0], (len(frames), 1)), atol=1e-12)
+
+
+def test_normal_map_agrees_and_tilts_the_shading(tmp_path, gl):
+    # stripes across s whose tangent-space normals lean to (-s, +t) and (+s, -t) by 34 degrees:
+    # under a sky with a sun to +x the stripes alternate dark and bright, in both renderers alike
+    from pxr import Usd, UsdShade
+
+    from material_scenes import connect, texture_node, write_png
+
+    lean = np.array([[-0.6, 0.3, 1.0], [0.6, -0.3, 1.0]])  # along s and t: the bitangent counts
+    lean /= np.linalg.norm(lean, axis=1, keepdims=True)
+    stripes = np.repeat(lean[(np.arange(16) * 4 // 16) % 2][None], 16, axis=0)  # 4 stripes across s
+    write_png(tmp_path / "bumps.png", (stripes + 1.0) / 2.0)
+    scene = write_textured_scene(tmp_path)
+    flat = _gl_image(scene)
+    stage = Usd.Stage.Open(str(scene))
+    material = UsdShade.Material.Get(stage, "/World/Geometry/TexLooks/Checker")
+    surface = UsdShade.Shader.Get(stage, "/World/Geometry/TexLooks/Checker/Surface")
+    connect(surface, "normal", texture_node(stage, material, "Bumps", "./bumps.png", colorspace="raw",
+                                            scale=(2, 2, 2, 1), bias=(-1, -1, -1, 0)))
+    stage.GetRootLayer().Save()
+    err, noise, (a, b, mask) = _compare(scene, tmp_path)
+    assert np.sqrt(max(err * err - noise * noise, 0.0)) < 0.05, (err, noise)
+    left = (np.arange(48)[None, :] < 24) & mask  # the checkered (normal-mapped) half
+    delta_gl, delta_ref = (a - flat)[..., 0][left], (b - flat)[..., 0][left]
+    assert np.mean(np.abs(delta_gl)) > 0.1 * np.mean(flat[..., 0][left])  # the map shows
+    assert np.corrcoef(delta_gl, delta_ref)[0, 1] > 0.9  # and shows alike

@@ -84,7 +84,8 @@ def preview_material(stage, path: str, **constants):
 def connect(surface, name: str, output):
     from pxr import Sdf
 
-    kind = Sdf.ValueTypeNames.Color3f if name in ("diffuseColor", "specularColor") else Sdf.ValueTypeNames.Float
+    kind = (Sdf.ValueTypeNames.Color3f if name in ("diffuseColor", "specularColor") else
+            Sdf.ValueTypeNames.Normal3f if name == "normal" else Sdf.ValueTypeNames.Float)
     surface.CreateInput(name, kind).ConnectToSource(output)
 
 
@@ -92,8 +93,8 @@ def write_textured_scene(out: Path, *, texture="checker.png", roughness_texture=
                          cells: int = 4, inverse: bool = False, divisions: int = 8) -> Path:
     """A floor (``divisions``^2 quads) whose left half is a checker-textured diffuse material and
     whose right half (a GeomSubset) is a constant red one, under a sky map and a camera looking
-    down at it. ``roughness_texture`` (a file name) also drives the left material's roughness
-    and makes it specular. ``inverse`` writes the checker's inverse (1 - texel)."""
+    down at it. The checker material is diffuse; ``roughness_texture`` (a file name) also drives
+    its roughness and makes it specular (F0 0.04). ``inverse`` writes the checker's inverse (1 - texel)."""
     from pxr import Sdf, Usd, UsdGeom, UsdShade
 
     from sgbake.io.images import write_exr
@@ -112,10 +113,12 @@ def write_textured_scene(out: Path, *, texture="checker.png", roughness_texture=
     stage = Usd.Stage.Open(str(scene))
     mesh = next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh))
     looks = mesh.GetPath().GetParentPath().AppendChild("TexLooks")
-    checkered, surface = preview_material(stage, str(looks.AppendChild("Checker")), metallic=0.0)
+    # diffuse (specular workflow, specularColor black) unless a roughness texture makes it specular:
+    # an unbaked preview has no chain, so a specular material would differ from the reference by
+    # its missing specular term
+    checkered, surface = preview_material(stage, str(looks.AppendChild("Checker")), useSpecularWorkflow=1)
     connect(surface, "diffuseColor", texture_node(stage, checkered, "Albedo", f"./{texture}"))
     if roughness_texture is not None:
-        surface.CreateInput("useSpecularWorkflow", Sdf.ValueTypeNames.Int).Set(1)
         surface.CreateInput("specularColor", Sdf.ValueTypeNames.Color3f).Set((0.04, 0.04, 0.04))
         connect(surface, "roughness", texture_node(stage, checkered, "Rough", f"./{roughness_texture}",
                                                    output="r", colorspace="raw"))
