@@ -26,7 +26,8 @@ class Dome:
     path : str
         Prim path.
     texture : Path or None
-        ``inputs:texture:file`` resolved to an absolute path (None when unauthored).
+        ``inputs:texture:file`` resolved to an absolute path, or a package member
+        (``scene.usdz[sky.exr]``) that readers open through Ar (None when unauthored).
     to_world : ndarray of shape (4, 4), float64
         Local-to-world transform, column-vector form.
     rotation_y : float
