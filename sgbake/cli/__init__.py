@@ -27,6 +27,7 @@ COMMANDS = {
     "render": "sgbake.cli.render:render",
     "spheres": "sgbake.cli.spheres:spheres",
     "package": "sgbake.cli.package:package",
+    "view": "sgbake.cli.view:view",
 }
 
 
