@@ -1,11 +1,13 @@
-"""Lighting benchmarks (issue #3): SG mixture fit against baselines, prefiltered chain against
-brute force and Filament's cmgen.
+"""Lighting benchmarks: SG mixture fit against baselines, the prefiltered chain against quadrature
+of the source map (:mod:`benchmarks.lighting_chain`) and Filament's cmgen.
 
 ``python -m benchmarks.lighting [--full]`` prints a table; ``run(mode)`` returns the stage result
 of :mod:`benchmarks.harness`. Quick: one map at 256x128, K in {4, 32}, a 64-base chain (under
 about 40 s). Full: every map of ``../shared/data/envmaps`` at 256x128, 512x256 and 1024x512,
-K in {4, 8, 16, 32, 64, 128}, the 256-base 8-level chain on every map at 1024x512, cmgen on the
-same maps. ``SGBAKE_BENCH_LOBES=4,32`` and ``SGBAKE_BENCH_MAPS=venice`` narrow a full run.
+K in {4, 8, 16, 32, 64, 128}, both 8-level chains (sgbake light's 512 base, the bake rule's 256)
+on every map at 1024x512 and on two procedural maps (a sky with a 0.5-degree sun of peak 1e5, a
+studio), cmgen on the same maps, the ``--max-error`` lobe count per map and ``sgbake light``'s
+peak memory on an 8192 x 4096 sun sky. ``SGBAKE_BENCH_LOBES=4,32`` and ``SGBAKE_BENCH_MAPS=venice`` narrow a full run.
 
 Timings are wall seconds on whatever else the machine is running; the 2 s checks take the median
 of three runs. Full mode measures the issue's checks on every map first, then the rest of the
@@ -58,21 +60,6 @@ def _cmgen(path, size):
         return wall, f"{len(files)} files, {levels} levels"
 
 
-def _level_errors(img, chain, n=2000):
-    from sgbake import sphere
-    from sgbake.lighting.prefilter import brute_force_prefiltered
-
-    errs = []
-    rng = np.random.default_rng(0)
-    for lv, eta in zip(chain.levels, chain.sharpness):
-        dirs = sphere.cube_directions(lv.shape[1]).reshape(-1, 3)
-        idx = rng.choice(dirs.shape[0], min(n, dirs.shape[0]), replace=False)
-        ref = brute_force_prefiltered(img, dirs[idx], eta)
-        got = lv.reshape(-1, 3)[idx].astype(np.float64)
-        errs.append(float(np.sqrt(np.sum((got - ref) ** 2) / np.sum(ref ** 2))))
-    return errs
-
-
 def run(mode: str = "quick") -> dict:
     from benchmarks.harness import Budget, partial
     from sgbake.lighting import metrics
@@ -82,8 +69,11 @@ def run(mode: str = "quick") -> dict:
 
     full = mode == "full"
     budget = Budget()
+    previous = _previous_checks()
     maps = _maps()
     rows, checks, notes, tables, summary = [], [], [], {}, []
+    if previous:
+        tables["previous"] = previous
     if not maps:
         return {"stage": "lighting", "title": "Lighting", "rows": [],
                 "notes": ["../shared/data/envmaps is absent: nothing measured"]}
@@ -154,45 +144,60 @@ def run(mode: str = "quick") -> dict:
                 checks.append({"name": f"{name}: K=32 fit at 1024x512 <= 2 s (median of 3)", "value": t,
                                "limit": 2.0, "passed": t <= 2.0})
 
-    def chain_rows(path):
-        name = path.stem.replace("_1k", "")
-        base_size, levels = (256, 8) if full else (64, 6)
-        img = resample_latlong(source(path), 1024 if full else 256)
-        chain, t = _median(lambda: prefilter(img, None, base_size, levels=levels), 3 if full else 1)
-        errs = _level_errors(img, chain, 2000 if full else 500)
-        for m, (eta, err) in enumerate(zip(chain.sharpness, errs)):
-            rows.append({"setting": {"map": name, "level": m, "sharpness": float(eta),
-                                     "size": chain.sizes[m]},
-                         "time_s": chain.seconds[m], "error": err,
-                         "error_name": "prefiltered level rel. RMSE vs brute force", "baseline": None,
-                         "group": f"{name} chain {base_size}", "metrics": {"method": chain.methods[m]}})
-        rows.append({"setting": {"map": name, "base": base_size, "levels": levels}, "time_s": t,
-                     "error": max(errs), "error_name": "prefiltered chain max level rel. RMSE",
-                     "baseline": None, "group": f"{name} chain {base_size}"})
-        checks.append({"name": f"{name}: every level within 0.5 % of brute force", "value": max(errs),
-                       "limit": 0.005, "passed": max(errs) <= 0.005})
-        if full:
-            checks.append({"name": f"{name}: chain 256 x 8 levels <= 2 s (median of 3)", "value": t,
-                           "limit": 2.0, "passed": t <= 2.0})
-        cm, note = _cmgen(path, base_size)
+    chain_results = []
+
+    def chain_rows(path, name=None, img=None, limit=0.005):
+        """Both chains against source quadrature (benchmarks.lighting_chain), cmgen on the map."""
+        from benchmarks import lighting_chain
+
+        name = name or path.stem.replace("_1k", "")
+        if img is None:
+            img = resample_latlong(source(path), 1024 if full else 256)
+        cm, note = _cmgen(path, 256)
         if cm is None:
             notes.append(f"{name}: {note}")
         else:
-            rows.append({"setting": {"map": name, "base": base_size}, "time_s": cm, "error": None,
-                         "error_name": "prefiltered chain max level rel. RMSE", "baseline": "cmgen",
-                         "group": f"{name} chain {base_size}", "note": note})
-            checks.append({"name": f"{name}: chain >= 5x faster than cmgen {base_size} ({note})",
-                           "value": cm / t, "limit": 5.0, "passed": cm / t >= 5.0})
+            rows.append({"setting": {"map": name, "base": 256}, "time_s": cm, "error": None,
+                         "error_name": "chain worst level rel. RMSE vs source", "baseline": "cmgen",
+                         "group": f"{name} chain vs source", "note": note})
+        eta = [4096.0 / 4 ** m for m in range(8)]
+        for label, errs, secs in lighting_chain.chain_rows(name, img, rows, checks, limit, cm):
+            chain_results.append((name, label, eta, errs, secs))
+        tables["chain"] = lighting_chain.level_table(chain_results)
+        if full:
+            k, secs, miss = lighting_chain.lobe_count_rows(name, img, rows, checks)
+            summary_k.append(f"| {name} | {k} | {secs:.2f} | "
+                             f"{'missed: ' + format(miss['reached'], '.3f') if miss else 'met'} |")
+            tables["lobe_count"] = "\n".join(["| map | K | fit s | target 0.05 |", "| --- | --- | --- | --- |"]
+                                             + summary_k)
+
+    def procedural_chains():
+        from benchmarks import lighting_chain
+        from sgbake.io.images import write_exr
+
+        with tempfile.TemporaryDirectory() as tmp:
+            for name, img in lighting_chain.procedural_maps(1024 if full else 256).items():
+                path = Path(tmp) / (name.split()[0] + ".exr")
+                write_exr(path, img, {})
+                chain_rows(path, name, img, 0.01 if "sun" in name else 0.005)
+                partial(_result(rows, checks, notes, tables, summary))
 
     # The issue's checks first (every map: K = 32 at the largest width, the chain, cmgen), then the
     # rest of the K x width sweep while the stage's time budget lasts; partial results are saved
     # after every step, so a timeout keeps what was measured.
     done, skipped = set(), []
+    summary_k = []
+    procedural_chains()
     for path in maps:
         if 32 in lobes:
             fit_row(path, check_width, 32)
             done.add((path, check_width, 32))
         chain_rows(path)
+        partial(_result(rows, checks, notes, tables, summary))
+    if full:
+        from benchmarks import lighting_chain
+
+        lighting_chain.large_map(rows, checks, 8192)
         partial(_result(rows, checks, notes, tables, summary))
     for path in maps:
         for width in widths:
@@ -209,6 +214,27 @@ def run(mode: str = "quick") -> dict:
         notes.append(f"stopped at 80 % of the stage's time budget; not measured: {', '.join(skipped)}")
     notes.append("timings are wall seconds on a 2-core machine; the 2 s checks are medians of three runs")
     return _result(rows, checks, notes, tables, summary)
+
+
+def _previous_checks():
+    """The checks of the stored run this one replaces (``results/lighting.json``), as a table, so
+    RESULTS.md keeps the previous figures beside the new ones."""
+    import json
+
+    path = ROOT / "benchmarks" / "results" / "lighting.json"
+    try:
+        doc = json.loads(path.read_text())
+        old = doc["result"]["checks"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    carried = (doc["result"].get("tables") or {}).get("previous")
+    if carried and "chain" in (doc["result"].get("tables") or {}):
+        return carried   # a re-run of this benchmark keeps the figures from before the change
+    head = f"Previous run: commit `{doc.get('commit')}`, {doc.get('date')}, {doc.get('mode')} mode."
+    lines = [head, "", "| previous check | value | limit | passed |", "| --- | --- | --- | --- |"]
+    lines += [f"| {c['name']} | {c['value']:.3g} | {c['limit']:g} | {'yes' if c['passed'] else '**no**'} |"
+              for c in old if isinstance(c.get("value"), (int, float))]
+    return "\n".join(lines)
 
 
 def _median(fn, repeats):

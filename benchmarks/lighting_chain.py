@@ -1,0 +1,123 @@
+"""Lighting benchmark, chain part: every level of the prefiltered chain against quadrature of the
+*source* map (:mod:`sgbake.lighting.chain_error`), on the shared maps, a procedural clear sky
+with a 0.5-degree sun of peak 1e5 and a procedural studio; the chosen lobe count of
+``--max-error`` and its fit time; and, in full mode, ``sgbake light``'s peak memory on an
+8192 x 4096 sun sky (measured with ``/usr/bin/time -v``). Called by :mod:`benchmarks.lighting`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import re
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: The chains compared: ``sgbake light``'s (four texels per lobe width, base 512) and the rule
+#: ``sgbake bake``'s ladder keeps (two texels per width, base 256), both with the 8 levels
+#: 4096 .. 0.25.
+CHAINS = {"light 512 (4 texels/width)": 512, "bake rule 256 (2 texels/width)": 256}
+
+
+def procedural_maps(width=1024):
+    from sgbake.scene.procedural import studio_map, sun_sky_map
+
+    return {"sun sky 0.5deg 1e5": sun_sky_map(width),
+            "studio (procedural)": studio_map(width, width // 2).astype(np.float32)}
+
+
+def chain_rows(name, img, rows, checks, limit, cm_seconds=None):
+    """Rows of both chains of ``img`` against source quadrature; checks for the light chain."""
+    from sgbake.lighting.chain_error import chain_source_errors, worst_level_error
+    from sgbake.lighting.prefilter import default_level_sharpness, prefilter
+
+    eta = default_level_sharpness(256, 8)
+    for label, base in CHAINS.items():
+        t = time.perf_counter()
+        chain = prefilter(img, eta, base)
+        seconds = time.perf_counter() - t
+        errs = chain_source_errors(img, chain)
+        for r in errs:
+            rows.append({"setting": {"map": name, "chain": label, "sharpness": r["sharpness"], "size": r["size"]},
+                         "time_s": None, "error": max(r["sphere"]["rmse"], r["peak"]["rmse"]),
+                         "error_name": "chain level rel. RMSE vs source quadrature", "baseline": None,
+                         "group": f"{name} chain vs source",
+                         "metrics": {"sphere_rmse": r["sphere"]["rmse"], "peak_rmse": r["peak"]["rmse"],
+                                     "sphere_bias": r["sphere"]["bias"], "peak_median_bias": r["peak"]["median_bias"]}})
+        worst = worst_level_error(errs)
+        rows.append({"setting": {"map": name, "chain": label}, "time_s": seconds, "error": worst,
+                     "error_name": "chain worst level rel. RMSE vs source", "baseline": None,
+                     "group": f"{name} chain vs source"})
+        if base == 512:
+            checks.append({"name": f"{name}: every level <= {limit:.1%} rel. RMSE vs source quadrature",
+                           "value": worst, "limit": limit, "passed": worst <= limit})
+            if cm_seconds is not None:
+                checks.append({"name": f"{name}: light chain (512, 8 levels) >= 5x faster than cmgen 256",
+                               "value": cm_seconds / seconds, "limit": 5.0, "passed": cm_seconds / seconds >= 5.0})
+        yield label, errs, seconds
+
+
+def level_table(results):
+    """Markdown: worst of the two direction sets per level, in %."""
+    lines = ["| map | chain | s | " + " | ".join(f"η {e:g}" for e in results[0][2]) + " |",
+             "|" + " --- |" * (3 + len(results[0][2]))]
+    for name, label, eta, errs, seconds in results:
+        cells = " | ".join(f"{100 * max(r['sphere']['rmse'], r['peak']['rmse']):.2f}" for r in errs)
+        lines.append(f"| {name} | {label} | {seconds:.2f} | {cells} |")
+    return "\n".join(lines)
+
+
+def lobe_count_rows(name, img, rows, checks):
+    """``--max-error`` at ``sgbake bake``'s default: the K chosen, the fit time, the miss."""
+    from sgbake.lighting.fit import DEAD_LOBE, fit_mixture, search_miss
+    from sgbake.lighting.params import LightingParams
+
+    t = time.perf_counter()
+    fit = fit_mixture(img, max_error=LightingParams.BAKE_MAX_ERROR)
+    seconds = time.perf_counter() - t
+    miss = search_miss(fit)
+    peak = np.max(fit.amplitude, axis=1)
+    rows.append({"setting": {"map": name, "max_error": LightingParams.BAKE_MAX_ERROR}, "time_s": seconds,
+                 "error": None if miss is None else miss["reached"], "error_name": "lobe count search",
+                 "baseline": None, "group": f"{name} lobe count",
+                 "metrics": {"K": fit.lobes, "missed": miss is not None,
+                             "smallest_amplitude_ratio": float(peak.min() / peak.max())}})
+    checks.append({"name": f"{name}: --max-error search fits within 5 s (K = {fit.lobes}"
+                           f"{', target missed and reported' if miss else ''})",
+                   "value": seconds, "limit": 5.0, "passed": seconds <= 5.0})
+    checks.append({"name": f"{name}: no lobe below {DEAD_LOBE:g} of the largest amplitude",
+                   "value": float(peak.min() / peak.max()), "limit": DEAD_LOBE,
+                   "passed": float(peak.min() / peak.max()) >= DEAD_LOBE})
+    return fit.lobes, seconds, miss
+
+
+def large_map(rows, checks, width=8192):
+    """``sgbake light`` (default settings) on a procedural ``width`` sun sky: peak RSS and timings."""
+    import json
+
+    with tempfile.TemporaryDirectory() as tmp:
+        env = Path(tmp) / f"sunsky{width}.exr"
+        gen = ("import sys; from sgbake.scene.procedural import sun_sky_map; from sgbake.io.images import write_exr; "
+               f"write_exr(sys.argv[1], sun_sky_map({int(width)}), {{}})")
+        subprocess.run([sys.executable, "-c", gen, str(env)], check=True, cwd=ROOT)
+        cmd = ["/usr/bin/time", "-v", str(Path(sys.executable).parent / "sgbake"), "light", str(env),
+               "-o", str(Path(tmp) / "out"), "--json", "-q"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        rss = re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr)
+        peak_gb = int(rss.group(1)) / 1024 ** 2 if rss else float("nan")
+        doc = json.loads(proc.stdout) if proc.returncode == 0 else {"timings": {}}
+    tm = doc.get("timings", {})
+    rows.append({"setting": {"map": f"sun sky {width}x{width // 2}", "command": "sgbake light"},
+                 "time_s": tm.get("total"), "error": None, "error_name": "large map", "baseline": None,
+                 "group": "large map", "metrics": {"peak_rss_gb": peak_gb, **{f"{k}_s": v for k, v in tm.items()}}})
+    checks.append({"name": f"sgbake light on a {width}x{width // 2} map: peak RSS <= 2 GB", "value": peak_gb,
+                   "limit": 2.0, "passed": proc.returncode == 0 and peak_gb <= 2.0})
+    if "errors" in tm and "fit" in tm:
+        checks.append({"name": f"{width}x{width // 2}: error report costs less than the fit", "value": tm["errors"] / tm["fit"],
+                       "limit": 1.0, "passed": tm["errors"] < tm["fit"]})
+    return peak_gb, tm
