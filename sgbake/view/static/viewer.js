@@ -4,7 +4,8 @@
 // corners, the start camera, and the std140 offsets of the example shaders' two blocks.
 // Query parameters: width, height (the canvas, default the window), exposure (stops), diffuse,
 // specular, ssdf, backdrop (0 or 1), capture=1 (write the first frame as a PNG data URL into
-// #sgbake-capture, for tests). Every GL error and shader log goes to console.error and #sgbake-log.
+// #sgbake-capture, for tests), report=URL (POST the same there as JSON). Every GL error and
+// shader log goes to console.error and #sgbake-log.
 
 import {parseKtx2} from "./ktx2.js";
 
@@ -482,10 +483,19 @@ function controls(viewer, redraw) {
   });
 }
 
+// Test hooks: capture=1 writes the first frame (a PNG data URL) and the timings into the page;
+// report=URL also POSTs them there as JSON (a headless browser's driver listens).
 function capture(gl, timings) {
-  const out = document.getElementById("sgbake-capture");
-  out.textContent = gl.canvas.toDataURL("image/png");
-  document.getElementById("sgbake-stats").textContent = JSON.stringify({...timings, problems});
+  const result = {image: gl.canvas.toDataURL("image/png"), stats: {...timings, problems}};
+  document.getElementById("sgbake-capture").textContent = result.image;
+  document.getElementById("sgbake-stats").textContent = JSON.stringify(result.stats);
+  return send(result);
+}
+
+function send(result) {
+  const target = params.get("report");
+  if (!target) return Promise.resolve();
+  return fetch(target, {method: "POST", headers: {"Content-Type": "application/json"}, body: JSON.stringify(result)});
 }
 
 async function main() {
@@ -515,7 +525,7 @@ async function main() {
   const timings = {loadMs: drawn - start, fetchMs: fetched - start, compileMs: compiled - fetched,
                    uploadMs: loaded - compiled, firstFrameMs: drawn - loaded, width: canvas.width, height: canvas.height};
   document.getElementById("status").textContent = `first frame in ${(timings.loadMs / 1000).toFixed(2)} s`;
-  if (params.get("capture") === "1") capture(gl, timings);
+  if (params.get("capture") === "1" || params.get("report")) await capture(gl, timings);
   let pending = false;
   controls(viewer, () => {
     if (pending) return;
@@ -528,4 +538,5 @@ main().catch((error) => {
   report(String(error && error.message ? error.message : error) + (error && error.stack ? ` at ${error.stack.split("\n")[1] || ""}` : ""));
   const stats = document.getElementById("sgbake-stats");
   if (stats) stats.textContent = JSON.stringify({failed: true, problems});
+  return send({image: null, stats: {failed: true, problems}});
 });
