@@ -17,5 +17,6 @@ STAGES.setdefault("animation", {"title": "Animated example: bake once, frames ag
 STAGES.setdefault("runtime_tiers", {"title": "Runtime quality tiers: cost and error", "quick": 240, "full": 3000})
 STAGES.setdefault("instancing", {"title": "Instancing and many small meshes: bake time, bytes, image error",
                                  "quick": 600, "full": 3000})
+STAGES.setdefault("hostile_input", {"title": "Hostile input and faults", "quick": 600, "full": 2400})
 
 sys.exit(main())

@@ -70,6 +70,9 @@ class LazyGroup(click.Group):
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
+        except KeyboardInterrupt:  # Ctrl-C while a command loads (click's own answer is "Aborted!", exit 1)
+            click.echo("sgbake: interrupted", err=True)
+            ctx.exit(130)
         except (_OneLineError, _NO_ARGS_IS_HELP):
             raise  # already one line, or a group called bare: its help is the answer
         except click.ClickException as exc:

@@ -300,6 +300,29 @@ class Run:
 
 
 @contextlib.contextmanager
+def _interrupts_in_callbacks():
+    """A KeyboardInterrupt raised inside a C callback (llvmlite's object-cache hook while numba
+    compiles) cannot propagate: Python reports it through ``sys.unraisablehook`` (a traceback on
+    stderr) and the command runs on. While the block runs such interrupts are kept, not printed;
+    the list it yields is non-empty once one was, and the command then stops as interrupted."""
+    import sys
+
+    swallowed, previous = [], sys.unraisablehook
+
+    def hook(unraisable):
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            swallowed.append(unraisable.exc_value)
+        else:
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield swallowed
+    finally:
+        sys.unraisablehook = previous
+
+
+@contextlib.contextmanager
 def _no_capture(into):
     yield into
 
@@ -348,8 +371,10 @@ def command_options(func):
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", SgbakeWarning)
                 try:
-                    with capture(diagnostics):
+                    with capture(diagnostics), _interrupts_in_callbacks() as swallowed:
                         code = func(run, *args, **kwargs)
+                        if swallowed:  # Ctrl-C landed inside a C callback, which cannot raise it
+                            raise KeyboardInterrupt
                 finally:
                     run.usd_diagnostics(diagnostics)
                     for w in caught:  # the library's warnings about its inputs, before any error line

@@ -25,6 +25,7 @@ import contextlib
 import logging
 import multiprocessing
 import shutil
+import sys
 import time
 import uuid
 from pathlib import Path
@@ -298,6 +299,29 @@ def _pickles(exc) -> bool:
     return True
 
 
+def _ignore_interrupts():
+    """Pool worker initializer: SIGINT is the parent's to handle (see :class:`LocalExecutor`).
+    The worker was spawned with SIGINT blocked (:func:`_interrupts_held`), so a Ctrl-C during
+    its start-up (importing pxr) stays pending; ignored now, and unblocked, it is dropped."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+@contextlib.contextmanager
+def _interrupts_held():
+    """SIGINT blocked in this thread while the pool may spawn a worker: the child inherits the
+    mask across exec, and this process gets a pending Ctrl-C as soon as the block ends."""
+    import signal
+
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 class LocalExecutor:
     """Stages on a local process pool (``jobs > 1``) or inline (``jobs == 1``)."""
 
@@ -306,7 +330,10 @@ class LocalExecutor:
             raise UsageError(f"-j must be at least 1, got {jobs}")
         self.jobs = int(jobs)
         # spawn: a forked child would inherit Embree's and numba's threads in an unknown state.
-        self._pool = (concurrent.futures.ProcessPoolExecutor(self.jobs, mp_context=multiprocessing.get_context("spawn"))
+        # Workers ignore SIGINT: Ctrl-C reaches the whole process group, and the parent alone
+        # decides (it stops the pool in close(), so no worker prints a KeyboardInterrupt trace).
+        self._pool = (concurrent.futures.ProcessPoolExecutor(self.jobs, mp_context=multiprocessing.get_context("spawn"),
+                                                             initializer=_ignore_interrupts)
                       if self.jobs > 1 else None)
 
     def prepare(self, cache_root, inputs):
@@ -314,7 +341,8 @@ class LocalExecutor:
 
     def submit(self, fn, *args):
         if self._pool is not None:
-            return self._pool.submit(portable, fn, *args)
+            with _interrupts_held():  # a worker spawned here starts with SIGINT held back
+                return self._pool.submit(portable, fn, *args)
         future = concurrent.futures.Future()
         try:
             future.set_result(fn(*args))
@@ -347,6 +375,11 @@ class LocalExecutor:
 
     def close(self):
         if self._pool is not None:
+            if isinstance(sys.exc_info()[1], KeyboardInterrupt):
+                # interrupted: stop now rather than wait for the running stages (their outputs
+                # are under temporary names and are discarded on the next bake)
+                for process in list(getattr(self._pool, "_processes", {}).values()):
+                    process.terminate()
             self._pool.shutdown(wait=True, cancel_futures=True)
         from sgbake.scene.cluster import forget_scenes
 
