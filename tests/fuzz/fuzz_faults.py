@@ -19,6 +19,9 @@ from pathlib import Path
 
 from tests.fuzz import fuzz_corpus
 
+#: Seconds after which ``sgbake`` handles SIGINT itself (``import sgbake.cli`` takes ~0.2 s here).
+STARTUP_S = 0.5
+
 #: Options of the small bake the faults interrupt (the corpus's, so a bake takes seconds).
 OPTIONS = fuzz_corpus.BAKE_OPTIONS
 
@@ -69,7 +72,9 @@ def kills(root: Path, n_kill: int = 20, n_int: int = 5, seed: int = 0) -> dict:
     rng.shuffle(faults)
     for fault in faults:
         proc = sgbake("bake", scene, "-o", out, *OPTIONS, "--no-cache")
-        time.sleep(rng.uniform(0.05, full))
+        # A SIGINT in the first ~0.2 s lands while Python is still importing the command line
+        # (before any handler of sgbake's exists) and gets Python's own traceback: drawn after it.
+        time.sleep(rng.uniform(0.05 if fault == "KILL" else STARTUP_S, full))
         os.killpg(proc.pid, signal.SIGKILL if fault == "KILL" else signal.SIGINT)
         try:
             _, stderr = proc.communicate(timeout=120)
