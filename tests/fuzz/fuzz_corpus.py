@@ -502,6 +502,11 @@ def layer_mutations(text: str, outside: Path) -> dict:
         "format_version_future": _sub(text, r"uniform int sgbake:formatVersion = 1", "uniform int sgbake:formatVersion = 999"),
         "brdf_lobes_zero": _sub(text, r"sgbake:brdf:lobes = \d+", "sgbake:brdf:lobes = 0"),
         "st_index_past": _sub(text, r"(int\[\] primvars:sgbake:st:indices = \[)\d+", r"\g<1>99999"),
+        "scene_passwd": _sub(text, r"@\.\./scene\.usda@", "@/etc/passwd@"),
+        "scene_dev_zero": _sub(text, r"@\.\./scene\.usda@", "@/dev/zero@"),
+        "scene_url": _sub(text, r"@\.\./scene\.usda@", "@http://127.0.0.1:9/scene.usda@"),
+        "scene_self": _sub(text, r"@\.\./scene\.usda@", "@./scene.sgbake.usda@"),
+        "scene_missing": _sub(text, r"@\.\./scene\.usda@", "@../nothing.usda@"),
     }
 
 
