@@ -104,14 +104,17 @@ IRRADIANCE_DEGREE = 128
 REPORT_GRID = 128
 
 
-def _convolve_zonal(latlong, kernel):
+def _convolve_zonal(latlong, kernel, coeff=None):
     """Zonal convolution of a map, on the report grid: ``(64, 128, C)``. Equal to the brute-force
-    texel sum with the kernel truncated at ``len(kernel) - 1`` (:mod:`sgbake.lighting.sh`)."""
+    texel sum with the kernel truncated at ``len(kernel) - 1`` (:mod:`sgbake.lighting.sh`).
+    ``coeff``: the map's SH coefficients to at least that degree, when already projected (the
+    lower degrees of a projection are the projection to a lower degree)."""
     from sgbake.lighting import sh
 
-    img = np.asarray(latlong, np.float64)
-    coeff = sh.project_latlong(img, len(kernel) - 1)
-    return sh.synthesise_latlong(coeff, kernel, REPORT_GRID, REPORT_GRID // 2)
+    lmax = len(kernel) - 1
+    if coeff is None:
+        coeff = sh.project_latlong(np.asarray(latlong, np.float64), lmax)
+    return sh.synthesise_latlong(coeff[:lmax + 1, :lmax + 1], kernel, REPORT_GRID, REPORT_GRID // 2)
 
 
 def _grid_weight():
@@ -119,18 +122,24 @@ def _grid_weight():
                            (REPORT_GRID // 2, REPORT_GRID))
 
 
-def irradiance_map(latlong):
+def irradiance_map(latlong, coeff=None):
     """``E(n) = ∫ L max(0, n.w)`` of a map at the report grid's normals: ``(64, 128, 3)``."""
-    return _convolve_zonal(latlong, _cosine_zonal(IRRADIANCE_DEGREE))
+    return _convolve_zonal(latlong, _cosine_zonal(IRRADIANCE_DEGREE), coeff)
 
 
-def gamma_map(latlong, sharpness):
+def _gamma_degree(sharpness):
+    from sgbake.lighting import sh
+
+    return sh.sg_band_limit(sharpness, 1e-7)
+
+
+def gamma_map(latlong, sharpness, coeff=None):
     """``Γ_L(xi, eta) = ∫ L G(w; xi, eta, 1)`` at the report grid's axes: ``(64, 128, 3)``."""
     from sgbake.lighting import sh
     from sgbake.sg import integral
 
-    lmax = sh.sg_band_limit(sharpness, 1e-7)
-    return _convolve_zonal(latlong, sh.sg_zonal_kernel(sharpness, lmax) * float(integral(sharpness, 1.0)))
+    lmax = _gamma_degree(sharpness)
+    return _convolve_zonal(latlong, sh.sg_zonal_kernel(sharpness, lmax) * float(integral(sharpness, 1.0)), coeff)
 
 
 def mixture_irradiance(axis, sharpness, amplitude, normals, lmax: int = IRRADIANCE_DEGREE):
@@ -201,10 +210,15 @@ def fit_errors(latlong, fit, *, gamma_sharpness=GAMMA_SHARPNESS, reference=None)
 
 def reference_figures(latlong, gamma_sharpness=GAMMA_SHARPNESS) -> dict:
     """The map's exact irradiance and Γ_L on the report grid."""
+    from sgbake.lighting import sh
+
     img = np.asarray(latlong, np.float64)
-    return {"irradiance": irradiance_map(img),
+    # one projection to the highest degree any figure needs, shared (it was one per figure)
+    lmax = max([IRRADIANCE_DEGREE] + [_gamma_degree(e) for e in gamma_sharpness])
+    coeff = sh.project_latlong(img, lmax)
+    return {"irradiance": irradiance_map(img, coeff),
             "gamma_sharpness": tuple(float(e) for e in gamma_sharpness),
-            "gamma": [gamma_map(img, e) for e in gamma_sharpness]}
+            "gamma": [gamma_map(img, e, coeff) for e in gamma_sharpness]}
 
 
 # --------------------------------------------------------------------------------------------

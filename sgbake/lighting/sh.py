@@ -199,8 +199,13 @@ def _project_rows(img, rows, weight, lmax, ones):
     block = np.concatenate(pad, axis=2)
     m = np.arange(lmax + 1)
     # sum_c L e^{-i m a_c}, a_c = pi - 2 pi (c + 0.5)/W  ->  (-1)^m e^{i pi m / W} sum_c L e^{2 pi i m c / W}
-    spec = np.fft.ifft(block, axis=1) * w                    # [r, k, c] = sum_c L e^{+2 pi i k c/W}
-    cm = spec[:, m % w, :] * (((-1.0) ** m) * np.exp(1j * np.pi * m / w))[None, :, None]
+    if lmax <= w // 2:
+        # real rows: sum_c L e^{+2 pi i k c/W} = conj(rfft)[k], half the work of a complex FFT
+        spec = np.conj(np.fft.rfft(block, axis=1))
+        cm = spec[:, m, :] * (((-1.0) ** m) * np.exp(1j * np.pi * m / w))[None, :, None]
+    else:
+        spec = np.fft.ifft(block, axis=1) * w                # [r, k, c] = sum_c L e^{+2 pi i k c/W}
+        cm = spec[:, m % w, :] * (((-1.0) ** m) * np.exp(1j * np.pi * m / w))[None, :, None]
     a, b, logc = _recurrence_tables(int(lmax))
     theta = _row_theta(img.shape[0])[rows]
     are, aim = _project_columns(theta, weight[rows], np.ascontiguousarray(cm.real),
