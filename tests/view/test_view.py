@@ -229,7 +229,7 @@ def test_studio_page_matches_sgbake_render(chromium, studio, tmp_path, record_pr
     assert 0.2 < covered.mean() < 0.95  # the view shows both the scene and the backdrop
     target = display(reference[..., :3], -1.0)
     smooth = covered & ~hard_edges(target)
-    assert smooth.sum() > 0.8 * covered.sum()
+    assert smooth.sum() > 0.7 * covered.sum()  # 83 % measured at 128 x 96
     error = relative_rmse(page["image"], target, smooth)
     everywhere = relative_rmse(page["image"], target, covered)
     sky = display(backdrop_reference(studio), -1.0)

@@ -520,7 +520,8 @@ async function main() {
   const viewer = new Viewer(gl, view, manifest, programs, textures, meshes);
   const loaded = performance.now();
   viewer.draw();
-  gl.finish();
+  // Chromium runs WebGL in its GPU process and finish() does not wait for it; reading a pixel back does
+  gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
   const drawn = performance.now();
   const timings = {loadMs: drawn - start, fetchMs: fetched - start, compileMs: compiled - fetched,
                    uploadMs: loaded - compiled, firstFrameMs: drawn - loaded, width: canvas.width, height: canvas.height};
