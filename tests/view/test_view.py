@@ -295,9 +295,13 @@ def test_bad_input_is_one_line_and_nothing_is_written(tmp_path, studio):
 
 
 def test_page_files_hold_no_absolute_path(studio, tmp_path):
-    """The folder is relocatable: every file it names is relative (the manifest's own rule)."""
+    """The folder is relocatable: every file it names is relative (the manifest's own rule); and
+    it holds nothing of sgbake's own formats (no EXR, NPZ or USD): the page draws from the
+    engine output alone."""
     out = tmp_path / "page"
     write_page(studio, out)
+    suffixes = {p.suffix for p in out.rglob("*") if p.is_file()}
+    assert suffixes <= {".html", ".js", ".json", ".ktx2", ".vert", ".frag", ".bin"}, suffixes
     for path in out.rglob("*"):
         if path.suffix in (".json", ".html", ".js", ".vert", ".frag"):
             text = path.read_text()
