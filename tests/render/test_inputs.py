@@ -24,9 +24,23 @@ def test_prefiltered_chain_matches_closed_form():
     px = np.repeat(np.exp(10.0 * (d @ axis - 1.0))[..., None], 3, axis=2)
     env = prefiltered_from_latlong(px, base_size=32, levels=4)
     assert env.sizes == [32, 16, 8, 4] and np.all(np.diff(env.sharpness) < 0)  # level 0 sharpest
+    from sgbake.sphere import cube_solid_angles, normalize
+
+    def p_of_t(t, eta):  # P at a direction with xi . axis = t (zonal about the axis)
+        side = normalize(np.cross(axis, [0.0, 0.0, 1.0]))
+        t = np.clip(t, -1.0, 1.0)
+        dirs = t[..., None] * axis + np.sqrt(1.0 - t * t)[..., None] * side
+        return sg.inner_product(axis, 10.0, 1.0, dirs, eta, 1.0) / sg.integral(eta, 1.0)
+
     for lv, eta in zip(env.levels, env.sharpness):
         dirs = cube_directions(lv.shape[1])
         exact = sg.inner_product(axis, 10.0, 1.0, dirs, eta, 1.0) / sg.integral(eta, 1.0)
+        t, dt = np.clip(dirs @ axis, -1 + 1e-3, 1 - 1e-3), 1e-4
+        # texels hold P - (Omega/12) lap P for bilinear reads (docs/decisions/140); lap of a zonal
+        # f(t) is (1 - t^2) f'' - 2 t f' (central differences, error ~1e-8)
+        f1 = (p_of_t(t + dt, eta) - p_of_t(t - dt, eta)) / (2 * dt)
+        f2 = (p_of_t(t + dt, eta) - 2 * p_of_t(t, eta) + p_of_t(t - dt, eta)) / dt ** 2
+        exact = exact - cube_solid_angles(lv.shape[1])[None] / 12.0 * ((1 - t * t) * f2 - 2 * t * f1)
         assert np.max(np.abs(lv[..., 0] - exact)) < 2e-3, eta
 
 
