@@ -55,13 +55,15 @@ class _Out:
     def texture(self, path, texture, kind: str) -> dict:
         """Write ``texture`` to ``path``; its manifest entry."""
         from sgbake.export import ktx2
+        from sgbake.scene.integrity import file_digest
 
         ktx2.write(path, texture)
         self.written.append(Path(path))
         entry = {"file": self.rel(path), "container": "KTX2", "type": kind, "vkFormat": texture.format,
                  "glInternalFormat": GL_FORMATS[texture.format], "width": texture.width,
                  "height": texture.height, "levels": len(texture.levels), "orientation": "rd",
-                 "bytes": Path(path).stat().st_size}
+                 "bytes": Path(path).stat().st_size,
+                 "sha256": file_digest(path)["sha256"]}  # sgbake validate checks it
         if kind == "2d-array":
             entry["layers"] = texture.layers
         if kind == "cube":

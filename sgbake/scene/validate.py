@@ -481,6 +481,7 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
     if stale and data:
         _stale(baked, scene, {**materials, **meshes}, problems)
     _check_lightmap_uvs(baked.stage, meshes, problems)
+    _check_manifest(path, problems)
     if table is not None:
         _check_hashes([*baked.environment.values(), *meshes.values(), *materials.values()], table, problems)
     # A file shared by several prims (one BRDF table) is reported once.
@@ -560,6 +561,49 @@ def _check_lightmap_uvs(stage, meshes: dict, problems):
         if primvar.GetInterpolation() == UsdGeom.Tokens.faceVarying and count != corners:
             problems.append(Problem("primvar", path, f"primvars:sgbake:st has {count} face-varying values, "
                                                      f"the mesh {corners} face corners"))
+
+
+def _manifest_textures(node):
+    """Every texture entry (a dict with ``container`` and ``file``) anywhere in a manifest."""
+    if isinstance(node, dict):
+        if "container" in node and "file" in node:
+            yield node
+        for value in node.values():
+            yield from _manifest_textures(value)
+    elif isinstance(node, list):
+        for value in node:
+            yield from _manifest_textures(value)
+
+
+def _check_manifest(layer: Path, problems):
+    """The engine manifest beside the layer (``<scene>.sgbake.json``), when there is one: JSON,
+    written for this layer (``layerSha256``), and every texture it lists present with the size and
+    sha256 recorded (so flipped bytes in a KTX2 file are found like those in an EXR)."""
+    from sgbake.scene import integrity
+
+    manifest = layer.with_suffix(".json")
+    if not manifest.is_file():
+        return
+    try:
+        data = json.loads(manifest.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        problems.append(Problem("manifest", str(manifest), f"not readable JSON: {str(exc)[:120]}"))
+        return
+    if not isinstance(data, dict):
+        problems.append(Problem("manifest", str(manifest), "not a JSON object"))
+        return
+    if data.get("layerSha256") != integrity.file_digest(layer)["sha256"]:
+        problems.append(Problem("manifest", str(manifest), "written for another version of the layer (layerSha256 "
+                                                           "differs): bake again"))
+    for entry in _manifest_textures(data):
+        path = manifest.parent / str(entry["file"])
+        if not path.is_file():
+            problems.append(Problem("asset-missing", str(path), "listed by the manifest, not found"))
+            continue
+        found = integrity.file_digest(path)
+        if found["bytes"] != entry.get("bytes") or ("sha256" in entry and found["sha256"] != entry["sha256"]):
+            problems.append(Problem("asset-damaged", str(path), "does not match the size and content hash the "
+                                                                "manifest records (damaged or replaced; bake again)"))
 
 
 def _check_samples(prim, problems):

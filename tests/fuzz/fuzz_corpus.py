@@ -563,9 +563,25 @@ def asset_damage(c: Corpus, baked: Path) -> dict:
         "brdf_empty": unlinked(lambda f: exr(f, "brdf-*/*.exr").write_bytes(b"")),
         "assets_deleted": lambda f: __import__("shutil").rmtree(f / "assets"),
         "ssdf_replaced_by_fifo": unlinked(lambda f: (os.unlink(p := exr(f, "ssdf-*/*.ssdf.exr")), os.mkfifo(p))),
+        "chain_ktx2_flipped": unlinked(lambda f: flip(exr(f, "prefiltered-*/prefiltered.ktx2"))),
+        "ssdf_ktx2_flipped": unlinked(lambda f: flip(exr(f, "ssdf-*/*.ssdf.ktx2"), n=8)),
+        "brdf_ktx2_flipped": lambda f: flip(next(f.glob("*.brdf.ktx2")), n=8),
+        "ssdf_ktx2_deleted": unlinked(lambda f: os.unlink(exr(f, "ssdf-*/*.ssdf.ktx2"))),
+        "manifest_not_json": lambda f: next(f.glob("*.sgbake.json")).write_text("{not json"),
+        "manifest_other_layer": lambda f: (lambda p: p.write_text(_other_layer(p.read_text())))(
+            next(f.glob("*.sgbake.json"))),
         "layer_truncated": lambda f: (lambda p: p.write_text(p.read_text()[:300]))(next(f.glob("*.sgbake.usda"))),
         "layer_empty": lambda f: next(f.glob("*.sgbake.usda")).write_text(""),
     }
+
+
+def _other_layer(text: str) -> str:
+    """A manifest that names another bake's layer hash."""
+    import json
+
+    data = json.loads(text)
+    data["layerSha256"] = "0" * 64
+    return json.dumps(data)
 
 
 def baked_cases(c: Corpus, python: str):
