@@ -191,7 +191,8 @@ def test_turned_lobes_are_the_dome_frame_fit_turned_exactly():
 def test_turned_chain_matches_brute_force_at_the_turned_directions():
     """The chain of a tilted dome against the brute-force texel sum of the dome-frame map at
     R^T of each texel's direction (the definition, nothing resampled): below 0.5 %."""
-    from sgbake.lighting.prefilter import brute_force_prefiltered, prefilter
+    from sgbake.lighting.prefilter import prefilter
+    from tests.lighting.test_prefilter import _brute_compensated  # the texel sum, as texels store it
 
     r = _rot_x(-71.0)
     framed = framed_map(_sky(), EnvironmentFrame(r))
@@ -200,7 +201,7 @@ def test_turned_chain_matches_brute_force_at_the_turned_directions():
     for level, eta in zip(chain.levels, chain.sharpness):
         size = level.shape[1]
         dirs = sphere.cube_directions(size).reshape(-1, 3)
-        exact = brute_force_prefiltered(_sky(), dirs @ r, eta)
+        exact = _brute_compensated(_sky(), dirs @ r, eta, size)
         got = level.reshape(-1, 3)
         err = np.sqrt(np.mean((got - exact) ** 2) / np.mean(exact ** 2))
         assert err < 0.005, (eta, err)
