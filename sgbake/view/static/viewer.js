@@ -501,8 +501,13 @@ function send(result) {
 async function main() {
   const start = performance.now();
   const canvas = document.getElementById("view");
-  canvas.width = Number(params.get("width") || window.innerWidth);
-  canvas.height = Number(params.get("height") || window.innerHeight);
+  const fixed = params.has("width") && params.has("height");
+  const fit = () => {
+    canvas.width = fixed ? Number(params.get("width")) : Math.max(1, canvas.clientWidth);
+    canvas.height = fixed ? Number(params.get("height")) : Math.max(1, canvas.clientHeight);
+  };
+  if (!fixed) canvas.classList.add("fill");
+  fit();
   const gl = canvas.getContext("webgl2", {antialias: false, alpha: false, depth: false, preserveDrawingBuffer: true});
   if (!gl) throw new Error("this browser has no WebGL2");
   if (!gl.getExtension("EXT_color_buffer_float")) throw new Error("WebGL2 without EXT_color_buffer_float");
@@ -528,11 +533,13 @@ async function main() {
   document.getElementById("status").textContent = `first frame in ${(timings.loadMs / 1000).toFixed(2)} s`;
   if (params.get("capture") === "1" || params.get("report")) await capture(gl, timings);
   let pending = false;
-  controls(viewer, () => {
+  const redraw = () => {
     if (pending) return;
     pending = true;
     requestAnimationFrame(() => { pending = false; viewer.draw(); });
-  });
+  };
+  controls(viewer, redraw);
+  if (!fixed) window.addEventListener("resize", () => { fit(); redraw(); });
 }
 
 main().catch((error) => {
