@@ -122,7 +122,10 @@ class ChainParams(StageParams):
                 raise UsageError(f"--sharpness-range must have LOW < HIGH, got {lo:g}, {hi:g}")
             eta = level_sharpness_from_range(lo, hi, levels)
         else:
-            eta = default_level_sharpness(base_size, levels, STANDALONE_TEXELS_PER_WIDTH)
+            # A small base reaches the broad end sooner: levels past the ladder's broadest rung
+            # (0.25, where base 512 ends) are left out instead of going below the accepted range.
+            eta = [e for e in default_level_sharpness(base_size, levels, STANDALONE_TEXELS_PER_WIDTH)
+                   if e >= BROADEST_DEFAULT_SHARPNESS] or [BROADEST_DEFAULT_SHARPNESS]
         return cls(sharpness=tuple(float(e) for e in eta), base_size=base_size, rotate=float(rotate),
                    sanitize=bool(sanitize)).check()
 
@@ -132,6 +135,10 @@ class ChainParams(StageParams):
 
     def to_json(self) -> dict:
         return _with_frame(super().to_json(), self.frame)
+
+
+#: The broadest level of ``sgbake light``'s default chain (the eighth level of the base-512 ladder).
+BROADEST_DEFAULT_SHARPNESS = 0.25
 
 
 def _with_frame(doc: dict, frame) -> dict:
