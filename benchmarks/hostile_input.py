@@ -61,13 +61,15 @@ def _fault_rows(tmp: Path):
     try:
         disks = fuzz_faults.full_and_readonly(tmp / "disks")
     except PermissionError as exc:
-        return rows, checks, [f"full/read-only disks not run: {exc}"]
+        return rows, checks, [f"after a fault: {b}" for b in kills["bad"]] + [f"full/read-only disks not run: {exc}"]
     bad = [k for k, v in disks.items() if v["exit"] != 1 or not v["one_line"] or v["left"]]
     rows.append({"setting": {"fault": "full and read-only tmpfs, 7 commands each"}, "time_s": None, "error": None,
                  "group": "faults", "metrics": {"cases": len(disks), "bad": len(bad)}})
     checks.append({"name": "full / read-only disks: exit 1, one line, nothing left", "value": len(bad), "limit": 0,
                    "passed": not bad})
-    return rows, checks, [f"disk cases not clean: {', '.join(bad)}"] if bad else []
+    notes = [f"after a fault: {b}" for b in kills["bad"]] + (
+        [f"disk cases not clean: {', '.join(bad)}"] if bad else [])
+    return rows, checks, notes
 
 
 def run(mode: str = "quick") -> dict:

@@ -31,6 +31,9 @@ from sgbake.errors import UsageError
 @click.option("--compare", "compare_path", default=None, type=click.Path(), help="Compare with this EXR (the reference; with --frames a pattern like -o's): print metrics and write an error map.")
 @click.option("--error-map", "error_map_path", default=None, type=click.Path(), help="Heat map PNG (default: OUTPUT with -error.png).")
 @click.option("--no-occluders", "no_occluders", is_flag=True, help="Leave out the moving prims' occluder spheres (to see what they add).")
+@click.option("--background", type=click.Choice(["env", "blur", "none"]), default="env", show_default=True,
+              help="What pixels that see no surface show: the environment map, the map blurred (area-averaged "
+                   "to 32 texels around), or black. Coverage stays in alpha either way.")
 @click.option("--quality", type=click.Choice(["fast", "default", "reference"]), default="default", show_default=True, help="GL preview: the runtime's quality tier (SGBAKE_QUALITY_*; costs and errors in docs/runtime.md).")
 @click.option("--irradiance", type=click.Choice(["tokuyoshi", "cosine"]), default=None, help="GL preview: diffuse irradiance form (default: the tier's, cosine for fast, Tokuyoshi otherwise).")
 @click.option("--lobes", default=32, show_default=True, type=int, help="GL preview: SG lobes to fit when the layer carries none.")
@@ -40,8 +43,8 @@ from sgbake.errors import UsageError
 @command_options
 @allow_path_option
 def render(run, baked, output, size, camera_path, time_code, frames, sheet_path, animation_path, fps, reference,
-           spp, seed, compare_path, error_map_path, no_occluders, quality, irradiance, lobes, exposure, operator,
-           overwrite):
+           spp, seed, compare_path, error_map_path, no_occluders, background, quality, irradiance, lobes, exposure,
+           operator, overwrite):
     """Render BAKED (the layer sgbake bake writes, or any sgbake scene) to OUTPUT, at one time
     or over a range of time codes."""
     if spp < 1:
@@ -63,7 +66,9 @@ def render(run, baked, output, size, camera_path, time_code, frames, sheet_path,
     bar = run.progress(len(times), "frames", unit="frames") if len(times) > 1 else None
     try:
         for t, out, compare_to, heat in zip(times, plan["outputs"], plan["compare"], plan["error_maps"]):
-            image, seconds = renderer.frame(inputs if t is None else _posed(run, inputs, t), *size)
+            posed = inputs if t is None else _posed(run, inputs, t)
+            image, seconds = renderer.frame(posed, *size)
+            image = _with_background(image, posed, background)
             record = {"time": t, "output": str(out), "seconds": seconds}
             _write(run, out, image, exposure, operator, reference, spp, t)
             if compare_to is not None:
@@ -83,6 +88,29 @@ def render(run, baked, output, size, camera_path, time_code, frames, sheet_path,
         run.record(quality=quality)
     if len(records) == 1 and "metrics" in records[0]:
         run.record(metrics=records[0]["metrics"])
+
+
+#: Texels around the lat-long map the blurred background is area-averaged to (11 degrees each).
+BLUR_WIDTH = 32
+
+
+def _with_background(image, inputs, mode: str):
+    """``image`` with the environment drawn where no surface is seen (alpha 0), as viewers show
+    it: the world-frame map the renderers light with (its nearest texel along each camera ray),
+    or that map area-averaged to :data:`BLUR_WIDTH` texels around (``blur``). Alpha is kept, so
+    the metrics still compare covered pixels only."""
+    if mode == "none":
+        return image
+    from sgbake.lighting.environment import resample_latlong
+    from sgbake.render.reference import Environment, environment_radiance
+
+    latlong = inputs.environment if mode == "env" else resample_latlong(inputs.environment, BLUR_WIDTH)
+    height, width = image.shape[:2]
+    _, dirs = inputs.camera.rays(width, height)
+    miss = image[..., 3] <= 0.0
+    out = np.array(image, copy=True)
+    out[miss, :3] = environment_radiance(Environment.from_latlong(latlong), dirs.reshape(height, width, 3)[miss])
+    return out
 
 
 def _check_baked(baked):

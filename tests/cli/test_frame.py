@@ -33,6 +33,7 @@ FAILING = {
     "ssdf": (["ssdf", "missing.ply", "-o", "out"], 1, "input"),
     "spheres": (["spheres", "missing.ply", "-o", "x.usda"], 1, "input"),
     "validate": (["validate", "missing.usda", "-o", "exists.txt"], 2, "usage"),
+    "view": (["view", "missing.usda", "-o", "page"], 1, "input"),
 }
 
 

@@ -132,3 +132,34 @@ def test_preview_camera_and_lobes_of_an_unbaked_scene(spheres, tmp_path, gl):
     assert not np.allclose(read_image(four)[0], read_image(default)[0])
     bad = sgbake("render", spheres, "-o", tmp_path / "bad.exr", "--size", "16x12", "--camera", "/World/Nope")
     assert bad.exit_code in (1, 2) and "/World/Nope" in bad.stderr
+
+
+def test_background_shows_the_environment_where_no_surface_is(baked, tmp_path, gl):
+    """Uncovered pixels: the source map's texel along the camera ray (env), the map averaged
+    (blur: within the map's range, smoother), or 0 (none); covered pixels and alpha unchanged."""
+    from sgbake.io.images import read_image
+    from sgbake.render.scene_input import load_inputs
+    from sgbake.sphere import direction_to_latlong
+
+    images = {}
+    for mode in ("env", "blur", "none"):
+        path = tmp_path / f"{mode}.exr"
+        r = sgbake("render", baked, "-o", path, "--size", "24x16", "--background", mode, "-q")
+        assert r.exit_code == 0, r
+        images[mode] = read_image(path)[0]
+    miss = images["none"][..., 3] == 0
+    assert miss.any() and (~miss).any()
+    for mode in ("env", "blur"):
+        np.testing.assert_array_equal(images[mode][~miss], images["none"][~miss])
+        np.testing.assert_array_equal(images[mode][..., 3], images["none"][..., 3])
+    assert np.all(images["none"][miss, :3] == 0)
+    inputs = load_inputs(baked)
+    _, dirs = inputs.camera.rays(24, 16)
+    env = inputs.environment
+    u, v = direction_to_latlong(dirs.reshape(16, 24, 3)[miss])
+    h, w = env.shape[:2]
+    texel = env[np.clip((v * h).astype(int), 0, h - 1), np.clip((u * w).astype(int), 0, w - 1)]
+    np.testing.assert_allclose(images["env"][miss, :3], texel, rtol=1e-5, atol=1e-6)
+    blur = images["blur"][miss, :3]
+    assert blur.min() >= env.min() - 1e-6 and blur.max() <= env.max() + 1e-6
+    assert blur.std() < images["env"][miss, :3].std() + 1e-9  # averaged: no more varied than the map

@@ -141,3 +141,25 @@ def test_doctor_text_and_quiet():
     assert text.exit_code == (1 if any(line.startswith("MISSING") for line in lines) else 0)
     quiet = sgbake("doctor", "-q")
     assert quiet.stdout == "" and quiet.exit_code == text.exit_code
+
+
+def test_view_checks_its_options_before_it_writes_or_serves(tmp_path):
+    """``sgbake view``: a port out of range is a usage error; a missing layer is an input error
+    with nothing written and no server started (the page itself: tests/view)."""
+    page = tmp_path / "page"
+    r = sgbake("view", tmp_path / "missing.sgbake.usda", "-o", page, "--serve", "--port", "70000")
+    assert r.exit_code == 2 and "--port" in r.stderr
+    r = sgbake("view", tmp_path / "missing.sgbake.usda", "--output", page, "--serve", "--port", "0", "-q")
+    assert r.exit_code == 1 and r.stderr.startswith("sgbake: error:") and "missing" in r.stderr
+    assert not page.exists() or not any(page.iterdir())
+
+
+def test_view_refuses_a_folder_with_a_page_unless_overwrite(tmp_path):
+    page = tmp_path / "page"
+    page.mkdir()
+    (page / "index.html").write_text("an older page")
+    r = sgbake("view", tmp_path / "missing.sgbake.usda", "-o", page)
+    assert r.exit_code in (1, 2) and r.stderr.startswith("sgbake: error:")
+    r = sgbake("view", tmp_path / "missing.sgbake.usda", "-o", page, "--overwrite")
+    assert r.exit_code == 1 and "missing" in r.stderr  # past the overwrite check, the layer is missing
+    assert (page / "index.html").read_text() == "an older page"  # a failed run replaces nothing

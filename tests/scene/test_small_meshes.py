@@ -61,10 +61,18 @@ def test_batched_stages_write_the_bytes_of_their_own_tasks_and_stay_small(field,
         for name in alone["files"]:
             assert_same_asset(tmp_path / "alone" / stage.key / name, published / name)
     # Stored tiles are min(16, R) texels at any R >= 16, so these are the bytes of the bake's
-    # default R 48 too: measured 38 KB a box (the per-mesh 32^2 lightmap: 300 KB).
-    per_box = [sum(p.stat().st_size for p in next((tmp_path / "out" / "assets").glob(f"*-{s.key[:16]}")).iterdir())
-               for s in boxes]
+    # default R 48 too: measured 38 KB a box (the per-mesh 32^2 lightmap: 300 KB). The stage's own
+    # files (EXR atlas and samples) are bounded here; the engine's uncompressed KTX2 copy of the
+    # atlas, derived after the layer (docs/engine-output.md), adds about 26 KB a box (72 KB in all).
+    folders = [next((tmp_path / "out" / "assets").glob(f"*-{s.key[:16]}")) for s in boxes]
+    per_box = [sum(p.stat().st_size for p in f.iterdir() if p.suffix != ".ktx2") for f in folders]
     assert max(per_box) <= 50_000, max(per_box)
+    from sgbake.io.images import read_image
+
+    for folder in folders:  # R8: one byte per atlas texel and a header
+        (exr,), (ktx,) = list(folder.glob("*.ssdf.exr")), list(folder.glob("*.ktx2"))
+        texels = read_image(exr)[0].shape[0] * read_image(exr)[0].shape[1]
+        assert texels < ktx.stat().st_size <= texels + 4096, (ktx.stat().st_size, texels)
 
 
 @pytest.mark.slow  # a LocalCluster of two worker processes: about 30 s on 2 shared cores
