@@ -80,7 +80,7 @@ class RuntimeScene:
     scene_volumes: dict = dataclasses.field(default_factory=dict)
 
 
-def _manifest_file(baked) -> Path:
+def find_manifest(baked) -> Path:
     """The manifest of a bake folder, a baked layer or the manifest itself."""
     path = Path(baked)
     if path.is_dir():
@@ -145,7 +145,7 @@ def load(baked, *, max_lobes: int = 64, max_levels: int = 16, brdf_layers: int =
     """
     from sgbake.glsl.layout import pack_brdf_info
 
-    path = _manifest_file(baked)
+    path = find_manifest(baked)
     root = path.parent
     try:
         manifest = json.loads(path.read_text())
@@ -172,4 +172,4 @@ def _mesh_visibility(root, vis) -> MeshVisibility:
     return MeshVisibility(vis["domain"], atlas, tiles, np.asarray(vis["encoding"]["dequantize"], np.float32), vis)
 
 
-__all__ = ["load", "RuntimeScene", "MeshVisibility"]
+__all__ = ["load", "find_manifest", "RuntimeScene", "MeshVisibility"]

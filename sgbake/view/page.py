@@ -33,18 +33,10 @@ VIEW_VERSION = 1
 
 def manifest_path(baked) -> Path:
     """The manifest of a bake folder (one ``*.sgbake.json`` in it), of a baked layer, or the
-    manifest itself; :class:`InputError` when there is none."""
-    path = Path(baked)
-    if path.is_dir():
-        found = sorted(path.glob("*.sgbake.json"))
-        if len(found) != 1:
-            raise InputError(f"expected one *.sgbake.json in the folder, found {len(found)}", path)
-        return found[0]
-    if path.name.endswith(".sgbake.usda"):
-        path = path.with_name(path.name.removesuffix(".usda") + ".json")
-    if not path.is_file():
-        raise InputError("no sgbake manifest here (bake the scene with sgbake bake)", path)
-    return path
+    manifest itself; :class:`InputError` when there is none (the loader's own lookup)."""
+    from sgbake.runtime.loader import find_manifest
+
+    return find_manifest(baked)
 
 
 def read_manifest(path: Path) -> dict:
