@@ -87,7 +87,11 @@ def kills(root: Path, n_kill: int = 20, n_int: int = 5, seed: int = 0) -> dict:
         else:
             counts["interrupts"] += 1
             counts["interrupt_exit_codes"].append(proc.returncode)
-            if proc.returncode not in (0, 130) or (proc.returncode == 130 and "Traceback" in stderr):
+            # -SIGINT with nothing printed: the signal landed before the interpreter installs its
+            # handler or after finalization removed it (the default action ends the process);
+            # the folder check below still applies
+            silent_default = proc.returncode == -signal.SIGINT and not stderr.strip()
+            if (proc.returncode not in (0, 130) and not silent_default) or "Traceback" in stderr:
                 counts["bad"].append(f"SIGINT: exit {proc.returncode}: {stderr.strip()[-200:]}")
         state = layer_state(out)
         counts["states"][state if state in ("none", "valid") else "invalid"] = \
