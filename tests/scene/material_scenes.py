@@ -9,6 +9,23 @@ from pathlib import Path
 import numpy as np
 
 
+#: A bake of the material scenes that takes seconds: every stage runs, at the smallest sizes.
+TINY_CLI = ["--lobes", "8", "--base-size", "16", "--brdf-resolution", "4x4", "--brdf-lobes", "2",
+            "--ssdf-resolution", "4", "--visibility", "vertex"]
+
+
+def sgbake(*args):
+    """``sgbake ARGS`` in process (click's runner); an exception other than an exit is raised."""
+    from click.testing import CliRunner
+
+    from sgbake.cli import cli
+
+    res = CliRunner().invoke(cli, [str(a) for a in args], prog_name="sgbake")
+    if res.exception is not None and not isinstance(res.exception, SystemExit):
+        raise res.exception
+    return res
+
+
 def write_png(path: Path, pixels, bits: str = "uint8") -> Path:
     """``pixels`` (H, W, C) in [0, 1] as a PNG stored as given (alpha unassociated)."""
     import OpenImageIO as oiio

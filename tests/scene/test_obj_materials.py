@@ -9,23 +9,10 @@ import re
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 from sgbake.scene.read import read_scene
 
-from .material_scenes import checker, write_png
-
-TINY_CLI = ["--lobes", "8", "--base-size", "16", "--brdf-resolution", "4x4", "--brdf-lobes", "2",
-            "--ssdf-resolution", "4", "--visibility", "vertex"]
-
-
-def sgbake(*args):
-    from sgbake.cli import cli
-
-    res = CliRunner().invoke(cli, [str(a) for a in args], prog_name="sgbake")
-    if res.exception is not None and not isinstance(res.exception, SystemExit):
-        raise res.exception
-    return res
+from .material_scenes import TINY_CLI, checker, sgbake, write_png
 
 
 @pytest.fixture
