@@ -64,3 +64,14 @@ def glslang() -> str:
     if exe is None:
         require_or_skip("glslangValidator not found (apt-get install glslang-tools)")
     return exe
+
+
+def bake_example(name: str, root: Path, options: dict):
+    """``sgbake example NAME`` at detail 0.25 baked in process under ``root`` with the
+    ``BakeOptions`` fields ``options``; the bake's report (its ``layer`` the baked layer)."""
+    from sgbake.scene.bake import bake_scene
+    from sgbake.scene.examples import build_example
+    from sgbake.scene.plan import BakeOptions
+
+    scene = build_example(name, root / "scenes" / name, detail=0.25)
+    return bake_scene(scene, root / "baked" / name, BakeOptions(**options), jobs=1)

@@ -63,13 +63,9 @@ def spec_levels(info, levels, dtype, channels):
 
 
 def _bake(name, root, **options):
-    from sgbake.scene.bake import bake_scene
-    from sgbake.scene.examples import build_example
-    from sgbake.scene.plan import BakeOptions
+    from tests.conftest import bake_example
 
-    scene = build_example(name, root / "scenes" / name, detail=0.25)
-    report = bake_scene(scene, root / "baked" / name, BakeOptions(**dict(TINY, **options)), jobs=1)
-    return report
+    return bake_example(name, root, dict(TINY, **options))
 
 
 @pytest.fixture(scope="session")

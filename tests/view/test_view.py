@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import require_or_skip
+from tests.conftest import bake_example, require_or_skip
 
 #: Small settings, so each bake takes seconds; visibility fine enough (12^2 directions a sample, 8
 #: lobes) that a lightmap texel the two rasterizers assign differently at its edge differs by a
@@ -55,12 +55,7 @@ def chromium() -> str:
 
 
 def _bake(name, root, **options):
-    from sgbake.scene.bake import bake_scene
-    from sgbake.scene.examples import build_example
-    from sgbake.scene.plan import BakeOptions
-
-    scene = build_example(name, root / "scenes" / name, detail=0.25)
-    bake_scene(scene, root / "baked" / name, BakeOptions(**dict(SMALL, **options)), jobs=1)
+    bake_example(name, root, dict(SMALL, **options))
     return root / "baked" / name
 
 
