@@ -54,9 +54,10 @@ def scene_figures(scene) -> dict:
                    "sgbake and the scene's files and the cache (--cache) at the same paths (docs/cluster.md).")
 @click.option("--cache", "cache_dir", type=click.Path(file_okay=False), help="Stage cache folder (default DIR/.sgbake-cache).")
 @click.option("--lobes", type=int, default=None,
-              help=LightingParams.field_help("lobes") + " (default: follow --max-error).")
-@click.option("--max-error", type=FINITE, default=BakeOptions.max_error, show_default=True,
-              help=LightingParams.field_help("max_error").split("; default")[0] + ".")
+              help=LightingParams.field_help("lobes") + " (default: 16 or 32, chosen by the irradiance, shadowed "
+                   "irradiance and Gamma_L errors; a miss is a warning).")
+@click.option("--max-error", type=FINITE, default=None,
+              help=LightingParams.field_help("max_error").split("; default")[0] + " (as sgbake light --max-error).")
 @click.option("--base-size", type=int, default=BakeOptions.base_size, show_default=True,
               help="Largest cube-face size of the first prefiltered level (a power of two, "
                    f"{ChainParams.field_help('base_size').split('; ')[-2]}); the chain uses the "

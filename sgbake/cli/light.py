@@ -16,9 +16,9 @@ from sgbake.lighting.params import ChainParams, LightingParams
 @output_option("Output directory.", file_okay=False)
 @click.option("--lobes", type=int, default=None,
               help=f"Number of SG lobes K, 1..256 (default {LightingParams.STANDALONE_LOBES}; sgbake bake "
-                   f"follows --max-error {LightingParams.BAKE_MAX_ERROR:g} instead).")
+                   f"picks 16 or 32 by pixel errors instead).")
 @click.option("--max-error", type=FINITE, default=None,
-              help="Instead of --lobes: the smallest K with relative L2 radiance error <= this, 1e-4..1.")
+              help="Instead of --lobes: the smallest K with relative L2 radiance error <= this, 1e-4..1 (the same search as sgbake bake --max-error).")
 @click.option("--levels", type=int, default=ChainParams.STANDALONE_LEVELS, show_default=True,
               help="Prefiltered levels, 0..14 (0: no chain).")
 @click.option("--base-size", type=int, default=ChainParams.default("base_size"), show_default=True,

@@ -90,21 +90,30 @@ def write_light_usd(path, env_path, axis, sharpness, amplitude, *, prefiltered_p
     return path
 
 
-def _search_warnings(fit, env_path) -> list:
-    """A missed ``--max-error`` target as a warning (issued, and returned for the layer)."""
+def search_warning(fit) -> str | None:
+    """The one-line warning of a missed ``--max-error`` target, else None."""
     miss = search_miss(fit)
     if miss is None:
-        return []
-    text = (f"lobe count: no K up to {max(miss['tried'])} reaches radiance error "
+        return None
+    return (f"lobe count: no K up to {max(miss['tried'])} reaches radiance error "
             f"{miss['target']:g}; kept K = {fit.lobes} at {miss['reached']:.4f}")
+
+
+def _search_warnings(fit, env_path) -> list:
+    """A missed ``--max-error`` target as a warning (issued, and returned for the layer)."""
+    text = search_warning(fit)
+    if text is None:
+        return []
     warn(text, env_path)
     return [text]
 
 
-def fit_map(latlong, max_width: int = FIT_WIDTH):
-    """The map the fit reads: ``latlong`` itself up to ``max_width``, else its box reduction by
-    the largest integer factor that divides both sides and keeps at least ``max_width`` columns
-    (``latlong`` itself when no such factor exists)."""
+def fit_map(latlong, max_width: int | None = None):
+    """The map the fit reads: ``latlong`` itself up to ``max_width`` (default :data:`FIT_WIDTH`),
+    else its box reduction by the largest integer factor that divides both sides and keeps at
+    least ``max_width`` columns (``latlong`` itself when no such factor exists). ``sgbake light``
+    and the bake's lighting task both read the map through it."""
+    max_width = FIT_WIDTH if max_width is None else int(max_width)
     h, w = latlong.shape[:2]
     if w <= max_width:
         return latlong

@@ -25,7 +25,8 @@ class LightingParams(StageParams):
 
     #: Lobes of ``sgbake light`` when neither ``--lobes`` nor ``--max-error`` is given.
     STANDALONE_LOBES = 32
-    #: ``sgbake bake``'s relative L2 radiance error target when ``--lobes`` is not given.
+    #: ``sgbake light``'s ``--max-error`` search: a relative L2 radiance error target. ``sgbake
+    #: bake`` without ``--lobes`` or ``--max-error`` picks K by pixel errors instead (``pixel``).
     BAKE_MAX_ERROR = 0.05
 
     lobes: int | None = option(None, "--lobes", 1, MAX_LOBES, integer=True, optional=True,
@@ -38,12 +39,20 @@ class LightingParams(StageParams):
     #: (:class:`sgbake.lighting.environment.EnvironmentFrame`; then ``rotate`` is 0). None: the
     #: map is turned by ``rotate`` alone, and the record keys as it always did.
     frame: object = None
+    #: ``sgbake bake``'s default: K chosen by the errors the runtime turns into pixels
+    #: (:func:`sgbake.lighting.select.select_lobes`) instead of ``lobes`` or ``max_error``.
+    pixel: bool = False
+    #: With ``pixel``: the sharpness values of the Γ_L target (the scene's materials',
+    #: :func:`sgbake.lighting.select.gamma_sharpness_for`).
+    gamma_sharpness: tuple = ()
 
     def check(self):
         super().check()
         _check_frame(self)
         if self.lobes is not None and self.max_error is not None:
             raise UsageError("give at most one of --lobes and --max-error")
+        if self.pixel and (self.lobes is not None or self.max_error is not None):
+            raise UsageError("the pixel-error lobe count takes neither --lobes nor --max-error")
         return self
 
     def resolved(self):
@@ -54,8 +63,14 @@ class LightingParams(StageParams):
         return self.lobes, self.max_error
 
     def key_params(self) -> dict:
-        return _with_frame({"lobes": self.lobes, "max_error": None if self.lobes else self.max_error,
-                            "rotate": round(float(self.rotate), 9), "sanitize": bool(self.sanitize)}, self.frame)
+        doc = {"lobes": self.lobes, "max_error": None if self.lobes else self.max_error,
+               "rotate": round(float(self.rotate), 9), "sanitize": bool(self.sanitize)}
+        if self.pixel:  # the rule's constants key the result too (a record without keys as before)
+            from sgbake.lighting import select
+
+            doc["pixel"] = {"targets": dict(select.TARGETS), "ladder": list(select.LADDER),
+                            "gamma_sharpness": [float(e) for e in self.gamma_sharpness]}
+        return _with_frame(doc, self.frame)
 
     def to_json(self) -> dict:
         return _with_frame(super().to_json(), self.frame)

@@ -357,6 +357,7 @@ def _publish_layer(plan, cache: Cache, scene_path: Path, out_dir: Path, layer: P
     data = {"scene": os.path.relpath(scene_path, out_dir), "stages": json.dumps(keys, sort_keys=True),
             "options": json.dumps(plan.options.to_json(), sort_keys=True),
             integrity.KEY: integrity.digest_table(overs, layer)}  # checked by validate and render
+    data["lighting"] = _lighting_record(plan, cache)
     write_baked_layer(layer, scene_path, overs, data, stage_metadata=_stage_metadata(scene_path))
     outputs.append(layer)
     from sgbake.export import export_layer  # KTX2 beside the named assets, manifest beside the layer
@@ -365,6 +366,19 @@ def _publish_layer(plan, cache: Cache, scene_path: Path, out_dir: Path, layer: P
     _collect_garbage(out_dir, assets)
     relocate.collect_inputs(out_dir)
     return outputs
+
+
+def _lighting_record(plan, cache: Cache) -> str:
+    """The lobe fit's achieved errors and missed targets as JSON for the layer's data (read by
+    ``sgbake validate``); each missed target is issued again as a warning, a cached fit's too."""
+    from sgbake.errors import warn
+
+    result = cache.lookup(plan.by_name("lighting").key) or {}
+    for text in result.get("warnings", []):
+        warn(text, plan.scene.dome.texture)
+    return json.dumps({"lobes": len(result.get("sharpness", [])), "errors": result.get("errors", {}),
+                       "warnings": result.get("warnings", []), "selection": result.get("selection")},
+                      sort_keys=True)
 
 
 def _overs(plan, cache: Cache, assets: Path, layer: Path):

@@ -82,7 +82,8 @@ class BakeOptions(StageParams):
     standalone commands' (the reasons are in those records)."""
 
     lobes: int | None = None
-    max_error: float = LightingParams.BAKE_MAX_ERROR
+    #: None (with no ``lobes``): K by pixel errors (:func:`sgbake.lighting.select.select_lobes`).
+    max_error: float | None = None
     base_size: int = ChainParams.BAKE_BASE_SIZE  # the largest first-level face
     sanitize: bool = False
     brdf_lobes: int = BrdfTableParams.BAKE_LOBES
@@ -94,11 +95,14 @@ class BakeOptions(StageParams):
     dynamic: tuple = ()  # prim paths that move (with their descendants), besides sgbake:dynamic
     occluder_spheres: int = SphereFitParams.default("count")
 
-    def lighting(self, rotate: float = 0.0, frame=None) -> LightingParams:
-        """The lobe fit's record (a fixed ``--lobes`` replaces the error target); ``frame``: a
+    def lighting(self, rotate: float = 0.0, frame=None, gamma_sharpness=()) -> LightingParams:
+        """The lobe fit's record: a fixed ``--lobes``, else ``--max-error``'s radiance search, else
+        K by pixel errors with the Γ_L target at ``gamma_sharpness``; ``frame``: a
         :class:`sgbake.lighting.environment.EnvironmentFrame` or None (``rotate`` alone)."""
+        pixel = self.lobes is None and self.max_error is None
         return LightingParams(lobes=self.lobes, max_error=None if self.lobes else self.max_error,
-                              rotate=round(float(rotate), 9), sanitize=bool(self.sanitize), frame=frame)
+                              rotate=round(float(rotate), 9), sanitize=bool(self.sanitize), frame=frame,
+                              pixel=pixel, gamma_sharpness=tuple(gamma_sharpness) if pixel else ())
 
     def chain(self, sharpness=(), base_size: int | None = None, rotate: float = 0.0, frame=None) -> ChainParams:
         """The prefiltered chain's record at the planned levels and base size (``frame``: as
@@ -125,9 +129,9 @@ class BakeOptions(StageParams):
         if self.visibility not in VISIBILITY_POLICIES:
             raise UsageError(f"--visibility must be one of {', '.join(VISIBILITY_POLICIES)}, "
                              f"got {self.visibility!r}")
-        if self.lobes is None:
+        if self.lobes is None and self.max_error is not None:
             check_as(LightingParams(max_error=self.max_error), {})
-        else:
+        elif self.lobes is not None:
             check_as(LightingParams(lobes=self.lobes), {})
         check_as(self.chain(), {})
         check_as(self.brdf("ggx"), {"--lobes": "--brdf-lobes", "--resolution": "--brdf-resolution"})
@@ -285,15 +289,17 @@ def _lighting_stages(scene, options: BakeOptions, specular: dict) -> list:
     # ``frame`` (None for a turn about +Y and no sun: ``rotate`` alone, the keys of old scenes).
     frame = environment_frame(scene.dome, scene.lights)
     rotate = scene.dome.rotation_y if frame is None else 0.0
-    lighting = options.lighting(rotate, frame)
-    lobes_reason = (f"{options.lobes} lobes" if options.lobes else f"lobe count for max error {options.max_error:g}")
+    rough = roughness_used(specular)
+    lighting = options.lighting(rotate, frame, _gamma_sharpness(rough))
+    lobes_reason = (f"{options.lobes} lobes" if options.lobes else
+                    f"lobe count for max error {options.max_error:g}" if options.max_error is not None else
+                    _pixel_reason(lighting))
     suns = "".join(f"; {light.describe()} folded into the environment" for light in scene.lights)
     if scene.dome.tilted:
         suns = f"; dome tilted off +Y (lobes turned exactly, chain read turned){suns}"
     stages = [Stage("lighting", "lighting", "bake", f"{lobes_reason}; needed for diffuse and specular shading{suns}",
                     stage_key("lighting", {"environment": env_hash}, lighting.key_params()), lighting,
                     [scene.dome.path], source=env)]
-    rough = roughness_used(specular)
     levels, base = chain_for_roughness(rough, options.base_size)
     if not levels:
         stages.append(Stage("prefiltered", "prefiltered", "skip", "no specular material in the scene",
@@ -308,6 +314,25 @@ def _lighting_stages(scene, options: BakeOptions, specular: dict) -> list:
                         stage_key("prefiltered", {"environment": env_hash}, chain.key_params()), chain,
                         [scene.dome.path], source=env))
     return stages
+
+
+def _gamma_sharpness(rough) -> tuple:
+    """The Γ_L target's sharpness values: :data:`sgbake.lighting.select.GAMMA_SHARPNESS` when a
+    material is specular, none for a diffuse-only scene. Not the roughness values themselves, so
+    a roughness change re-runs the chain only, never the lobe fit (the reason is in
+    :mod:`sgbake.lighting.select`)."""
+    from sgbake.lighting.select import GAMMA_SHARPNESS
+
+    return tuple(GAMMA_SHARPNESS) if rough else ()
+
+
+def _pixel_reason(lighting) -> str:
+    from sgbake.lighting.select import LADDER, TARGETS
+
+    gamma = (f", Γ_L {TARGETS['gamma']:g} at sharpness {', '.join(f'{e:g}' for e in lighting.gamma_sharpness)}"
+             if lighting.gamma_sharpness else "")
+    return (f"lobe count from {', '.join(map(str, LADDER))} by pixel errors (irradiance {TARGETS['irradiance']:g}, "
+            f"shadowed irradiance {TARGETS['shadowed_irradiance']:g}{gamma})")
 
 
 def roughness_used(specular: dict) -> list:

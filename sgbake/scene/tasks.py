@@ -53,11 +53,17 @@ def _place(src, folder: Path) -> str:
 def run_lighting(key: str, params, env_path: str, cache_root: str) -> dict:
     """Fit the SG lobes of the environment (no chain: that is :func:`run_prefiltered`).
 
-    ``params`` is a :class:`sgbake.lighting.params.LightingParams`.
+    ``params`` is a :class:`sgbake.lighting.params.LightingParams`. K: a fixed ``lobes``, the
+    ``max_error`` radiance search, or (``pixel``, the bake's default) the errors the runtime
+    turns into pixels (:func:`sgbake.lighting.select.select_lobes`). The fit and its errors read
+    the map box-reduced to at most :data:`sgbake.lighting.bake.FIT_WIDTH` columns, as ``sgbake
+    light`` does (docs/decisions/142-large-maps.md). The entry records ``errors`` and
+    ``warnings`` (a missed target), which the bake passes to stderr, ``--json`` and the layer.
     """
     from sgbake.lighting import fit_mixture
+    from sgbake.lighting.bake import fit_map, search_warning
     from sgbake.lighting.environment import load_framed
-    from sgbake.lighting.metrics import fit_errors
+    from sgbake.lighting.metrics import radiance_error
 
     cache = Cache(cache_root)
     hit = cache.lookup(key)
@@ -65,16 +71,35 @@ def run_lighting(key: str, params, env_path: str, cache_root: str) -> dict:
         return hit
     with cache.writing(key) as tmp:
         framed, _ = load_framed(env_path, params.rotate, params.sanitize, params.frame)
-        lobes, max_error = params.resolved()
         source, to_world = framed.source()
-        fit = fit_mixture(source, lobes=lobes, max_error=max_error, to_world=to_world)
-        # "radiance": the relative L2 radiance error of the fit (sgbake.lighting.metrics.fit_errors).
-        fit_error = fit_errors(framed.world, fit).get("radiance", -1.0)
+        work = fit_map(source)
+        # the world-frame map of the radiance figure (the same map unless the dome is tilted);
+        # the full-size map is then let go before fitting
+        world = work if to_world is None else fit_map(framed.world)
+        del source, framed
+        record, warnings = None, []
+        if getattr(params, "pixel", False):
+            from sgbake.lighting.select import miss_message, select_lobes
+
+            fit, record = select_lobes(work, gamma_sharpness=params.gamma_sharpness, to_world=to_world)
+            warnings = [w for w in (miss_message(record),) if w]
+        else:
+            lobes, max_error = params.resolved()
+            fit = fit_mixture(work, lobes=lobes, max_error=max_error, to_world=to_world)
+            warnings = [w for w in (search_warning(fit),) if w]
+        # "radiance": the relative L2 radiance error of the world-frame fit on the fitted map's size
+        fit_error = radiance_error(world, fit)
+        errors = {"radiance": float(fit_error)}
+        if record is not None:
+            errors.update({k: v for k, v in record["errors"].items()})
         Cache.commit(tmp, {"kind": "lighting", "key": key, "files": [],
                            "axis": np.asarray(fit.axis, np.float64).tolist(),
                            "sharpness": np.asarray(fit.sharpness, np.float64).tolist(),
                            "amplitude": np.asarray(fit.amplitude, np.float64).tolist(),
-                           "fit_error": float(fit_error) if fit_error is not None else -1.0})
+                           "fit_error": float(fit_error), "errors": errors, "warnings": warnings,
+                           "selection": None if record is None else
+                           {k: record[k] for k in ("targets", "lobes", "tried", "missed", "gamma_sharpness",
+                                                   "fit_seconds", "reference_seconds")}})
     return cache.lookup(key)
 
 
