@@ -21,6 +21,11 @@ file it concerns and a one-line message. The checks:
 * ``asset-values``: an asset's pixels are finite;
 * ``domain``: visibility domain, file and sample count agree with each other and with the mesh;
 * ``stale``: ``sgbake:inputHash`` no longer matches the hash of the current inputs.
+
+Warnings (:data:`WARNINGS`; the layer stays valid, ``sgbake validate --strict`` fails on them):
+
+* ``lighting-target``: the bake's lobe fit missed an error target it aimed at (the layer's
+  ``customLayerData["sgbake"]["lighting"]``, written by the bake).
 """
 
 from __future__ import annotations
@@ -40,6 +45,9 @@ from sgbake.usd._spec import SCHEMAS
 CHECKS = ("usd", "layer", "schema", "format-version", "token", "array-length", "non-finite", "unit-axis",
           "sharpness", "amplitude", "asset-missing", "asset-unreadable", "asset-header", "asset-values",
           "domain", "stale")
+
+#: Kinds of warning: a layer with them is valid; ``--strict`` fails it.
+WARNINGS = ("lighting-target",)
 
 #: Tolerance on |axis| - 1: float32 storage rounds a unit vector's length by about 1e-7; anything
 #: beyond 1e-3 is an edit or a corruption, not rounding.
@@ -73,6 +81,8 @@ class Report:
     checked: dict
     skipped: tuple = ()
     not_drawn: list = dataclasses.field(default_factory=list)
+    #: :class:`Problem` records whose code is one of :data:`WARNINGS`.
+    warnings: list = dataclasses.field(default_factory=list)
 
     @property
     def valid(self) -> bool:
@@ -83,7 +93,8 @@ class Report:
         (the ``sgbake validate --json`` object adds the command's keys to these)."""
         return {"path": self.path, "valid": self.valid, "problems": [p.to_json() for p in self.problems],
                 "checked": self.checked, "skipped": list(self.skipped),
-                "not_drawn": [{"prim": prim, "reason": reason} for prim, reason in self.not_drawn]}
+                "not_drawn": [{"prim": prim, "reason": reason} for prim, reason in self.not_drawn],
+                "layer_warnings": [w.to_json() for w in self.warnings]}
 
     def to_text(self) -> str:
         if self.valid:
@@ -91,12 +102,16 @@ class Report:
         else:
             lines = [f"{self.path}: {len(self.problems)} problem(s)"]
             lines += [f"  {p}" for p in self.problems]
+        lines += [f"  warning: {w}" for w in self.warnings]
         # what the scene reader did not bake (not a problem: a renderer does not draw it either)
         lines += [f"  not drawn: {prim}: {reason}" for prim, reason in self.not_drawn]
         return "\n".join(lines)
 
-    def to_junit(self) -> str:
+    def to_junit(self, strict: bool = False) -> str:
         """JUnit XML: one test case per check kind of :data:`CHECKS`.
+
+        Warnings are the suite's ``<system-out>`` lines; with ``strict`` (``sgbake validate
+        --strict`` exits 1 on them) each kind of :data:`WARNINGS` found is a failing case too.
 
         A failing case holds one ``<failure>`` (JUnit readers count failures per case): its
         ``message`` says how many problems and names the first, its text lists every problem on
@@ -120,7 +135,19 @@ class Report:
                 message = first if len(found) == 1 else f"{len(found)} problems; first: {first}"
                 failure = ET.SubElement(case, "failure", message=message, type=code)
                 failure.text = "\n".join(str(p) for p in found)
-        suite.set("tests", str(len(CHECKS)))
+        cases = len(CHECKS)
+        for code in WARNINGS if strict else ():
+            found = [w for w in self.warnings if w.code == code]
+            if found:
+                cases += 1
+                failures += 1
+                case = ET.SubElement(suite, "testcase", classname="sgbake.validate", name=code, time="0")
+                failure = ET.SubElement(case, "failure", message=f"{len(found)} warning(s); first: "
+                                        f"{found[0].where}: {found[0].message}", type=code)
+                failure.text = "\n".join(str(w) for w in found)
+        if self.warnings:
+            ET.SubElement(suite, "system-out").text = "\n".join(f"warning: {w}" for w in self.warnings)
+        suite.set("tests", str(cases))
         suite.set("failures", str(failures))
         suite.set("errors", "0")
         suite.set("skipped", str(skipped))
@@ -496,7 +523,17 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
         checked["instances"] = sum(bool(m.prototype) for m in drawn)
     skipped = tuple(code for code, ran in (("usd", usd), ("stale", stale)) if not ran)
     not_drawn = [] if isinstance(scene, SgbakeError) else list(scene.skipped)
-    return Report(str(path), problems, checked, skipped, not_drawn)
+    return Report(str(path), problems, checked, skipped, not_drawn, _layer_warnings(data, path))
+
+
+def _layer_warnings(data: dict, path: Path) -> list:
+    """``lighting-target`` warnings: what the bake recorded as missed in ``sgbake.lighting``."""
+    try:
+        record = json.loads(data.get("lighting") or "{}")
+    except (TypeError, ValueError):
+        return [Problem("lighting-target", str(path), "customLayerData sgbake.lighting is not JSON")]
+    texts = record.get("warnings", []) if isinstance(record, dict) else []
+    return [Problem("lighting-target", str(path), str(t)) for t in texts if t]
 
 
 def _check_layer_data(data: dict, path: Path, problems):
