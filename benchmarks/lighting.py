@@ -6,7 +6,7 @@ of :mod:`benchmarks.harness`. Quick: one map at 256x128, K in {4, 32}, a 64-base
 about 40 s). Full: every map of ``../shared/data/envmaps`` at 256x128, 512x256 and 1024x512,
 K in {4, 8, 16, 32, 64, 128}, both 8-level chains (sgbake light's 512 base, the bake rule's 256)
 on every map at 1024x512 and on two procedural maps (a sky with a 0.5-degree sun of peak 1e5, a
-studio), cmgen on the same maps, the ``--max-error`` lobe count per map and ``sgbake light``'s
+studio), cmgen on the same maps, the lobe count ``sgbake bake`` picks by pixel errors per map and ``sgbake light``'s
 peak memory on an 8192 x 4096 sun sky. ``SGBAKE_BENCH_LOBES=4,32`` and ``SGBAKE_BENCH_MAPS=venice`` narrow a full run.
 
 Timings are wall seconds on whatever else the machine is running; the 2 s checks take the median
@@ -165,11 +165,14 @@ def run(mode: str = "quick") -> dict:
             chain_results.append((name, label, eta, errs, secs))
         tables["chain"] = lighting_chain.level_table(chain_results)
         if full:
-            k, secs, miss = lighting_chain.lobe_count_rows(name, img, rows, checks)
-            summary_k.append(f"| {name} | {k} | {secs:.2f} | "
-                             f"{'missed: ' + format(miss['reached'], '.3f') if miss else 'met'} |")
-            tables["lobe_count"] = "\n".join(["| map | K | fit s | target 0.05 |", "| --- | --- | --- | --- |"]
-                                             + summary_k)
+            k, secs, rec = lighting_chain.lobe_count_rows(name, img, rows, checks)
+            e = rec["errors"]
+            summary_k.append(f"| {name} | {k} | {secs:.2f} | {100 * e['irradiance']:.2f} | "
+                             f"{100 * e['shadowed_irradiance']:.2f} | {100 * e['shadowed_irradiance_runtime']:.2f} | "
+                             f"{100 * e['gamma']:.2f} | {', '.join(rec['missed']) or 'met'} |")
+            tables["lobe_count"] = "\n".join(
+                ["| map | K | fit s | irradiance % | shadowed % | shadowed, runtime % | Γ_L % | targets |",
+                 "| --- | --- | --- | --- | --- | --- | --- | --- |"] + summary_k)
 
     def procedural_chains():
         from benchmarks import lighting_chain

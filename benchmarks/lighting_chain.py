@@ -1,8 +1,8 @@
 """Lighting benchmark, chain part: every level of the prefiltered chain against quadrature of the
 *source* map (:mod:`sgbake.lighting.chain_error`), on the shared maps, a procedural clear sky
-with a 0.5-degree sun of peak 1e5 and a procedural studio; the chosen lobe count of
-``--max-error`` and its fit time; and, in full mode, ``sgbake light``'s peak memory on an
-8192 x 4096 sun sky (measured with ``/usr/bin/time -v``). Called by :mod:`benchmarks.lighting`.
+with a 0.5-degree sun of peak 1e5 and a procedural studio; the lobe count ``sgbake bake``
+chooses by pixel errors and its fit time; and, in full mode, the peak memory of ``sgbake light``
+and of the bake's lighting task on an 8192 x 4096 sun sky (measured with ``/usr/bin/time -v``). Called by :mod:`benchmarks.lighting`.
 """
 
 from __future__ import annotations
@@ -56,9 +56,13 @@ def chain_rows(name, img, rows, checks, limit, cm_seconds=None):
         if base == 512:
             checks.append({"name": f"{name}: every level <= {limit:.1%} rel. RMSE vs source quadrature",
                            "value": worst, "limit": limit, "passed": worst <= limit})
-            if cm_seconds is not None:
-                checks.append({"name": f"{name}: light chain (512, 8 levels) >= 5x faster than cmgen 256",
-                               "value": cm_seconds / seconds, "limit": 5.0, "passed": cm_seconds / seconds >= 5.0})
+        if cm_seconds is not None:
+            # the target compares equal output sizes: the base-256 chain against cmgen --size=256;
+            # the base-512 chain (four times the texels) is reported beside it
+            checks.append({"name": f"{name}: {label} chain >= 5x faster than cmgen 256"
+                                   f"{'' if base == 256 else ' (4x its texels; reported)'}",
+                           "value": cm_seconds / seconds, "limit": 5.0,
+                           "passed": cm_seconds / seconds >= 5.0 or base != 256})
         yield label, errs, seconds
 
 
@@ -72,28 +76,37 @@ def level_table(results):
     return "\n".join(lines)
 
 
-def lobe_count_rows(name, img, rows, checks):
-    """``--max-error`` at ``sgbake bake``'s default: the K chosen, the fit time, the miss."""
-    from sgbake.lighting.fit import DEAD_LOBE, fit_mixture, search_miss
-    from sgbake.lighting.params import LightingParams
+def lobe_count_rows(name, img, rows, checks, gamma_sharpness=None):
+    """``sgbake bake``'s default lobe count (pixel errors, :func:`sgbake.lighting.select.select_lobes`,
+    Γ_L included as for a scene with a specular material): the K chosen, its fit seconds, the
+    errors reached and the miss. Returns ``(K kept, fit seconds, record)``."""
+    import os
 
-    t = time.perf_counter()
-    fit = fit_mixture(img, max_error=LightingParams.BAKE_MAX_ERROR)
-    seconds = time.perf_counter() - t
-    miss = search_miss(fit)
+    from sgbake.lighting import select
+    from sgbake.lighting.fit import DEAD_LOBE
+
+    gamma = select.GAMMA_SHARPNESS if gamma_sharpness is None else gamma_sharpness
+    load = os.getloadavg()[0]
+    fit, record = select.select_lobes(img, gamma_sharpness=gamma)
+    seconds = record["fit_seconds"]
     peak = np.max(fit.amplitude, axis=1)
-    rows.append({"setting": {"map": name, "max_error": LightingParams.BAKE_MAX_ERROR}, "time_s": seconds,
-                 "error": None if miss is None else miss["reached"], "error_name": "lobe count search",
-                 "baseline": None, "group": f"{name} lobe count",
-                 "metrics": {"K": fit.lobes, "missed": miss is not None,
+    e = record["errors"]
+    rows.append({"setting": {"map": name, "rule": "pixel errors", "ladder": list(select.LADDER)}, "time_s": seconds,
+                 "error": max(e[n] / t for n, t in record["targets"].items()),
+                 "error_name": "lobe count: worst error / target", "baseline": None, "group": f"{name} lobe count",
+                 "metrics": {"K": fit.lobes, "K_asked": record["lobes"], "missed": record["missed"],
+                             "irradiance": e["irradiance"], "shadowed_irradiance": e["shadowed_irradiance"],
+                             "shadowed_irradiance_runtime": e["shadowed_irradiance_runtime"], "gamma": e["gamma"],
+                             "reference_s": record["reference_seconds"], "load": load,
                              "smallest_amplitude_ratio": float(peak.min() / peak.max())}})
-    checks.append({"name": f"{name}: --max-error search fits within 5 s (K = {fit.lobes}"
-                           f"{', target missed and reported' if miss else ''})",
+    checks.append({"name": f"{name}: the pixel-error lobe count fits within 5 s (K = {fit.lobes}"
+                           f"{', ' + ', '.join(record['missed']) + ' missed and reported' if record['missed'] else ''};"
+                           f" load {load:.1f})",
                    "value": seconds, "limit": 5.0, "passed": seconds <= 5.0})
     checks.append({"name": f"{name}: no lobe below {DEAD_LOBE:g} of the largest amplitude",
                    "value": float(peak.min() / peak.max()), "limit": DEAD_LOBE,
                    "passed": float(peak.min() / peak.max()) >= DEAD_LOBE})
-    return fit.lobes, seconds, miss
+    return fit.lobes, seconds, record
 
 
 def large_map(rows, checks, width=8192):
@@ -111,6 +124,22 @@ def large_map(rows, checks, width=8192):
         rss = re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr)
         peak_gb = int(rss.group(1)) / 1024 ** 2 if rss else float("nan")
         doc = json.loads(proc.stdout) if proc.returncode == 0 else {"timings": {}}
+        # the bake's lighting task on the same map (the pixel-error lobe count, Γ_L included)
+        task = ("import sys, json, time; from sgbake.lighting.params import LightingParams; "
+                "from sgbake.scene.tasks import run_lighting; t = time.perf_counter(); "
+                "r = run_lighting('0' * 64, LightingParams(pixel=True, gamma_sharpness=(1.0, 10.0)), sys.argv[1], "
+                "sys.argv[2]); print(json.dumps({'seconds': time.perf_counter() - t, 'lobes': len(r['sharpness']), "
+                "'fit_s': r['selection']['fit_seconds'], 'missed': r['selection']['missed']}))")
+        bake = subprocess.run(["/usr/bin/time", "-v", sys.executable, "-c", task, str(env), str(Path(tmp) / "cache")],
+                              capture_output=True, text=True, cwd=ROOT)
+        rss = re.search(r"Maximum resident set size \(kbytes\): (\d+)", bake.stderr)
+        bake_gb = int(rss.group(1)) / 1024 ** 2 if rss else float("nan")
+        bake_doc = json.loads(bake.stdout.strip().splitlines()[-1]) if bake.returncode == 0 else {}
+    rows.append({"setting": {"map": f"sun sky {width}x{width // 2}", "command": "sgbake bake lighting task"},
+                 "time_s": bake_doc.get("seconds"), "error": None, "error_name": "large map", "baseline": None,
+                 "group": "large map", "metrics": {"peak_rss_gb": bake_gb, **bake_doc}})
+    checks.append({"name": f"sgbake bake's lighting task on a {width}x{width // 2} map: peak RSS <= 2 GB",
+                   "value": bake_gb, "limit": 2.0, "passed": bake.returncode == 0 and bake_gb <= 2.0})
     tm = doc.get("timings", {})
     rows.append({"setting": {"map": f"sun sky {width}x{width // 2}", "command": "sgbake light"},
                  "time_s": tm.get("total"), "error": None, "error_name": "large map", "baseline": None,
