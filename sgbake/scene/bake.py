@@ -446,7 +446,46 @@ def _overs(plan, cache: Cache, assets: Path, layer: Path):
             values.pop("sgbake:inputHash", None)  # one hash per prim, of both stages
             occluders["sgbake:inputHash"] = mesh_input_hash(plan, item.path)
             overs[item.path] = [("SgbakeVisibilityAPI", values), ("SgbakeOccluderAPI", occluders)]
-    return overs, [Path(p) for p in outputs]
+    return _instance_classes(plan, overs), [Path(p) for p in outputs]
+
+
+def _instance_classes(plan, overs: dict):
+    """``overs`` (an :class:`sgbake.usd.layer.Overs`) with the shared properties of every
+    instance written where composition delivers them: USD composes nothing a layer authors below
+    an instanceable prim, so the overs at an instance proxy's path reach no reader of the composed
+    stage. Each top-level instance root inherits a class prim under
+    :data:`~sgbake.usd.layer.INSTANCE_CLASSES` (one per USD prototype: instances with the same
+    arcs keep sharing it) that carries its proxies' properties at their paths relative to the
+    root; a PointInstancer instance's go on its prototype prim itself (a prim of the stage that
+    nothing draws as it stands). The overs at the instance paths stay (the preview reads them).
+    Every instance of a prototype has the same properties (one own-frame stage, one scene
+    volume), so one class serves them all; nested instances (a proxy's instance root is itself a
+    proxy) keep their overs only."""
+    from sgbake.usd.layer import INSTANCE_CLASSES, Overs, open_stage
+
+    out = Overs(overs)
+    instanced = [item for item in plan.scene.meshes if item.prototype and item.path in overs]
+    if not instanced:
+        return out
+    stage = open_stage(plan.scene.path)
+    drawn = {item.path for item in plan.scene.meshes}
+    for item in instanced:
+        prim = stage.GetPrimAtPath(item.path)
+        if prim and prim.IsInstanceProxy():
+            root = prim.GetParent()
+            while root and not root.IsInstance():
+                root = root.GetParent()
+            if not root or root.IsInstanceProxy():
+                continue  # nested instancing: the class would have to be authored inside a prototype
+            name = "".join(c if c.isalnum() else "_" for c in str(root.GetPrototype().GetPath()).strip("/"))
+            target = f"{INSTANCE_CLASSES}/{name}"
+            out.inherits[str(root.GetPath())] = target
+            out[target + "/" + str(prim.GetPath().MakeRelativePath(root.GetPath()))] = overs[item.path]
+        elif not prim:
+            source = stage.GetPrimAtPath(item.prototype)  # a PointInstancer instance: its prototype prim
+            if source and not source.IsInstanceProxy() and item.prototype not in drawn:
+                out[item.prototype] = overs[item.path]
+    return out
 
 
 def _scene_volume_values(plan, cache: Cache, assets: Path, layer: Path, outputs: list) -> dict:

@@ -349,9 +349,24 @@ def _check_material(prim, problems):
                                                            f"USD says {lobes}"))
 
 
+def _check_scene_volume(prim, problems):
+    """A moving prim's or an instance's ``sceneFile``: the static scene's probe volume it reads
+    the rest of the scene from, present, readable and of the volume domain, with its samples."""
+    path = _asset(prim, spec.VISIBILITY_SCENE_FILE, problems)
+    _asset(prim, spec.VISIBILITY_SCENE_SAMPLES_FILE, problems)
+    if path is None:
+        return
+    # the header only: every instance names the same volume, and its pixels are the bake's own
+    header, _ = _read_asset(path, problems, prim.path, pixels=False)
+    if header is not None and header.get("sgbake:domain") != "volume":
+        problems.append(Problem("asset-header", str(path), f"sgbake:visibility:sceneFile holds domain "
+                                                           f"{header.get('sgbake:domain')!r}, not a probe volume"))
+
+
 def _check_mesh(prim, problems):
     where = prim.path
     domain = prim.get(spec.VISIBILITY_DOMAIN) or "none"
+    _check_scene_volume(prim, problems)
     path = _asset(prim, spec.VISIBILITY_FILE, problems)
     authored = bool(prim.assets.get(spec.VISIBILITY_FILE))
     if domain == "none":
@@ -683,16 +698,36 @@ def _read_scene(baked):
 def _drawn_meshes(baked, scene) -> dict:
     """Prim path -> :class:`sgbake.usd.layer.BakedPrim` of every mesh the scene reader draws (the
     prims the bake wrote visibility for): what :func:`sgbake.usd.layer.read_baked` found on the
-    composed stage, else the baked layer's own opinions at that path (an implicit gprim, an
-    instance proxy, whose overs composition ignores inside an instance, a PointInstancer
-    instance). All of ``baked.meshes`` when the scene cannot be read."""
+    composed stage; for an instance, what the composed stage gives it (an instance proxy composes
+    its prototype's class, a PointInstancer instance reads its prototype prim:
+    :func:`sgbake.scene.bake._instance_classes`); else the baked layer's own opinions at that path
+    (an implicit gprim, a layer written before instances' classes). All of ``baked.meshes`` when
+    the scene cannot be read."""
     if isinstance(scene, SgbakeError):
         return dict(baked.meshes)
     out = {}
     for item in scene.meshes:
         prim = baked.meshes.get(item.path)
+        if prim is None and item.prototype:
+            prim = _composed_instance(baked, item, _point_count(baked, item))
         out[item.path] = prim if prim is not None else _layer_prim(baked, item.path, _point_count(baked, item))
     return out
+
+
+def _composed_instance(baked, item, count: int):
+    """The sgbake properties the composed stage gives an instance (None when it gives none):
+    the instance proxy's own, or a PointInstancer instance's prototype prim's, as the prim at
+    ``item.path`` in the report."""
+    from sgbake.usd._spec import VISIBILITY_DOMAIN
+    from sgbake.usd.layer import _baked_prim
+
+    for path in (item.path, item.prototype):
+        prim = baked.stage.GetPrimAtPath(path)
+        if prim and prim.IsDefined() and prim.GetAttribute(VISIBILITY_DOMAIN).HasAuthoredValue():
+            found = _baked_prim(prim, "Mesh")
+            found.path, found.points = item.path, count
+            return found
+    return None
 
 
 def _drawn_materials(baked, scene) -> dict:

@@ -60,7 +60,26 @@ def relative_asset(path, layer_path) -> str:
     return rel if rel.startswith("..") else f"./{rel}"
 
 
-def write_baked_layer(path, input_scene, overs: dict, layer_data: dict, *, stage_metadata=None) -> Path:
+#: Root of the class prims the baked layer writes for instanceable prims: USD composes nothing a
+#: layer authors below an instance (its descendants come from the shared prototype), so the
+#: properties every instance of a prototype shares go on a class prim that each instance root
+#: inherits (docs/asset-contract.md, "Instances"): instances with the same arcs still share one
+#: prototype, and every instance proxy composes them.
+INSTANCE_CLASSES = "/_sgbake_prototypes"
+
+
+class Overs(dict):
+    """The ``overs`` of :func:`write_baked_layer` (``prim path -> (schema, values)``) and the
+    ``inherits`` arcs (``instance root -> class prim``) that deliver the overs under
+    :data:`INSTANCE_CLASSES` into instance proxies."""
+
+    def __init__(self, items=(), inherits=None):
+        super().__init__(items)
+        self.inherits = dict(inherits or {})
+
+
+def write_baked_layer(path, input_scene, overs: dict, layer_data: dict, *, stage_metadata=None,
+                      inherits=None) -> Path:
     """Write the baked layer.
 
     Parameters
@@ -78,6 +97,11 @@ def write_baked_layer(path, input_scene, overs: dict, layer_data: dict, *, stage
     stage_metadata : dict, optional
         ``defaultPrim``, ``upAxis``, ``metersPerUnit`` copied from the input, since a stage takes
         them from its root layer only.
+    inherits : dict, optional
+        ``instance root path -> class prim path`` (under :data:`INSTANCE_CLASSES`; default the
+        ``inherits`` of an :class:`Overs`): the root
+        inherits the class (prepended), and the class's root is written with the ``class``
+        specifier, so the overs ``overs`` holds below it compose into every instance proxy.
     """
     from pxr import Sdf
 
@@ -105,6 +129,14 @@ def write_baked_layer(path, input_scene, overs: dict, layer_data: dict, *, stage
             variability = Sdf.VariabilityUniform if uniform else Sdf.VariabilityVarying
             attr = Sdf.AttributeSpec(spec, name, types[type_name], variability)
             attr.default = _convert(type_name, value)
+    inherits = getattr(overs, "inherits", {}) if inherits is None else inherits
+    for root, target in sorted(inherits.items()):
+        spec = Sdf.CreatePrimInLayer(layer, Sdf.Path(root))
+        spec.specifier = Sdf.SpecifierOver
+        spec.inheritPathList.Prepend(Sdf.Path(target))
+    classes = layer.GetPrimAtPath(INSTANCE_CLASSES)
+    if classes is not None:
+        classes.specifier = Sdf.SpecifierClass  # abstract: never traversed or drawn itself
     write_text(path, layer.ExportToString())
     return Path(path)
 

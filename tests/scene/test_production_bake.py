@@ -190,3 +190,41 @@ def test_the_roof_and_the_instances_cast_shadows(production_bake):
         assert ring.sum() >= 10, path
         ref, gl = ratio(images["reference"], ring), ratio(images["gl"], ring)
         assert ref < 0.97 and gl == pytest.approx(ref, rel=0.05), (path, gl, ref)
+
+
+def test_instance_proxies_compose_their_baked_properties(production_bake, tmp_path):
+    """A reader of the composed stage (plain pxr, no sgbake) finds each instance's visibility on
+    the instance proxies and on the PointInstancer's prototype, the two references still share
+    one USD prototype, and ``sgbake validate`` checks the values composition gives the instances:
+    a class whose scene volume names a missing file is reported at each instance proxy."""
+    import re
+    import shutil
+    from pathlib import Path
+
+    from pxr import Usd
+
+    from sgbake.scene.validate import validate
+
+    stage = Usd.Stage.Open(str(production_bake["layer"]))
+    roots = [stage.GetPrimAtPath(p) for p in ("/World/Props/InstA", "/World/Props/InstB")]
+    assert all(r.IsInstance() for r in roots) and roots[0].GetPrototype() == roots[1].GetPrototype()
+    for path in PROPS + ["/World/Scatter/Prototypes/Pebble"]:
+        prim = stage.GetPrimAtPath(path)
+        assert prim.IsInstanceProxy() == (path in PROPS), path
+        assert "SgbakeVisibilityAPI" in prim.GetAppliedSchemas(), path
+        assert prim.GetAttribute("sgbake:visibility:space").Get() == "local", path
+        scene_file = prim.GetAttribute("sgbake:visibility:sceneFile").Get()
+        assert scene_file.resolvedPath and Path(scene_file.resolvedPath).is_file(), path
+    assert "/_sgbake_prototypes" not in {str(p.GetPath()) for p in stage.Traverse()}  # a class: not drawn
+
+    copy = tmp_path / "baked"  # the folder and the scene it sublayers (../scene/scene.usda)
+    shutil.copytree(production_bake["layer"].parent, copy)
+    shutil.copytree(production_bake["scene"].parent, tmp_path / production_bake["scene"].parent.name)
+    layer = copy / production_bake["layer"].name
+    text = layer.read_text()
+    start = text.index('class "_sgbake_prototypes"')
+    block = re.sub(r"ssdf-scene-volume-[0-9a-f]+/", "ssdf-gone/", text[start:])
+    layer.write_text(text[:start] + block)
+    report = validate(layer, usd=False, stale=False)
+    where = {p.where for p in report.problems if p.code == "asset-missing"}
+    assert set(PROPS) <= where, report.problems
