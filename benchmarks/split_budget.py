@@ -36,12 +36,9 @@ def decompose(baked, gl_image, references, size):
     """The rows above for a baked layer, its GL image and reference images (paths)."""
     from benchmarks.render import interior_mask, primary_hits
     from sgbake import sg
-    from sgbake.brdf.lut import load_lut
     from sgbake.io.images import read_image
     from sgbake.io.meshes import Mesh
-    from sgbake.lighting import load_prefiltered
-    from sgbake.render.inputs import Lighting
-    from sgbake.render.scene_input import load_inputs
+    from sgbake.render.scene_input import load_inputs, preview_lighting, preview_lut
     from sgbake.render.shade import prefiltered
     from sgbake.sphere import direction_to_latlong
     from sgbake.visibility.rays import RayScene
@@ -62,9 +59,9 @@ def decompose(baked, gl_image, references, size):
     ref = np.mean(refs, axis=0)
     gl = np.asarray(read_image(gl_image)[0][..., :3], np.float64).reshape(-1, 3)[sel]
 
-    scale = np.asarray(inputs.radiance_scale, np.float64)
-    light = Lighting(*inputs.lobes, load_prefiltered(inputs.prefiltered_file), scale)
-    la, ls, lm = load_lut(inputs.brdf_file).lobes(n, v, rough, np.asarray(f0)[None])
+    light = preview_lighting(inputs)   # the engine output, as sgbake render reads it
+    scale = np.asarray(light.scale, np.float64)
+    la, ls, lm = preview_lut(inputs, light).lobes(n, v, rough, np.asarray(f0)[None])
     rays = RayScene([Mesh(positions=m[0], faces=m[2], normals=m[1], name=f"m{k}") for k, m in enumerate(inputs.meshes)])
     env = np.asarray(inputs.environment, np.float64)
 

@@ -292,7 +292,7 @@ class _Preview:
         run = self.run
         t0 = time.perf_counter()
         with run.stage("visibility"):
-            vis = preview_visibility(inputs, self.assets)
+            vis = preview_visibility(inputs, self.assets, info=run.warn)  # once per mesh: the corners are kept
             run.record(visibility=[f is not None for f in vis],
                        visibility_domains=[None if f is None else f.domain for f in vis])
         with run.stage("gl"):

@@ -150,7 +150,9 @@ def _brdf(baked, out: _Out):
                            "resolution": [int(v) for v in h["sgbake:resolution"]],
                            "cosThetaRange": [float(v) for v in h["sgbake:cosThetaRange"]],
                            "roughnessRange": [r0, r1], "roughnessAxis": h["sgbake:roughnessAxis"],
-                           "info": [float(h["sgbake:lobes"]), r0, r1, 0.0]})
+                           "variant": h.get("sgbake:variant", "cosine-weighted"),
+                           "info": [float(h["sgbake:lobes"]), r0, r1,
+                                    1.0 if h.get("sgbake:variant") == "exact-cosine" else 0.0]})
     materials = []
     for material in baked.materials.values():
         path = out.asset(material, _spec.BRDF_FILE)
@@ -184,7 +186,8 @@ def _ssdf(path, out: _Out, done: dict) -> dict:
 
 def _visibility(mesh, prim, out: _Out, done: dict, primvars: list) -> dict:
     """One mesh's visibility entry: its SSDF (none: nothing occludes it) and, for a moving prim,
-    the static scene's probe volume it reads as well."""
+    the static scene's probe volume it reads as well. An instance proxy gets no lightmap primvar
+    (composition hides what a layer authors below an instanceable prim)."""
     from sgbake.export.primvar import ATTRIBUTE, lightmap_primvar
 
     vis = {"domain": str(mesh.value(_spec.VISIBILITY_DOMAIN)), "reason": str(mesh.value(_spec.VISIBILITY_REASON)),
@@ -192,7 +195,10 @@ def _visibility(mesh, prim, out: _Out, done: dict, primvars: list) -> dict:
     file = out.asset(mesh, _spec.VISIBILITY_FILE)
     if file is not None and vis["domain"] != "none":
         vis = dict(_ssdf(file, out, done), **vis)
-        if vis["domain"] == "texel":
+        if vis["domain"] == "texel" and prim.IsInstanceProxy():
+            vis["uvPrimvar"] = None
+            vis["uvPrimvarReason"] = "an instance proxy: a primvar below an instanceable prim is not composed"
+        elif vis["domain"] == "texel":
             samples = np.load(out.asset(mesh, _spec.VISIBILITY_SAMPLES_FILE))
             values, indices, why = lightmap_primvar(prim, samples)
             vis["uvPrimvar"] = None if values is None else ATTRIBUTE
@@ -206,12 +212,48 @@ def _visibility(mesh, prim, out: _Out, done: dict, primvars: list) -> dict:
     return vis
 
 
+def _instance_proxies(baked) -> list:
+    """A :class:`sgbake.usd.layer.BakedPrim` of each instance-proxy mesh with sgbake data: its
+    composed properties where the stage gives them, else the root layer's own specs at the
+    instance's path (composition hides what a layer authors below an instanceable prim; the bake
+    writes there the prototype's own-frame SSDF and the scene's probe volume,
+    docs/decisions/006-instancing.md)."""
+    from pxr import Sdf, Usd, UsdGeom
+
+    from sgbake.usd.layer import BakedPrim, _baked_prim
+
+    layer = baked.stage.GetRootLayer()
+    out = []
+    for prim in baked.stage.Traverse(Usd.TraverseInstanceProxies()):
+        if not prim.IsInstanceProxy() or not prim.IsA(UsdGeom.Mesh):
+            continue
+        composed = _baked_prim(prim, "Mesh")
+        if composed.values:
+            points = UsdGeom.Mesh(prim).GetPointsAttr().Get()
+            composed.points = 0 if points is None else len(points)
+            out.append(composed)
+            continue
+        spec = layer.GetPrimAtPath(prim.GetPath())
+        values, assets = {}, {}
+        for attr in [] if spec is None else spec.attributes:
+            if attr.name.startswith("sgbake:") and attr.default is not None:
+                value = attr.default
+                if isinstance(value, Sdf.AssetPath):
+                    assets[attr.name], value = value.path or "", value.path or None
+                values[attr.name] = value
+        if values:
+            points = UsdGeom.Mesh(prim).GetPointsAttr().Get()
+            out.append(BakedPrim(str(prim.GetPath()), "Mesh", (), values, assets, 0 if points is None else len(points)))
+    return out
+
+
 def _meshes(baked, out: _Out, primvars: list):
-    """Each mesh's material, visibility and occluder spheres; texel meshes add to ``primvars``."""
+    """Each mesh's material, visibility and occluder spheres (instance proxies too, from the
+    layer's own specs); texel meshes add to ``primvars``."""
     from pxr import UsdShade
 
     done, meshes = {}, []
-    for mesh in baked.meshes.values():
+    for mesh in list(baked.meshes.values()) + _instance_proxies(baked):
         prim = baked.stage.GetPrimAtPath(mesh.path)
         bound = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
         entry = {"prim": mesh.path, "points": mesh.points,

@@ -58,6 +58,47 @@ def lightmap_primvar(prim, extras):
     return uvs, index.astype(np.int32), None
 
 
+def _fan_corners(counts, flip: bool) -> np.ndarray:
+    """Face-vertex entries ``(T, 3)`` of each polygon's fan from its first corner (the rule of
+    :func:`sgbake.io.meshes.mesh_from_usd` and of the bake's lightmap primvar), reversed when the
+    winding flips."""
+    counts = np.asarray(counts, np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rows = [np.stack([np.full(n - 2, s), s + np.arange(1, n - 1), s + np.arange(2, n)], axis=1)
+            for s, n in zip(starts, counts) if n >= 3]
+    corners = np.concatenate(rows) if rows else np.zeros((0, 3), np.int64)
+    return corners[:, ::-1].copy() if flip else corners
+
+
+def mesh_corners(prim, time, triangles: int):
+    """``(points (3 T,), lightmap (3 T, 2) or None)`` at each corner of the ``triangles``
+    triangles :func:`sgbake.scene.read.read_scene` gives for a ``UsdGeom.Mesh`` prim: the USD
+    point it came from (the vertex domain's SSDF sample) and its ``primvars:sgbake:st`` value
+    (None without the primvar), or ``(None, None)`` where the prim is not such a mesh (an
+    implicit gprim, a PointInstancer instance) or its triangles are not these. The viewer's
+    geometry and ``sgbake render`` read the lightmap through this one function."""
+    from pxr import Usd, UsdGeom
+
+    mesh = UsdGeom.Mesh(prim) if prim and prim.IsValid() else None
+    if not mesh:
+        return None, None
+    when = Usd.TimeCode.Default() if time is None else Usd.TimeCode(time)
+    counts = mesh.GetFaceVertexCountsAttr().Get(when)
+    indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(when), np.int64)
+    xf = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(when), np.float64)
+    flip = (np.linalg.det(xf[:3, :3]) < 0.0) != (mesh.GetOrientationAttr().Get(when) == UsdGeom.Tokens.leftHanded)
+    corners = _fan_corners(counts, flip)
+    if len(corners) != triangles:
+        return None, None
+    lightmap = None
+    primvar = UsdGeom.PrimvarsAPI(prim).GetPrimvar("sgbake:st")
+    if primvar and primvar.HasValue():
+        flat = primvar.ComputeFlattened(when)
+        if flat is not None and len(flat) == len(indices):
+            lightmap = np.asarray(flat, np.float32).reshape(-1, 2)[corners.reshape(-1)]
+    return indices[corners.reshape(-1)].astype(np.int32), lightmap
+
+
 def author(layer, prim_path: str, values, indices):
     """Author the primvar on ``prim_path``'s spec in the Sdf ``layer`` (an over is created)."""
     from pxr import Sdf, UsdGeom, Vt
@@ -81,4 +122,4 @@ def attribute_spec(spec, name, type_name, uniform: bool = False):
     return Sdf.AttributeSpec(spec, name, type_name, Sdf.VariabilityUniform if uniform else Sdf.VariabilityVarying)
 
 
-__all__ = ["lightmap_primvar", "author", "attribute_spec", "NAME", "ATTRIBUTE"]
+__all__ = ["lightmap_primvar", "mesh_corners", "author", "attribute_spec", "NAME", "ATTRIBUTE"]

@@ -8,9 +8,15 @@ splatted in, and scaled by the usdLux ``intensity * 2^exposure * color``, so the
 reference see the same light. The reference's own light (:func:`reference_environment`) is the
 dome's map in its frame plus each sun as a cone light, an independent check of the splat.
 
-The baked lighting (the DomeLight's ``sgbake:lobes:*`` and ``sgbake:prefiltered:file``) stays in
-texture units, as the asset contract stores it ("Radiance units"): the GL preview applies the same
-scale once, through ``sgLightScale`` (``RenderInputs.radiance_scale``).
+What the GL preview takes from a bake comes from the engine output, read as an engine reads it:
+:func:`sgbake.runtime.load` of the manifest beside the baked layer (``<scene>.sgbake.json``) and its
+KTX2 files, through USD's asset resolver (a usdz of ``sgbake package`` too) — the lobes, the
+light scale, the prefiltered chain's mips, the BRDF table and the SSDF atlases with their layout
+constants. Geometry, camera and materials come from the composed stage, and so do the corners
+the SSDF is sampled at (the USD point of each corner for the vertex domain, the
+``primvars:sgbake:st`` lightmap for the texel domain, :func:`sgbake.export.primvar.mesh_corners`).
+The baked lighting stays in texture units, as the asset contract stores it ("Radiance units"):
+the GL preview applies the manifest's ``lightScale`` once, through ``sgLightScale``.
 """
 
 from __future__ import annotations
@@ -39,25 +45,20 @@ class RenderInputs:
     environment : ndarray of shape (H, 2H, 3)
         float64, world frame, scaled by ``radiance_scale``.
     camera : sgbake.render.camera.Camera
-    lobes : tuple or None
-        ``(axis, sharpness, amplitude)`` authored on the dome (world frame, texture units).
+    runtime : sgbake.runtime.RuntimeScene or None
+        The bake's engine output (:func:`sgbake.runtime.load`); None for a scene that is not a
+        baked layer (the preview then fits lobes in memory and shades without chain or SSDF).
     aspect : float
-    brdf_file : str or None
-        ``sgbake:brdf:file`` of the first specular material with a table.
-    visibility_files : list
-        Per mesh, ``sgbake:visibility:file`` (None: domain none, or not baked).
-    prefiltered_file : str or None
-        The dome's ``sgbake:prefiltered:file`` (None: not baked).
+    prims : list of str
+        Per mesh, its prim path (the key of the manifest's entries).
     radiance_scale : ndarray of shape (3,)
         usdLux ``intensity * 2^exposure * color``.
     specular : bool
         Whether any bound material is specular (:attr:`sgbake.scene.read.Material.is_specular`).
     to_local : list
-        Per mesh, the world-to-local matrix (4, 4) of a moving prim whose own SSDF is in its local
-        frame (``sgbake:visibility:space`` local); None for the others.
-    scene_files : list
-        Per mesh, a moving prim's ``sgbake:visibility:sceneFile`` (the static scene's probe volume);
-        None for the others.
+        Per mesh, the world-to-local matrix (4, 4) of a prim whose own SSDF is in its local
+        frame (the manifest's visibility ``space`` local: a moving prim, an instance of a shared
+        prototype); None for the others.
     spheres : list or None
         Per mesh, the world-space occluder spheres (M, 4) of every OTHER moving prim, posed at
         ``time`` (:func:`sgbake.occluders.pose.pose_spheres`); None when nothing moves.
@@ -88,15 +89,12 @@ class RenderInputs:
     materials: list
     environment: np.ndarray
     camera: object
-    lobes: tuple | None
+    runtime: object
     aspect: float = 1.0
-    brdf_file: str | None = None
-    visibility_files: list = None
-    prefiltered_file: str | None = None
+    prims: list = None
     radiance_scale: np.ndarray = None
     specular: bool = False
     to_local: list = None
-    scene_files: list = None
     spheres: list = None
     time: float | None = None
     timeline: object = None
@@ -109,14 +107,19 @@ class RenderInputs:
     suns: tuple = ()
 
 
-def _authored_lobes(dome):
-    """``sgbake:lobes:*`` of the DomeLight when the layer carries them, else None."""
-    if dome is None:
+def _runtime(path, baked):
+    """The engine output of a baked layer (:func:`sgbake.runtime.load` through Ar, sized for
+    the most lobes a preview block holds); None for a scene that is not a baked layer."""
+    if not baked.data:
         return None
-    values = [dome.get(name) for name in (spec.LOBES_AXIS, spec.LOBES_SHARPNESS, spec.LOBES_AMPLITUDE)]
-    if any(v is None or len(v) == 0 for v in values):
-        return None
-    return tuple(np.asarray(v, np.float64) for v in values)
+    from sgbake.render.gl import LOBE_LIMIT
+    from sgbake.runtime import load
+    from sgbake.runtime.loader import manifest_asset
+
+    found = manifest_asset(path)
+    if found is None:
+        raise InputError("the baked layer has no engine manifest (<scene>.sgbake.json) beside it; bake again", path)
+    return load(found, max_lobes=LOBE_LIMIT)
 
 
 def load_inputs(path, camera_path=None, env_width: int = 256, time=None) -> RenderInputs:
@@ -155,15 +158,15 @@ def load_inputs(path, camera_path=None, env_width: int = 256, time=None) -> Rend
         lo = np.min([m[0].min(0) for m in meshes], axis=0)
         hi = np.max([m[0].max(0) for m in meshes], axis=0)
         cam, aspect = frame_bounds(lo, hi), 1.0
-    dome = baked.environment.get(scene.dome.path)
+    runtime = _runtime(path, baked)
     occluders = _occluder_sources(baked, scene)
-    to_local, scene_files = _own_frames(baked, scene)
+    own = {} if runtime is None else {m["prim"]: m["visibility"].get("space") for m in runtime.manifest["meshes"]}
+    to_local = [_inverse(item.to_world) if own.get(item.path) == "local" and item.to_world is not None else None
+                for item in scene.meshes]
     inputs = RenderInputs(
-        meshes, [m.preview_surface_inputs() for m in records], env, cam, _authored_lobes(dome), aspect,
-        _brdf_file(baked, names), _visibility_files(baked, scene),
-        None if dome is None else dome.get(spec.PREFILTERED_FILE),
-        np.broadcast_to(scene.dome.radiance_scale, 3).astype(np.float64),
-        any(m.is_specular for m in records), to_local, scene_files,
+        meshes, [m.preview_surface_inputs() for m in records], env, cam, runtime, aspect,
+        [item.path for item in scene.meshes], np.broadcast_to(scene.dome.radiance_scale, 3).astype(np.float64),
+        any(m.is_specular for m in records), to_local,
         _posed_spheres(baked.stage, scene.meshes, occluders, scene.time), scene.time, scene.timeline,
         ScenePoser(baked.stage, scene, camera_path), occluders, scene.camera is not None, (index, len(names)),
         dome_map, np.asarray(scene.dome.rotation, np.float64), suns)
@@ -245,18 +248,6 @@ def _inverse(matrix):
     return np.linalg.pinv(np.asarray(matrix, np.float64))
 
 
-def _own_frames(baked, scene):
-    """``(to_local, scene_files)``: per mesh, the world-to-local matrix of a prim whose SSDF is in
-    its own frame (``sgbake:visibility:space`` local) and its static-scene probe volume."""
-    to_local, scene_files = [], []
-    for item in scene.meshes:
-        prim = baked.meshes.get(item.path)
-        local = prim is not None and prim.value(spec.VISIBILITY_SPACE) == "local"
-        to_local.append(_inverse(item.to_world) if local and item.to_world is not None else None)
-        scene_files.append(prim.get(spec.VISIBILITY_SCENE_FILE) or None if local else None)
-    return to_local, scene_files
-
-
 def _occluder_sources(baked, scene):
     """Per mesh, ``(spheres (M, 4), joints (M,) or None)`` as the layer holds them; None for a
     prim without spheres."""
@@ -299,147 +290,179 @@ def _posed_spheres(stage, items, occluders, time):
     return [np.concatenate([s for j, s in enumerate(posed) if j != i] or [np.zeros((0, 4))]) for i in range(len(posed))]
 
 
-def _brdf_file(baked, names):
-    """The BRDF LUT of the first (by prim path) material baked with a specular model."""
-    for name in names:
-        prim = baked.materials.get(name)
-        if prim is not None and prim.value(spec.BRDF_MODEL) != "diffuse" and prim.get(spec.BRDF_FILE):
-            return prim.get(spec.BRDF_FILE)
-    return None
-
-
-def _visibility_files(baked, scene):
-    """Each mesh's SSDF file (vertex, texel or volume domain; None where the domain is none or
-    the mesh was not baked)."""
-    out = []
-    for item in scene.meshes:
-        prim = baked.meshes.get(item.path)
-        baked_domain = prim is not None and prim.value(spec.VISIBILITY_DOMAIN) in ("vertex", "texel", "volume")
-        out.append(prim.get(spec.VISIBILITY_FILE) if baked_domain else None)
-    return out
-
-
 def _say(info, message):
     if info is not None:
         info(message)
 
 
 def preview_lighting(inputs: RenderInputs, lobes: int = 32, info=None):
-    """The GL preview's :class:`sgbake.render.inputs.Lighting`: the layer's lobes (or ``lobes``
-    fitted in memory when it carries none, :func:`sgbake.lighting.fit.fit_mixture`) and its
-    prefiltered chain (None when not baked: no specular term).
+    """The GL preview's :class:`sgbake.render.inputs.Lighting`: the manifest's lobes and light
+    scale and the prefiltered chain's KTX2 mips (None when not baked: no specular term), or, for
+    a scene that is not a baked layer, ``lobes`` fitted in memory
+    (:func:`sgbake.lighting.fit.fit_mixture`) under the dome's usdLux scale.
 
-    Baked lighting is in texture units (asset contract, "Radiance units"); the usdLux scale goes
-    to ``sgLightScale`` once, for the lobes and the chain alike. ``info(message)`` hears what was
-    made up for a layer that lacks something.
+    Baked lighting is in texture units (asset contract, "Radiance units"); the light scale goes
+    to ``sgLightScale`` once, for the lobes and the chain alike. The chain is the KTX2 cube as
+    stored (RGBA16F: the bake's float32 levels rounded to half, at most 4.9e-4 relative,
+    docs/engine-output.md). ``info(message)`` hears what was made up for a scene that lacks
+    something.
     """
     from sgbake.render.inputs import Lighting
 
-    scale = np.asarray(inputs.radiance_scale if inputs.radiance_scale is not None else np.ones(3), np.float64)
-    if inputs.lobes is not None:
-        axis, sharp, amp = inputs.lobes
-    else:
+    runtime = inputs.runtime
+    light = None if runtime is None else runtime.manifest["lighting"]
+    if light is None:
         from sgbake.lighting.fit import fit_mixture
 
-        _say(info, "the layer carries no sgbake:lobes; fitting them in memory")
+        scale = np.asarray(inputs.radiance_scale if inputs.radiance_scale is not None else np.ones(3), np.float64)
+        _say(info, "the layer carries no baked lobes; fitting them in memory")
         fit = fit_mixture(inputs.environment / np.where(scale > 0, scale, 1.0), lobes=lobes)
-        axis, sharp, amp = fit.axis, fit.sharpness, fit.amplitude
+        return Lighting(fit.axis, fit.sharpness, fit.amplitude, None, scale)
     chain = None
-    if inputs.prefiltered_file:
-        from sgbake.lighting import load_prefiltered
+    if runtime.prefiltered is not None:
+        from sgbake.lighting import PrefilteredEnvironment
 
-        chain = load_prefiltered(inputs.prefiltered_file)
-    return Lighting(axis, sharp, amp, chain, scale)
+        entry = light["prefiltered"]
+        chain = PrefilteredEnvironment([m[..., :3] for m in runtime.prefiltered], entry["levelSharpness"],
+                                       path=entry["texture"]["file"])
+    lobes_ = light["lobes"]
+    return Lighting(np.asarray(lobes_["axis"], np.float64).reshape(-1, 3), np.asarray(lobes_["sharpness"], np.float64),
+                    np.asarray(lobes_["amplitude"], np.float64).reshape(-1, 3), chain,
+                    np.asarray(light["lightScale"]["rgb"], np.float64))
 
 
 def preview_lut(inputs: RenderInputs, lighting, info=None):
-    """The BRDF lobe table the preview shades the specular term with: the layer's, or a 16 x 20
-    GGX table built in memory (:func:`sgbake.render.inputs.brdf_lut`) when the layer has none;
-    None when no material is specular or there is no chain to shade it with."""
+    """The BRDF lobe table the preview shades the specular term with: the manifest's table of
+    the first (by prim path) material baked with a specular model, read from the KTX2 array
+    (bit-exact, RGBA32F), or a 16 x 20 GGX table built in memory
+    (:func:`sgbake.render.inputs.brdf_lut`) when the bake has none; None when no material is
+    specular or there is no chain to shade it with."""
     if not inputs.specular:
         return None
     if lighting.prefiltered is None:
-        _say(info, "the layer carries no sgbake:prefiltered:file; shading without the specular term")
+        _say(info, "the layer carries no prefiltered chain; shading without the specular term")
         return None
-    if inputs.brdf_file:
-        from sgbake.brdf.lut import load_lut
-
-        return load_lut(inputs.brdf_file)
+    runtime = inputs.runtime
+    brdf = None if runtime is None else runtime.manifest["brdf"]
+    materials = [] if runtime is None else sorted(runtime.manifest["materials"], key=lambda m: m["prim"])
+    table = next((brdf["tables"][m["table"]] for m in materials if m["model"] != "diffuse" and m["table"] is not None),
+                 None)
+    if table is not None:
+        return _table_lut(runtime.brdf_tables[table["texture"]][table["layer"]], table)
     from sgbake.render.inputs import brdf_lut
 
     _say(info, "the layer carries no BRDF LUT; fitting a 16x20 GGX table in memory")
     return brdf_lut(resolution=(16, 20))
 
 
-def _instance_frames(inputs: RenderInputs):
-    """``(visibility files, world-to-local matrices, scene files)`` per mesh: the inputs' own, and
-    for an instance proxy (``SceneMesh.prototype``) whose baked properties composition hides
-    (USD composes nothing authored below an instanceable prim from a layer over it) the baked
-    layer's own opinions at the instance's path, read with Sdf: its prototype's own-frame SSDF
-    and the scene's probe volume (docs/decisions/006-instancing.md)."""
-    from sgbake.usd import assets
+def _table_lut(texture, table):
+    """The :class:`sgbake.brdf.lut.Lut` of a table loaded from the KTX2 array ``texture``
+    ``(n_rough, J * n_cos, 4)`` with its manifest entry: the inverse of :meth:`Lut.texture`
+    (layout ``lobes-side-by-side``, J tiles of (delta, log eta, E_A, E_B)), bit-exact."""
+    from sgbake.brdf.lut import LAYOUT, Lut
+    from sgbake.errors import AssetError
 
-    count = len(inputs.meshes)
-    files = list(inputs.visibility_files or [None] * count)
-    frames = list(inputs.to_local or [None] * count)
-    scenes = list(inputs.scene_files or [None] * count)
-    poser = inputs.poser
-    if poser is None or getattr(poser, "stage", None) is None:
-        return files, frames, scenes
-    layer = poser.stage.GetRootLayer()
-
-    def own(path, name):
-        spec_ = layer.GetAttributeAtPath(f"{path}.{name}")
-        value = None if spec_ is None else spec_.default
-        if value is not None and hasattr(value, "path"):  # an asset path, resolved from the layer (Ar)
-            value = (assets.resolve(value.path, layer) or assets.anchor(value.path, layer)) if value.path else None
-        return value
-
-    for i, item in enumerate(poser.scene.meshes[:count]):
-        if not item.prototype or frames[i] is not None or item.to_world is None:
-            continue
-        if own(item.path, spec.VISIBILITY_SPACE) != "local":
-            continue
-        frames[i] = _inverse(item.to_world)
-        scenes[i] = own(item.path, spec.VISIBILITY_SCENE_FILE)
-        if own(item.path, spec.VISIBILITY_DOMAIN) in ("vertex", "texel", "volume"):
-            files[i] = own(item.path, spec.VISIBILITY_FILE)
-    return files, frames, scenes
+    if table["layout"] != LAYOUT:
+        raise AssetError(f"BRDF table layout {table['layout']!r}, this reader knows {LAYOUT!r}", table.get("source"))
+    lobes = int(table["lobes"])
+    n_rough, width = texture.shape[:2]
+    data = texture.reshape(n_rough, lobes, width // lobes, 4).transpose(0, 2, 1, 3)
+    return Lut(np.ascontiguousarray(data), table["model"], roughness_range=tuple(table["roughnessRange"]))
 
 
-def preview_visibility(inputs: RenderInputs, assets: dict | None = None) -> list:
-    """Per mesh, its :class:`sgbake.render.gl.MeshSsdf` (None: unoccluded); a probe volume is one
-    file that every mesh names, read once. A moving prim's own SSDF is matched to its vertices in
-    its local frame and read through the rotation into that frame; its static-scene probe volume
-    rides along (``MeshSsdf.scene``); an instance reads its prototype's SSDF the same way
-    (:func:`_instance_frames`). ``assets`` (file -> loaded asset) keeps the files read across
-    calls: an animation reads each once."""
+def _mesh_ssdf(vis, vertices, faces, corners, prim):
+    """A :class:`sgbake.render.gl.MeshSsdf` of the loaded atlas ``vis``
+    (:class:`sgbake.runtime.MeshVisibility`) for a mesh drawn with ``faces``, its SSDF sampled
+    at ``corners`` (:func:`sgbake.export.primvar.mesh_corners`: the USD point and the lightmap UV
+    of each corner). The atlas is dequantized as the UNORM sampler and ``sgSsdfDequantize`` would
+    (``d = code / (2^B - 1) * x + y`` in float32). A vertex-domain SSDF whose sample count is not
+    the mesh's point count, or a render vertex that two USD points share, is an
+    :class:`~sgbake.errors.AssetError` (the bake is stale); a texel-domain mesh without the
+    lightmap primvar returns None (drawn unoccluded; the caller says so)."""
+    from sgbake.errors import AssetError
     from sgbake.render.gl import MeshSsdf
-    from sgbake.visibility import load
 
+    codes = np.float32(np.iinfo(vis.atlas.dtype).max)
+    atlas = vis.atlas.astype(np.float32) / codes * vis.dequantize[0] + vis.dequantize[1]
+    tile, gutter, stored, per_row = (int(v) for v in vis.tiles)
+    common = dict(domain=vis.domain, atlas=atlas, tile_size=tile, gutter=gutter, stored_resolution=stored,
+                  per_row=per_row)
+    entry = vis.entry
+    if vis.domain == "volume":
+        return MeshSsdf(dims=np.asarray(entry["volumeDims"], np.int64),
+                        box=np.asarray(entry["volumeBox"], np.float64).reshape(2, 3), **common)
+    points, lightmap = corners
+    faces = np.asarray(faces, np.int64)
+    if vis.domain == "vertex":
+        if points is None or points.max(initial=-1) >= int(entry["sampleCount"]):
+            raise AssetError(f"the vertex-domain SSDF has {entry['sampleCount']} samples, the mesh's points do not "
+                             "match them (the bake is stale: rebake)", prim)
+        samples = np.zeros(len(vertices), np.int64)
+        samples[faces.reshape(-1)] = points
+        if not np.array_equal(samples[faces].reshape(-1), points):
+            raise AssetError("two USD points of the mesh share one drawn vertex (the bake is stale: rebake)", prim)
+        return MeshSsdf(vertex_samples=samples, **common)
+    if lightmap is None:
+        return None
+    triangles = len(faces)
+    return MeshSsdf(uv_vertex=faces.reshape(-1), uv_faces=np.arange(3 * triangles, dtype=np.int64).reshape(-1, 3),
+                    uvs=np.asarray(lightmap, np.float32), lightmap_size=tuple(int(v) for v in entry["lightmapSize"]),
+                    **common)
+
+
+def preview_visibility(inputs: RenderInputs, assets: dict | None = None, info=None) -> list:
+    """Per mesh, its :class:`sgbake.render.gl.MeshSsdf` (None: unoccluded) from the loaded
+    engine output (:attr:`RenderInputs.runtime`): the mesh's atlas and, for a moving prim, the
+    static scene's probe volume (``MeshSsdf.scene``); a prim whose SSDF is in its own frame
+    (a moving prim, an instance of a shared prototype) reads it through the rotation into that
+    frame (``sgSsdfFrame``). The corners come from the stage (:func:`_corners`); ``assets``
+    keeps them across calls (the topology does not change in time): an animation reads each
+    once. ``info(message)`` hears of a texel-domain mesh drawn unoccluded for want of its
+    lightmap primvar."""
     assets = {} if assets is None else assets
-
-    def asset(f):
-        if f not in assets:
-            assets[f] = load(f)
-        return assets[f]
-
+    runtime = inputs.runtime
     out = []
-    files, frames, scenes = _instance_frames(inputs)
-    for f, mesh, to_local, scene_file in zip(files, inputs.meshes, frames, scenes):
-        scene = None if scene_file is None else MeshSsdf.from_asset(asset(scene_file), mesh[0])
-        frame = None
-        vertices = mesh[0]
-        if to_local is not None:
-            vertices = mesh[0] @ to_local[:3, :3].T + to_local[:3, 3]
-            u, _, vt = np.linalg.svd(to_local[:3, :3])
-            frame = u @ vt  # the rotation of the world-to-local map (polar decomposition)
-        if f is None and scene is None:
+    prims = inputs.prims or [None] * len(inputs.meshes)
+    frames = inputs.to_local or [None] * len(inputs.meshes)
+    for prim, mesh, to_local in zip(prims, inputs.meshes, frames):
+        own = None if runtime is None else runtime.visibility.get(prim)
+        volume = None if runtime is None else runtime.scene_volumes.get(prim)
+        if own is None and volume is None:
             out.append(None)
             continue
-        if f is None:  # nothing of its own occludes it: the scene's share only
-            vis = MeshSsdf("none", np.zeros((1, 1), np.float32), 1, 0, 1, 1, frame=frame, scene=scene)
-        else:
-            vis = dataclasses.replace(MeshSsdf.from_asset(asset(f), vertices), frame=frame, scene=scene)
-        out.append(vis)
+        if prim not in assets:
+            assets[prim] = (None if own is None else _mesh_ssdf(own, mesh[0], mesh[2], _corners(inputs, prim, mesh),
+                                                                prim),
+                            None if volume is None else _mesh_ssdf(volume, mesh[0], mesh[2], (None, None), prim))
+            if own is not None and assets[prim][0] is None:
+                _say(info, f"{prim}: no {own.entry.get('uvPrimvar') or 'primvars:sgbake:st'} lightmap on the mesh "
+                           f"({own.entry.get('uvPrimvarReason', 'not found')}); drawn without its SSDF")
+        vis, scene = assets[prim]
+        frame = None
+        if to_local is not None:
+            u, _, vt = np.linalg.svd(to_local[:3, :3])
+            frame = u @ vt  # the rotation of the world-to-local map (polar decomposition)
+        if vis is None and scene is None:
+            out.append(None)
+            continue
+        if vis is None:  # nothing of its own occludes it: the scene's share only
+            vis = _scene_share_only()
+        out.append(dataclasses.replace(vis, frame=frame, scene=scene))
     return out
+
+
+def _scene_share_only():
+    """The SSDF of a moving prim nothing of its own occludes (drawn for its scene share alone)."""
+    from sgbake.render.gl import MeshSsdf
+
+    return MeshSsdf("none", np.zeros((1, 1), np.float32), 1, 0, 1, 1)
+
+
+def _corners(inputs, prim, mesh):
+    """:func:`sgbake.export.primvar.mesh_corners` of the mesh's prim on the inputs' stage."""
+    from sgbake.export.primvar import mesh_corners
+
+    stage = None if inputs.poser is None else inputs.poser.stage
+    if stage is None:
+        return None, None
+    return mesh_corners(stage.GetPrimAtPath(prim), inputs.time, len(mesh[2]))

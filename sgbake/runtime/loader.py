@@ -81,7 +81,7 @@ class RuntimeScene:
 
 
 def find_manifest(baked) -> Path:
-    """The manifest of a bake folder, a baked layer or the manifest itself."""
+    """The manifest of a bake folder, a baked layer or the manifest itself, on disk."""
     path = Path(baked)
     if path.is_dir():
         found = sorted(path.glob("*.sgbake.json"))
@@ -95,13 +95,77 @@ def find_manifest(baked) -> Path:
     return path
 
 
-def _texture(root: Path, entry: dict, kind: str):
-    from sgbake.export import ktx2
+def manifest_asset(baked) -> str | None:
+    """The resolved path (through USD's asset resolver) of the manifest of ``baked``: a bake
+    folder, a manifest, a baked layer (``DIR/<scene>.sgbake.usda`` -> ``DIR/<scene>.sgbake.json``,
+    also inside a package: ``a.usdz[scene.sgbake.json]``) or a usdz whose root layer is a baked
+    layer (``sgbake package`` output). None when a layer has no manifest beside it."""
+    import os
 
-    texture = ktx2.read(root / entry["file"])
+    from pxr import Ar
+
+    from sgbake.usd import assets
+
+    text = os.fspath(baked)
+    if not Ar.IsPackageRelativePath(text) and Path(text).is_dir():
+        return str(find_manifest(text).resolve())
+    inner = Ar.SplitPackageRelativePathInner(text)[1] if Ar.IsPackageRelativePath(text) else text
+    if inner.endswith(".sgbake.json"):
+        return text
+    if text.endswith(".usdz") and not Ar.IsPackageRelativePath(text):
+        from pxr import Sdf
+
+        package = Sdf.ZipFile.Open(text)
+        names = list(package.GetFileNames()) if package else []
+        if not names:
+            raise InputError("not a usdz package (no files in it)", text)
+        text = Ar.JoinPackageRelativePath(os.path.abspath(text), names[0])   # the root layer is the first file
+    inner = Ar.SplitPackageRelativePathInner(text)[1] if Ar.IsPackageRelativePath(text) else text
+    name = os.path.basename(inner)
+    if not name.endswith(".sgbake.usda"):
+        return None
+    found = assets.sibling(text if Ar.IsPackageRelativePath(text) else os.path.abspath(text),
+                           name.removesuffix(".usda") + ".json")
+    return found if assets.exists(found) else None
+
+
+def _member(manifest: str, entry: dict) -> str:
+    """The resolved path of a file the manifest names, relative to the manifest's folder (inside
+    its package for a package member); a name that climbs out of the folder or is absolute is an
+    :class:`~sgbake.errors.InputError` (the manifest holds only relative paths)."""
+    import posixpath
+
+    from sgbake.usd import assets
+
+    name = str(entry["file"])
+    if posixpath.isabs(name) or ".." in name.split("/") or "\\" in name:
+        raise InputError(f"the manifest names {name!r}: a path outside its folder", manifest)
+    return assets.sibling(manifest, name)
+
+
+def _read_manifest(path: str) -> dict:
+    from sgbake.usd import assets
+
+    try:
+        manifest = json.loads(assets.read_bytes(path))
+    except ValueError as exc:
+        raise InputError(f"cannot read the manifest: {exc}", path) from None
+    if not isinstance(manifest, dict) or manifest.get("manifestVersion") != 1:
+        version = manifest.get("manifestVersion") if isinstance(manifest, dict) else None
+        raise InputError(f"manifest version {version!r}, this reader knows 1", path)
+    return manifest
+
+
+def _texture(root, entry: dict, kind: str):
+    """The KTX2 file of a texture entry, read through Ar and checked against the entry."""
+    from sgbake.export import ktx2
+    from sgbake.usd import assets
+
+    path = _member(root, entry)
+    texture = ktx2.decode(assets.read_bytes(path), path)
     if texture.format != entry["vkFormat"] or (texture.faces == 6) != (kind == "cube"):
         raise InputError(f"{texture.format} with {texture.faces} faces, the manifest says "
-                         f"{entry['vkFormat']} {kind}", root / entry["file"])
+                         f"{entry['vkFormat']} {kind}", path)
     return texture
 
 
@@ -136,7 +200,9 @@ def load(baked, *, max_lobes: int = 64, max_levels: int = 16, brdf_layers: int =
     Parameters
     ----------
     baked : path
-        The bake folder (one ``*.sgbake.json`` in it), the baked layer or the manifest.
+        The bake folder (one ``*.sgbake.json`` in it), the baked layer, the manifest, or a usdz
+        of ``sgbake package`` (every file is read through USD's asset resolver,
+        :mod:`sgbake.usd.assets`, so package members and a custom resolver's assets work).
     max_lobes, max_levels : int
         ``SGBAKE_LIGHTING_MAX_LOBES`` and ``SGBAKE_LIGHTING_MAX_LEVELS`` of the shader build.
     brdf_layers : int
@@ -145,17 +211,13 @@ def load(baked, *, max_lobes: int = 64, max_levels: int = 16, brdf_layers: int =
     """
     from sgbake.glsl.layout import pack_brdf_info
 
-    path = find_manifest(baked)
-    root = path.parent
-    try:
-        manifest = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise InputError(f"cannot read the manifest: {exc}", path) from None
-    if manifest.get("manifestVersion") != 1:
-        raise InputError(f"manifest version {manifest.get('manifestVersion')!r}, this reader knows 1", path)
+    root = manifest_asset(baked)
+    if root is None:
+        raise InputError("no sgbake manifest beside the layer (bake the scene with sgbake bake)", baked)
+    manifest = _read_manifest(root)
     block, mips = _lighting(manifest, root, max_lobes, max_levels)
     tables = [_texture(root, t, "2d-array").levels[0][:, 0] for t in manifest["brdf"]["textures"]]
-    info = pack_brdf_info([tuple(t["info"][:3]) for t in manifest["brdf"]["tables"]], max(brdf_layers, 1))
+    info = pack_brdf_info([tuple(t["info"]) for t in manifest["brdf"]["tables"]], max(brdf_layers, 1))
     visibility, scene_volumes = {}, {}
     for mesh in manifest["meshes"]:
         vis = mesh["visibility"]
@@ -172,4 +234,4 @@ def _mesh_visibility(root, vis) -> MeshVisibility:
     return MeshVisibility(vis["domain"], atlas, tiles, np.asarray(vis["encoding"]["dequantize"], np.float32), vis)
 
 
-__all__ = ["load", "find_manifest", "RuntimeScene", "MeshVisibility"]
+__all__ = ["load", "find_manifest", "manifest_asset", "RuntimeScene", "MeshVisibility"]

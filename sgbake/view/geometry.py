@@ -16,6 +16,7 @@ import dataclasses
 import numpy as np
 
 from sgbake.errors import AssetError
+from sgbake.export.primvar import mesh_corners
 
 #: Per-corner attributes of a mesh file, in the order they follow each other: name -> (type, components).
 ATTRIBUTES = {"position": ("float32", 3), "normal": ("float32", 3), "lightmap": ("float32", 2), "point": ("int32", 1)}
@@ -63,44 +64,6 @@ class ViewMesh:
         return out
 
 
-def _fan_corners(counts, flip: bool) -> np.ndarray:
-    """Face-vertex entries ``(T, 3)`` of each polygon's fan from its first corner (the rule of
-    :func:`sgbake.io.meshes.mesh_from_usd` and of the bake's lightmap primvar), reversed when the
-    winding flips."""
-    counts = np.asarray(counts, np.int64)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    rows = [np.stack([np.full(n - 2, s), s + np.arange(1, n - 1), s + np.arange(2, n)], axis=1)
-            for s, n in zip(starts, counts) if n >= 3]
-    corners = np.concatenate(rows) if rows else np.zeros((0, 3), np.int64)
-    return corners[:, ::-1].copy() if flip else corners
-
-
-def _usd_corners(prim, time, triangles: int):
-    """``(points (3 T,), lightmap (3 T, 2) or None)`` of a ``UsdGeom.Mesh`` prim, for the
-    triangles :func:`read_scene` gives, or ``(None, None)`` where the prim is not such a mesh
-    (an implicit gprim, a PointInstancer instance)."""
-    from pxr import Usd, UsdGeom
-
-    mesh = UsdGeom.Mesh(prim) if prim and prim.IsValid() else None
-    if not mesh:
-        return None, None
-    when = Usd.TimeCode.Default() if time is None else Usd.TimeCode(time)
-    counts = mesh.GetFaceVertexCountsAttr().Get(when)
-    indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(when), np.int64)
-    xf = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(when), np.float64)
-    flip = (np.linalg.det(xf[:3, :3]) < 0.0) != (mesh.GetOrientationAttr().Get(when) == UsdGeom.Tokens.leftHanded)
-    corners = _fan_corners(counts, flip)
-    if len(corners) != triangles:
-        return None, None
-    lightmap = None
-    primvar = UsdGeom.PrimvarsAPI(prim).GetPrimvar("sgbake:st")
-    if primvar and primvar.HasValue():
-        flat = primvar.ComputeFlattened(when)
-        if flat is not None and len(flat) == len(indices):
-            lightmap = np.asarray(flat, np.float32).reshape(-1, 2)[corners.reshape(-1)]
-    return indices[corners.reshape(-1)].astype(np.int32), lightmap
-
-
 def _ssdf_frame(item) -> np.ndarray:
     """The world -> prim rotation of a moving prim (its SSDF is in its own frame); identity for
     a still one."""
@@ -121,7 +84,7 @@ def view_meshes(scene, stage) -> list:
         if faces.size == 0:
             continue
         triangles = faces.size // 3
-        points, lightmap = _usd_corners(stage.GetPrimAtPath(item.path), scene.time, triangles)
+        points, lightmap = mesh_corners(stage.GetPrimAtPath(item.path), scene.time, triangles)
         corners = {"position": np.asarray(mesh.positions, np.float32)[faces],
                    "normal": np.asarray(mesh.normals, np.float32)[faces],
                    "lightmap": np.zeros((3 * triangles, 2), np.float32) if lightmap is None else lightmap,

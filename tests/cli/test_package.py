@@ -1,9 +1,11 @@
-"""``sgbake package``: a usdz that pxr opens, holding what USD's own dependency walk lists, that
-``sgbake validate`` and ``sgbake render`` read through Ar; and ``--allow-path`` on the commands
+"""``sgbake package``: a usdz that pxr opens, holding what USD's own dependency walk lists and the
+engine output (manifest and KTX2 files), that ``sgbake validate`` and ``sgbake render`` (through
+``sgbake.runtime.load``) read through Ar; and ``--allow-path`` on the commands
 that read layers."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import zipfile
@@ -28,17 +30,33 @@ def test_the_package_holds_what_usd_lists(usdz, baked):
     out, summary = usdz
     layers, assets, unresolved = UsdUtils.ComputeAllDependencies(str(baked))
     needed = [layer.realPath for layer in layers] + list(assets)
-    assert not unresolved and len(summary["files"]) == len(set(needed))
     root = baked.parent
-    assert sorted(summary["files"]) == sorted({os.path.relpath(p, root) for p in needed})
+    # the engine output, which no USD property names: the manifest and every texture file in it
+    manifest = baked.with_name(baked.name.removesuffix(".usda") + ".json")
+    engine = {manifest.name} | set(_texture_files(json.loads(manifest.read_text())))
+    assert len(engine) >= 4 and not unresolved
+    assert sorted(summary["files"]) == sorted({os.path.relpath(p, root) for p in needed} | engine)
     with zipfile.ZipFile(out) as zf:
         names = zf.namelist()
-        assert len(names) == len(set(needed)) and names[0] == baked.name  # the root layer first
+        assert len(names) == len(set(needed)) + len(engine) and names[0] == baked.name  # the root layer first
+        for name in engine:   # at the bake folder's relative paths, byte for byte
+            assert zf.read(name) == (root / name).read_bytes(), name
         blob = b"".join(zf.read(n) for n in names)
     assert str(root).encode() not in blob and str(root.parent).encode() not in blob  # nothing absolute
     stage = Usd.Stage.Open(str(out))
     assert stage is not None and stage.GetRootLayer().customLayerData["sgbake"]
     assert summary["outputs"] == [str(out)] and summary["bytes"] == out.stat().st_size
+
+
+def _texture_files(node):
+    if isinstance(node, dict):
+        if "container" in node:
+            yield node["file"]
+        for value in node.values():
+            yield from _texture_files(value)
+    elif isinstance(node, list):
+        for value in node:
+            yield from _texture_files(value)
 
 
 def test_the_package_validates_and_renders_as_the_folder_does(usdz, baked, tmp_path):

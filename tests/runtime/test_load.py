@@ -1,6 +1,7 @@
-"""``sgbake.runtime.load``: a bake read from its manifest and KTX2 files alone gives the arrays and
-block bytes the render path (``sgbake.render.scene_input``, which reads the layer and the EXRs)
-uploads, and refuses a light the shader build cannot hold."""
+"""``sgbake.runtime.load``: a bake read from its manifest and KTX2 files alone (through USD's asset
+resolver, a usdz too) gives the arrays and block bytes of the bake's own EXR assets and USD
+properties, which ``sgbake render`` draws with, and refuses a light the shader build cannot
+hold."""
 
 from __future__ import annotations
 
@@ -26,41 +27,72 @@ def studio(tmp_path_factory):
     return bake_scene(scene, root / "baked", BakeOptions(**TINY, visibility="texel")).layer
 
 
-def test_loaded_arrays_equal_what_the_render_path_uploads(studio):
+def test_loaded_arrays_equal_the_bakes_own_assets(studio):
+    """What the loader gives (and sgbake render draws with) against the sources the KTX2 files
+    and the manifest are made from: the layer's USD properties and the EXR assets."""
+    from sgbake.brdf.lut import load_lut
+    from sgbake.lighting import load_prefiltered
     from sgbake.lighting.runtime import pack_lighting_block
-    from sgbake.render.scene_input import load_inputs, preview_lighting, preview_lut, preview_visibility
+    from sgbake.render.gl import MeshSsdf
     from sgbake.runtime import load
-    from sgbake.scene.read import read_scene
+    from sgbake.usd import _spec as spec
+    from sgbake.usd.layer import read_baked
+    from sgbake.visibility import load as load_ssdf
     from sgbake.visibility.asset import unpack_atlas
 
     scene = load(studio.parent)
-    inputs = load_inputs(studio)
-    lighting = preview_lighting(inputs)
-    chain = lighting.prefiltered
-    want = pack_lighting_block(lighting.axis, lighting.sharpness, lighting.amplitude, chain.sharpness,
-                               scale=lighting.scale)
+    baked = read_baked(studio)
+    (dome,) = baked.environment.values()
+    chain = load_prefiltered(dome.get(spec.PREFILTERED_FILE))
+    lobes = [np.asarray(dome.get(n), np.float64) for n in (spec.LOBES_AXIS, spec.LOBES_SHARPNESS, spec.LOBES_AMPLITUDE)]
+    want = pack_lighting_block(lobes[0].reshape(-1, 3), lobes[1], lobes[2].reshape(-1, 3), chain.sharpness)
     assert scene.lighting_block == want
     assert len(scene.prefiltered) == len(chain.levels)
     for mip, level in zip(scene.prefiltered, chain.levels):
         assert mip.shape == level.shape[:3] + (4,)
         rounded = level.astype(np.float32).astype(mip.dtype)   # RGBA16F: the EXR's values rounded to half
         assert mip[..., :3].tobytes() == rounded.tobytes()
-    lut = preview_lut(inputs, lighting)
     (table,) = scene.manifest["brdf"]["tables"]
+    lut = load_lut(next(m.get(spec.BRDF_FILE) for m in baked.materials.values() if m.get(spec.BRDF_FILE)))
     assert scene.brdf_tables[table["texture"]][table["layer"]].tobytes() == lut.texture().tobytes()
     assert scene.brdf_info[:12] == np.array([lut.lobe_count, *lut.roughness_range], np.float32).tobytes()
-    order = [m.path for m in read_scene(studio).meshes]   # the render inputs' mesh order
-    ssdf = dict(zip(order, preview_visibility(inputs)))
-    assert scene.visibility and set(scene.visibility) <= set(ssdf)
+    assert scene.visibility and set(scene.visibility) <= set(baked.meshes)
     for prim, vis in scene.visibility.items():
-        ref = ssdf[prim]
+        asset = load_ssdf(baked.meshes[prim].get(spec.VISIBILITY_FILE))
+        ref = MeshSsdf.from_asset(asset, asset.positions)
         assert tuple(vis.tiles) == (ref.tile_size, ref.gutter, ref.stored_resolution, ref.per_row)
         count = vis.entry["sampleCount"]
         v = vis.atlas.astype(np.float64) / np.iinfo(vis.atlas.dtype).max   # what a UNORM sampler returns
         got = unpack_atlas(v * vis.dequantize[0] + vis.dequantize[1], count, *vis.tiles[[0, 3]])
-        # float32 constants (the block's) against the preview's float32 radians
+        # float32 constants (the block's) against the EXR's float32 radians
         assert np.allclose(got, unpack_atlas(ref.atlas, count, *vis.tiles[[0, 3]]), rtol=0, atol=2e-6)
     assert scene.bindings["PREFILTERED_MAP"] == {"name": "sgPrefilteredMap", "binding": 1, "set": 0}
+
+
+def test_the_loader_reads_a_package_through_ar(studio, tmp_path):
+    """``sgbake package`` output: the manifest and KTX2 files are package members, read through
+    USD's asset resolver, with the same arrays as the folder's; a manifest naming a file outside
+    its folder is refused."""
+    from click.testing import CliRunner
+
+    from sgbake.cli import cli
+    from sgbake.runtime import load
+
+    usdz = tmp_path / "scene.usdz"
+    r = CliRunner().invoke(cli, ["package", str(studio), "-o", str(usdz), "-q"])
+    assert r.exit_code == 0, r.output
+    packed, folder = load(usdz), load(studio)
+    assert packed.lighting_block == folder.lighting_block and packed.manifest == folder.manifest
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(packed.prefiltered, folder.prefiltered))
+    assert all(packed.visibility[p].atlas.tobytes() == v.atlas.tobytes() for p, v in folder.visibility.items())
+    copy = tmp_path / "bake"
+    shutil.copytree(studio.parent, copy, ignore=shutil.ignore_patterns(".sgbake-cache"))
+    manifest = copy / "scene.sgbake.json"
+    data = json.loads(manifest.read_text())
+    data["brdf"]["textures"][0]["file"] = "../" + data["brdf"]["textures"][0]["file"]
+    manifest.write_text(json.dumps(data))
+    with pytest.raises(InputError, match="outside its folder"):
+        load(copy)
 
 
 def test_a_light_with_more_lobes_than_the_build_is_an_error(studio):

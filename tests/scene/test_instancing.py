@@ -108,16 +108,17 @@ def test_instances_bake_once_and_read_the_shared_ssdf_in_their_own_frame(rings, 
     assert len(list((tmp_path / "out" / "assets").glob("ssdf-prototype-*"))) == 1
     inputs = load_inputs(report.layer)
     names = [m.path for m in inputs.poser.scene.meshes]
-    files = {inputs.visibility_files[names.index(f"/World/Rings/Ring{k}/Geom")] for k in range(len(PLACES))}
-    assert len(files) == 1 and None not in files
-    asset = load(files.pop())
+    manifest = {m["prim"]: m["visibility"] for m in inputs.runtime.manifest["meshes"]}   # the engine output
+    files = {manifest[f"/World/Rings/Ring{k}/Geom"]["atlas"]["file"] for k in range(len(PLACES))}
+    assert len(files) == 1
+    asset = load(report.layer.parent / files.pop().replace(".ktx2", ".exr"))   # the KTX2's source
     rng = np.random.default_rng(3)
     errors, wrong = [], []
     for k in range(len(PLACES)):
         i = names.index(f"/World/Rings/Ring{k}/Geom")
         vertices, normals = inputs.meshes[i][0], inputs.meshes[i][1]
         to_local = inputs.to_local[i]
-        assert to_local is not None and inputs.scene_files[i] is not None
+        assert to_local is not None and "sceneVolume" in manifest[names[i]]
         # the instance's world lobes, turned into the prototype's frame (as the shader does)
         u, _, vt = np.linalg.svd(to_local[:3, :3])
         frame = u @ vt
