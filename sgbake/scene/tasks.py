@@ -186,30 +186,37 @@ def run_visibility_batch(stages: list, meshes: list, cache_root: str) -> list:
     cache = Cache(cache_root)
     todo = [(key, params, index) for key, params, index in stages if cache.lookup(key) is None]
     if todo:
-        from sgbake.visibility import OccluderScene
+        from sgbake.visibility import SPOT_CHECK_LOBES, OccluderScene
 
         scene = OccluderScene.build(meshes)
+        # The spot check's lobes spread over the task (at least one a stage), not 64 a stage:
+        # on a 10^2 lightmap its 64 x 1024 reference rays were half as many as the stage's own
+        # and 35 ms of a box's ~150 ms (profiled, 128 boxes, load 7). The assets are the same.
+        spot = max(1, SPOT_CHECK_LOBES // len(todo))
         for key, params, index in todo:
             if cache.lookup(key) is not None:  # two stages of the batch with one key
                 continue
             with cache.writing(key) as tmp:
-                Cache.commit(tmp, _bake_ssdf_into(tmp, key, params, index, meshes, None, scene=scene))
+                Cache.commit(tmp, _bake_ssdf_into(tmp, key, params, index, meshes, None, scene=scene,
+                                                  spot_lobes=spot))
     return [cache.lookup(key) for key, _, _ in stages]
 
 
-def _bake_one(scene, params, index: int, work: Path):
+def _bake_one(scene, params, index: int, work: Path, spot_lobes=None):
     """One texel or vertex target on a prebuilt :class:`sgbake.visibility.OccluderScene`, with the
-    settings :func:`sgbake.visibility.bake_visibility` checks for the same record."""
-    from sgbake.visibility import BakeSettings, bake_texel, bake_vertex
+    settings :func:`sgbake.visibility.bake_visibility` checks for the same record (``spot_lobes``:
+    the spot check's lobes, default :data:`sgbake.visibility.SPOT_CHECK_LOBES`)."""
+    from sgbake.visibility import SPOT_CHECK_LOBES, BakeSettings, bake_texel, bake_vertex
 
-    settings = BakeSettings.checked(params.resolution, params.stored_resolution, params.quantization)
+    settings = BakeSettings.checked(params.resolution, params.stored_resolution, params.quantization,
+                                    spot_lobes=SPOT_CHECK_LOBES if spot_lobes is None else int(spot_lobes))
     if params.domain == "texel":
         return bake_texel(scene, index, settings, work, params.lightmap_size)
     return bake_vertex(scene, index, settings, work)
 
 
 def _bake_ssdf_into(tmp: Path, key: str, params, index: int, meshes: list, map_chunks, box=None,
-                    scene=None) -> dict:
+                    scene=None, spot_lobes=None) -> dict:
     """Bake one SSDF stage's files into the cache's temporary folder; its ``result.json``. With
     ``scene`` (an :class:`sgbake.visibility.OccluderScene` of ``meshes``) the stage traces it
     instead of building its own."""
@@ -220,7 +227,7 @@ def _bake_ssdf_into(tmp: Path, key: str, params, index: int, meshes: list, map_c
     work.mkdir()
     try:
         if scene is not None:
-            result = _bake_one(scene, params, index, work)
+            result = _bake_one(scene, params, index, work, spot_lobes)
         else:
             (result,) = bake_visibility(meshes, [index], domain=params.domain, resolution=params.resolution,
                                         stored_resolution=params.stored_resolution,
@@ -240,7 +247,8 @@ def _bake_ssdf_into(tmp: Path, key: str, params, index: int, meshes: list, map_c
         return {"kind": "visibility", "key": key, "files": files, "file": main, "samples_file": sidecar,
                 "domain": result.domain, "samples": int(header.get("sgbake:sampleCount", 0)),
                 "resolution": int(header.get("sgbake:storedResolution", 0)),
-                "reason": f"{result.domain} SSDF", "counts": result.counts}
+                "reason": f"{result.domain} SSDF", "counts": result.counts,
+                "spot_check": dict(result.errors or {})}
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -144,10 +144,10 @@ SPOT_CHECK_RAYS = 1024
 
 
 def spot_check(scene, tiles, positions, normals, stored, bits, max_distance, *, covered=None,
-               threads=None, seed=0):
+               threads=None, seed=0, lobes=SPOT_CHECK_LOBES):
     """Visible-fraction error of the baked tiles on a few random (sample, lobe) pairs.
 
-    :data:`SPOT_CHECK_LOBES` lobes of sharpness 2..2000 (log-uniform) at random samples, against
+    ``lobes`` (default :data:`SPOT_CHECK_LOBES`) lobes of sharpness 2..2000 (log-uniform) at random samples, against
     ray-traced ``∫ G V`` with :data:`SPOT_CHECK_RAYS` rays each (``sgbake.visibility.reference``,
     integration error at most 0.005, measured). Returns ``{"spot_mean": ..., "spot_max": ..., "spot_lobes": n}``.
     A cheap guard in every bake's report, not a substitute for benchmarks/visibility.py.
@@ -160,7 +160,7 @@ def spot_check(scene, tiles, positions, normals, stored, bits, max_distance, *, 
     if candidates.size == 0:
         return {}
     rng = np.random.default_rng(seed)
-    idx = rng.choice(candidates, size=min(SPOT_CHECK_LOBES, candidates.size), replace=False)
+    idx = rng.choice(candidates, size=min(max(int(lobes), 1), candidates.size), replace=False)
     axis = rng.normal(size=(idx.size, 3))
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)
     n = None if normals is None else np.asarray(normals, np.float64)[idx]
@@ -231,6 +231,9 @@ class BakeSettings:
     map_chunks: object = None
     chunk_samples: int = CHUNK_SAMPLES
     skip_unoccluded: bool = True
+    #: Lobes of the spot check (:func:`spot_check`); a task of many small meshes spreads
+    #: :data:`SPOT_CHECK_LOBES` over its stages (:func:`sgbake.scene.tasks.run_visibility_batch`).
+    spot_lobes: int = SPOT_CHECK_LOBES
 
     @classmethod
     def checked(cls, resolution=DEFAULT_RESOLUTION, stored_resolution=None, quantization=DEFAULT_QUANTIZATION,
@@ -359,7 +362,8 @@ def _store(scene: OccluderScene, result, domain, ssdf, positions, normals, extra
                      "gpu_bytes": int(tiles.size * bits // 8)}
     t4 = time.perf_counter()
     result.errors = spot_check(scene.rays, tiles, positions, normals, stored, bits, max_distance,
-                               covered=extras.get("covered"), threads=settings.threads)
+                               covered=extras.get("covered"), threads=settings.threads,
+                               lobes=settings.spot_lobes)
     timings["spot_check_s"] = time.perf_counter() - t4
     return result
 

@@ -21,6 +21,20 @@ import numpy as np
 
 XATLAS_CHUNK = 20000
 
+#: xatlas atlases kept alive after their unwrap, each destroyed only this many unwraps later.
+#: Destroying an atlas stops its task scheduler's worker threads (xatlas.cpp, ``~TaskScheduler``:
+#: ``worker.wakeup = true; worker.cv.notify_one(); join``), and the wake-up is stored and
+#: notified without the worker's mutex held: a worker between the check of its wait's predicate
+#: and the wait itself (it has just run the last task of ``generate``, and on a loaded machine
+#: may be descheduled there) misses it and the join waits forever. A bake of 256 small meshes
+#: (one unwrap each) hung so, the main thread in ``xatlas::Destroy`` and every other thread
+#: idle, and a loop of box unwraps after about 9,400 of them; with each atlas held it ran 30,000
+#: (decision 191). An atlas destroyed a few unwraps later has its workers parked in the wait,
+#: where the notification reaches them. The cost is its idle threads (hardware threads - 1
+#: each) meanwhile.
+HOLD_ATLASES = 8
+_held = []
+
 
 @numba.njit(cache=True)
 def _rasterize(uv, faces, width, height, owner, bary, count):
@@ -120,6 +134,9 @@ def xatlas_unwrap(positions, faces, size):
         all_uvs.append(np.asarray(uv, np.float64))
         offset += len(vmap)
     source = "xatlas" if len(groups) == 1 else f"xatlas-chunked-{len(groups)}"
+    _held.append(atlas)  # destroyed HOLD_ATLASES unwraps from now, its workers long idle
+    while len(_held) > HOLD_ATLASES:
+        _held.pop(0)
     return np.concatenate(vmaps), np.concatenate(all_faces), np.concatenate(all_uvs), source
 
 

@@ -5,6 +5,7 @@ its own writes; the batches and the instances' shared stages run on Dask workers
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from benchmarks.instancing import as_instances, write_box_field
@@ -64,6 +65,16 @@ def test_batched_stages_write_the_bytes_of_their_own_tasks_and_stay_small(field,
     # default R 48 too: measured 38 KB a box (the per-mesh 32^2 lightmap: 300 KB). The stage's own
     # files (EXR atlas and samples) are bounded here; the engine's uncompressed KTX2 copy of the
     # atlas, derived after the layer (docs/engine-output.md), adds about 26 KB a box (72 KB in all).
+    # the spot check spreads 64 lobes over the task, at least one a stage (decision 191), and
+    # holds the baked tiles to the ray-traced visible fraction
+    from sgbake.scene.cache import Cache
+    from sgbake.visibility import SPOT_CHECK_LOBES
+
+    cache = Cache(tmp_path / "out" / ".sgbake-cache")
+    spots = [cache.lookup(s.key)["spot_check"] for s in boxes]
+    per_stage = max(1, SPOT_CHECK_LOBES // len({s.key for s in boxes}))
+    assert all(0 < spot["spot_lobes"] <= per_stage for spot in spots), spots[:3]
+    assert max(spot["spot_max"] for spot in spots) < 0.1 and np.mean([spot["spot_mean"] for spot in spots]) < 0.05
     folders = [next((tmp_path / "out" / "assets").glob(f"*-{s.key[:16]}")) for s in boxes]
     per_box = [sum(p.stat().st_size for p in f.iterdir() if p.suffix != ".ktx2") for f in folders]
     assert max(per_box) <= 50_000, max(per_box)

@@ -99,3 +99,21 @@ def test_chunks_bound_the_xatlas_input():
     groups = _chunks(m.positions, m.faces, 1000)
     assert all(len(g) <= 1000 for g in groups)
     assert np.array_equal(np.sort(np.concatenate(groups)), np.arange(m.face_count))
+
+
+def test_xatlas_atlases_are_destroyed_some_unwraps_later():
+    """Each unwrap's xatlas atlas lives until HOLD_ATLASES later unwraps have run (destroyed at
+    once, its scheduler's teardown can miss a worker's wake-up and hang: decision 191): at most
+    HOLD_ATLASES stay alive, the oldest go first, and holding them changes no UV."""
+    from sgbake.visibility import texel
+
+    box = box_between(divisions=1)
+    first = texel.xatlas_unwrap(box.positions, box.faces, 10)
+    held = list(texel._held)
+    for _ in range(texel.HOLD_ATLASES + 2):
+        again = texel.xatlas_unwrap(box.positions, box.faces, 10)
+    assert len(texel._held) == texel.HOLD_ATLASES
+    assert not any(a is b for a in held[-1:] for b in texel._held)  # the first one's atlas is gone
+    for a, b in zip(first[:3], again[:3]):
+        np.testing.assert_array_equal(a, b)
+    assert first[3] == again[3] == "xatlas"
