@@ -29,6 +29,12 @@ PREFILTERED_NAME = "prefiltered.exr"
 #: the shared 1k maps, and an 8192 x 4096 map read whole in float64 by the fit and its report
 #: peaked at 8.2 GB. The chain always reads the full source (its SH projection streams rows).
 FIT_WIDTH = 2048
+#: The widest map the error report (:func:`sgbake.lighting.metrics.fit_errors`) reads: a wider
+#: fitted map is box-reduced to it. The report makes two SH projections and the mixture at every
+#: texel, four times the work at 2048 columns; on the 8192 x 4096 sun sky it cost more than the
+#: fit at 2048 (15.2 s against 5.2 s in one loaded run) and less at 1024 (decision 161). Maps up
+#: to 1024 wide (every shared map and example) are scored as they are.
+REPORT_WIDTH = 1024
 USD_NAME = "light.usda"
 
 
@@ -169,7 +175,7 @@ def bake_environment(env_path, out_dir, lighting: LightingParams | None = None, 
 
     warnings_ = _search_warnings(fit, env_path)
     t = stage("errors")
-    errors = fit_errors(work, fit)
+    errors = fit_errors(fit_map(work, REPORT_WIDTH), fit)
     timings["errors"] = time.perf_counter() - t
 
     levels = None

@@ -63,3 +63,25 @@ def test_sun_sky_is_sky_map_with_a_small_sun():
     # (the sky under the sun's texels, 1e-5 of the sun's radiance, is inside that)
     assert abs(sun_energy / cap - 1.0) < 5e-3
     assert img.max() <= 1e5 * (1 + 1e-6)
+
+
+def test_the_error_report_reads_the_fitted_map_reduced_to_report_width(tmp_path, monkeypatch):
+    # sgbake light scores a map wider than REPORT_WIDTH on its box reduction (decision 161)
+    from sgbake.io.images import write_exr
+    from sgbake.lighting import bake
+    from sgbake.lighting.metrics import fit_errors
+    from sgbake.lighting.params import ChainParams, LightingParams
+
+    img = sun_sky_map(64)
+    write_exr(tmp_path / "sky.exr", img, {})
+    monkeypatch.setattr(bake, "REPORT_WIDTH", 32)
+    res = bake.bake_environment(tmp_path / "sky.exr", tmp_path / "out", LightingParams(lobes=3),
+                                ChainParams(), write_usd=False)
+    from sgbake.lighting.fit import FitResult
+
+    fit = FitResult(res.axis, res.sharpness, res.amplitude)
+    loaded, _ = bake.load_environment(tmp_path / "sky.exr")
+    expected = fit_errors(box_reduce(loaded, 2), fit)
+    assert res.errors["radiance"] == expected["radiance"]
+    assert res.errors["irradiance"] == expected["irradiance"]
+    assert res.errors["gamma"] == expected["gamma"]
