@@ -305,6 +305,7 @@ class Hits:
     wo: np.ndarray
     st: np.ndarray | None = None
     tangents: np.ndarray | None = None
+    prim: np.ndarray | None = None
 
 
 def intersect(scene: TriangleScene, origins, directions) -> Hits:
@@ -336,7 +337,59 @@ def intersect(scene: TriangleScene, origins, directions) -> Hits:
         st = sum(w * scene.uvs[tri[:, k]] for k, w in enumerate((1.0 - u - v, u, v)))
     if scene.tangents is not None:
         tangents = sum(w * scene.tangents[tri[:, k]] for k, w in enumerate((1.0 - u - v, u, v)))
-    return Hits(mask, points, ng, ns, scene.face_material[prim], wo, st, tangents)
+    return Hits(mask, points, ng, ns, scene.face_material[prim], wo, st, tangents, prim)
+
+
+def st_footprint(scene: TriangleScene, hits: Hits, camera, width: int, height: int) -> np.ndarray:
+    """``(N, 2, 2)``: the texture-coordinate footprint of each hit's pixel, column ``a`` the st
+    step across the pixel along image axis ``a`` (x right, y down), so the pixel covers
+    ``st + (a - 1/2) F[:, :, 0] + (b - 1/2) F[:, :, 1]`` for ``a, b`` in [0, 1).
+
+    Ray differentials (Igehy 1999, "Tracing ray differentials", sec. 3) to first order over the
+    hit triangle's plane: the rays through the pixel's edge midpoints meet that plane, st is
+    affine on it, the difference of the two st is the step. On the hit triangle this is the same
+    quantity as GL's ``dFdx(st)`` / ``dFdy(st)`` (perspective-correct interpolation); a ray nearly
+    parallel to the plane (``|d.n| < 1e-6``) or meeting it behind the eye gets a zero footprint
+    (the pixel centre's st, as before), and steps are capped at 1e3 st units (a pixel over a
+    thousand repeats of a texture)."""
+    n = int(np.count_nonzero(hits.mask))
+    out = np.zeros((n, 2, 2))
+    if n == 0 or scene.uvs is None or hits.prim is None:
+        return out
+    tri = scene.faces[hits.prim]
+    p0, p1, p2 = (scene.vertices[tri[:, k]] for k in range(3))
+    t0, t1, t2 = (scene.uvs[tri[:, k]] for k in range(3))
+    e1, e2 = p1 - p0, p2 - p0
+    ng = np.cross(e1, e2)
+    # barycentric solve on the plane: [e1 e2] (u, v) = q - p0 through the 2x2 Gram system
+    g11, g12, g22 = np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e1, e2), np.einsum("ij,ij->i", e2, e2)
+    det = g11 * g22 - g12 * g12
+    ok = det > 1e-300
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    tan_half = np.tan(0.5 * camera.fov_y)
+    steps = (camera.to_world[:, 0] * (2.0 * tan_half * (width / height) / width),
+             camera.to_world[:, 1] * (-2.0 * tan_half / height))
+    pix = np.flatnonzero(hits.mask)
+    px, py = (pix % width + 0.5) / width * 2.0 - 1.0, 1.0 - (pix // width + 0.5) / height * 2.0
+    centre = (np.outer(px * tan_half * (width / height), camera.to_world[:, 0])
+              + np.outer(py * tan_half, camera.to_world[:, 1]) - camera.to_world[:, 2])
+
+    def st_at(direction):
+        denom = np.einsum("ij,ij->i", direction, ng)
+        t = np.einsum("ij,ij->i", p0 - camera.eye, ng) / np.where(np.abs(denom) > 1e-300, denom, 1.0)
+        q = camera.eye + t[:, None] * direction - p0
+        a, b = np.einsum("ij,ij->i", q, e1), np.einsum("ij,ij->i", q, e2)
+        u, v = (g22 * a - g12 * b) * inv, (g11 * b - g12 * a) * inv
+        st = (1.0 - u - v)[:, None] * t0 + u[:, None] * t1 + v[:, None] * t2
+        cos = np.abs(denom) / np.maximum(np.linalg.norm(direction, axis=1) * np.linalg.norm(ng, axis=1), 1e-300)
+        return st, (t > 0.0) & (cos > 1e-6) & ok
+
+    for axis, step in enumerate(steps):
+        hi, ok_hi = st_at(centre + 0.5 * step)
+        lo, ok_lo = st_at(centre - 0.5 * step)
+        d = np.clip(hi - lo, -1e3, 1e3)
+        out[:, :, axis] = np.where((ok_hi & ok_lo)[:, None] & np.all(np.isfinite(d), axis=1)[:, None], d, 0.0)
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -664,7 +717,7 @@ def intersect_opaque(scene: TriangleScene, origins, directions) -> Hits:
             return None if a is None else np.concatenate([a[~cut], b])[order]
         hits = Hits(mask, *(merged(getattr(hits, f), getattr(more, f))
                             for f in ("points", "geometric_normals", "shading_normals", "material", "wo", "st",
-                                      "tangents")))
+                                      "tangents", "prim")))
     return hits
 
 
@@ -676,7 +729,8 @@ def _check_options(spp, masking):
 
 def shade_points(scene: TriangleScene, env: Environment, points, geometric_normals, shading_normals,
                  wo, material, *, spp: int = 64, seed: int = 0, fresnel: bool = True,
-                 masking: str = "correlated", heuristic: str = "power", progress=None, st=None):
+                 masking: str = "correlated", heuristic: str = "power", progress=None, st=None,
+                 st_footprint=None):
     """Outgoing radiance (Iwasaki 2013, eq. (13), direct only) at ``N`` shading points.
 
     Parameters
@@ -696,6 +750,12 @@ def shade_points(scene: TriangleScene, env: Environment, points, geometric_norma
         ``N * spp`` (point-samples).
     st : ndarray of shape (N, 2), optional
         Texture coordinates of the points, for textured materials (:meth:`Materials.at_points`).
+    st_footprint : ndarray of shape (N, 2, 2), optional
+        The st parallelogram each point's pixel covers (:func:`st_footprint`). Given, every
+        sample looks its textures up at its own point of it (stratified like the directions), so
+        the ``spp`` samples average the texels over the pixel, the box-filtered value a minifying
+        sampler approximates; the geometry stays at ``points``. Without it the textures are read
+        at ``st`` for every sample.
 
     Returns
     -------
@@ -715,8 +775,12 @@ def shade_points(scene: TriangleScene, env: Environment, points, geometric_norma
         return out
     rng = np.random.Generator(np.random.PCG64(seed))
     mats = scene.materials
-    if mats.surfaces is not None:  # textured: each point its own material, its texels looked up
-        mats, material = mats.at_points(material, st), np.arange(n, dtype=np.int64)
+    textured = mats.surfaces is not None
+    per_sample = textured and st_footprint is not None and np.any(np.asarray(st_footprint) != 0.0)
+    if textured:  # each point its own material, its texels looked up
+        surface_ids = material
+        st = np.zeros((n, 2)) if st is None else np.asarray(st, np.float64)
+        mats, material = mats.at_points(surface_ids, st), np.arange(n, dtype=np.int64)
     eps = 1e-4 * max(scene.extent, 1e-6)
     origins = points + ng * eps
     # Points in blocks, so the stratification table (block x 8 x spp int32) stays under 64 MiB.
@@ -731,9 +795,17 @@ def shade_points(scene: TriangleScene, env: Environment, points, geometric_norma
         dirs = np.empty((m, 2, 3))
         contrib = np.empty((m, 2, 3))
         sl = slice(a, b)
+        if per_sample:  # two more Latin-hypercube dimensions: the sample's place in the pixel
+            foot = np.asarray(st_footprint, np.float64)[sl]
+            perm_st = rng.permuted(np.broadcast_to(np.arange(spp, dtype=np.int32), (m, 2, spp)), axis=2)
+        mat_block = material[sl]
         for k in range(spp):
             uni = ((perm[:, :, k] + rng.random((m, 8))) / spp).reshape(m, 2, 4)
-            _sample_kernel(ns[sl], ng[sl], wo[sl], material[sl], mats.kd, mats.f0, mats.roughness,
+            if per_sample:
+                offset = (perm_st[:, :, k] + rng.random((m, 2))) / spp - 0.5
+                mats = scene.materials.at_points(surface_ids[sl], st[sl] + np.einsum("ijk,ik->ij", foot, offset))
+                mat_block = np.arange(m, dtype=np.int64)
+            _sample_kernel(ns[sl], ng[sl], wo[sl], mat_block, mats.kd, mats.f0, mats.roughness,
                            bool(fresnel), masking == "separable", env.radiance, env.to_world,
                            env.row_cdf, env.col_cdf, env.texel_pdf, env.cos_edges, uni,
                            heuristic == "power", dirs, contrib)
@@ -745,7 +817,7 @@ def shade_points(scene: TriangleScene, env: Environment, points, geometric_norma
                 np.add.at(out[sl], idx_p[keep], contrib[idx_p[keep], idx_k[keep]])
             for sun in env.suns:  # drawn after the map's: a scene without suns keeps its stream
                 cone = ((perm[:, :2, k] + rng.random((m, 2))) / spp)
-                sd, sc = sun_samples(sun, ns[sl], ng[sl], wo[sl], material[sl], mats, cone,
+                sd, sc = sun_samples(sun, ns[sl], ng[sl], wo[sl], mat_block, mats, cone,
                                      fresnel=fresnel, masking=masking)
                 hit = np.nonzero(np.any(sc != 0.0, axis=1))[0]
                 if len(hit):
@@ -822,10 +894,12 @@ def render_reference(scene: TriangleScene, env: Environment, camera, width: int,
         hits.shading_normals = scene.materials.mapped_normals(hits)
     rgb = np.zeros((width * height, 3))
     reporter = progress(int(np.count_nonzero(hits.mask)) * spp) if progress is not None else None
+    footprint = st_footprint(scene, hits, camera, width, height) if scene.materials.surfaces is not None else None
     rgb[hits.mask] = shade_points(scene, env, hits.points, hits.geometric_normals,
                                   hits.shading_normals, hits.wo, hits.material, spp=spp, seed=seed,
                                   fresnel=fresnel, masking=masking, heuristic=heuristic,
-                                  progress=None if reporter is None else reporter.update, st=hits.st)
+                                  progress=None if reporter is None else reporter.update, st=hits.st,
+                                  st_footprint=footprint)
     if background:
         miss = ~hits.mask
         rgb[miss] = environment_radiance(env, dirs.reshape(-1, 3)[miss])
