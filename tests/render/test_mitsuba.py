@@ -139,3 +139,43 @@ def test_reference_agrees_with_mitsuba_direct(tmp_path, kind, roughness):
     assert abs(bias) < 0.015, bias
     # Agreement within noise: the difference is what the two noise levels predict, +20 %.
     assert measured < 1.2 * noise + 0.01, (measured, noise)
+
+
+def test_benchmark_conventions_on_back_faces_and_occlusion_edges(tmp_path):
+    # benchmarks/mitsuba.py's comparison on a scene with what a scanned statue has: thin fins seen
+    # edge-on and from their back faces, casting shadows on a floor, occlusion edges in front of
+    # it. With its conventions (Mitsuba's BSDFs wrapped twosided, sgbake box-filtered over 3 x 3
+    # sub-pixels, material and depth edges left out) the two agree in mean within 1 % and per
+    # pixel within their noise; shading pixel centres against Mitsuba's box filter on the same
+    # pixels leaves a difference far above the noise (measured on the dragon at 96^2: 8.9 %
+    # display against 1.5 % at 6 x 6 sub-pixels), and one-sided BSDFs leave the back faces black.
+    import importlib
+
+    M = importlib.import_module("benchmarks.mitsuba")
+    env = Environment.from_latlong(sg_environment(height=32, width=64, sharpness=4.0, peak=4.0))
+    fins = []
+    for k in range(4):  # four single-sided sheets, normals +x, seen from -x: their back faces
+        x = -0.9 + 0.5 * k
+        v = np.array([[x, 0.0, -0.6], [x, 0.0, 0.6], [x, 1.0, 0.6], [x, 1.0, -0.6]])
+        fins.append((v, np.tile([1.0, 0.0, 0.0], (4, 1)), np.array([[0, 2, 1], [0, 3, 2]])))
+    fv, fn, ff = quad(size=4.0, y=0.0)
+    # one material for sheets and floor: their occlusion edges are depth edges only
+    scene = scene_of(*[(*f, 0) for f in fins], (fv, fn, ff, 0), materials=Materials.single(kd=(0.6, 0.6, 0.6)))
+    cam = Camera.look_at((-2.2, 1.4, 1.6), (0.0, 0.4, 0.0), fov_y_degrees=45)
+    w = h = 32
+    spp = 36
+    a, ms, depth = M.sgbake_render(scene, env, cam, w, h, spp, 3, sub=3)
+    a2, _, _ = M.sgbake_render(scene, env, cam, w, h, spp, 4, sub=3)
+    b = M.mitsuba_render(scene, env, cam, w, h, spp, 3, tmp_path)
+    b2 = M.mitsuba_render(scene, env, cam, w, h, spp, 4, tmp_path)
+    mask = M.interior(ms, depth, w, h, sub=3)
+    assert mask.sum() > 150
+    m = M.compare(a, a2, b, b2, mask)
+    assert abs(m["mean_ratio_minus_1"]) < 0.01, m
+    assert m["display_rmse"] < 1.3 * np.hypot(m["display_noise_sgbake"], m["display_noise_mitsuba"]) + 0.005, m
+    # pixel centres on every pixel whose centre and 8 neighbours' centres hit one material
+    c, cs, _ = M.sgbake_render(scene, env, cam, w, h, spp, 3, sub=1)
+    c2, _, _ = M.sgbake_render(scene, env, cam, w, h, spp, 4, sub=1)
+    centre_mask = M.interior(cs, np.ones(cs.shape), w, h, sub=1)
+    centred = M.compare(c, c2, b, b2, centre_mask)
+    assert centred["display_corrected"] > 2.0 * max(m["display_corrected"], 0.01), (centred, m)
