@@ -106,6 +106,9 @@ class SampleSet:
     #: texels, less for averaged blocks); a lobe may not be sharper than its nearest sample
     #: resolves, or it could hide between the samples of an averaged region.
     resolves: np.ndarray | None = None
+    #: What the optimiser derives from the set alone (its blur terms), kept for the next
+    #: optimisation on the same set.
+    derived: dict = field(default_factory=dict, repr=False, compare=False)
 
     def sharpness_bound(self, axis):
         """Upper sharpness bound of lobes on ``axis (K, 3)``: what their nearest sample resolves."""
@@ -431,7 +434,9 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150) -> O
     norm_e = samples.energy
     if norm_e <= 0:
         return Optimised(axis, eta, mu, 0.0, 0.0, 0)
-    terms, cell = _blur_terms(samples)
+    if "blur" not in samples.derived:
+        samples.derived["blur"] = _blur_terms(samples)
+    terms, cell = samples.derived["blur"]
     ncell = _BLUR_CELLS * (_BLUR_CELLS // 2)
     best = {"loss": np.inf, "x": None, "n": 0, "radiance": np.inf}
     gstore = np.empty((samples.dirs.shape[0], k))   # the lobes' values, shared by value and gradient
@@ -693,7 +698,7 @@ def hybrid_init(samples: SampleSet, lobes: int):
 
 def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = None,
                 *, coarse_width: int = 64, block_width: int = 128, evaluations=(150, 60),
-                to_world=None) -> FitResult:
+                to_world=None, sample_sets: dict | None = None) -> FitResult:
     """Fit K SG lobes to a lat-long map ``(H, 2H, 3)`` (see the module doc for the method).
 
     Parameters
@@ -710,6 +715,10 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
         The map is in a frame with ``w_world = to_world @ w_map`` (a DomeLight turned other than
         about +Y, :meth:`sgbake.lighting.environment.FramedMap.source`): it is fitted in its own
         frame and the axes are turned into the world's, exactly (docs/decisions/004-dome-rotation.md).
+    sample_sets : dict, optional
+        Keeps the sample sets built from ``latlong`` (and what the optimiser derives from them)
+        for the next call with the same map and widths, as a lobe-count search makes: the fits
+        are the same, without building the sets again. Pass a new dict for another map.
 
     Returns
     -------
@@ -720,7 +729,7 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
         raise UsageError("give exactly one of lobes and max_error")
     if to_world is not None:
         fit = fit_mixture(latlong, lobes, max_error, coarse_width=coarse_width,
-                          block_width=block_width, evaluations=evaluations)
+                          block_width=block_width, evaluations=evaluations, sample_sets=sample_sets)
         return dataclasses.replace(fit, axis=np.asarray(fit.axis, np.float64) @ np.asarray(to_world, np.float64).T)
     latlong = np.asarray(latlong)
     if latlong.ndim != 3 or latlong.shape[2] != 3 or latlong.shape[1] != 2 * latlong.shape[0]:
@@ -728,18 +737,26 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
     if max_error is not None:
         return _fit_to_error(latlong, check_range("max_error", max_error, 1e-6, 10.0),
                              coarse_width=coarse_width, block_width=block_width,
-                             evaluations=evaluations)
+                             evaluations=evaluations, sample_sets={} if sample_sets is None else sample_sets)
     lobes = int(check_range("lobes", lobes, 1, MAX_LOBES, integer=True))
     with _kernels.threads(1):
-        return _fit_k(latlong, lobes, coarse_width, block_width, evaluations)
+        return _fit_k(latlong, lobes, coarse_width, block_width, evaluations, sample_sets)
 
 
-def _fit_k(latlong, lobes, coarse_width, block_width, evaluations) -> FitResult:
+def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, sample_sets=None) -> FitResult:
     """K lobes: two starts on the coarse set, L-BFGS coarse then fine, the amplitude re-solve
     (steps 1-3 of the module doc)."""
+    cache = {} if sample_sets is None else sample_sets
+
+    def sample_set(kind, width):
+        if (kind, width) not in cache:
+            cache[kind, width] = (adaptive_samples(latlong, width, budget=2048) if kind == "coarse"
+                                  else adaptive_samples(latlong, width, dilate=True))
+        return cache[kind, width]
+
     stages = []
     t0 = time.perf_counter()
-    coarse = adaptive_samples(latlong, coarse_width, budget=2048)
+    coarse = sample_set("coarse", coarse_width)
     # two deterministic starts, each optimised briefly on the coarse set; the one with the lower
     # total loss goes on for the rest of the coarse evaluations
     trial = min(START_EVALUATIONS, evaluations[0])
@@ -760,13 +777,13 @@ def _fit_k(latlong, lobes, coarse_width, block_width, evaluations) -> FitResult:
     fine = None
     if len(evaluations) > 1 and evaluations[1] > 0:
         t1 = time.perf_counter()
-        fine = adaptive_samples(latlong, block_width, dilate=True)
+        fine = sample_set("fine", block_width)
         res = optimise(fine, axis, eta, mu, evaluations[1])
         axis, eta, mu, loss = res.axis, res.sharpness, res.amplitude, res.radiance_loss
         stages.append({"name": "adaptive", "samples": int(fine.dirs.shape[0]), "evaluations": res.evaluations,
                        "loss": loss, "seconds": time.perf_counter() - t1})
     t2 = time.perf_counter()
-    fine = fine if fine is not None else adaptive_samples(latlong, block_width, dilate=True)
+    fine = fine if fine is not None else sample_set("fine", block_width)
     axis, eta, mu, lr, le, w = _pick_amplitudes(fine, axis, eta, mu)
     stages.append({"name": "amplitudes", "samples": int(fine.dirs.shape[0]),
                    "evaluations": len(RESOLVE_WEIGHTS), "loss": lr, "irradiance_loss": le,

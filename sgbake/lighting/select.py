@@ -226,11 +226,12 @@ def select_lobes(latlong, *, gamma_sharpness=(), targets=None, ladder=LADDER, to
     ref = pixel_reference(latlong, gamma_sharpness) if reference is None else reference
     t_ref = time.perf_counter() - t0
     fits, errs, fit_seconds = {}, {}, 0.0
+    sample_sets = {}  # the rungs fit one map: its sample sets are built once
 
     def attempt(k):
         nonlocal fit_seconds
         t = time.perf_counter()
-        fits[k] = fit_mixture(latlong, lobes=k)
+        fits[k] = fit_mixture(latlong, lobes=k, sample_sets=sample_sets)
         fit_seconds += time.perf_counter() - t
         errs[k] = pixel_errors(fits[k], ref)
         return _worst(errs[k], targets) <= 1.0
