@@ -85,7 +85,7 @@ def star_selection():
     return select.select_lobes(star_map())
 
 
-def test_a_smooth_sky_keeps_the_first_rung(sun_map):
+def test_a_smooth_sky_keeps_the_first_rung():
     smooth = sg_map(64, [[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]], [1.5, 2.0], [[0.4, 0.6, 1.0], [0.2, 0.15, 0.1]], 0.05)
     fit, record = select.select_lobes(smooth)
     assert list(record["tried"]) == [str(select.LADDER[0])] and record["missed"] == []
