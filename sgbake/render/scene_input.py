@@ -27,7 +27,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from sgbake.errors import InputError
-from sgbake.usd import _spec as spec
 
 
 @dataclass
@@ -159,7 +158,7 @@ def load_inputs(path, camera_path=None, env_width: int = 256, time=None) -> Rend
         hi = np.max([m[0].max(0) for m in meshes], axis=0)
         cam, aspect = frame_bounds(lo, hi), 1.0
     runtime = _runtime(path, baked)
-    occluders = _occluder_sources(baked, scene)
+    occluders = occluder_sources(None if runtime is None else runtime.manifest, scene.meshes)
     own = {} if runtime is None else {m["prim"]: m["visibility"].get("space") for m in runtime.manifest["meshes"]}
     to_local = [_inverse(item.to_world) if own.get(item.path) == "local" and item.to_world is not None else None
                 for item in scene.meshes]
@@ -167,7 +166,7 @@ def load_inputs(path, camera_path=None, env_width: int = 256, time=None) -> Rend
         meshes, [m.preview_surface_inputs() for m in records], env, cam, runtime, aspect,
         [item.path for item in scene.meshes], np.broadcast_to(scene.dome.radiance_scale, 3).astype(np.float64),
         any(m.is_specular for m in records), to_local,
-        _posed_spheres(baked.stage, scene.meshes, occluders, scene.time), scene.time, scene.timeline,
+        posed_spheres(baked.stage, scene.meshes, occluders, scene.time), scene.time, scene.timeline,
         ScenePoser(baked.stage, scene, camera_path), occluders, scene.camera is not None, (index, len(names)),
         dome_map, np.asarray(scene.dome.rotation, np.float64), suns)
     return inputs if time is None else pose_inputs(inputs, time)
@@ -237,7 +236,7 @@ def pose_inputs(inputs: RenderInputs, time: float) -> RenderInputs:
         info = poser.camera(time)
         camera = Camera.from_matrix(info.to_world, info.fov_y, info.near, info.far)
     out = dataclasses.replace(inputs, meshes=meshes, to_local=to_local, camera=camera, time=float(time),
-                              spheres=_posed_spheres(poser.stage, items, inputs.occluders, time))
+                              spheres=posed_spheres(poser.stage, items, inputs.occluders, time))
     return out
 
 
@@ -248,23 +247,24 @@ def _inverse(matrix):
     return np.linalg.pinv(np.asarray(matrix, np.float64))
 
 
-def _occluder_sources(baked, scene):
-    """Per mesh, ``(spheres (M, 4), joints (M,) or None)`` as the layer holds them; None for a
-    prim without spheres."""
+def occluder_sources(manifest, items) -> list:
+    """Per mesh of ``items`` (:class:`sgbake.scene.read.SceneMesh`), ``(spheres (M, 4) in the
+    prim's own frame, joints (M,) or None)`` as the manifest holds them (``meshes[i].occluders``,
+    docs/engine-output.md); None for a prim without spheres or a still one, and for every mesh
+    without a manifest."""
+    entries = {} if manifest is None else {m["prim"]: m.get("occluders") for m in manifest["meshes"]}
     out = []
-    for item in scene.meshes:
-        prim = baked.meshes.get(item.path)
-        spheres = None if prim is None else prim.get(spec.OCCLUDER_SPHERES)
-        if spheres is None or len(spheres) == 0 or item.to_world is None:
+    for item in items:
+        entry = entries.get(item.path)
+        if not entry or not entry["spheres"] or item.to_world is None:
             out.append(None)
             continue
-        joints = prim.get(spec.OCCLUDER_JOINTS)
-        joints = np.asarray(joints, np.int64) if joints is not None and len(joints) else None
-        out.append((np.asarray(spheres, np.float64).reshape(-1, 4), joints))
+        joints = np.asarray(entry["joints"], np.int64) if entry["joints"] else None
+        out.append((np.asarray(entry["spheres"], np.float64).reshape(-1, 4), joints))
     return out
 
 
-def _posed_spheres(stage, items, occluders, time):
+def posed_spheres(stage, items, occluders, time):
     """Per mesh, the world-space spheres of every OTHER moving prim at ``time``; None when no
     prim carries spheres. A skinned prim's spheres follow their joints
     (:func:`sgbake.occluders.pose.pose_joint_spheres`), the others their prim's transform."""

@@ -9,8 +9,9 @@
   GLSL ES 3.00 (:func:`sgbake.glsl.bundle.bundle`) with the defines ``sgbake render`` compiles
   its preview with (quality tier, ``SGBAKE_LIGHTING_MAX_LOBES``, the SSDF domains of the scene);
 * ``geometry/<k>.bin`` and ``view.json``: what the manifest leaves in the USD scene, the meshes'
-  corners and the start camera (:mod:`sgbake.view.geometry`), and the std140 offsets of the
-  example shaders' two blocks.
+  corners and the start camera (:mod:`sgbake.view.geometry`), each mesh's occluder spheres posed
+  at the scene's read time (the manifest's own-frame spheres through the stage's transforms and
+  joints), and the std140 offsets of the example shaders' two blocks.
 
 The page reads the lighting, BRDF tables, materials, SSDF atlases and bindings from the manifest
 and the KTX2 files only (docs/viewer.md).
@@ -112,6 +113,11 @@ def shader_defines(manifest: dict) -> dict:
     defines = {QUALITY_DEFINES["default"]: 1,
                "SGBAKE_LIGHTING_MAX_LOBES": block_lobes(manifest["lighting"]["lobes"]["count"])}
     defines.update({SSDF_DEFINES[d]: 1 for d in sorted(domains) if d in SSDF_DEFINES})
+    counts = [len(m["occluders"]["spheres"]) if "occluders" in m else 0 for m in manifest["meshes"]]
+    if any(counts):  # each mesh sees every other mesh's spheres, as sgbake render's program holds them
+        from sgbake.render.gl import MAX_OCCLUDERS
+
+        defines.update(SGBAKE_SHADE_OCCLUDERS=1, SGBAKE_OCCLUDERS_MAX=max(MAX_OCCLUDERS, sum(counts) - min(counts)))
     return defines
 
 
@@ -141,8 +147,25 @@ def block_layouts() -> dict:
             "EXAMPLE_DRAW": {"size": EXAMPLE_DRAW_SIZE, "members": members(EXAMPLE_DRAW_LAYOUT)}}
 
 
-def write_geometry(layer: Path, out: Path) -> tuple:
-    """The meshes' files and the camera of the baked ``layer``; returns ``(mesh entries, camera)``."""
+def posed_occluders(manifest: dict, stage, scene) -> dict:
+    """Per mesh prim, the world-space occluder spheres ``(M, 4)`` of every OTHER mesh, posed at
+    the scene's read time: the manifest's spheres (in each prim's own frame) through the prim's
+    transform, or through its joints for a skinned prim, as ``sgbake render`` poses them
+    (:func:`sgbake.render.scene_input.occluder_sources`, :func:`~sgbake.render.scene_input.posed_spheres`);
+    empty when the bake has none."""
+    from sgbake.render.scene_input import occluder_sources, posed_spheres
+
+    sources = occluder_sources(manifest, scene.meshes)
+    posed = posed_spheres(stage, scene.meshes, sources, scene.time)
+    if posed is None:
+        return {}
+    return {item.path: spheres for item, spheres in zip(scene.meshes, posed)}
+
+
+def write_geometry(layer: Path, out: Path, manifest: dict) -> tuple:
+    """The meshes' files and the camera of the baked ``layer``; returns ``(mesh entries, camera,
+    time)``, the time code they are posed at (None: a still scene). Each entry carries the
+    occluder spheres that mesh is shaded with (:func:`posed_occluders`)."""
     from sgbake.io.atomic import write_bytes
     from sgbake.scene.read import read_scene
     from sgbake.usd.layer import open_stage
@@ -153,6 +176,7 @@ def write_geometry(layer: Path, out: Path) -> tuple:
     meshes = view_meshes(scene, stage)
     if not meshes:
         raise InputError("the scene has no meshes to draw", layer)
+    occluders = posed_occluders(manifest, stage, scene)
     (out / "geometry").mkdir(parents=True, exist_ok=True)
     entries = []
     for k, mesh in enumerate(meshes):
@@ -161,8 +185,9 @@ def write_geometry(layer: Path, out: Path) -> tuple:
         entries.append({"prim": mesh.prim, "material": mesh.material, "file": name,
                         "corners": len(mesh.corners["position"]), "attributes": mesh.layout(),
                         "lightmap": mesh.has_lightmap,
-                        "ssdfFrame": [[float(x) for x in row] for row in mesh.frame]})
-    return entries, view_camera(scene, meshes)
+                        "ssdfFrame": [[float(x) for x in row] for row in mesh.frame],
+                        "occluders": [[float(x) for x in row] for row in occluders.get(mesh.prim, [])]})
+    return entries, view_camera(scene, meshes), scene.time
 
 
 def write_static(out: Path) -> list:
@@ -194,7 +219,7 @@ def write_viewer(baked, output) -> dict:
         raise InputError("the manifest's layer is missing", layer)
     out.mkdir(parents=True, exist_ok=True)
     files = copy_bake(source, manifest, out)
-    meshes, camera = write_geometry(layer, out)
+    meshes, camera, time = write_geometry(layer, out, manifest)
     files += [out / m["file"] for m in meshes]
     defines = shader_defines(manifest)
     shaders = write_shaders(defines, out)
@@ -202,6 +227,7 @@ def write_viewer(baked, output) -> dict:
     view = {"format": VIEW_FORMAT, "version": VIEW_VERSION, "manifest": f"bake/{source.name}",
             "camera": camera, "meshes": meshes, "shaders": shaders, "defines": defines,
             "maxLobes": defines["SGBAKE_LIGHTING_MAX_LOBES"], "maxLevels": _max_levels(),
+            "maxOccluders": defines.get("SGBAKE_OCCLUDERS_MAX", 0), "time": time,
             "blocks": block_layouts()}
     write_text(out / "view.json", json.dumps(view, indent=1) + "\n")
     files.append(out / "view.json")

@@ -71,6 +71,29 @@ def spheres(tmp_path_factory):
     return _bake("spheres", tmp_path_factory.mktemp("view"), visibility="vertex")
 
 
+@pytest.fixture(scope="module")
+def occluded(tmp_path_factory):
+    """The spheres example with the middle sphere marked moving (``sgbake:dynamic``, authored with
+    plain pxr): 8 fitted occluder spheres in its own frame shade the other meshes at run time."""
+    from pxr import Sdf, Usd
+
+    from sgbake.scene.bake import bake_scene
+    from sgbake.scene.examples import build_example
+    from sgbake.scene.plan import BakeOptions
+
+    root = tmp_path_factory.mktemp("view")
+    scene = build_example("spheres", root / "scene", detail=0.25)
+    stage = Usd.Stage.Open(str(scene))
+    stage.GetPrimAtPath(MOVING).CreateAttribute("sgbake:dynamic", Sdf.ValueTypeNames.Bool, custom=True).Set(True)
+    stage.GetRootLayer().Save()
+    bake_scene(scene, root / "baked", BakeOptions(**SMALL, visibility="vertex", occluder_spheres=8), jobs=1)
+    return root / "baked"
+
+
+#: The prim the occluder test marks moving.
+MOVING = "/World/Geometry/Sphere2"
+
+
 def _sgbake(*args, expect=0):
     proc = subprocess.run([sys.executable, "-m", "sgbake", *map(str, args)], capture_output=True, text=True,
                           timeout=600)
@@ -153,12 +176,12 @@ def webgl_problems(page) -> list:
     return list(page["stats"].get("problems", [])) + lines
 
 
-def render_reference(baked, tmp, size=SIZE):
-    """``sgbake render`` of the bake at ``size``: linear RGBA (H, W, 4)."""
+def render_reference(baked, tmp, size=SIZE, *options):
+    """``sgbake render`` of the bake at ``size`` (and ``options``): linear RGBA (H, W, 4)."""
     from sgbake.io.images import read_image
 
-    out = tmp / f"render-{baked.name}.exr"
-    _sgbake("render", _layer(baked), "-o", out, "--size", f"{size[0]}x{size[1]}", "-q", "--overwrite")
+    out = tmp / f"render-{baked.name}{''.join(options)}.exr"
+    _sgbake("render", _layer(baked), "-o", out, "--size", f"{size[0]}x{size[1]}", "-q", "--overwrite", *options)
     image, _ = read_image(out)
     return image
 
@@ -256,6 +279,38 @@ def test_spheres_page_matches_sgbake_render_in_the_vertex_domain(chromium, spher
           f"load {page['seconds']:.2f} s")
     assert error <= TOLERANCE
     assert everywhere <= ALL_PIXELS_TOLERANCE
+
+
+def test_occluder_toggle_matches_sgbake_render(chromium, occluded, tmp_path):
+    """Dynamic occluders in the page: the manifest's spheres of the moving sphere, posed at the
+    scene's time by sgbake view, applied by the ES 3.00 bundle built with SGBAKE_SHADE_OCCLUDERS.
+    With the toggle on the page matches sgbake render, off it matches sgbake render
+    --no-occluders (within 2 % away from hard edges: measured 1.03 % either way at the 96 x 72 of
+    this test, 0.82 % and 0.81 % at 128 x 96); on the pixels where the spheres' shadow changes the
+    render, the page with them is near the render with them (mean display error measured 0.018 at
+    128 x 96) and the page without them is not (0.25)."""
+    size = (96, 72)
+    summary = write_page(occluded, tmp_path / "page")
+    assert summary["defines"]["SGBAKE_SHADE_OCCLUDERS"] == 1
+    view = json.loads((tmp_path / "page" / "view.json").read_text())
+    spheres = {m["prim"]: m["occluders"] for m in view["meshes"]}
+    assert spheres[MOVING] == [] and all(len(v) == 8 for k, v in spheres.items() if k != MOVING)
+    pages, targets = {}, {}
+    for key, query, options in (("on", "", ()), ("off", "occluders=0", ("--no-occluders",))):
+        page = open_page(chromium, tmp_path / "page", query, size=size)
+        assert webgl_problems(page) == []
+        reference = render_reference(occluded, tmp_path, size, *options)
+        covered = reference[..., 3] > 0.5
+        targets[key], pages[key] = display(reference[..., :3], 0.0), page["image"]
+        error = relative_rmse(page["image"], targets[key], covered & ~hard_edges(targets[key]))
+        print(f"occluders {key}: relative RMSE {error:.4f} "
+              f"({relative_rmse(page['image'], targets[key], covered):.4f} over every covered pixel)")
+        assert error <= TOLERANCE
+    shadow = np.abs(targets["on"] - targets["off"]).max(-1) > 0.05
+    assert shadow.sum() >= 10
+    near = np.abs(pages["on"] - targets["on"])[shadow].mean()
+    far = np.abs(pages["off"] - targets["on"])[shadow].mean()
+    assert near < 0.25 * far, (near, far)
 
 
 def test_term_toggles(chromium, studio, tmp_path):

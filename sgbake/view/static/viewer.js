@@ -3,7 +3,7 @@
 // view.json (written by `sgbake view`) adds what the manifest leaves in the USD scene: the meshes'
 // corners, the start camera, and the std140 offsets of the example shaders' two blocks.
 // Query parameters: width, height (the canvas, default the window), exposure (stops), diffuse,
-// specular, ssdf, backdrop (0 or 1), capture=1 (write the first frame as a PNG data URL into
+// specular, ssdf, occluders, backdrop (0 or 1), capture=1 (write the first frame as a PNG data URL into
 // #sgbake-capture, for tests), report=URL (POST the same there as JSON). Every GL error and
 // shader log goes to console.error and #sgbake-log.
 
@@ -13,7 +13,7 @@ const params = new URLSearchParams(location.search);
 const flag = (name) => params.get(name) !== "0";
 const state = {
   exposure: Number(params.get("exposure") ?? 0), diffuse: flag("diffuse"), specular: flag("specular"),
-  ssdf: flag("ssdf"), backdrop: flag("backdrop"), yaw: 0, pitch: 0, zoom: 1,
+  ssdf: flag("ssdf"), occluders: flag("occluders"), backdrop: flag("backdrop"), yaw: 0, pitch: 0, zoom: 1,
 };
 const DOMAIN_CODES = {none: 0, vertex: 1, texel: 2, volume: 3};
 const problems = [];
@@ -207,6 +207,18 @@ function packBlock(layout, values) {
   return buffer;
 }
 
+// SgbakeOccluders (sgbake/occluders.glsl): ivec4 count (x = M), vec4 spheres[SGBAKE_OCCLUDERS_MAX],
+// world-space centre and radius: the spheres of every other moving prim, posed at view.time by
+// `sgbake view` (the manifest holds them in each prim's own frame). Occluders off: M = 0.
+function occluderBlock(spheres, maxOccluders) {
+  const buffer = new ArrayBuffer(16 + 16 * maxOccluders);
+  const list = state.occluders ? spheres || [] : [];
+  if (list.length > maxOccluders) throw new Error(`${list.length} occluder spheres exceed SGBAKE_OCCLUDERS_MAX = ${maxOccluders}`);
+  new Int32Array(buffer, 0, 4).set([list.length, 0, 0, 0]);
+  new Float32Array(buffer, 16).set(list.flat());
+  return buffer;
+}
+
 function mat3Std140(m) {  // rows of m -> three padded columns
   return [0, 1, 2].flatMap((c) => [m[0][c], m[1][c], m[2][c], 0]);
 }
@@ -339,7 +351,7 @@ class Viewer {
     this.materials = Object.fromEntries(manifest.materials.map((m) => [m.prim, m]));
     this.visibility = Object.fromEntries(manifest.meshes.map((m) => [m.prim, m.visibility]));
     this.blocks = {};
-    for (const key of ["LIGHTING", "BRDF_INFO", "EXAMPLE_VIEW", "EXAMPLE_DRAW"]) {
+    for (const key of ["LIGHTING", "BRDF_INFO", "EXAMPLE_VIEW", "EXAMPLE_DRAW", "OCCLUDERS"]) {
       const index = gl.getUniformBlockIndex(this.program, this.bind(key).name);
       if (index === gl.INVALID_INDEX) continue;
       gl.uniformBlockBinding(this.program, index, this.bind(key).binding);
@@ -347,7 +359,8 @@ class Viewer {
       gl.bindBufferBase(gl.UNIFORM_BUFFER, this.bind(key).binding, this.blocks[key]);
       // the driver may report a std140 block without its tail padding: never less than the host writes
       const written = {LIGHTING: 32 * view.maxLobes + 4 * view.maxLevels + 32, BRDF_INFO: 16,
-                       EXAMPLE_VIEW: view.blocks.EXAMPLE_VIEW.size, EXAMPLE_DRAW: view.blocks.EXAMPLE_DRAW.size}[key];
+                       EXAMPLE_VIEW: view.blocks.EXAMPLE_VIEW.size, EXAMPLE_DRAW: view.blocks.EXAMPLE_DRAW.size,
+                       OCCLUDERS: 16 + 16 * view.maxOccluders}[key];
       const size = gl.getActiveUniformBlockParameter(this.program, index, gl.UNIFORM_BLOCK_DATA_SIZE);
       gl.bufferData(gl.UNIFORM_BUFFER, Math.max(size, written), gl.DYNAMIC_DRAW);
     }
@@ -412,6 +425,7 @@ class Viewer {
       this.write("BRDF_INFO", new Float32Array(brdf.info).buffer);
       this.write("EXAMPLE_DRAW", packBlock(this.view.blocks.EXAMPLE_DRAW, {
         ...surface(material), sgEyePosition: cam.eye, sgBrdfLayer: 0, ...ssdfValues(vis, mesh, t.atlases)}));
+      if (this.blocks.OCCLUDERS) this.write("OCCLUDERS", occluderBlock(mesh.entry.occluders, this.view.maxOccluders));
       this.sampler(this.program, this.bind("BRDF_LUT").name, this.bind("BRDF_LUT").binding, gl.TEXTURE_2D,
                    brdf.texture || t.dummy2d);
       this.sampler(this.program, this.bind("SSDF_ATLAS").name, this.bind("SSDF_ATLAS").binding, gl.TEXTURE_2D,
@@ -457,8 +471,9 @@ function controls(viewer, redraw) {
   const show = () => { label.textContent = `${Number(state.exposure).toFixed(1)} EV`; };
   show();
   exposure.addEventListener("input", () => { state.exposure = Number(exposure.value); show(); redraw(); });
-  for (const name of ["diffuse", "specular", "ssdf", "backdrop"]) {
+  for (const name of ["diffuse", "specular", "ssdf", "occluders", "backdrop"]) {
     const box = document.getElementById(name);
+    if (name === "occluders" && !viewer.view.maxOccluders) box.parentElement.hidden = true;  // a bake without spheres
     box.checked = state[name];
     box.addEventListener("change", () => { state[name] = box.checked; redraw(); });
   }
@@ -486,7 +501,10 @@ function controls(viewer, redraw) {
 // Test hooks: capture=1 writes the first frame (a PNG data URL) and the timings into the page;
 // report=URL also POSTs them there as JSON (a headless browser's driver listens).
 function capture(gl, timings) {
-  const result = {image: gl.canvas.toDataURL("image/png"), stats: {...timings, problems}};
+  // GL_SUBPIXEL_BITS: the rasterizer's vertex snapping, which decides pixels whose centre lies on a
+  // silhouette (docs/viewer.md)
+  const result = {image: gl.canvas.toDataURL("image/png"),
+                  stats: {...timings, subpixelBits: gl.getParameter(gl.SUBPIXEL_BITS), problems}};
   document.getElementById("sgbake-capture").textContent = result.image;
   document.getElementById("sgbake-stats").textContent = JSON.stringify(result.stats);
   return send(result);
