@@ -1,6 +1,6 @@
 """BRDF lobe LUT: build time against resolution and J, and accuracy against quadrature.
 
-    python -m benchmarks.brdf [--full | --j3]
+    python -m benchmarks.brdf [--full | --j3 | --forms]
 
 Accuracy (issue #4, item 5; definitions in :mod:`sgbake.brdf.accuracy`): for GGX with F = 1, the
 error of ``Σ_j ∫ G_j L`` against ``∫ rho_s cos L`` for single-SG lights (sharpness 1 to 1e4;
@@ -59,6 +59,117 @@ def _table(title, rows, cols, cell):
     return "\n".join(lines)
 
 
+def split_sum_response(cos_o, roughness, light_axis, light_sharpness, n_azimuth=96):
+    """The split-sum baseline (Karis 2013) under a unit SG light: the light prefiltered with the
+    GGX lobe as at normal incidence (``n = v = r``, weight ``D(h) (r.w)``, normalised) at the
+    mirror direction, times the exact directional albedo ``∫ rho_s cos`` (the DFG term, F = 1).
+    Both integrals by quadrature (:func:`sgbake.testing.integrate_sphere`): the best split sum
+    can do with exact tables. Runtime cost: one prefiltered read and one DFG read, no lobes."""
+    from sgbake import sg
+    from sgbake.brdf import models
+    from sgbake.brdf.accuracy import N, _frame, brdf_sharpness
+    from sgbake.testing import integrate_sphere
+
+    wo, r = _frame(cos_o)
+    alpha = float(models.alpha_from_roughness(roughness))
+    eta_b = brdf_sharpness(roughness, 1.0)
+
+    def kernel(w):
+        h = w + r[None]
+        h /= np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-300)
+        return models.d_ggx(h @ r, alpha) * np.maximum(w @ r, 0.0)
+
+    light_axis = np.asarray(light_axis, float)
+    frame, sharp = (light_axis, light_sharpness) if light_sharpness >= eta_b else (r, eta_b)
+    num = integrate_sphere(lambda w: kernel(w) * sg.evaluate(w, light_axis, light_sharpness, 1.0), frame, sharp,
+                           n_azimuth=n_azimuth)
+    den = integrate_sphere(kernel, r, eta_b, n_azimuth=n_azimuth)
+    albedo = integrate_sphere(lambda w: models.ggx(w, wo, N, roughness) * np.maximum(w[:, 2], 0.0), r,
+                              brdf_sharpness(roughness, cos_o), n_azimuth=n_azimuth)
+    return float(num / den * albedo)
+
+
+#: Runtime cost per shaded point of each form (shade.glsl's sgShadeSpecular): per lobe one
+#: bilinear table read (4 texelFetch), one prefiltered-chain lookup (sgPrefilteredBlend) and one
+#: visibility read; the exact-cosine lobes add ALU only (Tokuyoshi's fit: 2 erfc, 2 exp).
+#: The split-sum baseline: one prefiltered read and one DFG read, no lobes.
+def _cost(variant, lobes):
+    if variant == "split-sum":
+        return "2 reads (prefiltered + DFG), 0 lobes"
+    return f"{lobes} lobes: {4 * lobes} texelFetch + {lobes} chain lookups + {lobes} visibility reads"
+
+
+def run_forms() -> dict:
+    """The lobe forms of docs/decisions/150-brdf-exact-cosine-lobes.md: GGX (F = 1) SG-light
+    error (largest over sharpness 1..1e4 and the light directions of sgbake.brdf.accuracy) of
+    in-plane cosine-weighted J = 3, 4 and exact-cosine J = 3, 4, 6 tables at the bake's 32 x 32,
+    the split-sum baseline, and half the in-plane floor, each with its runtime cost."""
+    from benchmarks.harness import partial
+    from sgbake.brdf import accuracy as acc
+
+    res = (32, 32)
+    rough_list = (0.1, 0.25, 0.5, 0.7, 1.0)
+    theta_list = (0.0, 30.0, 60.0, 80.0)
+    sharp_list = (1.0, 10.0, 100.0, 1e3, 1e4)
+    forms = [("cosine-weighted", 3), ("cosine-weighted", 4), ("exact-cosine", 3), ("exact-cosine", 4),
+             ("exact-cosine", 6)]
+    rows, tables, notes, checks = [], {}, [], []
+
+    def result():
+        return {"stage": "brdf", "title": "BRDF lobe forms (GGX, F = 1)", "rows": list(rows),
+                "tables": dict(tables), "notes": list(notes), "scaling": [], "checks": list(checks),
+                "pareto": False, "row_table": False}
+
+    luts = {}
+    for variant, j in forms:
+        lut, wall, cpu = _build("ggx", j, res, variant)
+        luts[(variant, j)] = lut
+        rows.append({"setting": {"J": j, "resolution": f"{res[0]}x{res[1]}", "variant": variant},
+                     "time_s": wall, "error": float(np.median(lut.fit_error)), "error_name": "median fit rel. L2",
+                     "baseline": None, "group": "LUT build", "metrics": {"cpu_s": cpu}})
+        partial(result())
+    keys = list(luts)
+    worst = {k: {} for k in keys + [("split-sum", 0)]}
+    for rough in rough_list:
+        for theta in theta_list:
+            c = max(math.cos(math.radians(theta)), 0.0)
+            for eta in sharp_list:
+                dirs = acc.light_directions(c, rough, eta)
+                exact = np.array([acc.exact_sg_response("ggx", c, rough, d, eta) for d in dirs])
+                ref = exact[0] if exact[0] > 0 else max(exact.max(), 1e-300)
+                for k in keys:
+                    approx = np.array([acc.lut_sg_response(luts[k], c, rough, d, eta) for d in dirs])
+                    e = float(np.max(np.abs(approx - exact)) / ref)
+                    worst[k][(rough, theta)] = max(worst[k].get((rough, theta), 0.0), e)
+                approx = np.array([split_sum_response(c, rough, d, eta) for d in dirs])
+                e = float(np.max(np.abs(approx - exact)) / ref)
+                worst[("split-sum", 0)][(rough, theta)] = max(worst[("split-sum", 0)].get((rough, theta), 0.0), e)
+        partial(result())
+    floor = {(r, t): acc.in_plane_floor("ggx", math.cos(math.radians(t)), r) for r in rough_list for t in theta_list}
+    for k in keys + [("split-sum", 0)]:
+        name = "split-sum (DFG) baseline" if k[0] == "split-sum" else f"{k[0]} J={k[1]}"
+        tables[f"SG lights, {name} [{_cost(*k)}]: max error (%) over sharpness 1..1e4"] = _table(
+            "roughness \\ theta_o", [f"{r:g}" for r in rough_list], [f"{t:g}" for t in theta_list],
+            lambda r, t, k=k: f"{100 * worst[k][(float(r), float(t))]:.1f}")
+        for (rough, theta), e in worst[k].items():
+            rows.append({"setting": {"J": k[1], "variant": k[0], "roughness": rough, "theta_o": theta},
+                         "time_s": None, "error": e, "error_name": "SG light rel. error", "baseline": None,
+                         "group": "accuracy"})
+    tables["Half the in-plane floor (%), the target at theta_o = 80 and roughness 1"] = _table(
+        "roughness \\ theta_o", [f"{r:g}" for r in rough_list], [f"{t:g}" for t in theta_list],
+        lambda r, t: f"{50 * floor[(float(r), float(t))]:.1f}")
+    for k in keys:
+        core = max(v for (r, t), v in worst[k].items() if 0.1 <= r <= 0.7 and t <= 60)
+        edge = all(v <= 0.5 * floor[(1.0, t)] for (r, t), v in worst[k].items() if t == 80 or r == 1.0)
+        checks.append({"name": f"{k[0]} J={k[1]}: <= 3 % for roughness 0.1-0.7, theta_o <= 60", "value": core,
+                       "limit": 0.03, "passed": core <= 0.03})
+        checks.append({"name": f"{k[0]} J={k[1]}: theta_o 80 and roughness 1 within half the roughness-1 floor",
+                       "value": float(edge), "limit": 1.0, "passed": edge})
+    notes.append("32 x 32 tables (the bake's size); evaluation points off the nodes (bilinear "
+                 "interpolation included). Build times: wall seconds on the shared 2-core machine.")
+    return result()
+
+
 def run(mode: str = "quick") -> dict:
     from benchmarks.harness import Budget, partial
     from sgbake.brdf import accuracy as acc
@@ -69,7 +180,7 @@ def run(mode: str = "quick") -> dict:
     full = mode in ("full", "j3")
     res = (64, 64) if full else (16, 16)
     js = (3,) if j3 else ((3, 1, 2, 4) if full else (1, 3))  # J = 3 (the issue's check) first
-    variants = ("cosine-weighted",) if j3 else ("cosine-weighted", "seed")
+    variants = ("cosine-weighted",) if j3 else ("cosine-weighted", "exact-cosine", "seed")
     rough_list = (0.1, 0.25, 0.5, 0.75, 1.0) if full else (0.1, 0.5)
     theta_list = (0.0, 30.0, 60.0, 80.0, 85.0) if full else (30.0, 80.0)
     sharp_list = (1.0, 10.0, 100.0, 1e3, 1e4) if full else (10.0, 1e3)
@@ -87,7 +198,7 @@ def run(mode: str = "quick") -> dict:
     luts = {}
     for variant in variants:
         for j in js:
-            if not full and variant == "seed" and j != 3:
+            if not full and variant != "cosine-weighted" and j != 3:
                 continue
             if luts and budget.spent(0.4):
                 notes.append(f"time budget: the {variant} J={j} LUT was not built")
@@ -216,11 +327,13 @@ def run(mode: str = "quick") -> dict:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--full", action="store_true")
+    parser.add_argument("--forms", action="store_true",
+                        help="the lobe forms against each other and the split-sum baseline (decision 150)")
     parser.add_argument("--j3", action="store_true",
                         help="the full tables for the cosine-weighted J = 3 LUT only (about 10 minutes)")
     args = parser.parse_args(argv)
     t = time.perf_counter()
-    result = run("j3" if args.j3 else ("full" if args.full else "quick"))
+    result = run_forms() if args.forms else run("j3" if args.j3 else ("full" if args.full else "quick"))
     for row in result["rows"]:
         if row["group"] == "LUT build":
             print(f"build {row['setting']}: {row['time_s']:.2f} s wall, {row['metrics']['cpu_s']:.2f} s cpu, "

@@ -7,7 +7,7 @@
 //        sgBrdfLobes(lut, lobeCount, roughnessRange, n, v, roughness, f0, lobes);
 //        // or one lobe: SG g = sgBrdfLobe(lut, lobeCount, roughnessRange, j, n, v, roughness, f0);
 //        // then  radiance = sum_j sgInnerProduct(lobes[j], light) ... (Iwasaki 2013, eq. (18)-(20))
-// options: SGBAKE_BRDF_MAX_LOBES (default 4), the size of the array sgBrdfLobes fills;
+// options: SGBAKE_BRDF_MAX_LOBES (default 6), the size of the array sgBrdfLobes fills;
 //          SGBAKE_BRDF_LUT_SAMPLER (set by SGBAKE_QUALITY_FAST, sgbake/quality.glsl; the define
 //          SGBAKE_BRDF_LUT_TEXEL_FETCH keeps texelFetch in that tier): one bilinear sample per
 //          lobe instead of four texelFetch, the LUT bound with GL_LINEAR (its weights are the
@@ -23,6 +23,11 @@
 //   sharpness = exp(log sharpness)
 //   amplitude = (f0 E_A + E_B) * sgNormalizedAmplitude(sharpness)   (Schlick is linear in f0)
 // f0 = vec3(1.0) is the F = 1 mode (Python: f0=None).
+// Exact-cosine tables (sgbake:variant "exact-cosine", contract version 2; SgbakeBrdfInfo.w = 1,
+// shade.glsl): the lobes times max(0, n.w), not the lobes alone, approximate rho_s max(0, n.w).
+// sgBrdfCosineLobe turns such a lobe into what a caller integrates against the light: its
+// cosine-weighted integral (Tokuyoshi's fit, sgIrradianceTokuyoshi) and the lobe to look the
+// light up with, the product with the cosine SG (as sgShadeDiffuse does).
 // Several tables in one texture: every function that takes `sampler2D lut` has a
 // `sampler2DArray lut, int layer` twin (sgBrdfLutCoords(lut, layer, ...) keeps the layer in the
 // coordinates for sgBrdfLutParamsAt; sgBrdfLobe / sgBrdfLobes(lut, layer, ...)): layer l holds
@@ -42,7 +47,7 @@
 #include "sgbake/sg.glsl"
 
 #ifndef SGBAKE_BRDF_MAX_LOBES
-#define SGBAKE_BRDF_MAX_LOBES 4
+#define SGBAKE_BRDF_MAX_LOBES 6
 #endif
 
 // Where one shading point reads the table: the two cos(theta_o) columns and two roughness rows
@@ -181,6 +186,20 @@ SG sgBrdfLobeOf(SgBrdfFrame f, vec4 p, vec3 f0) {
     g.sharpness = exp(p.y);
     g.amplitude = (f0 * p.z + vec3(p.w)) * sgNormalizedAmplitude(g.sharpness);
     return g;
+}
+
+// An exact-cosine table's lobe g as the runtime integrates it: amplitude ∫ g max(0, n.w) dw
+// (Tokuyoshi's fit, at most 0.0013 of ∫ g off, sg.glsl), axis and sharpness those of g times
+// the cosine SG about n (where the light is looked up and visibility taken).
+// Python twin: sgbake.brdf.lut.cosine_lobes.
+SG sgBrdfCosineLobe(SG g, vec3 n) {
+    SG c;
+    c.amplitude = g.amplitude * sgIrradianceTokuyoshiFactor(g.axis, g.sharpness, n);
+    vec3 pv = g.sharpness * g.axis + SGBAKE_COSINE_SHARPNESS * n;
+    float pr = length(pv);
+    c.axis = pr > 1e-6 ? pv / pr : n;
+    c.sharpness = max(pr, 1e-4);
+    return c;
 }
 
 SG sgBrdfLobe(sampler2D lut, int lobeCount, vec2 roughnessRange, int j, vec3 n, vec3 v,

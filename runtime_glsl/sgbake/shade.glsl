@@ -83,7 +83,8 @@
 //   uniform block SgbakeBrdfInfo (std140, binding 2), 16 bytes (16 SGBAKE_BRDF_LUT_LAYERS with
 //                                  SGBAKE_BRDF_LUT_ARRAY, one vec4 per layer):
 //     vec4 sgBrdfLutInfo           x: J lobes (0: no specular; also when the scene has no
-//                                  prefiltered chain), y, z: the LUT's roughness range, w unused
+//                                  prefiltered chain), y, z: the LUT's roughness range, w: 1 for
+//                                  an exact-cosine table (sgbake:variant, brdf.glsl), else 0
 //   with SGBAKE_SHADE_OCCLUDERS: uniform block SgbakeOccluders (std140, binding 4,
 //     sgbake/occluders.glsl)
 // Profiles: GLSL 330 core, 450 core, ES 300, Vulkan (texture fetches and uniform blocks only).
@@ -279,6 +280,9 @@ vec3 sgShadeSpecular(vec3 position, vec3 normal, vec3 viewDir, vec3 f0, float ro
 #else
     SgBrdfLutCoords coords = sgBrdfLutCoords(SGBAKE_NAME_BRDF_LUT, lobes, info.yz, frame.cosO, roughness);
 #endif
+    // info.w = 1: an exact-cosine table (brdf.glsl): each lobe is weighted by its
+    // cosine-weighted integral and looked up as its product with the cosine SG.
+    bool exactCosine = info.w > 0.5;
     for (int j = 0; j < SGBAKE_BRDF_MAX_LOBES; ++j) {
         if (j >= lobes) break;
         vec4 p = sgBrdfLutParamsAt(SGBAKE_NAME_BRDF_LUT, coords, j);
@@ -287,6 +291,12 @@ vec3 sgShadeSpecular(vec3 position, vec3 normal, vec3 viewDir, vec3 f0, float ro
         // ∫ G_j = f0 E_A + E_B: the LUT's amplitudes are normalized to it (brdf.glsl), so the
         // normalization and the integral, which cancel, are not evaluated.
         vec3 integral = f0 * p.z + vec3(p.w);
+        if (exactCosine) {
+            SG c = sgBrdfCosineLobe(SG(axis, eta, integral * sgNormalizedAmplitude(eta)), normal);
+            integral = c.amplitude;
+            axis = c.axis;
+            eta = c.sharpness;
+        }
         vec4 part = sgShadeVisiblePart(axis, eta, position, normal);
         sum += integral * sgPrefilteredBlend(part.xyz, eta) * part.w;
     }

@@ -73,12 +73,11 @@ def exact_sg_response(model, cos_o, roughness, light_axis, light_sharpness, f0=N
 
 
 def lut_sg_response(lut, cos_o, roughness, light_axis, light_sharpness, f0=None):
-    """``Σ_j ∫ G_j G_L`` with the LUT's lobes for a view at ``cos_o`` (exact inner products)."""
+    """The LUT's response to a unit SG light for a view at ``cos_o``
+    (:meth:`sgbake.brdf.lut.Lut.response`: ``Σ_j ∫ G_j G_L``, times the clamped cosine for the
+    exact-cosine variant)."""
     wo, _ = _frame(cos_o)
-    axis, eta, amp = lut.lobes(N, wo, roughness, f0)
-    light_axis = np.broadcast_to(np.asarray(light_axis, float), axis.shape)
-    return float(np.sum(sg.inner_product(axis, eta, amp, light_axis, np.full(eta.shape, light_sharpness),
-                                         np.ones(eta.shape))))
+    return float(lut.response(N, wo, roughness, f0, np.asarray(light_axis, float), light_sharpness))
 
 
 def light_directions(cos_o, roughness, light_sharpness, rings=(1.0, 2.0), azimuths=4):
@@ -181,8 +180,10 @@ def envmap_errors(luts, model, pixels, cos_o, roughness, orientations=4, f0=None
         def integrand(w):
             light = latlong_lookup(luma, w @ rot.T)[..., 0]
             cols = [f_brdf(w) * light]
-            for axis, eta, amp in lobe_sets:
+            for lut, (axis, eta, amp) in zip(luts, lobe_sets):
                 g = sum(sg.evaluate(w, axis[j], eta[j], amp[j]) for j in range(axis.shape[0]))
+                if lut.exact_cosine:
+                    g = g * np.maximum(w[:, 2], 0.0)
                 if horizon:
                     g = np.where(w[:, 2] > 0.0, g, 0.0)
                 cols.append(g * light)
@@ -234,8 +235,10 @@ def interpolation_error(lut, model, samples=None):
         norm = math.sqrt(np.sum(w * target * target))
 
         def rel(axis, eta, amp):
-            # (seed lobes already include the cosine SG, so both variants approximate rho cos)
+            # (seed lobes already include the cosine SG, so every variant approximates rho cos)
             g = sum(sg.evaluate(wi, axis[j], eta[j], amp[j]) for j in range(axis.shape[0]))
+            if lut.exact_cosine:
+                g = g * np.maximum(wi[:, 2], 0.0)
             return math.sqrt(np.sum(w * (g - target) ** 2)) / norm
 
         interp = rel(*lut.lobes(N, wo, rough))

@@ -7,8 +7,14 @@ axis in that plane at the polar angle ``theta_o + delta_j`` on the mirror side,
 ``a_j = (-sin(theta_o + delta_j), 0, cos(theta_o + delta_j))``, a sharpness ``eta_j`` and a
 Fresnel-linear amplitude ``mu_j = f0 A_j + B_j``.
 
-Two variants (Iwasaki 2013, eq. (18)-(20)):
+Three variants (Iwasaki 2013, eq. (18)-(20)):
 
+``"exact-cosine"`` (the default of the table, docs/decisions/150-brdf-exact-cosine-lobes.md)
+    the lobes times the clamped cosine ``max(0, n.wi)`` are fitted to the cosine-weighted slice;
+    the runtime applies that cosine exactly (Tokuyoshi's SG irradiance fit), so a lobe may point
+    anywhere in the plane of incidence (below the horizon it is cut) and the sum is no longer
+    convex on great circles through ``±y`` (the in-plane floor of
+    :func:`sgbake.brdf.accuracy.in_plane_floor` bounds SG sums, not SG sums times the cosine);
 ``"cosine-weighted"``
     the lobes are fitted to the cosine-weighted slice ``rho_s(wi, wo) max(0, n.wi)`` directly;
 ``"seed"``
@@ -61,6 +67,14 @@ from sgbake.sg import COSINE_AMPLITUDE, COSINE_SHARPNESS  # the seed variant's s
 DELTA_BOUND = 0.5 * math.pi
 LOG_SHARPNESS_BOUNDS = (math.log(1e-3), math.log(1e8))
 LOG_AMPLITUDE_BOUNDS = (-60.0, 40.0)
+#: The exact-cosine fit's largest lobe sharpness, as a multiple of the warped NDF lobe's
+#: ``2 / alpha^2 / (4 max(cos theta_o, 0.02))`` (Wang et al. 2009). Its worst-case term has no
+#: test lights (their responses would need the cosine), and the pointwise and L2 terms alone
+#: put needle lobes on a slice's peak (285 x the warped sharpness in a 32 x 32 table), which
+#: read the chain's sharpest level and blow a small bright light up into a spot
+#: (tests/brdf/test_lut.py::test_the_bake_s_table_has_no_needle_lobes). The cosine-weighted
+#: fit's lobes stay within 20.3 x with its test lights.
+NEEDLE_LIMIT = 32.0
 
 #: Weight lambda of the energy term of the loss (see :func:`_loss_grad`): without it the L2 fit
 #: misses GGX's long tail (up to 30 % of a slice's energy with three lobes); with it the lobes'
@@ -162,7 +176,7 @@ def slice_targets(model: str, cos_o: float, roughness: float, wi, variant: str, 
     wo = view_vector(cos_o)
     n = np.array([0.0, 0.0, 1.0])
     cos_i = np.maximum(wi[:, 2], 0.0)
-    weight = cos_i if variant == "cosine-weighted" else np.ones_like(cos_i)
+    weight = np.ones_like(cos_i) if variant == "seed" else cos_i
     if brdf is not None:
         rho = brdf(wi, wo)
         return np.zeros_like(rho), rho * weight
@@ -276,8 +290,14 @@ def _loss_grad(params, theta_o, wi, weight, eweight, target, scale, energy_weigh
 @numba.njit(cache=True, fastmath=False)
 def _loss_grad_worst(params, theta_o, wi, weight, target, scale, energy_weight, target_energy,
                      beta, power, fpk, dirs, light_eta, light_scale, light_target, light_u, point_u,
-                     grad):
+                     grad, cosw, node_energy):
     """:func:`_loss_grad` plus ``beta V^2`` with the worst-case term ``V`` of :class:`WorstCase`.
+
+    ``cosw``: a factor per node on the lobes' value (1, or ``max(0, n.wi)`` for the exact-cosine
+    variant, whose lobes the runtime multiplies by the clamped cosine); ``node_energy``: the
+    energy term's ``E`` is ``Σ_k w_k cosw_k Σ_j G_j`` on the nodes instead of the lobes' exact
+    energy over the sphere (a lobe below the horizon is cut by the cosine, so its energy there
+    does not count).
 
     ``V = (Σ_k u_k (r_k / f_r)^p + Σ_d u_d e_d^p)^(1/p)``: ``r_k`` the pointwise residual at the
     nodes, ``e_d = (Σ_j ∫ G_j L_d - T_d)`` for test light ``d`` (``T_d`` its target response, both
@@ -296,9 +316,21 @@ def _loss_grad_worst(params, theta_o, wi, weight, target, scale, energy_weight, 
     c1 = np.empty(nlobes)
     loss = 0.0
     ssum = 0.0
+    node_e = 0.0
     for k in range(wi.shape[0]):
         x, z = wi[k, 0], wi[k, 2]
         total = _lobes_at(ax, az, eta, logmu, x, z, g, c1)
+        cw = cosw[k]
+        total *= cw
+        for j in range(nlobes):
+            g[j] *= cw
+        if node_energy:
+            node_e += weight[k] * total
+            for j in range(nlobes):
+                ew = weight[k] * g[j]
+                eg[3 * j] += ew * eta[j] * (dx[j] * x + dz[j] * z)
+                eg[3 * j + 1] += ew * eta[j] * c1[j]
+                eg[3 * j + 2] += ew
         res = total - target[k]
         wr = weight[k] * res
         loss += wr * res
@@ -319,6 +351,7 @@ def _loss_grad_worst(params, theta_o, wi, weight, target, scale, energy_weight, 
             gw[3 * j + 1] += gq * eta[j] * c1[j]
             gw[3 * j + 2] += gq
     mus = np.empty(nlobes)
+    sd = np.empty(nlobes)
     for j in range(nlobes):
         mus[j] = math.exp(logmu[j])
     for d in range(dirs.shape[0]):
@@ -348,7 +381,7 @@ def _loss_grad_worst(params, theta_o, wi, weight, target, scale, energy_weight, 
             resp += val
             g[j] = val
             c1[j] = 2.0 * math.pi * mu * (dh * dr_eta - h) * eta[j]  # d/d log eta
-            eg[3 * j] = 2.0 * math.pi * mu * dh * dr_delta  # d/d delta (eg reused as scratch)
+            sd[j] = 2.0 * math.pi * mu * dh * dr_delta  # d/d delta
         e = resp - light_target[d]
         epm = 1.0
         for _ in range(power - 1):
@@ -356,12 +389,13 @@ def _loss_grad_worst(params, theta_o, wi, weight, target, scale, energy_weight, 
         ssum += light_u[d] * epm * e
         de = light_u[d] * power * epm
         for j in range(nlobes):
-            gw[3 * j] += de * eg[3 * j]
+            gw[3 * j] += de * sd[j]
             gw[3 * j + 1] += de * c1[j]
             gw[3 * j + 2] += de * g[j]
-    for p in range(params.size):
-        eg[p] = 0.0
-    energy = _lobe_energy(eta, logmu, eg)
+    if node_energy:
+        energy = node_e
+    else:
+        energy = _lobe_energy(eta, logmu, eg)
     rel = (energy - target_energy) / target_energy
     vw = 0.0
     if ssum > 0.0:
@@ -372,6 +406,17 @@ def _loss_grad_worst(params, theta_o, wi, weight, target, scale, energy_weight, 
     for p in range(params.size):
         grad[p] = grad[p] + 2.0 * energy_weight * rel * eg[p] / target_energy + fac * gw[p]
     return loss / scale + energy_weight * rel * rel + beta * vw * vw
+
+
+class _PointOnly:
+    """The pointwise part of :class:`WorstCase` alone, without its weight (beta = 0)."""
+
+    def __init__(self, n):
+        self.fpk, self.point_u, self.points_share = 1.0, np.full(n, 1.0 / n), 1.0
+
+
+def _point_only(n):
+    return _PointOnly(n)
 
 
 class WorstCase:
@@ -430,17 +475,22 @@ class WorstCase:
         self.light_target = cat(tgt_all, 0)
         self.light_u = cat(u_all, 0) / total
         self.point_u = np.full(wi.shape[0], 1.0 / (wi.shape[0] * total))
+        #: the factor that makes the pointwise group's weights sum to 1 (the exact-cosine fit
+        #: uses that group alone)
+        self.points_share = float(total)
         self.fpk = fpk
 
 
-def _lobe_basis(params, theta_o, wi):
-    """Unit-amplitude lobe values ``(K, J)`` for the shape parameters."""
+def _lobe_basis(params, theta_o, wi, cosine=False):
+    """Unit-amplitude lobe values ``(K, J)`` for the shape parameters (``cosine``: times
+    ``max(0, n.wi)``, the exact-cosine variant)."""
     nlobes = params.size // 3
     delta = params[0::3]
     eta = np.exp(params[1::3])
     ang = theta_o + delta
     axes = np.stack([-np.sin(ang), np.zeros(nlobes), np.cos(ang)], axis=-1)
-    return np.exp(eta[None] * (wi @ axes.T - 1.0))
+    out = np.exp(eta[None] * (wi @ axes.T - 1.0))
+    return out * np.maximum(wi[:, 2], 0.0)[:, None] if cosine else out
 
 
 # --------------------------------------------------------------------------------------------
@@ -462,10 +512,16 @@ def initial_guess(lobes: int, cos_o: float, alpha: float, target_peak: float):
 
 
 def fit_shapes(params0, theta_o, wi, weight, target, *, fix_delta=False, maxeval=300,
-               energy_weight=None, eweight=None, anchor=None, smoothness=0.0, worst=None):
+               energy_weight=None, eweight=None, anchor=None, smoothness=0.0, worst=None, cosine=False,
+               max_sharpness=None):
     """Minimise the loss from ``params0``; returns ``(params, sqrt(loss))`` (without the prior).
 
     ``worst``: a :class:`WorstCase` adds its term (``beta V^2``, :data:`WORST_WEIGHT`).
+    ``cosine``: the exact-cosine variant (the lobes times ``max(0, n.wi)`` are fitted to the
+    target, the energy term on the nodes, the worst-case term pointwise only: its test lights'
+    responses are exact SG inner products, which a cosine-cut lobe does not have).
+    ``fix_delta``: False, True (every delta 0) or an array of fixed deltas (normal incidence of
+    the exact-cosine variant: each lobe coaxial with ``n``, pointing up (0) or down (pi)).
 
     With an ``anchor`` (the neighbouring texel's parameters) the loss gets the smoothness prior
     ``kappa Σ_j ((delta_j - delta'_j)^2 + (log eta_j - log eta'_j)^2)``, ``kappa = smoothness``:
@@ -492,13 +548,23 @@ def fit_shapes(params0, theta_o, wi, weight, target, *, fix_delta=False, maxeval
     mask[1::3] = 1.0
     anchor_v = None if anchor is None else np.asarray(anchor, float)
 
+    cosw = np.maximum(wi[:, 2], 0.0) if cosine else np.ones(wi.shape[0])
+    no_lights = np.zeros((0, 3)), np.zeros(0)
+
     def objective(x, grad):
-        if worst is None:
+        if cosine:
+            wc = worst if worst is not None else _point_only(wi.shape[0])
+            f = _loss_grad_worst(x, theta_o, wi, weight, target, scale, energy_weight, target_energy,
+                                 WORST_WEIGHT if worst is not None else 0.0, WORST_POWER, wc.fpk,
+                                 no_lights[0], no_lights[1], no_lights[1], no_lights[1], no_lights[1],
+                                 wc.point_u * wc.points_share, gbuf, cosw, True)
+        elif worst is None:
             f = _loss_grad(x, theta_o, wi, weight, eweight, target, scale, energy_weight, target_energy, gbuf)
         else:
             f = _loss_grad_worst(x, theta_o, wi, weight, target, scale, energy_weight, target_energy,
                                  WORST_WEIGHT, WORST_POWER, worst.fpk, worst.dirs, worst.light_eta,
-                                 worst.light_scale, worst.light_target, worst.light_u, worst.point_u, gbuf)
+                                 worst.light_scale, worst.light_target, worst.light_u, worst.point_u, gbuf,
+                                 cosw, False)
         if anchor_v is not None and smoothness > 0.0:
             dx = (x - anchor_v) * mask
             f_total = f + smoothness * float(dx @ dx)
@@ -515,8 +581,17 @@ def fit_shapes(params0, theta_o, wi, weight, target, *, fix_delta=False, maxeval
     ub = np.empty(n)
     # The axis's polar angle theta_o + delta stays within [-pi/2, pi/2]: above the horizon,
     # inside the region the quadrature covers (a lobe below it would only leak light).
-    lb[0::3], ub[0::3] = (-1e-12, 1e-12) if fix_delta else (-DELTA_BOUND, DELTA_BOUND - theta_o)
+    if fix_delta is not False and fix_delta is not None:
+        fixed = np.zeros(n // 3) if fix_delta is True else np.asarray(fix_delta, float)
+        lb[0::3], ub[0::3] = fixed - 1e-12, fixed + 1e-12
+    elif cosine:
+        # the clamped cosine cuts a lobe at the horizon: any polar angle in the plane is allowed
+        lb[0::3], ub[0::3] = -math.pi - theta_o, math.pi - theta_o
+    else:
+        lb[0::3], ub[0::3] = -DELTA_BOUND, DELTA_BOUND - theta_o
     lb[1::3], ub[1::3] = LOG_SHARPNESS_BOUNDS
+    if max_sharpness is not None:
+        ub[1::3] = min(LOG_SHARPNESS_BOUNDS[1], math.log(max_sharpness))
     lb[2::3], ub[2::3] = LOG_AMPLITUDE_BOUNDS
     x0 = np.clip(params0, lb, ub)
     opt = nlopt.opt(nlopt.LD_LBFGS, n)
@@ -537,7 +612,8 @@ def fit_shapes(params0, theta_o, wi, weight, target, *, fix_delta=False, maxeval
     return best["x"], math.sqrt(max(best["l2"], 0.0))
 
 
-def fresnel_pair(params, theta_o, wi, weight, target_a, target_b, energy_weight=None, eweight=None):
+def fresnel_pair(params, theta_o, wi, weight, target_a, target_b, energy_weight=None, eweight=None,
+                 cosine=False):
     """With the shapes fixed, non-negative least squares for the amplitudes ``A_j``, ``B_j``.
 
     The same loss as :func:`fit_shapes` (L2 plus the energy term, one extra row of the system),
@@ -551,12 +627,16 @@ def fresnel_pair(params, theta_o, wi, weight, target_a, target_b, energy_weight=
     target = target_a + target_b
     scale = float(np.sum(weight * target * target)) or 1.0
     total_energy = float(np.sum(eweight * target)) or 1.0
-    basis = _lobe_basis(params, theta_o, wi)
+    basis = _lobe_basis(params, theta_o, wi, cosine)
     rows = basis * np.sqrt(weight / scale)[:, None]
-    # exact lobe integrals (Iwasaki 2013, eq. (7)), as in the shape fit's energy term
+    # exact lobe integrals (Iwasaki 2013, eq. (7)), as in the shape fit's energy term (on the
+    # nodes for the exact-cosine variant)
     from sgbake.sg import integral
 
-    energy_row = math.sqrt(energy_weight) / total_energy * integral(np.exp(params[1::3]), 1.0)
+    if cosine:
+        energy_row = math.sqrt(energy_weight) / total_energy * (eweight @ basis)
+    else:
+        energy_row = math.sqrt(energy_weight) / total_energy * integral(np.exp(params[1::3]), 1.0)
     system = np.vstack([rows, energy_row[None]])
     out = []
     for part in (target_a, target_b):
@@ -634,6 +714,16 @@ def match_order(params, reference):
     return best
 
 
+def _down_starts(lobes, cosine):
+    """Masks of the lobes that start pointing down: none, and for the exact-cosine variant the
+    first (after :func:`initial_guess`, the broadest)."""
+    yield np.zeros(lobes, bool)
+    if cosine:
+        down = np.zeros(lobes, bool)
+        down[0] = True
+        yield down
+
+
 class SliceFit:
     """Result of one slice fit: lobe arrays of shape ``(J,)`` and the fit's relative L2 error."""
 
@@ -659,7 +749,7 @@ def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: s
     roughness : float
     lobes : int
         J, 1..4.
-    variant : {"cosine-weighted", "seed"}
+    variant : {"exact-cosine", "cosine-weighted", "seed"}
     warm : ndarray of shape (3 J,), optional
         Shape parameters to start from (a neighbouring texel's); without it a few starts are tried.
     brdf : callable, optional
@@ -680,6 +770,8 @@ def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: s
     fa, fb = slice_targets(model, cos_o, roughness, wi, variant, brdf=brdf)
     target = fa + fb
     eweight = weight
+    cosine = variant == "exact-cosine"
+    cap = NEEDLE_LIMIT * 2.0 / (alpha * alpha) / (4.0 * max(cos_o, 0.02)) if cosine else None
     fix_delta = cos_o >= 1.0 - 1e-12
     worst = None
     if WORST_WEIGHT > 0.0:
@@ -688,19 +780,33 @@ def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: s
         worst = WorstCase(theta_o, cos_o, alpha, wi, weight, target, f_mirror)
     if warm is not None:
         warm = np.asarray(warm, float)
+        if fix_delta and cosine:
+            # normal incidence keeps each lobe of the warm start up (0) or down (pi)
+            fix_delta = np.where(np.abs(warm[0::3]) > 0.5 * math.pi, math.pi, 0.0)
+            warm = warm.copy()
+            warm[0::3] = fix_delta
         params, err = fit_shapes(warm, theta_o, wi, weight, target, fix_delta=fix_delta,
-                                 eweight=eweight, anchor=warm, smoothness=SMOOTHNESS, worst=worst)
+                                 eweight=eweight, anchor=warm, smoothness=SMOOTHNESS, worst=worst, cosine=cosine,
+                                 max_sharpness=cap)
     else:
         peak = float(target.max()) if target.size else 1.0
         params, err = None, np.inf
-        for eta_scale in (1.0, 0.3, 3.0):
-            p0 = initial_guess(lobes, cos_o, alpha, peak)
-            p0[1::3] += math.log(eta_scale)
-            p, e = fit_shapes(p0, theta_o, wi, weight, target, fix_delta=fix_delta, maxeval=600,
-                              eweight=eweight, worst=worst)
-            if e < err:
-                params, err = p, e
-    a, b = fresnel_pair(params, theta_o, wi, weight, fa, fb, eweight=eweight)
+        for down in _down_starts(lobes, cosine):
+            # exact-cosine: the broadest lobe may also start pointing away from the mirror
+            # direction (at normal incidence: down, -n), where a rough slice rho_s grows towards
+            # the horizon (GGX at roughness 1 and n.v = 1: rho_s = 1 / (2 pi (1 + n.wi)))
+            for eta_scale in (1.0, 0.3, 3.0):
+                p0 = initial_guess(lobes, cos_o, alpha, peak)
+                p0[1::3] += math.log(eta_scale)
+                p0[0::3] = np.where(down, math.pi - theta_o, 0.0)
+                if down.any():
+                    p0[1] = math.log(0.5)
+                fixed = np.where(down, math.pi, 0.0) if (fix_delta and cosine) else fix_delta
+                p, e = fit_shapes(p0, theta_o, wi, weight, target, fix_delta=fixed, maxeval=600,
+                                  eweight=eweight, worst=worst, cosine=cosine, max_sharpness=cap)
+                if e < err:
+                    params, err = p, e
+    a, b = fresnel_pair(params, theta_o, wi, weight, fa, fb, eweight=eweight, cosine=cosine)
     if worst is not None:
         # The shape fit's own amplitudes minimise the worst-case loss; the least-squares pair only
         # says how each lobe splits between the f0 part and the rest.
@@ -718,7 +824,7 @@ def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: s
         a, b = a[order], b[order]
     delta = params[0::3].copy()
     sharpness = np.exp(params[1::3])
-    lobe_sum = _lobe_basis(params, theta_o, wi) @ (a + b)
+    lobe_sum = _lobe_basis(params, theta_o, wi, cosine) @ (a + b)
     l2 = math.sqrt(float(np.sum(weight * (lobe_sum - target) ** 2)) / max(float(np.sum(weight * target ** 2)), 1e-300))
     if variant == "seed":
         delta, sharpness, a, b = seed_product(theta_o, delta, sharpness, a, b)

@@ -51,14 +51,24 @@ from sgbake.errors import AssetError, InputError, UsageError, check_range
 #: Cosine at which the grazing node (cos theta_o = 0) is fitted (theta_o = 89.4 degrees).
 COS_MIN = 0.01
 
-VARIANTS = ("cosine-weighted", "seed")
+#: What the lobes stand for (``sgbake:variant``); the first is the shipped default
+#: (docs/decisions/150-brdf-exact-cosine-lobes.md). ``"exact-cosine"``: the lobes times the
+#: clamped cosine ``max(0, n.wi)``, which the runtime applies exactly (Tokuyoshi's SG
+#: irradiance), approximate ``rho_s max(0, n.wi)``; ``"cosine-weighted"``: the lobes alone do
+#: (tables of contract version 1); ``"seed"``: the seed's rho_s lobes times the cosine SG.
+VARIANTS = ("exact-cosine", "cosine-weighted", "seed")
 #: Lobes per node at most: the runtime's table layout and ``SGBAKE_BRDF_MAX_LOBES`` (brdf.glsl).
-MAX_LOBES = 4
+MAX_LOBES = 6
 LAYOUT = "lobes-side-by-side"
 CHANNELS = ("delta", "logSharpness", "energyA", "energyB")
+#: The table's contract version (``sgbake:brdfContract``). 2: the ``exact-cosine`` variant
+#: (the runtime multiplies the lobes by the clamped cosine) and up to 6 lobes. A header without
+#: it is version 1 (cosine-weighted or seed tables, read as before); a newer one is refused.
+CONTRACT_VERSION = 2
 #: Bumped when the fitting changes, so cached LUTs are rebuilt (part of :func:`lut_key`); 4: the
-#: worst-case term's weight is 1 instead of 10 (:data:`sgbake.brdf.fit.WORST_WEIGHT`).
-FIT_VERSION = 4
+#: worst-case term's weight is 1 instead of 10 (:data:`sgbake.brdf.fit.WORST_WEIGHT`); 5: the
+#: exact-cosine variant (lobes cut by the clamped cosine, a start pointing away from the mirror).
+FIT_VERSION = 5
 
 
 def _check_lobes(lobes):
@@ -87,7 +97,7 @@ def _check_model(model):
     return model
 
 
-def lut_key(model: str, lobes: int, resolution=(64, 64), variant: str = "cosine-weighted") -> str:
+def lut_key(model: str, lobes: int, resolution=(64, 64), variant: str = VARIANTS[0]) -> str:
     """A stable 16-hex-digit key of everything that determines a LUT's contents, for caching."""
     payload = {"model": model, "lobes": int(lobes), "resolution": [int(v) for v in resolution],
                "variant": variant, "format": FORMAT_VERSION, "fit": FIT_VERSION,
@@ -125,6 +135,27 @@ def _energy(sharpness, amplitude):
     return integral(sharpness, amplitude)
 
 
+def cosine_lobes(axis, sharpness, amplitude, normal):
+    """An exact-cosine table's lobes as the runtime integrates them (twin of ``sgBrdfCosineLobe``,
+    brdf.glsl): ``(lookup axis, lookup sharpness, ∫ G max(0, n.w) dw)``, the axis and sharpness
+    those of ``G`` times the cosine SG about ``normal`` (Wang et al. 2009's 2.133), the integral
+    by Tokuyoshi's fit (:func:`sgbake.sg.irradiance_tokuyoshi`). Shapes as :meth:`Lut.lobes`
+    returns them (``normal`` broadcasts against ``axis``); ``amplitude`` ``(L, ...)`` or
+    ``(L, ..., 3)``."""
+    from sgbake import sg
+
+    axis = np.asarray(axis, np.float64)
+    eta = np.asarray(sharpness, np.float64)
+    n = np.broadcast_to(np.asarray(normal, np.float64), axis.shape)
+    factor = sg.irradiance_tokuyoshi(axis, eta, np.ones(eta.shape), n)
+    amp = np.asarray(amplitude, np.float64)
+    integral = amp * (factor[..., None] if amp.ndim == axis.ndim else factor)
+    pv = eta[..., None] * axis + sg.COSINE_SHARPNESS * n
+    pr = np.linalg.norm(pv, axis=-1)
+    look = np.where(pr[..., None] > 1e-6, pv / np.maximum(pr, 1e-300)[..., None], n)
+    return look, np.maximum(pr, 1e-4), integral
+
+
 # --------------------------------------------------------------------------------------------
 # the LUT object
 # --------------------------------------------------------------------------------------------
@@ -145,7 +176,7 @@ class Lut:
 
     data: np.ndarray
     model: str
-    variant: str = "cosine-weighted"
+    variant: str = VARIANTS[0]
     roughness_range: tuple = (models.ROUGHNESS_MIN, 1.0)
     fit_error: np.ndarray | None = None
     build_seconds: float = float("nan")
@@ -154,6 +185,11 @@ class Lut:
     @property
     def lobe_count(self) -> int:
         return int(self.data.shape[2])
+
+    @property
+    def exact_cosine(self) -> bool:
+        """Whether the runtime multiplies the lobes by the clamped cosine (``"exact-cosine"``)."""
+        return self.variant == "exact-cosine"
 
     @property
     def resolution(self):
@@ -172,6 +208,7 @@ class Lut:
             "sgbake:content": "brdf-lut",
             "sgbake:model": self.model,
             "sgbake:lobes": self.lobe_count,
+            "sgbake:brdfContract": CONTRACT_VERSION,
             "sgbake:layout": LAYOUT,
             "sgbake:channels": list(CHANNELS),
             "sgbake:resolution": [n_cos, n_rough],
@@ -222,7 +259,9 @@ class Lut:
         sharpness : ndarray of shape (J, ...)
         amplitude : ndarray of shape (J, ...) or (J, ..., 3)
             So that ``Σ_j ∫ G_j L`` approximates ``∫ rho_s L max(0, n.wi)`` (cosine-weighted
-            variant: by construction; seed variant: the cosine SG product is already applied).
+            variant: by construction; seed variant: the cosine SG product is already applied);
+            for the ``exact-cosine`` variant (:attr:`exact_cosine`) ``Σ_j ∫ G_j max(0, n.wi) L``
+            does: use :meth:`response`, or multiply by the cosine as the runtime does.
 
         Notes
         -----
@@ -282,6 +321,43 @@ class Lut:
             else:
                 amplitude = (f0 * e_a + e_b) * norm
         return axis, sharpness, amplitude
+
+    def response(self, normal, view, roughness, f0, light_axis, light_sharpness):
+        """The table's reflected radiance under a unit-amplitude SG light
+        ``exp(eta_L (w.light_axis - 1))``, whatever its variant: ``Σ_j ∫ G_j L`` by exact SG
+        inner products (Iwasaki 2013, eq. (8)-(9)); for ``exact-cosine``
+        ``Σ_j ∫ G_j L max(0, n.w)``, the product SG (Iwasaki 2013, eq. (2)-(5)) times the clamped
+        cosine by Tokuyoshi's fit (:func:`sgbake.sg.irradiance_tokuyoshi`, at most 0.0013 of the
+        product lobe's energy off), as the runtime evaluates it.
+
+        ``normal``, ``view``, ``light_axis`` ``(..., 3)`` (unit), ``roughness`` and
+        ``light_sharpness`` ``(...)`` broadcast; ``f0`` as in :meth:`lobes` (``None``: F = 1).
+        Returns ``(...)``, or ``(..., 3)`` for an RGB f0. Lobes of the other variants are not cut
+        at the horizon (the runtime's visibility does that).
+        """
+        from sgbake import sg
+
+        ls = np.asarray(light_sharpness, np.float64)
+        if np.any(~np.isfinite(ls)) or np.any(ls <= 0.0):
+            raise UsageError("light sharpness must be positive and finite")
+        axis, eta, amp = self.lobes(normal, view, roughness, f0)
+        la = np.asarray(light_axis, np.float64)
+        rgb = amp.ndim == axis.ndim
+        shape = np.broadcast_shapes(eta.shape, la.shape[:-1], (1,) + ls.shape)
+        ax = np.broadcast_to(axis, shape + (3,))
+        e = np.broadcast_to(eta, shape)
+        la = np.broadcast_to(la, shape + (3,))
+        lsb = np.broadcast_to(ls, shape)
+        one = np.ones(shape)
+        amp_b = np.broadcast_to(amp, shape + ((3,) if rgb else ()))
+        if self.exact_cosine:
+            n = np.broadcast_to(np.asarray(normal, np.float64), shape + (3,))
+            pa, ps, pm = sg.product(ax, e, one, la, lsb, one)
+            out = sg.irradiance_tokuyoshi(pa, ps, pm, n)
+        else:
+            out = sg.inner_product(ax, e, one, la, lsb, one)
+        out = out[..., None] * amp_b if rgb else out * amp_b
+        return out.sum(axis=0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -381,7 +457,7 @@ def _normal_incidence_column(model, lobes, variant, rough, cos_fit, brdf, brdf_a
         yield k, (model, lobes, variant, rough[k], cos_fit, res.shape_params, brdf)
 
 
-def build_lut(model: str = "ggx", lobes: int = 3, resolution=(64, 64), variant: str = "cosine-weighted",
+def build_lut(model: str = "ggx", lobes: int = 3, resolution=(64, 64), variant: str = VARIANTS[0],
               progress=None, workers: int | None = None, brdf=None, brdf_alpha=None) -> Lut:
     """Fit the lobe LUT of a BRDF model.
 
@@ -394,7 +470,8 @@ def build_lut(model: str = "ggx", lobes: int = 3, resolution=(64, 64), variant: 
         J, 1..4.
     resolution : (int, int)
         ``(n_cos, n_rough)``; ``n_rough`` is forced to 1 for a measured ``brdf``.
-    variant : {"cosine-weighted", "seed"}
+    variant : {"exact-cosine", "cosine-weighted", "seed"}
+        :data:`VARIANTS`; the default is the shipped form.
     progress : callable or object with ``update(n)``, optional
         Told after each roughness row.
     workers : int, optional
@@ -481,8 +558,15 @@ def load_lut(path) -> Lut:
         variant = str(attrs.get("sgbake:variant", "cosine-weighted"))
         layout = attrs.get("sgbake:layout")
         axis = attrs.get("sgbake:roughnessAxis", "log")
+        # a header without sgbake:brdfContract is version 1 (cosine-weighted or seed lobes)
+        contract = int(attrs.get("sgbake:brdfContract", 1))
     except (KeyError, TypeError, ValueError) as exc:
         raise AssetError(f"BRDF LUT header is incomplete or malformed ({exc})", path) from None
+    if contract > CONTRACT_VERSION:
+        raise AssetError(f"BRDF LUT contract version {contract} is newer than this sgbake reads "
+                         f"({CONTRACT_VERSION}); rebuild it with this sgbake's `sgbake brdf`", path)
+    if variant not in VARIANTS or (variant == "exact-cosine" and contract < 2):
+        raise AssetError(f"unknown BRDF LUT variant {variant!r} for contract version {contract}", path)
     if axis != "log":
         raise AssetError(f"unknown roughness axis {axis!r}, expected 'log'", path)
     if layout != LAYOUT:

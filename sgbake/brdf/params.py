@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from sgbake.brdf.lut import MAX_LOBES, VARIANTS
+from sgbake.brdf.lut import FIT_VERSION, MAX_LOBES, VARIANTS
 from sgbake.brdf.models import MODELS
 from sgbake.errors import UsageError
 from sgbake.params import StageParams, option
@@ -38,7 +38,8 @@ class BrdfTableParams(StageParams):
                                help="table nodes, COSxROUGHNESS (at least 2 view angles; a measured "
                                     "BRDF has one roughness row)")
     variant: str = option(VARIANTS[0], "--variant", choices=VARIANTS,
-                          help="fit the cosine-weighted slice, or the seed's rho_s times the cosine SG")
+                          help="lobes times the exact clamped cosine (default), the cosine-weighted slice, or the "
+                               "seed's rho_s times the cosine SG")
 
     def check(self):
         super().check()
@@ -53,7 +54,8 @@ class BrdfTableParams(StageParams):
         return cls(model=model, lobes=int(lobes), resolution=tuple(int(r) for r in resolution))
 
     def key_params(self) -> dict:
-        out = {"model": self.model, "lobes": int(self.lobes), "resolution": [int(r) for r in self.resolution]}
-        if self.variant != VARIANTS[0]:
-            out["variant"] = self.variant
+        # the variant and the fit version always: a table cached under an earlier default (the
+        # cosine-weighted lobes, fit version 4, keyed without them) must not stand for today's
+        out = {"model": self.model, "lobes": int(self.lobes), "resolution": [int(r) for r in self.resolution],
+               "variant": self.variant, "fit": FIT_VERSION}
         return out

@@ -18,14 +18,15 @@ from sgbake.errors import UsageError
 @click.option("--merl", "merl_path", type=click.Path(), default=None,
               help="A measured BRDF in the MERL binary format (with --model merl).")
 @click.option("--lobes", default=BrdfTableParams.STANDALONE_LOBES, show_default=True, type=int,
-              help=f"Lobes per table node, 1..4 (sgbake bake builds J = {BrdfTableParams.BAKE_LOBES}, "
+              help=f"Lobes per table node, 1..6 (sgbake bake builds J = {BrdfTableParams.BAKE_LOBES}, "
                    "which gives lower image error).")
 @size_option("--resolution", BrdfTableParams.STANDALONE_RESOLUTION,
              help=f"Table nodes, cos(theta_o) x roughness, 2..1024 each (sgbake bake builds "
                    f"{'x'.join(map(str, BrdfTableParams.BAKE_RESOLUTION))}).")
 @click.option("--variant", default=BrdfTableParams.default("variant"), show_default=True,
               type=click.Choice(list(BrdfTableParams.__dataclass_fields__["variant"].metadata["choices"])),
-              help="Fit the cosine-weighted slice, or the seed's rho_s times the cosine SG.")
+              help="Lobes times the exact clamped cosine (the shipped form), the cosine-weighted "
+                   "slice, or the seed's rho_s times the cosine SG.")
 @output_option("EXR file to write.", dir_okay=False)
 @overwrite_option("Replace an existing output file.")
 @command_options

@@ -101,7 +101,8 @@ def pack_block(layout: dict, size: int, values: dict) -> bytes:
 
 def pack_brdf_info(tables, layers: int = 1) -> bytes:
     """The ``SgbakeBrdfInfo`` block for ``tables``: a sequence of ``(J, roughness_min,
-    roughness_max)`` (J = 0: no specular term), one vec4 per table (std140 stride 16), padded
+    roughness_max[, exact_cosine])`` (J = 0: no specular term; the fourth, 1 for an
+    exact-cosine table, else 0, default 0), one vec4 per table (std140 stride 16), padded
     with J = 0 rows to ``layers``. One table is the block of the default build; with
     ``SGBAKE_BRDF_LUT_ARRAY`` row l describes layer l and ``layers`` is
     ``SGBAKE_BRDF_LUT_LAYERS``; more tables than that is a :class:`UsageError`."""
@@ -109,8 +110,8 @@ def pack_brdf_info(tables, layers: int = 1) -> bytes:
         raise UsageError(f"{len(tables)} BRDF tables exceed SGBAKE_BRDF_LUT_LAYERS = {layers}")
     rows = np.zeros((layers, 4), np.float32)
     rows[:, 2] = 1.0
-    for k, (lobes, r0, r1) in enumerate(tables):
-        rows[k, :3] = (float(lobes), float(r0), float(r1))
+    for k, row in enumerate(tables):
+        rows[k, :len(row)] = [float(v) for v in row]
     return rows.tobytes()
 
 

@@ -165,6 +165,13 @@ def sg_shade(normal, view, kd, f0, roughness, lighting, lut=None, *, irradiance=
     out = diffuse
     if lut is not None and lighting.prefiltered is not None and np.any(f0 > 0):
         la, ls, lm = lut.lobes(n, v, roughness, f0)  # (J, N, 3), (J, N), (J, N, 3)
+        if lut.exact_cosine:
+            # the lobes times the clamped cosine (sgBrdfCosineLobe): looked up as their product
+            # with the cosine SG, weighted by their cosine-weighted integral
+            from sgbake.brdf.lut import cosine_lobes
+
+            la, ls, weight = cosine_lobes(la, ls, lm, n[None])
+            lm = weight * sg.normalized_amplitude(ls)[..., None]
         if visible_part is None:
             lookup, fraction = la, vis(la, ls)
         else:

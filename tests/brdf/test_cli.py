@@ -34,8 +34,8 @@ def _err(args):
 
 def test_bad_parameters_are_one_line_errors(tmp_path):
     out = str(tmp_path / "x.exr")
-    code, msg = _err(["--lobes", "5", "-o", out])
-    assert code == 2 and "lobes must be in [1, 4], got 5" in msg and "\n" not in msg
+    code, msg = _err(["--lobes", "7", "-o", out])
+    assert code == 2 and "lobes must be in [1, 6], got 7" in msg and "\n" not in msg
     code, msg = _err(["--lobes", "0", "-o", out])
     assert code == 2 and "lobes must be in" in msg
     code, msg = _err(["--resolution", "abc", "-o", out])

@@ -115,7 +115,8 @@ def test_worst_case_gradient_matches_finite_differences(cos_o, rough):
 
     def loss(x, g):
         return fit._loss_grad_worst(x, theta, wi, w, target, scale, 16.0, et, 10.0, 8, wc.fpk, wc.dirs,
-                                    wc.light_eta, wc.light_scale, wc.light_target, wc.light_u, wc.point_u, g)
+                                    wc.light_eta, wc.light_scale, wc.light_target, wc.light_u, wc.point_u, g,
+                                    np.ones(w.size), False)
 
     g, tmp, num = np.empty_like(p), np.empty_like(p), np.empty_like(p)
     assert np.isfinite(loss(p, g))
@@ -141,3 +142,50 @@ def test_worst_case_light_targets_match_independent_quadrature():
         for d in range(0, 26, 5):
             exact = acc.exact_sg_response("ggx", cos_o, rough, wc.dirs[d], wc.light_eta[d])
             assert wc.light_target[d] * ref == pytest.approx(exact, rel=1.5e-2, abs=1e-3 * ref)
+
+
+@pytest.mark.parametrize("cos_o, rough", [(0.6, 0.3), (1.0, 1.0)])
+def test_exact_cosine_gradient_matches_finite_differences(cos_o, rough):
+    # The exact-cosine loss (lobes times max(0, n.wi), energy on the nodes, pointwise worst case)
+    # against central differences, with one lobe pointing below the horizon; 1e-5 relative.
+    theta, wi, w, target, r, wc = _worst_case_setup(cos_o, rough)
+    p = np.array([0.05, math.log(20.0), math.log(2.0), 2.5, math.log(0.6), math.log(1.0)])
+    scale, et = float(np.sum(w * target ** 2)), float(np.sum(w * target))
+    cosw = np.maximum(wi[:, 2], 0.0)
+    empty = np.zeros(0)
+
+    def loss(x, g):
+        return fit._loss_grad_worst(x, theta, wi, w, target, scale, 16.0, et, 10.0, 8, wc.fpk, np.zeros((0, 3)),
+                                    empty, empty, empty, empty, wc.point_u * wc.points_share, g, cosw, True)
+
+    g, tmp, num = np.empty_like(p), np.empty_like(p), np.empty_like(p)
+    assert np.isfinite(loss(p, g))
+    for k in range(p.size):
+        pp, pm = p.copy(), p.copy()
+        pp[k] += 1e-6
+        pm[k] -= 1e-6
+        num[k] = (loss(pp, tmp) - loss(pm, tmp)) / 2e-6
+    assert np.allclose(g, num, rtol=1e-5, atol=1e-8)
+
+
+def test_exact_cosine_lobes_beat_the_in_plane_floor_at_roughness_one():
+    # GGX at roughness 1: in-plane SG sums cannot come within 8.6 % (normal incidence) / 17.9 %
+    # (60 degrees) of the slice under sharp lights (accuracy.in_plane_floor). Two lobes times
+    # the exact clamped cosine, measured against quadrature of the BRDF itself under SG lights of
+    # sharpness 1 and 1e4 (the response as Lut.response computes it: product SG, Tokuyoshi's
+    # cosine), stay below a quarter of it.
+    from sgbake.brdf import accuracy as acc
+
+    n = np.array([0.0, 0.0, 1.0])
+    for cos_o in (1.0, 0.5):
+        res = fit.fit_slice("ggx", cos_o, 1.0, 2, "exact-cosine")
+        phi = math.acos(cos_o) + res.delta
+        axes = np.stack([-np.sin(phi), np.zeros_like(phi), np.cos(phi)], axis=-1)
+        floor = acc.in_plane_floor("ggx", cos_o, 1.0, n_points=201, n_circles=31)
+        for eta_l in (1.0, 1e4):
+            dirs = acc.light_directions(cos_o, 1.0, eta_l)
+            exact = np.array([acc.exact_sg_response("ggx", cos_o, 1.0, d, eta_l, n_azimuth=48) for d in dirs])
+            pa, ps, pm = sg.product(axes[:, None], res.sharpness[:, None], (res.a + res.b)[:, None],
+                                    dirs[None], np.full((1, len(dirs)), eta_l), np.ones((1, len(dirs))))
+            approx = sg.irradiance_tokuyoshi(pa, ps, pm, n).sum(0)
+            assert np.max(np.abs(approx - exact)) / exact[0] < 0.25 * floor

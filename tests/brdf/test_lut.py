@@ -123,7 +123,7 @@ def test_bad_roughness(small_lut, rough):
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(lobes=0), "lobes must be in"), (dict(lobes=5), "lobes must be in"),
+    (dict(lobes=0), "lobes must be in"), (dict(lobes=7), "lobes must be in"),
     (dict(model="phong"), "unknown BRDF model"), (dict(variant="fast"), "variant must be"),
     (dict(resolution=(1, 4)), "resolution"),
 ])
@@ -219,3 +219,89 @@ def test_the_bake_s_table_has_no_needle_lobes():
         worst = max(worst, float((sharp / warped).max()))
         assert np.all(np.isfinite(sharp)) and np.all(np.isfinite(amp))
     assert worst < 64.0, worst
+
+
+# --------------------------------------------------------------------------------------------
+# the exact-cosine variant (contract version 2) and Lut.response
+# --------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def cosine_lut():
+    """A tiny exact-cosine table (the shipped variant): 2 lobes, 4 x 3 nodes."""
+    return build_lut("ggx", 2, (4, 3), workers=1)
+
+
+def _quadrature_response(lut, n, v, rough, f0, light, eta_l):
+    """``Σ_l ∫ G_l L [max(0, n.w)]`` by quadrature of each lobe's product with the light (about
+    the sharper of the two), independent of the SG product and of Tokuyoshi's fit."""
+    from sgbake.testing import integrate_sphere
+
+    axis, eta, amp = lut.lobes(n, v, rough, f0)
+    total = 0.0
+    for j in range(axis.shape[0]):
+        def f(w, j=j):
+            g = sg.evaluate(w, axis[j], eta[j], amp[j]) * sg.evaluate(w, light, eta_l, 1.0)
+            return g * np.maximum(w @ n, 0.0) if lut.exact_cosine else g
+
+        frame, sharp = (light, eta_l) if eta_l >= eta[j] else (axis[j], float(eta[j]))
+        total += float(integrate_sphere(f, frame, sharp, n_azimuth=128))
+    return total
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.floats(0.0, 1.45), st.floats(0.1, 1.0), st.floats(-3.0, 3.0), st.floats(0.0, 1.0),
+       st.floats(0.0, 4.0), st.floats(0.0, 6.3))
+def test_response_matches_quadrature(cosine_lut, theta_o, rough, log_eta_l, f0, light_theta, light_phi):
+    # Lut.response against quadrature of the lobes themselves (times the cosine for the
+    # exact-cosine table): within 2e-3 of the product lobes' energy (Tokuyoshi's fit is within
+    # 0.0013 of it, sg.py) plus 1e-6 relative; finite and non-negative everywhere.
+    n = np.array([0.0, 0.0, 1.0])
+    v = np.array([np.sin(theta_o), 0.0, np.cos(theta_o)])
+    light = np.array([np.sin(light_theta) * np.cos(light_phi), np.sin(light_theta) * np.sin(light_phi),
+                      np.cos(light_theta)])
+    eta_l = 10.0 ** log_eta_l
+    got = float(cosine_lut.response(n, v, rough, f0, light, eta_l))
+    ref = _quadrature_response(cosine_lut, n, v, rough, f0, light, eta_l)
+    axis, eta, amp = cosine_lut.lobes(n, v, rough, f0)
+    energy = float(np.sum(sg.inner_product(axis, eta, amp, np.broadcast_to(light, axis.shape),
+                                           np.full(eta.shape, eta_l), np.ones(eta.shape))))
+    assert np.isfinite(got) and got >= 0.0
+    assert abs(got - ref) <= 2e-3 * energy + 1e-6 * ref
+
+
+def test_response_of_a_cosine_weighted_table_is_the_sg_inner_product(small_lut):
+    # No cosine: the response is the exact SG inner product; quadrature agrees to 1e-6, and an
+    # RGB f0 gives three channels, each the scalar response at that f0.
+    n = np.array([0.0, 0.0, 1.0])
+    v = np.array([0.6, 0.0, 0.8])
+    light = np.array([-0.5, 0.1, 0.86]) / np.linalg.norm([-0.5, 0.1, 0.86])
+    got = float(small_lut.response(n, v, 0.4, 0.5, light, 30.0))
+    assert got == pytest.approx(_quadrature_response(small_lut, n, v, 0.4, 0.5, light, 30.0), rel=1e-6)
+    rgb = small_lut.response(n, v, 0.4, np.array([0.1, 0.5, 0.9]), light, 30.0)
+    assert rgb.shape == (3,) and rgb[1] == pytest.approx(got, rel=1e-12)
+    many = small_lut.response(np.broadcast_to(n, (5, 3)), v, np.linspace(0.1, 1.0, 5), None, light, 30.0)
+    assert many.shape == (5,) and np.all(np.isfinite(many))
+
+
+def test_cosine_table_header_and_round_trip(cosine_lut, tmp_path):
+    attrs = read_attributes(write_lut(cosine_lut, tmp_path / "c.exr"))
+    assert attrs["sgbake:variant"] == "exact-cosine" and attrs["sgbake:brdfContract"] == 2
+    back = load_lut(tmp_path / "c.exr")
+    assert back.exact_cosine and np.array_equal(back.data, cosine_lut.data)
+
+
+def test_contract_versions(small_lut, cosine_lut, tmp_path):
+    # A table written before the contract had a version (no sgbake:brdfContract) still loads as
+    # what it is; a newer contract, or an exact-cosine table claiming version 1, is one line.
+    old = dict(small_lut.header())
+    old.pop("sgbake:brdfContract")
+    path = write_exr(tmp_path / "old.exr", small_lut.texture(), old, channel_names=("R", "G", "B", "A"))
+    back = load_lut(path)
+    assert back.variant == "cosine-weighted" and not back.exact_cosine
+    assert np.array_equal(back.data, small_lut.data)
+    for header, message in [(dict(cosine_lut.header(), **{"sgbake:brdfContract": 3}), "contract version 3 is newer"),
+                            (dict(cosine_lut.header(), **{"sgbake:brdfContract": 1}), "unknown BRDF LUT variant")]:
+        path = write_exr(tmp_path / "bad.exr", cosine_lut.texture(), header, channel_names=("R", "G", "B", "A"))
+        with pytest.raises(AssetError, match=message) as info:
+            load_lut(path)
+        assert "\n" not in str(info.value)
