@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -170,6 +171,27 @@ def bake_variant(scene_path, out, variant: str, ssdf: int) -> dict:
             "shared": sorted({s["reason"] for s in summary["stages"] if "shared by" in s["reason"]})}
 
 
+def time_small(folder: Path, counts=(16, 256), rounds: int = 3, ssdf: int = 48) -> dict:
+    """The ``small`` bake (the default; ``--lobes 16``, so the lobe fit is a small fixed cost)
+    of each box count, ``rounds`` times, interleaved (16, 256, 16, 256, ...) so that the shared
+    machine's load falls on both alike; ``{count: {"median_s", "seconds", "phases"}}`` with the
+    bake's own phase timings (read, plan, stages, publish) of the median round."""
+    scenes = {n: write_box_field(folder / f"timing-{n}", n) for n in counts}
+    runs = {n: [] for n in counts}
+    for r in range(rounds):
+        for n in counts:
+            out = folder / f"timing-{n}-out-{r}"
+            runs[n].append(bake_variant(scenes[n], out, "small", ssdf))
+            shutil.rmtree(out, ignore_errors=True)
+    result = {}
+    for n, rows in runs.items():
+        order = sorted(range(len(rows)), key=lambda k: rows[k]["seconds"])
+        mid = rows[order[len(rows) // 2]]
+        result[n] = {"median_s": mid["seconds"], "seconds": [round(b["seconds"], 2) for b in rows],
+                     "phases": mid["timings"], "kb_per_box": mid["assets_bytes"] / 1e3 / n}
+    return result
+
+
 def image_error(layer, cfg, folder: Path) -> dict:
     """Relative RMSE of the GL preview against the reference, noise-corrected, over interior
     pixels of the boxes and the floor (benchmarks/render.py's mask)."""
@@ -232,13 +254,22 @@ def run(mode: str = "quick") -> dict:
                              f"{b['folder_bytes'] / b['published_bytes']:.3f} | {e['error']:.4f} | "
                              f"{e['boxes']['error']:.4f} | {e['floor']['error']:.4f} | {e['noise']:.4f} |")
                 partial({"stage": "instancing", "rows": rows})
+        timing = time_small(d, (cfg["counts"][0], cfg["counts"][-1]), 3, cfg["ssdf"])
     load_end = os.getloadavg()
     notes = [f"load average {load_start[0]:.1f} at start, {load_end[0]:.1f} at end ({os.cpu_count()} CPUs); "
              f"--lobes 16 --ssdf-resolution {cfg['ssdf']}, renders {cfg['size'][0]}x{cfg['size'][1]}, "
              f"reference {cfg['spp']} spp x 2 seeds",
-             "shared work: " + "; ".join(sorted({r for row in rows for r in row["metrics"]["shared"]}))]
+             "shared work: " + "; ".join(sorted({r for row in rows for r in row["metrics"]["shared"]})),
+             "small bake, 3 interleaved rounds: " + "; ".join(
+                 f"{n} boxes median {t['median_s']:.1f} s (rounds {t['seconds']}; phases {t['phases']})"
+                 for n, t in timing.items())]
+    small_n, big_n = min(timing), max(timing)
+    ratio = timing[big_n]["median_s"] / timing[small_n]["median_s"]
+    checks = _checks(rows) + [{"name": f"small: {big_n} boxes within 1.5x the time of {small_n} (medians of 3 "
+                                       f"interleaved rounds)", "value": ratio, "limit": 1.5,
+                               "passed": bool(ratio <= 1.5)}]
     return {"stage": "instancing", "title": "Instancing and many small meshes: bake time, bytes, image error",
-            "rows": rows, "notes": notes, "tables": {"boxes": "\n".join(table)}, "checks": _checks(rows)}
+            "rows": rows, "notes": notes, "tables": {"boxes": "\n".join(table)}, "checks": checks}
 
 
 def _checks(rows) -> list:
