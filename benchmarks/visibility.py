@@ -73,9 +73,9 @@ def throughput(mesh, resolution=32, threads=None, rounds=ROUNDS):
     from sgbake.scene.procedural import plane_with_box
     from sgbake.visibility.trace import BATCH, make_rays
 
-    cleaned, _, maps = _clean_all([mesh])
+    cleaned, _, _ = _clean_all([mesh])
     scene = RayScene(cleaned)
-    normals = _vertex_normals_for(mesh, cleaned[0], maps[0])
+    normals = _vertex_normals_for(mesh)
 
     def raw_pass(packets=False):
         """Seconds of bare occlusion queries over the bake's rays, made beforehand (not timed), in

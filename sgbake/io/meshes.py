@@ -102,6 +102,14 @@ def vertex_normals(positions, faces):
     return out
 
 
+def point_normals(point_positions, point_faces, vertex_map=None):
+    """:func:`vertex_normals` over the mesh's own points, then carried to the vertices a UV split
+    made (``vertex_map``: the point of each vertex, None when nothing was split): the copies of a
+    point at a UV seam share one normal."""
+    normals = vertex_normals(point_positions, point_faces)
+    return normals if vertex_map is None else normals[np.asarray(vertex_map, np.int64)]
+
+
 #: Coordinates beyond this are refused: squared distances in the float32 ray tracer and SSDF
 #: kernels overflow near 1.8e19, and no scene in metres or centimetres comes near it.
 MAX_COORDINATE = 1e18
@@ -248,6 +256,7 @@ def _load_pymeshlab(path: Path) -> Mesh:
     faces = np.array(m.face_matrix(), dtype=np.int64) if m.face_number() else np.zeros((0, 3), np.int64)
     validate_mesh(positions, faces, path)
     uvs = None
+    point_positions, point_faces = positions, faces
     if m.has_wedge_tex_coord():
         wedge = np.array(m.wedge_tex_coord_matrix(), dtype=np.float64).reshape(-1, 3, 2)
         faces, vmap, uvs = _split_by_corner_uv(faces, wedge)
@@ -268,7 +277,7 @@ def _load_pymeshlab(path: Path) -> Mesh:
         else:
             normals = normals / length[:, None]
     if not from_file:
-        normals = vertex_normals(positions, faces)
+        normals = point_normals(point_positions, point_faces, vmap)
     validate_mesh(positions, faces, path, uvs)
     return Mesh(positions, faces, normals, uvs, name=path.stem, source=str(path), normals_from_source=from_file)
 
@@ -358,16 +367,20 @@ def _posed_points(world_points, shape, source):
     return world
 
 
-def _authored_normals(corner_n, lin, faces, count):
-    """Per-vertex normals ``(count, 3)`` from authored corner normals through the linear part
-    ``lin`` (row-vector form): the average of the corners' normals that land on each vertex;
-    None when a vertex's average vanishes."""
+def _authored_normals(corner_n, lin, faces, computed):
+    """Per-vertex normals from authored corner normals through the linear part ``lin``
+    (row-vector form): the average of the corners' normals that land on each vertex. A vertex
+    that no face uses, or whose corners' normals cancel, keeps its ``computed`` normal (one such
+    vertex does not discard the normals of all the others)."""
     inv_t = np.linalg.inv(lin).T
-    acc = np.zeros((count, 3))
+    acc = np.zeros(computed.shape)
     # row vectors: tangents map as v A, so normals as n A^{-T} (n A^{-T} . v A = n . v)
     np.add.at(acc, faces.reshape(-1), corner_n.reshape(-1, 3) @ inv_t)
     length = np.linalg.norm(acc, axis=1)
-    return acc / length[:, None] if (length > 0).all() else None
+    ok = length > 1e-12 * max(float(length.max(initial=0.0)), 1e-300)
+    out = np.asarray(computed, np.float64).copy()
+    out[ok] = acc[ok] / length[ok, None]
+    return out
 
 
 def mesh_from_usd(prim, time=None, *, world_points=None, local: bool = False) -> Mesh:
@@ -431,18 +444,20 @@ def mesh_from_usd(prim, time=None, *, world_points=None, local: bool = False) ->
 
     corner_uv, corner_n = _corner_primvars(prim, mesh, time, len(points), corners, faces, source)
 
+    point_faces = faces
     vmap = np.arange(len(points))
     uvs = None
     if corner_uv is not None:
         faces, vmap, uvs = _split_by_corner_uv(faces, corner_uv[..., :2])
     positions = world[vmap]
 
-    normals = None
-    if world_points is None and corner_n is not None and np.isfinite(corner_n).all():
-        normals = _authored_normals(corner_n, lin, faces, len(positions))
-    from_source = normals is not None
-    if normals is None:
-        normals = vertex_normals(positions, faces)
+    # Computed normals are smooth over the prim's points (faceVertexIndices), as Hydra computes
+    # them: a UV seam does not crease the surface, two points that merely coincide (the corner
+    # of two walls written as separate points) do.
+    normals = point_normals(world, point_faces, vmap)
+    from_source = world_points is None and corner_n is not None and np.isfinite(corner_n).all()
+    if from_source:
+        normals = _authored_normals(corner_n, lin, faces, normals)
     validate_mesh(positions, faces, source, uvs)
     return Mesh(positions, faces, normals, uvs, name=str(prim.GetPath()), source=source,
                 normals_from_source=from_source)

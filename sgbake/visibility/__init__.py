@@ -86,15 +86,13 @@ def _clean_all(meshes):
     return cleaned, reports, maps
 
 
-def _vertex_normals_for(mesh, cleaned, vmap):
-    """Sample normals at the original vertex ids: the file's, or the merged mesh's computed ones
-    (so that both copies of a vertex split at a UV seam get the same normal)."""
-    if mesh.normals_from_source:
-        return np.asarray(mesh.normals, np.float64)
-    out = np.asarray(mesh.normals, np.float64).copy()
-    ok = vmap >= 0
-    out[ok] = cleaned.normals[vmap[ok]]
-    return out
+def _vertex_normals_for(mesh):
+    """Sample normals at the original vertex ids: the mesh's own, authored or computed by its
+    reader, which are the normals the renderers shade with. The cleaned mesh's are not used: it
+    merges coincident points, so two walls meeting at a corner written as separate points would
+    share a normal tilted 45 degrees (the Cornell box's walls), and the SSDF's horizon would not
+    be the shading point's."""
+    return np.asarray(mesh.normals, np.float64)
 
 
 #: Samples per block of :func:`is_occluded_anywhere` (at R = 8: about 8 k rays a block).
@@ -369,15 +367,15 @@ def _store(scene: OccluderScene, result, domain, ssdf, positions, normals, extra
 
 
 def bake_vertex(scene: OccluderScene, target: int, settings: BakeSettings, out_dir=".") -> VisibilityResult:
-    """SSDF per point of mesh ``target`` (its file's normals, or the cleaned mesh's where the file
-    has none); domain ``none`` when nothing occludes it (low-resolution pass, then the full one)."""
+    """SSDF per point of mesh ``target`` (at the mesh's own normals); domain ``none`` when nothing
+    occludes it (low-resolution pass, then the full one)."""
     result, timings = scene.start(target, "vertex")
     if _pretest_unoccluded(scene, target, settings, timings):
         return _none(result, "low-resolution pass", timings)
     t2 = time.perf_counter()
     mesh = scene.meshes[target]
     positions = np.asarray(mesh.positions, np.float64)
-    normals = _vertex_normals_for(mesh, scene.cleaned[target], scene.maps[target])
+    normals = _vertex_normals_for(mesh)
     timings["samples_s"] = time.perf_counter() - t2
     ssdf, stats = _trace(scene, positions, normals, settings, result, timings)
     if settings.skip_unoccluded and stats["occluded_rays"] == 0:
@@ -396,8 +394,7 @@ def bake_texel(scene: OccluderScene, target: int, settings: BakeSettings, out_di
     if _pretest_unoccluded(scene, target, settings, timings):
         return _none(result, "low-resolution pass", timings)
     t2 = time.perf_counter()
-    positions, normals, extras = texel_samples(scene.meshes[target], scene.cleaned[target], scene.maps[target],
-                                               lightmap_size)
+    positions, normals, extras = texel_samples(scene.meshes[target], lightmap_size)
     result.report["uv_source"] = str(extras["uv_source"])
     result.report["lightmap_size"] = int(extras["lightmap_size"][0])
     timings["samples_s"] = time.perf_counter() - t2

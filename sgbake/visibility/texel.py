@@ -145,15 +145,13 @@ def default_lightmap_size(face_count: int) -> int:
     return int(np.clip(2 ** np.round(np.log2(max(np.sqrt(face_count), 1.0))), 32, 1024))
 
 
-def texel_samples(mesh, cleaned, vmap_clean, size=None):
+def texel_samples(mesh, size=None):
     """Samples of the covered lightmap texels.
 
     Parameters
     ----------
     mesh : Mesh
-        The mesh as loaded (its UVs, if any, are tried first).
-    cleaned, vmap_clean :
-        The position-merged mesh and the original-to-cleaned vertex map (for smooth normals).
+        The mesh as loaded (its UVs, if any, are tried first; its normals are the samples').
     size : int, optional
         Lightmap side (default :func:`default_lightmap_size`).
 
@@ -179,11 +177,8 @@ def texel_samples(mesh, cleaned, vmap_clean, size=None):
     w = bary[ys, xs]
     orig = uv_vertex[f]  # (S, 3) original vertex ids
     positions = np.einsum("sk,skj->sj", w, mesh.positions[orig])
-    normal_of = np.asarray(mesh.normals, np.float64).copy()
-    ok = vmap_clean >= 0
-    if not mesh.normals_from_source:
-        normal_of[ok] = cleaned.normals[vmap_clean[ok]]
-    normals = np.einsum("sk,skj->sj", w, normal_of[orig])
+    # The mesh's own normals (the renderers' shading normals; see visibility._vertex_normals_for).
+    normals = np.einsum("sk,skj->sj", w, np.asarray(mesh.normals, np.float64)[orig])
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
     extras = {"lightmap_size": np.array([size, size]), "texel": np.stack([xs, ys], 1).astype(np.int32),
               "uvs": uvs.astype(np.float32), "uv_vertex": uv_vertex.astype(np.int64),
