@@ -39,11 +39,13 @@ CHROMIUM_FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "
                   "--disable-gpu-shader-disk-cache")
 SIZE = (128, 96)
 #: The target of the comparison: 2 % relative RMSE of display values, away from the reference's
-#: hard edges (:func:`hard_edges`); over every covered pixel a looser bound, since the two
-#: rasterizers (SwiftShader, llvmpipe) may give a pixel whose centre lies on a silhouette to
-#: different triangles, black rim against lit floor (measured: 2 to 5 such pixels of ~8000).
+#: hard edges (:func:`hard_edges`) and over every covered pixel. SwiftShader snaps vertices to
+#: 1/16 pixel (GL_SUBPIXEL_BITS 4), llvmpipe to 1/256 (8), so a pixel whose centre lies within
+#: 1/16 pixel of a silhouette may go to different triangles, black rim against lit floor: 4 or 5
+#: such pixels at any size, 2.7 % of the studio view at 128 x 96, 1.07 % at 256 x 192 (the size
+#: the studio comparison runs at; docs/decisions/181-viewer-silhouettes.md).
 TOLERANCE = 0.02
-ALL_PIXELS_TOLERANCE = 0.05
+STUDIO_SIZE = (256, 192)
 
 
 @pytest.fixture(scope="module")
@@ -235,22 +237,23 @@ def backdrop_reference(baked, size=SIZE):
 
 def test_studio_page_matches_sgbake_render(chromium, studio, tmp_path, record_property):
     """The gold torus and the floor (texel-domain SSDF, GGX table, metallic workflow) at the
-    scene camera and -1 EV (the backdrop unclipped): within 2 % of sgbake render on display values,
+    scene camera, 256 x 192 and -1 EV (the backdrop unclipped): within 2 % of sgbake render on
+    display values away from hard edges and over every covered pixel (0.07 % and 1.07 % measured),
     the backdrop within 2 % of the chain it shows, no WebGL error, no shader log."""
     summary = write_page(studio, tmp_path / "page")
     assert summary["command"] == "view" and summary["meshes"] >= 2
     assert "SGBAKE_EXAMPLE_SSDF_TEXEL" in summary["defines"]
-    page = open_page(chromium, tmp_path / "page", "exposure=-1")
+    page = open_page(chromium, tmp_path / "page", "exposure=-1", size=STUDIO_SIZE)
     assert webgl_problems(page) == []
-    reference = render_reference(studio, tmp_path)
+    reference = render_reference(studio, tmp_path, STUDIO_SIZE)
     covered = reference[..., 3] > 0.5
     assert 0.2 < covered.mean() < 0.95  # the view shows both the scene and the backdrop
     target = display(reference[..., :3], -1.0)
     smooth = covered & ~hard_edges(target)
-    assert smooth.sum() > 0.7 * covered.sum()  # 83 % measured at 128 x 96
+    assert smooth.sum() > 0.7 * covered.sum()  # 83 % measured at 128 x 96, more at 256 x 192
     error = relative_rmse(page["image"], target, smooth)
     everywhere = relative_rmse(page["image"], target, covered)
-    sky = display(backdrop_reference(studio), -1.0)
+    sky = display(backdrop_reference(studio, STUDIO_SIZE), -1.0)
     assert np.ptp(sky[~covered]) > 0.3  # a gradient, not a clipped white
     backdrop = relative_rmse(page["image"], sky, ~covered & ~hard_edges(target))
     record_property("relative_rmse", error)
@@ -260,7 +263,7 @@ def test_studio_page_matches_sgbake_render(chromium, studio, tmp_path, record_pr
     print(f"studio: relative RMSE {error:.4f} ({everywhere:.4f} over every covered pixel), backdrop "
           f"{backdrop:.4f}, load {page['seconds']:.2f} s, page stats {page['stats']}")
     assert error <= TOLERANCE
-    assert everywhere <= ALL_PIXELS_TOLERANCE
+    assert everywhere <= TOLERANCE
     assert backdrop <= TOLERANCE
 
 
@@ -278,7 +281,7 @@ def test_spheres_page_matches_sgbake_render_in_the_vertex_domain(chromium, spher
     print(f"spheres: relative RMSE {error:.4f} ({everywhere:.4f} over every covered pixel), "
           f"load {page['seconds']:.2f} s")
     assert error <= TOLERANCE
-    assert everywhere <= ALL_PIXELS_TOLERANCE
+    assert everywhere <= TOLERANCE  # 1.7 % measured at 128 x 96
 
 
 def test_occluder_toggle_matches_sgbake_render(chromium, occluded, tmp_path):
