@@ -218,8 +218,9 @@ def test_spot_with_its_own_texture(tmp_path, shared_data, gl):
     # The shared cow and its 1024^2 PNG (copied beside the scene: the bake reads inside the scene's
     # folder): the texels read as an independent reader (Pillow) decodes them, and the textured
     # cow bakes, validates and renders in both renderers. The preview mip-maps a texture this
-    # minified where the reference point-samples level 0, so their pixels are not compared here
-    # (decision 130 records the numbers).
+    # minified (16-32 texels a pixel) and the reference averages the texels over each pixel; they
+    # differ by the mip filter's kernel against the pixel's box (7-12 % on the albedo alone),
+    # so their pixels are not compared here (decision 170 records the numbers).
     import shutil
 
     from PIL import Image
