@@ -392,10 +392,6 @@ def _material_textures(ctx, materials, resources) -> dict:
             tex = ctx.texture((w, h), c, values.tobytes(), dtype="f4")
             tex.build_mipmaps()
             tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
-            # up to 16 taps along the footprint's long axis (GL 4.6 / ARB_texture_filter_anisotropic):
-            # on the shared cow's albedo 5.9 % per pixel from the reference's box average, 7.3 %
-            # isotropic (decision 170)
-            tex.anisotropy = 16.0
             tex.repeat_x, tex.repeat_y = (mode == "repeat" for mode in texture.wrap)
             resources.append(tex)
             out[id(texture)] = tex
