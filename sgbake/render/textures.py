@@ -12,12 +12,12 @@ the wrap applied to the texel indices:
 * ``black``: a texel outside the image is 0 (CLAMP_TO_BORDER with a zero border).
 
 They differ in how a pixel's texels are averaged: the preview samples a mip chain (trilinear,
-anisotropic up to 16 taps, the level from the pixel's st derivatives), the reference reads level
+the level from the pixel's st derivatives), the reference reads level
 0 at one point of the pixel's st footprint per sample (``sgbake.render.reference.st_footprint``),
 so its ``spp`` samples average the texels over the pixel's box. Where a texture is magnified
 both read level 0 and agree to float32 rounding; where it is minified they differ by the mip
-filter's kernel against the box: measured 4-7 % per pixel on a 64-cell checker at 3-5 texels a
-pixel and 6-7 % on the shared cow's albedo at 16 (decision 170).
+filter's kernel against the box: measured 3-6 % per pixel on a 64-cell checker at 3-5 texels a
+pixel and 7 % on the shared cow's albedo at 16 (decision 170).
 """
 
 from __future__ import annotations
