@@ -170,6 +170,51 @@ def run_forms() -> dict:
     return result()
 
 
+def run_slices(cases=((1.0, 0.0), (1.0, 30.0), (1.0, 60.0), (1.0, 80.0), (0.7, 60.0), (0.5, 60.0),
+                       (0.25, 60.0), (0.1, 60.0), (0.4, 80.0)),
+               forms=(("cosine-weighted", 3), ("cosine-weighted", 4), ("exact-cosine", 3), ("exact-cosine", 4),
+                      ("exact-cosine", 6))) -> dict:
+    """Per-node fits (no table, no interpolation) of each form at ``(roughness, theta_o)``
+    ``cases``: the largest SG-light error over sharpness 1..1e4 (decision 150's table)."""
+    from sgbake import sg
+    from sgbake.brdf import accuracy as acc
+    from sgbake.brdf import fit
+
+    n = np.array([0.0, 0.0, 1.0])
+    lines = ["| roughness / theta_o | " + " | ".join(f"{v} J={j}" for v, j in forms) + " |",
+             "| --- |" + " --- |" * len(forms)]
+    rows = []
+    for rough, theta in cases:
+        c = max(math.cos(math.radians(theta)), 0.01)
+        cells = []
+        for variant, j in forms:
+            t = time.perf_counter()
+            res = fit.fit_slice("ggx", c, rough, j, variant)
+            wall = time.perf_counter() - t
+            phi = math.acos(c) + res.delta
+            axes = np.stack([-np.sin(phi), np.zeros_like(phi), np.cos(phi)], axis=-1)
+            worst = 0.0
+            for eta in (1.0, 10.0, 100.0, 1e3, 1e4):
+                dirs = acc.light_directions(c, rough, eta)
+                exact = np.array([acc.exact_sg_response("ggx", c, rough, d, eta) for d in dirs])
+                args = (axes[:, None], res.sharpness[:, None], (res.a + res.b)[:, None], dirs[None],
+                        np.full((1, len(dirs)), eta), np.ones((1, len(dirs))))
+                if variant == "exact-cosine":
+                    pa, ps, pm = sg.product(*args)
+                    approx = sg.irradiance_tokuyoshi(pa, ps, pm, n).sum(0)
+                else:
+                    approx = sg.inner_product(*args).sum(0)
+                worst = max(worst, float(np.max(np.abs(approx - exact)) / exact[0]))
+            cells.append(f"{100 * worst:.1f}")
+            rows.append({"setting": {"J": j, "variant": variant, "roughness": rough, "theta_o": theta},
+                         "time_s": wall, "error": worst, "error_name": "SG light rel. error (at the node)",
+                         "baseline": None, "group": "slices"})
+        lines.append(f"| {rough:g} / {theta:g} | " + " | ".join(cells) + " |")
+    return {"stage": "brdf", "title": "BRDF lobe forms at the nodes (GGX, F = 1)", "rows": rows,
+            "tables": {"SG lights at the nodes: max error (%) over sharpness 1..1e4": "\n".join(lines)},
+            "notes": [], "scaling": [], "checks": [], "pareto": False, "row_table": False}
+
+
 def run(mode: str = "quick") -> dict:
     from benchmarks.harness import Budget, partial
     from sgbake.brdf import accuracy as acc
@@ -329,11 +374,18 @@ def main(argv=None):
     parser.add_argument("--full", action="store_true")
     parser.add_argument("--forms", action="store_true",
                         help="the lobe forms against each other and the split-sum baseline (decision 150)")
+    parser.add_argument("--slices", action="store_true",
+                        help="the forms fitted at single nodes (decision 150's table, a few minutes)")
     parser.add_argument("--j3", action="store_true",
                         help="the full tables for the cosine-weighted J = 3 LUT only (about 10 minutes)")
     args = parser.parse_args(argv)
     t = time.perf_counter()
-    result = run_forms() if args.forms else run("j3" if args.j3 else ("full" if args.full else "quick"))
+    if args.slices:
+        result = run_slices()
+    elif args.forms:
+        result = run_forms()
+    else:
+        result = run("j3" if args.j3 else ("full" if args.full else "quick"))
     for row in result["rows"]:
         if row["group"] == "LUT build":
             print(f"build {row['setting']}: {row['time_s']:.2f} s wall, {row['metrics']['cpu_s']:.2f} s cpu, "

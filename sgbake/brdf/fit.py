@@ -812,7 +812,11 @@ def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: s
         # says how each lobe splits between the f0 part and the rest.
         mu = np.exp(params[2::3])
         tot = a + b
-        share = np.where(tot > 0, a / np.where(tot > 0, tot, 1.0), float(fa.sum() / max(target.sum(), 1e-300)))
+        # (where NNLS leaves a lobe without a finite share, e.g. a lobe the cosine cuts to
+        # nothing on every node, it takes the slice's own f0 share)
+        ok = np.isfinite(tot) & (tot > 0)
+        share = np.full(tot.shape, float(fa.sum() / max(target.sum(), 1e-300)))
+        share[ok] = np.clip(a[ok] / tot[ok], 0.0, 1.0)
         a, b = mu * share, mu * (1.0 - share)
     a, b = _share_merged(params, a, b)
     if warm is None:
