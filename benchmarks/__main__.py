@@ -18,6 +18,8 @@ STAGES.setdefault("runtime_tiers", {"title": "Runtime quality tiers: cost and er
 STAGES.setdefault("instancing", {"title": "Instancing and many small meshes: bake time, bytes, image error",
                                  "quick": 600, "full": 3000})
 STAGES.setdefault("hostile_input", {"title": "Hostile input and faults", "quick": 600, "full": 2400})
+STAGES.setdefault("interior", {"title": "An interior through one opening: the Cornell box", "quick": 600,
+                               "full": 2400})
 STAGES.setdefault("mitsuba", {"title": "The reference against Mitsuba 3", "quick": 300, "full": 1800})
 
 sys.exit(main())
