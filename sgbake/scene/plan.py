@@ -66,6 +66,12 @@ CROWD_MESHES = 32
 #: Lightmap side of a small mesh in a crowded scene (docs/decisions/006-instancing.md).
 CROWD_LIGHTMAP = 10
 
+#: Stored tile side of a small mesh's SSDF in a crowded scene (at most the ray map's R; the
+#: bake's default is 16): 256 boxes, R 48, every file published for a box 48.3 KB against 70.0
+#: (the engine's KTX2 copy included; the issue's bound is 50), the boxes' image error 0.225
+#: against 0.222 (reference noise 0.059; docs/decisions/191-small-mesh-bake-costs.md).
+CROWD_STORED = 12
+
 UNOCCLUDED = "unoccluded: nothing blocks any direction above the mesh's horizon, no SSDF"
 
 
@@ -513,7 +519,8 @@ def _visibility_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
             params, index_key = options.ssdf(domain), index
             if geo.crowded and domain == "texel" and options.lightmap_size is None \
                     and item.mesh.vertex_count <= SMALL_MESH_VERTICES:
-                params = dataclasses.replace(params, lightmap_size=CROWD_LIGHTMAP)
+                params = dataclasses.replace(params, lightmap_size=CROWD_LIGHTMAP,
+                                             stored_resolution=min(CROWD_STORED, params.resolution))
             inputs = {"target": geometry[index], "scene": scene_geometry}
         if dynamic:
             index_key = static.index(index) if options.visibility != "volume" else 0
@@ -522,7 +529,7 @@ def _visibility_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
                if options.visibility == "auto" else "")
         if params.lightmap_size == CROWD_LIGHTMAP and options.lightmap_size is None:
             why += (f"; one of {geo.crowded} small meshes (at most {SMALL_MESH_VERTICES} vertices): "
-                    f"a {CROWD_LIGHTMAP}^2 lightmap")
+                    f"a {CROWD_LIGHTMAP}^2 lightmap of {params.stored}^2 tiles")
         stages.append(Stage(name, "visibility", "bake",
                             f"{params.domain} SSDF, {params.resolution}^2 per sample{why}", key,
                             params, [item.path], index=index, occluders=static))

@@ -61,13 +61,10 @@ def test_batched_stages_write_the_bytes_of_their_own_tasks_and_stay_small(field,
         published = next((tmp_path / "out" / "assets").glob(f"*-{stage.key[:16]}"))
         for name in alone["files"]:
             assert_same_asset(tmp_path / "alone" / stage.key / name, published / name)
-    # Stored tiles are min(16, R) texels at any R >= 16, so these are the bytes of the bake's
-    # default R 48 too: measured 38 KB a box (the per-mesh 32^2 lightmap: 300 KB). The stage's own
-    # files (EXR atlas and samples) are bounded here; the engine's uncompressed KTX2 copy of the
-    # atlas, derived after the layer (docs/engine-output.md), adds about 26 KB a box (72 KB in all).
     # the spot check spreads 64 lobes over the task, at least one a stage (decision 191), and
     # holds the baked tiles to the ray-traced visible fraction
     from sgbake.scene.cache import Cache
+    from sgbake.scene.plan import CROWD_STORED
     from sgbake.visibility import SPOT_CHECK_LOBES
 
     cache = Cache(tmp_path / "out" / ".sgbake-cache")
@@ -75,8 +72,13 @@ def test_batched_stages_write_the_bytes_of_their_own_tasks_and_stay_small(field,
     per_stage = max(1, SPOT_CHECK_LOBES // len({s.key for s in boxes}))
     assert all(0 < spot["spot_lobes"] <= per_stage for spot in spots), spots[:3]
     assert max(spot["spot_max"] for spot in spots) < 0.1 and np.mean([spot["spot_mean"] for spot in spots]) < 0.05
+    # A crowd's tiles are CROWD_STORED texels at any R >= 12, so these are the bytes of the bake's
+    # default R 48 too: everything published for a box, the engine's uncompressed KTX2 copy of the
+    # atlas (derived after the layer, docs/engine-output.md) included, within 50 KB (measured
+    # 48.3 KB at R 48; 70 KB with 16^2 tiles, 300 KB with the per-mesh 32^2 lightmap).
+    assert all(s.params.stored == CROWD_STORED for s in boxes)
     folders = [next((tmp_path / "out" / "assets").glob(f"*-{s.key[:16]}")) for s in boxes]
-    per_box = [sum(p.stat().st_size for p in f.iterdir() if p.suffix != ".ktx2") for f in folders]
+    per_box = [sum(p.stat().st_size for p in f.iterdir()) for f in folders]
     assert max(per_box) <= 50_000, max(per_box)
     from sgbake.io.images import read_image
 
