@@ -459,8 +459,9 @@ def _instance_classes(plan, overs: dict):
     root; a PointInstancer instance's go on its prototype prim itself (a prim of the stage that
     nothing draws as it stands). The overs at the instance paths stay (the preview reads them).
     Every instance of a prototype has the same properties (one own-frame stage, one scene
-    volume), so one class serves them all; nested instances (a proxy's instance root is itself a
-    proxy) keep their overs only."""
+    volume), so one class serves them all; where they differ (one instance moves with an animated
+    ancestor, another does not) and for nested instances (a proxy's instance root is itself a
+    proxy) the instances keep their overs only."""
     from sgbake.usd.layer import INSTANCE_CLASSES, Overs, open_stage
 
     out = Overs(overs)
@@ -469,6 +470,7 @@ def _instance_classes(plan, overs: dict):
         return out
     stage = open_stage(plan.scene.path)
     drawn = {item.path for item in plan.scene.meshes}
+    entries, roots = {}, {}  # group (a class, or a PointInstancer prototype) -> {path: values}, roots
     for item in instanced:
         prim = stage.GetPrimAtPath(item.path)
         if prim and prim.IsInstanceProxy():
@@ -478,13 +480,24 @@ def _instance_classes(plan, overs: dict):
             if not root or root.IsInstanceProxy():
                 continue  # nested instancing: the class would have to be authored inside a prototype
             name = "".join(c if c.isalnum() else "_" for c in str(root.GetPrototype().GetPath()).strip("/"))
-            target = f"{INSTANCE_CLASSES}/{name}"
-            out.inherits[str(root.GetPath())] = target
-            out[target + "/" + str(prim.GetPath().MakeRelativePath(root.GetPath()))] = overs[item.path]
+            group = f"{INSTANCE_CLASSES}/{name}"
+            path = group + "/" + str(prim.GetPath().MakeRelativePath(root.GetPath()))
+            roots.setdefault(group, set()).add(str(root.GetPath()))
         elif not prim:
             source = stage.GetPrimAtPath(item.prototype)  # a PointInstancer instance: its prototype prim
-            if source and not source.IsInstanceProxy() and item.prototype not in drawn:
-                out[item.prototype] = overs[item.path]
+            if not source or source.IsInstanceProxy() or item.prototype in drawn:
+                continue
+            group = path = item.prototype
+        else:
+            continue
+        entries.setdefault(group, {}).setdefault(path, []).append(overs[item.path])
+    for group, paths in entries.items():
+        # instances of one prototype whose values differ (one moves, another does not) share no
+        # class: each keeps its overs at its own path only
+        if any(len({repr(v) for v in values}) > 1 for values in paths.values()):
+            continue
+        out.update({path: values[0] for path, values in paths.items()})
+        out.inherits.update({root: group for root in roots.get(group, ())})
     return out
 
 

@@ -228,3 +228,28 @@ def test_instance_proxies_compose_their_baked_properties(production_bake, tmp_pa
     report = validate(layer, usd=False, stale=False)
     where = {p.where for p in report.problems if p.code == "asset-missing"}
     assert set(PROPS) <= where, report.problems
+
+
+def test_instances_whose_values_differ_share_no_class(tmp_path):
+    """The class an instance root inherits carries what every instance of the prototype shares;
+    two instances given different values (as when one moves) get no class and no arc, and the
+    PointInstancer's prototype prim takes its instances' values only when they agree."""
+    import types
+
+    from sgbake.scene.bake import _instance_classes
+    from sgbake.scene.read import read_scene
+
+    scene = read_scene(write_production_scene(tmp_path / "scene", floor_divisions=2, map_width=16))
+    plan = types.SimpleNamespace(scene=scene)
+    same = {path: ("SgbakeVisibilityAPI", {"sgbake:visibility:domain": "none", "sgbake:visibility:space": "local"})
+            for path in PROPS + PEBBLES}
+    out = _instance_classes(plan, same)
+    assert set(out.inherits) == {"/World/Props/InstA", "/World/Props/InstB"}
+    assert len(set(out.inherits.values())) == 1
+    assert out[next(iter(out.inherits.values())) + "/Geo/Box"] == same[PROPS[0]]
+    assert out["/World/Scatter/Prototypes/Pebble"] == same[PEBBLES[0]]
+    differ = dict(same)
+    differ[PROPS[1]] = ("SgbakeVisibilityAPI", {"sgbake:visibility:domain": "none", "sgbake:visibility:space": "world"})
+    differ[PEBBLES[2]] = differ[PROPS[1]]
+    out = _instance_classes(plan, differ)
+    assert not out.inherits and set(out) == set(differ)
