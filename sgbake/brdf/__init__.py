@@ -2,7 +2,7 @@
 
 Library entry points (the scene baker and the CLI call these):
 
-* :func:`build_lut` ``(model="ggx", lobes=3, resolution=(64, 64), variant="exact-cosine")``
+* :func:`build_lut` ``(model="ggx", lobes=3, resolution=(64, 64), variant="cosine-weighted")``
   fits a :class:`Lut`; :func:`write_lut` / :func:`load_lut` store and read it as an EXR;
 * :meth:`Lut.lobes` ``(normal, view, roughness, f0)`` rebuilds world-space lobes
   ``(axis, sharpness, amplitude)`` with a leading lobe dimension;

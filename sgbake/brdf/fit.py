@@ -9,7 +9,7 @@ Fresnel-linear amplitude ``mu_j = f0 A_j + B_j``.
 
 Three variants (Iwasaki 2013, eq. (18)-(20)):
 
-``"exact-cosine"`` (the default of the table, docs/decisions/150-brdf-exact-cosine-lobes.md)
+``"exact-cosine"`` (docs/decisions/150-brdf-exact-cosine-lobes.md)
     the lobes times the clamped cosine ``max(0, n.wi)`` are fitted to the cosine-weighted slice;
     the runtime applies that cosine exactly (Tokuyoshi's SG irradiance fit), so a lobe may point
     anywhere in the plane of incidence (below the horizon it is cut) and the sum is no longer
@@ -714,6 +714,28 @@ def match_order(params, reference):
     return best
 
 
+#: An exact-cosine lobe of which less than this fraction of ``∫ G`` lies above the horizon
+#: (``∫ G max(0, n.w) / ∫ G``, Tokuyoshi's fit) is dropped (its energy set to 0): the nodes see
+#: almost nothing of it, so neither the L2 nor the energy term bounds its amplitude (a fit put
+#: e^40 there), while the runtime's cosine integral is only within 0.0013 of ``∫ G`` and the
+#: table's bilinear interpolation can turn the lobe up between nodes (a glossy sphere went to
+#: 215 % image error). At 1e-2 that error is at most 13 % of what a kept lobe contributes.
+HIDDEN_FRACTION = 1e-2
+
+
+def _drop_hidden(params, theta_o, a, b):
+    """``a, b`` with the lobes the horizon hides (:data:`HIDDEN_FRACTION`) set to 0."""
+    from sgbake import sg
+
+    phi = theta_o + params[0::3]
+    eta = np.exp(params[1::3])
+    axes = np.stack([-np.sin(phi), np.zeros_like(phi), np.cos(phi)], axis=-1)
+    frac = sg.irradiance_tokuyoshi(axes, eta, np.ones_like(eta), np.broadcast_to([0.0, 0.0, 1.0], axes.shape))
+    frac = frac * sg.normalized_amplitude(eta)
+    keep = frac >= HIDDEN_FRACTION
+    return np.where(keep, a, 0.0), np.where(keep, b, 0.0)
+
+
 def _down_starts(lobes, cosine):
     """Masks of the lobes that start pointing down: none, and for the exact-cosine variant the
     first (after :func:`initial_guess`, the broadest)."""
@@ -819,6 +841,8 @@ def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: s
         share[ok] = np.clip(a[ok] / tot[ok], 0.0, 1.0)
         a, b = mu * share, mu * (1.0 - share)
     a, b = _share_merged(params, a, b)
+    if cosine:
+        a, b = _drop_hidden(params, theta_o, a, b)
     if warm is None:
         # A fresh start orders its lobes by sharpness; warm starts keep their neighbour's order, so
         # a lobe keeps its slot across the LUT (sorting there would swap lobes where two sharpnesses

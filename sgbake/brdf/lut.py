@@ -51,12 +51,13 @@ from sgbake.errors import AssetError, InputError, UsageError, check_range
 #: Cosine at which the grazing node (cos theta_o = 0) is fitted (theta_o = 89.4 degrees).
 COS_MIN = 0.01
 
-#: What the lobes stand for (``sgbake:variant``); the first is the shipped default
-#: (docs/decisions/150-brdf-exact-cosine-lobes.md). ``"exact-cosine"``: the lobes times the
+#: What the lobes stand for (``sgbake:variant``); the first is the default
+#: (docs/decisions/150-brdf-exact-cosine-lobes.md says why it is not exact-cosine yet).
+#: ``"exact-cosine"``: the lobes times the
 #: clamped cosine ``max(0, n.wi)``, which the runtime applies exactly (Tokuyoshi's SG
 #: irradiance), approximate ``rho_s max(0, n.wi)``; ``"cosine-weighted"``: the lobes alone do
 #: (tables of contract version 1); ``"seed"``: the seed's rho_s lobes times the cosine SG.
-VARIANTS = ("exact-cosine", "cosine-weighted", "seed")
+VARIANTS = ("cosine-weighted", "exact-cosine", "seed")
 #: Lobes per node at most: the runtime's table layout and ``SGBAKE_BRDF_MAX_LOBES`` (brdf.glsl).
 MAX_LOBES = 6
 LAYOUT = "lobes-side-by-side"
@@ -176,7 +177,8 @@ class Lut:
 
     data: np.ndarray
     model: str
-    variant: str = VARIANTS[0]
+    #: (a table built or loaded states its variant; data without one is contract 1's meaning)
+    variant: str = "cosine-weighted"
     roughness_range: tuple = (models.ROUGHNESS_MIN, 1.0)
     fit_error: np.ndarray | None = None
     build_seconds: float = float("nan")
@@ -470,8 +472,8 @@ def build_lut(model: str = "ggx", lobes: int = 3, resolution=(64, 64), variant: 
         J, 1..4.
     resolution : (int, int)
         ``(n_cos, n_rough)``; ``n_rough`` is forced to 1 for a measured ``brdf``.
-    variant : {"exact-cosine", "cosine-weighted", "seed"}
-        :data:`VARIANTS`; the default is the shipped form.
+    variant : {"cosine-weighted", "exact-cosine", "seed"}
+        :data:`VARIANTS` (the first is the default).
     progress : callable or object with ``update(n)``, optional
         Told after each roughness row.
     workers : int, optional

@@ -38,8 +38,8 @@ class BrdfTableParams(StageParams):
                                help="table nodes, COSxROUGHNESS (at least 2 view angles; a measured "
                                     "BRDF has one roughness row)")
     variant: str = option(VARIANTS[0], "--variant", choices=VARIANTS,
-                          help="lobes times the exact clamped cosine (default), the cosine-weighted slice, or the "
-                               "seed's rho_s times the cosine SG")
+                          help="fit the cosine-weighted slice (default), lobes times the exact clamped cosine, "
+                               "or the seed's rho_s times the cosine SG")
 
     def check(self):
         super().check()

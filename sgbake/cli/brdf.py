@@ -25,8 +25,9 @@ from sgbake.errors import UsageError
                    f"{'x'.join(map(str, BrdfTableParams.BAKE_RESOLUTION))}).")
 @click.option("--variant", default=BrdfTableParams.default("variant"), show_default=True,
               type=click.Choice(list(BrdfTableParams.__dataclass_fields__["variant"].metadata["choices"])),
-              help="Lobes times the exact clamped cosine (the shipped form), the cosine-weighted "
-                   "slice, or the seed's rho_s times the cosine SG.")
+              help="Fit the cosine-weighted slice (default), lobes times the exact clamped cosine "
+                   "(lower SG-light error at high roughness, decision 150), or the seed's rho_s times "
+                   "the cosine SG.")
 @output_option("EXR file to write.", dir_okay=False)
 @overwrite_option("Replace an existing output file.")
 @command_options

@@ -227,8 +227,8 @@ def test_the_bake_s_table_has_no_needle_lobes():
 
 @pytest.fixture(scope="module")
 def cosine_lut():
-    """A tiny exact-cosine table (the shipped variant): 2 lobes, 4 x 3 nodes."""
-    return build_lut("ggx", 2, (4, 3), workers=1)
+    """A tiny exact-cosine table: 2 lobes, 4 x 3 nodes."""
+    return build_lut("ggx", 2, (4, 3), "exact-cosine", workers=1)
 
 
 def _quadrature_response(lut, n, v, rough, f0, light, eta_l):
