@@ -577,7 +577,7 @@ class _BrdfTables:
         self.layers = [len(self.distinct) if lut is None else
                        next(k for k, d in enumerate(self.distinct) if d is lut) for lut in luts]
         self.array = "SGBAKE_BRDF_LUT_ARRAY" in (defines or {})
-        self.rows = [(d.lobe_count, *d.roughness_range) for d in self.distinct] + [(0, 0.0, 1.0)]
+        self.rows = [(d.lobe_count, *d.roughness_range, float(d.exact_cosine)) for d in self.distinct] + [(0, 0.0, 1.0, 0.0)]
         if self.array:
             # shade.glsl's default SGBAKE_BRDF_LUT_LAYERS; the J = 0 row only when a material uses it
             count = int((defines or {}).get("SGBAKE_BRDF_LUT_LAYERS", 8))
@@ -609,8 +609,8 @@ class _BrdfTables:
         if not self.array:
             if info_buffer is not None:
                 info_buffer.write(self.info(material))
-            lobes, r0, r1 = self.rows[k]
-            _set(prog, "sgBrdfLutInfo", (float(lobes), float(r0), float(r1), 0.0))
+            lobes, r0, r1, exact = self.rows[k]
+            _set(prog, "sgBrdfLutInfo", (float(lobes), float(r0), float(r1), float(exact)))
 
 
 class GLRenderer:

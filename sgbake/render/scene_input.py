@@ -367,7 +367,9 @@ def _table_lut(texture, table):
     lobes = int(table["lobes"])
     n_rough, width = texture.shape[:2]
     data = texture.reshape(n_rough, lobes, width // lobes, 4).transpose(0, 2, 1, 3)
-    return Lut(np.ascontiguousarray(data), table["model"], roughness_range=tuple(table["roughnessRange"]))
+    # the variant says whether the lobes are cut by the exact cosine (manifests before it: not)
+    return Lut(np.ascontiguousarray(data), table["model"], variant=table.get("variant", "cosine-weighted"),
+               roughness_range=tuple(table["roughnessRange"]))
 
 
 def _mesh_ssdf(vis, vertices, faces, corners, prim):
