@@ -414,6 +414,24 @@ def _start_and_bounds(samples: SampleSet, axis, eta, mu):
     return np.clip(x0, lo + 1e-9, hi - 1e-9), lo, hi
 
 
+def _lbfgs(objective, x0, lo, hi, max_evaluations: int):
+    """nlopt's LD_LBFGS from ``x0`` within ``[lo, hi]``; the caller keeps the best point the
+    objective saw (an nlopt failure ends the run, see :func:`optimise`)."""
+    import nlopt
+
+    opt = nlopt.opt(nlopt.LD_LBFGS, x0.size)
+    opt.set_lower_bounds(lo)
+    opt.set_upper_bounds(hi)
+    opt.set_min_objective(objective)
+    opt.set_maxeval(int(max_evaluations))
+    opt.set_ftol_rel(1e-9)
+    opt.set_vector_storage(12)
+    try:
+        opt.optimize(x0)
+    except (nlopt.RoundoffLimited, getattr(nlopt, "runtime_error", RuntimeError), RuntimeError, ValueError):
+        pass
+
+
 def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150) -> Optimised:
     """L-BFGS (nlopt LD_LBFGS) on all lobe parameters over ``samples``; returns the best found.
 
@@ -428,8 +446,6 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150) -> O
     Python's ``RuntimeError`` when L-BFGS's line search gives up, e.g. with a sun 200x the sky
     whose lobe sits at the sharpness bound): the best point seen is still a valid fit.
     """
-    import nlopt
-
     k = eta.shape[0]
     norm_e = samples.energy
     if norm_e <= 0:
@@ -473,17 +489,7 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150) -> O
         return float(loss)
 
     x0, lo, hi = _start_and_bounds(samples, axis, eta, mu)
-    opt = nlopt.opt(nlopt.LD_LBFGS, x0.size)
-    opt.set_lower_bounds(lo)
-    opt.set_upper_bounds(hi)
-    opt.set_min_objective(objective)
-    opt.set_maxeval(int(max_evaluations))
-    opt.set_ftol_rel(1e-9)
-    opt.set_vector_storage(12)
-    try:
-        opt.optimize(x0)
-    except (nlopt.RoundoffLimited, getattr(nlopt, "runtime_error", RuntimeError), RuntimeError, ValueError):
-        pass
+    _lbfgs(objective, x0, lo, hi, max_evaluations)
     x = best["x"] if best["x"] is not None else x0
     rad = best["radiance"]
     total = best["loss"]

@@ -721,10 +721,40 @@ def intersect_opaque(scene: TriangleScene, origins, directions) -> Hits:
     return hits
 
 
-def _check_options(spp, masking):
+def _check_options(spp, masking, heuristic="power"):
     check_range("spp", spp, 1, 1 << 20, integer=True)
     if masking not in MASKING:
         raise UsageError(f"masking must be one of {', '.join(MASKING)}, got {masking!r}")
+    if heuristic not in ("power", "balance"):
+        raise UsageError(f"heuristic must be power or balance, got {heuristic!r}")
+
+
+def _footprint_materials(materials, surface_ids, st, foot, offset):
+    """Each point's material at its own place ``st + foot @ offset`` of its pixel's st
+    parallelogram (``offset`` in [-0.5, 0.5)^2): ``(materials per point, their indices)``."""
+    at = materials.at_points(surface_ids, st + np.einsum("ijk,ik->ij", foot, offset))
+    return at, np.arange(len(surface_ids), dtype=np.int64)
+
+
+def _add_suns(scene, env, strata, frame, material, mats, out, fresnel, masking):
+    """One cone sample of each sun (``strata``: the Latin-hypercube strata, the generator and
+    ``spp``) at points ``frame = (ns, ng, wo, origins)``, added to ``out`` where unshadowed."""
+    perm, rng, spp = strata
+    ns, ng, wo, origins = frame
+    for sun in env.suns:
+        cone = (perm + rng.random((len(ns), 2))) / spp
+        sd, sc = sun_samples(sun, ns, ng, wo, material, mats, cone, fresnel=fresnel, masking=masking)
+        _add_unoccluded(scene, origins, sd[:, None], sc[:, None], out)
+
+
+def _add_unoccluded(scene, origins, dirs, contrib, out):
+    """Add to ``out (N, 3)`` each sample's contribution ``contrib (N, S, 3)`` whose shadow ray
+    from ``origins (N, 3)`` along ``dirs (N, S, 3)`` reaches the environment (zero contributions
+    cast no ray)."""
+    idx_p, idx_k = np.nonzero(np.any(contrib != 0.0, axis=2))
+    if len(idx_p):
+        keep = ~occluded(scene, origins[idx_p], dirs[idx_p, idx_k])
+        np.add.at(out, idx_p[keep], contrib[idx_p[keep], idx_k[keep]])
 
 
 def shade_points(scene: TriangleScene, env: Environment, points, geometric_normals, shading_normals,
@@ -761,13 +791,9 @@ def shade_points(scene: TriangleScene, env: Environment, points, geometric_norma
     -------
     radiance : ndarray of shape (N, 3), float64
     """
-    _check_options(spp, masking)
-    if heuristic not in ("power", "balance"):
-        raise UsageError(f"heuristic must be power or balance, got {heuristic!r}")
-    points = np.ascontiguousarray(points, np.float64)
-    ng = np.ascontiguousarray(geometric_normals, np.float64)
-    ns = np.ascontiguousarray(shading_normals, np.float64)
-    wo = np.ascontiguousarray(wo, np.float64)
+    _check_options(spp, masking, heuristic)
+    points, ng, ns, wo = (np.ascontiguousarray(a, np.float64)
+                          for a in (points, geometric_normals, shading_normals, wo))
     material = np.ascontiguousarray(material, np.int64)
     n = len(points)
     out = np.zeros((n, 3))
@@ -777,24 +803,20 @@ def shade_points(scene: TriangleScene, env: Environment, points, geometric_norma
     mats = scene.materials
     textured = mats.surfaces is not None
     per_sample = textured and st_footprint is not None and np.any(np.asarray(st_footprint) != 0.0)
+    surface_ids = material
     if textured:  # each point its own material, its texels looked up
-        surface_ids = material
         st = np.zeros((n, 2)) if st is None else np.asarray(st, np.float64)
         mats, material = mats.at_points(surface_ids, st), np.arange(n, dtype=np.int64)
-    eps = 1e-4 * max(scene.extent, 1e-6)
-    origins = points + ng * eps
+    origins = points + ng * (1e-4 * max(scene.extent, 1e-6))
     # Points in blocks, so the stratification table (block x 8 x spp int32) stays under 64 MiB.
     block = max(256, min(n, (64 << 20) // (8 * 4 * spp)))
     for a in range(0, n, block):
-        b = min(n, a + block)
-        m = b - a
-        # Latin hypercube over the spp samples of each point (McKay et al. 1979): in every one of
-        # the 8 dimensions, sample s falls in stratum perm[s] of [0, 1). Unbiased like independent
-        # sampling, with much less variance for the smooth integrands of environment lighting.
+        sl = slice(a, min(n, a + block))
+        m = sl.stop - a
+        # Latin hypercube over each point's spp samples (McKay et al. 1979): in each of 8 dimensions
+        # sample s falls in stratum perm[s] of [0, 1); unbiased, far less variance than independent.
         perm = rng.permuted(np.broadcast_to(np.arange(spp, dtype=np.int32), (m, 8, spp)), axis=2)
-        dirs = np.empty((m, 2, 3))
-        contrib = np.empty((m, 2, 3))
-        sl = slice(a, b)
+        dirs, contrib = np.empty((m, 2, 3)), np.empty((m, 2, 3))
         if per_sample:  # two more Latin-hypercube dimensions: the sample's place in the pixel
             foot = np.asarray(st_footprint, np.float64)[sl]
             perm_st = rng.permuted(np.broadcast_to(np.arange(spp, dtype=np.int32), (m, 2, spp)), axis=2)
@@ -802,27 +824,16 @@ def shade_points(scene: TriangleScene, env: Environment, points, geometric_norma
         for k in range(spp):
             uni = ((perm[:, :, k] + rng.random((m, 8))) / spp).reshape(m, 2, 4)
             if per_sample:
-                offset = (perm_st[:, :, k] + rng.random((m, 2))) / spp - 0.5
-                mats = scene.materials.at_points(surface_ids[sl], st[sl] + np.einsum("ijk,ik->ij", foot, offset))
-                mat_block = np.arange(m, dtype=np.int64)
+                mats, mat_block = _footprint_materials(scene.materials, surface_ids[sl], st[sl], foot,
+                                                       (perm_st[:, :, k] + rng.random((m, 2))) / spp - 0.5)
             _sample_kernel(ns[sl], ng[sl], wo[sl], mat_block, mats.kd, mats.f0, mats.roughness,
                            bool(fresnel), masking == "separable", env.radiance, env.to_world,
                            env.row_cdf, env.col_cdf, env.texel_pdf, env.cos_edges, uni,
                            heuristic == "power", dirs, contrib)
-            live = np.any(contrib != 0.0, axis=2)
-            idx_p, idx_k = np.nonzero(live)
-            if len(idx_p):
-                blocked = occluded(scene, origins[sl][idx_p], dirs[idx_p, idx_k])
-                keep = ~blocked
-                np.add.at(out[sl], idx_p[keep], contrib[idx_p[keep], idx_k[keep]])
-            for sun in env.suns:  # drawn after the map's: a scene without suns keeps its stream
-                cone = ((perm[:, :2, k] + rng.random((m, 2))) / spp)
-                sd, sc = sun_samples(sun, ns[sl], ng[sl], wo[sl], mat_block, mats, cone,
-                                     fresnel=fresnel, masking=masking)
-                hit = np.nonzero(np.any(sc != 0.0, axis=1))[0]
-                if len(hit):
-                    lit = ~occluded(scene, origins[sl][hit], sd[hit])
-                    out[sl][hit[lit]] += sc[hit[lit]]
+            _add_unoccluded(scene, origins[sl], dirs, contrib, out[sl])
+            # the suns are drawn after the map's samples: a scene without suns keeps its stream
+            _add_suns(scene, env, (perm[:, :2, k], rng, spp), (ns[sl], ng[sl], wo[sl], origins[sl]),
+                      mat_block, mats, out[sl], fresnel, masking)
             if progress is not None:
                 progress(m)
     return out / spp
