@@ -577,6 +577,13 @@ def fit_shapes(params0, theta_o, wi, weight, target, *, fix_delta=False, maxeval
             best["f"], best["x"], best["l2"] = f_total, x.copy(), f
         return f_total
 
+    lb, ub = _shape_bounds(n, theta_o, fix_delta, cosine, max_sharpness)
+    _run_lbfgs(objective, np.clip(params0, lb, ub), lb, ub, 1e-10 if worst is None else WORST_FTOL, maxeval)
+    return best["x"], math.sqrt(max(best["l2"], 0.0))
+
+
+def _shape_bounds(n, theta_o, fix_delta, cosine, max_sharpness):
+    """Lower and upper bounds ``(n,)`` of the packed ``(delta, log eta, log mu)`` per lobe."""
     lb = np.empty(n)
     ub = np.empty(n)
     # The axis's polar angle theta_o + delta stays within [-pi/2, pi/2]: above the horizon,
@@ -593,23 +600,24 @@ def fit_shapes(params0, theta_o, wi, weight, target, *, fix_delta=False, maxeval
     if max_sharpness is not None:
         ub[1::3] = min(LOG_SHARPNESS_BOUNDS[1], math.log(max_sharpness))
     lb[2::3], ub[2::3] = LOG_AMPLITUDE_BOUNDS
-    x0 = np.clip(params0, lb, ub)
-    opt = nlopt.opt(nlopt.LD_LBFGS, n)
+    return lb, ub
+
+
+def _run_lbfgs(objective, x0, lb, ub, ftol, maxeval):
+    """nlopt's LD_LBFGS from ``x0``; the objective records the best point it sees. A
+    ``RoundoffLimited`` stop, a NaN objective (ValueError) and nlopt's generic failure when a line
+    search cannot progress from a boundary (RuntimeError) end the run: the best point is kept."""
+    opt = nlopt.opt(nlopt.LD_LBFGS, x0.size)
     opt.set_lower_bounds(lb)
     opt.set_upper_bounds(ub)
     opt.set_min_objective(objective)
-    opt.set_ftol_rel(1e-10 if worst is None else WORST_FTOL)
+    opt.set_ftol_rel(ftol)
     opt.set_xtol_rel(1e-8)
     opt.set_maxeval(maxeval)
     try:
         opt.optimize(x0)
-    except nlopt.RoundoffLimited:
+    except (nlopt.RoundoffLimited, ValueError, RuntimeError, _NLOPT_FAILURE):
         pass
-    except (ValueError, RuntimeError, _NLOPT_FAILURE):
-        # nlopt raises ValueError for a NaN objective and a generic failure (RuntimeError) when
-        # a line search cannot progress from a boundary; the best finite point is kept.
-        pass
-    return best["x"], math.sqrt(max(best["l2"], 0.0))
 
 
 def fresnel_pair(params, theta_o, wi, weight, target_a, target_b, energy_weight=None, eweight=None,
@@ -758,6 +766,42 @@ class SliceFit:
         self.loss = error if loss is None else loss
 
 
+def _cold_fit(lobes, cos_o, theta_o, alpha, nodes, fix_delta, worst, cosine, cap):
+    """A slice's shapes without a warm start: the best of a few starts, ``(params, error)``."""
+    wi, weight, eweight, target = nodes
+    peak = float(target.max()) if target.size else 1.0
+    params, err = None, np.inf
+    for down in _down_starts(lobes, cosine):
+        # exact-cosine: the broadest lobe may also start pointing away from the mirror direction
+        # (at normal incidence: down, -n), where a rough slice rho_s grows towards the horizon
+        # (GGX at roughness 1 and n.v = 1: rho_s = 1 / (2 pi (1 + n.wi)))
+        for eta_scale in (1.0, 0.3, 3.0):
+            p0 = initial_guess(lobes, cos_o, alpha, peak)
+            p0[1::3] += math.log(eta_scale)
+            p0[0::3] = np.where(down, math.pi - theta_o, 0.0)
+            if down.any():
+                p0[1] = math.log(0.5)
+            fixed = np.where(down, math.pi, 0.0) if (fix_delta and cosine) else fix_delta
+            p, e = fit_shapes(p0, theta_o, wi, weight, target, fix_delta=fixed, maxeval=600,
+                              eweight=eweight, worst=worst, cosine=cosine, max_sharpness=cap)
+            if e < err:
+                params, err = p, e
+    return params, err
+
+
+def _worst_case_pair(params, a, b, slice_share):
+    """The Fresnel pair with the worst-case fit's own amplitudes: the shape fit's amplitudes
+    minimise the worst-case loss; the least-squares pair ``(a, b)`` only says how each lobe splits
+    between the f0 part and the rest (where NNLS leaves a lobe without a finite share, e.g. a lobe
+    the cosine cuts to nothing on every node, it takes the slice's own f0 share)."""
+    mu = np.exp(params[2::3])
+    tot = a + b
+    ok = np.isfinite(tot) & (tot > 0)
+    share = np.full(tot.shape, slice_share)
+    share[ok] = np.clip(a[ok] / tot[ok], 0.0, 1.0)
+    return mu * share, mu * (1.0 - share)
+
+
 def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: str = "cosine-weighted",
               warm=None, brdf=None, n_azimuth: int = 16, alpha=None) -> SliceFit:
     """Fit ``lobes`` SGs to one slice.
@@ -811,35 +855,11 @@ def fit_slice(model: str, cos_o: float, roughness: float, lobes: int, variant: s
                                  eweight=eweight, anchor=warm, smoothness=SMOOTHNESS, worst=worst, cosine=cosine,
                                  max_sharpness=cap)
     else:
-        peak = float(target.max()) if target.size else 1.0
-        params, err = None, np.inf
-        for down in _down_starts(lobes, cosine):
-            # exact-cosine: the broadest lobe may also start pointing away from the mirror
-            # direction (at normal incidence: down, -n), where a rough slice rho_s grows towards
-            # the horizon (GGX at roughness 1 and n.v = 1: rho_s = 1 / (2 pi (1 + n.wi)))
-            for eta_scale in (1.0, 0.3, 3.0):
-                p0 = initial_guess(lobes, cos_o, alpha, peak)
-                p0[1::3] += math.log(eta_scale)
-                p0[0::3] = np.where(down, math.pi - theta_o, 0.0)
-                if down.any():
-                    p0[1] = math.log(0.5)
-                fixed = np.where(down, math.pi, 0.0) if (fix_delta and cosine) else fix_delta
-                p, e = fit_shapes(p0, theta_o, wi, weight, target, fix_delta=fixed, maxeval=600,
-                                  eweight=eweight, worst=worst, cosine=cosine, max_sharpness=cap)
-                if e < err:
-                    params, err = p, e
+        params, err = _cold_fit(lobes, cos_o, theta_o, alpha, (wi, weight, eweight, target), fix_delta,
+                                worst, cosine, cap)
     a, b = fresnel_pair(params, theta_o, wi, weight, fa, fb, eweight=eweight, cosine=cosine)
     if worst is not None:
-        # The shape fit's own amplitudes minimise the worst-case loss; the least-squares pair only
-        # says how each lobe splits between the f0 part and the rest.
-        mu = np.exp(params[2::3])
-        tot = a + b
-        # (where NNLS leaves a lobe without a finite share, e.g. a lobe the cosine cuts to
-        # nothing on every node, it takes the slice's own f0 share)
-        ok = np.isfinite(tot) & (tot > 0)
-        share = np.full(tot.shape, float(fa.sum() / max(target.sum(), 1e-300)))
-        share[ok] = np.clip(a[ok] / tot[ok], 0.0, 1.0)
-        a, b = mu * share, mu * (1.0 - share)
+        a, b = _worst_case_pair(params, a, b, float(fa.sum() / max(target.sum(), 1e-300)))
     a, b = _share_merged(params, a, b)
     if cosine:
         a, b = _drop_hidden(params, theta_o, a, b)
