@@ -129,9 +129,17 @@ def as_instances(scene, prototype: str = "/World/Prototypes/Box"):
     return dataclasses.replace(scene, meshes=meshes)
 
 
-def _du(folder: Path) -> int:
+#: The stage cache's folder in a bake's output folder (sgbake.scene.bake.CACHE).
+CACHE_FOLDER = ".sgbake-cache"
+
+
+def _du(folder: Path, skip: str | None = None) -> int:
+    """Bytes of the files under ``folder``, each inode once (what ``du`` counts), leaving out
+    the top-level entry named ``skip``."""
     seen = {}
     for p in folder.rglob("*"):
+        if skip is not None and p.relative_to(folder).parts[0] == skip:
+            continue
         if p.is_file():
             st = p.stat()
             seen[(st.st_dev, st.st_ino)] = st.st_size
@@ -163,8 +171,11 @@ def bake_variant(scene_path, out, variant: str, ssdf: int) -> dict:
     seconds = time.perf_counter() - t0
     summary = report.summary()
     layer_bytes = report.layer.stat().st_size
+    # published: every file of the folder but the stage cache (the assets, the layer and the
+    # engine manifest beside it, 1.7 KB a mesh); the folder: those and the cache, each inode once
+    published = _du(out, skip=CACHE_FOLDER)
     return {"seconds": seconds, "assets_bytes": _du(out / "assets"), "folder_bytes": _du(out),
-            "published_bytes": _du(out / "assets") + layer_bytes, "layer_bytes": layer_bytes,
+            "published_bytes": published, "layer_bytes": layer_bytes,
             "stages_run": len(report.ran), "layer": str(report.layer),
             "stage_seconds": {k: round(v, 2) for k, v in report.stage_timings.items()},
             "timings": {k: round(v, 2) for k, v in report.timings.items()},
@@ -231,7 +242,7 @@ def run(mode: str = "quick") -> dict:
     cfg = MODES["full" if mode == "full" else "quick"]
     load_start = os.getloadavg()
     rows, table = [], ["| boxes | bake | seconds | stages run | assets KB | KB per box | folder / assets | "
-                       "folder / (assets + layer) | error | boxes | floor | noise |",
+                       "folder / published | error | boxes | floor | noise |",
                        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
@@ -279,7 +290,7 @@ def _checks(rows) -> list:
     out = []
     by = {(r["metrics"]["count"], r["setting"]["bake"]): r["metrics"] for r in rows}
     for (count, variant), m in sorted(by.items()):
-        out.append({"name": f"{count} boxes {variant}: folder with cache <= 1.2x assets and layer",
+        out.append({"name": f"{count} boxes {variant}: folder with cache <= 1.2x what it publishes",
                      "value": m["folder_bytes"] / m["published_bytes"], "limit": 1.2,
                      "passed": bool(m["folder_bytes"] <= 1.2 * m["published_bytes"])})
     big, small = max(c for c, _ in by), min(c for c, _ in by)
