@@ -88,3 +88,13 @@ def test_junit_counts_match_what_junitparser_counts(baked, spheres, tmp_path):
     # on stdout without --json: the same XML
     stdout = sgbake("validate", layer, "--format", "junit", "--no-stale", "--no-usd")
     assert stdout.exit_code == 1 and stdout.stdout == report.read_text()
+
+
+def test_strict_passes_a_layer_without_warnings(baked):
+    # --strict turns warnings into failures (tests/lighting/test_select.py makes a layer with a
+    # missed lobe-count target and sees exit 1); a clean layer stays exit 0 with the same report
+    plain = sgbake("validate", baked, "--json")
+    strict = sgbake("validate", baked, "--strict", "--json")
+    assert plain.exit_code == strict.exit_code == 0, strict
+    assert strict.json["valid"] is True and strict.json.get("layer_warnings", []) == []
+    assert _without_timings(strict.json) == _without_timings(plain.json)
