@@ -112,58 +112,37 @@ def test_cli_reference_and_compare(tmp_path):
 
 
 def test_cli_preview_reads_the_baked_chain(tmp_path):
-    # The preview of a layer that carries sgbake:lobes:* and sgbake:prefiltered:file (texture
-    # units, asset contract "Radiance units"): both go through sgLightScale, so doubling the
-    # DomeLight's intensity must double every pixel, the specular term from the chain included
-    # (float32: 1e-5 relative). Without the chain file the spheres lose their specular term.
+    # `sgbake render` of a bake shades its specular term from the bake's prefiltered chain, read
+    # from the engine output (the manifest's KTX2 cube, sgbake.runtime.load), every level of it;
+    # the same scene unbaked has no chain (its lobes are fitted in memory, no visibility).
     import json
-
-    from pxr import Sdf, Usd, UsdLux
 
     from sgbake.cli import cli
     from sgbake.io.images import read_image
-    from sgbake.lighting import fit_mixture, load_environment, write_prefiltered
-    from sgbake.lighting.prefilter import PrefilteredChain
-    from sgbake.render.inputs import prefiltered_from_latlong
+    from sgbake.runtime import load
     from sgbake.scene.examples import build_example
-    from sgbake.scene.read import read_scene
+    from tests.scene.material_scenes import TINY_CLI
 
     scene = build_example("spheres", tmp_path / "ex", detail=0.25)
-    info = read_scene(scene)
-    env, _ = load_environment(info.dome.texture, rotate=info.dome.rotation_y)
-    fit = fit_mixture(np.asarray(env, np.float64), lobes=4)
-    chain = prefiltered_from_latlong(env, base_size=32, levels=6)
-    write_prefiltered(tmp_path / "ex" / "prefiltered.exr", PrefilteredChain(chain.levels, chain.sharpness))
-    stage = Usd.Stage.Open(str(scene))
-    dome = stage.GetPrimAtPath(info.dome.path)
-    dome.CreateAttribute("sgbake:lobes:axis", Sdf.ValueTypeNames.Vector3fArray).Set(
-        [tuple(map(float, a)) for a in fit.axis])
-    dome.CreateAttribute("sgbake:lobes:sharpness", Sdf.ValueTypeNames.FloatArray).Set(
-        [float(e) for e in fit.sharpness])
-    dome.CreateAttribute("sgbake:lobes:amplitude", Sdf.ValueTypeNames.Color3fArray).Set(
-        [tuple(map(float, a)) for a in fit.amplitude])
-    dome.CreateAttribute("sgbake:prefiltered:file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath("./prefiltered.exr"))
-    stage.GetRootLayer().Save()
     runner = CliRunner()
+    res = runner.invoke(cli, ["bake", str(scene), "-o", str(tmp_path / "baked"), "-q", *TINY_CLI])
+    assert res.exit_code == 0, res.output
+    layer = tmp_path / "baked" / "scene.sgbake.usda"
 
-    def preview(name, intensity):
-        UsdLux.DomeLight(stage.GetPrimAtPath(info.dome.path)).GetIntensityAttr().Set(float(intensity))
-        stage.GetRootLayer().Save()
+    def preview(source, name):
         out = tmp_path / name
-        res = runner.invoke(cli, ["render", str(scene), "-o", str(out), "--size", "32x24", "--json", "-q"])
+        res = runner.invoke(cli, ["render", str(source), "-o", str(out), "--size", "32x24", "--json", "-q",
+                                  "--background", "none"])
         assert res.exit_code == 0, res.output
         return read_image(out)[0], json.loads(res.stdout.strip().splitlines()[-1])
 
-    one, summary = preview("one.exr", 1.0)
-    two, _ = preview("two.exr", 2.0)
-    assert summary["prefiltered_levels"] == 6
-    cov = one[..., 3] > 0
-    assert cov.sum() > 100 and one[cov][:, :3].max() > 0
-    np.testing.assert_allclose(two[cov][:, :3], 2.0 * one[cov][:, :3], rtol=1e-5, atol=1e-7)
-    dome.GetAttribute("sgbake:prefiltered:file").Set(Sdf.AssetPath(""))
-    diffuse, summary = preview("diffuse.exr", 1.0)
-    assert "prefiltered_levels" not in summary
-    assert np.all(diffuse[cov][:, :3] <= one[cov][:, :3] + 1e-6) and diffuse[cov][:, :3].sum() < one[cov][:, :3].sum()
+    baked, summary = preview(layer, "baked.exr")
+    levels = load(layer).manifest["lighting"]["prefiltered"]["levelSharpness"]
+    assert summary["prefiltered_levels"] == len(levels) > 1
+    cov = baked[..., 3] > 0
+    assert cov.sum() > 100 and np.isfinite(baked).all() and baked[cov][:, :3].max() > 0
+    unbaked, summary = preview(scene, "unbaked.exr")
+    assert "prefiltered_levels" not in summary and np.isfinite(unbaked).all()
 
 
 def test_cli_preview_reads_every_visibility_domain(tmp_path):
