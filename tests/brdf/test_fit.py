@@ -13,6 +13,18 @@ from sgbake.brdf import fit, models
 from sgbake.testing import integrate_sphere
 
 
+
+def _assert_gradient(loss, p):
+    """``loss(x, g)``'s analytic gradient at ``p`` against central differences (step 1e-6)."""
+    g, tmp, num = np.empty_like(p), np.empty_like(p), np.empty_like(p)
+    assert np.isfinite(loss(p, g))
+    for k in range(p.size):
+        pp, pm = p.copy(), p.copy()
+        pp[k] += 1e-6
+        pm[k] -= 1e-6
+        num[k] = (loss(pp, tmp) - loss(pm, tmp)) / 2e-6
+    assert np.allclose(g, num, rtol=1e-5, atol=1e-8)
+
 def test_gradient_matches_finite_differences():
     cos_o, rough = 0.6, 0.3
     wi, w = fit.slice_nodes(cos_o, rough ** 2)
@@ -118,14 +130,7 @@ def test_worst_case_gradient_matches_finite_differences(cos_o, rough):
                                     wc.light_eta, wc.light_scale, wc.light_target, wc.light_u, wc.point_u, g,
                                     np.ones(w.size), False)
 
-    g, tmp, num = np.empty_like(p), np.empty_like(p), np.empty_like(p)
-    assert np.isfinite(loss(p, g))
-    for k in range(p.size):
-        pp, pm = p.copy(), p.copy()
-        pp[k] += 1e-6
-        pm[k] -= 1e-6
-        num[k] = (loss(pp, tmp) - loss(pm, tmp)) / 2e-6
-    assert np.allclose(g, num, rtol=1e-5, atol=1e-8)
+    _assert_gradient(loss, p)
 
 
 def test_worst_case_light_targets_match_independent_quadrature():
@@ -158,14 +163,7 @@ def test_exact_cosine_gradient_matches_finite_differences(cos_o, rough):
         return fit._loss_grad_worst(x, theta, wi, w, target, scale, 16.0, et, 10.0, 8, wc.fpk, np.zeros((0, 3)),
                                     empty, empty, empty, empty, wc.point_u * wc.points_share, g, cosw, True)
 
-    g, tmp, num = np.empty_like(p), np.empty_like(p), np.empty_like(p)
-    assert np.isfinite(loss(p, g))
-    for k in range(p.size):
-        pp, pm = p.copy(), p.copy()
-        pp[k] += 1e-6
-        pm[k] -= 1e-6
-        num[k] = (loss(pp, tmp) - loss(pm, tmp)) / 2e-6
-    assert np.allclose(g, num, rtol=1e-5, atol=1e-8)
+    _assert_gradient(loss, p)
 
 
 def test_exact_cosine_lobes_beat_the_in_plane_floor_at_roughness_one():
