@@ -237,7 +237,7 @@ class BakeSettings:
     def checked(cls, resolution=DEFAULT_RESOLUTION, stored_resolution=None, quantization=DEFAULT_QUANTIZATION,
                 max_distance=DEFAULT_MAX_DISTANCE, **rest) -> "BakeSettings":
         resolution = int(check_range("resolution", resolution, 4, 256, integer=True))
-        stored = min(16, resolution) if stored_resolution is None else stored_resolution
+        stored = min(DEFAULT_STORED_RESOLUTION, resolution) if stored_resolution is None else stored_resolution
         stored = int(check_range("stored resolution", stored, 2, resolution, integer=True))
         if quantization not in (8, 16):
             raise UsageError(f"quantization must be 8 or 16 bits, got {quantization!r}")
