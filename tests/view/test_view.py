@@ -172,9 +172,12 @@ def open_page(chromium, folder, query="", size=SIZE, timeout=300) -> dict:
 
 
 def webgl_problems(page) -> list:
-    """The page's own reports (GL errors, shader logs, failures) and Chromium's WebGL messages."""
+    """The page's own reports (GL errors, shader logs, failures) and Chromium's WebGL messages,
+    less the driver's performance notices (KHR_debug type PERFORMANCE, e.g. "GPU stall due to
+    ReadPixels" when the test reads the canvas back under load): advice, not an error."""
     lines = [line for line in page["console"]
-             if "sgbake view:" in line or "WebGL" in line or "GL_INVALID" in line or "GL ERROR" in line]
+             if ("sgbake view:" in line or "WebGL" in line or "GL_INVALID" in line or "GL ERROR" in line)
+             and not ("GL Driver Message (" in line and ", Performance," in line)]
     return list(page["stats"].get("problems", [])) + lines
 
 
