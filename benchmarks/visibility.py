@@ -73,7 +73,7 @@ def throughput(mesh, resolution=32, threads=None, rounds=ROUNDS):
     from sgbake.scene.procedural import plane_with_box
     from sgbake.visibility.trace import BATCH, make_rays
 
-    cleaned, _, _ = _clean_all([mesh])
+    cleaned, _ = _clean_all([mesh])
     scene = RayScene(cleaned)
     normals = _vertex_normals_for(mesh)
 

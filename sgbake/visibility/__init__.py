@@ -77,13 +77,12 @@ def _clean_all(meshes):
     """Clean every mesh for tracing (merging by position only, UVs ignored)."""
     from sgbake.io.meshes import clean_mesh
 
-    cleaned, reports, maps = [], [], []
+    cleaned, reports = [], []
     for m in meshes:
-        c, r, vmap = clean_mesh(dataclasses.replace(m, uvs=None), return_map=True)
+        c, r = clean_mesh(dataclasses.replace(m, uvs=None))
         cleaned.append(c)
         reports.append(r)
-        maps.append(vmap)
-    return cleaned, reports, maps
+    return cleaned, reports
 
 
 def _vertex_normals_for(mesh):
@@ -114,7 +113,7 @@ def is_occluded_anywhere(meshes, target: int, *, resolution: int = 8, max_sample
     from sgbake.visibility.trace import trace_hits
 
     if scene is None:
-        cleaned, _, _ = _clean_all(meshes)
+        cleaned, _ = _clean_all(meshes)
         scene = RayScene(cleaned)
         mesh = cleaned[target]
     else:
@@ -256,13 +255,12 @@ class BakeSettings:
 @dataclasses.dataclass
 class OccluderScene:
     """The common core of every domain's bake: the scene's meshes as given, cleaned for tracing
-    (with their clean-up reports and vertex maps), the Embree scene over all of them, and each
+    (with their clean-up reports), the Embree scene over all of them, and each
     mesh's file-safe asset name."""
 
     meshes: list
     cleaned: list
     reports: list
-    maps: list
     rays: object
     names: list
     prepare_s: float = 0.0
@@ -274,9 +272,9 @@ class OccluderScene:
         if not meshes:
             raise UsageError("no meshes given")
         t0 = time.perf_counter()
-        cleaned, reports, maps = _clean_all(meshes)
+        cleaned, reports = _clean_all(meshes)
         rays = RayScene(cleaned)
-        return cls(list(meshes), cleaned, reports, maps, rays, unique_names(meshes), time.perf_counter() - t0)
+        return cls(list(meshes), cleaned, reports, rays, unique_names(meshes), time.perf_counter() - t0)
 
     def start(self, target: int, domain: str):
         """A fresh result for ``target`` and its timings dict."""
