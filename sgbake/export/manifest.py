@@ -177,6 +177,8 @@ def _ssdf(path, out: _Out, done: dict) -> dict:
              "maxDistance": float(h["sgbake:maxDistance"])}
     if "sgbake:lightmapSize" in h:
         entry["lightmapSize"] = [int(v) for v in h["sgbake:lightmapSize"]]
+    if "sgbake:regions" in h:  # a lightmap atlas shared by several meshes
+        entry["regions"] = int(h["sgbake:regions"])
     if "sgbake:volumeDims" in h:
         entry["volumeDims"] = [int(v) for v in h["sgbake:volumeDims"]]
         entry["volumeBox"] = _floats(h["sgbake:volumeBox"], 3)
@@ -189,6 +191,7 @@ def _visibility(mesh, prim, out: _Out, done: dict, primvars: list) -> dict:
     the static scene's probe volume it reads as well. An instance proxy gets no lightmap primvar
     (composition hides what a layer authors below an instanceable prim)."""
     from sgbake.export.primvar import ATTRIBUTE, lightmap_primvar
+    from sgbake.visibility.texel import region_extras
 
     vis = {"domain": str(mesh.value(_spec.VISIBILITY_DOMAIN)), "reason": str(mesh.value(_spec.VISIBILITY_REASON)),
            "space": str(mesh.value(_spec.VISIBILITY_SPACE))}
@@ -199,8 +202,12 @@ def _visibility(mesh, prim, out: _Out, done: dict, primvars: list) -> dict:
             vis["uvPrimvar"] = None
             vis["uvPrimvarReason"] = "an instance proxy: a primvar below an instanceable prim is not composed"
         elif vis["domain"] == "texel":
-            samples = np.load(out.asset(mesh, _spec.VISIBILITY_SAMPLES_FILE))
-            values, indices, why = lightmap_primvar(prim, samples)
+            region = int(mesh.value(_spec.VISIBILITY_REGION))
+            extras = _samples(out.asset(mesh, _spec.VISIBILITY_SAMPLES_FILE), done)
+            if region >= 0:  # one region of a lightmap atlas shared by several meshes
+                vis["region"] = region
+                vis["regionRect"] = [int(v) for v in extras["region_rects"][region]]
+            values, indices, why = lightmap_primvar(prim, region_extras(extras, region))
             vis["uvPrimvar"] = None if values is None else ATTRIBUTE
             if values is None:
                 vis["uvPrimvarReason"] = why
@@ -210,6 +217,15 @@ def _visibility(mesh, prim, out: _Out, done: dict, primvars: list) -> dict:
     if scene is not None:
         vis["sceneVolume"] = _ssdf(scene, out, done)
     return vis
+
+
+def _samples(path, done: dict) -> dict:
+    """A texel asset's samples file as a dict of arrays, read once however many meshes share it."""
+    key = ("samples", path)
+    if key not in done:
+        with np.load(path) as npz:
+            done[key] = {k: npz[k] for k in npz.files if k not in ("positions", "normals")}
+    return done[key]
 
 
 def _instance_proxies(baked) -> list:

@@ -214,8 +214,10 @@ class MeshSsdf:
         return DOMAIN_CODES[self.domain]
 
     @staticmethod
-    def from_asset(asset, vertices, tolerance: float = 1e-5) -> "MeshSsdf":
-        """Prepare ``asset`` for the mesh with ``vertices`` (world space, as drawn).
+    def from_asset(asset, vertices, tolerance: float = 1e-5, region=None) -> "MeshSsdf":
+        """Prepare ``asset`` for the mesh with ``vertices`` (world space, as drawn); ``region``:
+        the mesh's region of a lightmap atlas shared by several meshes
+        (:func:`sgbake.visibility.texel.region_extras`; None for an asset of one mesh).
 
         Vertex domain: the mesh's vertices are matched to the asset's samples by position (the
         baker may weld or reorder vertices). Texel domain: the asset's lightmap triangles index
@@ -240,9 +242,17 @@ class MeshSsdf:
                                  "(the asset is stale: rebake)", asset.path)
             return MeshSsdf(vertex_samples=index, **common)
         if asset.domain == "texel":
-            ex = asset.extras
+            from sgbake.visibility.texel import region_extras
+
+            ex = dict(asset.extras, **region_extras(asset.extras, region))
             uv_vertex = np.asarray(ex["uv_vertex"], np.int64)
             covered = np.asarray(ex["covered"], bool)
+            if "rect" in ex:  # the covered texels of the mesh's own region
+                x0, y0, w, h = (int(v) for v in ex["rect"])
+                grid = covered.reshape(int(ex["lightmap_size"][1]), int(ex["lightmap_size"][0]))
+                covered = np.zeros_like(grid)
+                covered[y0:y0 + h, x0:x0 + w] = grid[y0:y0 + h, x0:x0 + w]
+                covered = covered.reshape(-1)
             lo, hi = vertices.min(0) - tolerance * size, vertices.max(0) + tolerance * size
             inside = np.all((asset.positions[covered] >= lo) & (asset.positions[covered] <= hi), axis=1)
             if uv_vertex.size and (uv_vertex.min() < 0 or uv_vertex.max() >= len(vertices)) or not inside.all():

@@ -112,11 +112,17 @@ def _publish(cache: Cache, stage, result, assets: Path) -> dict:
     hard links, each put in place by a rename; files already linked are left); returns
     ``{file name: published path}``."""
     published = {}
-    folder = assets / _asset_folder(stage)
-    for filename in result.get("files", []):
+    folder, entry, files = assets / _asset_folder(stage), cache.entry(stage.key), result.get("files", [])
+    if result.get("atlas"):  # a region of a lightmap atlas shared by several meshes: published once
+        atlas = cache.lookup(result["atlas"])
+        if atlas is None:
+            raise InputError(f"the lightmap atlas {result['atlas'][:12]} of stage {stage.key[:12]} has no cache "
+                             "entry after the bake", cache.root)
+        folder, entry, files = assets / f"ssdf-atlas-{result['atlas'][:16]}", cache.entry(result["atlas"]), atlas["files"]
+    for filename in files:
         # A hard link to the cache file (one copy on disk); the planner verifies every cache
         # entry it reuses, so an asset damaged in place (and with it the entry) is baked again.
-        publish_file(cache.entry(stage.key) / filename, folder / filename)
+        publish_file(entry / filename, folder / filename)
         published[filename] = folder / filename
     return published
 
@@ -177,7 +183,8 @@ def _submit_batches(plan, batches: dict, cache: Cache, executor) -> dict:
     for members in batches.values():
         meshes, _ = stage_meshes(plan.scene, members[0])
         jobs = [(s.key, s.params, stage_meshes(plan.scene, s)[1]) for s in members]
-        f = executor.submit(_Timed(tasks.run_visibility_batch), jobs, meshes, str(cache.root))
+        run = tasks.run_visibility_atlas if members[0].packed else tasks.run_visibility_batch
+        f = executor.submit(_Timed(run), jobs, meshes, str(cache.root))
         futures[f] = [s.name for s in members]
     return futures
 
@@ -437,6 +444,8 @@ def _overs(plan, cache: Cache, assets: Path, layer: Path):
                                "sgbake:visibility:reason": result.get("reason", "")})
                 if result.get("samples_file"):
                     values["sgbake:visibility:samplesFile"] = relative_asset(files[result["samples_file"]], layer)
+                if result.get("atlas"):
+                    values["sgbake:visibility:region"] = int(result["region"])
         if stage.space == "local":
             values["sgbake:visibility:space"] = "local"
             values.update(_scene_volume_values(plan, cache, assets, layer, outputs))

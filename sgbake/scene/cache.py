@@ -124,6 +124,12 @@ def combine_keys(*keys) -> str:
     return hash_bytes("|".join(k or "" for k in keys).encode())
 
 
+def atlas_key(members) -> str:
+    """The cache key of a lightmap atlas shared by several texel stages
+    (:func:`sgbake.scene.tasks.run_visibility_atlas`): its members' keys in region order."""
+    return combine_keys("visibility-atlas", *members)
+
+
 def stage_key(kind: str, inputs: dict, params: dict) -> str:
     """The cache key of a stage: sha256 of kind, input hashes, parameters and versions (the
     format version, sgbake's version and the stage's manual version).
@@ -144,6 +150,7 @@ class Cache:
 
     def __init__(self, root):
         self.root = Path(root)
+        self._verified = {}  # shared atlases verified by this object: {key: whole}
 
     def entry(self, key: str) -> Path:
         return self.root / key
@@ -161,6 +168,9 @@ class Cache:
             path = self.entry(key) / name
             if not path.is_file() or (name in sizes and path.stat().st_size != sizes[name]):
                 return None
+        # A stage whose SSDF is a region of a shared atlas holds no file: its atlas must be whole.
+        if result.get("atlas") and self.lookup(result["atlas"]) is None:
+            return None
         return result
 
     def verify(self, key: str) -> bool:
@@ -173,6 +183,11 @@ class Cache:
         result = self.lookup(key)
         if result is None:
             return False
+        if result.get("atlas"):  # its files are the shared atlas's, checked once for all its members
+            if result["atlas"] not in self._verified:
+                self._verified[result["atlas"]] = self.verify(result["atlas"])
+            if not self._verified[result["atlas"]]:
+                return False
         digests = result.get("digests", {})
         return all(hash_file(self.entry(key) / name) == digests[name]
                    for name in result.get("files", []) if name in digests)

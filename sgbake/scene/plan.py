@@ -197,6 +197,9 @@ class Stage:
     batch : int or None
         Small meshes' visibility stages that run as one task (:data:`SMALL_MESH_VERTICES`), the
         same number for each stage of the task; None: a task of its own.
+    packed : bool
+        A crowded scene's small texel stage: its task packs the lightmaps of its stages into one
+        shared atlas (:func:`sgbake.scene.tasks.run_visibility_atlas`), each mesh a region.
     """
 
     name: str
@@ -213,6 +216,7 @@ class Stage:
     box: object = None
     prototype: str = ""
     batch: int | None = None
+    packed: bool = False
 
     def to_json(self) -> dict:
         out = {"name": self.name, "kind": self.kind, "action": self.action, "reason": self.reason,
@@ -530,9 +534,10 @@ def _visibility_stages(scene, options: BakeOptions, geo: _Geometry) -> list:
         if params.lightmap_size == CROWD_LIGHTMAP and options.lightmap_size is None:
             why += (f"; one of {geo.crowded} small meshes (at most {SMALL_MESH_VERTICES} vertices): "
                     f"a {CROWD_LIGHTMAP}^2 lightmap of {params.stored}^2 tiles")
+        crowd = params.lightmap_size == CROWD_LIGHTMAP and options.lightmap_size is None
         stages.append(Stage(name, "visibility", "bake",
                             f"{params.domain} SSDF, {params.resolution}^2 per sample{why}", key,
-                            params, [item.path], index=index, occluders=static))
+                            params, [item.path], index=index, occluders=static, packed=crowd))
     return stages
 
 
@@ -635,7 +640,8 @@ def _mark_cached(plan: Plan, cache, occlusion, no_cache: bool):
             continue
         if stage.key not in hits:
             hit = cache.lookup(stage.key) if (cache is not None and not no_cache) else None
-            hits[stage.key] = "damaged" if hit is not None and hit.get("files") and not cache.verify(stage.key) else hit
+            hits[stage.key] = ("damaged" if hit is not None and (hit.get("files") or hit.get("atlas"))
+                               and not cache.verify(stage.key) else hit)
         hit = hits[stage.key]
         if hit == "damaged":
             # Its files changed since they were committed (a published asset is a hard link to
@@ -688,23 +694,45 @@ class _SharedOcclusionTest:
 def _batch_small_meshes(plan: Plan):
     """Put the world-space vertex and texel stages of small meshes (at most
     :data:`SMALL_MESH_VERTICES` vertices) into tasks of :data:`BATCH_STAGES` stages, each task
-    building the occluder scene once for all its meshes (one stage per mesh still: its own key,
-    cache entry and bytes). Only where two or more such stages are to bake."""
+    building the occluder scene once for all its meshes (one stage per mesh still: its own key
+    and cache entry). Only where two or more such stages are to bake, except that a crowded
+    scene's small texel stages (:func:`_packs`) always run as a task: their lightmaps are the
+    regions of one shared atlas a task (:func:`sgbake.scene.tasks.run_visibility_atlas`; one
+    region when a single one is left to bake), batched apart from the other small stages."""
     small = [s for s in plan.stages if s.kind == "visibility" and s.action == "bake" and s.space == "world"
              and s.params.domain in ("vertex", "texel") and plan.scene.meshes[s.index].mesh.vertex_count
              <= SMALL_MESH_VERTICES]
+    batched = {id(s) for s in small}
+    for stage in plan.stages:
+        if stage.packed and (id(stage) not in batched or not _packs(stage)):
+            stage.packed = False  # cached or skipped: nothing to pack
     seen = {}
     for stage in small:
         seen.setdefault(stage.key, stage)
     unique = list(seen.values())
-    if len(unique) < 2:
-        return
-    for k, stage in enumerate(unique):
-        stage.batch = k // BATCH_STAGES
-    count = -(-len(unique) // BATCH_STAGES)
+    packed = [s for s in unique if s.packed]
+    rest = [s for s in unique if not s.packed] if len(unique) >= 2 else []
+    groups = [packed[k:k + BATCH_STAGES] for k in range(0, len(packed), BATCH_STAGES)]
+    groups += [rest[k:k + BATCH_STAGES] for k in range(0, len(rest), BATCH_STAGES)]
+    for number, group in enumerate(groups):
+        for stage in group:
+            stage.batch = number
     for stage in small:
-        stage.batch = seen[stage.key].batch
-        stage.reason += f"; one task with the other small meshes ({len(unique)} in {count} task(s))"
+        first = seen[stage.key]
+        if first.batch is None:
+            continue
+        stage.batch, stage.packed = first.batch, first.packed
+        stage.reason += f"; one task with the other small meshes ({len(unique)} in {len(groups)} task(s))"
+        if stage.packed:
+            stage.reason += (f", its lightmap a {stage.params.lightmap_size}^2 region of the task's shared "
+                             f"lightmap atlas")
+
+
+def _packs(stage) -> bool:
+    """Whether a small mesh's stage packs into a shared atlas: a crowded scene's texel stage at
+    the crowd's lightmap (:data:`CROWD_LIGHTMAP`, :data:`CROWD_STORED`); a scene of a few props
+    and a lightmap size given on the command line keep one asset per mesh."""
+    return stage.params.domain == "texel" and stage.packed
 
 
 def stage_meshes(scene, stage):

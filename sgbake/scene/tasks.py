@@ -202,6 +202,72 @@ def run_visibility_batch(stages: list, meshes: list, cache_root: str) -> list:
     return [cache.lookup(key) for key, _, _ in stages]
 
 
+def run_visibility_atlas(stages: list, meshes: list, cache_root: str) -> list:
+    """Bake the texel stages of several small meshes (``stages``: ``(key, params, index)``, one
+    :class:`~sgbake.visibility.params.SsdfParams` for all, world space, all tracing ``meshes``)
+    into one shared lightmap atlas (:func:`sgbake.visibility.atlas.bake_texel_atlas`): one EXR, one
+    samples file and one spot check for the task instead of one of each per mesh (decision 191's
+    profile: most of a small mesh's time was per file). The atlas is a cache entry of its own,
+    keyed by its members' keys in order (:func:`atlas_key`); each stage's entry holds no file and
+    names the atlas and its ``region`` (:meth:`sgbake.scene.cache.Cache.lookup` finds no stage
+    whose atlas is gone). Returns the stages' ``result.json`` in the order of ``stages``."""
+    from sgbake.scene.cache import atlas_key
+
+    cache = Cache(cache_root)
+    todo, seen = [], set()
+    for key, params, index in stages:
+        if cache.lookup(key) is None and key not in seen:
+            seen.add(key)
+            todo.append((key, params, index))
+    if todo:
+        from sgbake.visibility import SPOT_CHECK_LOBES, BakeSettings, OccluderScene
+        from sgbake.visibility.atlas import bake_texel_atlas
+
+        params = todo[0][1]
+        scene = OccluderScene.build(meshes)
+        settings = BakeSettings.checked(params.resolution, params.stored_resolution, params.quantization,
+                                        spot_lobes=SPOT_CHECK_LOBES)
+        shared = atlas_key([key for key, _, _ in todo])
+        with cache.writing(shared) as tmp:
+            work = tmp / "work"
+            work.mkdir()
+            result, regions = bake_texel_atlas(scene, [index for _, _, index in todo], settings, work,
+                                               params.lightmap_size)
+            entry = _atlas_entry(tmp, shared, result, [key for key, _, _ in todo])
+            shutil.rmtree(work, ignore_errors=True)
+            Cache.commit(tmp, entry)
+        for (key, _, _), region in zip(todo, regions):
+            with cache.writing(key) as tmp:
+                Cache.commit(tmp, _member_entry(key, cache.lookup(shared), region, len(todo)))
+    return [cache.lookup(key) for key, _, _ in stages]
+
+
+def _atlas_entry(tmp: Path, key: str, result, members: list) -> dict:
+    """The ``result.json`` of a shared atlas's cache entry (its files placed in ``tmp``)."""
+    from sgbake.io.images import read_attributes
+
+    if result.domain == "none" or result.path is None:
+        return {"kind": "visibility-atlas", "key": key, "files": [], "domain": "none", "members": members}
+    main, sidecar = _place(result.path, tmp), _place(result.samples_path, tmp)
+    header = read_attributes(tmp / main)
+    return {"kind": "visibility-atlas", "key": key, "files": [main, sidecar], "file": main, "samples_file": sidecar,
+            "domain": "texel", "samples": int(header.get("sgbake:sampleCount", 0)),
+            "resolution": int(header.get("sgbake:storedResolution", 0)), "members": members,
+            "counts": result.counts, "spot_check": dict(result.errors or {})}
+
+
+def _member_entry(key: str, atlas: dict, region: int, count: int) -> dict:
+    """One stage's ``result.json`` in a shared atlas: no file of its own, the atlas and its region."""
+    if region < 0:
+        return {"kind": "visibility", "key": key, "files": [], "domain": "none",
+                "reason": "unoccluded: no ray from the mesh hits any geometry"}
+    return {"kind": "visibility", "key": key, "files": [], "atlas": atlas["key"], "region": int(region),
+            "file": atlas["file"], "samples_file": atlas["samples_file"], "domain": "texel",
+            "samples": atlas["samples"], "resolution": atlas["resolution"],
+            "reason": f"texel SSDF, region {region} of a lightmap atlas shared by {count} small meshes",
+            "spot_check": atlas.get("spot_check", {})}
+
+
 def _bake_one(scene, params, index: int, work: Path, spot_lobes=None):
     """One texel or vertex target on a prebuilt :class:`sgbake.visibility.OccluderScene`, with the
     settings :func:`sgbake.visibility.bake_visibility` checks for the same record (``spot_lobes``:

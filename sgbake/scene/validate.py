@@ -363,7 +363,11 @@ def _check_scene_volume(prim, problems):
                                                            f"{header.get('sgbake:domain')!r}, not a probe volume"))
 
 
-def _check_mesh(prim, problems):
+def _check_mesh(prim, problems, shared=None):
+    """One mesh's visibility: domain, files, the header against the layer, a shared atlas's
+    region; ``shared`` (a dict) keeps what was read of a file that several meshes name (its
+    header and the problems found in it, reported once)."""
+    shared = {} if shared is None else shared
     where = prim.path
     domain = prim.get(spec.VISIBILITY_DOMAIN) or "none"
     _check_scene_volume(prim, problems)
@@ -377,17 +381,23 @@ def _check_mesh(prim, problems):
         problems.append(Problem("domain", where, f"domain {domain} needs sgbake:visibility:file, which is empty"))
         return
     _asset(prim, spec.VISIBILITY_SAMPLES_FILE, problems)
-    _check_samples(prim, problems)
     samples = prim.get(spec.VISIBILITY_SAMPLES)
     resolution = prim.get(spec.VISIBILITY_RESOLUTION)
     if domain == "vertex" and samples != prim.points:
         problems.append(Problem("domain", where, f"vertex domain with {samples} samples, but the mesh has "
                                                  f"{prim.points} points"))
     if path is None:
+        _check_samples(prim, problems)
         return
-    header, _ = _read_asset(path, problems, where)
+    if path not in shared:
+        found = []
+        _check_samples(prim, found)
+        shared[path] = (_read_asset(path, found, where)[0], found)
+        problems.extend(found)
+    header = shared[path][0]
     if header is None:
         return
+    _check_region(prim, path, header, problems)
     if header.get("sgbake:domain") != domain:
         problems.append(Problem("asset-header", str(path), f"the file holds domain {header.get('sgbake:domain')!r}, "
                                                            f"USD says {domain!r}"))
@@ -397,6 +407,21 @@ def _check_mesh(prim, problems):
     if header.get("sgbake:storedResolution") != resolution:
         problems.append(Problem("asset-header", str(path), f"the file's tiles are {header.get('sgbake:storedResolution')} "
                                                            f"wide, USD says {resolution}"))
+
+
+def _check_region(prim, path, header, problems):
+    """A texel mesh's region of a lightmap atlas shared by several meshes
+    (``sgbake:visibility:region``, the file's ``sgbake:regions``): named where the file is shared,
+    within the regions the file holds, and absent where the file is the mesh's alone."""
+    region = prim.get(spec.VISIBILITY_REGION)
+    held = header.get("sgbake:regions")
+    region = -1 if region is None else int(region)
+    if held is None and region >= 0:
+        problems.append(Problem("asset-header", str(path), f"{prim.path} names region {region}, the file is one "
+                                                           "mesh's lightmap (no sgbake:regions)"))
+    elif held is not None and not 0 <= region < int(held):
+        problems.append(Problem("domain", prim.path, f"sgbake:visibility:region is {region}, the shared lightmap "
+                                                     f"atlas holds regions 0-{int(held) - 1}"))
 
 
 def _check_occluders(prim, problems, stage=None):
@@ -510,9 +535,10 @@ def validate(path, *, usd: bool = True, stale: bool = True) -> Report:
         _check_dome(prim, problems)
     scene = _read_scene(baked)
     meshes = _drawn_meshes(baked, scene)
+    shared = {}  # a lightmap atlas several meshes share: read and checked once
     for prim in meshes.values():
         _common(prim, "SgbakeVisibilityAPI", problems, counts)
-        _check_mesh(prim, problems)
+        _check_mesh(prim, problems, shared)
         if "SgbakeOccluderAPI" in prim.schemas:
             counts["SgbakeOccluderAPI"] = counts.get("SgbakeOccluderAPI", 0) + 1
             _check_occluders(prim, problems, baked.stage)

@@ -94,6 +94,12 @@ VISIBILITY = dict(_COMMON, **{
         "int", True, 0, None,
         "Number of samples in the file: the mesh's point count (vertex), texel count (texel) or probe "
         "count (volume); equals the file's sgbake:sampleCount header. 0 for none."),
+    "sgbake:visibility:region": (
+        "int", True, -1, None,
+        "Texel domain, a lightmap atlas shared by several meshes: this mesh's region in the file "
+        "(its rectangle and lightmap UVs are row region of the samples file's region_rects, "
+        "region_uvs and region_faces; primvars:sgbake:st already points into it). -1: the file is "
+        "this mesh's alone."),
     "sgbake:visibility:uvSet": (
         "token", True, "st", None,
         "Name of the texture-coordinate primvar the texel domain is laid out in."),
@@ -181,6 +187,7 @@ VISIBILITY_SAMPLES_FILE = "sgbake:visibility:samplesFile"
 VISIBILITY_RESOLUTION = "sgbake:visibility:resolution"
 VISIBILITY_SAMPLES = "sgbake:visibility:samples"
 VISIBILITY_UV_SET = "sgbake:visibility:uvSet"
+VISIBILITY_REGION = "sgbake:visibility:region"
 VISIBILITY_REASON = "sgbake:visibility:reason"
 VISIBILITY_SPACE = "sgbake:visibility:space"
 VISIBILITY_SCENE_FILE = "sgbake:visibility:sceneFile"

@@ -344,6 +344,8 @@ def _store(scene: OccluderScene, result, domain, ssdf, positions, normals, extra
         attrs["sgbake:volumeDims"] = np.asarray(extras["dims"]).tolist()
     if domain == "texel":
         attrs["sgbake:lightmapSize"] = np.asarray(extras["lightmap_size"]).tolist()
+        if "region_rects" in extras:  # an atlas shared by several meshes (texel.pack_lightmaps)
+            attrs["sgbake:regions"] = int(len(extras["region_rects"]))
     samples = {"positions": np.asarray(positions, np.float32),
                "normals": np.zeros((len(positions), 3), np.float32) if normals is None
                else np.asarray(normals, np.float32)}

@@ -140,12 +140,20 @@ def xatlas_unwrap(positions, faces, size):
     return np.concatenate(vmaps), np.concatenate(all_faces), np.concatenate(all_uvs), source
 
 
+#: Texels between a shared atlas region's border and its UVs (:func:`texel_samples` with
+#: ``inset``): a bilinear read at a UV half a texel inside the border takes the region's own
+#: edge texel at weight 1, so no region reads its neighbour's. xatlas's own packing alone came
+#: within 0.26 texel of the border (50 random turns of a box at 10^2), where the read takes 24 %
+#: of the next texel.
+INSET_TEXELS = 0.5
+
+
 def default_lightmap_size(face_count: int) -> int:
     """A power of two near ``sqrt(faces)``, in [32, 1024]: about one texel per triangle."""
     return int(np.clip(2 ** np.round(np.log2(max(np.sqrt(face_count), 1.0))), 32, 1024))
 
 
-def texel_samples(mesh, size=None):
+def texel_samples(mesh, size=None, inset: bool = False):
     """Samples of the covered lightmap texels.
 
     Parameters
@@ -154,6 +162,12 @@ def texel_samples(mesh, size=None):
         The mesh as loaded (its UVs, if any, are tried first; its normals are the samples').
     size : int, optional
         Lightmap side (default :func:`default_lightmap_size`).
+    inset : bool
+        Keep every UV at least half a texel inside the map (:data:`INSET_TEXELS`): the lightmap
+        of one region of a shared atlas (:func:`pack_lightmaps`), whose bilinear reads must not
+        reach the neighbouring region. xatlas packs into ``size - 1`` texels (its chart padding
+        stays one texel) and the result is moved by half a texel; a mesh's own UVs are scaled
+        into the same range.
 
     Returns
     -------
@@ -170,7 +184,9 @@ def texel_samples(mesh, size=None):
         uv_vertex = np.arange(mesh.vertex_count)
         faces, uvs, source = np.asarray(mesh.faces, np.int64), np.asarray(mesh.uvs, np.float64), "mesh"
     else:
-        uv_vertex, faces, uvs, source = xatlas_unwrap(mesh.positions, mesh.faces, size)
+        uv_vertex, faces, uvs, source = xatlas_unwrap(mesh.positions, mesh.faces, size - 1 if inset else size)
+    if inset:
+        uvs = (INSET_TEXELS + uvs * (size - 2 * INSET_TEXELS)) / size
     owner, bary, _ = rasterize(uvs, faces, size)
     ys, xs = np.nonzero(owner >= 0)
     f = faces[owner[ys, xs]]
@@ -232,3 +248,80 @@ def expand_lightmap(ssdf, positions, normals, extras, passes: int = 64):
         grid[new] = acc[new] / cnt[new][:, None]
         filled |= new
     return grid.reshape(h * w, q), pos.reshape(-1, 3), nrm.reshape(-1, 3), covered.reshape(-1)
+
+
+def pack_lightmaps(parts, side: int):
+    """One lightmap atlas from the lightmaps of several meshes, each a ``side`` x ``side`` region.
+
+    ``parts`` is a list of :func:`expand_lightmap` results ``(ssdf, positions, normals, covered)``
+    on a ``side``-square grid each, with the :func:`texel_samples` extras (``inset`` UVs) as a
+    fifth item. Region ``m`` sits at column ``m % per_row``, row ``m // per_row`` (``per_row =
+    ceil(sqrt(M))``), so the atlas is ``W = per_row side`` by ``H = rows side`` texels, sample
+    ``y W + x`` as for one mesh. Each region is dilated on its own (by :func:`expand_lightmap`),
+    so no region's texels come from another mesh; unused cells hold zeros (nothing reads them).
+
+    Returns ``(ssdf (W H, Q), positions, normals, covered, extras)``: the extras of the whole
+    atlas (``lightmap_size (2,)``, ``covered``, ``texel`` of the covered texels) and, per region,
+    ``region_rects (M, 4)`` int32 ``(x0, y0, width, height)`` texels, ``region_uvs (M + 1,)`` and
+    ``region_faces (M + 1,)`` offsets into ``uvs``, ``uv_vertex`` (each region's vertex ids, its
+    own mesh's), ``uv_faces`` (into the region's own slice of ``uvs``) and ``uv_source (M,)``.
+    The ``uvs`` are in atlas coordinates: ``((x0 + u side) / W, (y0 + v side) / H)``.
+    """
+    count = len(parts)
+    per_row = int(np.ceil(np.sqrt(count)))
+    rows = -(-count // per_row)
+    width, height = per_row * side, rows * side
+    q = parts[0][0].shape[1]
+    grid = np.zeros((height, width, q), parts[0][0].dtype)
+    pos = np.zeros((height, width, 3))
+    nrm = np.zeros((height, width, 3))
+    cov = np.zeros((height, width), bool)
+    rects, uvs, uv_vertex, uv_faces, sources = [], [], [], [], []
+    for m, (ssdf, positions, normals, covered, extras) in enumerate(parts):
+        x0, y0 = (m % per_row) * side, (m // per_row) * side
+        window = (slice(y0, y0 + side), slice(x0, x0 + side))
+        grid[window] = ssdf.reshape(side, side, q)
+        pos[window] = positions.reshape(side, side, 3)
+        nrm[window] = normals.reshape(side, side, 3)
+        cov[window] = covered.reshape(side, side)
+        rects.append((x0, y0, side, side))
+        uv = np.asarray(extras["uvs"], np.float64)
+        uvs.append(np.stack([(x0 + uv[:, 0] * side) / width, (y0 + uv[:, 1] * side) / height], 1))
+        uv_vertex.append(np.asarray(extras["uv_vertex"], np.int64))
+        uv_faces.append(np.asarray(extras["uv_faces"], np.int64))
+        sources.append(str(extras["uv_source"]))
+    ys, xs = np.nonzero(cov)
+    out = {"lightmap_size": np.array([width, height]), "texel": np.stack([xs, ys], 1).astype(np.int32),
+           "covered": cov.reshape(-1), "uvs": np.concatenate(uvs).astype(np.float32),
+           "uv_vertex": np.concatenate(uv_vertex), "uv_faces": np.concatenate(uv_faces),
+           "uv_source": np.array(sources), "region_rects": np.asarray(rects, np.int32),
+           "region_uvs": np.concatenate([[0], np.cumsum([len(u) for u in uvs])]).astype(np.int64),
+           "region_faces": np.concatenate([[0], np.cumsum([len(f) for f in uv_faces])]).astype(np.int64)}
+    return grid.reshape(-1, q), pos.reshape(-1, 3), nrm.reshape(-1, 3), cov.reshape(-1), out
+
+
+def region_extras(extras, region=None) -> dict:
+    """The lightmap of one mesh from a texel asset's sidecar ``extras``: ``uvs`` (in the asset's
+    lightmap coordinates), ``uv_faces`` (into those ``uvs``), ``uv_vertex`` and ``uv_source``.
+    An atlas shared by several meshes (:func:`pack_lightmaps`: ``region_rects`` in the sidecar)
+    gives region ``region``'s slice; an asset of one mesh (written before atlases were shared,
+    or alone) is returned whole, and ``region`` must then be None or negative. An
+    :class:`~sgbake.errors.AssetError` names a region the file does not hold."""
+    from sgbake.errors import AssetError
+
+    shared = "region_rects" in extras
+    if region is None or int(region) < 0:
+        if shared:
+            raise AssetError(f"the lightmap atlas is shared by {len(extras['region_rects'])} meshes; "
+                             "the mesh names no region of it (sgbake:visibility:region)")
+        return {k: extras[k] for k in ("uvs", "uv_faces", "uv_vertex", "uv_source") if k in extras}
+    region = int(region)
+    if not shared or region >= len(extras["region_rects"]):
+        held = len(extras["region_rects"]) if shared else "no"
+        raise AssetError(f"region {region} of a lightmap atlas that holds {held} regions")
+    u0, u1 = (int(v) for v in extras["region_uvs"][region:region + 2])
+    f0, f1 = (int(v) for v in extras["region_faces"][region:region + 2])
+    return {"uvs": np.asarray(extras["uvs"])[u0:u1], "uv_faces": np.asarray(extras["uv_faces"])[f0:f1],
+            "uv_vertex": np.asarray(extras["uv_vertex"])[u0:u1],
+            "uv_source": str(np.asarray(extras["uv_source"]).reshape(-1)[region]),
+            "rect": np.asarray(extras["region_rects"][region], np.int64)}

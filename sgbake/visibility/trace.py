@@ -217,4 +217,4 @@ def bake_ssdf(scene, positions, normals, resolution: int, stored_resolution: int
         hits += int(hit.sum())
         occluded_samples[lo:hi] = hit.any(axis=1)
     return out, {"rays": rays, "occluded_rays": hits, "trace_s": t_trace, "ssdf_s": t_ssdf,
-                 "occluded_samples": int(occluded_samples.sum())}
+                 "occluded_samples": int(occluded_samples.sum()), "occluded_mask": occluded_samples}
