@@ -302,7 +302,10 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
 
     if dry_run:
         t1 = time.perf_counter()
-        plan = make_plan(scene, options, cache=cache, occlusion=occlusion)
+        try:
+            plan = make_plan(scene, options, cache=cache, occlusion=occlusion)
+        finally:
+            _forget_scenes()
         timings["plan"] = time.perf_counter() - t1
         return BakeReport(plan, None, [], [], timings, "dry run")
 
@@ -321,6 +324,8 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
         executor = None
         ran = []
         stage_seconds = {}
+        if not to_run:
+            _forget_scenes()  # the plan's occlusion scene (an executor's close drops it otherwise)
         if to_run:
             executor = tasks.make_executor(min(jobs, len(to_run)), scheduler, client)
             reporter = progress(len(to_run)) if progress else None
@@ -335,6 +340,13 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
     timings["total"] = time.perf_counter() - t0
     return BakeReport(plan, layer, outputs, ran, timings,
                       executor.describe() if executor is not None else "none needed", stage_seconds)
+
+
+def _forget_scenes():
+    """Drop the occluder scene the planner kept for the stages (:func:`sgbake.scene.cluster.occluder_scene`)."""
+    from sgbake.scene.cluster import forget_scenes
+
+    forget_scenes()
 
 
 def _prepare_cache(plan, cache: Cache, options):

@@ -287,10 +287,37 @@ def ray_scene(key: str, meshes):
     return scene
 
 
+#: This process's newest occluder scene (:func:`occluder_scene`), by content key.
+_OCCLUDERS: dict = {}
+
+
+def occluder_scene(meshes):
+    """This process's :class:`sgbake.visibility.OccluderScene` of ``meshes``, built once per
+    content (each mesh's name, source, positions, faces, normals and UVs: everything the scene
+    and a texel bake read from it; only the newest is kept). The tasks of a scene of many small
+    meshes trace one occluder scene: cleaning the 257 meshes of the 256-box field and building
+    their BVH took 1.5 s a task (profiled at load 12), once for the planner's occlusion pretest
+    and once for each task of 64 meshes, so the builds grew as the square of the mesh count."""
+    from sgbake.scene.cache import hash_bytes, hash_mesh
+
+    key = hash_bytes("|".join(f"{m.name}:{m.source}:{hash_mesh(m)}" for m in meshes).encode())
+    with _SCENES_LOCK:
+        scene = _OCCLUDERS.get(key)
+        if scene is None:
+            from sgbake.visibility import OccluderScene
+
+            _OCCLUDERS.clear()
+            scene = OccluderScene.build(meshes)
+            _OCCLUDERS[key] = scene
+    return scene
+
+
 def forget_scenes():
-    """Drop this process's kept ray scene (an executor calls this on its workers at the end)."""
+    """Drop this process's kept ray and occluder scenes (an executor calls this on its workers
+    at the end)."""
     with _SCENES_LOCK:
         _SCENES.clear()
+        _OCCLUDERS.clear()
 
 
 def ssdf_chunk_shared_scene(key: str, meshes, positions, normals, resolution: int, stored_resolution: int,

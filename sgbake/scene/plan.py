@@ -682,11 +682,13 @@ class _SharedOcclusionTest:
 
     def __call__(self, meshes, target: int) -> bool:
         # imported only when needed: Embree and numba cost a second
-        from sgbake.visibility import OccluderScene, is_occluded_anywhere
+        from sgbake.scene.cluster import occluder_scene
+        from sgbake.visibility import is_occluded_anywhere
 
         ids = tuple(id(m) for m in meshes)
         if ids not in self._scenes:
-            self._scenes[ids] = (OccluderScene.build(meshes), list(meshes))  # the list keeps the ids alive
+            # the process's shared scene: the small meshes' tasks that run here trace it too
+            self._scenes[ids] = (occluder_scene(meshes), list(meshes))  # the list keeps the ids alive
         scene = self._scenes[ids][0]
         return is_occluded_anywhere(scene.cleaned, target, scene=scene.rays)
 

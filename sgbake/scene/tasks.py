@@ -186,9 +186,10 @@ def run_visibility_batch(stages: list, meshes: list, cache_root: str) -> list:
     cache = Cache(cache_root)
     todo = [(key, params, index) for key, params, index in stages if cache.lookup(key) is None]
     if todo:
-        from sgbake.visibility import SPOT_CHECK_LOBES, OccluderScene
+        from sgbake.scene.cluster import occluder_scene
+        from sgbake.visibility import SPOT_CHECK_LOBES
 
-        scene = OccluderScene.build(meshes)
+        scene = occluder_scene(meshes)  # one build for every task of the scene in this process
         # The spot check's lobes spread over the task (at least one a stage), not 64 a stage:
         # on a 10^2 lightmap its 64 x 1024 reference rays were half as many as the stage's own
         # and 35 ms of a box's ~150 ms (profiled, 128 boxes, load 7). The assets are the same.
@@ -220,11 +221,12 @@ def run_visibility_atlas(stages: list, meshes: list, cache_root: str) -> list:
             seen.add(key)
             todo.append((key, params, index))
     if todo:
-        from sgbake.visibility import SPOT_CHECK_LOBES, BakeSettings, OccluderScene
+        from sgbake.scene.cluster import occluder_scene
+        from sgbake.visibility import SPOT_CHECK_LOBES, BakeSettings
         from sgbake.visibility.atlas import bake_texel_atlas
 
         params = todo[0][1]
-        scene = OccluderScene.build(meshes)
+        scene = occluder_scene(meshes)  # one build for every task of the scene in this process
         settings = BakeSettings.checked(params.resolution, params.stored_resolution, params.quantization,
                                         spot_lobes=SPOT_CHECK_LOBES)
         shared = atlas_key([key for key, _, _ in todo])

@@ -32,7 +32,7 @@ def bake_texel_atlas(scene: OccluderScene, targets, settings: BakeSettings, out_
     Returns ``(result, regions)``: the atlas's :class:`VisibilityResult` (domain ``none`` when
     no target is occluded; reported for the first target with a region) and ``regions``, the
     region of each target in ``targets`` order (-1: unoccluded, no SSDF)."""
-    from sgbake.visibility.texel import expand_lightmap, pack_lightmaps, texel_samples
+    from sgbake.visibility.texel import expand_lightmaps, pack_lightmaps, texel_samples
 
     targets = [int(t) for t in targets]
     t0 = time.perf_counter()
@@ -55,12 +55,12 @@ def bake_texel_atlas(scene: OccluderScene, targets, settings: BakeSettings, out_
     parts, kept, start = [], [], 0
     for (t, positions, normals, extras), n, hit in zip(sampled, counts, occluded):
         if hit:
-            grid = expand_lightmap(ssdf[start:start + n], positions, normals, extras)
-            parts.append((*grid, extras))
+            parts.append((ssdf[start:start + n], positions, normals, extras))
             kept.append(t)
         start += n
     if not parts:
         return _none(result, "full pass", timings), [-1] * len(targets)
+    parts = [(*grid, part[3]) for grid, part in zip(expand_lightmaps(parts), parts)]
     result.target, result.name = kept[0], "lightmap-atlas"  # the files are the atlas's, no one mesh's
     ssdf, positions, normals, covered, extras = pack_lightmaps(parts, int(lightmap_size))
     _store(scene, result, "texel", ssdf, positions, normals, extras, stats, settings, out_dir, timings)

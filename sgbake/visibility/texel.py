@@ -209,45 +209,59 @@ def expand_lightmap(ssdf, positions, normals, extras, passes: int = 64):
     ``y * W + x``. Texels further than ``passes`` texels from any chart keep the value of ... the
     nearest one found within ``passes`` (else 0: nothing looks them up).
     """
-    w, h = (int(v) for v in extras["lightmap_size"])
-    q = ssdf.shape[1]
-    grid = np.zeros((h, w, q), np.float32)
-    pos = np.zeros((h, w, 3))
-    nrm = np.zeros((h, w, 3))
-    covered = np.zeros((h, w), bool)
-    xs, ys = extras["texel"][:, 0], extras["texel"][:, 1]
-    grid[ys, xs] = ssdf
-    pos[ys, xs] = positions
-    nrm[ys, xs] = normals
-    covered[ys, xs] = True
+    ((grid, pos, nrm, covered),) = expand_lightmaps([(ssdf, positions, normals, extras)], passes)
+    return grid, pos, nrm, covered
+
+
+def expand_lightmaps(parts, passes: int = 64):
+    """:func:`expand_lightmap` of several lightmaps of one size at once (``parts``: a list of its
+    ``(ssdf, positions, normals, extras)``), each dilated within its own grid (the rolls run
+    along each lightmap's own axes, so none takes a texel of another); the same values as one
+    call each, in a fraction of the interpreter's time for many small lightmaps (a 10^2 box
+    lightmap was 14 ms a call, profiled at load 12). Returns a list of its results."""
+    w, h = (int(v) for v in parts[0][3]["lightmap_size"])
+    if any(tuple(int(v) for v in p[3]["lightmap_size"]) != (w, h) for p in parts):
+        raise ValueError("expand_lightmaps takes lightmaps of one size")
+    m, q = len(parts), parts[0][0].shape[1]
+    grid = np.zeros((m, h, w, q), np.float32)
+    pos = np.zeros((m, h, w, 3))
+    nrm = np.zeros((m, h, w, 3))
+    covered = np.zeros((m, h, w), bool)
+    for k, (ssdf, positions, normals, extras) in enumerate(parts):
+        xs, ys = extras["texel"][:, 0], extras["texel"][:, 1]
+        grid[k, ys, xs] = ssdf
+        pos[k, ys, xs] = positions
+        nrm[k, ys, xs] = normals
+        covered[k, ys, xs] = True
     filled = covered.copy()
     for _ in range(passes):
         if filled.all():
             break
         acc = np.zeros_like(grid)
-        cnt = np.zeros((h, w))
+        cnt = np.zeros((m, h, w))
         for dy in (-1, 0, 1):
             for dx in (-1, 0, 1):
                 if not (dx or dy):
                     continue
-                src = np.roll(np.roll(filled, dy, 0), dx, 1)
+                src = np.roll(np.roll(filled, dy, 1), dx, 2)
                 # no wrap-around: blank the rolled-in border
                 if dy == 1:
-                    src[0] = False
-                if dy == -1:
-                    src[-1] = False
-                if dx == 1:
                     src[:, 0] = False
-                if dx == -1:
+                if dy == -1:
                     src[:, -1] = False
-                vals = np.roll(np.roll(grid, dy, 0), dx, 1)
+                if dx == 1:
+                    src[:, :, 0] = False
+                if dx == -1:
+                    src[:, :, -1] = False
+                vals = np.roll(np.roll(grid, dy, 1), dx, 2)
                 take = src & ~filled
                 acc[take] += vals[take]
                 cnt[take] += 1
         new = cnt > 0
         grid[new] = acc[new] / cnt[new][:, None]
         filled |= new
-    return grid.reshape(h * w, q), pos.reshape(-1, 3), nrm.reshape(-1, 3), covered.reshape(-1)
+    return [(grid[k].reshape(h * w, q), pos[k].reshape(-1, 3), nrm[k].reshape(-1, 3), covered[k].reshape(-1))
+            for k in range(m)]
 
 
 def pack_lightmaps(parts, side: int):
