@@ -49,7 +49,8 @@ class RenderInputs:
         baked layer (the preview then fits lobes in memory and shades without chain or SSDF).
     aspect : float
     prims : list of str
-        Per mesh, its prim path (the key of the manifest's entries).
+        Per mesh, the key of its manifest entry (:func:`manifest_key`: its prim path, or a
+        PointInstancer instance's prototype prim).
     radiance_scale : ndarray of shape (3,)
         usdLux ``intensity * 2^exposure * color``.
     specular : bool
@@ -160,11 +161,12 @@ def load_inputs(path, camera_path=None, env_width: int = 256, time=None) -> Rend
     runtime = _runtime(path, baked)
     occluders = occluder_sources(None if runtime is None else runtime.manifest, scene.meshes)
     own = {} if runtime is None else {m["prim"]: m["visibility"].get("space") for m in runtime.manifest["meshes"]}
-    to_local = [_inverse(item.to_world) if own.get(item.path) == "local" and item.to_world is not None else None
-                for item in scene.meshes]
+    keys = [manifest_key(item, own) for item in scene.meshes]
+    to_local = [_inverse(item.to_world) if own.get(key) == "local" and item.to_world is not None else None
+                for item, key in zip(scene.meshes, keys)]
     inputs = RenderInputs(
         meshes, [m.preview_surface_inputs() for m in records], env, cam, runtime, aspect,
-        [item.path for item in scene.meshes], np.broadcast_to(scene.dome.radiance_scale, 3).astype(np.float64),
+        keys, np.broadcast_to(scene.dome.radiance_scale, 3).astype(np.float64),
         any(m.is_specular for m in records), to_local,
         posed_spheres(baked.stage, scene.meshes, occluders, scene.time), scene.time, scene.timeline,
         ScenePoser(baked.stage, scene, camera_path), occluders, scene.camera is not None, (index, len(names)),
@@ -247,6 +249,16 @@ def _inverse(matrix):
     return np.linalg.pinv(np.asarray(matrix, np.float64))
 
 
+def manifest_key(item, entries) -> str:
+    """The manifest entry that describes the mesh ``item`` (:class:`sgbake.scene.read.SceneMesh`):
+    its own prim path, or, for a PointInstancer instance (named
+    ``<instancer>/instance_<i>/...``, which has no prim of its own), its prototype prim's, whose
+    entry every instance of that prototype shares (docs/engine-output.md)."""
+    if item.path in entries or not item.prototype or item.prototype not in entries:
+        return item.path
+    return item.prototype
+
+
 def occluder_sources(manifest, items) -> list:
     """Per mesh of ``items`` (:class:`sgbake.scene.read.SceneMesh`), ``(spheres (M, 4) in the
     prim's own frame, joints (M,) or None)`` as the manifest holds them (``meshes[i].occluders``,
@@ -255,7 +267,7 @@ def occluder_sources(manifest, items) -> list:
     entries = {} if manifest is None else {m["prim"]: m.get("occluders") for m in manifest["meshes"]}
     out = []
     for item in items:
-        entry = entries.get(item.path)
+        entry = entries.get(manifest_key(item, entries))
         if not entry or not entry["spheres"] or item.to_world is None:
             out.append(None)
             continue

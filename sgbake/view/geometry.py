@@ -29,6 +29,8 @@ class ViewMesh:
     Attributes
     ----------
     prim : str
+        The key of its manifest entry (:func:`sgbake.render.scene_input.manifest_key`: the prim's
+        path, or a PointInstancer instance's prototype prim).
     material : str or None
         The bound material's prim path.
     corners : dict of str to ndarray
@@ -36,8 +38,10 @@ class ViewMesh:
     has_lightmap : bool
         ``primvars:sgbake:st`` was found (the texel-domain SSDF needs it).
     frame : ndarray of shape (3, 3)
-        ``sgSsdfFrame``: world directions into the prim's own frame (a moving prim's SSDF), identity
-        for world-space SSDFs.
+        ``sgSsdfFrame``: world directions into the prim's own frame (an SSDF in ``space`` local: a
+        moving prim's, an instance's of its prototype), identity for world-space SSDFs.
+    path : str
+        The drawn prim's path (a PointInstancer instance's ``<instancer>/instance_<i>/...``).
     """
 
     prim: str
@@ -45,6 +49,7 @@ class ViewMesh:
     corners: dict
     has_lightmap: bool
     frame: np.ndarray
+    path: str = ""
 
     def to_bytes(self) -> bytes:
         """The mesh file: the attributes' arrays one after another, little-endian."""
@@ -64,34 +69,39 @@ class ViewMesh:
         return out
 
 
-def _ssdf_frame(item) -> np.ndarray:
-    """The world -> prim rotation of a moving prim (its SSDF is in its own frame); identity for
-    a still one."""
-    if not item.dynamic or item.to_world is None:
+def _ssdf_frame(item, space) -> np.ndarray:
+    """The world -> prim rotation of a prim whose SSDF is in its own frame (``space`` local: a
+    moving prim, an instance); identity for a world-space one."""
+    if space != "local" or item.to_world is None:
         return np.eye(3)
     m = np.asarray(item.to_world, np.float64)[:3, :3]
     rotation = m / np.linalg.norm(m, axis=0, keepdims=True)
     return rotation.T
 
 
-def view_meshes(scene, stage) -> list:
+def view_meshes(scene, stage, manifest=None) -> list:
     """:class:`ViewMesh` of every mesh of ``scene`` (:func:`sgbake.scene.read.read_scene` of the
-    baked layer opened as ``stage``)."""
+    baked layer opened as ``stage``), each keyed to its entry of ``manifest``."""
+    from sgbake.render.scene_input import manifest_key
+
+    entries = {m["prim"]: m for m in (manifest or {}).get("meshes", [])}
     out = []
     for item in scene.meshes:
+        key = manifest_key(item, entries)
+        space = entries.get(key, {}).get("visibility", {}).get("space")
         mesh = item.mesh
         faces = np.asarray(mesh.faces, np.int64).reshape(-1)
         if faces.size == 0:
             continue
         triangles = faces.size // 3
-        points, lightmap = mesh_corners(stage.GetPrimAtPath(item.path), scene.time, triangles)
+        points, lightmap = mesh_corners(stage.GetPrimAtPath(key), scene.time, triangles)
         corners = {"position": np.asarray(mesh.positions, np.float32)[faces],
                    "normal": np.asarray(mesh.normals, np.float32)[faces],
                    "lightmap": np.zeros((3 * triangles, 2), np.float32) if lightmap is None else lightmap,
                    "point": np.zeros(3 * triangles, np.int32) if points is None else points}
         if not np.isfinite(corners["position"]).all():
             raise AssetError("mesh has non-finite positions", item.path)
-        out.append(ViewMesh(item.path, item.material, corners, lightmap is not None, _ssdf_frame(item)))
+        out.append(ViewMesh(key, item.material, corners, lightmap is not None, _ssdf_frame(item, space), item.path))
     return out
 
 

@@ -173,7 +173,7 @@ def write_geometry(layer: Path, out: Path, manifest: dict) -> tuple:
 
     stage = open_stage(layer)
     scene = read_scene(layer, stage=stage)
-    meshes = view_meshes(scene, stage)
+    meshes = view_meshes(scene, stage, manifest)
     if not meshes:
         raise InputError("the scene has no meshes to draw", layer)
     occluders = posed_occluders(manifest, stage, scene)
@@ -186,7 +186,7 @@ def write_geometry(layer: Path, out: Path, manifest: dict) -> tuple:
                         "corners": len(mesh.corners["position"]), "attributes": mesh.layout(),
                         "lightmap": mesh.has_lightmap,
                         "ssdfFrame": [[float(x) for x in row] for row in mesh.frame],
-                        "occluders": [[float(x) for x in row] for row in occluders.get(mesh.prim, [])]})
+                        "occluders": [[float(x) for x in row] for row in occluders.get(mesh.path, [])]})
     return entries, view_camera(scene, meshes), scene.time
 
 

@@ -16,6 +16,11 @@ from sgbake.sphere import fibonacci_directions
 #: a probe in a gap thinner than the spacing of the directions can be misjudged.
 INSIDE_RAYS = 64
 
+#: How near a surface (in units of the scene's ray offset ``epsilon``) a probe counts as lying on
+#: it, and how far in front of it such a probe is put (:func:`_off_surfaces`).
+SURFACE_REACH = 4.0
+SURFACE_STANDOFF = 8.0
+
 
 def vertex_samples(mesh):
     """Every vertex of a cleaned mesh, with its normal."""
@@ -44,13 +49,22 @@ def default_volume_dims(box, probes: int = 512):
 
 
 def volume_samples(scene, box=None, dims=None, *, threads=None):
-    """A probe grid over ``box`` (default: the scene bounds), probes inside geometry moved out.
+    """A probe grid over ``box`` (default: the scene bounds), probes inside geometry moved out
+    and probes lying on a surface moved in front of it.
 
     Probes sit on the grid nodes ``lo + (hi - lo) * i / (n - 1)`` (corners included), so trilinear
     interpolation covers the whole box. A probe counts as inside geometry when more than half of
     :data:`INSIDE_RAYS` rays first hit a back face; it is then moved just past the nearest
     back face it saw (``2 epsilon`` beyond the hit, along that ray) and tested again; one that is
-    still inside keeps its place and is flagged 2 (moved ones: 1).
+    still inside keeps its place and is flagged 2 (moved ones: 1). A probe then within
+    ``SURFACE_REACH epsilon`` of a surface (the bottom layer of a grid over a floor) moves to
+    ``SURFACE_STANDOFF epsilon`` in front of it along its front-face normal (flagged 3): on the
+    surface itself each ray's ``epsilon`` start along its own direction put the rays that cross the
+    surface on its far side, so such a probe read the floor under it as open (measured: 0 % of the
+    lower hemisphere blocked on a 6 m floor, against 100 % just above it), and everything that
+    interpolates it (an instance or a moving prim standing on the floor) lost part of the floor's
+    shadow (downward lobes 0.02-0.3 m above a floor, probes 0.4 m apart: mean visible fraction
+    0.91 against the ray-traced 0.02; now within 0.004; tests/visibility/test_bake.py).
 
     Returns
     -------
@@ -81,7 +95,51 @@ def volume_samples(scene, box=None, dims=None, *, threads=None):
         positions[ok] = moved[ok]
         flags[ok] = 1
         flags[idx[still]] = 2
+    moved = _off_surfaces(scene, positions, threads)
+    flags[moved & (flags == 0)] = 3
     return positions, None, {"box": box, "dims": dims, "flags": flags}
+
+
+def _off_surfaces(scene, positions, threads, passes: int = 2):
+    """Move, in place, each probe within ``SURFACE_REACH epsilon`` of a surface to
+    ``SURFACE_STANDOFF epsilon`` in front of it (along the nearest such face's front normal);
+    two passes, for a probe in a corner of two faces. Returns which probes moved, ``(S,)`` bool.
+
+    The nearness test casts :data:`INSIDE_RAYS` segments through the probe, from ``reach`` behind
+    it to ``reach`` ahead: a face within ``reach`` of the probe along a segment is hit."""
+    dirs = fibonacci_directions(INSIDE_RAYS)
+    reach, standoff = SURFACE_REACH * scene.epsilon, SURFACE_STANDOFF * scene.epsilon
+    moved = np.zeros(len(positions), bool)
+    todo = np.arange(len(positions))
+    for _ in range(passes):
+        if not len(todo):
+            break
+        p = positions[todo]
+        origins = np.repeat(p, INSIDE_RAYS, axis=0) - np.tile(dirs, (len(p), 1)) * reach
+        d = np.tile(dirs, (len(p), 1))
+        geom, prim, dist = scene.first_hit(origins, d, threads=threads)
+        near = (geom >= 0) & (dist <= 2.0 * reach)
+        normal = np.zeros((len(geom), 3))
+        for g, fn in enumerate(scene.face_normals):
+            m = near & (geom == g)
+            normal[m] = fn[prim[m]]
+        length = np.linalg.norm(normal, axis=1)
+        near &= length > 0.0
+        normal[near] /= length[near, None]
+        gap = np.where(near, np.abs(dist - reach), np.inf).reshape(len(p), INSIDE_RAYS)
+        hit = np.isfinite(gap).any(axis=1)
+        if not hit.any():
+            break
+        k = np.argmin(gap, axis=1)
+        rows = np.flatnonzero(hit)
+        pick = rows * INSIDE_RAYS + k[rows]
+        n = normal[pick]
+        point = origins[pick] + d[pick] * dist[pick, None]
+        ahead = np.einsum("ij,ij->i", p[rows] - point, n)  # signed distance in front of the face
+        positions[todo[rows]] = p[rows] + n * (standoff - ahead)[:, None]
+        moved[todo[rows]] = True
+        todo = todo[rows]
+    return moved
 
 
 def _inside(scene, positions, threads):

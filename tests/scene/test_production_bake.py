@@ -20,10 +20,11 @@ removed from the error as tests/render/test_tiers.py does):
 - ``--dry-run`` and ``validate`` list the BasisCurves prim and the guide mesh with their reasons,
   and the catmullClark mesh as baked as its cage.
 
-The instances' own pixels are further off: 8.8-14.7 % (noise-corrected) on 4-66 pixels each,
-brighter in the preview than in the reference (it does not yet darken an instance's sides by the
-floor it stands on: no instance carries an SSDF of its own in this scene); they are bounded at
-20 % here so that this cannot grow unseen.
+The instances' own pixels are further off: 3.4-8.5 % (noise-corrected) on 4-66 pixels each,
+3-5 % brighter in the preview than in the reference; they are bounded at 12 % here so that this
+cannot grow unseen. (They were 8.8-14.7 % while the probe volume's bottom layer, on the floor,
+read the floor as open, and while the PointInstancer's instances found no manifest entry and so
+drew without the volume: tests/visibility/test_bake.py, docs/engine-output.md.)
 """
 
 from __future__ import annotations
@@ -149,8 +150,20 @@ def test_preview_matches_the_reference(production_bake):
     for i, path in enumerate(production_bake["paths"]):
         mask = interior & (index == i)
         err, noise = _error(images, mask)
-        bound = 0.2 if path in PROPS + PEBBLES else 0.05
+        bound = 0.12 if path in PROPS + PEBBLES else 0.05
         assert err <= bound, f"{path}: {err:.4f} on {int(mask.sum())} pixels (noise {noise:.4f})"
+
+
+def test_every_instance_reads_the_scene_volume(production_bake):
+    """Each instance proxy and each PointInstancer instance (which is no prim: it reads its
+    prototype's manifest entry) is drawn with the static scene's probe volume."""
+    from sgbake.render.scene_input import load_inputs, preview_visibility
+    from sgbake.scene.read import read_scene
+
+    paths = [m.path for m in read_scene(production_bake["layer"]).meshes]
+    vis = dict(zip(paths, preview_visibility(load_inputs(production_bake["layer"]))))
+    for path in PROPS + PEBBLES:
+        assert vis[path] is not None and vis[path].scene is not None, path
 
 
 def test_every_instance_and_the_roof_is_drawn_where_it_stands(production_bake):

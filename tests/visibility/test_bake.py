@@ -197,6 +197,32 @@ def test_volume_visible_fraction_at_points(tmp_path):
     assert (with_h <= halfspace_fraction(eta, np.arcsin(np.clip(axis[:, 1], -1, 1))) + 1e-12).all()
 
 
+def test_volume_probes_on_a_floor_read_the_floor_under_them(tmp_path):
+    """A grid whose bottom layer lies on the floor (the scene bounds' box, as the bake's probe
+    volume of a floor is): just above the floor every downward lobe is blocked, and the
+    interpolated probes must say so. Before the bottom probes were moved in front of the floor,
+    their rays crossed it and read it open: for downward lobes 0.02-0.3 m above the floor the mean
+    visible fraction was 0.91 against the ray-traced 0.02 (mean error 0.89; now 0.004)."""
+    floor = grid_plane(6.0, 6, name="floor")
+    res = bake_visibility([floor], [0], "volume", 32, out_dir=tmp_path,
+                          volume_box=[[-2, 0.0, -2], [2, 1.6, 2]], volume_dims=[5, 5, 5])
+    asset = load(res[0].path)
+    flags = asset.extras["flags"]
+    bottom = np.isclose(asset.positions[:, 1], 0.0, atol=1e-2)
+    assert bottom.sum() == 25 and (flags[bottom] == 3).all() and (asset.positions[bottom, 1] > 0).all()
+    assert (flags[~bottom] == 0).all()
+    rng = np.random.default_rng(5)
+    p = rng.uniform([-1.5, 0.02, -1.5], [1.5, 0.3, 1.5], size=(120, 3))
+    axis = rng.normal(size=(len(p), 3))
+    axis[:, 1] = -np.abs(axis[:, 1]) - 0.5  # every lobe below the horizontal
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    eta = np.exp(rng.uniform(np.log(4.0), np.log(200.0), len(p)))
+    est = asset.visible_fraction_at(p, None, axis, eta)
+    ref = reference_visible_fraction(RayScene([floor]), p, None, axis, eta)
+    assert np.median(ref) < 0.01  # the floor blocks them (but for the tails of broad lobes)
+    assert np.abs(est - ref).mean() < 0.05, np.abs(est - ref).mean()
+
+
 def test_bad_parameters_are_usage_errors(tmp_path):
     meshes = plane_with_box(4)
     with pytest.raises(UsageError):
