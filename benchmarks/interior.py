@@ -1,6 +1,7 @@
 """An interior lit through one opening: the Cornell box (``CornellBox-Original.obj`` of the shared
-meshes) composed by ``sgbake scene`` with the first shared map, a camera at (0, 1, 3.9) looking
-into the open front, baked by ``sgbake bake`` at its defaults and at finer lightmaps, the GL
+meshes) composed by ``sgbake scene`` with a shared map (quick: the first; full: empty_warehouse_01
+and pedestrian_overpass, whose skies the opening frames differently), a camera at (0, 1, 3.9)
+looking into the open front, baked by ``sgbake bake`` at its defaults and at fixed lightmaps, the GL
 preview against the mean of two Monte Carlo references, interior pixels (primary hit and its 8
 neighbours on one material), noise-corrected. Everything runs through the CLI as a user runs it.
 
@@ -22,9 +23,12 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 64
-#: (label, extra ``sgbake bake`` options)
-BAKES = (("default", ()), ("--lightmap-size 64", ("--lightmap-size", "64")),
+#: (label, extra ``sgbake bake`` options): the default (the side by measured interpolation error,
+#: decision 210), the former default (about one texel a triangle: 32^2 here) and a finer one.
+BAKES = (("default", ()), ("--lightmap-size 32", ("--lightmap-size", "32")),
          ("--lightmap-size 128", ("--lightmap-size", "128")))
+#: The maps of the full mode (the quick mode takes the first shared map).
+FULL_MAPS = ("empty_warehouse_01_1k.hdr", "pedestrian_overpass_1k.hdr")
 
 
 def _data() -> Path:
@@ -43,24 +47,23 @@ def _place_camera(scene: Path):
     stage.Save()
 
 
-def run(mode: str = "quick") -> dict:
+def _lightmap_side(layer: Path) -> int:
+    """The lightmap side the bake wrote (its SSDF samples file's ``lightmap_size``)."""
+    sides = [int(np.load(f)["lightmap_size"][0]) for f in layer.parent.rglob("*.ssdf.samples.npz")]
+    return max(sides) if sides else 0
+
+
+def _map_rows(obj: Path, envmap: Path, bakes, spp: int) -> list:
+    """The rows of one map: ``sgbake scene``, each bake, two references and the GL preview."""
     from benchmarks.render import interior_mask, primary_hits
     from sgbake.io.images import read_image
     from sgbake.render.scene_input import load_inputs
 
-    title = "An interior through one opening: the Cornell box"
-    obj = _data() / "meshes" / "CornellBox-Original.obj"
-    maps = sorted((_data() / "envmaps").glob("*.hdr"))
-    if not obj.exists() or not maps:
-        return {"stage": "interior", "title": title, "mode": mode, "rows": [],
-                "notes": ["the shared Cornell box or maps are absent: nothing measured"]}
-    spp = 128 if mode == "quick" else 512
-    bakes = BAKES[:2] if mode == "quick" else BAKES
     exe = str(Path(sys.executable).with_name("sgbake"))
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
-        subprocess.run([exe, "scene", "--env", str(maps[0]), "--mesh", str(obj), "-o", str(d / "scene.usda"), "-q"],
+        subprocess.run([exe, "scene", "--env", str(envmap), "--mesh", str(obj), "-o", str(d / "scene.usda"), "-q"],
                        check=True)
         _place_camera(d / "scene.usda")
         refs, mask = [], None
@@ -86,14 +89,30 @@ def run(mode: str = "quick") -> dict:
             ref = 0.5 * (r3 + r4)
             raw2 = float(np.sum((gl - ref) ** 2) / np.sum(ref ** 2))
             noise2 = float(np.sum((r3 - r4) ** 2) / np.sum(ref ** 2)) / 4.0  # of the two seeds' mean
-            rows.append({"setting": {"scene": "Cornell box", "bake": label, "map": maps[0].name,
-                                     "pixels": int(mask.sum())},
-                         "baseline": None, "group": "Cornell box", "time_s": bake_s,
+            rows.append({"setting": {"scene": "Cornell box", "bake": label, "map": envmap.name,
+                                     "pixels": int(mask.sum()), "lightmap": _lightmap_side(layer)},
+                         "baseline": None, "group": f"Cornell box, {envmap.stem}", "time_s": bake_s,
                          "error": float(np.sqrt(max(0.0, raw2 - noise2))),
                          "error_name": "rel. RMSE vs MC reference, noise-corrected",
                          "metrics": {"raw": float(np.sqrt(raw2)), "reference_noise": float(np.sqrt(noise2)),
                                      "mean_ratio": float(gl.sum() / ref.sum()), "bake_seconds": bake_s,
                                      "render_seconds": render_s}})
+    return rows
+
+
+def run(mode: str = "quick") -> dict:
+    title = "An interior through one opening: the Cornell box"
+    obj = _data() / "meshes" / "CornellBox-Original.obj"
+    maps = sorted((_data() / "envmaps").glob("*.hdr"))
+    if not obj.exists() or not maps:
+        return {"stage": "interior", "title": title, "mode": mode, "rows": [],
+                "notes": ["the shared Cornell box or maps are absent: nothing measured"]}
+    spp = 128 if mode == "quick" else 512
+    bakes = BAKES[:2] if mode == "quick" else BAKES
+    chosen = maps[:1] if mode == "quick" else [m for m in maps if m.name in FULL_MAPS] or maps[:1]
+    rows = []
+    for envmap in chosen:
+        rows.extend(_map_rows(obj, envmap, bakes, spp))
     return {"stage": "interior", "title": title, "mode": mode, "rows": rows, "pareto": False,
             "notes": [f"{SIZE}x{SIZE}, two references of {spp} spp (seeds 3, 4), interior pixels; time_s is the "
                       "bake's (the lighting stage is cached after the first row)"]}
@@ -103,8 +122,9 @@ def main(argv=None):
     out = run("full" if argv and "--full" in argv else "quick")
     for row in out["rows"]:
         m = row["metrics"]
-        print(f"{row['setting']['bake']:22s} error {row['error']:.4f} (raw {m['raw']:.4f}, noise "
-              f"{m['reference_noise']:.4f}) mean ratio {m['mean_ratio']:.3f} bake {m['bake_seconds']:.1f} s")
+        print(f"{row['setting']['map']:28s} {row['setting']['bake']:20s} {row['setting']['lightmap']:4d}^2 "
+              f"error {row['error']:.4f} (raw {m['raw']:.4f}, noise {m['reference_noise']:.4f}) "
+              f"mean ratio {m['mean_ratio']:.3f} bake {m['bake_seconds']:.1f} s")
     for note in out.get("notes", []):
         print(note)
 

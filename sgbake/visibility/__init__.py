@@ -386,15 +386,22 @@ def bake_vertex(scene: OccluderScene, target: int, settings: BakeSettings, out_d
 def bake_texel(scene: OccluderScene, target: int, settings: BakeSettings, out_dir=".",
                lightmap_size: int | None = None) -> VisibilityResult:
     """SSDF per covered lightmap texel of mesh ``target`` (:mod:`sgbake.visibility.texel`; side
-    ``lightmap_size``, default from the mesh's area), dilated over the uncovered texels; domain
-    ``none`` when nothing occludes it."""
+    ``lightmap_size``, default the smallest side from ``default_lightmap_size`` whose measured
+    interpolation error is within bounds, :func:`sgbake.visibility.lightmap_error.choose_lightmap`),
+    dilated over the uncovered texels; domain ``none`` when nothing occludes it."""
     from sgbake.visibility.texel import expand_lightmap, texel_samples
 
     result, timings = scene.start(target, "texel")
     if _pretest_unoccluded(scene, target, settings, timings):
         return _none(result, "low-resolution pass", timings)
     t2 = time.perf_counter()
-    positions, normals, extras = texel_samples(scene.meshes[target], lightmap_size)
+    if lightmap_size is None:  # the side by the measured interpolation error (decision 210)
+        from sgbake.visibility.lightmap_error import choose_lightmap
+
+        positions, normals, extras, chosen = choose_lightmap(scene.rays, scene.meshes[target], threads=settings.threads)
+        result.report.update(chosen)
+    else:
+        positions, normals, extras = texel_samples(scene.meshes[target], lightmap_size)
     result.report["uv_source"] = str(extras["uv_source"])
     result.report["lightmap_size"] = int(extras["lightmap_size"][0])
     timings["samples_s"] = time.perf_counter() - t2

@@ -35,7 +35,8 @@ class SsdfParams(StageParams):
                                            help="stored tile side Rs <= R (default min(16, R))")
     quantization: int = option(8, "--quantization", choices=(8, 16), help="bits per stored distance")
     lightmap_size: int | None = option(None, "--lightmap-size", 4, 4096, integer=True, optional=True,
-                                       help="texel domain: lightmap side (default: from the mesh's area)")
+                                       help="texel domain: lightmap side (default: doubled from about one texel a "
+                                            "triangle until its measured interpolation error is at most 5 %)")
 
     def check(self):
         super().check()
@@ -50,11 +51,13 @@ class SsdfParams(StageParams):
         return min(self.STORED_RESOLUTION, self.resolution) if self.stored_resolution is None else self.stored_resolution
 
     def key_params(self) -> dict:
-        # The scene bake's keys (sgbake.scene.plan): domain and R, the lightmap side when set; the
-        # stored side and the quantisation when they differ from the defaults.
+        # The scene bake's keys (sgbake.scene.plan): domain and R, the lightmap side when set (else
+        # the rule that chooses it, so that a cache filled by the triangle-count default is not
+        # read as the measured choice); the stored side and the quantisation when they differ
+        # from the defaults.
         out = {"domain": self.domain, "resolution": int(self.resolution)}
-        if self.domain == "texel" and self.lightmap_size is not None:
-            out["lightmap_size"] = int(self.lightmap_size)
+        if self.domain == "texel":
+            out["lightmap_size"] = "measured" if self.lightmap_size is None else int(self.lightmap_size)
         if self.stored_resolution is not None:
             out["stored_resolution"] = int(self.stored_resolution)
         if self.quantization != 8:
