@@ -1,11 +1,13 @@
-"""Minified textures: the GL preview (mip-mapped, trilinear) against the Monte Carlo reference
+"""Minified textures: the GL preview (mip-mapped, trilinear; 2 x 2 supersampled, as ``sgbake
+render`` does for a textured scene, and at one sample a pixel) against the Monte Carlo reference
 (level 0 over each pixel's st footprint), per pixel and on 4 x 4 block means, beside the bound
 the mip filter itself sets (GL's trilinear emulated on the CPU against the pixel's box average of
 the same texels, no lighting). Decision 170.
 
 Scenes: the material test scene (``tests/scene/material_scenes.py``: a floor seen from above, its
 left half textured) with a 256^2 checker of 64 cells, at 32^2, 48^2 and 96^2; and, with the shared
-meshes, the cow (spot) with its 1024^2 albedo after a TINY bake, at 48^2 and 96^2. Errors: relative
+meshes, the cow (spot) with its 1024^2 albedo after a TINY bake, at 48^2 and 96^2, and after a
+default bake at 96^2 (decision 211). Errors: relative
 RMSE on interior pixels, corrected ``sqrt(max(0, err^2 - noise^2))`` with the reference's two-seed
 noise. ``python -m benchmarks.minified_textures [--full]`` (quick: the checker at 32^2 and 48^2).
 """
@@ -80,7 +82,7 @@ def _checker_scene(root: Path) -> Path:
     return scene
 
 
-def _cow_layer(root: Path):
+def _cow_layer(root: Path, tiny: bool = True):
     from material_scenes import TINY_CLI, connect, sgbake, texture_node
     from pxr import Usd, UsdShade
 
@@ -99,9 +101,22 @@ def _cow_layer(root: Path):
     surface = UsdShade.Shader.Get(stage, "/World/Materials/Material/PreviewSurface")
     connect(surface, "diffuseColor", texture_node(stage, material, "Albedo", "./spot_texture.png"))
     stage.GetRootLayer().Save()
-    res = sgbake("bake", root / "scene.usda", "-o", root / "out", "-q", *TINY_CLI)
+    res = sgbake("bake", root / "scene.usda", "-o", root / "out", "-q", *(TINY_CLI if tiny else ()))
     assert res.exit_code == 0, res.output
     return root / "out" / "scene.sgbake.usda"
+
+
+def _one_sample(scene: Path, out: Path, size: int, reference, mask) -> float:
+    """The preview at one sample a pixel (``--supersample 1``) against ``reference`` on ``mask``:
+    relative RMSE per pixel, before the noise correction."""
+    from material_scenes import sgbake
+
+    from sgbake.io.images import read_image
+
+    res = sgbake("render", scene, "-o", out / "gl1.exr", "--size", size, "--supersample", "1", "-q")
+    assert res.exit_code == 0, res.output
+    a = read_image(out / "gl1.exr")[0]
+    return float(np.sqrt(np.sum((a[mask, :3] - reference[mask, :3]) ** 2) / np.sum(reference[mask, :3] ** 2)))
 
 
 def run(mode: str = "quick") -> dict:
@@ -109,7 +124,7 @@ def run(mode: str = "quick") -> dict:
 
     cases = [("checker", 32, 32), ("checker", 48, 256)]
     if mode == "full":
-        cases += [("checker", 96, 128), ("cow", 48, 256), ("cow", 96, 256)]
+        cases += [("checker", 96, 128), ("cow", 48, 256), ("cow", 96, 256), ("cow, default bake", 96, 256)]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -117,6 +132,8 @@ def run(mode: str = "quick") -> dict:
         if mode == "full":
             (tmp / "cow").mkdir()
             scenes["cow"] = _cow_layer(tmp / "cow")
+            (tmp / "cow-default").mkdir()
+            scenes["cow, default bake"] = _cow_layer(tmp / "cow-default", tiny=False)
         for name, size, spp in cases:
             scene = scenes.get(name)
             if scene is None:
@@ -126,6 +143,7 @@ def run(mode: str = "quick") -> dict:
             t0 = time.perf_counter()
             err, noise, (a, b, mask) = _compare(scene, out, size=size, spp=spp, cover=0.05)
             seconds = time.perf_counter() - t0
+            one = _one_sample(scene, out, size, b, mask)
             textured = mask.copy()
             if name == "checker":
                 textured[:, size // 2:] = False  # the checkered half
@@ -137,14 +155,17 @@ def run(mode: str = "quick") -> dict:
                          "error_name": "preview vs reference per pixel, noise-corrected",
                          "metrics": {"per_pixel": err, "reference_noise": noise, "pixels": int(mask.sum()),
                                      "blocks_4x4": float(np.sqrt(np.sum((ba - bb) ** 2) / np.sum(bb ** 2))),
+                                     "one_sample_per_pixel": float(np.sqrt(max(0.0, one * one - noise * noise))),
                                      "trilinear_vs_box_bound": bound, "texels_per_pixel": texels,
                                      "previous_per_pixel": PREVIOUS.get((name, size))}})
-    table = ["| scene | size | spp | per pixel, corrected | noise | 4x4 blocks | mip filter bound (emulated) | "
-             "texels a pixel | previous (reference at pixel centres) |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    table = ["| scene | size | spp | per pixel, corrected (2 x 2 supersampled) | one sample a pixel | noise | "
+             "4x4 blocks | mip filter bound (emulated) | texels a pixel | previous (reference at pixel centres) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         s, m = r["setting"], r["metrics"]
         prev = "—" if m["previous_per_pixel"] is None else f"{100 * m['previous_per_pixel']:.1f} %"
         table.append(f"| {s['scene']} | {s['size']}² | {s['spp']} | {100 * r['error']:.1f} % | "
+                     f"{100 * m['one_sample_per_pixel']:.1f} % | "
                      f"{100 * m['reference_noise']:.1f} % | {100 * m['blocks_4x4']:.1f} % | "
                      f"{100 * m['trilinear_vs_box_bound']:.1f} % | {m['texels_per_pixel']:.1f} | {prev} |")
     return {"stage": "minified_textures", "title": "Minified textures: preview against reference", "mode": mode,

@@ -12,6 +12,7 @@ import numpy as np
 from sgbake.cli.options import (FINITE, allow_path_option, check_overwrite, command_options, output_option,
                                 overwrite_option, size_option)
 from sgbake.errors import UsageError
+from sgbake.render.supersample import MAX_FACTOR  # numpy only: cheap at import
 
 
 @click.command()
@@ -35,6 +36,10 @@ from sgbake.errors import UsageError
               help="What pixels that see no surface show: the environment map, the map blurred (area-averaged "
                    "to 32 texels around), or black. Coverage stays in alpha either way.")
 @click.option("--quality", type=click.Choice(["fast", "default", "reference"]), default="default", show_default=True, help="GL preview: the runtime's quality tier (SGBAKE_QUALITY_*; costs and errors in docs/runtime.md).")
+@click.option("--supersample", type=click.Choice(["auto"] + [str(k) for k in range(1, MAX_FACTOR + 1)]),
+              default="auto", show_default=True,
+              help="GL preview: shade k x k sub-pixels and average them (auto: 2 when a material is textured, "
+                   "the mip filter being wider than the pixel, and none is a cut-out; else 1).")
 @click.option("--irradiance", type=click.Choice(["tokuyoshi", "cosine"]), default=None, help="GL preview: diffuse irradiance form (default: the tier's, cosine for fast, Tokuyoshi otherwise).")
 @click.option("--lobes", default=32, show_default=True, type=int, help="GL preview: SG lobes to fit when the layer carries none.")
 @click.option("--exposure", default=0.0, show_default=True, type=FINITE, help="Tone mapping exposure in stops (PNG and metrics on display values).")
@@ -43,8 +48,8 @@ from sgbake.errors import UsageError
 @command_options
 @allow_path_option
 def render(run, baked, output, size, camera_path, time_code, frames, sheet_path, animation_path, fps, reference,
-           spp, seed, compare_path, error_map_path, no_occluders, background, quality, irradiance, lobes, exposure,
-           operator, overwrite):
+           spp, seed, compare_path, error_map_path, no_occluders, background, quality, supersample, irradiance, lobes,
+           exposure, operator, overwrite):
     """Render BAKED (the layer sgbake bake writes, or any sgbake scene) to OUTPUT, at one time
     or over a range of time codes."""
     if spp < 1:
@@ -61,7 +66,8 @@ def render(run, baked, output, size, camera_path, time_code, frames, sheet_path,
         inputs = dataclasses.replace(inputs, occluders=[None] * len(inputs.meshes), spheres=None)
     times = [_clamped(run, inputs, t) for t in plan["times"]]
     run.record(timeline=inputs.timeline.to_json() if inputs.timeline is not None else None)
-    renderer = _Reference(run, inputs, spp, seed) if reference else _Preview(run, inputs, irradiance, lobes, quality)
+    renderer = (_Reference(run, inputs, spp, seed) if reference
+                else _Preview(run, inputs, irradiance, lobes, quality, supersample))
     images, records = [], []
     bar = run.progress(len(times), "frames", unit="frames") if len(times) > 1 else None
     try:
@@ -267,11 +273,14 @@ class _Preview:
     """The GL preview: lighting, BRDF table and renderer made once; per frame only the posed
     meshes, the occluder spheres and the moving prims' frames change."""
 
-    def __init__(self, run, inputs, irradiance, lobes, quality="default"):
+    def __init__(self, run, inputs, irradiance, lobes, quality="default", supersample="auto"):
         from sgbake.render.gl import GLRenderer
         from sgbake.render.scene_input import preview_lighting, preview_lut
+        from sgbake.render.supersample import auto_factor
 
         self.run = run
+        self.factor = auto_factor(inputs.materials) if supersample == "auto" else int(supersample)
+        run.record(supersample=self.factor)
         with run.stage("lighting"):
             self.light = preview_lighting(inputs, lobes, info=run.info)
             if self.light.prefiltered is not None:
@@ -296,8 +305,12 @@ class _Preview:
             run.record(visibility=[f is not None for f in vis],
                        visibility_domains=[None if f is None else f.domain for f in vis])
         with run.stage("gl"):
+            from sgbake.render.supersample import box_downsample
+
+            k = self.factor
             image, _ = self.gl.render(inputs.meshes, inputs.materials, self.light, self.lut, inputs.camera,
-                                      width, height, visibility=vis, spheres=inputs.spheres)
+                                      k * width, k * height, visibility=vis, spheres=inputs.spheres)
+            image = box_downsample(image, k)
         if inputs.spheres is not None:
             run.record(occluder_spheres=[len(s) for s in inputs.spheres])
         return image, time.perf_counter() - t0

@@ -163,3 +163,21 @@ def test_background_shows_the_environment_where_no_surface_is(baked, tmp_path, g
     blur = images["blur"][miss, :3]
     assert blur.min() >= env.min() - 1e-6 and blur.max() <= env.max() + 1e-6
     assert blur.std() < images["env"][miss, :3].std() + 1e-9  # averaged: no more varied than the map
+
+
+def test_preview_supersample(baked, tmp_path, gl):
+    """--supersample k renders k x k sub-pixels and averages them; auto keeps an untextured scene
+    at one sample a pixel (the spheres: no texture)."""
+    auto, two, big = tmp_path / "auto.exr", tmp_path / "two.exr", tmp_path / "big.exr"
+    r = sgbake("render", baked, "-o", auto, "--size", "24x16", "--json", "-q")
+    assert r.exit_code == 0 and r.json["supersample"] == 1, r
+    r = sgbake("render", baked, "-o", two, "--size", "24x16", "--supersample", "2", "--json", "-q")
+    assert r.exit_code == 0 and r.json["supersample"] == 2, r
+    r = sgbake("render", baked, "-o", big, "--size", "48x32", "--supersample", "1", "-q", "--background", "none")
+    assert r.exit_code == 0, r
+    # the background is drawn after the average (at the output's size), so compare covered pixels
+    a, b = _image(two), _image(big).reshape(16, 2, 24, 2, 4).mean(axis=(1, 3))
+    inside = b[..., 3] > 0.999
+    assert inside.sum() > 100
+    np.testing.assert_allclose(a[inside], b[inside], rtol=1e-5, atol=1e-6)
+    assert not np.array_equal(_image(auto)[inside], a[inside])  # one sample a pixel is not the block mean
