@@ -150,3 +150,108 @@ def large_map(rows, checks, width=8192):
         checks.append({"name": f"{width}x{width // 2}: error report costs less than the fit", "value": tm["errors"] / tm["fit"],
                        "limit": 1.0, "passed": tm["errors"] < tm["fit"]})
     return peak_gb, tm
+
+
+def _cmgen_seconds(path, size=256):
+    """Wall seconds of ``cmgen -q --size=S -f exr --ibl-ld`` on ``path`` (Filament's prefiltered
+    radiance: 5 levels of 6 half-float PIZ EXR faces at 256, on all the machine's cores), or None."""
+    import shutil
+
+    exe = shutil.which("cmgen")
+    if exe is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        proc = subprocess.run([exe, "-q", f"--size={size}", "-f", "exr", f"--ibl-ld={tmp}", str(path)],
+                              capture_output=True, text=True, timeout=900)
+        seconds = time.perf_counter() - t
+        return seconds if proc.returncode == 0 and any(Path(tmp).rglob("*.exr")) else None
+
+
+def _sgbake_chain_seconds(path, base=512):
+    """``sgbake light``'s default chain of ``path`` in this process: ``(prefilter s, file to file s)``,
+    the second with reading the map and writing the chain's EXR (the work cmgen's wall time holds)."""
+    from sgbake.lighting.chain import write_prefiltered
+    from sgbake.lighting.environment import load_environment
+    from sgbake.lighting.params import ChainParams
+    from sgbake.lighting.prefilter import prefilter
+
+    eta = ChainParams.from_spacing(base_size=base).sharpness
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        img = load_environment(path)[0]
+        t1 = time.perf_counter()
+        chain = prefilter(img, eta, base)
+        t2 = time.perf_counter()
+        write_prefiltered(Path(tmp) / "chain.exr", chain, source=str(path))
+        t3 = time.perf_counter()
+    return t2 - t1, t3 - t0
+
+
+def chain_speed(paths, rounds=3):
+    """Interleaved rounds (the order of cmgen and sgbake alternates by round) of cmgen 256 and
+    ``sgbake light``'s chain (base 512, 8 levels) on every map; per map the medians, their ratios
+    and the load averages seen. Returns a list of dicts."""
+    import os
+
+    from sgbake.lighting.prefilter import prefilter
+
+    prefilter(np.ones((32, 64, 3), np.float32), [16.0, 4.0], 16)  # compiled kernels loaded before timing
+    samples = {Path(p).stem.replace("_1k", ""): {"cmgen": [], "chain": [], "file": [], "load": []} for p in paths}
+    for r in range(rounds):
+        for path in paths:
+            s = samples[Path(path).stem.replace("_1k", "")]
+            s["load"].append(os.getloadavg()[0])
+            for step in (("cmgen", "sgbake") if r % 2 == 0 else ("sgbake", "cmgen")):
+                if step == "cmgen":
+                    s["cmgen"].append(_cmgen_seconds(path))
+                else:
+                    chain, whole = _sgbake_chain_seconds(path)
+                    s["chain"].append(chain)
+                    s["file"].append(whole)
+    out = []
+    for name, s in samples.items():
+        cm = [v for v in s["cmgen"] if v is not None]
+        med = {k: float(np.median(v)) for k, v in (("cmgen", cm), ("chain", s["chain"]), ("file", s["file"])) if v}
+        ratios = [c / x for c, x in zip(s["cmgen"], s["chain"]) if c is not None]
+        out.append({"map": name, **med, "ratio": med["cmgen"] / med["chain"] if cm else None,
+                    "ratio_file": med["cmgen"] / med["file"] if cm else None,
+                    "ratio_min": float(min(ratios)) if ratios else None, "load": (min(s["load"]), max(s["load"]))})
+    return out
+
+
+def speed_table(results):
+    lines = ["| map | cmgen 256 s | sgbake chain s | ratio | file to file s | ratio (file) | worst round's ratio | load |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in results:
+        lines.append(f"| {r['map']} | {r['cmgen']:.2f} | {r['chain']:.2f} | {r['ratio']:.2f} | {r['file']:.2f} | "
+                     f"{r['ratio_file']:.2f} | {r['ratio_min']:.2f} | {r['load'][0]:.1f}-{r['load'][1]:.1f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    """``python -m benchmarks.lighting_chain --speed [--rounds N] [MAP ...]``: the chain against
+    cmgen, interleaved (every shared map and the procedural sun sky unless maps are named)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.lighting_chain")
+    parser.add_argument("--speed", action="store_true", help="sgbake light's chain against cmgen 256")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("maps", nargs="*")
+    args = parser.parse_args(argv)
+    if args.speed:
+        from benchmarks.lighting import _maps
+
+        paths = [Path(p) for p in args.maps] or _maps()
+        with tempfile.TemporaryDirectory() as tmp:
+            if not args.maps:
+                from sgbake.io.images import write_exr
+
+                sun = Path(tmp) / "sun_sky_procedural.exr"
+                write_exr(sun, procedural_maps()["sun sky 0.5deg 1e5"], {})
+                paths = paths + [sun]
+            print(speed_table(chain_speed(paths, args.rounds)))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,5 +1,8 @@
 """Compiled inner loops of the lighting stage (numba, float64), parallel over samples.
 
+The fit's serial kernels release the GIL (``nogil``): the lobe-count rungs fit on threads of
+one process (:func:`sgbake.lighting.select.select_lobes`).
+
 Every SG is evaluated as ``exp(-0.5 eta |w - xi|^2)`` (docs/method.md, "Stable forms": no
 overflow, no cancellation near the axis). Terms with exponent below ``-_CUT`` are skipped: they are
 below ``exp(-40) = 4e-18`` of the lobe's peak, far under float32 storage precision.
@@ -90,7 +93,7 @@ def exp_neg(e):
     return p * p
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, nogil=True)
 def mixture_evaluate_store(dirs, axis_t, eta, mu_t, g):
     """The mixture at ``dirs (N, 3)`` (``(N, 3)``), writing every lobe's value ``g[j, i] =
     G_i(w_j)`` (0 past ``_CUT``) for :func:`mixture_grad_stored`. Lobes are passed transposed
@@ -215,29 +218,7 @@ def _keys(t):
     return w0, w1, w2, w3
 
 
-@numba.njit(cache=True, parallel=True)
-def bicubic_sample(grid, rows, cols):
-    """Keys cubic interpolation of ``grid (H, W, C)`` at fractional ``(rows, cols)`` (texel
-    units, texel ``i`` centred at ``i``); the caller pads the grid so every tap is inside."""
-    n = rows.shape[0]
-    nch = grid.shape[2]
-    out = np.zeros((n, nch))
-    for i in numba.prange(n):
-        r = rows[i]
-        c = cols[i]
-        r0 = int(np.floor(r))
-        c0 = int(np.floor(c))
-        wr = _keys(r - r0)
-        wc = _keys(c - c0)
-        for a in range(4):
-            for b in range(4):
-                wgt = wr[a] * wc[b]
-                for ch in range(nch):
-                    out[i, ch] += wgt * grid[r0 - 1 + a, c0 - 1 + b, ch]
-    return out
-
-
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, nogil=True)
 def mixture_grad_stored(dirs, sens, axis_t, eta, mu_t, g):
     """:func:`mixture_grad` from the lobe values ``g`` that :func:`mixture_evaluate_store` wrote
     at the same parameters (no exponentials; lobes transposed as there; vectorised over lobes)."""
@@ -316,3 +297,223 @@ def mixture_grad(dirs, sens, axis, eta, mu, nchunks):
         d_eta += part_eta[c]
         d_mu += part_mu[c]
     return d_axis, d_eta, d_mu
+
+
+@numba.njit(cache=True, inline="always")
+def _wrap(c, w):
+    return c + w if c < 0 else (c - w if c >= w else c)
+
+
+@numba.njit(cache=True, inline="always")
+def _keys_row(grid, rr, shift, c0, wc0, wc1, wc2, wc3):
+    """One grid row's part of :func:`_keys_sample`: the four taps from column ``c0 - 1`` on,
+    ``shift`` columns around (half a turn past a pole), weighted; 4 channels."""
+    w = grid.shape[1]
+    ca = _wrap(c0 - 1 + shift, w)
+    cb = _wrap(c0 + shift, w)
+    cc = _wrap(c0 + 1 + shift, w)
+    cd = _wrap(c0 + 2 + shift, w)
+    g = grid[rr]
+    return (wc0 * g[ca, 0] + wc1 * g[cb, 0] + wc2 * g[cc, 0] + wc3 * g[cd, 0],
+            wc0 * g[ca, 1] + wc1 * g[cb, 1] + wc2 * g[cc, 1] + wc3 * g[cd, 1],
+            wc0 * g[ca, 2] + wc1 * g[cb, 2] + wc2 * g[cc, 2] + wc3 * g[cd, 2],
+            wc0 * g[ca, 3] + wc1 * g[cb, 3] + wc2 * g[cc, 3] + wc3 * g[cd, 3])
+
+
+@numba.njit(cache=True, inline="always")
+def _keys_sample(grid, v, u):
+    """Keys cubic interpolation (:func:`_keys`) of the 4-channel lat-long ``grid`` at lat-long
+    ``(u, v)`` (texel ``i`` centred at ``(i + 0.5) / n``). The grid is continued across the poles
+    (row ``-1 - i`` is row ``i`` half a turn around; the width is even) and periodically in
+    azimuth, so the interpolation sees a continuous field, seams included. Returns 4 channels."""
+    h = grid.shape[0]
+    w = grid.shape[1]
+    r = v * h - 0.5
+    c = u * w - 0.5
+    r0 = int(np.floor(r))
+    c0 = int(np.floor(c))
+    wr0, wr1, wr2, wr3 = _keys(r - r0)
+    wc0, wc1, wc2, wc3 = _keys(c - c0)
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    a3 = 0.0
+    for a in range(4):
+        rr = r0 - 1 + a
+        shift = 0
+        if rr < 0:
+            rr = -1 - rr
+            shift = w // 2
+        elif rr >= h:
+            rr = 2 * h - 1 - rr
+            shift = w // 2
+        wa = wr0 if a == 0 else (wr1 if a == 1 else (wr2 if a == 2 else wr3))
+        s0, s1, s2, s3 = _keys_row(grid, rr, shift, c0, wc0, wc1, wc2, wc3)
+        a0 += wa * s0
+        a1 += wa * s1
+        a2 += wa * s2
+        a3 += wa * s3
+    return a0, a1, a2, a3
+
+
+@numba.njit(cache=True, parallel=True)
+def cube_level_compensated(grid, neg_lap, size, to_map, omega, table):
+    """One SH-path chain level from its lat-long syntheses, in one pass over the cube texels.
+
+    For every texel centre of the ``size``-texel faces (direction as
+    :func:`sgbake.sphere.cube_directions`, face table ``table`` = ``sphere._CUBE_TABLE``), turned
+    into the map's frame by ``w_map = w @ to_map``: the numerator and normaliser ``grid`` (4
+    channels) and their negated Laplacians ``neg_lap`` (4 channels, any lat-long size) by Keys
+    cubic interpolation across the poles and the seam, and the bilinear-read compensation
+    ``N + (Omega / 12) (-lap N + P lap D)`` with ``P = N / D`` and ``Omega`` the texel's solid
+    angle (``omega (S, S)``; :func:`sgbake.lighting.prefilter._sh_level`). Returns
+    ``(6, S, S, 4)``: compensated numerator, normaliser.
+    """
+    out = np.zeros((6, size, size, 4))
+    inv2pi = 1.0 / (2.0 * np.pi)
+    for idx in numba.prange(6 * size):
+        f = idx // size
+        j = idx % size
+        # the remaining axis (table[f, 4]) is the t axis
+        ma, ms, sa, ss, ts = table[f, 0], table[f, 1], table[f, 2], table[f, 3], table[f, 5]
+        tc = 2.0 * (j + 0.5) / size - 1.0
+        for i in range(size):
+            sc = 2.0 * (i + 0.5) / size - 1.0
+            # the face table's axes: major ma (sign ms), s along sa (ss), t along ta (ts)
+            d0 = ms if ma == 0 else (ss * sc if sa == 0 else ts * tc)
+            d1 = ms if ma == 1 else (ss * sc if sa == 1 else ts * tc)
+            d2 = ms if ma == 2 else (ss * sc if sa == 2 else ts * tc)
+            n = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            x = (d0 * to_map[0, 0] + d1 * to_map[1, 0] + d2 * to_map[2, 0]) / n
+            y = (d0 * to_map[0, 1] + d1 * to_map[1, 1] + d2 * to_map[2, 1]) / n
+            z = (d0 * to_map[0, 2] + d1 * to_map[1, 2] + d2 * to_map[2, 2]) / n
+            u = 0.5 - np.arctan2(x, z) * inv2pi
+            u = u - np.floor(u)
+            v = np.arctan2(np.sqrt(x * x + z * z), y) / np.pi
+            p0, p1, p2, p3 = _keys_sample(grid, v, u)
+            q0, q1, q2, q3 = _keys_sample(neg_lap, v, u)
+            scale = omega[j, i] / 12.0
+            inv = 1.0 / p3 if p3 > 0.0 else 1.0
+            out[f, j, i, 0] = p0 + scale * (q0 - p0 * inv * q3)
+            out[f, j, i, 1] = p1 + scale * (q1 - p1 * inv * q3)
+            out[f, j, i, 2] = p2 + scale * (q2 - p2 * inv * q3)
+            out[f, j, i, 3] = p3
+    return out
+
+
+@numba.njit(cache=True, fastmath=True, nogil=True)
+def residual_cells(f, radiance, omega, cell, ncell):
+    """The fit's residual in one pass: ``r = f - L`` ``(N, 3)``, ``sum_j Omega_j |r_j|^2`` and the
+    solid-angle-weighted residual summed into ``ncell`` cells, ``rc[c] = sum_{cell_j = c} Omega_j r_j``
+    (the blur terms' input, :func:`sgbake.lighting.fit.optimise`)."""
+    n = f.shape[0]
+    r = np.empty((n, 3))
+    rc = np.zeros((ncell, 3))
+    total = 0.0
+    for j in range(n):
+        o = omega[j]
+        c = cell[j]
+        for ch in range(3):
+            d = f[j, ch] - radiance[j, ch]
+            r[j, ch] = d
+            total += o * d * d
+            rc[c, ch] += o * d
+    return r, total, rc
+
+
+@numba.njit(cache=True, fastmath=True, nogil=True)
+def residual_sensitivity(r, omega, cell, back, scale):
+    """``Omega_j (scale r_j + back[cell_j])``: the loss's derivative with respect to the mixture's
+    value at each sample, from the radiance term (``scale = 2 / |L|^2``) and the blur terms pulled
+    back to the cells (``back (ncell, 3)``)."""
+    n = r.shape[0]
+    out = np.empty((n, 3))
+    for j in range(n):
+        o = omega[j]
+        c = cell[j]
+        for ch in range(3):
+            out[j, ch] = o * (scale * r[j, ch] + back[c, ch])
+    return out
+
+
+@numba.njit(cache=True, fastmath=True, nogil=True)
+def fit_objective(x, dirs, radiance, omega, cell, dense, dense_coef, indptr, indices, data, sparse_coef,
+                  norm_e, g, grad):
+    """The lobe fit's loss and its gradient in one call (:func:`sgbake.lighting.fit.optimise`).
+
+    ``x`` packs 7 numbers per lobe (a free 3-vector ``v``, ``log eta``, ``log mu``); the loss is
+    ``|r|^2 / norm_e + sum_i coef_i |(B rc)_i|^2`` with ``r = f - L`` over the samples, ``rc`` the
+    solid-angle-weighted residual summed into cells (:func:`residual_cells`) and the blur rows
+    ``B_i`` stacked, dense (``dense (R, ncell)``, ``dense_coef (R,)``) and sparse (CSR
+    ``indptr, indices, data``, ``sparse_coef``), each row's coefficient its term's weight over
+    its norm. Writes the gradient with respect to ``x`` into ``grad`` when it is not empty and
+    the lobes' values into ``g (N, K)``. Returns ``(loss, radiance term)``.
+    """
+    k = x.shape[0] // 7
+    axis_t = np.empty((3, k))
+    mu_t = np.empty((3, k))
+    eta = np.empty(k)
+    vn = np.empty(k)
+    for i in range(k):
+        n = np.sqrt(x[7 * i] ** 2 + x[7 * i + 1] ** 2 + x[7 * i + 2] ** 2)
+        n = max(n, 1e-9)  # |v| -> 0 would leave the axis undefined (as fit._unpack)
+        vn[i] = n
+        for c in range(3):
+            axis_t[c, i] = x[7 * i + c] / n
+            mu_t[c, i] = np.exp(x[7 * i + 4 + c])
+        eta[i] = np.exp(x[7 * i + 3])
+    f = mixture_evaluate_store(dirs, axis_t, eta, mu_t, g)
+    ncell = dense.shape[1]
+    r, rad, rc = residual_cells(f, radiance, omega, cell, ncell)
+    rad = rad / norm_e
+    loss = rad
+    back = np.zeros((ncell, 3))
+    rct = np.ascontiguousarray(rc.T)
+    backt = np.zeros((3, ncell))
+    for i in range(dense.shape[0]):
+        row = dense[i]
+        b0 = 0.0
+        b1 = 0.0
+        b2 = 0.0
+        for c in range(ncell):
+            b0 += row[c] * rct[0, c]
+            b1 += row[c] * rct[1, c]
+            b2 += row[c] * rct[2, c]
+        loss += dense_coef[i] * (b0 * b0 + b1 * b1 + b2 * b2)
+        s0 = 2.0 * dense_coef[i] * b0
+        s1 = 2.0 * dense_coef[i] * b1
+        s2 = 2.0 * dense_coef[i] * b2
+        for c in range(ncell):
+            backt[0, c] += s0 * row[c]
+            backt[1, c] += s1 * row[c]
+            backt[2, c] += s2 * row[c]
+    for c in range(ncell):
+        for ch in range(3):
+            back[c, ch] = backt[ch, c]
+    for i in range(indptr.shape[0] - 1):
+        b0 = 0.0
+        b1 = 0.0
+        b2 = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            c = indices[p]
+            b0 += data[p] * rc[c, 0]
+            b1 += data[p] * rc[c, 1]
+            b2 += data[p] * rc[c, 2]
+        loss += sparse_coef[i] * (b0 * b0 + b1 * b1 + b2 * b2)
+        for p in range(indptr[i], indptr[i + 1]):
+            c = indices[p]
+            v = 2.0 * sparse_coef[i] * data[p]
+            back[c, 0] += v * b0
+            back[c, 1] += v * b1
+            back[c, 2] += v * b2
+    if grad.shape[0] > 0:
+        sens = residual_sensitivity(r, omega, cell, back, 2.0 / norm_e)
+        d_axis, d_eta, d_mu = mixture_grad_stored(dirs, sens, axis_t, eta, mu_t, g)
+        for i in range(k):
+            # xi = v / |v|: d xi / d v = (I - xi xi^T) / |v|
+            radial = d_axis[i, 0] * axis_t[0, i] + d_axis[i, 1] * axis_t[1, i] + d_axis[i, 2] * axis_t[2, i]
+            for c in range(3):
+                grad[7 * i + c] = (d_axis[i, c] - radial * axis_t[c, i]) / vn[i]
+                grad[7 * i + 4 + c] = d_mu[i, c] * mu_t[c, i]
+            grad[7 * i + 3] = d_eta[i] * eta[i]
+    return loss, rad

@@ -65,7 +65,10 @@ def write_prefiltered(path, chain, *, source: str = "", parameters: dict | None 
         "sgbake:source": Path(str(source)).name if source else "",
         "sgbake:parameters": dict(parameters or {}),
     }
-    return write_exr(path, img, attrs)
+    # RLE: the strip's empty row ends are most of what compresses (float32 radiance barely does);
+    # measured on a base-512 chain (37.6 MB raw): zip 23.9 MB in 1.87 s, rle 25.4 MB in 0.44 s,
+    # piz 20.4 MB in 2.97 s (docs/decisions/220)
+    return write_exr(path, img, attrs, compression="rle")
 
 
 class PrefilteredEnvironment:

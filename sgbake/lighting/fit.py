@@ -396,6 +396,33 @@ def _blur_terms(samples: SampleSet):
     return terms, cell
 
 
+def _derived_blur(samples: SampleSet):
+    """``(cell, rows)``: each sample's blur cell and the stacked blur rows (:func:`_blur_rows`) of
+    ``samples``, built on first use and kept in ``samples.derived`` for later optimisations."""
+    if "blur" not in samples.derived:
+        terms, cell = _blur_terms(samples)
+        if cell is None:  # no blur term: every sample in one (unused) cell
+            cell = np.zeros(samples.dirs.shape[0], np.int64)
+        samples.derived["blur"] = (cell, _blur_rows(terms, _BLUR_CELLS * (_BLUR_CELLS // 2)))
+    return samples.derived["blur"]
+
+
+def _blur_rows(terms, ncell):
+    """The blur terms as stacked rows for :func:`_kernels.fit_objective`: the dense matrices' rows
+    and the sparse ones' (CSR), each row with its term's ``weight / norm``."""
+    from scipy import sparse as sp
+
+    dense = [(m, w / nb) for m, w, nb in terms if isinstance(m, np.ndarray)]
+    csr = [(sp.csr_matrix(m), w / nb) for m, w, nb in terms if not isinstance(m, np.ndarray)]
+    d = np.ascontiguousarray(np.concatenate([m for m, _ in dense]) if dense else np.zeros((0, ncell)), np.float64)
+    dc = np.concatenate([np.full(m.shape[0], c) for m, c in dense]) if dense else np.zeros(0)
+    s = sp.vstack([m for m, _ in csr], format="csr") if csr else sp.csr_matrix((0, ncell))
+    s.indptr, s.indices = s.indptr.astype(np.int64), s.indices.astype(np.int64)
+    s.data = np.ascontiguousarray(s.data, np.float64)
+    sc = np.concatenate([np.full(m.shape[0], c) for m, c in csr]) if csr else np.zeros(0)
+    return d, dc, s, sc
+
+
 def _start_and_bounds(samples: SampleSet, axis, eta, mu):
     """``(x0, lower, upper)`` of the packed parameters: a lobe sharper than its samples resolve
     starts at the bound with its energy (~ mu / eta) kept; amplitudes up to 1e3 x the brightest
@@ -432,7 +459,11 @@ def _lbfgs(objective, x0, lo, hi, max_evaluations: int):
         pass
 
 
-def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150) -> Optimised:
+class Cancelled(Exception):
+    """A fit stopped through its ``cancel`` event (:func:`fit_mixture`): its result is not wanted."""
+
+
+def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, cancel=None) -> Optimised:
     """L-BFGS (nlopt LD_LBFGS) on all lobe parameters over ``samples``; returns the best found.
 
     The loss is ``|r|^2 / |L|^2 + Σ_b w_b |B_b r|^2 / |B_b L|^2`` with ``r = f - L`` solid-angle
@@ -445,47 +476,29 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150) -> O
     nlopt's generic failure (``nlopt.runtime_error``, which nlopt 2.9+ raises instead of
     Python's ``RuntimeError`` when L-BFGS's line search gives up, e.g. with a sun 200x the sky
     whose lobe sits at the sharpness bound): the best point seen is still a valid fit.
+    ``cancel`` (a ``threading.Event``): once set, the next evaluation raises :class:`Cancelled`.
     """
     k = eta.shape[0]
     norm_e = samples.energy
     if norm_e <= 0:
         return Optimised(axis, eta, mu, 0.0, 0.0, 0)
-    if "blur" not in samples.derived:
-        samples.derived["blur"] = _blur_terms(samples)
-    terms, cell = samples.derived["blur"]
-    ncell = _BLUR_CELLS * (_BLUR_CELLS // 2)
+    cell, (dense, dense_coef, sparse, sparse_coef) = _derived_blur(samples)
     best = {"loss": np.inf, "x": None, "n": 0, "radiance": np.inf}
     gstore = np.empty((samples.dirs.shape[0], k))   # the lobes' values, shared by value and gradient
+    no_grad = np.empty(0)
 
     def objective(x, grad):
-        ax, et, am, v, vn = _unpack(x, k)
-        ax_t, am_t = np.ascontiguousarray(ax.T), np.ascontiguousarray(am.T)
-        f = _kernels.mixture_evaluate_store(samples.dirs, ax_t, et, am_t, gstore)
-        r = f - samples.radiance
-        rad = float(np.sum(samples.omega[:, None] * r * r)) / norm_e
-        sens = (2.0 / norm_e) * samples.omega[:, None] * r
-        loss = rad
-        if terms:
-            rc = _cell_sum(samples.omega[:, None] * r, cell, ncell)
-            back = np.zeros_like(rc)
-            for mat, weight, norm_b in terms:
-                br = mat @ rc
-                loss += weight * float(np.sum(br * br)) / norm_b
-                back += (2.0 * weight / norm_b) * (mat.T @ br)
-            sens += samples.omega[:, None] * back[cell]
+        if cancel is not None and cancel.is_set():
+            raise Cancelled()
+        # one compiled call (it releases the GIL: rungs on threads run side by side)
+        loss, rad = _kernels.fit_objective(x, samples.dirs, samples.radiance, samples.omega, cell, dense,
+                                           dense_coef, sparse.indptr, sparse.indices, sparse.data, sparse_coef,
+                                           norm_e, gstore, grad if grad.size else no_grad)
         best["n"] += 1
         if best["n"] == 1:
             best["start"] = (rad, x.copy(), float(loss))
         if loss < best["loss"]:
             best["loss"], best["x"], best["radiance"] = loss, x.copy(), rad
-        if grad.size:
-            d_axis, d_eta, d_mu = _kernels.mixture_grad_stored(samples.dirs, np.ascontiguousarray(sens),
-                                                               ax_t, et, am_t, gstore)
-            # xi = v/|v|: d xi / d v = (I - xi xi^T) / |v|
-            radial = np.sum(d_axis * ax, axis=1, keepdims=True)
-            g_v = (d_axis - radial * ax) / vn[:, None]
-            g = np.concatenate([g_v, (d_eta * et)[:, None], d_mu * am], axis=1)
-            grad[:] = g.ravel()
         return float(loss)
 
     x0, lo, hi = _start_and_bounds(samples, axis, eta, mu)
@@ -704,7 +717,7 @@ def hybrid_init(samples: SampleSet, lobes: int):
 
 def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = None,
                 *, coarse_width: int = 64, block_width: int = 128, evaluations=(150, 60),
-                to_world=None, sample_sets: dict | None = None) -> FitResult:
+                to_world=None, sample_sets: dict | None = None, cancel=None) -> FitResult:
     """Fit K SG lobes to a lat-long map ``(H, 2H, 3)`` (see the module doc for the method).
 
     Parameters
@@ -724,7 +737,11 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
     sample_sets : dict, optional
         Keeps the sample sets built from ``latlong`` (and what the optimiser derives from them)
         for the next call with the same map and widths, as a lobe-count search makes: the fits
-        are the same, without building the sets again. Pass a new dict for another map.
+        are the same, without building the sets again. Pass a new dict for another map; fits on
+        several threads share one only after :func:`prepare_sample_sets` filled it.
+    cancel : threading.Event, optional
+        Stops a fit of ``lobes`` whose result is no longer wanted: once it is set, the fit raises
+        :class:`Cancelled` at its next loss evaluation.
 
     Returns
     -------
@@ -746,19 +763,35 @@ def fit_mixture(latlong, lobes: int | None = None, max_error: float | None = Non
                              evaluations=evaluations, sample_sets={} if sample_sets is None else sample_sets)
     lobes = int(check_range("lobes", lobes, 1, MAX_LOBES, integer=True))
     with _kernels.threads(1):
-        return _fit_k(latlong, lobes, coarse_width, block_width, evaluations, sample_sets)
+        return _fit_k(latlong, lobes, coarse_width, block_width, evaluations, sample_sets, cancel)
 
 
-def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, sample_sets=None) -> FitResult:
+def _sample_set(latlong, cache: dict, kind: str, width: int) -> SampleSet:
+    """The coarse or fine adaptive set of ``latlong`` at ``width`` blocks, built once per ``cache``."""
+    if (kind, width) not in cache:
+        cache[kind, width] = (adaptive_samples(latlong, width, budget=2048) if kind == "coarse"
+                              else adaptive_samples(latlong, width, dilate=True))
+    return cache[kind, width]
+
+
+def prepare_sample_sets(latlong, sample_sets: dict, *, coarse_width: int = 64, block_width: int = 128) -> dict:
+    """Fill ``sample_sets`` with both sets of :func:`fit_mixture` (defaults as there) and their blur
+    terms, so fits running at once on several threads only read it."""
+    latlong = np.asarray(latlong)
+    for kind, width in (("coarse", coarse_width), ("fine", block_width)):
+        samples = _sample_set(latlong, sample_sets, kind, width)
+        if samples.energy > 0:
+            _derived_blur(samples)
+    return sample_sets
+
+
+def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, sample_sets=None, cancel=None) -> FitResult:
     """K lobes: two starts on the coarse set, L-BFGS coarse then fine, the amplitude re-solve
     (steps 1-3 of the module doc)."""
     cache = {} if sample_sets is None else sample_sets
 
     def sample_set(kind, width):
-        if (kind, width) not in cache:
-            cache[kind, width] = (adaptive_samples(latlong, width, budget=2048) if kind == "coarse"
-                                  else adaptive_samples(latlong, width, dilate=True))
-        return cache[kind, width]
+        return _sample_set(latlong, cache, kind, width)
 
     stages = []
     t0 = time.perf_counter()
@@ -769,13 +802,13 @@ def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, sample_sets=N
     best = None
     n_trial = 0
     for start in (hybrid_init, layout_init):
-        cand = optimise(coarse, *start(coarse, lobes), trial)
+        cand = optimise(coarse, *start(coarse, lobes), trial, cancel)
         n_trial += cand.evaluations
         if best is None or cand.total_loss < best.total_loss:
             best = cand
     axis, eta, mu, loss, n = best.axis, best.sharpness, best.amplitude, best.radiance_loss, best.evaluations
     if evaluations[0] > trial:
-        res = optimise(coarse, axis, eta, mu, evaluations[0] - trial)
+        res = optimise(coarse, axis, eta, mu, evaluations[0] - trial, cancel)
         axis, eta, mu, loss, n = res.axis, res.sharpness, res.amplitude, res.radiance_loss, res.evaluations
     n += n_trial
     stages.append({"name": "coarse", "samples": int(coarse.dirs.shape[0]), "evaluations": n,
@@ -784,7 +817,7 @@ def _fit_k(latlong, lobes, coarse_width, block_width, evaluations, sample_sets=N
     if len(evaluations) > 1 and evaluations[1] > 0:
         t1 = time.perf_counter()
         fine = sample_set("fine", block_width)
-        res = optimise(fine, axis, eta, mu, evaluations[1])
+        res = optimise(fine, axis, eta, mu, evaluations[1], cancel)
         axis, eta, mu, loss = res.axis, res.sharpness, res.amplitude, res.radiance_loss
         stages.append({"name": "adaptive", "samples": int(fine.dirs.shape[0]), "evaluations": res.evaluations,
                        "loss": loss, "seconds": time.perf_counter() - t1})

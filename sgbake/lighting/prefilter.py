@@ -136,27 +136,6 @@ def _cube_directions(size, to_world=None):
     return dirs if to_world is None else np.ascontiguousarray(dirs @ np.asarray(to_world, np.float64))
 
 
-def _resample_to_cube(grid, size, to_world=None, *, dirs=None):
-    """Cubic interpolation (Keys 1981) of a lat-long grid ``(H, W, C)`` at cube texel centres.
-
-    The grid is padded across the poles (row ``-1 - i`` is row ``i`` half a turn around) and
-    periodically in azimuth, so the interpolation sees a continuous field everywhere, seams
-    included.
-    """
-    h, w, nch = grid.shape
-    pad = 3
-    top = np.roll(grid[:pad][::-1], w // 2, axis=1)
-    bottom = np.roll(grid[-pad:][::-1], w // 2, axis=1)
-    ext = np.concatenate([top, grid, bottom], axis=0)
-    ext = np.ascontiguousarray(np.concatenate([ext[:, -pad:], ext, ext[:, :pad]], axis=1))
-    dirs = _cube_directions(size, to_world) if dirs is None else dirs
-    u, v = sphere.direction_to_latlong(dirs)
-    rows = np.ascontiguousarray(v * h - 0.5 + pad)
-    cols = np.ascontiguousarray(u * w - 0.5 + pad)
-    out = _kernels.bicubic_sample(ext, rows, cols)
-    return out.reshape(6, size, size, nch)
-
-
 def _normalise(level, img, size, to_world=None):
     """``sum L Omega G / sum Omega G``; where no source texel lies inside the lobe's window (a lobe
     far sharper than the source's texels) the weighted mean's limit, the nearest texel, is used."""
@@ -189,18 +168,16 @@ def _sh_level(coeff, kernel, size, rows, to_world=None):
     constant map stays exactly constant. Measured effect: docs/decisions/140.
     """
     l = np.arange(kernel.size, dtype=np.float64)
-    dirs = _cube_directions(size, to_world)
-    level = _resample_to_cube(sh.synthesise_latlong(coeff, kernel, 2 * rows, rows), size, dirs=dirs)
+    grid = sh.synthesise_latlong(coeff, kernel, 2 * rows, rows)
     # the correction is 1-3 % of P: its grid has 2 steps per lobe width (Keys interpolation error
     # O(h^4), a few 1e-3 of the correction), a quarter of the synthesis
     lap_rows = max(8, rows // 2)
-    neg_lap = _resample_to_cube(sh.synthesise_latlong(coeff, kernel * l * (l + 1.0), 2 * lap_rows, lap_rows),
-                                size, dirs=dirs)
-    weight = level[..., 3:4]
-    p = level[..., :3] / np.where(weight > 0, weight, 1.0)
-    omega = sphere.cube_solid_angles(size)[None, :, :, None]
-    level[..., :3] += omega / 12.0 * (neg_lap[..., :3] - p * neg_lap[..., 3:4])
-    return level
+    neg_lap = sh.synthesise_latlong(coeff, kernel * l * (l + 1.0), 2 * lap_rows, lap_rows)
+    to_map = np.eye(3) if to_world is None else np.ascontiguousarray(to_world, np.float64)
+    # both grids read at the texel centres by Keys cubic interpolation (Keys 1981) across the
+    # poles and the azimuth seam, compensated in the same pass
+    return _kernels.cube_level_compensated(np.ascontiguousarray(grid), np.ascontiguousarray(neg_lap), int(size), to_map, sphere.cube_solid_angles(size),
+                                           np.asarray(sphere._CUBE_TABLE, np.int64))
 
 
 def _sh_cost(eta, lmax):

@@ -26,7 +26,8 @@ Each error is relative RMSE over its set (normals, axes, or pairs), solid-angle 
 report grid (:mod:`sgbake.lighting.metrics`).
 
 Selection (:func:`select_lobes`): the K of :data:`LADDER` in order (16, then 32) until one meets
-every target of :data:`TARGETS`: one or two fits, chosen by a count rather than a clock (the
+every target of :data:`TARGETS`; the rungs fit at once on threads of the process, and the ones
+above the rung that meets are cancelled; the K is chosen by a count rather than a clock (the
 same map gives the same lobes on any machine, and a bake's cache key names one result); measured
 times are in docs/decisions/160-lobe-count-by-pixel-errors.md. When no K tried meets the
 targets, the one with the smallest worst ratio error / target is kept and the miss is a warning.
@@ -214,31 +215,18 @@ def select_lobes(latlong, *, gamma_sharpness=(), targets=None, ladder=LADDER, to
     """Fit the K of ``ladder`` the pixel errors pick (module doc); returns ``(fit, record)``.
 
     ``record``: ``{"targets", "errors" (of the kept fit), "tried" ({K: errors}), "lobes" (K
-    asked), "missed" (names of the targets the kept fit misses), "fit_seconds",
-    "reference_seconds"}``. ``to_world``: as :func:`sgbake.lighting.fit.fit_mixture` (the errors
-    are scored in the map's own frame, where the lobes were fitted).
+    asked), "missed" (names of the targets the kept fit misses), "fit_seconds" (wall, the rungs
+    fitting at once), "fit_cpu_seconds" (the fits' threads), "reference_seconds"}``.
+    ``to_world``: as :func:`sgbake.lighting.fit.fit_mixture` (the errors are scored in the map's
+    own frame, where the lobes were fitted).
     """
-    from sgbake.lighting.fit import fit_mixture
-
     targets = dict(TARGETS if targets is None else targets)
     ladder = sorted(int(k) for k in ladder)
     t0 = time.perf_counter()
     ref = pixel_reference(latlong, gamma_sharpness) if reference is None else reference
     t_ref = time.perf_counter() - t0
-    fits, errs, fit_seconds = {}, {}, 0.0
-    sample_sets = {}  # the rungs fit one map: its sample sets are built once
-
-    def attempt(k):
-        nonlocal fit_seconds
-        t = time.perf_counter()
-        fits[k] = fit_mixture(latlong, lobes=k, sample_sets=sample_sets)
-        fit_seconds += time.perf_counter() - t
-        errs[k] = pixel_errors(fits[k], ref)
-        return _worst(errs[k], targets) <= 1.0
-
-    for k in ladder:
-        if attempt(k):
-            break
+    fits, errs, cpu, fit_seconds = _climb(latlong, ladder, lambda fit: pixel_errors(fit, ref),
+                                          lambda e: _worst(e, targets) <= 1.0)
     met = [k for k in errs if _worst(errs[k], targets) <= 1.0]
     k = min(met) if met else min(errs, key=lambda j: (_worst(errs[j], targets), j))
     fit = fits[k]
@@ -248,8 +236,56 @@ def select_lobes(latlong, *, gamma_sharpness=(), targets=None, ladder=LADDER, to
               "tried": {str(j): errs[j] for j in sorted(errs)},
               "missed": sorted(name for name in targets if errs[k][name] > targets[name]),
               "gamma_sharpness": [float(e) for e in ref.gamma_sharpness],
-              "fit_seconds": fit_seconds, "reference_seconds": t_ref}
+              "fit_seconds": fit_seconds, "fit_cpu_seconds": cpu, "reference_seconds": t_ref}
     return fit, record
+
+
+def _climb(latlong, ladder, score, meets):
+    """Fit the rungs of ``ladder`` (ascending) at once, one thread each, and score them in order
+    until one ``meets`` its ``score``; the rungs above it are cancelled (:class:`fit.Cancelled`).
+
+    The same rungs are scored as one after the other would score them, and each fit is the one a
+    lone call makes (its sample sets are built first and then only read), so the kept lobes do not
+    depend on the threads; a second rung no longer waits for the first (docs/decisions/221).
+    Returns ``(fits, errors, fit CPU seconds, fit wall seconds)``; the wall time runs from the
+    start of the fits until the last one scored was done.
+    """
+    import concurrent.futures
+    import threading
+
+    from sgbake.lighting.fit import Cancelled, fit_mixture, prepare_sample_sets
+
+    t0 = time.perf_counter()
+    sample_sets = prepare_sample_sets(latlong, {})  # the rungs fit one map: its sets are built once
+    cancel = threading.Event()
+    cpu = {}
+
+    def one(k):
+        c = time.thread_time()
+        try:
+            return fit_mixture(latlong, lobes=k, sample_sets=sample_sets, cancel=cancel)
+        finally:
+            cpu[k] = time.thread_time() - c
+
+    fits, errs, wall = {}, {}, 0.0
+    with concurrent.futures.ThreadPoolExecutor(max_workers=len(ladder)) as pool:
+        futures = {k: pool.submit(one, k) for k in ladder}
+        try:
+            for k in ladder:
+                fits[k] = futures[k].result()
+                wall = time.perf_counter() - t0
+                errs[k] = score(fits[k])
+                if meets(errs[k]):
+                    break
+        finally:
+            cancel.set()  # met, or an error: the rungs still running are not wanted
+        for k, fut in futures.items():  # the cancelled rungs end at their next evaluation
+            if k not in fits:
+                try:
+                    fut.result()
+                except Cancelled:
+                    pass
+    return fits, errs, float(sum(cpu.values())), wall
 
 
 def miss_message(record) -> str | None:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+import scipy.fft
 
 from sgbake import sphere
 
@@ -256,16 +257,23 @@ def synthesise_latlong(coeff, kernel, width: int, height: int | None = None):
     fre, fim = _synthesise_columns(_row_theta(height), np.ascontiguousarray(coeff.real),
                                    np.ascontiguousarray(coeff.imag),
                                    np.ascontiguousarray(kernel, np.float64), lmax, a, b, logc)
-    f = (fre + 1j * fim)[..., :nch]                                         # (H, M, C)
     m = np.arange(lmax + 1)
     # sum_m F_m e^{i m a_c}, a_c = pi - 2 pi (c + 0.5)/W -> (-1)^m e^{-i pi m/W} e^{-2 pi i m c/W}
-    g = f * (((-1.0) ** m) * np.exp(-1j * np.pi * m / width))[None, :, None]
+    phase = ((-1.0) ** m) * np.exp(-1j * np.pi * m / width)
     if lmax < width // 2:
         # 2 Re sum_m g_m e^{-2 pi i m c/W} - Re g_0 is W irfft(conj g): half the work of a
-        # complex FFT and no folding (no two orders share a frequency)
-        spec = np.zeros((height, width // 2 + 1, f.shape[2]), np.complex128)
-        spec[:, :lmax + 1] = np.conj(g)
-        return np.fft.irfft(spec, n=width, axis=1) * width
+        # complex FFT and no folding (no two orders share a frequency). conj(g) = conj(F) conj(phase)
+        # is written into the spectrum's real and imaginary parts without complex temporaries.
+        spec = np.zeros((height, width // 2 + 1, nch), np.complex128)
+        cr = phase.real[None, :, None]
+        ci = -phase.imag[None, :, None]
+        fr, fi = fre[..., :nch], fim[..., :nch]
+        spec.real[:, :lmax + 1] = fr * cr + fi * ci
+        spec.imag[:, :lmax + 1] = fr * ci - fi * cr
+        return scipy.fft.irfft(spec, n=width, axis=1, norm="forward", overwrite_x=True,
+                               workers=numba.get_num_threads())
+    f = (fre + 1j * fim)[..., :nch]                                         # (H, M, C)
+    g = f * phase[None, :, None]
     folded = np.zeros((height, width, f.shape[2]), np.complex128)
     np.add.at(folded, (slice(None), m % width), g)
     series = np.fft.fft(folded, axis=1)

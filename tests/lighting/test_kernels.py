@@ -53,3 +53,58 @@ def test_stored_kernels_match_the_reference_kernels():
     for a, b in zip(got, want):
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12 * np.abs(b).max())
         assert np.all(np.isfinite(a))
+
+
+def _objective_case(k=4, seed=3):
+    """A fine adaptive set of a small sun map with its blur rows, and lobes near a start."""
+    from sgbake.lighting import fit as F
+
+    rng = np.random.default_rng(seed)
+    img = np.full((64, 128, 3), 0.3) + 0.2 * rng.random((64, 128, 3))
+    img[20:22, 40:42] = 500.0
+    samples = F.adaptive_samples(img, 32, dilate=True)
+    x0, _, _ = F._start_and_bounds(samples, *F.layout_init(samples, k))
+    return F, samples, x0 + 0.05 * rng.standard_normal(x0.shape)
+
+
+def _objective(F, samples, x, grad):
+    cell, (dense, dc, sparse, sc) = F._derived_blur(samples)
+    g = np.empty((samples.dirs.shape[0], x.size // 7))
+    return _kernels.fit_objective(x, samples.dirs, samples.radiance, samples.omega, cell, dense, dc, sparse.indptr,
+                                  sparse.indices, sparse.data, sc, samples.energy, g, grad)
+
+
+def test_fit_objective_is_the_loss_written_in_numpy():
+    F, samples, x = _objective_case()
+    k = x.size // 7
+    p = x.reshape(k, 7)
+    axis = p[:, :3] / np.linalg.norm(p[:, :3], axis=1, keepdims=True)
+    f = _kernels.mixture_evaluate(samples.dirs, axis, np.exp(p[:, 3]), np.exp(p[:, 4:]))
+    r = f - samples.radiance
+    om = samples.omega[:, None]
+    want_rad = np.sum(om * r * r) / samples.energy
+    # the blur terms as the fit defines them: cells of the solid-angle-weighted residual, each
+    # scale's dense matrix, weight over the blurred map's norm
+    terms, cell = F._blur_terms(samples)
+    rc = np.stack([np.bincount(cell, weights=(om * r)[:, c], minlength=2048) for c in range(3)], axis=1)
+    want = want_rad + sum(w * np.sum((np.asarray(m.todense() if hasattr(m, "todense") else m) @ rc) ** 2) / nb
+                          for m, w, nb in terms)
+    assert len(terms) == 2
+    loss, rad = _objective(F, samples, x, np.empty(0))
+    assert np.isclose(rad, want_rad, rtol=1e-12) and np.isclose(loss, want, rtol=1e-12)
+
+
+def test_fit_objective_gradient_matches_finite_differences():
+    F, samples, x = _objective_case()
+    grad = np.empty_like(x)
+    _objective(F, samples, x, grad)
+    assert np.all(np.isfinite(grad))
+    h = 1e-5
+    for i in range(x.size):
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h
+        xm[i] -= h
+        fd = (_objective(F, samples, xp, np.empty(0))[0] - _objective(F, samples, xm, np.empty(0))[0]) / (2 * h)
+        # central differences: truncation O(h^2); rounding: the loss (order 1) is a sum over ~1e4
+        # samples in fastmath order, about 1e-14 of it, so 1e-9 in the quotient
+        assert np.isclose(fd, grad[i], rtol=1e-5, atol=1e-8), (i, fd, grad[i])

@@ -53,13 +53,19 @@ def _brute_compensated(img, dirs, eta, size):
     return p - omega / 12.0 * (lap @ rgb - p * lap.sum(axis=1, keepdims=True)) / g.sum(axis=1, keepdims=True)
 
 
-@pytest.mark.parametrize("method", ["sh", "direct"])
-def test_levels_match_brute_force(sun_map, method):
+#: A turn about a tilted axis (a DomeLight under any rotation): world texel w reads the map at w @ R.
+_TILT = (np.array([[0.6, 0.0, 0.8], [0.0, 1.0, 0.0], [-0.8, 0.0, 0.6]])
+         @ np.array([[1.0, 0.0, 0.0], [0.0, 0.8, -0.6], [0.0, 0.6, 0.8]]))
+
+
+@pytest.mark.parametrize("method,to_world", [("sh", None), ("direct", None), ("sh", _TILT)])
+def test_levels_match_brute_force(sun_map, method, to_world):
     img = sun_map[::2, ::2].copy()  # 64 x 32 keeps the numpy oracle small
     eta = default_level_sharpness(32, 4)      # 64, 16, 4, 1
-    chain = prefilter(img, eta, 32, method=method)
+    chain = prefilter(img, eta, 32, method=method, to_world=to_world)
     for lv, e in zip(chain.levels, chain.sharpness):
         dirs = sphere.cube_directions(lv.shape[1]).reshape(-1, 3)
+        dirs = dirs if to_world is None else dirs @ to_world
         # the SH path stores P less (Omega / 12) lap P, for the runtime's bilinear reads
         ref = _brute(img, dirs, e) if method == "direct" else _brute_compensated(img, dirs, e, lv.shape[1])
         err = np.sqrt(np.mean((lv.reshape(-1, 3) - ref) ** 2) / np.mean(ref ** 2))

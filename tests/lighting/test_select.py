@@ -105,6 +105,28 @@ def test_a_missed_target_keeps_the_best_rung_and_says_so(star_selection):
     assert text.startswith("lobe count:") and f"K = {record['lobes']}" in text
 
 
+def test_rungs_fitted_side_by_side_are_the_lone_fits(star_selection):
+    # the rungs run on threads at once; each is the fit a lone call makes, bit for bit
+    from sgbake.lighting.fit import fit_mixture
+
+    fit, record = star_selection
+    alone = fit_mixture(star_map(), lobes=record["lobes"])
+    for a, b in ((fit.axis, alone.axis), (fit.sharpness, alone.sharpness), (fit.amplitude, alone.amplitude)):
+        np.testing.assert_array_equal(a, b)
+    assert record["fit_cpu_seconds"] > 0 and record["fit_seconds"] > 0
+
+
+def test_a_cancelled_fit_stops_with_cancelled():
+    import threading
+
+    from sgbake.lighting.fit import Cancelled, fit_mixture
+
+    cancel = threading.Event()
+    cancel.set()
+    with pytest.raises(Cancelled):
+        fit_mixture(star_map(), lobes=4, cancel=cancel)
+
+
 def _star_scene(root):
     from sgbake.io.images import write_exr
     from sgbake.scene import procedural as proc
