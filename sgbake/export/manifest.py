@@ -263,13 +263,29 @@ def _instance_proxies(baked) -> list:
     return out
 
 
+def _gprims(baked) -> list:
+    """A :class:`sgbake.usd.layer.BakedPrim` of each implicit gprim (Cube, Sphere, ...: sgbake
+    tessellates them, :mod:`sgbake.scene.gprims`) the bake wrote visibility for; ``points`` is
+    the tessellation's vertex count (a vertex-domain SSDF's samples are its vertices)."""
+    from sgbake.scene.gprims import gprim_mesh, is_supported
+    from sgbake.usd.layer import _baked_prim
+
+    out = []
+    for prim in baked.stage.Traverse():
+        if is_supported(prim) and prim.GetAttribute(_spec.VISIBILITY_DOMAIN).HasAuthoredValue():
+            item = _baked_prim(prim, "Mesh")
+            item.points = gprim_mesh(prim).vertex_count
+            out.append(item)
+    return out
+
+
 def _meshes(baked, out: _Out, primvars: list):
     """Each mesh's material, visibility and occluder spheres (instance proxies too, from the
     layer's own specs); texel meshes add to ``primvars``."""
     from pxr import UsdShade
 
     done, meshes = {}, []
-    for mesh in list(baked.meshes.values()) + _instance_proxies(baked):
+    for mesh in list(baked.meshes.values()) + _gprims(baked) + _instance_proxies(baked):
         prim = baked.stage.GetPrimAtPath(mesh.path)
         bound = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
         entry = {"prim": mesh.path, "points": mesh.points,

@@ -74,14 +74,18 @@ def mesh_corners(prim, time, triangles: int):
     """``(points (3 T,), lightmap (3 T, 2) or None)`` at each corner of the ``triangles``
     triangles :func:`sgbake.scene.read.read_scene` gives for a ``UsdGeom.Mesh`` prim: the USD
     point it came from (the vertex domain's SSDF sample) and its ``primvars:sgbake:st`` value
-    (None without the primvar), or ``(None, None)`` where the prim is not such a mesh (an
-    implicit gprim, a PointInstancer instance) or its triangles are not these. The viewer's
-    geometry and ``sgbake render`` read the lightmap through this one function."""
+    (None without the primvar); for an implicit gprim (:mod:`sgbake.scene.gprims`) the vertex of
+    sgbake's tessellation and the lightmap UV its texel SSDF's samples file holds
+    (:func:`_gprim_corners`); ``(None, None)`` where the prim is neither (a PointInstancer
+    instance) or its triangles are not these. The viewer's geometry and ``sgbake render`` read
+    the lightmap through this one function."""
     from pxr import Usd, UsdGeom
+
+    from sgbake.scene.gprims import is_supported
 
     mesh = UsdGeom.Mesh(prim) if prim and prim.IsValid() else None
     if not mesh:
-        return None, None
+        return _gprim_corners(prim, time, triangles) if prim and prim.IsValid() and is_supported(prim) else (None, None)
     when = Usd.TimeCode.Default() if time is None else Usd.TimeCode(time)
     counts = mesh.GetFaceVertexCountsAttr().Get(when)
     indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(when), np.int64)
@@ -97,6 +101,42 @@ def mesh_corners(prim, time, triangles: int):
         if flat is not None and len(flat) == len(indices):
             lightmap = np.asarray(flat, np.float32).reshape(-1, 2)[corners.reshape(-1)]
     return indices[corners.reshape(-1)].astype(np.int32), lightmap
+
+
+def _gprim_corners(prim, time, triangles: int):
+    """``mesh_corners`` of an implicit gprim: a gprim has no face-vertices to carry the lightmap
+    primvar, so its UVs stay in the samples file of its texel SSDF (``uvs[uv_faces]``, its region
+    of a shared atlas), in the triangle order of sgbake's tessellation, which the bake and both
+    renderers read alike (the winding reversed under a mirroring transform, as
+    :func:`sgbake.scene.animation.moved_mesh` does). An engine that tessellates the gprim its own
+    way cannot use them (docs/engine-output.md)."""
+    from pxr import Usd, UsdGeom
+
+    from sgbake.errors import SgbakeError
+    from sgbake.scene.gprims import gprim_mesh
+    from sgbake.usd import _spec
+    from sgbake.usd.assets import load_npz
+    from sgbake.visibility.texel import region_extras
+
+    when = Usd.TimeCode.Default() if time is None else Usd.TimeCode(time)
+    faces = np.asarray(gprim_mesh(prim, time).faces, np.int64)
+    xf = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(when), np.float64)
+    if np.linalg.det(xf[:3, :3]) < 0.0:
+        faces = faces[:, ::-1]
+    if len(faces) != triangles:
+        return None, None
+    lightmap = None
+    samples = prim.GetAttribute(_spec.VISIBILITY_SAMPLES_FILE).Get()
+    if prim.GetAttribute(_spec.VISIBILITY_DOMAIN).Get() == "texel" and samples is not None and samples.resolvedPath:
+        region = prim.GetAttribute(_spec.VISIBILITY_REGION).Get()
+        try:
+            extras = region_extras(load_npz(samples.resolvedPath), region)
+        except SgbakeError:
+            extras = {}
+        uv_faces = np.asarray(extras.get("uv_faces", np.zeros((0, 3))), np.int64)
+        if len(uv_faces) == triangles:
+            lightmap = np.asarray(extras["uvs"], np.float32)[uv_faces].reshape(-1, 2)
+    return faces.reshape(-1).astype(np.int32), lightmap
 
 
 def author(layer, prim_path: str, values, indices):

@@ -198,3 +198,86 @@ def test_gprims_in_the_scene_carry_transform_material_and_purpose(tmp_path):
     np.testing.assert_allclose(lo, (-0.5, 0.75, -2.25), atol=1e-9)
     np.testing.assert_allclose(hi, (2.5, 1.25, -1.75), atol=1e-9)
     assert dict(scene.skipped)["/W/Guide"].startswith("purpose guide")
+
+
+def _block_scene(root, as_mesh: bool):
+    """A floor and a 0.6 m block resting on it (a ``UsdGeom.Cube``, or its tessellation authored as
+    a ``UsdGeom.Mesh``), seen from the side: the floor shadows the block's sides."""
+    from pxr import Gf, Usd, UsdGeom, UsdShade
+
+    from sgbake.io.images import write_exr
+    from sgbake.scene import procedural as proc
+    from sgbake.scene.animation import moved_mesh
+    from sgbake.scene.compose import MaterialSpec, MeshPart, write_scene
+
+    root.mkdir(parents=True, exist_ok=True)
+    write_exr(root / "sky.exr", proc.sky_map(64, 32, sun_direction=(0.3, 0.8, 0.5), sun_radius_degrees=8.0,
+                                             sun_radiance=20.0))
+    probe = Usd.Stage.CreateInMemory()
+    cube = UsdGeom.Cube.Define(probe, "/Block")
+    cube.CreateSizeAttr(0.6)
+    cube.AddTranslateOp().Set(Gf.Vec3d(0.0, 0.3, 0.0))
+    cube.AddRotateYOp().Set(20.0)
+    parts = [MeshPart("Floor", proc.plane(4.0, 8), material=0)]
+    if as_mesh:
+        to_world = np.array(UsdGeom.Xformable(cube.GetPrim()).ComputeLocalToWorldTransform(0.0)).T
+        parts.append(MeshPart("Block", moved_mesh(gprims.gprim_mesh(cube.GetPrim()), to_world), material=0))
+    scene = write_scene(root / "scene.usda", env=root / "sky.exr", parts=parts,
+                        materials=[MaterialSpec("diffuse", color=(0.5, 0.5, 0.5), name="Ground")],
+                        camera=((1.6, 0.5, 2.2), (0.0, 0.25, 0.0)), fov_y_degrees=40.0, aspect=4 / 3)
+    if not as_mesh:
+        stage = Usd.Stage.Open(str(scene))
+        block = UsdGeom.Cube.Define(stage, "/World/Geometry/Block")
+        block.CreateSizeAttr(0.6)
+        block.AddTranslateOp().Set(Gf.Vec3d(0.0, 0.3, 0.0))
+        block.AddRotateYOp().Set(20.0)
+        UsdShade.MaterialBindingAPI.Apply(block.GetPrim()).Bind(UsdShade.Material.Get(stage, "/World/Materials/Ground"))
+        stage.GetRootLayer().Save()
+    return scene
+
+
+@pytest.mark.usefixtures("gl")
+def test_a_gprim_receives_its_ssdf_in_the_preview(tmp_path):
+    """An implicit gprim's texel SSDF reaches the preview (its UVs from the samples file: a gprim
+    has no face-vertices for the lightmap primvar) and the manifest: the Cube renders as its
+    tessellation authored as a Mesh does, and its sides, shadowed by the floor, agree with the
+    reference. Before, the gprim had no manifest entry and drew unoccluded: 16 % brighter than
+    the reference (9 % darker now, as the Mesh twin at these small settings; 5 % at the defaults)."""
+    import json
+
+    from click.testing import CliRunner
+
+    from sgbake.cli import cli
+    from sgbake.io.images import read_image
+    from sgbake.render.metrics import relative_rmse
+    from tests.scene.test_production_bake import _primary_hits
+
+    def run(*args):
+        result = CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
+        assert result.exit_code == 0, (result.stdout, result.stderr)
+
+    images = {}
+    size = (96, 72)
+    for name, as_mesh in (("cube", False), ("mesh", True)):
+        scene = _block_scene(tmp_path / name, as_mesh)
+        run("bake", scene, "-o", tmp_path / name / "baked", "--ssdf-resolution", 16, "--base-size", 16,
+            "--lightmap-size", 32, "--lobes", 8, "-q")
+        layer = tmp_path / name / "baked" / "scene.sgbake.usda"
+        renders = [("gl", [])] + ([("ref0", ["--reference", "--spp", 48, "--seed", 0]),
+                                   ("ref1", ["--reference", "--spp", 48, "--seed", 1])] if not as_mesh else [])
+        for kind, extra in renders:
+            out = tmp_path / f"{name}-{kind}.exr"
+            run("render", layer, "-o", out, "--size", f"{size[0]}x{size[1]}", *extra, "-q")
+            images[f"{name}-{kind}"] = np.asarray(read_image(out, channels=3)[0], np.float64)
+    manifest = json.loads((tmp_path / "cube" / "baked" / "scene.sgbake.json").read_text())
+    entry = {m["prim"]: m for m in manifest["meshes"]}["/World/Geometry/Block"]
+    assert entry["visibility"]["domain"] == "texel" and entry["visibility"]["uvPrimvar"] is None
+    paths, index, _, interior = _primary_hits(tmp_path / "cube" / "scene.usda", size)
+    block = interior & (index == paths.index("/World/Geometry/Block"))
+    assert block.sum() > 200
+    gl, twin = images["cube-gl"][block], images["mesh-gl"][block]
+    np.testing.assert_allclose(gl, twin, rtol=2e-3, atol=1e-4)
+    ref = 0.5 * (images["cube-ref0"] + images["cube-ref1"])
+    noise = relative_rmse(images["cube-ref1"], images["cube-ref0"], block) / np.sqrt(2)
+    err = np.sqrt(max(0.0, relative_rmse(images["cube-gl"], images["cube-ref0"], block) ** 2 - noise ** 2))
+    assert err < 0.12 and abs(gl.mean() / ref[block].mean() - 1.0) < 0.12, (err, gl.mean() / ref[block].mean())

@@ -53,7 +53,7 @@ def _sgbake(*args):
     return result
 
 
-def _primary_hits(scene_path):
+def _primary_hits(scene_path, size=SIZE):
     """``(prim path per mesh index, mesh index per pixel (H, W), -1 for none, hit points (H, W, 3),
     interior (H, W): the pixel and its 8 neighbours show the same mesh)``."""
     from scipy.ndimage import maximum_filter, minimum_filter
@@ -67,15 +67,15 @@ def _primary_hits(scene_path):
     k = len(meshes)
     tris = TriangleScene.from_meshes(meshes, Materials([np.ones(3)] * k, [np.zeros(3)] * k, [0.5] * k))
     info = scene.camera
-    origins, directions = Camera.from_matrix(info.to_world, info.fov_y, info.near, info.far).rays(*SIZE)
+    origins, directions = Camera.from_matrix(info.to_world, info.fov_y, info.near, info.far).rays(*size)
     hits = intersect(tris, origins.reshape(-1, 3), directions.reshape(-1, 3))
-    index = np.full(SIZE[0] * SIZE[1], -1, np.int64)
+    index = np.full(size[0] * size[1], -1, np.int64)
     index[hits.mask] = hits.material
-    points = np.full((SIZE[0] * SIZE[1], 3), np.nan)
+    points = np.full((size[0] * size[1], 3), np.nan)
     points[hits.mask] = hits.points
-    index = index.reshape(SIZE[1], SIZE[0])
+    index = index.reshape(size[1], size[0])
     interior = (minimum_filter(index, 3) == index) & (maximum_filter(index, 3) == index)
-    return [m.path for m in scene.meshes], index, points.reshape(SIZE[1], SIZE[0], 3), interior
+    return [m.path for m in scene.meshes], index, points.reshape(size[1], size[0], 3), interior
 
 
 @pytest.fixture(scope="module")
