@@ -28,8 +28,10 @@ from sgbake.io.atomic import write_text
 #: Bumped when a stage's algorithm changes its output for the same inputs and parameters
 #: (with sgbake's own version, which every key includes too). lighting 2: the sharpness-32 blur
 #: term and the start guard of the lobe fit; visibility 2: probe rays start along their own
-#: direction (both changed output without a bump when they came in).
-STAGE_VERSIONS = {"lighting": 2, "prefiltered": 1, "brdf": 1, "visibility": 2, "occluders": 1}
+#: direction (both changed output without a bump when they came in); visibility 3: texel and
+#: vertex samples take the mesh's own normals, not the position-merged mesh's (that change came in
+#: without a bump), and probes lying on a surface move in front of it.
+STAGE_VERSIONS = {"lighting": 2, "prefiltered": 1, "brdf": 1, "visibility": 3, "occluders": 1}
 
 #: Bytes read at a time when hashing files.
 _BLOCK = 1 << 20
