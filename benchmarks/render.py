@@ -7,7 +7,8 @@ against its noise-free texel quadrature on the reference's own primary hits
 (``sgbake.render.budget``; exact for the unoccluded sphere), ``metrics`` against the Monte Carlo
 reference (``--spp`` samples, Latin hypercube stratified, MIS) with its two-seed noise and the
 noise-corrected ``sqrt(max(0, rmse^2 - noise^2))``; with the seed's cosine SG, with Tokuyoshi 2024's
-irradiance, with J = 4 lobes (``--full``), in ``--full`` also the bundled examples end to end through
+irradiance (a 16 x 20 J = 3 table), with J = 4 in the bake's 32 x 32 table (``--full``), in ``--full``
+also the bundled examples end to end through
 the CLI (:func:`_example_rows`) and, as a row with ``"baseline": "split-sum IBL shader"``,
 the split-sum shader below. Rows follow the harness's contract (``setting``, ``time_s``, ``error``,
 ``error_name``, ``baseline``, ``group``, ``metrics``).
@@ -116,6 +117,7 @@ def _exact_image(px, hits, size, m):
 def run(mode: str = "quick") -> dict:
     from render_helpers import scene_of, uv_sphere
 
+    from sgbake.brdf.params import BrdfTableParams
     from sgbake.glsl.bundle import bundle
     from sgbake.render.camera import Camera
     from sgbake.render.gl import GLRenderer
@@ -132,7 +134,9 @@ def run(mode: str = "quick") -> dict:
     base = GLRenderer(fragment_source=base_src)
     luts = {3: brdf_lut(resolution=(16, 20))}
     if mode == "full":
-        luts[4] = brdf_lut(4, resolution=(16, 20))  # brdf.glsl's SGBAKE_BRDF_MAX_LOBES default
+        # the table `sgbake bake` writes (J = 4, 32 x 32): the 16 x 20 one's interpolation between
+        # roughness rows alone took rooitou_park's GGX 0.5 sphere from 4.4 to 8.1 % (decision 230)
+        luts[4] = brdf_lut(4, resolution=BrdfTableParams.BAKE_RESOLUTION)
     scenes = list(_scenes("quick"))
     if mode == "full":
         scenes += list(_shared_scenes())
