@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from .production_scene import OPEN_FLOOR, ROOF_CENTRE, write_production_scene
+from .production_scene import OPEN_FLOOR, ROOF_CENTRE, SCATTER_ANGLES, write_production_scene
 
 SIZE = (160, 120)
 #: Small bake settings (13-25 s on 2 busy cores): 64-texel lightmaps, 16^2 ray maps, 8 lobes.
@@ -164,6 +164,33 @@ def test_every_instance_reads_the_scene_volume(production_bake):
     vis = dict(zip(paths, preview_visibility(load_inputs(production_bake["layer"]))))
     for path in PROPS + PEBBLES:
         assert vis[path] is not None and vis[path].scene is not None, path
+
+
+def test_the_viewer_keys_each_instance_to_its_manifest_entry(production_bake):
+    """The viewer's meshes name the manifest entry the page looks up (a PointInstancer instance:
+    its prototype prim's) and turn a local-space SSDF's directions into the prim's frame: the
+    rotation of the instance's transform (the pebbles are turned about +Y), identity for the
+    world-space floor."""
+    import json
+
+    from sgbake.scene.read import read_scene
+    from sgbake.usd.layer import open_stage
+    from sgbake.view.geometry import view_meshes
+
+    layer = production_bake["layer"]
+    manifest = json.loads(layer.with_name("scene.sgbake.json").read_text())
+    keys = {m["prim"] for m in manifest["meshes"]}
+    stage = open_stage(layer)
+    scene = read_scene(layer, stage=stage)
+    meshes = {m.path: m for m in view_meshes(scene, stage, manifest)}
+    for path, degrees in zip(PEBBLES, SCATTER_ANGLES):
+        assert meshes[path].prim == "/World/Scatter/Prototypes/Pebble" and meshes[path].prim in keys
+        a = np.radians(degrees)  # the instance's orientation: a turn about +Y
+        turn = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+        np.testing.assert_allclose(meshes[path].frame, turn.T, atol=1e-3)
+    for path in PROPS + ["/World/Geometry/Floor"]:
+        assert meshes[path].prim == path and path in keys
+    np.testing.assert_array_equal(meshes["/World/Geometry/Floor"].frame, np.eye(3))
 
 
 def test_every_instance_and_the_roof_is_drawn_where_it_stands(production_bake):
