@@ -63,14 +63,19 @@ BATCH_STAGES = 64
 #: (docs/decisions/006-instancing.md; a scene of a few props keeps the per-mesh default).
 CROWD_MESHES = 32
 
-#: Lightmap side of a small mesh in a crowded scene (docs/decisions/006-instancing.md).
-CROWD_LIGHTMAP = 10
+#: Lightmap side of a small mesh in a crowded scene: a 12^2 region of its task's shared atlas
+#: whose charts fill the inner 10^2 (xatlas at 10, one texel of ring, texel.INSET_TEXELS), the
+#: side of the per-mesh lightmaps crowded meshes had before (docs/decisions/006-instancing.md).
+#: Charts moved by half a texel instead (an 11^2 region) cost image error: 100 boxes 0.1047
+#: against 0.0946 (docs/decisions/200-shared-lightmap-atlas.md).
+CROWD_LIGHTMAP = 12
 
 #: Stored tile side of a small mesh's SSDF in a crowded scene (at most the ray map's R; the
-#: bake's default is 16): 256 boxes, R 48, every file published for a box 48.3 KB against 70.0
-#: (the engine's KTX2 copy included; the issue's bound is 50), the boxes' image error 0.225
-#: against 0.222 (reference noise 0.059; docs/decisions/191-small-mesh-bake-costs.md).
-CROWD_STORED = 12
+#: bake's default is 16): 256 boxes at R 48 in shared atlases, 43.0 KB of assets a box (the
+#: engine's KTX2 copy included; the issue's bound is 50) and the boxes' image error 0.2147,
+#: against 0.2137 for the per-mesh 10^2 lightmaps of 12^2 tiles before atlases (50.4 KB) and
+#: 0.2153 at 11^2 tiles (49.8 KB; docs/decisions/191-small-mesh-bake-costs.md, 200).
+CROWD_STORED = 10
 
 UNOCCLUDED = "unoccluded: nothing blocks any direction above the mesh's horizon, no SSDF"
 

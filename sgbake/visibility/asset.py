@@ -18,7 +18,10 @@ The sidecar ``<name>.samples.npz`` (named by ``sgbake:samplesFile``) holds ``pos
 ``normals (S, 3)`` float32 (normals zero for probes) and the domain's extras: vertex: nothing more;
 volume: ``box (2, 3)``, ``dims (3,)``, ``flags (S,)`` (0 fine, 1 moved out of geometry, 2 inside);
 texel: ``lightmap_size (2,)``, ``texel (S, 2)`` int, ``covered (S,)`` bool, ``uvs (V, 2)`` (the
-lightmap UV of every vertex of the mesh used), ``uv_source`` (``"mesh"`` or ``"xatlas"``).
+lightmap UV of every vertex of the mesh used), ``uv_source`` (``"mesh"`` or ``"xatlas"``); a
+lightmap atlas shared by several meshes (:mod:`sgbake.visibility.atlas`) adds ``region_rects``,
+``region_uvs`` and ``region_faces`` (:func:`sgbake.visibility.texel.region_extras` reads one
+region) and the header ``sgbake:regions``.
 """
 
 from __future__ import annotations

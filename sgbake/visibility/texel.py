@@ -140,12 +140,15 @@ def xatlas_unwrap(positions, faces, size):
     return np.concatenate(vmaps), np.concatenate(all_faces), np.concatenate(all_uvs), source
 
 
-#: Texels between a shared atlas region's border and its UVs (:func:`texel_samples` with
-#: ``inset``): a bilinear read at a UV half a texel inside the border takes the region's own
-#: edge texel at weight 1, so no region reads its neighbour's. xatlas's own packing alone came
-#: within 0.26 texel of the border (50 random turns of a box at 10^2), where the read takes 24 %
-#: of the next texel.
-INSET_TEXELS = 0.5
+#: Texels between a shared atlas region's border and its charts (:func:`texel_samples` with
+#: ``inset``): xatlas packs into the inner ``size - 2`` texels and the ring is filled by the
+#: region's own dilation, so a bilinear read anywhere on the charts takes the region's own texels
+#: (a clamp at the border, as a lightmap of its own has) and the charts keep xatlas's whole-texel
+#: alignment. xatlas's packing alone came within 0.26 texel of the border (50 random turns of a
+#: box at 10^2), where the read takes 24 % of the neighbour's texel; charts moved by half a texel
+#: instead (an 11^2 region) raised the 100-box field's image error from 0.0946 to 0.1047, the
+#: whole texel kept it (0.0946; docs/decisions/200-shared-lightmap-atlas.md).
+INSET_TEXELS = 1.0
 
 
 def default_lightmap_size(face_count: int) -> int:
@@ -163,11 +166,11 @@ def texel_samples(mesh, size=None, inset: bool = False):
     size : int, optional
         Lightmap side (default :func:`default_lightmap_size`).
     inset : bool
-        Keep every UV at least half a texel inside the map (:data:`INSET_TEXELS`): the lightmap
-        of one region of a shared atlas (:func:`pack_lightmaps`), whose bilinear reads must not
-        reach the neighbouring region. xatlas packs into ``size - 1`` texels (its chart padding
-        stays one texel) and the result is moved by half a texel; a mesh's own UVs are scaled
-        into the same range.
+        Keep every UV :data:`INSET_TEXELS` inside the map: the lightmap of one region of a
+        shared atlas (:func:`pack_lightmaps`), whose bilinear reads must not reach the
+        neighbouring region. xatlas packs into ``size - 2`` texels (its chart padding stays one
+        texel) and the result is moved by one texel; a mesh's own UVs are scaled into the same
+        range.
 
     Returns
     -------
@@ -184,7 +187,7 @@ def texel_samples(mesh, size=None, inset: bool = False):
         uv_vertex = np.arange(mesh.vertex_count)
         faces, uvs, source = np.asarray(mesh.faces, np.int64), np.asarray(mesh.uvs, np.float64), "mesh"
     else:
-        uv_vertex, faces, uvs, source = xatlas_unwrap(mesh.positions, mesh.faces, size - 1 if inset else size)
+        uv_vertex, faces, uvs, source = xatlas_unwrap(mesh.positions, mesh.faces, size - int(2 * INSET_TEXELS) if inset else size)
     if inset:
         uvs = (INSET_TEXELS + uvs * (size - 2 * INSET_TEXELS)) / size
     owner, bary, _ = rasterize(uvs, faces, size)

@@ -76,7 +76,8 @@ def test_small_meshes_share_one_lightmap_atlas_within_50_kb_a_mesh(packed):
     assert sorted(r["region"] for _, r in rows) == list(range(len(rows)))  # one region each
     assert int(asset.attributes["sgbake:regions"]) == len(rows)
     # One atlas folder, every file published for the boxes (EXR, samples, the engine's KTX2 copy)
-    # within 50 KB a box (issue #26); the crowd's tiles are CROWD_STORED texels at any R >= 12.
+    # within 50 KB a box (issue #26; 44 KB here); the crowd's tiles are CROWD_STORED texels at
+    # any R >= CROWD_STORED, so these are the bytes of the bake's default R 48 too.
     from sgbake.scene.plan import CROWD_STORED
 
     assert all(s.params.stored == CROWD_STORED for s in boxes)
@@ -85,8 +86,8 @@ def test_small_meshes_share_one_lightmap_atlas_within_50_kb_a_mesh(packed):
     assert sum(p.stat().st_size for p in folder.iterdir()) / len(rows) <= 50_000
     assert not list((out / "assets").glob("ssdf-World_Boxes_*"))  # no box has a file of its own
     # the spot check ran once for the atlas: 64 lobes over it, its mean holding the tiles to the
-    # rays (a single sharp lobe near a box's smooth corner normal's horizon can be off by up to 1
-    # on 12^2 tiles: measured max 0.97, mean 0.022 and p95 0.083 over 400 such lobes)
+    # rays (measured 0.039; a single sharp lobe near the horizon of a box's smooth corner normal
+    # can be far off on 10^2 tiles: max 0.82 of the 64, p95 0.10 and mean 0.023 over 400 lobes)
     from sgbake.visibility import SPOT_CHECK_LOBES
 
     spot = rows[0][1]["spot_check"]
@@ -126,8 +127,8 @@ def test_each_region_holds_its_own_meshs_visibility(packed):
         own.append(np.abs(asset.visible_fraction_uv(uv, axis, sharpness, n) - ref))
         swapped.append(np.abs(asset.visible_fraction_uv(other, axis, sharpness, n) - ref))
     own, swapped, differ = np.concatenate(own), np.concatenate(swapped), np.concatenate(differ)
-    assert own.mean() < 0.05, own.mean()  # measured 0.031 (34 boxes, R 16, 12^2 tiles, 10^2 texels)
-    # measured: 25 of 408 lobes differ; there the own read is 0.086 off, the swapped one 0.45
+    assert own.mean() < 0.05, own.mean()  # measured 0.034 (34 boxes, R 16, 10^2 tiles, 12^2 regions)
+    # measured: 25 of 408 lobes differ; there the own read is 0.081 off, the swapped one 0.45
     assert differ.sum() >= 10, differ.sum()
     assert own[differ].mean() < 0.15 and swapped[differ].mean() > 0.3, (own[differ].mean(), swapped[differ].mean())
 
@@ -140,7 +141,7 @@ def test_the_preview_and_the_validator_read_the_shared_atlas(packed, tmp_path):
 
     from sgbake.render.scene_input import load_inputs, preview_visibility
     from sgbake.scene.validate import validate
-    from sgbake.visibility.texel import region_extras
+    from sgbake.visibility.texel import INSET_TEXELS, region_extras
 
     report, out = packed
     rows, asset = _regions(report, out)
@@ -153,9 +154,9 @@ def test_the_preview_and_the_validator_read_the_shared_atlas(packed, tmp_path):
         ex = region_extras(asset.extras, result["region"])
         drawn = np.unique(np.round(np.asarray(vis.uvs, np.float64), 6), axis=0)
         assert np.array_equal(drawn, np.unique(np.round(np.asarray(ex["uvs"], np.float64), 6), axis=0))
-        x0, y0, w, h = ex["rect"]  # inside its region, half a texel from its border
-        texel = np.asarray(vis.uvs, np.float64) * size
-        assert np.all(texel >= np.array([x0, y0]) + 0.5 - 1e-4) and np.all(texel <= np.array([x0 + w, y0 + h]) - 0.5 + 1e-4)
+        x0, y0, w, h = ex["rect"]  # inside its region, a texel (INSET_TEXELS) from its border
+        texel, inset = np.asarray(vis.uvs, np.float64) * size, INSET_TEXELS - 1e-4
+        assert np.all(texel >= np.array([x0, y0]) + inset) and np.all(texel <= np.array([x0 + w, y0 + h]) - inset)
     floor = ssdf["/World/Floor"]  # its own asset: the layout of every layer before shared atlases
     (entry,) = [m["visibility"] for m in inputs.runtime.manifest["meshes"] if m["prim"] == "/World/Floor"]
     assert floor is not None and floor.domain == "texel" and "region" not in entry and "regions" not in entry
