@@ -74,6 +74,7 @@ def run(mode: str = "quick") -> dict:
     rows, checks, notes, tables, summary = [], [], [], {}, []
     if previous:
         tables["previous"] = previous
+    tables.update(_hand_tables())
     if not maps:
         return {"stage": "lighting", "title": "Lighting", "rows": [],
                 "notes": ["../shared/data/envmaps is absent: nothing measured"]}
@@ -238,6 +239,19 @@ def _previous_checks():
     lines += [f"| {c['name']} | {c['value']:.3g} | {c['limit']:g} | {'yes' if c['passed'] else '**no**'} |"
               for c in old if isinstance(c.get("value"), (int, float))]
     return "\n".join(lines)
+
+
+def _hand_tables():
+    """The stored result's tables measured by hand (their names say "by hand"): a re-run keeps
+    them beside its own, so RESULTS.md regenerated from the stored results does not drop them."""
+    import json
+
+    path = ROOT / "benchmarks" / "results" / "lighting.json"
+    try:
+        tables = json.loads(path.read_text())["result"].get("tables") or {}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return {}
+    return {k: v for k, v in tables.items() if "by hand" in k}
 
 
 def _median(fn, repeats):

@@ -57,12 +57,13 @@ def chain_rows(name, img, rows, checks, limit, cm_seconds=None):
             checks.append({"name": f"{name}: every level <= {limit:.1%} rel. RMSE vs source quadrature",
                            "value": worst, "limit": limit, "passed": worst <= limit})
         if cm_seconds is not None:
-            # the target compares equal output sizes: the base-256 chain against cmgen --size=256;
-            # the base-512 chain (four times the texels) is reported beside it
+            # the target is the chain that meets the 0.5 %, sgbake light's base 512 (four times
+            # cmgen's texels), against cmgen --size=256 (prefilter alone; file to file, with the
+            # map's read and the EXR's write: python -m benchmarks.lighting_chain --speed)
             checks.append({"name": f"{name}: {label} chain >= 5x faster than cmgen 256"
-                                   f"{'' if base == 256 else ' (4x its texels; reported)'}",
+                                   f"{' (reported)' if base != 512 else ''}",
                            "value": cm_seconds / seconds, "limit": 5.0,
-                           "passed": cm_seconds / seconds >= 5.0 or base != 256})
+                           "passed": cm_seconds / seconds >= 5.0 or base != 512})
         yield label, errs, seconds
 
 

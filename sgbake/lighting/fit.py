@@ -490,7 +490,7 @@ def optimise(samples: SampleSet, axis, eta, mu, max_evaluations: int = 150, canc
     def objective(x, grad):
         if cancel is not None and cancel.is_set():
             raise Cancelled()
-        # one compiled call (it releases the GIL: rungs on threads run side by side)
+        # one compiled call (it releases the GIL: the next rung fits on a thread while one is scored)
         loss, rad = _kernels.fit_objective(x, samples.dirs, samples.radiance, samples.omega, cell, dense,
                                            dense_coef, sparse.indptr, sparse.indices, sparse.data, sparse_coef,
                                            norm_e, gstore, grad if grad.size else no_grad)

@@ -26,8 +26,8 @@ Each error is relative RMSE over its set (normals, axes, or pairs), solid-angle 
 report grid (:mod:`sgbake.lighting.metrics`).
 
 Selection (:func:`select_lobes`): the K of :data:`LADDER` in order (16, then 32) until one meets
-every target of :data:`TARGETS`; the rungs fit at once on threads of the process, and the ones
-above the rung that meets are cancelled; the K is chosen by a count rather than a clock (the
+every target of :data:`TARGETS`; the next rung fits on a worker thread while the one before is
+scored, and is cancelled when that one meets; the K is chosen by a count rather than a clock (the
 same map gives the same lobes on any machine, and a bake's cache key names one result); measured
 times are in docs/decisions/160-lobe-count-by-pixel-errors.md. When no K tried meets the
 targets, the one with the smallest worst ratio error / target is kept and the miss is a warning.
@@ -215,8 +215,8 @@ def select_lobes(latlong, *, gamma_sharpness=(), targets=None, ladder=LADDER, to
     """Fit the K of ``ladder`` the pixel errors pick (module doc); returns ``(fit, record)``.
 
     ``record``: ``{"targets", "errors" (of the kept fit), "tried" ({K: errors}), "lobes" (K
-    asked), "missed" (names of the targets the kept fit misses), "fit_seconds" (wall, the rungs
-    fitting at once), "fit_cpu_seconds" (the fits' threads), "reference_seconds"}``.
+    asked), "missed" (names of the targets the kept fit misses), "fit_seconds" (wall, until the
+    last rung scored was fitted), "fit_cpu_seconds" (the fits' threads), "reference_seconds"}``.
     ``to_world``: as :func:`sgbake.lighting.fit.fit_mixture` (the errors are scored in the map's
     own frame, where the lobes were fitted).
     """
@@ -241,14 +241,15 @@ def select_lobes(latlong, *, gamma_sharpness=(), targets=None, ladder=LADDER, to
 
 
 def _climb(latlong, ladder, score, meets):
-    """Fit the rungs of ``ladder`` (ascending) at once, one thread each, and score them in order
-    until one ``meets`` its ``score``; the rungs above it are cancelled (:class:`fit.Cancelled`).
+    """Fit the rungs of ``ladder`` (ascending) one after the other on a worker thread and score
+    them in order until one ``meets`` its ``score``; the next rung starts fitting while the one
+    before is scored, and is cancelled (:class:`fit.Cancelled`) when that one meets.
 
-    The same rungs are scored as one after the other would score them, and each fit is the one a
-    lone call makes (its sample sets are built first and then only read), so the kept lobes do not
-    depend on the threads; a second rung no longer waits for the first (docs/decisions/221).
-    Returns ``(fits, errors, fit CPU seconds, fit wall seconds)``; the wall time runs from the
-    start of the fits until the last one scored was done.
+    The same rungs are scored as a plain loop would score them, and each fit is the one a lone
+    call makes (its sample sets are built first and then only read), so the kept lobes do not
+    depend on the thread. Rungs fitted side by side on two threads were measured slower on this
+    shared machine (docs/decisions/221). Returns ``(fits, errors, fit CPU seconds, fit wall
+    seconds)``; the wall time runs from the start of the fits until the last one scored was done.
     """
     import concurrent.futures
     import threading
@@ -268,7 +269,7 @@ def _climb(latlong, ladder, score, meets):
             cpu[k] = time.thread_time() - c
 
     fits, errs, wall = {}, {}, 0.0
-    with concurrent.futures.ThreadPoolExecutor(max_workers=len(ladder)) as pool:
+    with concurrent.futures.ThreadPoolExecutor(max_workers=1) as pool:
         futures = {k: pool.submit(one, k) for k in ladder}
         try:
             for k in ladder:

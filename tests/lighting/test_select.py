@@ -105,8 +105,8 @@ def test_a_missed_target_keeps_the_best_rung_and_says_so(star_selection):
     assert text.startswith("lobe count:") and f"K = {record['lobes']}" in text
 
 
-def test_rungs_fitted_side_by_side_are_the_lone_fits(star_selection):
-    # the rungs run on threads at once; each is the fit a lone call makes, bit for bit
+def test_rungs_fitted_on_a_worker_are_the_lone_fits(star_selection):
+    # the rungs fit on a worker thread; each is the fit a lone call makes, bit for bit
     from sgbake.lighting.fit import fit_mixture
 
     fit, record = star_selection
