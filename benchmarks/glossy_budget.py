@@ -14,8 +14,8 @@ each approximation of ``sgShade``'s specular term replaced by its exact counterp
 * ``chain``: the Python twin of ``sgShade`` (:func:`sgbake.render.shade.sg_shade`, the three-level
   ``P``) with the exact diffuse term (the lighting fit's share of a glossy-0.05-kd image is below
   0.03 %, so it is left out);
-* ``chain vs clamp``: the chain's ``P`` against exact ``P`` at the clamped sharpness, as image error
-  (the chain against quadrature of its own source map, where the runtime reads it).
+* ``chain vs clamp``: the image with the chain's ``P`` at the clamped sharpness against the image
+  ``clamp`` (the chain against quadrature of its own source map, where the runtime reads it).
 
 Not a pass/fail stage of the suite (minutes per map; diagnostics for decision 230). The tables are
 fitted in the process (``sgbake.render.inputs.brdf_lut``: about 1 minute each at 32 x 32).
@@ -88,7 +88,7 @@ def decompose(px, lut, normals, views, roughness, base_size: int = 128):
     rel = budget.relative_rmse
     return {"lobes": rel(diffuse + lobe_light(normals, axis, eta, weight, cells), total),
             "clamp": rel(exact_clamped, total), "chain": rel(twin, total),
-            "chain vs clamp": rel(chain_clamped, exact_clamped) * np.sqrt(np.sum(exact_clamped ** 2) / np.sum(total ** 2)),
+            "chain vs clamp": rel(chain_clamped, exact_clamped),
             "sharpest lobe": float(eta.max()), "sharpest level": float(chain.sharpness[0])}
 
 
