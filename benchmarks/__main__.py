@@ -21,6 +21,8 @@ STAGES.setdefault("hostile_input", {"title": "Hostile input and faults", "quick"
 STAGES.setdefault("interior", {"title": "An interior through one opening: the Cornell box", "quick": 600,
                                "full": 2400})
 STAGES.setdefault("mitsuba", {"title": "The reference against Mitsuba 3", "quick": 300, "full": 1800})
+STAGES.setdefault("diffuse_split", {"title": "The Cornell box's diffuse error, decomposed", "quick": 900,
+                                    "full": 2400})
 STAGES.setdefault("lightmap_size", {"title": "Lightmap side by measured interpolation error", "quick": 300,
                                     "full": 900})
 STAGES.setdefault("minified_textures", {"title": "Minified textures: preview against reference", "quick": 120,
