@@ -155,3 +155,20 @@ def test_the_cornell_box_doubles_until_the_bound(shared_data):
     # 36 triangles: the default is 32^2, whose bilinear reads are 7.8 % off (measured); 64^2 3.3 %
     assert sorted(errors) == [32, 64] and errors[32] > ERROR_BOUND >= errors[64]
     assert int(ex["lightmap_size"][0]) == 64
+
+
+def test_a_texel_bake_without_a_side_reports_its_measure(walled, tmp_path):
+    from sgbake.visibility import bake_visibility
+    from sgbake.visibility.params import SsdfParams
+
+    floor, _ = walled
+    wall = box_between((-1.2, 0.0, -50.0), (-1.0, WALL, 50.0), name="wall")
+    (result,) = bake_visibility([floor, wall], [0], "texel", 8, out_dir=tmp_path)
+    assert result.report["lightmap_size"] == 32 and list(result.report["lightmap_errors"]) == [32]
+    assert result.report["lightmap_errors"][32] <= ERROR_BOUND and "<= 0.050" in result.report["lightmap_choice"]
+    (fixed,) = bake_visibility([floor, wall], [0], "texel", 8, out_dir=tmp_path / "fixed", lightmap_size=16)
+    assert fixed.report["lightmap_size"] == 16 and "lightmap_errors" not in fixed.report
+    # the stage key names the rule when no side is given, the side when one is
+    assert SsdfParams(domain="texel").key_params()["lightmap_size"] == "measured"
+    assert SsdfParams(domain="texel", lightmap_size=16).key_params()["lightmap_size"] == 16
+    assert "lightmap_size" not in SsdfParams(domain="vertex").key_params()
