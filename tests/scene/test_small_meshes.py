@@ -195,3 +195,24 @@ def test_batches_and_shared_instances_run_on_dask_workers(field, tmp_path, needs
     assert_same_assets(tmp_path / "local-instanced", tmp_path / "dask-instanced")
     for a, b in (("local", "dask"), ("local-instanced", "dask-instanced")):
         assert (tmp_path / a / "scene.sgbake.usda").read_text() == (tmp_path / b / "scene.sgbake.usda").read_text()
+
+
+def test_a_stage_whose_shared_atlas_is_damaged_or_gone_is_baked_again(packed, tmp_path):
+    """A box's cache entry holds no file of its own: its hit is its atlas's (sgbake.scene.cache)."""
+    import shutil
+
+    from sgbake.scene.cache import Cache
+
+    report, out = packed
+    rows, _ = _regions(report, out)
+    stage, result = rows[0]
+    cache = Cache(tmp_path / "cache")
+    shutil.copytree(out / ".sgbake-cache", cache.root)  # copies, not the fixture's linked files
+    assert cache.lookup(stage.key) is not None and cache.verify(stage.key)
+    exr = cache.entry(result["atlas"]) / result["file"]
+    data = bytearray(exr.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # same size: only the digest tells
+    exr.write_bytes(bytes(data))
+    assert cache.lookup(stage.key) is not None and not Cache(cache.root).verify(stage.key)
+    shutil.rmtree(cache.entry(result["atlas"]))
+    assert cache.lookup(stage.key) is None
