@@ -106,7 +106,9 @@ def surface_probes(mesh, extras, count: int = PROBES, seed: int = 0):
     p = np.asarray(mesh.positions, np.float64)[corner]
     area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
     rng = np.random.default_rng(seed)
-    face = rng.choice(len(faces), size=count, p=area / area.sum())
+    total = float(area.sum())
+    # a mesh of zero area (every triangle degenerate) draws its faces uniformly: no NaN weights
+    face = rng.choice(len(faces), size=count, p=area / total if total > 0 else None)
     s, r = np.sqrt(rng.random(count)), rng.random(count)
     bary = np.stack([1.0 - s, s * (1.0 - r), s * r], axis=1)
     positions = np.einsum("pk,pkj->pj", bary, p[face])

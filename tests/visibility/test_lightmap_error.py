@@ -172,3 +172,13 @@ def test_a_texel_bake_without_a_side_reports_its_measure(walled, tmp_path):
     assert SsdfParams(domain="texel").key_params()["lightmap_size"] == "measured"
     assert SsdfParams(domain="texel", lightmap_size=16).key_params()["lightmap_size"] == 16
     assert "lightmap_size" not in SsdfParams(domain="vertex").key_params()
+
+
+def test_probes_of_a_mesh_without_area_are_finite():
+    import dataclasses
+
+    flat = grid_plane(2.0, 1)
+    flat = dataclasses.replace(flat, positions=flat.positions * np.array([1.0, 0.0, 0.0]))  # a segment
+    p, n, uv = surface_probes(flat, {"uv_faces": flat.faces, "uv_vertex": np.arange(flat.vertex_count),
+                                     "uvs": flat.uvs}, 16)
+    assert np.isfinite(p).all() and np.isfinite(n).all() and np.isfinite(uv).all()
