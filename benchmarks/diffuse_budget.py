@@ -12,9 +12,11 @@ noise-corrected relative RMSE against the seed-3 reference of:
 * eq. (17)'s split with exact visibility: ``kd/pi Σ_k E_k V_k``, ``E_k`` Tokuyoshi's closed form
   (the runtime's), ``V_k`` the visible fraction of the product lobe ``G_k × cosine SG`` by vMF
   rays (what the runtime asks the SSDF for, answered exactly);
+* the estimator's 32 taps (:func:`sgbake.visibility.runtime.lobe_taps`) with exact binary
+  visibility at each tap (Embree rays): its quadrature, with a perfect distance field;
 * the runtime's estimator (:func:`sgbake.visibility.runtime.lobe_visible_fraction`) on an SSDF
-  baked at each pixel's own point (the bake's ray resolution, unquantized, stored 16 and 48 a
-  side): the estimator without the vertex or texel interpolation;
+  baked at each pixel's own point (ray maps of 48 (the bake's) and 96 a side, stored 16 (the
+  bake's) and 48, unquantized): the estimator without the vertex or texel interpolation;
 * no visibility at all.
 
 Not a pass/fail stage of the suite (a few minutes; diagnostics for the runtime's error budget).
@@ -51,7 +53,7 @@ def decompose(baked, images, size, rays_per_lobe: int = 256):
     from sgbake.visibility.params import SsdfParams
     from sgbake.visibility.rays import RayScene
     from sgbake.visibility.reference import vmf_directions
-    from sgbake.visibility.runtime import lobe_visible_fraction
+    from sgbake.visibility.runtime import lobe_taps, lobe_visible_fraction
     from sgbake.visibility.ssdf import add_gutter, tile_bilinear
     from sgbake.visibility.trace import bake_ssdf
 
@@ -73,18 +75,23 @@ def decompose(baked, images, size, rays_per_lobe: int = 256):
     def visible(dirs):
         return ~scene.occluded(origin, dirs.reshape(-1, 3)).reshape(len(p), rays_per_lobe)
 
-    terms = {k: np.zeros((len(p), 3)) for k in ("triple", "split", "none")}
+    terms = {k: np.zeros((len(p), 3)) for k in ("triple", "split", "taps", "none")}
     for k in range(len(eta)):
         paxis, peta = _product_lobe(axis[k], eta[k], n)
         d = vmf_directions(paxis, peta, rays_per_lobe)
         above = np.einsum("nk,nrk->nr", n, d) > 0
         terms["split"] += irradiance[:, k] * (above & visible(d)).mean(1)[:, None]
+        taps = lobe_taps(paxis, peta)
+        tap_origin = np.repeat(p + scene.epsilon * n, taps.shape[1], axis=0)
+        tap_visible = (np.einsum("nk,ntk->nt", n, taps) > 0) & ~scene.occluded(
+            tap_origin, taps.reshape(-1, 3)).reshape(taps.shape[:2])
+        terms["taps"] += irradiance[:, k] * tap_visible.mean(1)[:, None]
         d = vmf_directions(np.broadcast_to(axis[k], n.shape), np.full(len(p), eta[k]), rays_per_lobe)
         cosine = np.maximum(np.einsum("nk,nrk->nr", n, d), 0.0)
         terms["triple"] += sg.integral(eta[k], mu[k])[None] * (cosine * visible(d)).mean(1)[:, None]
         terms["none"] += irradiance[:, k]
-    for stored in (16, 48):
-        maps, _ = bake_ssdf(scene, p, n, SsdfParams.BAKE_RESOLUTION, stored)
+    for resolution, stored in ((SsdfParams.BAKE_RESOLUTION, 16), (SsdfParams.BAKE_RESOLUTION, 48), (96, 16), (96, 48)):
+        maps, _ = bake_ssdf(scene, p, n, resolution, stored)
         tiles, idx = add_gutter(maps, stored), np.arange(len(p))
 
         def distance(dirs):
@@ -94,7 +101,7 @@ def decompose(baked, images, size, rays_per_lobe: int = 256):
         for k in range(len(eta)):
             paxis, peta = _product_lobe(axis[k], eta[k], n)
             est += irradiance[:, k] * lobe_visible_fraction(distance, paxis, peta, n)[:, None]
-        terms[f"estimator {stored}"] = est
+        terms[f"estimator {resolution} {stored}"] = est
 
     ref = img["ref3"]
     noise = float(np.sqrt(np.sum((img["ref4"] - ref) ** 2) / np.sum(ref ** 2)) / np.sqrt(2.0))
@@ -104,8 +111,9 @@ def decompose(baked, images, size, rays_per_lobe: int = 256):
         return float(np.sqrt(max(0.0, r * r - noise * noise)))
     labels = {"triple": "exact triple product per lobe (the lighting fit's share)",
               "split": "eq. (17) split, E_k (Tokuyoshi) x exact V_k of the product lobe",
-              "estimator 16": "the runtime's estimator on a per-pixel SSDF (R 48, stored 16, unquantized)",
-              "estimator 48": "the runtime's estimator on a per-pixel SSDF (R 48, stored 48, unquantized)",
+              "taps": "the estimator's 32 taps with exact binary visibility at each tap",
+              **{f"estimator {r} {s}": f"the runtime's estimator on a per-pixel SSDF (R {r}, stored {s}, unquantized)"
+                 for r in (SsdfParams.BAKE_RESOLUTION, 96) for s in (16, 48)},
               "none": "no visibility"}
     out = {"pixels": int(sel.sum()), "reference noise": noise, "GL image": corrected(img["gl"])}
     for key, label in labels.items():
