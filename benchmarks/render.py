@@ -134,8 +134,8 @@ def run(mode: str = "quick") -> dict:
     base = GLRenderer(fragment_source=base_src)
     luts = {3: brdf_lut(resolution=(16, 20))}
     if mode == "full":
-        # the table `sgbake bake` writes (J = 4, 32 x 32): the 16 x 20 one's interpolation between
-        # roughness rows alone took rooitou_park's GGX 0.5 sphere from 4.4 to 8.1 % (decision 230)
+        # the table `sgbake bake` writes (J = 4, 32 x 32), what a bake ships: with a 16 x 20 J = 4
+        # table rooitou_park's GGX 0.5 sphere is 8.1 % against 4.4 % (decision 230)
         luts[4] = brdf_lut(4, resolution=BrdfTableParams.BAKE_RESOLUTION)
     scenes = list(_scenes("quick"))
     if mode == "full":
