@@ -320,26 +320,30 @@ def bake_scene(scene_path, out_dir, options: BakeOptions | None = None, *, jobs:
 
         _prepare_cache(plan, cache, options)
         t2 = time.perf_counter()
-        to_run = [s for s in plan.stages if s.action == "bake"]
-        executor = None
-        ran = []
-        stage_seconds = {}
-        if not to_run:
-            _forget_scenes()  # the plan's occlusion scene (an executor's close drops it otherwise)
-        if to_run:
-            executor = tasks.make_executor(min(jobs, len(to_run)), scheduler, client)
-            reporter = progress(len(to_run)) if progress else None
-            try:
-                _, ran = _run_stages(plan, cache, executor, reporter, stage_seconds)
-            finally:
-                executor.close()
+        ran, stage_seconds, where = _execute(plan, cache, jobs, scheduler, client, progress)
         timings["stages"] = time.perf_counter() - t2
         t3 = time.perf_counter()
         outputs = _publish_layer(plan, cache, scene_path, out_dir, layer, localize)
         timings["publish"] = time.perf_counter() - t3
     timings["total"] = time.perf_counter() - t0
-    return BakeReport(plan, layer, outputs, ran, timings,
-                      executor.describe() if executor is not None else "none needed", stage_seconds)
+    return BakeReport(plan, layer, outputs, ran, timings, where, stage_seconds)
+
+
+def _execute(plan, cache: Cache, jobs: int, scheduler, client, progress):
+    """Run the plan's stages to bake on an executor (:func:`sgbake.scene.tasks.make_executor`):
+    ``(stages run, seconds per stage, where they ran)``."""
+    to_run = [s for s in plan.stages if s.action == "bake"]
+    stage_seconds = {}
+    if not to_run:
+        _forget_scenes()  # the plan's occlusion scene (an executor's close drops it otherwise)
+        return [], stage_seconds, "none needed"
+    executor = tasks.make_executor(min(jobs, len(to_run)), scheduler, client)
+    reporter = progress(len(to_run)) if progress else None
+    try:
+        _, ran = _run_stages(plan, cache, executor, reporter, stage_seconds)
+    finally:
+        executor.close()
+    return ran, stage_seconds, executor.describe()
 
 
 def _forget_scenes():
