@@ -95,9 +95,25 @@ def volume_samples(scene, box=None, dims=None, *, threads=None):
         positions[ok] = moved[ok]
         flags[ok] = 1
         flags[idx[still]] = 2
+    before = positions.copy()
     moved = _off_surfaces(scene, positions, threads)
-    flags[moved & (flags == 0)] = 3
+    sealed = np.zeros(len(positions), bool)
+    sealed[moved] = _sealed(scene, positions[moved], threads)
+    positions[sealed] = before[sealed]  # moved into a closed space (under a box resting there): kept
+    flags[moved & ~sealed & (flags == 0)] = 3
     return positions, None, {"box": box, "dims": dims, "flags": flags}
+
+
+def _sealed(scene, positions, threads) -> np.ndarray:
+    """Per probe: does every one of :data:`INSIDE_RAYS` rays from it hit something? A probe on
+    the floor inside a box resting there is moved by :func:`_off_surfaces` into the box, where
+    nothing is visible; read by trilinear interpolation it darkened the floor around the box
+    (the `diffuse` example's volume domain 0.133 -> 0.200 of the reference), so such a probe
+    keeps its place, where its rays crossing the floor still see out."""
+    dirs = fibonacci_directions(INSIDE_RAYS)
+    origins = np.repeat(positions, INSIDE_RAYS, axis=0) + np.tile(dirs, (len(positions), 1)) * scene.epsilon
+    geom, _, _ = scene.first_hit(origins, np.tile(dirs, (len(positions), 1)), threads=threads)
+    return (geom >= 0).reshape(len(positions), INSIDE_RAYS).all(axis=1)
 
 
 def _off_surfaces(scene, positions, threads, passes: int = 2):

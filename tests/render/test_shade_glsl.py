@@ -151,8 +151,9 @@ def test_cli_preview_reads_every_visibility_domain(tmp_path):
     # (objects resting on a ground under a sky with a sun) each domain must land closer to the
     # Monte Carlo reference than the bake without visibility. Measured (32x24, 64 spp, detail
     # 0.25: a ground of 8 x 8 cells, a box of 12 triangles): none 0.225, vertex 0.186, texel 0.115,
-    # volume 0.134; bounds 0.7 x none for the lightmap and the grid, below none for the vertices
-    # (their samples are the coarse mesh's corners).
+    # volume 0.134 (0.129 with probes on the ground moved in front of it, 0.200 when the one under
+    # the box moved into it too: docs/visibility.md); bounds 0.7 x none for the lightmap and the
+    # grid, below none for the vertices (their samples are the coarse mesh's corners).
     import json
 
     from sgbake.cli import cli
