@@ -43,6 +43,9 @@ from sgbake.errors import EnvironmentError_
 CONNECT_TIMEOUT_S = 10.0
 #: How often the completion loop looks at its futures and at the scheduler connection (s).
 POLL_S = 0.1
+#: Seconds a connection error waits for the client to notice that its scheduler is gone before it
+#: counts as the stage's own failure (:meth:`sgbake.scene.tasks.DaskExecutor.explain`).
+LOST_GRACE_S = 3.0
 #: Prefix of the token file each cluster bake writes into the cache folder for the storage check
 #: (one file per bake, ``<prefix><token>``: bakes sharing a cache do not overwrite each other's).
 TOKEN_PREFIX = ".cluster-token-"

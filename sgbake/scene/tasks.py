@@ -601,9 +601,20 @@ class DaskExecutor:
 
     def explain(self, exc, stage, pending, finished):
         """A one-line :class:`EnvironmentError_` for a failure of the cluster (not of a stage's
-        own work) while ``stage`` was awaited, or None (the caller re-raises ``exc``)."""
-        return self._cluster.explain(exc, self.address, stage, pending, finished,
-                                     connected=self.client.status == "running")
+        own work) while ``stage`` was awaited, or None (the caller re-raises ``exc``).
+
+        A connection error while the client still says it is connected waits up to
+        :data:`sgbake.scene.cluster.LOST_GRACE_S` for the client to notice a lost scheduler: with the
+        scheduler's process group killed, fetching a finished result from a worker can fail first
+        (a ``ConnectionResetError`` from the worker's pool), before the client's own connection to
+        the scheduler closes; that is the scheduler lost, not the stage failing."""
+        connected = self.client.status == "running"
+        if connected and isinstance(exc, OSError):
+            deadline = time.monotonic() + self._cluster.LOST_GRACE_S
+            while self.client.status == "running" and time.monotonic() < deadline:
+                time.sleep(self._cluster.POLL_S)
+            connected = self.client.status == "running"
+        return self._cluster.explain(exc, self.address, stage, pending, finished, connected=connected)
 
     def close(self):
         self._cluster.remove_token(self._expect)
