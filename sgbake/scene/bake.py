@@ -381,9 +381,15 @@ def _publish_layer(plan, cache: Cache, scene_path: Path, out_dir: Path, layer: P
             "options": json.dumps(plan.options.to_json(), sort_keys=True),
             integrity.KEY: integrity.digest_table(overs, layer)}  # checked by validate and render
     data["lighting"] = _lighting_record(plan, cache)
+    from sgbake.export import export_layer  # KTX2 beside the named assets, manifest beside the layer
+    from sgbake.export.manifest import manifest_path
+
+    # The layer and its engine manifest cannot switch in one rename: the old manifest goes first,
+    # so a bake killed in between leaves a layer without a manifest (valid, and a rerun writes
+    # it), never a manifest of another version of the layer (which validate rejects).
+    manifest_path(layer).unlink(missing_ok=True)
     write_baked_layer(layer, scene_path, overs, data, stage_metadata=_stage_metadata(scene_path))
     outputs.append(layer)
-    from sgbake.export import export_layer  # KTX2 beside the named assets, manifest beside the layer
 
     outputs += export_layer(layer)
     _collect_garbage(out_dir, assets)
