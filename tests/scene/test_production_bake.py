@@ -20,7 +20,7 @@ removed from the error as tests/render/test_tiers.py does):
 - ``--dry-run`` and ``validate`` list the BasisCurves prim and the guide mesh with their reasons,
   and the catmullClark mesh as baked as its cage.
 
-The instances' own pixels are further off: 3.4-8.5 % (noise-corrected) on 4-66 pixels each,
+The instances' own pixels are further off: 3.6-8.4 % (noise-corrected) on 4-66 pixels each,
 3-5 % brighter in the preview than in the reference; they are bounded at 12 % here so that this
 cannot grow unseen. (They were 8.8-14.7 % while the probe volume's bottom layer, on the floor,
 read the floor as open, and while the PointInstancer's instances found no manifest entry and so
