@@ -90,7 +90,8 @@ def irradiance_terms(rays, positions, normals, *, n: int = MEASURE_RAYS, threads
         origins = np.repeat(p + rays.epsilon * nrm, n, axis=0)
         visible = ~rays.occluded(origins, d.reshape(-1, 3), threads=threads).reshape(len(p), n)
         out[lo:lo + BLOCK, 0] = visible.mean(axis=1)
-        # exp(eta (a.w - 1)) in the stable form -eta |w - a|^2 / 2 (no cancellation in 1 - cos near the axis: docs/numerics.md)
+        # exp(eta (a.w - 1)) in the stable form -eta |w - a|^2 / 2 (no cancellation in 1 - cos
+        # near the axis: docs/numerics.md)
         lobes = np.exp(-0.5 * TEST_SHARPNESS * np.sum((d[:, :, None, :] - _AXES) ** 2, axis=-1))  # (s, n, 6)
         out[lo:lo + BLOCK, 1:] = np.einsum("sn,sna->sa", visible, lobes) / n
     return out
